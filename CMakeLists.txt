@@ -1,0 +1,100 @@
+cmake_minimum_required(VERSION 3.18)
+project(dense_object_nets CXX C)
+
+# Build type and toolchain --------------------------------------------------------------
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+# No -march=native: it changes Eigen's alignment from how Debian built PCL, Ceres and Open3D.
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+  set(CMAKE_C_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+endif()
+
+# Dependencies (Debian 12 packages, installed by scripts/setup.sh) -----------------------
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(yaml-cpp REQUIRED)
+find_package(absl REQUIRED)
+find_package(embree 3 REQUIRED)
+find_package(assimp REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
+find_package(Threads REQUIRED)
+find_package(GTest REQUIRED)
+find_package(benchmark REQUIRED)
+
+include_directories(${CMAKE_SOURCE_DIR})
+
+# One static library per core module: core/<module>/*.cc -> don_<module>.
+# Sources are globbed so that adding a file to a module needs no CMake edit.
+function(don_module name)
+  cmake_parse_arguments(ARG "" "" "PUBLIC_DEPS;PRIVATE_DEPS" ${ARGN})
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/core/${name}/*.cc)
+  if(NOT sources)
+    message(STATUS "core/${name} has no sources yet; skipping don_${name}")
+    return()
+  endif()
+  add_library(don_${name} STATIC ${sources})
+  target_link_libraries(don_${name} PUBLIC ${ARG_PUBLIC_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
+endfunction()
+
+set(DON_ABSL absl::status absl::statusor absl::strings absl::str_format)
+
+don_module(common PUBLIC_DEPS ${DON_ABSL})
+don_module(geometry PUBLIC_DEPS don_common Eigen3::Eigen)
+don_module(scene PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS yaml-cpp)
+don_module(sim PUBLIC_DEPS don_geometry don_scene ${OpenCV_LIBS} Threads::Threads
+           PRIVATE_DEPS embree assimp::assimp PkgConfig::LIBZIP)
+don_module(robot PUBLIC_DEPS don_sim don_scene)
+
+# Command-line tool ----------------------------------------------------------------------
+file(GLOB DON_TOOL_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tools/*.cc)
+if(DON_TOOL_SOURCES)
+  add_executable(don ${DON_TOOL_SOURCES})
+  target_link_libraries(don PRIVATE don_robot don_sim don_scene)
+endif()
+
+# Tests: one GoogleTest executable per module (each process pays ~1 s of library loading),
+# labelled with the module name so that `ctest -L sim` runs one module.
+enable_testing()
+include(GoogleTest)
+function(don_test_module name)
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/${name}/*_test.cc)
+  if(NOT sources)
+    return()
+  endif()
+  foreach(dep ${ARGN})
+    if(NOT TARGET ${dep})
+      message(STATUS "tests/${name}: ${dep} not built yet; skipping")
+      return()
+    endif()
+  endforeach()
+  add_executable(${name}_test ${sources})
+  target_link_libraries(${name}_test PRIVATE ${ARGN} GTest::gtest GTest::gmock GTest::gtest_main)
+  target_compile_definitions(${name}_test PRIVATE
+    DON_SHARED_DATA_DIR="${CMAKE_SOURCE_DIR}/../shared/data"
+    DON_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+    $<$<TARGET_EXISTS:don>:DON_TOOL_PATH="$<TARGET_FILE:don>">)
+  gtest_discover_tests(${name}_test PROPERTIES LABELS ${name} DISCOVERY_MODE PRE_TEST
+                       DISCOVERY_TIMEOUT 60)
+endfunction()
+
+don_test_module(geometry don_geometry)
+don_test_module(scene don_scene)
+don_test_module(sim don_sim)
+don_test_module(robot don_robot)
+don_test_module(tools don_scene)
+
+# Benchmarks -----------------------------------------------------------------------------
+file(GLOB DON_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/bench/*_bench.cc)
+foreach(src ${DON_BENCH_SOURCES})
+  get_filename_component(bench_name ${src} NAME_WE)
+  add_executable(${bench_name} ${src})
+  target_link_libraries(${bench_name} PRIVATE don_robot don_sim benchmark::benchmark)
+endforeach()
