@@ -1,0 +1,79 @@
+#pragma once
+// The robot the server owns: an arm with a wrist-mounted RGBD camera and a parallel-jaw gripper.
+//
+// Frames: W robot base (z up, metres), E end effector (flange), C camera (OpenCV: x right,
+// y down, z forward), G gripper (origin between the fingertips; z = approach direction, y = the
+// direction the fingers close along). The camera is mounted on the wrist: X_WC = X_WE * X_EC.
+//
+// E-stop: EStop() latches; every motion, capture or gripper call then fails with
+// FAILED_PRECONDITION until Reset(). Implementations must be thread-safe (one caller at a time
+// owns the robot at the server level, but EStop may arrive concurrently from any thread).
+
+#include <cstdint>
+#include <string>
+
+#include "Eigen/Core"
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/geometry/camera.h"
+#include "core/geometry/rigid_transform.h"
+#include "opencv2/core.hpp"
+
+namespace don::robot {
+
+struct RobotStatus {
+  std::string backend;    ///< e.g. "sim"
+  bool estopped = false;  ///< latched until Reset()
+  bool gripper_closed = false;
+  geometry::RigidTransform X_WE = geometry::RigidTransform::Identity();
+  geometry::RigidTransform X_EC = geometry::RigidTransform::Identity();  ///< hand-eye extrinsics in use
+};
+
+/// One RGBD capture with the pose the robot reports for it.
+struct RgbdFrame {
+  cv::Mat rgb;       ///< CV_8UC3, RGB order
+  cv::Mat depth_mm;  ///< CV_16UC1, millimetres, 0 = invalid (raw sensor depth)
+  geometry::RigidTransform X_WC = geometry::RigidTransform::Identity();
+  int64_t timestamp_ns = 0;
+};
+
+/// What a grasp did.
+struct GraspOutcome {
+  bool contact = false;  ///< both fingers touched a surface of the same object
+  bool held = false;     ///< antipodal contact within the opening: the object was lifted
+  int object_instance_id = 0;  ///< 0 when nothing was grasped
+  std::string object_name;
+  /// Midpoint of the two finger contacts, in W, and (in simulation) the corresponding point on
+  /// the undeformed object surface, in the object's frame O.
+  Eigen::Vector3d contact_midpoint_W = Eigen::Vector3d::Zero();
+  Eigen::Vector3d contact_midpoint_O = Eigen::Vector3d::Zero();
+  double width_m = 0;  ///< finger separation at closure
+  std::string detail;  ///< why it failed, if it did
+};
+
+class Robot {
+ public:
+  virtual ~Robot() = default;
+
+  virtual absl::StatusOr<RobotStatus> Status() const = 0;
+  /// The camera's intrinsics.
+  virtual geometry::PinholeCamera camera() const = 0;
+
+  /// Moves the end effector to X_WE. INVALID_ARGUMENT if out of reach.
+  virtual absl::Status MoveEndEffector(const geometry::RigidTransform& X_WE) = 0;
+  /// Moves so that the camera ends at X_WC (through the hand-eye extrinsics in use).
+  virtual absl::Status MoveCamera(const geometry::RigidTransform& X_WC) = 0;
+  /// Captures an RGBD frame at the current pose.
+  virtual absl::StatusOr<RgbdFrame> Capture() = 0;
+  virtual absl::Status SetGripper(bool closed) = 0;
+  /// Executes a grasp with the gripper frame G at X_WG: open, go to the pre-grasp pose
+  /// `approach_m` back along G's z axis, approach, close, lift.
+  virtual absl::StatusOr<GraspOutcome> ExecuteGrasp(const geometry::RigidTransform& X_WG,
+                                                    double approach_m) = 0;
+  /// Latches the emergency stop. Never fails, never queued.
+  virtual void EStop() = 0;
+  /// Clears the e-stop latch (and reopens the gripper).
+  virtual absl::Status Reset() = 0;
+};
+
+}  // namespace don::robot

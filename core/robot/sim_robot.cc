@@ -1,0 +1,190 @@
+#include "core/robot/sim_robot.h"
+
+#include <cmath>
+
+#include "absl/strings/str_format.h"
+#include "core/common/status_macros.h"
+
+namespace don::robot {
+
+geometry::RigidTransform SimRobotOptions::DefaultX_EC() {
+  geometry::RigidTransform X_EC = geometry::RigidTransform::Identity();
+  X_EC.translation() = Eigen::Vector3d(0.0, 0.05, 0.10);
+  return X_EC;
+}
+
+SimRobot::SimRobot(std::unique_ptr<sim::SimWorld> world, const SimRobotOptions& options,
+                   sim::DepthSensor sensor)
+    : options_(options),
+      world_(std::move(world)),
+      sensor_(std::move(sensor)),
+      X_WE_(geometry::RigidTransform::Identity()),
+      rng_(options.seed) {
+  // Home: above the workspace, camera looking down.
+  const Eigen::Vector3d centre = world_->workspace_centre_W();
+  const geometry::RigidTransform X_WC =
+      geometry::LookAt(centre + Eigen::Vector3d(-0.3, 0, 0.5), centre);
+  X_WE_ = X_WC * options_.X_EC.inverse();
+}
+
+absl::StatusOr<std::unique_ptr<SimRobot>> SimRobot::Create(std::unique_ptr<sim::SimWorld> world,
+                                                           const SimRobotOptions& options) {
+  if (!world) return absl::InvalidArgumentError("SimRobot needs a world");
+  DON_ASSIGN_OR_RETURN(sim::DepthSensor sensor, sim::DepthSensor::Create(options.depth_sensor));
+  return std::unique_ptr<SimRobot>(new SimRobot(std::move(world), options, std::move(sensor)));
+}
+
+absl::Status SimRobot::CheckNotStopped() const {
+  if (estopped_.load()) {
+    return absl::FailedPreconditionError("robot is e-stopped; call Reset() first");
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<RobotStatus> SimRobot::Status() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  RobotStatus status;
+  status.backend = "sim";
+  status.estopped = estopped_.load();
+  status.gripper_closed = gripper_closed_;
+  status.X_WE = X_WE_;
+  status.X_EC = options_.X_EC;
+  return status;
+}
+
+absl::Status SimRobot::MoveEndEffector(const geometry::RigidTransform& X_WE) {
+  DON_RETURN_IF_ERROR(CheckNotStopped());
+  const Eigen::Vector3d p = X_WE.translation();
+  if (!p.allFinite() || !X_WE.linear().allFinite() ||
+      std::abs(X_WE.linear().determinant() - 1.0) > 1e-6) {
+    return absl::InvalidArgumentError("end-effector pose is not a finite rigid transform");
+  }
+  if (p.norm() > options_.reach_m) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "end-effector position (%.3f, %.3f, %.3f) is %.3f m from the base, beyond the %.2f m "
+        "reach",
+        p.x(), p.y(), p.z(), p.norm(), options_.reach_m));
+  }
+  if (p.z() < 0.01) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("end-effector height %.3f m is below the table top", p.z()));
+  }
+  std::lock_guard<std::mutex> lock(mutex_);
+  X_WE_ = X_WE;
+  return absl::OkStatus();
+}
+
+absl::Status SimRobot::MoveCamera(const geometry::RigidTransform& X_WC) {
+  return MoveEndEffector(X_WC * options_.X_EC.inverse());
+}
+
+absl::StatusOr<RgbdFrame> SimRobot::Capture() {
+  DON_RETURN_IF_ERROR(CheckNotStopped());
+  std::lock_guard<std::mutex> lock(mutex_);
+  RgbdFrame frame;
+  frame.X_WC = X_WE_ * options_.X_EC;
+  DON_RETURN_IF_ERROR(world_->RenderInto(options_.camera, frame.X_WC, &last_render_));
+  DON_ASSIGN_OR_RETURN(frame.depth_mm, sensor_.Measure(last_render_, options_.camera, &rng_));
+  // Colour sensor noise (sigma 2 grey levels).
+  cv::Mat noise(last_render_.rgb.size(), CV_16SC3);
+  cv::theRNG().state = rng_();
+  cv::randn(noise, 0, 2.0);
+  cv::Mat rgb16;
+  last_render_.rgb.convertTo(rgb16, CV_16SC3);
+  rgb16 += noise;
+  rgb16.convertTo(frame.rgb, CV_8UC3);
+  clock_ns_ += 33'333'333;
+  frame.timestamp_ns = clock_ns_;
+  return frame;
+}
+
+absl::Status SimRobot::SetGripper(bool closed) {
+  DON_RETURN_IF_ERROR(CheckNotStopped());
+  std::lock_guard<std::mutex> lock(mutex_);
+  gripper_closed_ = closed;
+  return absl::OkStatus();
+}
+
+absl::StatusOr<GraspOutcome> SimRobot::ExecuteGrasp(const geometry::RigidTransform& X_WG,
+                                                    double approach_m) {
+  DON_RETURN_IF_ERROR(CheckNotStopped());
+  if (approach_m < 0 || approach_m > 0.5) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("approach distance %.3f m outside [0, 0.5]", approach_m));
+  }
+  const Eigen::Vector3d z_G = X_WG.linear().col(2);  // approach
+  const Eigen::Vector3d y_G = X_WG.linear().col(1);  // closing axis
+  const Eigen::Vector3d p_WG = X_WG.translation();
+  const double half_open = options_.gripper_max_opening_m / 2;
+  // The flange sits finger_length behind the fingertips; it must be reachable.
+  geometry::RigidTransform X_WFlange = X_WG;
+  X_WFlange.translation() = p_WG - z_G * options_.finger_length_m;
+  DON_RETURN_IF_ERROR(MoveEndEffector(X_WFlange));
+
+  std::lock_guard<std::mutex> lock(mutex_);
+  GraspOutcome outcome;
+  // 1. Approach: the fingertips and the palm sweep along +z_G; anything hit is a collision.
+  const Eigen::Vector3d palm_W = p_WG - z_G * options_.finger_length_m;
+  for (const Eigen::Vector3d& start :
+       {Eigen::Vector3d(p_WG + half_open * y_G - approach_m * z_G),
+        Eigen::Vector3d(p_WG - half_open * y_G - approach_m * z_G),
+        Eigen::Vector3d(palm_W - approach_m * z_G)}) {
+    const sim::Renderer::Hit hit = world_->CastRay(start, z_G);
+    if (hit.hit && hit.distance_m < approach_m) {
+      outcome.detail = absl::StrFormat("collision during approach with %s at %.3f m",
+                                       hit.instance_id == 0 ? std::string("the table")
+                                                            : absl::StrFormat("object %d", hit.instance_id),
+                                       hit.distance_m);
+      gripper_closed_ = true;
+      return outcome;
+    }
+  }
+  // 2. Close: each finger moves toward the other along the closing axis.
+  const sim::Renderer::Hit left = world_->CastRay(p_WG + half_open * y_G, -y_G);
+  const sim::Renderer::Hit right = world_->CastRay(p_WG - half_open * y_G, y_G);
+  gripper_closed_ = true;
+  const double max_travel = 2 * half_open;
+  if (!left.hit || !right.hit || left.distance_m > max_travel ||
+      right.distance_m > max_travel || left.distance_m + right.distance_m > max_travel) {
+    outcome.detail = "fingers closed on nothing";
+    return outcome;
+  }
+  if (left.instance_id != right.instance_id || left.instance_id == 0) {
+    outcome.detail = left.instance_id == 0 || right.instance_id == 0
+                         ? "a finger touched the table"
+                         : "fingers touched two different objects";
+    return outcome;
+  }
+  outcome.contact = true;
+  outcome.object_instance_id = left.instance_id;
+  for (const auto& object : world_->objects()) {
+    if (object.instance_id == left.instance_id) outcome.object_name = object.model->name;
+  }
+  outcome.contact_midpoint_W = 0.5 * (left.p_W + right.p_W);
+  outcome.contact_midpoint_O = 0.5 * (left.p_O_rest + right.p_O_rest);
+  outcome.width_m = (left.p_W - right.p_W).norm();
+  // 3. Antipodal: each finger pushes along its closing direction; the surface normal (facing
+  // the finger) must lie within the friction cone around the opposite of that direction.
+  const double cos_cone = std::cos(options_.friction_cone_rad);
+  const double left_alignment = left.normal_W.dot(y_G);    // finger moves along -y_G
+  const double right_alignment = right.normal_W.dot(-y_G);  // finger moves along +y_G
+  if (left_alignment < cos_cone || right_alignment < cos_cone) {
+    outcome.detail = absl::StrFormat(
+        "contact not antipodal: normals %.0f and %.0f degrees off the closing axis (cone %.0f)",
+        std::acos(std::clamp(left_alignment, -1.0, 1.0)) * 180 / M_PI,
+        std::acos(std::clamp(right_alignment, -1.0, 1.0)) * 180 / M_PI,
+        options_.friction_cone_rad * 180 / M_PI);
+    return outcome;
+  }
+  outcome.held = true;
+  return outcome;
+}
+
+absl::Status SimRobot::Reset() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  estopped_.store(false);
+  gripper_closed_ = false;
+  return absl::OkStatus();
+}
+
+}  // namespace don::robot

@@ -1,0 +1,185 @@
+#include "core/robot/sim_robot.h"
+
+#include <filesystem>
+
+#include "core/robot/scan.h"
+#include "core/scene/scene_log.h"
+#include "gtest/gtest.h"
+
+namespace don::robot {
+namespace {
+
+// A vertical cylinder-like prism (a 24-gon), radius 2.5 cm, height 8 cm, grey.
+std::shared_ptr<sim::ObjectModel> MakeCylinder() {
+  auto model = std::make_shared<sim::ObjectModel>();
+  model->name = "test_cylinder";
+  model->category = "other";
+  sim::TriangleMesh& mesh = model->mesh;
+  const int sides = 24;
+  const float radius = 0.025f, height = 0.08f;
+  for (int ring = 0; ring <= 8; ++ring) {
+    for (int s = 0; s < sides; ++s) {
+      const float angle = 2.f * static_cast<float>(M_PI) * s / sides;
+      mesh.vertices.emplace_back(radius * std::cos(angle), radius * std::sin(angle),
+                                 height * ring / 8.f);
+    }
+  }
+  for (int ring = 0; ring < 8; ++ring) {
+    for (int s = 0; s < sides; ++s) {
+      const int a = ring * sides + s, b = ring * sides + (s + 1) % sides;
+      mesh.triangles.emplace_back(a, b, b + sides);
+      mesh.triangles.emplace_back(a, b + sides, a + sides);
+    }
+  }
+  const int top_centre = static_cast<int>(mesh.vertices.size());
+  mesh.vertices.emplace_back(0.f, 0.f, height);
+  for (int s = 0; s < sides; ++s) {
+    mesh.triangles.emplace_back(8 * sides + s, 8 * sides + (s + 1) % sides, top_centre);
+  }
+  mesh.triangle_materials.assign(mesh.triangles.size(), 0);
+  mesh.materials.push_back(sim::Material{});
+  return model;
+}
+
+std::unique_ptr<SimRobot> MakeRobot(Eigen::Vector3d* object_W) {
+  auto world = sim::SimWorld::Create().value();
+  geometry::RigidTransform X_WO = geometry::RigidTransform::Identity();
+  X_WO.translation() = world->workspace_centre_W();
+  *object_W = X_WO.translation();
+  EXPECT_TRUE(world->AddObject(MakeCylinder(), X_WO).ok());
+  EXPECT_TRUE(world->Commit().ok());
+  SimRobotOptions options;
+  options.camera = geometry::PinholeCamera::Carmine().Scaled(0.25);
+  return SimRobot::Create(std::move(world), options).value();
+}
+
+// Gripper pose: approach straight down (z_G = -z_W), fingers closing along y_W.
+geometry::RigidTransform TopDownGrasp(const Eigen::Vector3d& p_WG) {
+  geometry::RigidTransform X_WG = geometry::RigidTransform::Identity();
+  X_WG.linear() << 1, 0, 0, 0, -1, 0, 0, 0, -1;  // x_G = x_W, y_G = -y_W, z_G = -z_W
+  X_WG.translation() = p_WG;
+  return X_WG;
+}
+
+TEST(SimRobotTest, CaptureSeesTheObjectAtTheReportedPose) {
+  Eigen::Vector3d object_W;
+  auto robot = MakeRobot(&object_W);
+  const Eigen::Vector3d top_W = object_W + Eigen::Vector3d(0, 0, 0.08);
+  const auto X_WC = geometry::LookAt(top_W + Eigen::Vector3d(-0.3, 0.0, 0.4), top_W);
+  ASSERT_TRUE(robot->MoveCamera(X_WC).ok());
+  auto frame = robot->Capture();
+  ASSERT_TRUE(frame.ok()) << frame.status();
+  EXPECT_TRUE(frame->X_WC.isApprox(X_WC, 1e-9));
+  EXPECT_EQ(frame->rgb.type(), CV_8UC3);
+  EXPECT_EQ(frame->depth_mm.type(), CV_16UC1);
+  // The top centre projects to the image centre; depth there ~ 0.5 m (sensor noise aside).
+  const auto camera = robot->camera();
+  const Eigen::Vector2d uv = camera.Project(X_WC.inverse() * top_W);
+  const int u = static_cast<int>(std::lround(uv.x())), v = static_cast<int>(std::lround(uv.y()));
+  EXPECT_EQ(robot->last_ground_truth().instance.at<uint16_t>(v, u), 1);
+  const double expected_mm = (X_WC.inverse() * top_W).z() * 1000.0;
+  EXPECT_NEAR(frame->depth_mm.at<uint16_t>(v, u), expected_mm, 8.0);
+  EXPECT_GT(frame->timestamp_ns, 0);
+}
+
+TEST(SimRobotTest, AntipodalGraspAroundCylinderHolds) {
+  Eigen::Vector3d object_W;
+  auto robot = MakeRobot(&object_W);
+  auto outcome = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0, 0, 0.06)), 0.1);
+  ASSERT_TRUE(outcome.ok()) << outcome.status();
+  EXPECT_TRUE(outcome->held) << outcome->detail;
+  EXPECT_EQ(outcome->object_instance_id, 1);
+  EXPECT_EQ(outcome->object_name, "test_cylinder");
+  EXPECT_NEAR(outcome->width_m, 0.05, 0.003);
+  // Midpoint of the contacts: on the axis, at the grasp height; in O, 6 cm up the axis.
+  EXPECT_LT((outcome->contact_midpoint_W - (object_W + Eigen::Vector3d(0, 0, 0.06))).norm(), 0.002);
+  EXPECT_LT((outcome->contact_midpoint_O - Eigen::Vector3d(0, 0, 0.06)).norm(), 0.002);
+}
+
+TEST(SimRobotTest, GraspsThatCannotHoldAreReported) {
+  Eigen::Vector3d object_W;
+  auto robot = MakeRobot(&object_W);
+  // Beside the object: the fingers close on nothing.
+  auto miss = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0.15, 0, 0.03)), 0.1);
+  ASSERT_TRUE(miss.ok());
+  EXPECT_FALSE(miss->held);
+  EXPECT_FALSE(miss->contact);
+  // Too low: the fingertips would go through the table.
+  auto low = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0.15, 0, -0.01)), 0.1);
+  ASSERT_TRUE(low.ok());
+  EXPECT_FALSE(low->held);
+  EXPECT_NE(low->detail.find("table"), std::string::npos) << low->detail;
+  // Off-centre by 2 cm: the contacts are on the cylinder's flank, outside the friction cone.
+  auto off = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0.021, 0, 0.05)), 0.1);
+  ASSERT_TRUE(off.ok());
+  EXPECT_TRUE(off->contact);
+  EXPECT_FALSE(off->held) << off->detail;
+  // From the top, straight into the object: the palm collides during the approach.
+  geometry::RigidTransform deep = TopDownGrasp(object_W + Eigen::Vector3d(0, 0, 0.01));
+  auto collide = robot->ExecuteGrasp(deep, 0.1);
+  ASSERT_TRUE(collide.ok());
+  EXPECT_FALSE(collide->held);
+  EXPECT_NE(collide->detail.find("collision"), std::string::npos) << collide->detail;
+}
+
+TEST(SimRobotTest, EStopLatchesUntilReset) {
+  Eigen::Vector3d object_W;
+  auto robot = MakeRobot(&object_W);
+  robot->EStop();
+  EXPECT_TRUE(robot->Status()->estopped);
+  EXPECT_EQ(robot->Capture().status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(robot->MoveCamera(geometry::LookAt({0.3, 0, 0.5}, object_W)).code(),
+            absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(robot->SetGripper(true).code(), absl::StatusCode::kFailedPrecondition);
+  ASSERT_TRUE(robot->Reset().ok());
+  EXPECT_FALSE(robot->Status()->estopped);
+  EXPECT_TRUE(robot->Capture().ok());
+}
+
+TEST(SimRobotTest, RejectsUnreachablePoses) {
+  Eigen::Vector3d object_W;
+  auto robot = MakeRobot(&object_W);
+  geometry::RigidTransform far = geometry::RigidTransform::Identity();
+  far.translation() = Eigen::Vector3d(3, 0, 0.5);
+  const absl::Status status = robot->MoveEndEffector(far);
+  EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(status.message().find("reach"), std::string::npos);
+}
+
+TEST(ScanTest, ScansKeyframesIntoASceneLog) {
+  Eigen::Vector3d object_W;
+  auto robot = MakeRobot(&object_W);
+  std::mt19937 rng(2);
+  sim::ScanTrajectoryOptions options;
+  options.duration_s = 6;
+  options.target_W = object_W;
+  const auto trajectory = sim::MakeScanTrajectory(options, &rng);
+  const auto dir = std::filesystem::temp_directory_path() / "don_scan_test";
+  std::filesystem::remove_all(dir);
+  auto log = scene::SceneLog::Create(dir, robot->camera());
+  ASSERT_TRUE(log.ok());
+  int callbacks = 0;
+  auto summary = ScanScene(*robot, trajectory, {}, &*log,
+                           [&](int, const RgbdFrame&, int, int) {
+                             ++callbacks;
+                             return absl::OkStatus();
+                           });
+  ASSERT_TRUE(summary.ok()) << summary.status();
+  EXPECT_EQ(summary->trajectory_poses, 180);
+  EXPECT_GT(summary->kept_frames, 5);
+  EXPECT_LT(summary->kept_frames, 180);
+  EXPECT_EQ(callbacks, summary->kept_frames);
+  auto read = scene::SceneLog::Open(dir);
+  ASSERT_TRUE(read.ok());
+  EXPECT_EQ(static_cast<int>(read->frames().size()), summary->kept_frames);
+  for (int index : read->FrameIndices()) {
+    EXPECT_TRUE(read->X_WC(index)->isApprox(trajectory[index].X_WC, 1e-9));
+  }
+  // A second scan into the same (non-empty) log is refused.
+  EXPECT_EQ(ScanScene(*robot, trajectory, {}, &*log, nullptr).status().code(),
+            absl::StatusCode::kFailedPrecondition);
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace don::robot

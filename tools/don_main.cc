@@ -1,0 +1,37 @@
+// `don`: the local command-line tool (no server needed).
+//
+//   don objects [--category C]            list the simulator's object library
+//   don collect --out DIR --objects A,B   scan scenes with the simulated robot
+
+#include <cstdio>
+#include <cstring>
+#include <iostream>
+
+#include "tools/commands.h"
+
+namespace {
+
+void PrintUsage() {
+  std::fprintf(stderr,
+               "usage: don <command> [flags]\n"
+               "commands:\n"
+               "  objects  [--category C] [--textured]    list simulator objects\n"
+               "  collect  --out DIR --objects A[,B...] [--scenes N] [--objects-per-scene K]\n"
+               "           [--deformation 0..1] [--duration-s S] [--seed N]\n"
+               "                                          scan scenes with the simulated robot\n");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h")) {
+    PrintUsage();
+    return argc < 2 ? 2 : 0;
+  }
+  const std::string command = argv[1];
+  if (command == "objects") return don::tools::RunObjects(argc, argv);
+  if (command == "collect") return don::tools::RunCollect(argc, argv);
+  std::fprintf(stderr, "don: unknown command '%s'\n", command.c_str());
+  PrintUsage();
+  return 2;
+}

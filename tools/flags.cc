@@ -1,0 +1,80 @@
+#include "tools/flags.h"
+
+#include <cstdlib>
+
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "absl/strings/str_split.h"
+
+namespace don::tools {
+
+absl::StatusOr<Flags> Flags::Parse(int argc, char** argv, int first,
+                                   const std::set<std::string>& known,
+                                   const std::set<std::string>& booleans) {
+  Flags flags;
+  for (int i = first; i < argc; ++i) {
+    std::string arg = argv[i];
+    if (arg.rfind("--", 0) != 0) {
+      return absl::InvalidArgumentError(absl::StrCat("unexpected argument '", arg, "'"));
+    }
+    arg = arg.substr(2);
+    std::string value;
+    const size_t equals = arg.find('=');
+    if (equals != std::string::npos) {
+      value = arg.substr(equals + 1);
+      arg = arg.substr(0, equals);
+    } else if (booleans.count(arg)) {
+      value = "true";
+    } else if (i + 1 < argc) {
+      value = argv[++i];
+    } else {
+      return absl::InvalidArgumentError(absl::StrCat("flag --", arg, " needs a value"));
+    }
+    if (!known.count(arg) && !booleans.count(arg)) {
+      std::set<std::string> all = known;
+      all.insert(booleans.begin(), booleans.end());
+      return absl::InvalidArgumentError(absl::StrCat("unknown flag --", arg, " (known: --",
+                                                     absl::StrJoin(all, ", --"), ")"));
+    }
+    flags.values_[arg] = value;
+  }
+  return flags;
+}
+
+std::string Flags::String(const std::string& name, const std::string& fallback) const {
+  auto it = values_.find(name);
+  return it == values_.end() ? fallback : it->second;
+}
+
+absl::StatusOr<int> Flags::Int(const std::string& name, int fallback, int min, int max) const {
+  auto it = values_.find(name);
+  if (it == values_.end()) return fallback;
+  int value;
+  if (!absl::SimpleAtoi(it->second, &value) || value < min || value > max) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "--%s=%s: expected an integer in [%d, %d]", name, it->second, min, max));
+  }
+  return value;
+}
+
+absl::StatusOr<double> Flags::Double(const std::string& name, double fallback, double min,
+                                     double max) const {
+  auto it = values_.find(name);
+  if (it == values_.end()) return fallback;
+  double value;
+  if (!absl::SimpleAtod(it->second, &value) || !(value >= min && value <= max)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "--%s=%s: expected a number in [%g, %g]", name, it->second, min, max));
+  }
+  return value;
+}
+
+std::vector<std::string> Flags::List(const std::string& name) const {
+  auto it = values_.find(name);
+  if (it == values_.end()) return {};
+  return absl::StrSplit(it->second, ',', absl::SkipEmpty());
+}
+
+}  // namespace don::tools

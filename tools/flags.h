@@ -1,0 +1,33 @@
+#pragma once
+// A small --key=value / --key value flag parser for the `don` tool.
+
+#include <map>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+
+namespace don::tools {
+
+class Flags {
+ public:
+  /// Parses argv[first..]; `known` lists the accepted flag names (without dashes). Flags named
+  /// in `booleans` take no value.
+  static absl::StatusOr<Flags> Parse(int argc, char** argv, int first,
+                                     const std::set<std::string>& known,
+                                     const std::set<std::string>& booleans = {});
+
+  bool Has(const std::string& name) const { return values_.count(name) > 0; }
+  std::string String(const std::string& name, const std::string& fallback = "") const;
+  absl::StatusOr<int> Int(const std::string& name, int fallback, int min, int max) const;
+  absl::StatusOr<double> Double(const std::string& name, double fallback, double min,
+                                double max) const;
+  /// Comma-separated list.
+  std::vector<std::string> List(const std::string& name) const;
+
+ private:
+  std::map<std::string, std::string> values_;
+};
+
+}  // namespace don::tools
