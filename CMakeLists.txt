@@ -18,7 +18,6 @@ endif()
 
 # Dependencies (Debian 12 packages, installed by scripts/setup.sh) -----------------------
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(yaml-cpp REQUIRED)
 find_package(absl REQUIRED)
 find_package(embree 3 REQUIRED)
@@ -27,6 +26,12 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 find_package(Threads REQUIRED)
 find_package(GTest REQUIRED)
+# Heavy libraries: linked PRIVATE into the one module that needs each (slow to compile).
+find_package(Torch REQUIRED)          # core/model, core/training
+find_package(Open3D REQUIRED)         # core/fusion
+find_package(PCL 1.13 REQUIRED COMPONENTS common sample_consensus segmentation kdtree features filters)
+find_package(Ceres REQUIRED)          # core/calib, core/grasp
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d)
 find_package(benchmark REQUIRED)
 
 include_directories(${CMAKE_SOURCE_DIR})
@@ -52,6 +57,15 @@ don_module(scene PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS yaml-cpp)
 don_module(sim PUBLIC_DEPS don_geometry don_scene ${OpenCV_LIBS} Threads::Threads
            PRIVATE_DEPS embree assimp::assimp PkgConfig::LIBZIP)
 don_module(robot PUBLIC_DEPS don_sim don_scene)
+don_module(fusion PUBLIC_DEPS don_scene don_geometry ${OpenCV_LIBS}
+           PRIVATE_DEPS Open3D::Open3D embree ${PCL_LIBRARIES})
+if(TARGET don_fusion)
+  # PCL's include paths only where PCL is used.
+  target_include_directories(don_fusion SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+  target_compile_definitions(don_fusion PRIVATE ${PCL_DEFINITIONS})
+endif()
+don_module(model PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS ${TORCH_LIBRARIES})
+don_module(calib PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS Ceres::ceres)
 
 # Command-line tool ----------------------------------------------------------------------
 file(GLOB DON_TOOL_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tools/*.cc)
@@ -90,6 +104,9 @@ don_test_module(scene don_scene)
 don_test_module(sim don_sim)
 don_test_module(robot don_robot)
 don_test_module(tools don_scene)
+don_test_module(fusion don_fusion don_robot)
+don_test_module(model don_model)
+don_test_module(calib don_calib don_robot)
 
 # Benchmarks -----------------------------------------------------------------------------
 file(GLOB DON_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/bench/*_bench.cc)
