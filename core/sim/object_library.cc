@@ -72,61 +72,60 @@ constexpr Source kSh3d = Source::kSweetHome3d;
 // Catalog sizes (width x depth x height, cm) are quoted from the catalogs for reference.
 const CuratedObject kCuratedObjects[] = {
     // Shoes.
-    {"sneakers", "shoe", kSh3d, kScopia, "Scopia#sneakers"},                // 28x36x12, image
-    {"slippers", "shoe", kSh3d, kCc0, "Blend Swap CC-0#slippers"},          // 24x28x6
-    {"bootie", "shoe", kSh3d, kCc0, "Blend Swap CC-0#bootie"},              // 21x27x17
-    {"woman_shoes", "shoe", kSh3d, kScopia, "Scopia#woman_shoes"},          // 24x28x16
-    {"mocassin", "shoe", kSh3d, kScopia, "Scopia#mocassin"},                // 22x28x11, rotated
+    {"sneakers", "shoe", kSh3d, kScopia, "Scopia#sneakers"},        // 28x36x12, image
+    {"slippers", "shoe", kSh3d, kCc0, "Blend Swap CC-0#slippers"},  // 24x28x6
+    {"bootie", "shoe", kSh3d, kCc0, "Blend Swap CC-0#bootie"},      // 21x27x17
+    {"woman_shoes", "shoe", kSh3d, kScopia, "Scopia#woman_shoes"},  // 24x28x16
+    {"mocassin", "shoe", kSh3d, kScopia, "Scopia#mocassin"},        // 22x28x11, rotated
     {"slippers_checker", "shoe", kSh3d, kCc0, "Blend Swap CC-0#slippers", 1, 0, "", "",
      Pattern::kChecker},
-    {"bootie_noise", "shoe", kSh3d, kCc0, "Blend Swap CC-0#bootie", 1, 0, "", "",
-     Pattern::kNoise},
+    {"bootie_noise", "shoe", kSh3d, kCc0, "Blend Swap CC-0#bootie", 1, 0, "", "", Pattern::kNoise},
     {"woman_shoes_stripes", "shoe", kSh3d, kScopia, "Scopia#woman_shoes", 1, 0, "", "",
      Pattern::kStripes},
     {"mocassin_noise", "shoe", kSh3d, kScopia, "Scopia#mocassin", 1, 0, "", "", Pattern::kNoise},
     // Hats, caps and helmets.
-    {"cap", "hat", kSh3d, kScopia, "Scopia#casquette"},                     // 24x33x15, image
-    {"helmet", "hat", kSh3d, kScopia, "Scopia#casque"},                     // 26x38x30, image
-    {"hat", "hat", kSh3d, kScopia, "Scopia#chapeau"},                       // 36x42x15
+    {"cap", "hat", kSh3d, kScopia, "Scopia#casquette"},  // 24x33x15, image
+    {"helmet", "hat", kSh3d, kScopia, "Scopia#casque"},  // 26x38x30, image
+    {"hat", "hat", kSh3d, kScopia, "Scopia#chapeau"},    // 36x42x15
     {"hat_stripes", "hat", kSh3d, kScopia, "Scopia#chapeau", 1, 0, "", "", Pattern::kStripes},
     // Mugs and cups.
     {"mug", "mug", Source::kMujoco, "mug/mug.obj", "", 0.01, 0, "", "mug/mug.png"},  // image
-    {"cup", "mug", kSh3d, kScopia, "Scopia#cup"},                           // 12x12x7, image
-    {"coffee_mug", "mug", kSh3d, kKator, "Kator Legaz#coffee-mug"},         // 9x12x11
-    {"coffee_cup", "mug", kSh3d, kCc0, "Blend Swap CC-0#caffe_final"},      // 10x10x4
+    {"cup", "mug", kSh3d, kScopia, "Scopia#cup"},                             // 12x12x7, image
+    {"coffee_mug", "mug", kSh3d, kKator, "Kator Legaz#coffee-mug"},           // 9x12x11
+    {"coffee_cup", "mug", kSh3d, kCc0, "Blend Swap CC-0#caffe_final"},        // 10x10x4
     {"coffee_cup_tall", "mug", kSh3d, kCcBy, "Blend Swap CC-BY#coffee_cup"},  // 9x9x13
     {"coffee_mug_noise", "mug", kSh3d, kKator, "Kator Legaz#coffee-mug", 1, 0, "", "",
      Pattern::kNoise},
     // Plush toys and dolls.
-    {"teddy_bear", "plush", kSh3d, kCc0, "Blend Swap CC-0#teddyBear"},      // 33x22x32, image
-    {"doll", "plush", kSh3d, kScopia, "Scopia#doll"},                       // 14x12x16, image
-    {"rabbit", "plush", kSh3d, kScopia, "Scopia#rabbit", 0.6},              // 18x41x43 x0.6, image
+    {"teddy_bear", "plush", kSh3d, kCc0, "Blend Swap CC-0#teddyBear"},  // 33x22x32, image
+    {"doll", "plush", kSh3d, kScopia, "Scopia#doll"},                   // 14x12x16, image
+    {"rabbit", "plush", kSh3d, kScopia, "Scopia#rabbit", 0.6},          // 18x41x43 x0.6, image
     // Toys.
-    {"wood_toy", "toy", kSh3d, kCc0, "Blend Swap CC-0#woodToy"},            // 8x6x12, image
-    {"cat", "toy", kSh3d, kScopia, "Scopia#cat", 0.6},                      // 23x34x46 x0.6, image
-    {"chicken", "toy", kSh3d, kCc0, "Blend Swap CC-0#chicken", 0.6},        // 24x33x46 x0.6, image
-    {"basketball", "toy", kSh3d, kCc0, "Blend Swap CC-0#basketball"},       // 24 diameter, image
-    {"toy_train", "toy", kSh3d, kCcBy, "Blend Swap CC-BY#toyTrain"},        // 30x12x10, image
+    {"wood_toy", "toy", kSh3d, kCc0, "Blend Swap CC-0#woodToy"},             // 8x6x12, image
+    {"cat", "toy", kSh3d, kScopia, "Scopia#cat", 0.6},                       // 23x34x46 x0.6, image
+    {"chicken", "toy", kSh3d, kCc0, "Blend Swap CC-0#chicken", 0.6},         // 24x33x46 x0.6, image
+    {"basketball", "toy", kSh3d, kCc0, "Blend Swap CC-0#basketball"},        // 24 diameter, image
+    {"toy_train", "toy", kSh3d, kCcBy, "Blend Swap CC-BY#toyTrain"},         // 30x12x10, image
     {"toy_car", "toy", kSh3d, kCcBy, "Blend Swap CC-BY#carrito-de-madera"},  // 13x27x13
-    {"rubiks_cube", "toy", kSh3d, kCcBy, "Blend Swap CC-BY#rubix2"},        // 6x6x6
-    {"duck", "toy", Source::kAssimp, "Collada/duck.dae", "", 1, 0.12},      // image (TGA)
-    {"spider", "toy", Source::kAssimp, "OBJ/spider.obj", "", 1, 0.15},      // image
+    {"rubiks_cube", "toy", kSh3d, kCcBy, "Blend Swap CC-BY#rubix2"},         // 6x6x6
+    {"duck", "toy", Source::kAssimp, "Collada/duck.dae", "", 1, 0.12},       // image (TGA)
+    {"spider", "toy", Source::kAssimp, "OBJ/spider.obj", "", 1, 0.15},       // image
     {"milk_truck", "toy", Source::kAssimp, "glTF/CesiumMilkTruck/CesiumMilkTruck.gltf", "", 1,
-     0.2},                                                                   // image
+     0.2},  // image
     // Kitchen.
-    {"bread", "kitchen", kSh3d, kCc0, "Blend Swap CC-0#bread"},             // 22x15x8, image
-    {"hamburger", "kitchen", kSh3d, kCcBy, "Blend Swap CC-BY#hamburger"},   // 11x11x9, image
-    {"cupcake", "kitchen", kSh3d, kCc0, "Blend Swap CC-0#cupcake"},         // 6x6x8, image
-    {"milk_carton", "kitchen", kSh3d, kCc0, "Blend Swap CC-0#tetrapak"},    // 10x10x27, image
-    {"pottery", "kitchen", kSh3d, kScopia, "Scopia#pottery"},               // 11x11x9, image
-    {"sugar_box", "kitchen", kSh3d, kScopia, "Scopia#sugar"},               // 10x10x10, image
-    {"teapot", "kitchen", kSh3d, kScopia, "Scopia#teapot"},                 // 22x15x21, image
-    {"creamer", "kitchen", kSh3d, kScopia, "Scopia#creamer"},               // 12x8x9, image
-    {"apples", "kitchen", kSh3d, kScopia, "Scopia#apples"},                 // 26x26x16, image
+    {"bread", "kitchen", kSh3d, kCc0, "Blend Swap CC-0#bread"},            // 22x15x8, image
+    {"hamburger", "kitchen", kSh3d, kCcBy, "Blend Swap CC-BY#hamburger"},  // 11x11x9, image
+    {"cupcake", "kitchen", kSh3d, kCc0, "Blend Swap CC-0#cupcake"},        // 6x6x8, image
+    {"milk_carton", "kitchen", kSh3d, kCc0, "Blend Swap CC-0#tetrapak"},   // 10x10x27, image
+    {"pottery", "kitchen", kSh3d, kScopia, "Scopia#pottery"},              // 11x11x9, image
+    {"sugar_box", "kitchen", kSh3d, kScopia, "Scopia#sugar"},              // 10x10x10, image
+    {"teapot", "kitchen", kSh3d, kScopia, "Scopia#teapot"},                // 22x15x21, image
+    {"creamer", "kitchen", kSh3d, kScopia, "Scopia#creamer"},              // 12x8x9, image
+    {"apples", "kitchen", kSh3d, kScopia, "Scopia#apples"},                // 26x26x16, image
     // Other.
-    {"glove", "other", kSh3d, kScopia, "Scopia#gant-textured"},             // 15x27x6, image
-    {"camera", "other", kSh3d, kScopia, "Scopia#basic_camera"},             // 10x2x6, image
-    {"joystick", "other", kSh3d, kScopia, "Scopia#ps4-joystick"},           // 16x11x6, image
+    {"glove", "other", kSh3d, kScopia, "Scopia#gant-textured"},    // 15x27x6, image
+    {"camera", "other", kSh3d, kScopia, "Scopia#basic_camera"},    // 10x2x6, image
+    {"joystick", "other", kSh3d, kScopia, "Scopia#ps4-joystick"},  // 16x11x6, image
 };
 
 const char* PatternName(Pattern pattern) {
@@ -190,8 +189,7 @@ absl::StatusOr<Eigen::Matrix3f> ParseRotation(const std::string& text) {
     ok = absl::SimpleAtof(tokens[static_cast<size_t>(i)], &rotation(i / 3, i % 3));
   }
   if (!ok) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("modelRotation '", text, "' is not 9 numbers"));
+    return absl::InvalidArgumentError(absl::StrCat("modelRotation '", text, "' is not 9 numbers"));
   }
   return rotation;
 }
@@ -350,8 +348,7 @@ class FileReader {
 
 class ZipFileReader : public FileReader {
  public:
-  explicit ZipFileReader(std::shared_ptr<const ZipArchive> archive)
-      : archive_(std::move(archive)) {
+  explicit ZipFileReader(std::shared_ptr<const ZipArchive> archive) : archive_(std::move(archive)) {
     for (const std::string& name : archive_->EntryNames()) {
       by_lowercase_name_.emplace(absl::AsciiStrToLower(name), name);
     }
@@ -455,10 +452,10 @@ absl::StatusOr<cv::Mat> DecodeTga(const std::string& bytes) {
   const int height = data[14] | (data[15] << 8);
   const int bits = data[16];
   const bool top_down = (data[17] & 0x20) != 0;
-  if (color_map_type != 0 || (image_type != 2 && image_type != 10) ||
-      (bits != 24 && bits != 32) || width <= 0 || height <= 0) {
-    return absl::UnimplementedError(absl::StrCat("unsupported TGA (type ", image_type, ", ",
-                                                 bits, " bits); only true-colour 24/32 bit"));
+  if (color_map_type != 0 || (image_type != 2 && image_type != 10) || (bits != 24 && bits != 32) ||
+      width <= 0 || height <= 0) {
+    return absl::UnimplementedError(absl::StrCat("unsupported TGA (type ", image_type, ", ", bits,
+                                                 " bits); only true-colour 24/32 bit"));
   }
   const int channels = bits / 8;
   const size_t pixel_count = static_cast<size_t>(width) * static_cast<size_t>(height);
@@ -508,9 +505,9 @@ absl::StatusOr<cv::Mat> DecodeTexture(const std::string& bytes, const std::strin
     bgr = *std::move(decoded);
   } else {
     try {
-      bgr = cv::imdecode(cv::Mat(1, static_cast<int>(bytes.size()), CV_8UC1,
-                                 const_cast<char*>(bytes.data())),
-                         cv::IMREAD_COLOR);
+      bgr = cv::imdecode(
+          cv::Mat(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<char*>(bytes.data())),
+          cv::IMREAD_COLOR);
     } catch (const cv::Exception& e) {
       return absl::DataLossError(absl::StrCat("OpenCV cannot decode image: ", e.what()));
     }
@@ -526,10 +523,18 @@ absl::StatusOr<cv::Mat> DecodeTexture(const std::string& bytes, const std::strin
 /// A deterministic colour from a small palette of saturated and muted tones.
 Eigen::Vector3f PaletteColor(uint32_t index) {
   static const std::array<std::array<float, 3>, 12> kPalette = {{
-      {0.85f, 0.15f, 0.15f}, {0.10f, 0.45f, 0.85f}, {0.95f, 0.80f, 0.10f},
-      {0.15f, 0.65f, 0.25f}, {0.95f, 0.50f, 0.10f}, {0.55f, 0.20f, 0.70f},
-      {0.95f, 0.95f, 0.92f}, {0.10f, 0.10f, 0.12f}, {0.45f, 0.80f, 0.85f},
-      {0.90f, 0.45f, 0.65f}, {0.50f, 0.35f, 0.20f}, {0.60f, 0.60f, 0.62f},
+      {0.85f, 0.15f, 0.15f},
+      {0.10f, 0.45f, 0.85f},
+      {0.95f, 0.80f, 0.10f},
+      {0.15f, 0.65f, 0.25f},
+      {0.95f, 0.50f, 0.10f},
+      {0.55f, 0.20f, 0.70f},
+      {0.95f, 0.95f, 0.92f},
+      {0.10f, 0.10f, 0.12f},
+      {0.45f, 0.80f, 0.85f},
+      {0.90f, 0.45f, 0.65f},
+      {0.50f, 0.35f, 0.20f},
+      {0.60f, 0.60f, 0.62f},
   }};
   const auto& c = kPalette[index % kPalette.size()];
   return Eigen::Vector3f(c[0], c[1], c[2]);
@@ -550,7 +555,8 @@ std::vector<Eigen::Vector3f> MakePattern(Pattern pattern, int size, uint32_t see
         for (int u = 0; u < size; ++u) {
           const int cu = u * cells / size, cv = v * cells / size;
           // Two colours in a checker, with a third marking every fourth cell: less repetitive.
-          const int index = ((cu + cv) % 2) + (((cu / 2 + cv / 2) % 2 == 0 && (cu + cv) % 2) ? 1 : 0);
+          const int index =
+              ((cu + cv) % 2) + (((cu / 2 + cv / 2) % 2 == 0 && (cu + cv) % 2) ? 1 : 0);
           image[static_cast<size_t>(v * size + u)] = colors[static_cast<size_t>(index)];
         }
       }
@@ -569,8 +575,8 @@ std::vector<Eigen::Vector3f> MakePattern(Pattern pattern, int size, uint32_t see
       for (int v = 0; v < size; ++v) {
         for (int u = 0; u < size; ++u) {
           const float t = static_cast<float>(u + v) / static_cast<float>(size);
-          const size_t k = static_cast<size_t>(
-              std::lower_bound(edges.begin(), edges.end(), t) - edges.begin());
+          const size_t k =
+              static_cast<size_t>(std::lower_bound(edges.begin(), edges.end(), t) - edges.begin());
           image[static_cast<size_t>(v * size + u)] =
               colors[static_cast<size_t>(stripe_colors[std::min(k, edges.size() - 1)])];
         }
@@ -595,8 +601,7 @@ std::vector<Eigen::Vector3f> MakePattern(Pattern pattern, int size, uint32_t see
             };
             const float top = at(x0, y0) * (1 - fx) + at(x0 + 1, y0) * fx;
             const float bottom = at(x0, y0 + 1) * (1 - fx) + at(x0 + 1, y0 + 1) * fx;
-            value[static_cast<size_t>(v * size + u)] +=
-                amplitude * (top * (1 - fy) + bottom * fy);
+            value[static_cast<size_t>(v * size + u)] += amplitude * (top * (1 - fy) + bottom * fy);
           }
         }
         total += amplitude;
@@ -606,7 +611,8 @@ std::vector<Eigen::Vector3f> MakePattern(Pattern pattern, int size, uint32_t see
         const float t = std::clamp(value[i] / total * 1.6f - 0.3f, 0.0f, 0.999f) * 3.0f;
         const int k = static_cast<int>(t);
         const float f = t - k;
-        image[i] = colors[static_cast<size_t>(k)] * (1 - f) + colors[static_cast<size_t>(k + 1)] * f;
+        image[i] =
+            colors[static_cast<size_t>(k)] * (1 - f) + colors[static_cast<size_t>(k + 1)] * f;
       }
       break;
     }
@@ -637,8 +643,8 @@ absl::StatusOr<TriangleMesh> ConvertScene(const aiScene& scene, const FileReader
                                           const std::string& object_name) {
   TriangleMesh mesh;
   std::map<std::string, std::shared_ptr<const cv::Mat>> textures;  // by resolved path
-  auto load_texture = [&](const std::string& path)
-      -> absl::StatusOr<std::shared_ptr<const cv::Mat>> {
+  auto load_texture =
+      [&](const std::string& path) -> absl::StatusOr<std::shared_ptr<const cv::Mat>> {
     if (auto it = textures.find(path); it != textures.end()) return it->second;
     DON_ASSIGN_OR_RETURN(std::string bytes, reader.Read(path));
     absl::StatusOr<cv::Mat> image = DecodeTexture(bytes, path);
@@ -662,7 +668,8 @@ absl::StatusOr<TriangleMesh> ConvertScene(const aiScene& scene, const FileReader
       if (source.Get(AI_MATKEY_NAME, name) == AI_SUCCESS) material.name = name.C_Str();
       aiColor3D diffuse;
       if (source.Get(AI_MATKEY_COLOR_DIFFUSE, diffuse) == AI_SUCCESS) {
-        material.diffuse_rgb = Eigen::Vector3f(diffuse.r, diffuse.g, diffuse.b).cwiseMax(0.0f).cwiseMin(1.0f);
+        material.diffuse_rgb =
+            Eigen::Vector3f(diffuse.r, diffuse.g, diffuse.b).cwiseMax(0.0f).cwiseMin(1.0f);
       }
       aiString texture_path;
       if (texture_override.empty() &&
@@ -739,8 +746,8 @@ absl::StatusOr<TriangleMesh> ConvertScene(const aiScene& scene, const FileReader
     }
   }
   if (mesh.triangles.empty()) {
-    return absl::DataLossError(absl::StrCat("model '", reader.Describe(model_path),
-                                            "' of object '", object_name, "' has no triangles"));
+    return absl::DataLossError(absl::StrCat("model '", reader.Describe(model_path), "' of object '",
+                                            object_name, "' has no triangles"));
   }
   // A texture on a model without any uvs (some catalog models) gets box-projected uvs later.
   return mesh;
@@ -776,12 +783,21 @@ void PlaceInObjectFrame(const ModelPlacement& placement, TriangleMesh* mesh) {
   for (Eigen::Vector3f& p : mesh->vertices) p -= bottom_center;
 }
 
-/// Simplifies a mesh by vertex clustering on a grid coarse enough to reach `max_triangles`.
-/// Each cluster keeps the first vertex's uv; triangles that collapse are dropped.
+/// Simplifies a mesh by vertex clustering on the finest grid (cell sizes growing by 1.5x) that
+/// reaches `max_triangles`. Each cluster keeps the first vertex's uv; triangles that collapse are
+/// dropped. Clusters first also split by coarse uv (so texture seams stay apart); if that cannot
+/// reach the limit, by position only.
 void DecimateByClustering(int max_triangles, TriangleMesh* mesh) {
   const Eigen::AlignedBox3f box = mesh->Bounds();
-  float cell = box.sizes().maxCoeff() / 512.0f;
-  while (static_cast<int>(mesh->triangles.size()) > max_triangles && cell > 0.0f) {
+  const float extent = std::max(box.sizes().maxCoeff(), 1e-9f);
+  float cell = extent / 512.0f;
+  bool split_by_uv = !mesh->uvs.empty();
+  while (static_cast<int>(mesh->triangles.size()) > max_triangles) {
+    if (cell > 2.0f * extent) {
+      if (!split_by_uv) return;  // unreachable: one cell holds every vertex by now
+      split_by_uv = false;
+      cell = extent / 512.0f;
+    }
     std::map<std::array<int64_t, 4>, int> cluster_of_cell;
     std::vector<int> cluster(mesh->vertices.size());
     TriangleMesh out;
@@ -790,12 +806,11 @@ void DecimateByClustering(int max_triangles, TriangleMesh* mesh) {
     for (size_t i = 0; i < mesh->vertices.size(); ++i) {
       const Eigen::Vector3f q = (mesh->vertices[i] - box.min()) / cell;
       // Vertices with far-apart uvs (texture seams) stay apart.
-      const int64_t uv_key =
-          mesh->uvs.empty() ? 0
-                            : static_cast<int64_t>(std::floor(mesh->uvs[i].x() * 8)) * 1024 +
-                                  static_cast<int64_t>(std::floor(mesh->uvs[i].y() * 8));
-      const std::array<int64_t, 4> key = {static_cast<int64_t>(q.x()),
-                                          static_cast<int64_t>(q.y()),
+      const int64_t uv_key = !split_by_uv
+                                 ? 0
+                                 : static_cast<int64_t>(std::floor(mesh->uvs[i].x() * 8)) * 1024 +
+                                       static_cast<int64_t>(std::floor(mesh->uvs[i].y() * 8));
+      const std::array<int64_t, 4> key = {static_cast<int64_t>(q.x()), static_cast<int64_t>(q.y()),
                                           static_cast<int64_t>(q.z()), uv_key};
       auto [it, inserted] = cluster_of_cell.emplace(key, static_cast<int>(out.vertices.size()));
       if (inserted) {
@@ -846,8 +861,8 @@ void BoxProjectUvs(TriangleMesh* mesh) {
     const int u_axis = axis == 0 ? 1 : 0;
     const int v_axis = axis == 2 ? 1 : 2;
     for (int k = 0; k < 3; ++k) {
-      auto [it, inserted] = split.emplace(std::make_pair(tri[k], axis),
-                                          static_cast<int>(vertices.size()));
+      auto [it, inserted] =
+          split.emplace(std::make_pair(tri[k], axis), static_cast<int>(vertices.size()));
       if (inserted) {
         const Eigen::Vector3f& p = mesh->vertices[static_cast<size_t>(tri[k])];
         vertices.push_back(p);
@@ -868,12 +883,11 @@ void ApplyProceduralTexture(Pattern pattern, int size, uint32_t seed, TriangleMe
   const std::vector<Eigen::Vector3f> image = MakePattern(pattern, size, seed);
   for (Material& material : mesh->materials) {
     cv::Mat texture(size, size, CV_8UC3);
-    const Eigen::Vector3f tint = material.texture ? Eigen::Vector3f(0.7f, 0.7f, 0.7f)
-                                                  : material.diffuse_rgb;
+    const Eigen::Vector3f tint =
+        material.texture ? Eigen::Vector3f(0.7f, 0.7f, 0.7f) : material.diffuse_rgb;
     for (int v = 0; v < size; ++v) {
       for (int u = 0; u < size; ++u) {
-        const Eigen::Vector3f color =
-            0.3f * tint + 0.7f * image[static_cast<size_t>(v * size + u)];
+        const Eigen::Vector3f color = 0.3f * tint + 0.7f * image[static_cast<size_t>(v * size + u)];
         texture.at<cv::Vec3b>(v, u) =
             cv::Vec3b(static_cast<uchar>(std::lround(255 * std::clamp(color.x(), 0.0f, 1.0f))),
                       static_cast<uchar>(std::lround(255 * std::clamp(color.y(), 0.0f, 1.0f))),
@@ -921,9 +935,9 @@ struct ObjectLibrary::Cache {
 
 absl::StatusOr<ObjectLibrary> ObjectLibrary::Create(const ObjectLibraryOptions& options) {
   if (options.max_triangles < 1 || options.procedural_texture_size < 8) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "max_triangles (", options.max_triangles, ") must be >= 1 and procedural_texture_size (",
-        options.procedural_texture_size, ") >= 8"));
+    return absl::InvalidArgumentError(absl::StrCat("max_triangles (", options.max_triangles,
+                                                   ") must be >= 1 and procedural_texture_size (",
+                                                   options.procedural_texture_size, ") >= 8"));
   }
   auto entries = std::make_shared<std::map<std::string, Entry>>();
   struct Catalog {
@@ -988,10 +1002,10 @@ absl::StatusOr<ObjectLibrary> ObjectLibrary::Create(const ObjectLibraryOptions& 
           !absl::SimpleAtof(property("height"), &height) || width <= 0 || depth <= 0 ||
           height <= 0 || !catalog.reader->Exists(entry.model_path)) {
         return absl::InternalError(absl::StrCat(
-            "curated object '", curated.name, "': catalog '", catalog.archive->path(),
-            "' entry '", curated.model, "' has no usable model/width/depth/height (model '",
-            entry.model_path, "', size '", property("width"), "' x '", property("depth"),
-            "' x '", property("height"), "')"));
+            "curated object '", curated.name, "': catalog '", catalog.archive->path(), "' entry '",
+            curated.model, "' has no usable model/width/depth/height (model '", entry.model_path,
+            "', size '", property("width"), "' x '", property("depth"), "' x '", property("height"),
+            "')"));
       }
       if (const std::string rotation = property("modelRotation"); !rotation.empty()) {
         absl::StatusOr<Eigen::Matrix3f> parsed = ParseRotation(rotation);
@@ -1033,8 +1047,8 @@ absl::StatusOr<ObjectLibrary> ObjectLibrary::Create(const ObjectLibraryOptions& 
       }
       entry.placement.uniform_scale = static_cast<float>(curated.scale);
       entry.placement.largest_extent_m = static_cast<float>(curated.largest_extent_m);
-      entry.info.source = absl::StrCat(mujoco ? "libmujoco-samples:" : "assimp-testmodels:",
-                                       entry.model_path, variant);
+      entry.info.source = absl::StrCat(
+          mujoco ? "libmujoco-samples:" : "assimp-testmodels:", entry.model_path, variant);
       // These models were chosen for their image textures; Load() verifies it.
       entry.info.textured = true;
     }
@@ -1074,9 +1088,9 @@ absl::StatusOr<std::shared_ptr<const ObjectModel>> ObjectLibrary::Load(
     std::sort(nearest.begin(), nearest.end());
     std::vector<std::string> suggestions;
     for (size_t i = 0; i < nearest.size() && i < 5; ++i) suggestions.push_back(nearest[i].second);
-    return absl::NotFoundError(absl::StrCat(
-        "no object '", name, "' in the object library (", entries_->size(),
-        " objects); nearest names: ", absl::StrJoin(suggestions, ", ")));
+    return absl::NotFoundError(
+        absl::StrCat("no object '", name, "' in the object library (", entries_->size(),
+                     " objects); nearest names: ", absl::StrJoin(suggestions, ", ")));
   }
   {
     std::lock_guard<std::mutex> lock(cache_->mutex);
@@ -1095,12 +1109,13 @@ absl::StatusOr<std::shared_ptr<const ObjectModel>> ObjectLibrary::Load(
       absl::StrCat("model '", reader->Describe(entry.model_path), "' of object '", name, "'");
   Assimp::Importer importer;
   importer.SetIOHandler(new ReaderIOSystem(reader.get()));  // the importer owns it
-  importer.SetPropertyInteger(AI_CONFIG_PP_SBP_REMOVE, aiPrimitiveType_POINT | aiPrimitiveType_LINE);
-  importer.SetPropertyInteger(
-      AI_CONFIG_PP_RVC_FLAGS,
-      aiComponent_NORMALS | aiComponent_TANGENTS_AND_BITANGENTS | aiComponent_COLORS |
-          aiComponent_BONEWEIGHTS | aiComponent_ANIMATIONS | aiComponent_LIGHTS |
-          aiComponent_CAMERAS);
+  importer.SetPropertyInteger(AI_CONFIG_PP_SBP_REMOVE,
+                              aiPrimitiveType_POINT | aiPrimitiveType_LINE);
+  importer.SetPropertyInteger(AI_CONFIG_PP_RVC_FLAGS,
+                              aiComponent_NORMALS | aiComponent_TANGENTS_AND_BITANGENTS |
+                                  aiComponent_COLORS | aiComponent_BONEWEIGHTS |
+                                  aiComponent_ANIMATIONS | aiComponent_LIGHTS |
+                                  aiComponent_CAMERAS);
   importer.SetPropertyBool(AI_CONFIG_PP_FD_REMOVE, true);
   const unsigned int flags = aiProcess_Triangulate | aiProcess_JoinIdenticalVertices |
                              aiProcess_PreTransformVertices | aiProcess_RemoveComponent |
@@ -1120,13 +1135,14 @@ absl::StatusOr<std::shared_ptr<const ObjectModel>> ObjectLibrary::Load(
   model->name = name;
   model->category = entry.info.category;
   model->source = entry.info.source;
-  DON_ASSIGN_OR_RETURN(model->mesh, ConvertScene(*scene, *reader, entry.model_path,
-                                                 entry.texture_override, name));
+  DON_ASSIGN_OR_RETURN(
+      model->mesh, ConvertScene(*scene, *reader, entry.model_path, entry.texture_override, name));
   importer.FreeScene();
-  PlaceInObjectFrame(entry.placement, &model->mesh);
+  // Simplify first, so that placement makes the final mesh's box exact.
   if (static_cast<int>(model->mesh.triangles.size()) > options_.max_triangles) {
     DecimateByClustering(options_.max_triangles, &model->mesh);
   }
+  PlaceInObjectFrame(entry.placement, &model->mesh);
   if (!model->mesh.HasTexture()) {
     model->mesh.uvs.clear();  // uvs of a colour-only model mean nothing
   } else if (model->mesh.uvs.empty()) {

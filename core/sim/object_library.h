@@ -44,9 +44,9 @@ struct ObjectLibraryOptions {
 
 /// What the library knows about an object without loading it.
 struct ObjectInfo {
-  std::string name;      ///< unique, lowercase, e.g. "sneakers", "slippers_checker"
-  std::string category;  ///< "shoe", "hat", "mug", "plush", "toy", "kitchen" or "other"
-  std::string source;    ///< package, file and model, e.g. "sweethome3d-furniture:Scopia.sh3f:..."
+  std::string name;       ///< unique, lowercase, e.g. "sneakers", "slippers_checker"
+  std::string category;   ///< "shoe", "hat", "mug", "plush", "toy", "kitchen" or "other"
+  std::string source;     ///< package, file and model, e.g. "sweethome3d-furniture:Scopia.sh3f:..."
   bool textured = false;  ///< has an image texture (from the model or procedural)
 };
 

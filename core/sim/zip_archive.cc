@@ -22,8 +22,7 @@ absl::StatusOr<std::unique_ptr<ZipArchive>> ZipArchive::Open(const std::string& 
     zip_error_init_with_code(&zip_error, error_code);
     std::string message = zip_error_strerror(&zip_error);
     zip_error_fini(&zip_error);
-    return absl::DataLossError(
-        absl::StrCat("cannot open zip archive '", path, "': ", message));
+    return absl::DataLossError(absl::StrCat("cannot open zip archive '", path, "': ", message));
   }
   return std::unique_ptr<ZipArchive>(new ZipArchive(path, archive));
 }
@@ -61,9 +60,8 @@ absl::StatusOr<std::string> ZipArchive::Read(const std::string& entry_name) cons
   }
   zip_file_t* file = zip_fopen_index(archive_, static_cast<zip_uint64_t>(index), 0);
   if (file == nullptr) {
-    return absl::DataLossError(absl::StrCat("cannot open entry '", entry_name,
-                                            "' in zip archive '", path_,
-                                            "': ", zip_strerror(archive_)));
+    return absl::DataLossError(absl::StrCat("cannot open entry '", entry_name, "' in zip archive '",
+                                            path_, "': ", zip_strerror(archive_)));
   }
   std::string bytes(static_cast<size_t>(stat.size), '\0');
   zip_uint64_t done = 0;

@@ -15,16 +15,16 @@ namespace {
 using ::testing::HasSubstr;
 
 /// Skips the test unless the Debian model packages are installed.
-#define SKIP_UNLESS_PACKAGES_INSTALLED()                                                  \
-  do {                                                                                    \
-    const ObjectLibraryOptions defaults;                                                  \
-    for (const std::string& dir : {defaults.sweethome3d_dir, defaults.mujoco_samples_dir, \
-                                   defaults.assimp_models_dir}) {                         \
-      if (!std::filesystem::is_directory(dir)) {                                          \
-        GTEST_SKIP() << dir << " is missing: install sweethome3d-furniture, "             \
-                     << "libmujoco-samples and assimp-testmodels";                        \
-      }                                                                                   \
-    }                                                                                     \
+#define SKIP_UNLESS_PACKAGES_INSTALLED()                                                        \
+  do {                                                                                          \
+    const ObjectLibraryOptions defaults;                                                        \
+    for (const std::string& dir :                                                               \
+         {defaults.sweethome3d_dir, defaults.mujoco_samples_dir, defaults.assimp_models_dir}) { \
+      if (!std::filesystem::is_directory(dir)) {                                                \
+        GTEST_SKIP() << dir << " is missing: install sweethome3d-furniture, "                   \
+                     << "libmujoco-samples and assimp-testmodels";                              \
+      }                                                                                         \
+    }                                                                                           \
   } while (false)
 
 /// One library for the whole test program, so that each model is loaded at most once.
@@ -185,7 +185,8 @@ TEST(ObjectLibraryTest, SimplifiesModelsAboveTriangleLimit) {
   EXPECT_GT(mesh.triangles.size(), 300u);
   EXPECT_EQ(mesh.uvs.size(), mesh.vertices.size());
   EXPECT_EQ(mesh.triangle_materials.size(), mesh.triangles.size());
-  EXPECT_NEAR(mesh.Bounds().sizes().x(), 0.12f, 0.01f);
+  EXPECT_NEAR(mesh.Bounds().sizes().x(), 0.12f, 1e-3f);
+  EXPECT_NEAR(mesh.Bounds().min().z(), 0.0f, 1e-4f);
 }
 
 TEST(ObjectLibraryTest, CachesLoadedModelsAcrossThreads) {
