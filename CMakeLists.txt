@@ -65,6 +65,8 @@ if(TARGET don_fusion)
   target_compile_definitions(don_fusion PRIVATE ${PCL_DEFINITIONS})
 endif()
 don_module(model PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS ${TORCH_LIBRARIES})
+don_module(training PUBLIC_DEPS don_scene don_geometry don_model ${OpenCV_LIBS}
+           PRIVATE_DEPS ${TORCH_LIBRARIES})
 don_module(calib PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS Ceres::ceres)
 
 # Command-line tool ----------------------------------------------------------------------
@@ -106,6 +108,7 @@ don_test_module(robot don_robot)
 don_test_module(tools don_scene)
 don_test_module(fusion don_fusion don_robot)
 don_test_module(model don_model)
+don_test_module(training don_training don_robot)
 don_test_module(calib don_calib don_robot)
 
 # Benchmarks -----------------------------------------------------------------------------
