@@ -129,6 +129,8 @@ std::shared_ptr<TriangleMesh> Table() {
 struct Scene {
   std::vector<RenderInstance> instances;
   std::unique_ptr<Renderer> renderer;
+  std::unique_ptr<Renderer> renderer_nearest_mipmap;
+  std::unique_ptr<Renderer> renderer_bilinear;  // no mip-mapping
   std::vector<RigidTransform> views;
 };
 
@@ -150,6 +152,11 @@ const Scene& TheScene() {
     }
     s->instances = {table, object};
     s->renderer = Renderer::Create(s->instances).value();
+    Renderer::Options options;
+    options.texture_filter = Renderer::TextureFilter::kNearestMipmap;
+    s->renderer_nearest_mipmap = Renderer::Create(s->instances, options).value();
+    options.texture_filter = Renderer::TextureFilter::kBilinear;
+    s->renderer_bilinear = Renderer::Create(s->instances, options).value();
     // An orbit of views gazing at the object, 0.5-0.7 m away (as in the scan pattern).
     for (int k = 0; k < 16; ++k) {
       const double azimuth = 2 * M_PI * k / 16, elevation = 0.6 + 0.3 * std::sin(k);
@@ -169,11 +176,15 @@ void BM_RenderFrame(benchmark::State& state) {
   const PinholeCamera camera = PinholeCamera::Carmine();
   Lighting lighting;
   lighting.shadows = state.range(0) != 0;
+  // filter: 2 trilinear (default), 1 nearest mip level, 0 bilinear without mip-mapping.
+  const Renderer& renderer = state.range(1) == 2   ? *scene.renderer
+                             : state.range(1) == 1 ? *scene.renderer_nearest_mipmap
+                                                   : *scene.renderer_bilinear;
   RenderOutput output;
   size_t k = 0;
   for (auto _ : state) {
-    const auto status = scene.renderer->RenderInto(camera, scene.views[k++ % scene.views.size()],
-                                                   lighting, &output);
+    const auto status =
+        renderer.RenderInto(camera, scene.views[k++ % scene.views.size()], lighting, &output);
     if (!status.ok()) state.SkipWithError(std::string(status.message()).c_str());
     benchmark::DoNotOptimize(output.rgb.data);
   }
@@ -182,9 +193,11 @@ void BM_RenderFrame(benchmark::State& state) {
       benchmark::Counter::kIsRate);
 }
 BENCHMARK(BM_RenderFrame)
-    ->ArgName("shadows")
-    ->Arg(0)
-    ->Arg(1)
+    ->ArgNames({"shadows", "filter"})
+    ->Args({0, 2})
+    ->Args({1, 2})
+    ->Args({1, 1})
+    ->Args({1, 0})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 

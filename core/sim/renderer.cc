@@ -7,12 +7,15 @@
 #include <atomic>
 #include <cmath>
 #include <limits>
+#include <map>
+#include <mutex>
 #include <set>
 #include <thread>
 #include <utility>
 
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
+#include "opencv2/imgproc.hpp"
 
 namespace don::sim {
 namespace {
@@ -85,9 +88,64 @@ std::string EmbreeErrorString(RTCError error) {
   return "code " + std::to_string(static_cast<int>(error));
 }
 
+// A texture's mip chain: level 0 is the texture itself, each next level half the size down to
+// 1x1, box-filtered in linear light (averaging sRGB bytes would darken fine contrast).
+using MipChain = std::vector<cv::Mat>;
+
+std::shared_ptr<const MipChain> MakeMipChain(const cv::Mat& texture) {
+  auto chain = std::make_shared<MipChain>();
+  chain->push_back(texture);  // shares the pixels
+  const auto& decode = Tables().decode;
+  cv::Mat linear(texture.rows, texture.cols, CV_32FC3);
+  for (int y = 0; y < texture.rows; ++y) {
+    const uint8_t* in = texture.ptr<uint8_t>(y);
+    float* out = linear.ptr<float>(y);
+    for (int x = 0; x < 3 * texture.cols; ++x) out[x] = decode[in[x]];
+  }
+  while (linear.cols > 1 || linear.rows > 1) {
+    cv::Mat smaller;
+    cv::resize(linear, smaller,
+               cv::Size(std::max(1, linear.cols / 2), std::max(1, linear.rows / 2)), 0, 0,
+               cv::INTER_AREA);
+    linear = smaller;
+    cv::Mat level(linear.rows, linear.cols, CV_8UC3);
+    for (int y = 0; y < linear.rows; ++y) {
+      const float* in = linear.ptr<float>(y);
+      uint8_t* out = level.ptr<uint8_t>(y);
+      for (int x = 0; x < 3 * linear.cols; ++x) out[x] = EncodeSrgb(in[x]);
+    }
+    chain->push_back(std::move(level));
+  }
+  return chain;
+}
+
+// Process-wide cache of mip chains, keyed by texture (textures are shared, immutable images:
+// scenes rebuilt with the same objects reuse the chains). Entries die with their texture.
+std::shared_ptr<const MipChain> CachedMipChain(const std::shared_ptr<const cv::Mat>& texture) {
+  struct Entry {
+    std::weak_ptr<const cv::Mat> texture;
+    std::shared_ptr<const MipChain> chain;
+  };
+  static std::mutex mutex;
+  static std::map<const cv::Mat*, Entry> cache;
+  std::lock_guard<std::mutex> lock(mutex);
+  for (auto it = cache.begin(); it != cache.end();) {
+    it = it->second.texture.expired() ? cache.erase(it) : std::next(it);
+  }
+  Entry& entry = cache[texture.get()];
+  if (!entry.chain) {
+    entry.texture = texture;
+    entry.chain = MakeMipChain(*texture);
+  }
+  return entry.chain;
+}
+
+using TextureFilter = Renderer::TextureFilter;
+
 struct MaterialData {
   Eigen::Vector3f diffuse_rgb;             // linear
   std::shared_ptr<const cv::Mat> texture;  // CV_8UC3 sRGB, or null
+  std::shared_ptr<const MipChain> mips;    // of `texture`, or null
 };
 
 struct InstanceData {
@@ -97,6 +155,8 @@ struct InstanceData {
   std::vector<Eigen::Vector3f> vertex_normals_W;  // unit, area-weighted; zero if degenerate
   std::vector<Eigen::Vector3f> face_normals_W;    // unit, CCW winding; zero if degenerate
   std::vector<MaterialData> materials;
+  // Per triangle: log2 of level-0 texels per metre of the deformed surface (textured only).
+  std::vector<float> log2_texel_density;
   bool has_uvs = false;
 };
 
@@ -209,7 +269,7 @@ absl::Status ValidateInstance(const RenderInstance& instance, size_t index) {
   return absl::OkStatus();
 }
 
-InstanceData MakeInstanceData(RenderInstance instance) {
+InstanceData MakeInstanceData(RenderInstance instance, bool mipmaps) {
   InstanceData data;
   data.instance_id = instance.instance_id;
   data.mesh = std::move(instance.mesh);
@@ -234,8 +294,40 @@ InstanceData MakeInstanceData(RenderInstance instance) {
     n = norm > 0.f ? Eigen::Vector3f(n / norm) : Eigen::Vector3f::Zero();
   }
   data.materials.reserve(mesh.materials.size());
+  bool any_texture = false;
   for (const Material& material : mesh.materials) {
-    data.materials.push_back({material.diffuse_rgb, material.texture});
+    MaterialData m{material.diffuse_rgb, material.texture, nullptr};
+    if (material.texture && data.has_uvs) {
+      m.mips = mipmaps ? CachedMipChain(material.texture)
+                       : std::make_shared<const MipChain>(MipChain{*material.texture});
+      any_texture = true;
+    }
+    data.materials.push_back(std::move(m));
+  }
+  if (any_texture) {
+    // Texture footprint per triangle: sqrt(texel area / surface area) texels per metre.
+    data.log2_texel_density.resize(mesh.triangles.size());
+    for (size_t i = 0; i < mesh.triangles.size(); ++i) {
+      const Eigen::Vector3i& tri = mesh.triangles[i];
+      const int material_index = mesh.triangle_materials.empty() ? 0 : mesh.triangle_materials[i];
+      const MaterialData& material = data.materials[material_index];
+      float& density = data.log2_texel_density[i];
+      density = -std::numeric_limits<float>::infinity();
+      if (!material.mips) continue;
+      const Eigen::Vector2f a = mesh.uvs[tri[0]], b = mesh.uvs[tri[1]], c = mesh.uvs[tri[2]];
+      const Eigen::Vector2f ab = b - a, ac = c - a;
+      const double uv_area = 0.5 * std::abs(double(ab.x()) * ac.y() - double(ab.y()) * ac.x());
+      const double texel_area =
+          uv_area * material.texture->cols * static_cast<double>(material.texture->rows);
+      const double surface_area =
+          0.5 * (data.vertices_W[tri[1]] - data.vertices_W[tri[0]])
+                    .cast<double>()
+                    .cross((data.vertices_W[tri[2]] - data.vertices_W[tri[0]]).cast<double>())
+                    .norm();
+      if (texel_area > 0 && surface_area > 0) {
+        density = static_cast<float>(0.5 * std::log2(texel_area / surface_area));
+      }
+    }
   }
   return data;
 }
@@ -274,15 +366,36 @@ SurfaceSample Resolve(const InstanceData& data, unsigned prim_id, float u, float
   return s;
 }
 
-Eigen::Vector3f Albedo(const InstanceData& data, unsigned prim_id, float u, float v) {
+// Mip-mapped lookup at level of detail `lod` (log2 of level-0 texels per pixel); lod <= 0 is a
+// plain bilinear lookup of the texture.
+Eigen::Vector3f SampleMipmapped(const MipChain& mips, TextureFilter filter, float s, float t,
+                                float lod) {
+  if (!(lod > 0.f) || mips.size() == 1) return SampleTexture(mips[0], s, t);
+  const int last = static_cast<int>(mips.size()) - 1;
+  if (lod >= last) return SampleTexture(mips[last], s, t);
+  if (filter == TextureFilter::kNearestMipmap) {
+    return SampleTexture(mips[static_cast<int>(lod + 0.5f)], s, t);
+  }
+  const int level = static_cast<int>(lod);
+  const float fraction = lod - level;
+  const Eigen::Vector3f fine = SampleTexture(mips[level], s, t);
+  if (fraction < 1e-3f) return fine;
+  return (1.f - fraction) * fine + fraction * SampleTexture(mips[level + 1], s, t);
+}
+
+// `log2_pixel_footprint_m`: log2 of the pixel's footprint on the surface, metres.
+Eigen::Vector3f Albedo(const InstanceData& data, TextureFilter filter, unsigned prim_id, float u,
+                       float v, float log2_pixel_footprint_m) {
   const TriangleMesh& mesh = *data.mesh;
   const int material_index = mesh.triangle_materials.empty() ? 0 : mesh.triangle_materials[prim_id];
   const MaterialData& material = data.materials[material_index];
-  if (!material.texture || !data.has_uvs) return material.diffuse_rgb;
+  if (!material.mips) return material.diffuse_rgb;
   const Eigen::Vector3i& tri = mesh.triangles[prim_id];
   const float w = 1.f - u - v;
   const Eigen::Vector2f st = w * mesh.uvs[tri[0]] + u * mesh.uvs[tri[1]] + v * mesh.uvs[tri[2]];
-  return material.diffuse_rgb.cwiseProduct(SampleTexture(*material.texture, st.x(), st.y()));
+  const float lod = data.log2_texel_density[prim_id] + log2_pixel_footprint_m;
+  return material.diffuse_rgb.cwiseProduct(
+      SampleMipmapped(*material.mips, filter, st.x(), st.y(), lod));
 }
 
 }  // namespace
@@ -292,6 +405,7 @@ struct Renderer::Impl {
   RTCScene scene = nullptr;
   std::vector<InstanceData> instances;  // index = Embree geometry id
   int num_threads = 1;
+  TextureFilter texture_filter = TextureFilter::kTrilinear;
   int64_t num_triangles = 0;
 
   ~Impl() {
@@ -308,6 +422,7 @@ struct Renderer::Impl {
     Eigen::Vector3f light_W;  // unit direction to the light
     Eigen::Vector3f light_colour;
     float ambient, intensity;
+    float inverse_focal_px;  // 1 / sqrt(fx fy)
     bool shadows;
     Eigen::Vector3f background;
     RenderOutput* output;
@@ -395,7 +510,15 @@ void Renderer::Impl::RenderPacket(const Frame& frame, int x0, int y0,
     }
     const Eigen::Vector3f n_C = frame.R_CW * s.normal_W;
     out.normal_C.at<cv::Vec3f>(y, x) = cv::Vec3f(n_C.x(), n_C.y(), n_C.z());
-    albedo[lane] = Albedo(data, prim_id, u, v);
+    // Pixel footprint on the surface: ray length / f across the ray, stretched by 1 / cos theta
+    // along the slope; the geometric mean of the two keeps a balance of blur and aliasing.
+    float log2_footprint_m = 0.f;
+    if (!data.log2_texel_density.empty()) {
+      const float ray_length = packet.ray.tfar[lane] * dir_W.norm();
+      const float cos_theta = std::max(1e-3f, std::abs(s.normal_W.dot(dir_W)) / dir_W.norm());
+      log2_footprint_m = std::log2(ray_length * frame.inverse_focal_px / std::sqrt(cos_theta));
+    }
+    albedo[lane] = Albedo(data, texture_filter, prim_id, u, v, log2_footprint_m);
     // A surface whose geometric normal faces away from the light is in its own shadow.
     const float geometric_n_dot_l = s.normal_W.dot(frame.light_W);
     n_dot_l[lane] =
@@ -490,11 +613,13 @@ absl::StatusOr<std::unique_ptr<Renderer>> Renderer::Create(std::vector<RenderIns
   impl->num_threads = options.num_threads > 0
                           ? options.num_threads
                           : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  impl->texture_filter = options.texture_filter;
   impl->scene = rtcNewScene(impl->device);
   rtcSetSceneBuildQuality(impl->scene, RTC_BUILD_QUALITY_HIGH);
   impl->instances.reserve(instances.size());
   for (RenderInstance& instance : instances) {
-    InstanceData data = MakeInstanceData(std::move(instance));
+    InstanceData data =
+        MakeInstanceData(std::move(instance), options.texture_filter != TextureFilter::kBilinear);
     const TriangleMesh& mesh = *data.mesh;
     RTCGeometry geometry = rtcNewGeometry(impl->device, RTC_GEOMETRY_TYPE_TRIANGLE);
     // rtcSetNewGeometryBuffer pads the buffer as Embree's SIMD loads need.
@@ -580,6 +705,7 @@ absl::Status Renderer::RenderInto(const geometry::PinholeCamera& camera,
   frame.ambient = static_cast<float>(lighting.ambient);
   frame.intensity = static_cast<float>(lighting.intensity);
   frame.shadows = lighting.shadows;
+  frame.inverse_focal_px = static_cast<float>(1.0 / std::sqrt(camera.fx() * camera.fy()));
   frame.background = lighting.background_rgb.cast<float>();
   frame.output = output;
 

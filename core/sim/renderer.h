@@ -14,7 +14,8 @@
 // through its centre (no anti-aliasing, so depth and ground truth are exact per pixel).
 //
 // Shading model (textured Lambertian under one directional light plus ambient):
-//   albedo = material.diffuse_rgb * texture(s, t)          (bilinear, uv wrap = repeat)
+//   albedo = material.diffuse_rgb * texture(s, t)   (bilinear, uv wrap = repeat; trilinear over a
+//            mip chain when the texture is minified, see TextureFilter)
 //   rgb    = albedo * (ambient + intensity * max(0, n_s . l) * visibility) * light colour
 // where n_s is the smooth (area-weighted per-vertex) normal of the deformed mesh, l the unit
 // direction to the light and visibility 0 or 1 from a shadow ray (when Lighting::shadows).
@@ -81,9 +82,20 @@ struct RenderOutput {
 
 class Renderer {
  public:
+  /// How textures are sampled. Mip-mapping picks the level of detail from the pixel's footprint
+  /// on the surface (ray length / f, stretched by 1 / sqrt(cos theta) on slopes): it
+  /// anti-aliases minified textures as a real camera's pixel integration does, and keeps
+  /// texture reads cache-friendly. Mip levels are box-filtered in linear light.
+  enum class TextureFilter {
+    kBilinear,       ///< bilinear lookup of the full-resolution texture (aliases when minified)
+    kNearestMipmap,  ///< bilinear lookup in the nearest mip level (cheaper; level seams)
+    kTrilinear,      ///< bilinear in the two nearest levels, blended (default)
+  };
+
   struct Options {
     /// Threads per Render() call (tiles of the image); 0 = std::thread::hardware_concurrency().
     int num_threads = 0;
+    TextureFilter texture_filter = TextureFilter::kTrilinear;
   };
 
   /// Result of CastRay().

@@ -365,6 +365,43 @@ TEST(RendererTest, TextureIsSampledWithObjConvention) {
   EXPECT_EQ(colour_at(0.1, -0.1), cv::Vec3b(255, 255, 255));
 }
 
+TEST(RendererTest, MipmapsAverageMinifiedTexturesInLinearLight) {
+  // A one-texel black / white checker, 256 x 256 texels on 0.2 m, seen from 1.5 m: one pixel
+  // covers about 7 texels across, so the texture should average to linear 0.5 (sRGB 188).
+  auto texture = std::make_shared<cv::Mat>(256, 256, CV_8UC3);
+  for (int y = 0; y < 256; ++y)
+    for (int x = 0; x < 256; ++x)
+      texture->at<cv::Vec3b>(y, x) = (x + y) % 2 ? cv::Vec3b(255, 255, 255) : cv::Vec3b(0, 0, 0);
+  auto square = Square(0.1, {1, 1, 1});
+  square->materials[0].texture = texture;
+  const PinholeCamera camera = PinholeCamera::Carmine();
+  Lighting lighting;
+  lighting.ambient = 1.0;
+  lighting.intensity = 0.0;
+  const RigidTransform X_WC = LookingDown(1.5);
+  const cv::Rect centre(300, 220, 40, 40);  // well inside the square (~71 px across)
+  for (const auto filter :
+       {Renderer::TextureFilter::kTrilinear, Renderer::TextureFilter::kNearestMipmap,
+        Renderer::TextureFilter::kBilinear}) {
+    const bool mipmaps = filter != Renderer::TextureFilter::kBilinear;
+    Renderer::Options options;
+    options.texture_filter = filter;
+    auto renderer = Renderer::Create({Instance(1, square, Translation(0, 0, 0))}, options).value();
+    const RenderOutput out = renderer->Render(camera, X_WC, lighting).value();
+    cv::Mat channel;
+    cv::extractChannel(out.rgb(centre), channel, 0);
+    double lo, hi;
+    cv::minMaxLoc(channel, &lo, &hi);
+    if (mipmaps) {
+      EXPECT_NEAR(cv::mean(channel)[0], 188, 4);
+      EXPECT_GT(lo, 170);
+      EXPECT_LT(hi, 205);
+    } else {
+      EXPECT_GT(hi - lo, 80);  // aliased: bilinear point samples of the checker
+    }
+  }
+}
+
 TEST(RendererTest, ConcurrentRendersAgree) {
   auto renderer = Renderer::Create({Instance(1, Sheet(0.1, 30), Translation(0, 0, 0))}).value();
   const PinholeCamera camera = PinholeCamera::Carmine();
