@@ -1,0 +1,65 @@
+#pragma once
+// Losses on dense descriptor images (paper §3.1 and the later "levers" in DESIGN.md).
+//
+// Descriptor images are D x H x W tensors; pixels are addressed by flat index v * W + u.
+//
+// 1. Pixelwise contrastive loss (paper eq. 1-3), with the non-match terms computed against a
+//    shared pool of non-match pixels of image B by one matrix product instead of a gather per
+//    (match, non-match) pair:
+//      L_match = 1/N sum_i ||a_i - b_i||^2
+//      L_masked = 1/N_hard sum_{i,j} max(0, M_m - ||a_i - p_j||)^2   over masked pool pixels j
+//      L_background = same over background pool pixels with margin M_b
+//    where N_hard counts the terms > 0 ("hard-negative scaling"; without it the sum is divided
+//    by the number of terms). Pool pixels within `exclusion_radius_px` of match i's true pixel
+//    b_i are not non-matches of i. With pools of 75 + 75 pixels this is the paper's 150
+//    non-matches per match, shared between the matches of one pair.
+//      ||a - p||^2 = ||a||^2 + ||p||^2 - 2 a.p   (N x P via one GEMM)
+// 2. Pixelwise NT-Xent (InfoNCE) on unit-length descriptors: for each match i, a softmax over
+//    all H x W pixels of B with logits a_i . b(u) / temperature and the true pixel b_i as the
+//    target — it optimises exactly the best-match search used at test time, with no margins.
+//    Symmetric (A->B and B->A).
+
+#include <torch/torch.h>
+
+#include <string>
+
+#include "absl/status/statusor.h"
+
+namespace don::training {
+
+enum class LossType { kPixelwiseContrastive, kPixelwiseNtXent };
+std::string LossTypeName(LossType type);
+absl::StatusOr<LossType> ParseLossType(const std::string& name);
+
+struct LossOptions {
+  LossType type = LossType::kPixelwiseContrastive;
+  double masked_margin = 0.5;
+  double background_margin = 0.5;
+  bool hard_negative_scaling = true;
+  bool use_background_nonmatches = true;  ///< false: the "no-masking" style ablation uses one pool
+  double exclusion_radius_px = 2.0;
+  double temperature = 0.1;        ///< NT-Xent
+  int ntxent_max_matches = 512;    ///< matches used per pair by NT-Xent (memory ~ N x H x W)
+};
+
+/// The supervision of one image pair (flat pixel indices, int64 tensors on the descriptors'
+/// device).
+struct PairSupervision {
+  torch::Tensor matches_a, matches_b;  ///< N each
+  torch::Tensor masked_pool_b;         ///< P_m pixels of B on the object mask
+  torch::Tensor background_pool_b;     ///< P_b pixels of B off the mask
+};
+
+struct LossTerms {
+  torch::Tensor total;  ///< scalar, differentiable
+  double match = 0, masked_nonmatch = 0, background_nonmatch = 0;
+  /// Fraction of non-match terms that are > 0 (the hard negatives), over both pools.
+  double hard_negative_rate = 0;
+  int64_t matches = 0;
+};
+
+/// The loss of one pair. `descriptors_a` and `descriptors_b` are D x H x W.
+LossTerms PairLoss(const torch::Tensor& descriptors_a, const torch::Tensor& descriptors_b,
+                   const PairSupervision& supervision, const LossOptions& options);
+
+}  // namespace don::training

@@ -1,0 +1,423 @@
+#include "core/training/trainer.h"
+
+#include <malloc.h>
+#include <torch/torch.h>
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/common/status_macros.h"
+#include "core/model/descriptor_net.h"
+#include "core/training/loss.h"
+
+namespace don::training {
+namespace fs = std::filesystem;
+
+absl::Status ValidateTrainerOptions(const TrainerOptions& o) {
+  if (o.scenes.empty()) return absl::InvalidArgumentError("no training scenes given");
+  if (o.output_dir.empty()) return absl::InvalidArgumentError("output_dir is empty");
+  if (o.steps <= 0) return absl::InvalidArgumentError(absl::StrCat("steps=", o.steps, " <= 0"));
+  if (o.pairs_per_step <= 0 || o.pairs_per_step > 64) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("pairs_per_step=", o.pairs_per_step, " outside [1, 64]"));
+  }
+  if (!(o.learning_rate > 0)) return absl::InvalidArgumentError("learning_rate must be > 0");
+  if (o.matches_per_pair <= 0) return absl::InvalidArgumentError("matches_per_pair must be > 0");
+  if (o.masked_nonmatches < 0 || o.background_nonmatches < 0) {
+    return absl::InvalidArgumentError("non-match pool sizes must be >= 0");
+  }
+  if (o.checkpoint_every <= 0) return absl::InvalidArgumentError("checkpoint_every must be > 0");
+  DON_ASSIGN_OR_RETURN(LossType type, ParseLossType(o.loss.type));
+  (void)type;
+  return model::ValidateModelConfig(o.model);
+}
+
+namespace {
+
+LossOptions ToLossOptions(const LossSettings& s) {
+  LossOptions o;
+  o.type = ParseLossType(s.type).value();
+  o.masked_margin = s.masked_margin;
+  o.background_margin = s.background_margin;
+  o.hard_negative_scaling = s.hard_negative_scaling;
+  o.use_background_nonmatches = s.use_background_nonmatches;
+  o.temperature = s.temperature;
+  o.ntxent_max_matches = s.ntxent_max_matches;
+  return o;
+}
+
+// Background domain randomisation (paper §3.2): replace everything off the mask with a solid
+// colour or a two-colour gradient, plus noise.
+void RandomizeBackground(cv::Mat* rgb, const cv::Mat& mask, std::mt19937* rng) {
+  std::uniform_real_distribution<float> unit(0.f, 1.f);
+  const cv::Vec3f c1(255 * unit(*rng), 255 * unit(*rng), 255 * unit(*rng));
+  const cv::Vec3f c2 = unit(*rng) < 0.5f
+                           ? c1
+                           : cv::Vec3f(255 * unit(*rng), 255 * unit(*rng), 255 * unit(*rng));
+  const bool vertical = unit(*rng) < 0.5f;
+  std::normal_distribution<float> noise(0.f, 12.f);
+  for (int r = 0; r < rgb->rows; ++r) {
+    cv::Vec3b* row = rgb->ptr<cv::Vec3b>(r);
+    const uint8_t* m = mask.ptr<uint8_t>(r);
+    for (int c = 0; c < rgb->cols; ++c) {
+      if (m[c]) continue;
+      const float t = vertical ? static_cast<float>(r) / rgb->rows : static_cast<float>(c) / rgb->cols;
+      const cv::Vec3f colour = c1 * (1.f - t) + c2 * t;
+      const float n = noise(*rng);
+      row[c] = cv::Vec3b(cv::saturate_cast<uint8_t>(colour[0] + n),
+                         cv::saturate_cast<uint8_t>(colour[1] + n),
+                         cv::saturate_cast<uint8_t>(colour[2] + n));
+    }
+  }
+}
+
+void JitterColour(cv::Mat* rgb, double amount, std::mt19937* rng) {
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  const double contrast = 1.0 + amount * unit(*rng);
+  const double brightness = 255.0 * amount * 0.5 * unit(*rng);
+  rgb->convertTo(*rgb, CV_8UC3, contrast, brightness);
+}
+
+torch::Tensor ToIndexTensor(const std::vector<int32_t>& flat) {
+  return torch::from_blob(const_cast<int32_t*>(flat.data()), {static_cast<int64_t>(flat.size())},
+                          torch::kInt32)
+      .to(torch::kInt64);
+}
+
+// Random pools of B's pixels on and off the mask.
+void SamplePools(const cv::Mat& mask, int masked_count, int background_count, std::mt19937* rng,
+                 std::vector<int32_t>* masked, std::vector<int32_t>* background) {
+  std::vector<int32_t> on, off;
+  for (int r = 0; r < mask.rows; ++r) {
+    const uint8_t* m = mask.ptr<uint8_t>(r);
+    for (int c = 0; c < mask.cols; ++c) (m[c] ? on : off).push_back(r * mask.cols + c);
+  }
+  auto pick = [&](std::vector<int32_t>& from, int count, std::vector<int32_t>* out) {
+    out->clear();
+    if (from.empty()) return;
+    std::uniform_int_distribution<size_t> index(0, from.size() - 1);
+    for (int i = 0; i < count; ++i) out->push_back(from[index(*rng)]);
+  };
+  pick(on, masked_count, masked);
+  pick(off, background_count, background);
+}
+
+struct PreparedPair {
+  cv::Mat rgb_a, rgb_b;
+  bool rotate_a = false, rotate_b = false;
+  std::vector<int32_t> matches_a, matches_b, masked_pool, background_pool;
+};
+
+absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const TrainerOptions& o,
+                                         std::mt19937* rng) {
+  CorrespondenceOptions correspondence;
+  correspondence.max_samples = o.matches_per_pair;
+  correspondence.sample_on_mask = o.sample_matches_on_mask;
+  for (int attempt = 0; attempt < 20; ++attempt) {
+    const FramePair pair = dataset.SamplePair(rng);
+    DON_ASSIGN_OR_RETURN(auto a, dataset.Load(pair.scene, pair.index_a));
+    DON_ASSIGN_OR_RETURN(auto b, dataset.Load(pair.scene, pair.index_b));
+    DON_ASSIGN_OR_RETURN(Correspondences matches,
+                         FindCorrespondences(a->geometry, b->geometry, correspondence, rng));
+    if (matches.size() < 50) continue;  // little overlap: draw another pair
+    PreparedPair prepared;
+    prepared.rgb_a = a->rgb.clone();
+    prepared.rgb_b = b->rgb.clone();
+    prepared.matches_a = std::move(matches.flat_a);
+    prepared.matches_b = std::move(matches.flat_b);
+    SamplePools(b->geometry.mask, o.masked_nonmatches, o.background_nonmatches, rng,
+                &prepared.masked_pool, &prepared.background_pool);
+    std::uniform_real_distribution<double> unit(0.0, 1.0);
+    if (unit(*rng) < o.background_randomization_probability)
+      RandomizeBackground(&prepared.rgb_a, a->geometry.mask, rng);
+    if (unit(*rng) < o.background_randomization_probability)
+      RandomizeBackground(&prepared.rgb_b, b->geometry.mask, rng);
+    if (o.colour_jitter > 0) {
+      JitterColour(&prepared.rgb_a, o.colour_jitter, rng);
+      JitterColour(&prepared.rgb_b, o.colour_jitter, rng);
+    }
+    prepared.rotate_a = unit(*rng) < o.rotation_probability;
+    prepared.rotate_b = unit(*rng) < o.rotation_probability;
+    // A 180-degree rotation maps flat index i to H*W - 1 - i.
+    const int32_t last = dataset.camera().width() * dataset.camera().height() - 1;
+    if (prepared.rotate_a) {
+      cv::rotate(prepared.rgb_a, prepared.rgb_a, cv::ROTATE_180);
+      for (auto& i : prepared.matches_a) i = last - i;
+    }
+    if (prepared.rotate_b) {
+      cv::rotate(prepared.rgb_b, prepared.rgb_b, cv::ROTATE_180);
+      for (auto* list : {&prepared.matches_b, &prepared.masked_pool, &prepared.background_pool})
+        for (auto& i : *list) i = last - i;
+    }
+    return prepared;
+  }
+  return absl::FailedPreconditionError(
+      "20 sampled frame pairs in a row had fewer than 50 correspondences: the scenes' frames "
+      "barely overlap or their rendered depth / masks are empty");
+}
+
+struct Checkpoint {
+  int step = 0;
+  std::string log;  // CSV lines so far
+};
+
+absl::Status WriteText(const fs::path& path, const std::string& text) {
+  std::ofstream out(path, std::ios::trunc);
+  out << text;
+  if (!out) return absl::DataLossError(absl::StrCat("cannot write ", path.string()));
+  return absl::OkStatus();
+}
+
+std::string ReadText(const fs::path& path) {
+  std::ifstream in(path);
+  std::stringstream buffer;
+  buffer << in.rdbuf();
+  return buffer.str();
+}
+
+// Writes the checkpoint folder atomically: build checkpoint.new, then swap it in.
+absl::Status SaveCheckpoint(const fs::path& output_dir, model::DescriptorNet& net,
+                            torch::optim::Adam& optimizer, const Checkpoint& checkpoint) {
+  const fs::path fresh = output_dir / "checkpoint.new", current = output_dir / "checkpoint",
+                 old = output_dir / "checkpoint.old";
+  std::error_code error;
+  fs::remove_all(fresh, error);
+  fs::create_directories(fresh, error);
+  if (error) return absl::PermissionDeniedError(absl::StrCat("cannot create ", fresh.string()));
+  DON_RETURN_IF_ERROR(model::SaveDescriptorNet(net, (fresh / "model.pt").string()));
+  try {
+    torch::save(optimizer, (fresh / "optimizer.pt").string());
+  } catch (const c10::Error& e) {
+    return absl::InternalError(absl::StrCat("cannot save optimizer state: ", e.what_without_backtrace()));
+  }
+  DON_RETURN_IF_ERROR(WriteText(fresh / "log.csv", checkpoint.log));
+  DON_RETURN_IF_ERROR(WriteText(fresh / "step", absl::StrCat(checkpoint.step, "\n")));
+  fs::remove_all(old, error);
+  if (fs::exists(current)) fs::rename(current, old, error);
+  fs::rename(fresh, current, error);
+  if (error) return absl::InternalError(absl::StrCat("cannot move checkpoint into place: ", error.message()));
+  fs::remove_all(old, error);
+  return absl::OkStatus();
+}
+
+// The newest complete checkpoint folder, if any (a crash between the renames leaves .old).
+fs::path FindCheckpoint(const fs::path& output_dir) {
+  for (const char* name : {"checkpoint", "checkpoint.old"}) {
+    const fs::path dir = output_dir / name;
+    if (fs::exists(dir / "step") && fs::exists(dir / "model.pt") && fs::exists(dir / "optimizer.pt"))
+      return dir;
+  }
+  return {};
+}
+
+torch::Tensor BatchImages(const std::vector<PreparedPair>& pairs) {
+  std::vector<torch::Tensor> images;
+  for (const auto& pair : pairs) {
+    for (const cv::Mat* rgb : {&pair.rgb_a, &pair.rgb_b}) {
+      images.push_back(
+          torch::from_blob(rgb->data, {rgb->rows, rgb->cols, 3}, torch::kUInt8).clone());
+    }
+  }
+  return torch::stack(images);  // 2P x H x W x 3
+}
+
+std::string ConfigYaml(const TrainerOptions& o, int steps_done) {
+  std::string scenes;
+  for (const auto& s : o.scenes) absl::StrAppend(&scenes, "  - ", s.string(), "\n");
+  return absl::StrFormat(
+      "backbone: %s\ndescriptor_dim: %d\nnormalize_descriptors: %s\nimage_width: %d\n"
+      "image_height: %d\nloss: %s\nhard_negative_scaling: %s\nmasked_margin: %g\n"
+      "background_margin: %g\ntemperature: %g\nsteps: %d\npairs_per_step: %d\n"
+      "learning_rate: %g\nmatches_per_pair: %d\nmasked_nonmatches: %d\n"
+      "background_nonmatches: %d\nsample_matches_on_mask: %s\nseed: %d\nscenes:\n%s",
+      model::BackboneName(o.model.backbone), o.model.descriptor_dim,
+      o.model.normalize_descriptors ? "true" : "false", o.dataset.image_width,
+      o.dataset.image_height, o.loss.type, o.loss.hard_negative_scaling ? "true" : "false",
+      o.loss.masked_margin, o.loss.background_margin, o.loss.temperature, steps_done,
+      o.pairs_per_step, o.learning_rate, o.matches_per_pair, o.masked_nonmatches,
+      o.background_nonmatches, o.sample_matches_on_mask ? "true" : "false",
+      static_cast<int>(o.seed), scenes);
+}
+
+// Distances between descriptors of true matches on held-out pairs, for a match threshold.
+absl::Status WriteDescriptorStats(model::DescriptorNet& net, const TrainingDataset& dataset,
+                                  const TrainerOptions& o, const fs::path& path) {
+  torch::NoGradGuard no_grad;
+  net->eval();
+  std::mt19937 rng(static_cast<uint32_t>(o.seed) + 7919u);
+  std::vector<float> match_distances, nonmatch_distances;
+  TrainerOptions clean = o;
+  clean.rotation_probability = 0;
+  clean.background_randomization_probability = 0;
+  clean.colour_jitter = 0;
+  clean.matches_per_pair = 500;
+  for (int i = 0; i < 8; ++i) {
+    auto pair = PreparePair(dataset, clean, &rng);
+    if (!pair.ok()) continue;
+    const torch::Tensor images = net->NormalizeImages(BatchImages({*pair}));
+    const torch::Tensor d = net->forward(images);
+    const int64_t dim = d.size(1);
+    const torch::Tensor fa = d[0].reshape({dim, -1}), fb = d[1].reshape({dim, -1});
+    const torch::Tensor a = fa.index_select(1, ToIndexTensor(pair->matches_a));
+    const torch::Tensor b = fb.index_select(1, ToIndexTensor(pair->matches_b));
+    const torch::Tensor matched = (a - b).norm(2, 0);
+    const torch::Tensor shuffled = b.index_select(1, torch::randperm(b.size(1)));
+    const torch::Tensor unmatched = (a - shuffled).norm(2, 0);
+    for (int64_t k = 0; k < matched.size(0); ++k) {
+      match_distances.push_back(matched[k].item<float>());
+      nonmatch_distances.push_back(unmatched[k].item<float>());
+    }
+  }
+  net->train();
+  if (match_distances.empty()) return absl::OkStatus();
+  auto percentile = [](std::vector<float> v, double p) {
+    std::sort(v.begin(), v.end());
+    return v[std::min(v.size() - 1, static_cast<size_t>(p * v.size()))];
+  };
+  return WriteText(
+      path, absl::StrFormat(
+                "# Descriptor distances of true matches and of random pixel pairs on training-scene "
+                "pairs.\n# match_threshold: the distance below which a best match is accepted "
+                "(95th percentile of true-match distances).\nmatch_distance_p50: %.6f\n"
+                "match_distance_p95: %.6f\nnonmatch_distance_p05: %.6f\n"
+                "nonmatch_distance_p50: %.6f\nmatch_threshold: %.6f\nsamples: %d\n",
+                percentile(match_distances, 0.5), percentile(match_distances, 0.95),
+                percentile(nonmatch_distances, 0.05), percentile(nonmatch_distances, 0.5),
+                percentile(match_distances, 0.95), static_cast<int>(match_distances.size())));
+}
+
+}  // namespace
+
+absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCallback& progress) {
+  DON_RETURN_IF_ERROR(ValidateTrainerOptions(o));
+  // Fresh memory is expensive on this VM (first touch ~11 us per page): keep freed memory.
+  mallopt(M_MMAP_MAX, 0);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  torch::set_num_threads(std::max(1, o.num_threads));
+  DON_ASSIGN_OR_RETURN(std::unique_ptr<TrainingDataset> dataset,
+                       TrainingDataset::Open(o.scenes, o.dataset));
+  std::error_code error;
+  fs::create_directories(o.output_dir, error);
+  if (error || !fs::is_directory(o.output_dir)) {
+    return absl::PermissionDeniedError(
+        absl::StrCat("cannot create output folder ", o.output_dir.string()));
+  }
+  const LossOptions loss_options = ToLossOptions(o.loss);
+
+  try {
+    torch::manual_seed(o.seed);
+    model::DescriptorNet net(nullptr);
+    Checkpoint checkpoint;
+    const fs::path resume_dir = FindCheckpoint(o.output_dir);
+    if (!resume_dir.empty()) {
+      DON_ASSIGN_OR_RETURN(net, model::LoadDescriptorNet((resume_dir / "model.pt").string()));
+      checkpoint.step = std::stoi(ReadText(resume_dir / "step"));
+      checkpoint.log = ReadText(resume_dir / "log.csv");
+      if (net->config().backbone != o.model.backbone ||
+          net->config().descriptor_dim != o.model.descriptor_dim) {
+        return absl::FailedPreconditionError(absl::StrCat(
+            "checkpoint in ", resume_dir.string(),
+            " has another architecture than requested; use a new output folder"));
+      }
+    } else if (!o.initial_weights.empty()) {
+      DON_ASSIGN_OR_RETURN(net, model::LoadDescriptorNet(o.initial_weights));
+    } else {
+      net = model::DescriptorNet(o.model);
+    }
+    net->train();
+    torch::optim::Adam optimizer(
+        net->parameters(),
+        torch::optim::AdamOptions(o.learning_rate).weight_decay(o.weight_decay));
+    if (!resume_dir.empty()) torch::load(optimizer, (resume_dir / "optimizer.pt").string());
+    if (checkpoint.log.empty()) {
+      checkpoint.log =
+          "step,loss,match,masked_nonmatch,background_nonmatch,hard_negative_rate,matches,lr,"
+          "seconds\n";
+    }
+    TrainingResult result;
+    result.resumed_from_step = checkpoint.step;
+    const auto start = std::chrono::steady_clock::now();
+    int step = checkpoint.step;
+    double last_loss = 0;
+    while (step < o.steps) {
+      std::mt19937 rng(static_cast<uint32_t>(o.seed * 1000003u + step));
+      const double lr = o.learning_rate * std::pow(o.lr_decay, step / o.lr_decay_every);
+      for (auto& group : optimizer.param_groups())
+        static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
+
+      std::vector<PreparedPair> pairs;
+      for (int p = 0; p < o.pairs_per_step; ++p) {
+        DON_ASSIGN_OR_RETURN(PreparedPair pair, PreparePair(*dataset, o, &rng));
+        pairs.push_back(std::move(pair));
+      }
+      const torch::Tensor images = net->NormalizeImages(BatchImages(pairs));
+      // (The 180-degree rotations were applied to the images and indices in PreparePair.)
+      const torch::Tensor descriptors = net->forward(images);
+      torch::Tensor total = torch::zeros({});
+      TrainingProgress report;
+      for (size_t p = 0; p < pairs.size(); ++p) {
+        PairSupervision supervision;
+        supervision.matches_a = ToIndexTensor(pairs[p].matches_a);
+        supervision.matches_b = ToIndexTensor(pairs[p].matches_b);
+        supervision.masked_pool_b = ToIndexTensor(pairs[p].masked_pool);
+        supervision.background_pool_b = ToIndexTensor(pairs[p].background_pool);
+        const LossTerms terms =
+            PairLoss(descriptors[2 * p], descriptors[2 * p + 1], supervision, loss_options);
+        total = total + terms.total;
+        report.match_loss += terms.match / pairs.size();
+        report.masked_nonmatch_loss += terms.masked_nonmatch / pairs.size();
+        report.background_nonmatch_loss += terms.background_nonmatch / pairs.size();
+        report.hard_negative_rate += terms.hard_negative_rate / pairs.size();
+        report.matches_per_pair += static_cast<double>(terms.matches) / pairs.size();
+      }
+      total = total / static_cast<double>(pairs.size());
+      optimizer.zero_grad();
+      total.backward();
+      optimizer.step();
+      ++step;
+      last_loss = total.item<double>();
+
+      const double seconds =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      report.step = step;
+      report.total_steps = o.steps;
+      report.loss = last_loss;
+      report.learning_rate = lr;
+      report.steps_per_second = (step - result.resumed_from_step) / std::max(1e-9, seconds);
+      report.eta_seconds = (o.steps - step) / std::max(1e-9, report.steps_per_second);
+      absl::StrAppendFormat(&checkpoint.log, "%d,%.6f,%.6f,%.6f,%.6f,%.4f,%.0f,%.3g,%.2f\n", step,
+                            report.loss, report.match_loss, report.masked_nonmatch_loss,
+                            report.background_nonmatch_loss, report.hard_negative_rate,
+                            report.matches_per_pair, lr, seconds);
+      checkpoint.step = step;
+      const bool keep_going = !progress || progress(report);
+      if (step % o.checkpoint_every == 0 || step == o.steps || !keep_going) {
+        DON_RETURN_IF_ERROR(SaveCheckpoint(o.output_dir, net, optimizer, checkpoint));
+      }
+      if (!keep_going) {
+        return absl::CancelledError(absl::StrCat("training cancelled at step ", step,
+                                                 "; checkpoint saved, it resumes from there"));
+      }
+    }
+    result.steps = step;
+    result.final_loss = last_loss;
+    result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    result.model_path = o.output_dir / "model.pt";
+    DON_RETURN_IF_ERROR(model::SaveDescriptorNet(net, (o.output_dir / "model.pt.tmp").string()));
+    fs::rename(o.output_dir / "model.pt.tmp", result.model_path, error);
+    if (error) return absl::InternalError(absl::StrCat("cannot write ", result.model_path.string()));
+    DON_RETURN_IF_ERROR(WriteText(o.output_dir / "training_log.csv", checkpoint.log));
+    DON_RETURN_IF_ERROR(WriteText(o.output_dir / "config.yaml", ConfigYaml(o, step)));
+    DON_RETURN_IF_ERROR(
+        WriteDescriptorStats(net, *dataset, o, o.output_dir / "descriptor_stats.yaml"));
+    return result;
+  } catch (const c10::Error& e) {
+    return absl::InternalError(absl::StrCat("torch: ", e.what_without_backtrace()));
+  }
+}
+
+}  // namespace don::training

@@ -1,0 +1,93 @@
+#pragma once
+// Self-supervised training of a descriptor network on processed scenes (paper §3, appendix).
+//
+// Each step: sample `pairs_per_step` frame pairs (two frames of one scene >= 0.2 m apart),
+// find correspondences by reprojection through the rendered depth, draw non-match pools on
+// B's mask and background, augment (180-degree rotation, background randomisation, colour
+// jitter — the correspondences follow the rotation), run all 2 x pairs images through the
+// network as one batch, and take an Adam step on the mean pair loss.
+//
+// Checkpoints (model, optimizer state, step, log) are written to `output_dir/checkpoint/`
+// every `checkpoint_every` steps, atomically; Run() resumes from an existing checkpoint, so a
+// killed job continues where it stopped. Randomness is seeded per step (seed + step), so a
+// resumed run samples the same pairs as an uninterrupted one would.
+//
+// Reads only what a robot gives and the pipeline derives (RGB, rendered depth, masks, poses);
+// never the simulator's ground_truth/.
+
+#include <atomic>
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "core/model/model_config.h"
+#include "core/training/dataset.h"
+
+namespace don::training {
+
+/// Loss settings without Torch types (the Torch-facing LossOptions live in loss.h).
+struct LossSettings {
+  std::string type = "contrastive";  ///< "contrastive" (paper) or "ntxent"
+  double masked_margin = 0.5, background_margin = 0.5;
+  bool hard_negative_scaling = true;
+  bool use_background_nonmatches = true;
+  double temperature = 0.1;
+  int ntxent_max_matches = 512;
+};
+
+struct TrainerOptions {
+  std::vector<std::filesystem::path> scenes;
+  std::filesystem::path output_dir;
+  DatasetOptions dataset;
+  model::ModelConfig model;
+  LossSettings loss;
+  int steps = 3500;
+  int pairs_per_step = 1;
+  double learning_rate = 1e-4;
+  double weight_decay = 1e-4;
+  int lr_decay_every = 250;
+  double lr_decay = 0.9;
+  int matches_per_pair = 10000;     ///< pixels sampled on A's mask
+  int masked_nonmatches = 75;       ///< pool size on B's mask (paper: 150 per match, half each)
+  int background_nonmatches = 75;   ///< pool size on B's background
+  bool sample_matches_on_mask = true;  ///< false: the "no-masking" ablation
+  double rotation_probability = 0.5;
+  double background_randomization_probability = 0.5;
+  double colour_jitter = 0.0;       ///< 0 = off; else max relative brightness/contrast change
+  int checkpoint_every = 100;
+  int num_threads = 2;
+  uint64_t seed = 1;
+  /// Where training starts from: a model file (e.g. imported ImageNet weights), or empty.
+  std::string initial_weights;
+};
+
+struct TrainingProgress {
+  int step = 0, total_steps = 0;
+  double loss = 0, match_loss = 0, masked_nonmatch_loss = 0, background_nonmatch_loss = 0;
+  double hard_negative_rate = 0;
+  double matches_per_pair = 0;
+  double steps_per_second = 0, eta_seconds = 0;
+  double learning_rate = 0;
+};
+
+struct TrainingResult {
+  std::filesystem::path model_path;  ///< output_dir/model.pt
+  int steps = 0;
+  int resumed_from_step = 0;  ///< 0 when it started fresh
+  double seconds = 0;
+  double final_loss = 0;
+};
+
+/// Called every step; return false to cancel (the run checkpoints and returns CANCELLED).
+using ProgressCallback = std::function<bool(const TrainingProgress&)>;
+
+absl::Status ValidateTrainerOptions(const TrainerOptions& options);
+
+/// Trains (or resumes) and writes output_dir/model.pt, config.yaml, training_log.csv and
+/// descriptor_stats.yaml.
+absl::StatusOr<TrainingResult> Train(const TrainerOptions& options,
+                                     const ProgressCallback& progress = nullptr);
+
+}  // namespace don::training

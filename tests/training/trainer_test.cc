@@ -1,0 +1,177 @@
+#include "core/training/trainer.h"
+
+#include <torch/torch.h>
+
+#include <filesystem>
+
+#include "core/training/loss.h"
+#include "gtest/gtest.h"
+#include "tests/training/test_scenes.h"
+
+namespace don::training {
+namespace {
+namespace fs = std::filesystem;
+
+TEST(LossTest, ContrastiveMatchesHandComputedValues) {
+  // D = 1, a 1 x 4 image: descriptors 0, 0.1, 1.0, 0.3 (flat indices 0..3).
+  const torch::Tensor da = torch::tensor({0.f, 0.1f, 1.0f, 0.3f}).reshape({1, 1, 4});
+  const torch::Tensor db = torch::tensor({0.2f, 0.1f, 0.9f, 0.0f}).reshape({1, 1, 4});
+  PairSupervision s;
+  s.matches_a = torch::tensor({0, 2}, torch::kInt64);
+  s.matches_b = torch::tensor({0, 2}, torch::kInt64);
+  s.masked_pool_b = torch::tensor({3}, torch::kInt64);      // descriptor 0.0 at u = 3
+  s.background_pool_b = torch::tensor({1}, torch::kInt64);  // descriptor 0.1 at u = 1
+  LossOptions o;
+  o.exclusion_radius_px = 0.5;
+  const LossTerms t = PairLoss(da, db, s, o);
+  // match: ((0 - 0.2)^2 + (1.0 - 0.9)^2) / 2 = 0.025
+  EXPECT_NEAR(t.match, 0.025, 1e-6);
+  // masked: match 0 (a=0) vs pool 0.0: d=0 -> (0.5)^2 = 0.25; match 2 (a=1.0): d=1 > margin.
+  // One hard negative -> 0.25 / 1.
+  EXPECT_NEAR(t.masked_nonmatch, 0.25, 1e-5);
+  // background: a=0 vs 0.1: d=0.1 -> 0.16; a=1.0 vs 0.1: d=0.9 -> 0. -> 0.16 / 1
+  EXPECT_NEAR(t.background_nonmatch, 0.16, 1e-5);
+  EXPECT_NEAR(t.hard_negative_rate, 0.5, 1e-9);
+  EXPECT_NEAR(t.total.item<double>(), 0.025 + 0.25 + 0.16, 1e-5);
+  // Without hard-negative scaling the sums are divided by all (2) terms.
+  o.hard_negative_scaling = false;
+  const LossTerms u = PairLoss(da, db, s, o);
+  EXPECT_NEAR(u.masked_nonmatch, 0.125, 1e-5);
+  EXPECT_NEAR(u.background_nonmatch, 0.08, 1e-5);
+  // A pool pixel at the true match's location is not a non-match of it.
+  s.masked_pool_b = torch::tensor({0}, torch::kInt64);
+  o.hard_negative_scaling = true;
+  o.exclusion_radius_px = 0.5;
+  const LossTerms v = PairLoss(da, db, s, o);
+  // Only match 2 (a = 1.0) is compared with b(0) = 0.2: d = 0.8 > 0.5 -> no term.
+  EXPECT_NEAR(v.masked_nonmatch, 0.0, 1e-9);
+}
+
+TEST(LossTest, NtXentPrefersTheTrueMatchAndHasGradients) {
+  torch::manual_seed(0);
+  const torch::Tensor db = torch::randn({8, 6, 5});
+  torch::Tensor da = db.clone().requires_grad_(true);  // A equals B: perfect descriptors
+  PairSupervision s;
+  s.matches_a = torch::arange(0, 30, torch::kInt64);
+  s.matches_b = torch::arange(0, 30, torch::kInt64);
+  LossOptions o;
+  o.type = LossType::kPixelwiseNtXent;
+  o.temperature = 0.05;
+  const LossTerms good = PairLoss(da, db, s, o);
+  s.matches_b = (torch::arange(0, 30, torch::kInt64) + 7).remainder(30);  // wrong targets
+  const LossTerms bad = PairLoss(da, db, s, o);
+  EXPECT_LT(good.total.item<double>(), bad.total.item<double>());
+  EXPECT_LT(good.hard_negative_rate, 0.05);
+  bad.total.backward();
+  EXPECT_GT(da.grad().abs().sum().item<double>(), 0.0);
+}
+
+class TrainerTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    root_ = new fs::path(fs::temp_directory_path() / ("don_trainer_test_" + std::to_string(getpid())));
+    fs::remove_all(*root_);
+    scenes_ = new std::vector<fs::path>(testing::MakeProcessedScenes(*root_, 2, 0.1));
+  }
+  static void TearDownTestSuite() {
+    fs::remove_all(*root_);
+    delete root_;
+    delete scenes_;
+  }
+  TrainerOptions TinyOptions(const std::string& name) const {
+    TrainerOptions o;
+    o.scenes = *scenes_;
+    o.output_dir = *root_ / name;
+    o.dataset.image_width = 64;
+    o.dataset.image_height = 48;
+    o.dataset.min_pair_distance_m = 0.05;
+    o.model.backbone = model::Backbone::kResNet18;
+    o.model.descriptor_dim = 3;
+    o.steps = 6;
+    o.pairs_per_step = 2;
+    o.matches_per_pair = 200;
+    o.checkpoint_every = 2;
+    o.seed = 3;
+    return o;
+  }
+  static fs::path* root_;
+  static std::vector<fs::path>* scenes_;
+};
+fs::path* TrainerTest::root_ = nullptr;
+std::vector<fs::path>* TrainerTest::scenes_ = nullptr;
+
+TEST_F(TrainerTest, TrainsWritesModelAndResumesFromCheckpoint) {
+  ASSERT_EQ(scenes_->size(), 2u);
+  TrainerOptions o = TinyOptions("run");
+  int reports = 0;
+  double hard_negative_rate = -1;
+  auto result = Train(o, [&](const TrainingProgress& p) {
+    ++reports;
+    hard_negative_rate = p.hard_negative_rate;
+    EXPECT_GT(p.matches_per_pair, 0);
+    EXPECT_EQ(p.total_steps, 6);
+    return true;
+  });
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_EQ(result->steps, 6);
+  EXPECT_EQ(reports, 6);
+  EXPECT_GE(hard_negative_rate, 0.0);
+  EXPECT_LE(hard_negative_rate, 1.0);
+  for (const char* file : {"model.pt", "config.yaml", "training_log.csv", "descriptor_stats.yaml"}) {
+    EXPECT_TRUE(fs::exists(o.output_dir / file)) << file;
+  }
+  // Asking for more steps resumes from the step-6 checkpoint.
+  o.steps = 8;
+  auto resumed = Train(o);
+  ASSERT_TRUE(resumed.ok()) << resumed.status();
+  EXPECT_EQ(resumed->resumed_from_step, 6);
+  EXPECT_EQ(resumed->steps, 8);
+}
+
+TEST_F(TrainerTest, CancelCheckpointsAndResumeFinishes) {
+  TrainerOptions o = TinyOptions("cancel");
+  auto cancelled = Train(o, [](const TrainingProgress& p) { return p.step < 3; });
+  EXPECT_EQ(cancelled.status().code(), absl::StatusCode::kCancelled);
+  auto finished = Train(o);
+  ASSERT_TRUE(finished.ok()) << finished.status();
+  EXPECT_EQ(finished->resumed_from_step, 3);
+  EXPECT_EQ(finished->steps, 6);
+}
+
+TEST_F(TrainerTest, BadScenesFailNamingTheSceneAndProblem) {
+  // A scene without masks (collected but not processed).
+  const fs::path raw = *root_ / "raw_scene";
+  fs::remove_all(raw);
+  {
+    auto log = scene::SceneLog::Create(raw, geometry::PinholeCamera::Carmine().Scaled(0.1)).value();
+    cv::Mat rgb(48, 64, CV_8UC3, cv::Scalar(1, 2, 3)), depth(48, 64, CV_16UC1, cv::Scalar(500));
+    ASSERT_TRUE(log.WriteFrame(0, rgb, depth, geometry::RigidTransform::Identity(), 0, true).ok());
+  }
+  TrainerOptions o = TinyOptions("bad");
+  o.scenes = {raw};
+  auto status = Train(o).status();
+  EXPECT_EQ(status.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_NE(status.message().find("raw_scene"), std::string::npos) << status.message();
+  EXPECT_NE(status.message().find("mask"), std::string::npos) << status.message();
+  // Mismatched image sizes between scenes.
+  const fs::path other = *root_ / "other_size";
+  fs::remove_all(other);
+  {
+    auto log = scene::SceneLog::Create(other, geometry::PinholeCamera::Carmine().Scaled(0.2)).value();
+    cv::Mat rgb(96, 128, CV_8UC3), depth(96, 128, CV_16UC1);
+    ASSERT_TRUE(log.WriteFrame(0, rgb, depth, geometry::RigidTransform::Identity(), 0, true).ok());
+  }
+  o.scenes = {scenes_->front(), other};
+  status = Train(o).status();
+  EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(status.message().find("other_size"), std::string::npos) << status.message();
+  // No valid frame pair: frames never 5 m apart.
+  o = TinyOptions("nopair");
+  o.dataset.min_pair_distance_m = 5.0;
+  status = Train(o).status();
+  EXPECT_EQ(status.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_NE(status.message().find("no valid frame pair"), std::string::npos) << status.message();
+}
+
+}  // namespace
+}  // namespace don::training
