@@ -124,4 +124,7 @@ foreach(src ${DON_BENCH_SOURCES})
   add_executable(${bench_name} ${src})
   target_link_libraries(${bench_name} PRIVATE don_robot don_sim benchmark::benchmark)
 endforeach()
-add_subdirectory(server)
+# gRPC server, client and protos.
+if(EXISTS ${CMAKE_SOURCE_DIR}/server/CMakeLists.txt)
+  add_subdirectory(server)
+endif()
