@@ -1,0 +1,113 @@
+#include "core/model/best_match.h"
+
+#include <cmath>
+#include <limits>
+
+#include "absl/strings/str_cat.h"
+
+namespace don::model {
+namespace {
+
+absl::Status CheckDescriptorImage(const cv::Mat& descriptors) {
+  if (descriptors.empty()) return absl::InvalidArgumentError("descriptor image is empty");
+  if (descriptors.depth() != CV_32F || descriptors.dims != 2) {
+    return absl::InvalidArgumentError(absl::StrCat("descriptor image has OpenCV type ",
+                                                   descriptors.type(), " and ", descriptors.dims,
+                                                   " dims, expected a 2-D CV_32FC(D) matrix"));
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::StatusOr<std::vector<float>> DescriptorAt(const cv::Mat& descriptors, int u, int v) {
+  absl::Status valid = CheckDescriptorImage(descriptors);
+  if (!valid.ok()) return valid;
+  if (u < 0 || v < 0 || u >= descriptors.cols || v >= descriptors.rows) {
+    return absl::InvalidArgumentError(absl::StrCat("pixel (", u, ", ", v, ") outside ",
+                                                   descriptors.cols, "x", descriptors.rows,
+                                                   " descriptor image"));
+  }
+  const int dim = descriptors.channels();
+  const float* p = descriptors.ptr<float>(v) + static_cast<size_t>(u) * dim;
+  return std::vector<float>(p, p + dim);
+}
+
+absl::StatusOr<BestMatch> FindBestMatch(const cv::Mat& descriptors,
+                                        const std::vector<float>& reference,
+                                        const MatchOptions& options) {
+  auto matches = FindBestMatches(descriptors, {reference}, options);
+  if (!matches.ok()) return matches.status();
+  return std::move(matches->front());
+}
+
+absl::StatusOr<std::vector<BestMatch>> FindBestMatches(
+    const cv::Mat& descriptors, const std::vector<std::vector<float>>& references,
+    const MatchOptions& options) {
+  absl::Status valid = CheckDescriptorImage(descriptors);
+  if (!valid.ok()) return valid;
+  const int dim = descriptors.channels();
+  const int rows = descriptors.rows;
+  const int cols = descriptors.cols;
+  if (references.empty()) return absl::InvalidArgumentError("no reference descriptors given");
+  for (size_t r = 0; r < references.size(); ++r) {
+    if (static_cast<int>(references[r].size()) != dim) {
+      return absl::InvalidArgumentError(absl::StrCat("reference descriptor ", r, " has size ",
+                                                     references[r].size(),
+                                                     ", the descriptor image has D = ", dim));
+    }
+  }
+  const cv::Mat& mask = options.mask;
+  if (!mask.empty()) {
+    if (mask.type() != CV_8UC1 || mask.rows != rows || mask.cols != cols) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("mask is ", mask.cols, "x", mask.rows, " of OpenCV type ", mask.type(),
+                       ", expected CV_8UC1 (type ", CV_8UC1, ") ", cols, "x", rows));
+    }
+    if (cv::countNonZero(mask) == 0) {
+      return absl::InvalidArgumentError("mask has no nonzero pixel");
+    }
+  }
+
+  const size_t count = references.size();
+  const float infinity = std::numeric_limits<float>::infinity();
+  std::vector<BestMatch> best(count);
+  std::vector<float> best_squared(count, infinity);
+  std::vector<float*> map_rows(count, nullptr);
+  if (options.with_distance_map) {
+    for (auto& match : best) match.distance_map.create(rows, cols, CV_32FC1);
+  }
+  for (int v = 0; v < rows; ++v) {
+    const float* row = descriptors.ptr<float>(v);
+    const uint8_t* mask_row = mask.empty() ? nullptr : mask.ptr<uint8_t>(v);
+    if (options.with_distance_map) {
+      for (size_t r = 0; r < count; ++r) map_rows[r] = best[r].distance_map.ptr<float>(v);
+    }
+    for (int u = 0; u < cols; ++u) {
+      const bool candidate = mask_row == nullptr || mask_row[u] != 0;
+      const float* d = row + static_cast<size_t>(u) * dim;
+      for (size_t r = 0; r < count; ++r) {
+        if (!candidate) {
+          if (map_rows[r] != nullptr) map_rows[r][u] = infinity;
+          continue;
+        }
+        const float* ref = references[r].data();
+        float squared = 0;
+        for (int c = 0; c < dim; ++c) {
+          const float diff = d[c] - ref[c];
+          squared += diff * diff;
+        }
+        if (map_rows[r] != nullptr) map_rows[r][u] = std::sqrt(squared);
+        if (squared < best_squared[r]) {
+          best_squared[r] = squared;
+          best[r].u = u;
+          best[r].v = v;
+        }
+      }
+    }
+  }
+  for (size_t r = 0; r < count; ++r) best[r].distance = std::sqrt(best_squared[r]);
+  return best;
+}
+
+}  // namespace don::model

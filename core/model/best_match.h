@@ -1,0 +1,47 @@
+#pragma once
+// Best-match search in a descriptor image (paper Sec. 5):
+//   u_b = argmin_u |f(I_a)(u_a) - f(I_b)(u)|_2.
+//
+// Descriptor images are CV_32FC(D), H x W (as DescriptorModel::Compute returns); pixel (u, v) is
+// column u, row v. Distances are Euclidean (L2, not squared) in descriptor space. Ties go to the
+// first pixel in row-major order. Plain functions on plain types; thread-safe.
+
+#include <opencv2/core.hpp>
+#include <vector>
+
+#include "absl/status/statusor.h"
+
+namespace don::model {
+
+struct BestMatch {
+  int u = -1;          ///< column of the best pixel
+  int v = -1;          ///< row of the best pixel
+  float distance = 0;  ///< L2 descriptor distance at (u, v)
+  /// CV_32FC1, H x W: the distance at every pixel; +infinity outside the mask. Empty when
+  /// MatchOptions::with_distance_map is false.
+  cv::Mat distance_map;
+};
+
+struct MatchOptions {
+  /// Optional CV_8UC1 mask of the descriptor image's size: only pixels with a nonzero mask value
+  /// are candidates. Empty = every pixel.
+  cv::Mat mask;
+  bool with_distance_map = true;
+};
+
+/// The descriptor at pixel (u, v). INVALID_ARGUMENT if the pixel is outside the image or the
+/// image is not CV_32F.
+absl::StatusOr<std::vector<float>> DescriptorAt(const cv::Mat& descriptors, int u, int v);
+
+/// Best match of one reference descriptor (size D). INVALID_ARGUMENT for a size mismatch, an
+/// empty or non-CV_32F image, a mask of the wrong size or type, or a mask with no nonzero pixel.
+absl::StatusOr<BestMatch> FindBestMatch(const cv::Mat& descriptors,
+                                        const std::vector<float>& reference,
+                                        const MatchOptions& options = {});
+
+/// Best match of each of several reference descriptors (one pass over the image).
+absl::StatusOr<std::vector<BestMatch>> FindBestMatches(
+    const cv::Mat& descriptors, const std::vector<std::vector<float>>& references,
+    const MatchOptions& options = {});
+
+}  // namespace don::model

@@ -1,0 +1,65 @@
+#include "core/model/model_config.h"
+
+#include <cmath>
+
+#include "absl/strings/str_cat.h"
+
+namespace don::model {
+
+std::string BackboneName(Backbone backbone) {
+  switch (backbone) {
+    case Backbone::kResNet18:
+      return "resnet18";
+    case Backbone::kResNet34:
+      return "resnet34";
+  }
+  return "unknown";
+}
+
+absl::StatusOr<Backbone> ParseBackbone(const std::string& name) {
+  if (name == "resnet18") return Backbone::kResNet18;
+  if (name == "resnet34") return Backbone::kResNet34;
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown backbone \"", name, "\" (expected resnet18 or resnet34)"));
+}
+
+std::string DilationSchemeName(DilationScheme scheme) {
+  switch (scheme) {
+    case DilationScheme::kEveryBlock:
+      return "every_block";
+    case DilationScheme::kTorchvision:
+      return "torchvision";
+  }
+  return "unknown";
+}
+
+absl::StatusOr<DilationScheme> ParseDilationScheme(const std::string& name) {
+  if (name == "every_block") return DilationScheme::kEveryBlock;
+  if (name == "torchvision") return DilationScheme::kTorchvision;
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown dilation scheme \"", name, "\" (expected every_block or torchvision)"));
+}
+
+absl::Status ValidateModelConfig(const ModelConfig& config) {
+  if (config.descriptor_dim < 1 || config.descriptor_dim > 512) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("descriptor_dim ", config.descriptor_dim, " outside [1, 512]"));
+  }
+  if (config.num_threads < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("num_threads ", config.num_threads, " is negative"));
+  }
+  for (int c = 0; c < 3; ++c) {
+    if (!std::isfinite(config.image_mean[c])) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("image_mean[", c, "] = ", config.image_mean[c], " is not finite"));
+    }
+    if (!(config.image_std[c] > 0) || !std::isfinite(config.image_std[c])) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("image_std[", c, "] = ", config.image_std[c], " must be finite and > 0"));
+    }
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace don::model

@@ -1,0 +1,61 @@
+#pragma once
+// Configuration of the dense descriptor network (Florence, Manuelli, Tedrake, CoRL 2018, Sec. 3
+// and the appendix; the reference implementation's "ResNet34-8s" FCN).
+//
+// The network maps an RGB image I (H x W, 8-bit) to a descriptor image f(I) (D x H x W, float):
+//   x = (I / 255 - mean) / std                      per RGB channel (image_mean / image_std)
+//   y = ResNet-18/34 trunk with output stride 8      layer3 dilation 2, layer4 dilation 4
+//   z = 1x1 conv 512 -> D                            the "head", init N(0, 0.01), bias 0
+//   f = bilinear upsampling of z to H x W            align_corners = true
+//   f = f / |f|_2 per pixel                          only if normalize_descriptors
+// Plain value type; no Torch types. Thread-safe as a value.
+
+#include <array>
+#include <cstdint>
+#include <string>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+
+namespace don::model {
+
+/// The ResNet trunk. ResNet-34 is the paper's; ResNet-18 is about twice as fast.
+enum class Backbone { kResNet18, kResNet34 };
+
+/// Where the dilation starts inside the dilated layers (layer3: 2, layer4: 4).
+enum class DilationScheme {
+  /// Every block of layer3 uses dilation 2 and every block of layer4 dilation 4, the first
+  /// block's 3x3 convolutions included. This is the original pytorch-dense-correspondence
+  /// ResNet34-8s (pytorch-segmentation-detection's dilated ResNet) and the default.
+  kEveryBlock,
+  /// torchvision's `replace_stride_with_dilation` semantics: the first block of a dilated layer
+  /// keeps the previous layer's dilation (1 for layer3, 2 for layer4), the rest use the new one.
+  kTorchvision,
+};
+
+/// "resnet18" / "resnet34"; "every_block" / "torchvision" (the names used in weight files).
+std::string BackboneName(Backbone backbone);
+absl::StatusOr<Backbone> ParseBackbone(const std::string& name);
+std::string DilationSchemeName(DilationScheme scheme);
+absl::StatusOr<DilationScheme> ParseDilationScheme(const std::string& name);
+
+struct ModelConfig {
+  Backbone backbone = Backbone::kResNet34;
+  DilationScheme dilation = DilationScheme::kEveryBlock;
+  /// Descriptor dimension D, 1..512 (the paper's default is 3).
+  int descriptor_dim = 3;
+  /// Scale every descriptor to unit length (off in the paper).
+  bool normalize_descriptors = false;
+  /// Per-channel RGB mean and std of the input normalisation (the paper's values).
+  std::array<float, 3> image_mean = {0.5573f, 0.3742f, 0.3702f};
+  std::array<float, 3> image_std = {0.2434f, 0.2987f, 0.3188f};
+  /// Intra-op threads for LibTorch (process-wide setting); 0 = std::thread::hardware_concurrency.
+  int num_threads = 0;
+  /// Seed for the random initialisation in DescriptorModel::Create (seeds Torch's global RNG).
+  uint64_t seed = 0;
+};
+
+/// OK, or INVALID_ARGUMENT naming the bad field and value.
+absl::Status ValidateModelConfig(const ModelConfig& config);
+
+}  // namespace don::model

@@ -1,0 +1,98 @@
+#include "core/model/best_match.h"
+
+#include <cmath>
+#include <limits>
+
+#include "gtest/gtest.h"
+
+namespace don::model {
+namespace {
+
+// A 4x3 (W x H) D=2 descriptor image with descriptor (u, 10 v) at pixel (u, v).
+cv::Mat GridDescriptors() {
+  cv::Mat descriptors(3, 4, CV_32FC2);
+  for (int v = 0; v < 3; ++v) {
+    for (int u = 0; u < 4; ++u) descriptors.at<cv::Vec2f>(v, u) = cv::Vec2f(u, 10.0f * v);
+  }
+  return descriptors;
+}
+
+TEST(BestMatchTest, FindsExactMatchWithZeroDistance) {
+  const auto match = FindBestMatch(GridDescriptors(), {2.0f, 10.0f});
+  ASSERT_TRUE(match.ok()) << match.status();
+  EXPECT_EQ(match->u, 2);
+  EXPECT_EQ(match->v, 1);
+  EXPECT_FLOAT_EQ(match->distance, 0.0f);
+}
+
+TEST(BestMatchTest, DistanceMapHoldsEuclideanDistances) {
+  // Reference (0.5, 4): pixel (0, 0) -> sqrt(0.25 + 16), pixel (3, 2) -> sqrt(6.25 + 256).
+  const auto match = FindBestMatch(GridDescriptors(), {0.5f, 4.0f});
+  ASSERT_TRUE(match.ok()) << match.status();
+  ASSERT_EQ(match->distance_map.type(), CV_32FC1);
+  ASSERT_EQ(match->distance_map.size(), cv::Size(4, 3));
+  EXPECT_NEAR(match->distance_map.at<float>(0, 0), std::sqrt(16.25f), 1e-5);
+  EXPECT_NEAR(match->distance_map.at<float>(2, 3), std::sqrt(262.25f), 1e-4);
+  // (0, 0) and (1, 0) tie at sqrt(16.25); the first in row-major order wins.
+  EXPECT_EQ(match->u, 0);
+  EXPECT_EQ(match->v, 0);
+  EXPECT_NEAR(match->distance, std::sqrt(16.25f), 1e-5);
+}
+
+TEST(BestMatchTest, MaskRestrictsCandidates) {
+  MatchOptions options;
+  options.mask = cv::Mat::zeros(3, 4, CV_8UC1);
+  options.mask.at<uint8_t>(2, 3) = 1;  // only pixel (3, 2)
+  const auto match = FindBestMatch(GridDescriptors(), {0.0f, 0.0f}, options);
+  ASSERT_TRUE(match.ok()) << match.status();
+  EXPECT_EQ(match->u, 3);
+  EXPECT_EQ(match->v, 2);
+  EXPECT_NEAR(match->distance, std::sqrt(9.0f + 400.0f), 1e-4);
+  EXPECT_EQ(match->distance_map.at<float>(0, 0), std::numeric_limits<float>::infinity());
+}
+
+TEST(BestMatchTest, ManyReferencesInOnePass) {
+  MatchOptions options;
+  options.with_distance_map = false;
+  const auto matches =
+      FindBestMatches(GridDescriptors(), {{3.0f, 20.0f}, {0.9f, 0.2f}, {1.2f, 11.0f}}, options);
+  ASSERT_TRUE(matches.ok()) << matches.status();
+  ASSERT_EQ(matches->size(), 3u);
+  EXPECT_EQ((*matches)[0].u, 3);
+  EXPECT_EQ((*matches)[0].v, 2);
+  EXPECT_EQ((*matches)[1].u, 1);
+  EXPECT_EQ((*matches)[1].v, 0);
+  EXPECT_EQ((*matches)[2].u, 1);
+  EXPECT_EQ((*matches)[2].v, 1);
+  EXPECT_NEAR((*matches)[2].distance, std::sqrt(0.04f + 1.0f), 1e-5);
+  EXPECT_TRUE((*matches)[0].distance_map.empty());
+}
+
+TEST(BestMatchTest, RejectsBadInputsNamingValues) {
+  const cv::Mat descriptors = GridDescriptors();
+  auto wrong_size = FindBestMatch(descriptors, {1.0f, 2.0f, 3.0f});
+  ASSERT_FALSE(wrong_size.ok());
+  EXPECT_EQ(wrong_size.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(wrong_size.status().message().find("size 3"), std::string::npos);
+
+  MatchOptions empty_mask;
+  empty_mask.mask = cv::Mat::zeros(3, 4, CV_8UC1);
+  EXPECT_EQ(FindBestMatch(descriptors, {1.0f, 2.0f}, empty_mask).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  MatchOptions bad_mask;
+  bad_mask.mask = cv::Mat::ones(2, 4, CV_8UC1);
+  EXPECT_EQ(FindBestMatch(descriptors, {1.0f, 2.0f}, bad_mask).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(FindBestMatch(cv::Mat(), {1.0f}).status().code(), absl::StatusCode::kInvalidArgument);
+
+  auto outside = DescriptorAt(descriptors, 4, 0);
+  ASSERT_FALSE(outside.ok());
+  EXPECT_NE(outside.status().message().find("pixel (4, 0) outside 4x3"), std::string::npos)
+      << outside.status();
+  auto inside = DescriptorAt(descriptors, 3, 2);
+  ASSERT_TRUE(inside.ok());
+  EXPECT_EQ(*inside, (std::vector<float>{3.0f, 20.0f}));
+}
+
+}  // namespace
+}  // namespace don::model

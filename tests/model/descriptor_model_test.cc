@@ -1,0 +1,146 @@
+#include "core/model/descriptor_model.h"
+
+#include <cmath>
+#include <cstdio>
+#include <string>
+
+#include "core/model/best_match.h"
+#include "gtest/gtest.h"
+
+namespace don::model {
+namespace {
+
+// Tiny and fast: ResNet-18, D = 3, 64x48 images.
+ModelConfig TinyConfig() {
+  ModelConfig config;
+  config.backbone = Backbone::kResNet18;
+  config.descriptor_dim = 3;
+  config.num_threads = 2;
+  config.seed = 7;
+  return config;
+}
+
+cv::Mat RandomImage(int width, int height, uint64_t seed) {
+  cv::Mat rgb(height, width, CV_8UC3);
+  cv::RNG rng(seed);
+  rng.fill(rgb, cv::RNG::UNIFORM, 0, 256);
+  return rgb;
+}
+
+double MaxAbsDifference(const cv::Mat& a, const cv::Mat& b) {
+  return cv::norm(a.reshape(1), b.reshape(1), cv::NORM_INF);
+}
+
+std::string TempPath(const std::string& name) { return ::testing::TempDir() + "/" + name; }
+
+TEST(DescriptorModelTest, ComputesDescriptorImageOfInputSize) {
+  auto model = DescriptorModel::Create(TinyConfig());
+  ASSERT_TRUE(model.ok()) << model.status();
+  const auto descriptors = (*model)->Compute(RandomImage(64, 48, 1));
+  ASSERT_TRUE(descriptors.ok()) << descriptors.status();
+  EXPECT_EQ(descriptors->type(), CV_32FC3);
+  EXPECT_EQ(descriptors->size(), cv::Size(64, 48));
+  // Random init is not degenerate: descriptors vary over the image.
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(*descriptors, mean, stddev);
+  EXPECT_GT(stddev[0] + stddev[1] + stddev[2], 1e-4);
+  EXPECT_TRUE(cv::checkRange(*descriptors));
+}
+
+TEST(DescriptorModelTest, SameSeedSameNetworkAndDeterministicInference) {
+  auto a = DescriptorModel::Create(TinyConfig());
+  auto b = DescriptorModel::Create(TinyConfig());
+  ASSERT_TRUE(a.ok() && b.ok());
+  const cv::Mat image = RandomImage(64, 48, 2);
+  const cv::Mat da = (*a)->Compute(image).value();
+  const cv::Mat db = (*b)->Compute(image).value();
+  EXPECT_EQ(MaxAbsDifference(da, db), 0.0);
+  EXPECT_EQ(MaxAbsDifference(da, (*a)->Compute(image).value()), 0.0);
+}
+
+TEST(DescriptorModelTest, NormalizedDescriptorsHaveUnitLength) {
+  ModelConfig config = TinyConfig();
+  config.normalize_descriptors = true;
+  config.descriptor_dim = 4;
+  auto model = DescriptorModel::Create(config);
+  ASSERT_TRUE(model.ok()) << model.status();
+  const cv::Mat descriptors = (*model)->Compute(RandomImage(40, 24, 3)).value();
+  ASSERT_EQ(descriptors.channels(), 4);
+  for (int v = 0; v < descriptors.rows; v += 5) {
+    for (int u = 0; u < descriptors.cols; u += 7) {
+      const std::vector<float> d = DescriptorAt(descriptors, u, v).value();
+      EXPECT_NEAR(std::hypot(std::hypot(d[0], d[1]), std::hypot(d[2], d[3])), 1.0, 1e-5);
+    }
+  }
+}
+
+TEST(DescriptorModelTest, SaveAndLoadReproduceTheNetwork) {
+  ModelConfig config = TinyConfig();
+  config.dilation = DilationScheme::kTorchvision;
+  auto model = DescriptorModel::Create(config);
+  ASSERT_TRUE(model.ok()) << model.status();
+  const std::string path = TempPath("descriptor_model_test_roundtrip.pt");
+  ASSERT_TRUE((*model)->Save(path).ok());
+  auto loaded = DescriptorModel::Load(path, 2);
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  EXPECT_EQ((*loaded)->config().backbone, Backbone::kResNet18);
+  EXPECT_EQ((*loaded)->config().dilation, DilationScheme::kTorchvision);
+  EXPECT_EQ((*loaded)->descriptor_dim(), 3);
+  EXPECT_FLOAT_EQ((*loaded)->config().image_std[2], 0.3188f);
+  const cv::Mat image = RandomImage(64, 48, 4);
+  EXPECT_EQ(MaxAbsDifference((*model)->Compute(image).value(), (*loaded)->Compute(image).value()),
+            0.0);
+  std::remove(path.c_str());
+}
+
+TEST(DescriptorModelTest, DilationSchemesGiveDifferentNetworks) {
+  ModelConfig torchvision = TinyConfig();
+  torchvision.dilation = DilationScheme::kTorchvision;
+  const cv::Mat image = RandomImage(64, 48, 5);
+  const cv::Mat every = DescriptorModel::Create(TinyConfig()).value()->Compute(image).value();
+  const cv::Mat first = DescriptorModel::Create(torchvision).value()->Compute(image).value();
+  EXPECT_GT(MaxAbsDifference(every, first), 1e-6);
+}
+
+TEST(DescriptorModelTest, RejectsBadImagesNamingValues) {
+  auto model = DescriptorModel::Create(TinyConfig());
+  ASSERT_TRUE(model.ok());
+  auto empty = (*model)->Compute(cv::Mat());
+  EXPECT_EQ(empty.status().code(), absl::StatusCode::kInvalidArgument);
+  auto gray = (*model)->Compute(cv::Mat::zeros(48, 64, CV_8UC1));
+  ASSERT_EQ(gray.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(gray.status().message().find("1 channels"), std::string::npos) << gray.status();
+  auto floats = (*model)->Compute(cv::Mat::zeros(48, 64, CV_32FC3));
+  EXPECT_EQ(floats.status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(DescriptorModelTest, RejectsBadConfigsAndFiles) {
+  ModelConfig config = TinyConfig();
+  config.descriptor_dim = 0;
+  auto bad_dim = DescriptorModel::Create(config);
+  ASSERT_EQ(bad_dim.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(bad_dim.status().message().find("descriptor_dim 0"), std::string::npos);
+  config = TinyConfig();
+  config.image_std[1] = 0;
+  EXPECT_EQ(DescriptorModel::Create(config).status().code(), absl::StatusCode::kInvalidArgument);
+
+  EXPECT_EQ(DescriptorModel::Load(TempPath("does_not_exist.pt")).status().code(),
+            absl::StatusCode::kNotFound);
+  const std::string garbage = TempPath("descriptor_model_test_garbage.pt");
+  FILE* f = std::fopen(garbage.c_str(), "wb");
+  std::fputs("not a weight file", f);
+  std::fclose(f);
+  EXPECT_EQ(DescriptorModel::Load(garbage).status().code(), absl::StatusCode::kInvalidArgument);
+  std::remove(garbage.c_str());
+}
+
+TEST(ModelConfigTest, NamesRoundTrip) {
+  EXPECT_EQ(ParseBackbone(BackboneName(Backbone::kResNet34)).value(), Backbone::kResNet34);
+  EXPECT_EQ(ParseBackbone("resnet18").value(), Backbone::kResNet18);
+  EXPECT_FALSE(ParseBackbone("resnet50").ok());
+  EXPECT_EQ(ParseDilationScheme("torchvision").value(), DilationScheme::kTorchvision);
+  EXPECT_FALSE(ParseDilationScheme("none").ok());
+}
+
+}  // namespace
+}  // namespace don::model
