@@ -1,0 +1,218 @@
+#include "core/fusion/scene_processor.h"
+
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <random>
+
+#include "absl/strings/str_split.h"
+#include "core/robot/scan.h"
+#include "core/robot/sim_robot.h"
+#include "core/sim/ground_truth.h"
+#include "core/sim/object_library.h"
+#include "tests/fusion/fusion_eval.h"
+
+namespace don::fusion {
+namespace {
+
+namespace fs = std::filesystem;
+
+// A small simulated scene: two objects (one textured shoe, one colour-only mug), a 320x240
+// camera, a 3 s scan. Built once for the suite.
+class SimSceneTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new fs::path(fs::temp_directory_path() / "don_fusion_sim_scene");
+    fs::remove_all(*dir_);
+    auto library = sim::ObjectLibrary::Create().value();
+    std::vector<std::shared_ptr<const sim::ObjectModel>> models = {
+        library.Load("sneakers").value(), library.Load("coffee_mug").value()};
+    auto world = sim::SimWorld::Create().value();
+    std::mt19937 rng(7);
+    ASSERT_TRUE(world->PlaceRandomly(models, 0.3, &rng).ok());
+    ASSERT_TRUE(world->Commit().ok());
+    robot::SimRobotOptions options;
+    options.camera = geometry::PinholeCamera::Carmine().Scaled(0.5);
+    auto robot = robot::SimRobot::Create(std::move(world), options).value();
+    sim::ScanTrajectoryOptions trajectory_options;
+    trajectory_options.duration_s = 3;
+    trajectory_options.target_W = robot->world().workspace_centre_W();
+    const auto trajectory = sim::MakeScanTrajectory(trajectory_options, &rng);
+    auto log = scene::SceneLog::Create(*dir_, robot->camera()).value();
+    auto summary = robot::ScanScene(
+        *robot, trajectory, {}, &log, [&](int index, const robot::RgbdFrame&, int, int) {
+          return sim::WriteGroundTruthFrame(log.ground_truth_dir(), index,
+                                            robot->last_ground_truth());
+        });
+    ASSERT_TRUE(summary.ok()) << summary.status();
+  }
+  static void TearDownTestSuite() {
+    fs::remove_all(*dir_);
+    delete dir_;
+  }
+  static fs::path* dir_;
+};
+fs::path* SimSceneTest::dir_ = nullptr;
+
+TEST_F(SimSceneTest, RenderedDepthAndMasksMatchGroundTruth) {
+  auto report = ProcessScene(*dir_, ProcessOptions());
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_GE(report->objects, 2);  // the sneakers are a pair: 2 or 3 objects
+  EXPECT_FALSE(report->fusion_skipped);
+  EXPECT_TRUE(fs::exists(*dir_ / "processed" / "fusion_mesh.ply"));
+  EXPECT_TRUE(fs::exists(*dir_ / "fusion_overview.png"));
+  auto evaluation = testing::EvaluateScene(*dir_);
+  ASSERT_TRUE(evaluation.ok()) << evaluation.status();
+  std::printf("frames=%d depth median %.2f mm p95 %.2f mm missing %.4f; mask IoU median %.3f "
+              "min %.3f; process %.1f s\n",
+              evaluation->frames, evaluation->depth_median_abs_mm, evaluation->depth_p95_abs_mm,
+              evaluation->depth_missing_fraction, evaluation->mask_median_iou,
+              evaluation->mask_min_iou, report->total_seconds);
+  // Looser than the full-size acceptance figures (2 mm / 6 mm / 0.90): half-size camera.
+  EXPECT_LE(evaluation->depth_median_abs_mm, 3.0);
+  EXPECT_LE(evaluation->depth_p95_abs_mm, 12.0);
+  EXPECT_LE(evaluation->depth_missing_fraction, 0.02);
+  EXPECT_GE(evaluation->mask_median_iou, 0.85);
+
+  // A second run skips every step; the masks stay.
+  auto again = ProcessScene(*dir_, ProcessOptions());
+  ASSERT_TRUE(again.ok()) << again.status();
+  EXPECT_TRUE(again->fusion_skipped);
+  EXPECT_TRUE(again->render_skipped);
+  EXPECT_TRUE(again->overview_skipped);
+  EXPECT_EQ(again->objects, report->objects);
+  scene::SceneLog log = scene::SceneLog::Open(*dir_).value();
+  const int first = log.FrameIndices().front();
+  EXPECT_TRUE(fs::exists(log.masks_dir() / (scene::FrameStem(first) + "_instance_mask.png")));
+}
+
+// Evaluation of already collected scenes (full-size acceptance figures); runs only when
+// DON_FUSION_EVAL_SCENES=dir1,dir2,... is set.
+TEST(FusionEvaluation, ScenesFromEnvironment) {
+  const char* scenes = std::getenv("DON_FUSION_EVAL_SCENES");
+  if (!scenes) GTEST_SKIP() << "set DON_FUSION_EVAL_SCENES to evaluate collected scenes";
+  for (const auto& scene : absl::StrSplit(scenes, ',', absl::SkipEmpty())) {
+    auto report = ProcessScene(std::string(scene), ProcessOptions());
+    ASSERT_TRUE(report.ok()) << report.status();
+    auto evaluation = testing::EvaluateScene(std::string(scene));
+    ASSERT_TRUE(evaluation.ok()) << evaluation.status();
+    std::printf("RESULT scene=%s frames=%d objects=%d depth_median_mm=%.2f depth_p95_mm=%.2f "
+                "depth_missing=%.4f iou_median=%.3f iou_min=%.3f\n",
+                std::string(scene).c_str(), evaluation->frames, report->objects,
+                evaluation->depth_median_abs_mm, evaluation->depth_p95_abs_mm,
+                evaluation->depth_missing_fraction, evaluation->mask_median_iou,
+                evaluation->mask_min_iou);
+  }
+}
+
+// ---- Degenerate input: synthetic depth of planes -----------------------------------------------
+
+// Depth (mm) of the plane n . p_W = offset seen by `camera` at X_WC; 0 where the ray misses.
+cv::Mat PlaneDepthMm(const geometry::PinholeCamera& camera, const geometry::RigidTransform& X_WC,
+                     const Eigen::Vector3d& n_W, double offset) {
+  cv::Mat depth(camera.height(), camera.width(), CV_16UC1, cv::Scalar(0));
+  for (int v = 0; v < camera.height(); ++v) {
+    for (int u = 0; u < camera.width(); ++u) {
+      const Eigen::Vector3d ray_W = X_WC.linear() * camera.Ray(Eigen::Vector2d(u, v));
+      const double denominator = n_W.dot(ray_W);
+      if (std::abs(denominator) < 1e-9) continue;
+      const double z = (offset - n_W.dot(X_WC.translation())) / denominator;  // z_C (ray z = 1)
+      if (z > 0.1 && z < 1.4) depth.at<uint16_t>(v, u) = static_cast<uint16_t>(z * 1000 + 0.5);
+    }
+  }
+  return depth;
+}
+
+class DegenerateSceneTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() /
+           ("don_fusion_degenerate_" +
+            std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    fs::remove_all(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+
+  // Writes frames looking from `eyes` at `targets`, the depth from the plane (n, offset).
+  void WriteScene(const std::vector<Eigen::Vector3d>& eyes,
+                  const std::vector<Eigen::Vector3d>& targets, const Eigen::Vector3d& n_W,
+                  double offset, bool zero_depth = false) {
+    auto log = scene::SceneLog::Create(dir_, camera_).value();
+    for (size_t i = 0; i < eyes.size(); ++i) {
+      const auto X_WC = geometry::LookAt(eyes[i], targets[i], Eigen::Vector3d::UnitX());
+      cv::Mat depth = zero_depth ? cv::Mat(camera_.height(), camera_.width(), CV_16UC1,
+                                           cv::Scalar(0))
+                                 : PlaneDepthMm(camera_, X_WC, n_W, offset);
+      cv::Mat rgb(camera_.height(), camera_.width(), CV_8UC3, cv::Scalar(120, 100, 80));
+      ASSERT_TRUE(log.WriteFrame(static_cast<int>(i), rgb, depth, X_WC, 1000 * i).ok());
+    }
+    ASSERT_TRUE(log.Flush().ok());
+  }
+  // Cameras 0.5 m above the workspace centre, looking down, a few cm apart.
+  void WriteTableOnlyScene(int frames, bool zero_depth = false) {
+    std::vector<Eigen::Vector3d> eyes, targets;
+    for (int i = 0; i < frames; ++i) {
+      eyes.emplace_back(0.55 + 0.03 * i, -0.05 + 0.02 * i, 0.5);
+      targets.emplace_back(0.6, 0.0, 0.0);
+    }
+    WriteScene(eyes, targets, Eigen::Vector3d::UnitZ(), 0.0, zero_depth);
+  }
+  absl::Status Process() { return ProcessScene(dir_, ProcessOptions()).status(); }
+  static void ExpectError(const absl::Status& status, const std::string& words) {
+    EXPECT_EQ(status.code(), absl::StatusCode::kFailedPrecondition) << status;
+    EXPECT_NE(status.message().find(words), std::string::npos) << status;
+  }
+
+  fs::path dir_;
+  geometry::PinholeCamera camera_ = geometry::PinholeCamera::Carmine().Scaled(0.25);
+};
+
+TEST_F(DegenerateSceneTest, EmptyScene) {
+  auto log = scene::SceneLog::Create(dir_, camera_).value();
+  ASSERT_TRUE(log.Flush().ok());
+  ExpectError(Process(), "no frames");
+}
+
+TEST_F(DegenerateSceneTest, SingleFrame) {
+  WriteTableOnlyScene(1);
+  ExpectError(Process(), "1 frame(s) with images");
+}
+
+TEST_F(DegenerateSceneTest, AllDepthMissing) {
+  WriteTableOnlyScene(6, /*zero_depth=*/true);
+  ExpectError(Process(), "none of its 6 frames has valid depth");
+}
+
+TEST_F(DegenerateSceneTest, TableButNoObject) {
+  WriteTableOnlyScene(6);
+  ExpectError(Process(), "no object found");
+  // No silently empty masks were written.
+  EXPECT_FALSE(fs::exists(dir_ / "processed" / "image_masks" / "000000_mask.png"));
+}
+
+TEST_F(DegenerateSceneTest, NoTableInView) {
+  // A vertical wall at x = 0.9 seen from x = 0.4.
+  std::vector<Eigen::Vector3d> eyes, targets;
+  for (int i = 0; i < 6; ++i) {
+    eyes.emplace_back(0.4, -0.05 + 0.02 * i, 0.2);
+    targets.emplace_back(0.9, 0.0, 0.2);
+  }
+  WriteScene(eyes, targets, Eigen::Vector3d::UnitX(), 0.9);
+  ExpectError(Process(), "no table in view");
+}
+
+TEST_F(DegenerateSceneTest, PosesThatNeverOverlap) {
+  // Cameras 12 cm above the table, 30 cm apart: their footprints (+-6 cm) never meet.
+  std::vector<Eigen::Vector3d> eyes, targets;
+  for (const auto& xy : {Eigen::Vector2d(0.3, -0.3), Eigen::Vector2d(0.3, 0.3),
+                         Eigen::Vector2d(0.9, -0.3), Eigen::Vector2d(0.9, 0.3)}) {
+    eyes.emplace_back(xy.x(), xy.y(), 0.12);
+    targets.emplace_back(xy.x(), xy.y(), 0.0);
+  }
+  WriteScene(eyes, targets, Eigen::Vector3d::UnitZ(), 0.0);
+  ExpectError(Process(), "never overlap");
+}
+
+}  // namespace
+}  // namespace don::fusion
