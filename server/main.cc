@@ -1,0 +1,113 @@
+// don_server: the Dense Object Nets gRPC server.
+//
+//   don_server --data_dir=DIR [--address=127.0.0.1:50051] [--robot=sim] [--camera_scale=1]
+//              [--max_message_mb=64] [--shutdown_grace_s=2] [--port_file=PATH]
+//
+// Listens on loopback by default. SIGTERM or SIGINT shut it down gracefully: running robot jobs
+// stop at once and are recorded INTERRUPTED, then calls in flight get up to --shutdown_grace_s
+// (the exit takes that long while idle clients keep connections open). Logs are one line per event
+// (logfmt) on stderr. --port_file writes the bound port (useful with --address=127.0.0.1:0).
+// Exit codes: 0 after a clean shutdown, 2 for bad flags, 1 when the server cannot start.
+
+#include <signal.h>
+
+#include <cstdio>
+#include <fstream>
+#include <map>
+#include <string>
+
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "server/log.h"
+#include "server/server.h"
+
+namespace {
+
+constexpr char kUsage[] =
+    "usage: don_server --data_dir=DIR [--address=HOST:PORT] [--robot=sim] [--camera_scale=S]\n"
+    "                  [--max_message_mb=N] [--shutdown_grace_s=S] [--port_file=PATH]\n";
+
+int Fail(const std::string& message, int code) {
+  std::fprintf(stderr, "don_server: %s\n%s", message.c_str(), code == 2 ? kUsage : "");
+  return code;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  // Flags: --name=value or --name value.
+  const std::map<std::string, std::string> defaults = {
+      {"address", "127.0.0.1:50051"}, {"data_dir", ""},         {"robot", "sim"},
+      {"camera_scale", "1"},          {"max_message_mb", "64"}, {"port_file", ""},
+      {"shutdown_grace_s", "2"}};
+  std::map<std::string, std::string> flags = defaults;
+  for (int i = 1; i < argc; ++i) {
+    std::string arg = argv[i];
+    if (arg == "--help" || arg == "-h") {
+      std::fputs(kUsage, stdout);
+      return 0;
+    }
+    if (arg.rfind("--", 0) != 0) return Fail(absl::StrCat("unexpected argument ", arg), 2);
+    arg = arg.substr(2);
+    std::string value;
+    const size_t equals = arg.find('=');
+    if (equals != std::string::npos) {
+      value = arg.substr(equals + 1);
+      arg = arg.substr(0, equals);
+    } else if (i + 1 < argc) {
+      value = argv[++i];
+    } else {
+      return Fail(absl::StrCat("--", arg, " needs a value"), 2);
+    }
+    if (defaults.count(arg) == 0) return Fail(absl::StrCat("unknown flag --", arg), 2);
+    flags[arg] = value;
+  }
+
+  don::server::ServerOptions options;
+  options.address = flags["address"];
+  options.data_dir = flags["data_dir"];
+  options.robot = flags["robot"];
+  int max_message_mb = 0;
+  if (!absl::SimpleAtod(flags["camera_scale"], &options.camera_scale)) {
+    return Fail("--camera_scale must be a number in (0, 1]", 2);
+  }
+  if (!absl::SimpleAtoi(flags["max_message_mb"], &max_message_mb) || max_message_mb < 4 ||
+      max_message_mb > 1024) {
+    return Fail("--max_message_mb must be an integer in [4, 1024]", 2);
+  }
+  options.max_message_bytes = max_message_mb << 20;
+  double grace_s = 0;
+  if (!absl::SimpleAtod(flags["shutdown_grace_s"], &grace_s) || !(grace_s >= 0 && grace_s <= 600)) {
+    return Fail("--shutdown_grace_s must be a number of seconds in [0, 600]", 2);
+  }
+  if (options.data_dir.empty()) return Fail("--data_dir is required", 2);
+
+  // Block the shutdown signals in every thread (the server's threads inherit the mask) and
+  // wait for them here.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGTERM);
+  sigaddset(&signals, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+
+  auto server = don::server::DonServer::Start(options);
+  if (!server.ok()) {
+    don::server::LogEvent("server_start_failed", {{"error", server.status().ToString()}},
+                          don::server::LogLevel::kError);
+    return Fail(server.status().ToString(),
+                server.status().code() == absl::StatusCode::kInvalidArgument ? 2 : 1);
+  }
+  if (!flags["port_file"].empty()) {
+    const std::string path = flags["port_file"], temp = path + ".tmp";
+    {
+      std::ofstream out(temp);
+      out << (*server)->port() << "\n";
+    }
+    std::rename(temp.c_str(), path.c_str());
+  }
+  int signal_number = 0;
+  sigwait(&signals, &signal_number);
+  don::server::LogEvent("signal", {{"signal", signal_number == SIGTERM ? "SIGTERM" : "SIGINT"}});
+  (*server)->Shutdown(std::chrono::milliseconds(static_cast<int64_t>(grace_s * 1000)));
+  return 0;
+}

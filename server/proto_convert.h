@@ -1,0 +1,35 @@
+#pragma once
+// Conversions between API messages (don.v1) and core types, with input checks that name the
+// offending request field.
+//
+// Conventions crossing here: quaternions are (w, x, y, z) on both sides (core/geometry); images
+// in core are RGB-ordered CV_8UC3 and CV_16UC1 millimetres, on the wire row-major without padding,
+// uint16 little-endian.
+
+#include <cstdint>
+#include <string>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/geometry/camera.h"
+#include "core/geometry/rigid_transform.h"
+#include "google/protobuf/timestamp.pb.h"
+#include "opencv2/core.hpp"
+#include "proto/don/v1/common.pb.h"
+
+namespace don::server {
+
+/// A pose from the request. INVALID_ARGUMENT naming `field` if it is missing (`pose` null),
+/// not finite, or its quaternion is not unit length within 1e-3.
+absl::StatusOr<geometry::RigidTransform> PoseFromProto(const v1::Pose* pose,
+                                                       const std::string& field);
+void PoseToProto(const geometry::RigidTransform& X_AB, v1::Pose* pose);
+
+void CameraToProto(const geometry::PinholeCamera& camera, v1::CameraIntrinsics* intrinsics);
+
+/// CV_8UC3 (RGB) -> RGB8, CV_16UC1 -> DEPTH16_MM, CV_8UC1 -> MONO8. INVALID_ARGUMENT otherwise.
+absl::Status ImageToProto(const cv::Mat& image, v1::Image* proto);
+
+void TimestampFromNs(int64_t unix_ns, google::protobuf::Timestamp* timestamp);
+
+}  // namespace don::server

@@ -1,0 +1,95 @@
+#include "server/scene_service.h"
+
+#include <filesystem>
+
+#include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
+#include "core/scene/scene_log.h"
+#include "google/protobuf/util/json_util.h"
+#include "server/job_service.h"
+#include "server/pagination.h"
+#include "server/proto_convert.h"
+#include "server/resource_names.h"
+#include "server/status_mapping.h"
+
+namespace don::server {
+
+grpc::Status SceneServiceImpl::CollectScenes(grpc::ServerContext*,
+                                             const v1::CollectScenesRequest* request,
+                                             v1::Job* response) {
+  if (collector_ == nullptr) {
+    return ToGrpcStatus(absl::FailedPreconditionError(
+        "this server's robot backend cannot collect scenes (needs --robot=sim)"));
+  }
+  absl::Status valid = ValidateCollectScenesRequest(*request, collector_->library());
+  if (!valid.ok()) return ToGrpcStatus(valid);
+  // The params identify the request for idempotency: everything but the request_id.
+  v1::CollectScenesRequest params = *request;
+  params.clear_request_id();
+  std::string params_json;
+  if (!google::protobuf::util::MessageToJsonString(params, &params_json).ok()) {
+    return ToGrpcStatus(absl::InternalError("cannot serialise the request"));
+  }
+  absl::StatusOr<JobRecord> job =
+      queue_->Submit(kCollectScenesJobType, request->request_id(), params_json);
+  if (!job.ok()) return ToGrpcStatus(job.status());
+  *response = JobToProto(*job);
+  return grpc::Status::OK;
+}
+
+absl::Status SceneServiceImpl::FillScene(const SceneRecord& record, bool read_log,
+                                         v1::Scene* scene) const {
+  scene->set_name(MakeName("scenes", record.id));
+  scene->set_frame_count(record.frame_count);
+  for (const std::string& object : record.objects) scene->add_objects(object);
+  if (!record.job_id.empty()) scene->set_job(MakeName("jobs", record.job_id));
+  TimestampFromNs(record.create_time_ns, scene->mutable_create_time());
+  if (!read_log) return absl::OkStatus();
+  DON_ASSIGN_OR_RETURN(const std::filesystem::path dir, scenes_->SceneDir(record.id));
+  DON_ASSIGN_OR_RETURN(scene::SceneLog log, scene::SceneLog::Open(dir));
+  CameraToProto(log.camera(), scene->mutable_camera());
+  scene->set_frame_count(static_cast<int>(log.frames().size()));
+  bool masks = !log.frames().empty();
+  for (int index : log.FrameIndices()) masks = masks && log.HasMask(index);
+  scene->set_has_masks(masks);
+  std::error_code error;
+  scene->set_has_reconstruction(std::filesystem::exists(log.mesh_path(), error));
+  return absl::OkStatus();
+}
+
+grpc::Status SceneServiceImpl::ListScenes(grpc::ServerContext*,
+                                          const v1::ListScenesRequest* request,
+                                          v1::ListScenesResponse* response) {
+  absl::StatusOr<PageRequest> page = ParsePageRequest(request->page_size(), request->page_token());
+  if (!page.ok()) return ToGrpcStatus(page.status());
+  absl::StatusOr<std::vector<SceneRecord>> scenes =
+      scenes_->List(page->before_sequence, page->limit + 1);
+  if (!scenes.ok()) return ToGrpcStatus(scenes.status());
+  const bool more = static_cast<int>(scenes->size()) > page->limit;
+  if (more) scenes->resize(page->limit);
+  for (const SceneRecord& record : *scenes) {
+    absl::Status filled = FillScene(record, /*read_log=*/false, response->add_scenes());
+    if (!filled.ok()) return ToGrpcStatus(filled);
+  }
+  if (more) response->set_next_page_token(NextPageToken(scenes->back().sequence));
+  return grpc::Status::OK;
+}
+
+grpc::Status SceneServiceImpl::GetScene(grpc::ServerContext*, const v1::GetSceneRequest* request,
+                                        v1::Scene* response) {
+  absl::StatusOr<std::string> id = ParseName(request->name(), "scenes", "name");
+  if (!id.ok()) return ToGrpcStatus(id.status());
+  absl::StatusOr<SceneRecord> record = scenes_->Get(*id);
+  if (!record.ok()) return ToGrpcStatus(record.status());
+  return ToGrpcStatus(FillScene(*record, /*read_log=*/true, response));
+}
+
+grpc::Status SceneServiceImpl::DeleteScene(grpc::ServerContext*,
+                                           const v1::DeleteSceneRequest* request,
+                                           v1::DeleteSceneResponse*) {
+  absl::StatusOr<std::string> id = ParseName(request->name(), "scenes", "name");
+  if (!id.ok()) return ToGrpcStatus(id.status());
+  return ToGrpcStatus(scenes_->Delete(*id));
+}
+
+}  // namespace don::server

@@ -1,0 +1,35 @@
+#pragma once
+// don.v1.SceneService: scene collection (a job) and the stored scenes.
+
+#include "proto/don/v1/scenes.grpc.pb.h"
+#include "server/job_queue.h"
+#include "server/scene_collector.h"
+#include "server/scene_store.h"
+
+namespace don::server {
+
+class SceneServiceImpl final : public v1::SceneService::Service {
+ public:
+  /// All pointers must outlive the service; `collector` null when the robot backend cannot
+  /// collect (CollectScenes then answers FAILED_PRECONDITION).
+  SceneServiceImpl(JobQueue* queue, SceneStore* scenes, const SceneCollector* collector)
+      : queue_(queue), scenes_(scenes), collector_(collector) {}
+
+  grpc::Status CollectScenes(grpc::ServerContext*, const v1::CollectScenesRequest* request,
+                             v1::Job* response) override;
+  grpc::Status ListScenes(grpc::ServerContext*, const v1::ListScenesRequest* request,
+                          v1::ListScenesResponse* response) override;
+  grpc::Status GetScene(grpc::ServerContext*, const v1::GetSceneRequest* request,
+                        v1::Scene* response) override;
+  grpc::Status DeleteScene(grpc::ServerContext*, const v1::DeleteSceneRequest* request,
+                           v1::DeleteSceneResponse* response) override;
+
+ private:
+  absl::Status FillScene(const SceneRecord& record, bool read_log, v1::Scene* scene) const;
+
+  JobQueue* queue_;
+  SceneStore* scenes_;
+  const SceneCollector* collector_;
+};
+
+}  // namespace don::server

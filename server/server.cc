@@ -1,0 +1,174 @@
+#include "server/server.h"
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+
+#include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
+#include "core/robot/sim_robot.h"
+#include "core/sim/object_library.h"
+#include "core/sim/world.h"
+#include "grpcpp/ext/proto_server_reflection_plugin.h"
+#include "grpcpp/health_check_service_interface.h"
+#include "grpcpp/server_builder.h"
+#include "server/job_queue.h"
+#include "server/job_service.h"
+#include "server/job_store.h"
+#include "server/log.h"
+#include "server/robot_owner.h"
+#include "server/robot_service.h"
+#include "server/scene_collector.h"
+#include "server/scene_service.h"
+#include "server/scene_store.h"
+#include "server/sqlite_db.h"
+
+namespace don::server {
+namespace fs = std::filesystem;
+
+// Members in construction order (destroyed in reverse).
+struct DonServer::State {
+  int lock_fd = -1;
+  std::unique_ptr<SqliteDb> db;
+  std::unique_ptr<JobStore> jobs;
+  std::unique_ptr<SceneStore> scenes;
+  std::unique_ptr<robot::SimRobot> robot;
+  std::unique_ptr<RobotOwner> owner;
+  std::unique_ptr<SceneCollector> collector;
+  std::unique_ptr<JobQueue> queue;
+  std::unique_ptr<RobotServiceImpl> robot_service;
+  std::unique_ptr<SceneServiceImpl> scene_service;
+  std::unique_ptr<JobServiceImpl> job_service;
+
+  ~State() {
+    if (queue) queue->Shutdown();
+    if (lock_fd >= 0) close(lock_fd);  // releases the flock
+  }
+};
+
+namespace {
+
+absl::StatusOr<int> LockDataDir(const fs::path& data_dir) {
+  const fs::path path = data_dir / "LOCK";
+  const int fd = open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd < 0) {
+    return absl::PermissionDeniedError(
+        absl::StrCat("cannot open ", path.string(), ": ", std::strerror(errno)));
+  }
+  if (flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    close(fd);
+    return absl::FailedPreconditionError(
+        absl::StrCat("data dir ", data_dir.string(), " is in use by another server"));
+  }
+  return fd;
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions& options) {
+  if (options.data_dir.empty()) return absl::InvalidArgumentError("--data_dir is required");
+  if (options.robot != "sim") {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--robot=", options.robot, " is not a known backend (available: sim)"));
+  }
+  if (!(options.camera_scale > 0.0 && options.camera_scale <= 1.0)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("camera_scale is ", options.camera_scale, "; it must be in (0, 1]"));
+  }
+  std::error_code error;
+  fs::create_directories(options.data_dir, error);
+  if (error) {
+    return absl::PermissionDeniedError(
+        absl::StrCat("cannot create data dir ", options.data_dir.string(), ": ", error.message()));
+  }
+  std::unique_ptr<DonServer> server(new DonServer());
+  server->state_ = std::make_unique<State>();
+  State& state = *server->state_;
+  DON_ASSIGN_OR_RETURN(state.lock_fd, LockDataDir(options.data_dir));
+  DON_ASSIGN_OR_RETURN(state.db, SqliteDb::Open(options.data_dir / "don.db"));
+  DON_ASSIGN_OR_RETURN(state.jobs, JobStore::Create(state.db.get()));
+  DON_ASSIGN_OR_RETURN(state.scenes,
+                       SceneStore::Create(state.db.get(), options.data_dir / "scenes"));
+
+  // The simulated robot over an empty table; collection jobs place objects.
+  DON_ASSIGN_OR_RETURN(std::unique_ptr<sim::SimWorld> world, sim::SimWorld::Create());
+  DON_RETURN_IF_ERROR(world->Commit());  // renderable before any collection job ran
+  robot::SimRobotOptions robot_options;
+  robot_options.seed = options.robot_seed;
+  if (options.camera_scale != 1.0) {
+    robot_options.camera = robot_options.camera.Scaled(options.camera_scale);
+  }
+  DON_ASSIGN_OR_RETURN(state.robot, robot::SimRobot::Create(std::move(world), robot_options));
+  state.owner = std::make_unique<RobotOwner>(state.robot.get());
+  DON_ASSIGN_OR_RETURN(sim::ObjectLibrary library, sim::ObjectLibrary::Create());
+  state.collector = std::make_unique<SceneCollector>(state.owner.get(), state.robot.get(),
+                                                     std::move(library), state.scenes.get());
+
+  DON_ASSIGN_OR_RETURN(state.queue, JobQueue::Create(state.jobs.get(), {{"robot", 1}}));
+  SceneCollector* collector = state.collector.get();
+  JobTypeOptions robot_job;
+  robot_job.lane = "robot";
+  robot_job.interrupt_on_restart = true;  // robot work is never resumed
+  DON_RETURN_IF_ERROR(state.queue->RegisterType(
+      kCollectScenesJobType, robot_job,
+      [collector](JobContext& context) { return collector->Run(context); }));
+  DON_RETURN_IF_ERROR(state.queue->Start());
+
+  state.robot_service = std::make_unique<RobotServiceImpl>(state.owner.get());
+  state.scene_service = std::make_unique<SceneServiceImpl>(state.queue.get(), state.scenes.get(),
+                                                           state.collector.get());
+  state.job_service = std::make_unique<JobServiceImpl>(state.queue.get(), &server->stopping_);
+
+  grpc::EnableDefaultHealthCheckService(true);
+  // Without this call, --as-needed linking drops the reflection library and its plugin.
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(options.address, grpc::InsecureServerCredentials(), &server->port_);
+  builder.SetMaxReceiveMessageSize(options.max_message_bytes);
+  builder.SetMaxSendMessageSize(options.max_message_bytes);
+  builder.RegisterService(state.robot_service.get());
+  builder.RegisterService(state.scene_service.get());
+  builder.RegisterService(state.job_service.get());
+  server->server_ = builder.BuildAndStart();
+  if (!server->server_ || server->port_ == 0) {
+    return absl::UnavailableError(absl::StrCat("cannot listen on ", options.address));
+  }
+  grpc::HealthCheckServiceInterface* health = server->server_->GetHealthCheckService();
+  if (health != nullptr) {
+    for (const char* service :
+         {"", "don.v1.RobotService", "don.v1.SceneService", "don.v1.JobService"}) {
+      health->SetServingStatus(service, true);
+    }
+  }
+  LogEvent("server_started", {{"address", options.address},
+                              {"port", absl::StrCat(server->port_)},
+                              {"data_dir", options.data_dir.string()},
+                              {"robot", options.robot},
+                              {"camera", state.robot->camera().DebugString()},
+                              {"max_message_bytes", absl::StrCat(options.max_message_bytes)}});
+  return server;
+}
+
+void DonServer::Shutdown(std::chrono::milliseconds grace) {
+  if (stopping_.exchange(true)) return;
+  LogEvent("server_stopping", {{"grace_ms", absl::StrCat(grace.count())}});
+  // Robot work stops first (running jobs end INTERRUPTED within a frame), then the RPCs.
+  if (state_ && state_->queue) state_->queue->Shutdown();
+  if (server_) {
+    if (auto* health = server_->GetHealthCheckService()) health->Shutdown();
+    // gRPC 1.51 waits for connected clients to close their connections after its GOAWAY, so
+    // with idle clients connected this takes the whole grace period; calls still running
+    // then are cancelled.
+    server_->Shutdown(std::chrono::system_clock::now() + grace);
+    server_->Wait();
+  }
+  state_.reset();  // closes the database, releases the data directory
+  LogEvent("server_stopped", {});
+}
+
+DonServer::~DonServer() { Shutdown(std::chrono::milliseconds(0)); }
+
+}  // namespace don::server

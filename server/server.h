@@ -1,0 +1,66 @@
+#pragma once
+// The Dense Object Nets gRPC server: owns the data directory, the robot, the job queue and the
+// services, and serves them (plus the standard health service and server reflection).
+//
+// Data directory layout:
+//   <data_dir>/don.db          SQLite (WAL): jobs and scenes tables
+//   <data_dir>/scenes/<id>/    one scene log per scene (DON layout)
+//   <data_dir>/LOCK            held (flock) while a server uses the directory
+//
+// Message limits: requests and responses up to `max_message_bytes` (default 64 MiB; gRPC's own
+// default of 4 MiB is too small for a 640x480 descriptor image with D >= 4 floats).
+//
+// Thread-safe: Shutdown may be called from any thread, once or more.
+
+#include <atomic>
+#include <chrono>
+#include <filesystem>
+#include <memory>
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "grpcpp/server.h"
+
+namespace don::robot {
+class SimRobot;
+}
+
+namespace don::server {
+
+struct ServerOptions {
+  /// host:port to listen on; port 0 picks a free port (see DonServer::port()).
+  std::string address = "127.0.0.1:50051";
+  std::filesystem::path data_dir;  ///< required
+  std::string robot = "sim";       ///< robot backend; only "sim" so far
+  /// Scale of the simulated camera's images (1 = 640x480; tests use 0.25).
+  double camera_scale = 1.0;
+  uint32_t robot_seed = 1;
+  int max_message_bytes = 64 << 20;
+};
+
+class DonServer {
+ public:
+  /// Opens the data directory (recovering jobs of a previous process), builds the robot and
+  /// starts serving. FAILED_PRECONDITION if another server holds the data directory,
+  /// UNAVAILABLE if the address cannot be bound.
+  static absl::StatusOr<std::unique_ptr<DonServer>> Start(const ServerOptions& options);
+  ~DonServer();
+
+  /// The bound port.
+  int port() const { return port_; }
+  /// Stops running jobs (they end INTERRUPTED), stops accepting calls, lets calls in flight
+  /// finish within `grace` (with gRPC 1.51 this takes the whole `grace` while idle clients stay
+  /// connected) and releases the data directory.
+  void Shutdown(std::chrono::milliseconds grace = std::chrono::seconds(5));
+
+ private:
+  struct State;
+  DonServer() = default;
+
+  std::unique_ptr<State> state_;
+  std::unique_ptr<grpc::Server> server_;
+  std::atomic<bool> stopping_{false};
+  int port_ = 0;
+};
+
+}  // namespace don::server
