@@ -73,13 +73,15 @@ endif()
 don_module(model PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS ${TORCH_LIBRARIES})
 don_module(training PUBLIC_DEPS don_scene don_geometry don_model ${OpenCV_LIBS}
            PRIVATE_DEPS ${TORCH_LIBRARIES})
+don_module(eval PUBLIC_DEPS don_model don_scene ${OpenCV_LIBS} PRIVATE_DEPS don_sim yaml-cpp)
 don_module(calib PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS Ceres::ceres)
 
 # Command-line tool ----------------------------------------------------------------------
 file(GLOB DON_TOOL_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tools/*.cc)
 if(DON_TOOL_SOURCES)
   add_executable(don ${DON_TOOL_SOURCES})
-  target_link_libraries(don PRIVATE don_robot don_sim don_scene)
+  target_link_libraries(don PRIVATE don_robot don_sim don_scene don_training don_eval
+                        $<TARGET_NAME_IF_EXISTS:don_fusion> yaml-cpp)
 endif()
 
 # Tests: one GoogleTest executable per module (each process pays ~1 s of library loading),
@@ -115,6 +117,7 @@ don_test_module(tools don_scene)
 don_test_module(fusion don_fusion don_robot)
 don_test_module(model don_model)
 don_test_module(training don_training don_robot ${TORCH_LIBRARIES})
+don_test_module(eval don_eval don_robot)
 don_test_module(calib don_calib don_robot)
 
 # Benchmarks -----------------------------------------------------------------------------
@@ -124,6 +127,13 @@ foreach(src ${DON_BENCH_SOURCES})
   add_executable(${bench_name} ${src})
   target_link_libraries(${bench_name} PRIVATE don_robot don_sim benchmark::benchmark)
 endforeach()
+# Benchmarks of the heavier modules.
+if(TARGET model_bench AND TARGET don_model)
+  target_link_libraries(model_bench PRIVATE don_model ${TORCH_LIBRARIES})
+endif()
+if(TARGET fusion_bench AND TARGET don_fusion)
+  target_link_libraries(fusion_bench PRIVATE don_fusion)
+endif()
 # gRPC server, client and protos.
 if(EXISTS ${CMAKE_SOURCE_DIR}/server/CMakeLists.txt)
   add_subdirectory(server)

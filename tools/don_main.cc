@@ -2,6 +2,7 @@
 //
 //   don objects [--category C]            list the simulator's object library
 //   don collect --out DIR --objects A,B   scan scenes with the simulated robot
+//   don train / don evaluate               training and correspondence evaluation
 
 #include <cstdio>
 #include <cstring>
@@ -18,7 +19,15 @@ void PrintUsage() {
                "  objects  [--category C] [--textured]    list simulator objects\n"
                "  collect  --out DIR --objects A[,B...] [--scenes N] [--objects-per-scene K]\n"
                "           [--deformation 0..1] [--duration-s S] [--seed N]\n"
-               "                                          scan scenes with the simulated robot\n");
+               "                                          scan scenes with the simulated robot\n"
+               "  process  --scene DIR | --scenes-root DIR [--voxel-mm V] [--force]\n"
+               "                                          fusion, rendered depth, object masks\n"
+               "  train    --scenes A,B | --scenes-root DIR --out DIR [--preset P] [--steps N]\n"
+               "           [--width W] [--dim D] [--backbone resnet18|resnet34] [--loss L]\n"
+               "                                          self-supervised training\n"
+               "  evaluate --scenes A,B | --scenes-root DIR --models M1,M2 [--untrained]\n"
+               "           [--object NAME] [--pairs N] [--json FILE]\n"
+               "                                          correspondence metrics (sim ground truth)\n");
 }
 
 }  // namespace
@@ -31,6 +40,9 @@ int main(int argc, char** argv) {
   const std::string command = argv[1];
   if (command == "objects") return don::tools::RunObjects(argc, argv);
   if (command == "collect") return don::tools::RunCollect(argc, argv);
+  if (command == "process") return don::tools::RunProcess(argc, argv);
+  if (command == "train") return don::tools::RunTrain(argc, argv);
+  if (command == "evaluate") return don::tools::RunEvaluate(argc, argv);
   std::fprintf(stderr, "don: unknown command '%s'\n", command.c_str());
   PrintUsage();
   return 2;

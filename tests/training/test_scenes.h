@@ -11,6 +11,7 @@
 #include "core/robot/scan.h"
 #include "core/robot/sim_robot.h"
 #include "core/scene/scene_log.h"
+#include "core/sim/ground_truth.h"
 
 namespace don::training::testing {
 
@@ -64,6 +65,7 @@ inline std::vector<std::filesystem::path> MakeProcessedScenes(const std::filesys
     const auto dir = root / ("scene_" + std::to_string(s));
     std::filesystem::remove_all(dir);
     auto log = scene::SceneLog::Create(dir, robot->camera()).value();
+    if (!robot->world().WriteDescription(log.ground_truth_dir() / "world.yaml").ok()) return {};
     auto summary = robot::ScanScene(
         *robot, poses, {}, &log, [&](int index, const robot::RgbdFrame&, int, int) {
           const sim::RenderOutput& truth = robot->last_ground_truth();
@@ -71,7 +73,9 @@ inline std::vector<std::filesystem::path> MakeProcessedScenes(const std::filesys
           truth.depth_m.convertTo(depth_mm, CV_16UC1, 1000.0);
           mask = truth.instance > 0;
           mask /= 255;
-          absl::Status status = log.WriteRenderedDepthMm(index, depth_mm);
+          absl::Status status = sim::WriteGroundTruthFrame(log.ground_truth_dir(), index, truth);
+          if (!status.ok()) return status;
+          status = log.WriteRenderedDepthMm(index, depth_mm);
           if (!status.ok()) return status;
           return log.WriteMask(index, mask);
         });

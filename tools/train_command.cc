@@ -1,0 +1,213 @@
+// `don train`: self-supervised training on processed scenes; `don evaluate`: correspondence
+// metrics against simulator ground truth.
+
+#include <cstdio>
+#include <filesystem>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "core/common/status_macros.h"
+#include "core/eval/correspondence_eval.h"
+#include "core/training/trainer.h"
+#include "tools/commands.h"
+#include "tools/flags.h"
+#include "tools/progress.h"
+#include "yaml-cpp/yaml.h"
+
+namespace don::tools {
+namespace fs = std::filesystem;
+
+namespace {
+
+// Scene folders from --scenes A,B,... and/or --scenes-root DIR (every child with processed/).
+absl::StatusOr<std::vector<fs::path>> SceneList(const Flags& flags) {
+  std::vector<fs::path> scenes;
+  for (const auto& s : flags.List("scenes")) scenes.emplace_back(s);
+  const std::string root = flags.String("scenes-root");
+  if (!root.empty()) {
+    if (!fs::is_directory(root)) {
+      return absl::InvalidArgumentError(absl::StrCat("--scenes-root ", root, " is not a folder"));
+    }
+    std::vector<fs::path> found;
+    for (const auto& entry : fs::directory_iterator(root)) {
+      if (fs::is_directory(entry.path() / "processed")) found.push_back(entry.path());
+    }
+    std::sort(found.begin(), found.end());
+    scenes.insert(scenes.end(), found.begin(), found.end());
+  }
+  if (scenes.empty()) {
+    return absl::InvalidArgumentError("give scenes with --scenes A,B,... or --scenes-root DIR");
+  }
+  return scenes;
+}
+
+}  // namespace
+
+/// Presets: the paper's recipe and its ablations (paper §5.1, Fig. 4), and the CPU default.
+absl::Status ApplyPreset(const std::string& name, training::TrainerOptions* o) {
+  training::TrainerOptions paper;  // defaults are the paper's standard-SO recipe
+  paper.model.backbone = model::Backbone::kResNet34;
+  paper.model.descriptor_dim = 3;
+  paper.dataset.image_width = 640;
+  paper.dataset.image_height = 480;
+  if (name == "standard-so" || name == "paper") {
+    *o = paper;
+  } else if (name == "no-hard-neg") {
+    *o = paper;
+    o->loss.hard_negative_scaling = false;
+  } else if (name == "no-masking") {
+    *o = paper;
+    o->sample_matches_on_mask = false;
+    o->loss.use_background_nonmatches = false;
+    o->background_randomization_probability = 0;
+  } else if (name == "schmidt") {
+    // Schmidt et al. 2017: no masking, no hard-negative scaling, no background randomisation.
+    *o = paper;
+    o->sample_matches_on_mask = false;
+    o->loss.use_background_nonmatches = false;
+    o->loss.hard_negative_scaling = false;
+    o->background_randomization_probability = 0;
+  } else if (name == "cpu-default") {
+    // Chosen for ~20 minutes on 2 CPU cores: ResNet-18 at 320x240, unit descriptors with the
+    // pixelwise NT-Xent loss (optimises the best-match search directly), two pairs per step.
+    *o = paper;
+    o->model.backbone = model::Backbone::kResNet18;
+    o->model.descriptor_dim = 16;
+    o->model.normalize_descriptors = true;
+    o->dataset.image_width = 320;
+    o->dataset.image_height = 240;
+    o->loss.type = "ntxent";
+    o->loss.temperature = 0.07;
+    o->loss.ntxent_max_matches = 512;
+    o->pairs_per_step = 2;
+    o->learning_rate = 3e-4;
+    o->steps = 1500;
+    o->lr_decay_every = 300;
+    o->lr_decay = 0.7;
+    o->matches_per_pair = 2000;
+  } else if (name == "specific" || name == "consistent") {
+    return absl::UnimplementedError(absl::StrCat(
+        "preset '", name, "' needs the multi-object samplers (cross-object loss, synthetic "
+        "multi-object scenes), which are not built yet"));
+  } else {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "unknown preset '", name,
+        "' (known: standard-so, no-hard-neg, no-masking, schmidt, cpu-default)"));
+  }
+  return absl::OkStatus();
+}
+
+namespace {
+
+absl::Status TrainFromFlags(const Flags& flags) {
+  training::TrainerOptions o;
+  DON_RETURN_IF_ERROR(ApplyPreset(flags.String("preset", "cpu-default"), &o));
+  DON_ASSIGN_OR_RETURN(o.scenes, SceneList(flags));
+  o.output_dir = flags.String("out");
+  if (o.output_dir.empty()) return absl::InvalidArgumentError("--out DIR is required");
+  DON_ASSIGN_OR_RETURN(o.steps, flags.Int("steps", o.steps, 1, 1000000));
+  DON_ASSIGN_OR_RETURN(o.pairs_per_step, flags.Int("pairs-per-step", o.pairs_per_step, 1, 64));
+  DON_ASSIGN_OR_RETURN(o.dataset.image_width,
+                       flags.Int("width", o.dataset.image_width, 16, 4096));
+  o.dataset.image_height = o.dataset.image_width * 3 / 4;
+  DON_ASSIGN_OR_RETURN(o.model.descriptor_dim, flags.Int("dim", o.model.descriptor_dim, 1, 512));
+  DON_ASSIGN_OR_RETURN(o.num_threads, flags.Int("threads", 2, 1, 64));
+  DON_ASSIGN_OR_RETURN(int seed, flags.Int("seed", 1, 0, 1 << 30));
+  o.seed = seed;
+  DON_ASSIGN_OR_RETURN(o.learning_rate, flags.Double("lr", o.learning_rate, 1e-7, 1.0));
+  DON_ASSIGN_OR_RETURN(o.checkpoint_every, flags.Int("checkpoint-every", o.checkpoint_every, 1, 1000000));
+  if (flags.Has("backbone")) {
+    DON_ASSIGN_OR_RETURN(o.model.backbone, model::ParseBackbone(flags.String("backbone")));
+  }
+  if (flags.Has("loss")) o.loss.type = flags.String("loss");
+  o.initial_weights = flags.String("init", "");
+  ProgressBar bar("train");
+  DON_ASSIGN_OR_RETURN(
+      training::TrainingResult result,
+      training::Train(o, [&](const training::TrainingProgress& p) {
+        bar.Update(p.step, p.total_steps,
+                   absl::StrFormat("steps  loss %.4f  hard-neg %.3f  %.2f steps/s", p.loss,
+                                   p.hard_negative_rate, p.steps_per_second)
+                       .c_str());
+        return true;
+      }));
+  bar.Finish();
+  std::printf("model: %s (%d steps, resumed from %d, %.1f s)\n", result.model_path.c_str(),
+              result.steps, result.resumed_from_step, result.seconds);
+  std::printf("RESULT steps=%d seconds=%.1f final_loss=%.5f seconds_per_step=%.3f\n",
+              result.steps, result.seconds, result.final_loss,
+              result.seconds / std::max(1, result.steps - result.resumed_from_step));
+  return absl::OkStatus();
+}
+
+int ModelWidth(const fs::path& model_path) {
+  try {
+    const YAML::Node config = YAML::LoadFile((model_path.parent_path() / "config.yaml").string());
+    if (config["image_width"]) return config["image_width"].as<int>();
+  } catch (const YAML::Exception&) {
+  }
+  return 320;
+}
+
+absl::Status EvaluateFromFlags(const Flags& flags) {
+  DON_ASSIGN_OR_RETURN(std::vector<fs::path> scenes, SceneList(flags));
+  const std::vector<std::string> model_paths = flags.List("models");
+  std::vector<std::unique_ptr<model::DescriptorModel>> owned;
+  std::vector<eval::ModelUnderTest> models;
+  for (const auto& path : model_paths) {
+    DON_ASSIGN_OR_RETURN(auto loaded, model::DescriptorModel::Load(path));
+    models.push_back({fs::path(path).parent_path().filename().string(), loaded.get(),
+                      ModelWidth(path)});
+    owned.push_back(std::move(loaded));
+  }
+  if (flags.Has("untrained")) {
+    model::ModelConfig config;
+    config.backbone = model::Backbone::kResNet18;
+    config.descriptor_dim = 16;
+    DON_ASSIGN_OR_RETURN(auto untrained, model::DescriptorModel::Create(config));
+    models.push_back({"untrained resnet18", untrained.get(), 320});
+    owned.push_back(std::move(untrained));
+  }
+  eval::EvalOptions options;
+  options.object = flags.String("object");
+  DON_ASSIGN_OR_RETURN(options.pairs, flags.Int("pairs", 30, 1, 100000));
+  DON_ASSIGN_OR_RETURN(options.queries_per_pair, flags.Int("queries", 20, 1, 10000));
+  options.cross_scene = flags.String("pairing", "cross-scene") != "within-scene";
+  DON_ASSIGN_OR_RETURN(int seed, flags.Int("seed", 1, 0, 1 << 30));
+  options.seed = seed;
+  DON_ASSIGN_OR_RETURN(eval::EvalReport report,
+                       eval::EvaluateCorrespondences(models, scenes, options));
+  std::printf("%s", report.Table().c_str());
+  const std::string json = flags.String("json");
+  if (!json.empty()) {
+    FILE* out = std::fopen(json.c_str(), "w");
+    if (!out) return absl::PermissionDeniedError(absl::StrCat("cannot write ", json));
+    std::fputs(report.Json().c_str(), out);
+    std::fclose(out);
+  }
+  std::printf("%s\n", report.ResultLine().c_str());
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+int RunTrain(int argc, char** argv) {
+  auto flags = Flags::Parse(argc, argv, 2,
+                            {"scenes", "scenes-root", "out", "preset", "steps", "pairs-per-step",
+                             "width", "dim", "threads", "seed", "lr", "backbone", "loss", "init",
+                             "checkpoint-every"});
+  if (!flags.ok()) return ExitCodeFor(flags.status(), "train");
+  return ExitCodeFor(TrainFromFlags(*flags), "train");
+}
+
+int RunEvaluate(int argc, char** argv) {
+  auto flags = Flags::Parse(argc, argv, 2,
+                            {"scenes", "scenes-root", "models", "object", "pairs", "queries",
+                             "pairing", "seed", "json"},
+                            {"untrained"});
+  if (!flags.ok()) return ExitCodeFor(flags.status(), "evaluate");
+  return ExitCodeFor(EvaluateFromFlags(*flags), "evaluate");
+}
+
+}  // namespace don::tools
