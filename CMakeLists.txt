@@ -74,6 +74,12 @@ don_module(model PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS ${TORCH_LI
 don_module(training PUBLIC_DEPS don_scene don_geometry don_model ${OpenCV_LIBS}
            PRIVATE_DEPS ${TORCH_LIBRARIES})
 don_module(eval PUBLIC_DEPS don_model don_scene ${OpenCV_LIBS} PRIVATE_DEPS don_sim yaml-cpp)
+don_module(grasp PUBLIC_DEPS don_geometry don_robot ${OpenCV_LIBS}
+           PRIVATE_DEPS Ceres::ceres ${PCL_LIBRARIES})
+if(TARGET don_grasp)
+  target_include_directories(don_grasp SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+  target_compile_definitions(don_grasp PRIVATE ${PCL_DEFINITIONS})
+endif()
 don_module(calib PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS Ceres::ceres)
 
 # Command-line tool ----------------------------------------------------------------------
@@ -118,6 +124,7 @@ don_test_module(fusion don_fusion don_robot)
 don_test_module(model don_model)
 don_test_module(training don_training don_robot ${TORCH_LIBRARIES})
 don_test_module(eval don_eval don_robot)
+don_test_module(grasp don_grasp don_robot)
 don_test_module(calib don_calib don_robot)
 
 # Benchmarks -----------------------------------------------------------------------------

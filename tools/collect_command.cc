@@ -9,12 +9,11 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "core/common/status_macros.h"
-#include "core/robot/scan.h"
+#include "core/robot/collect.h"
 #include "core/robot/sim_robot.h"
 #include "core/scene/scene_log.h"
-#include "core/sim/ground_truth.h"
+#include "core/sim/contact_sheet.h"
 #include "core/sim/object_library.h"
-#include "opencv2/imgproc.hpp"
 #include "tools/commands.h"
 #include "tools/flags.h"
 #include "tools/progress.h"
@@ -53,47 +52,6 @@ int RunObjects(int argc, char** argv) {
 
 namespace {
 
-/// A contact sheet: for a few frames, RGB | depth colour map | ground-truth object mask.
-absl::Status WriteContactSheet(const scene::SceneLog& log, const fs::path& path) {
-  const std::vector<int> indices = log.FrameIndices();
-  if (indices.empty()) return absl::FailedPreconditionError("scene has no frames");
-  const int rows = std::min<int>(4, indices.size());
-  const int tile_w = 320, tile_h = 240;
-  cv::Mat sheet(rows * tile_h, 3 * tile_w, CV_8UC3, cv::Scalar(0, 0, 0));
-  for (int r = 0; r < rows; ++r) {
-    const int index = indices[(indices.size() - 1) * r / std::max(1, rows - 1)];
-    DON_ASSIGN_OR_RETURN(cv::Mat rgb, log.ReadRgb(index));
-    DON_ASSIGN_OR_RETURN(cv::Mat depth, log.ReadDepthMm(index));
-    DON_ASSIGN_OR_RETURN(sim::GroundTruthFrame truth,
-                         sim::ReadGroundTruthFrame(log.ground_truth_dir(), index));
-    cv::Mat tile;
-    cv::resize(rgb, tile, cv::Size(tile_w, tile_h), 0, 0, cv::INTER_AREA);
-    tile.copyTo(sheet(cv::Rect(0, r * tile_h, tile_w, tile_h)));
-    // Depth: 0.3 m .. 1.2 m mapped onto a colour map; invalid pixels black.
-    cv::Mat depth8, coloured;
-    depth.convertTo(depth8, CV_8U, 255.0 / 900.0, -300.0 * 255.0 / 900.0);
-    cv::applyColorMap(depth8, coloured, cv::COLORMAP_TURBO);
-    cv::cvtColor(coloured, coloured, cv::COLOR_BGR2RGB);
-    coloured.setTo(cv::Scalar(0, 0, 0), depth == 0);
-    cv::resize(coloured, tile, cv::Size(tile_w, tile_h), 0, 0, cv::INTER_NEAREST);
-    tile.copyTo(sheet(cv::Rect(tile_w, r * tile_h, tile_w, tile_h)));
-    cv::Mat overlay = rgb.clone();
-    overlay.setTo(cv::Scalar(255, 40, 40), truth.instance > 0);
-    cv::addWeighted(rgb, 0.45, overlay, 0.55, 0, overlay);
-    cv::resize(overlay, tile, cv::Size(tile_w, tile_h), 0, 0, cv::INTER_AREA);
-    tile.copyTo(sheet(cv::Rect(2 * tile_w, r * tile_h, tile_w, tile_h)));
-    cv::putText(sheet, absl::StrCat("frame ", index), cv::Point(6, r * tile_h + 18),
-                cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
-  }
-  cv::putText(sheet, "rgb", cv::Point(tile_w - 40, 18), cv::FONT_HERSHEY_SIMPLEX, 0.5,
-              cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
-  cv::putText(sheet, "depth (raw sensor)", cv::Point(2 * tile_w - 160, 18),
-              cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
-  cv::putText(sheet, "object mask (sim ground truth)", cv::Point(3 * tile_w - 260, 18),
-              cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
-  return scene::WriteImage(path, sheet);
-}
-
 absl::Status Collect(const Flags& flags) {
   const std::string out = flags.String("out");
   if (out.empty()) return absl::InvalidArgumentError("--out DIR is required");
@@ -126,8 +84,8 @@ absl::Status Collect(const Flags& flags) {
   }
   for (int s = 0; s < scenes; ++s) {
     if (fs::exists(fs::path(out) / absl::StrFormat("scene_%03d", s) / "processed")) {
-      return absl::AlreadyExistsError(absl::StrFormat(
-          "%s already holds scene_%03d; choose an empty --out folder", out, s));
+      return absl::AlreadyExistsError(
+          absl::StrFormat("%s already holds scene_%03d; choose an empty --out folder", out, s));
     }
   }
 
@@ -137,45 +95,29 @@ absl::Status Collect(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(std::unique_ptr<robot::SimRobot> robot,
                        robot::SimRobot::Create(std::move(world), robot_options));
   std::mt19937 rng(static_cast<uint32_t>(seed));
+  robot::CollectSceneOptions collect_options;
+  collect_options.objects_per_scene = per_scene;
+  collect_options.deformation = deformation;
+  collect_options.duration_s = duration_s;
   for (int s = 0; s < scenes; ++s) {
     const auto start = std::chrono::steady_clock::now();
-    // Choose this scene's objects, arrange and deform them, change the light.
-    std::vector<std::shared_ptr<const sim::ObjectModel>> chosen = models;
-    std::shuffle(chosen.begin(), chosen.end(), rng);
-    chosen.resize(per_scene);
-    sim::SimWorld& world_ref = robot->world();
-    DON_RETURN_IF_ERROR(world_ref.PlaceRandomly(chosen, deformation, &rng));
-    world_ref.set_lighting(sim::SimWorld::RandomLighting(&rng));
-    DON_RETURN_IF_ERROR(world_ref.Commit());
-
-    sim::ScanTrajectoryOptions trajectory_options;
-    trajectory_options.duration_s = duration_s;
-    trajectory_options.target_W = world_ref.workspace_centre_W();
-    const auto trajectory = sim::MakeScanTrajectory(trajectory_options, &rng);
-
     const fs::path scene_dir = fs::path(out) / absl::StrFormat("scene_%03d", s);
     DON_ASSIGN_OR_RETURN(scene::SceneLog log, scene::SceneLog::Create(scene_dir, robot->camera()));
-    DON_RETURN_IF_ERROR(world_ref.WriteDescription(log.ground_truth_dir() / "world.yaml"));
     ProgressBar bar(absl::StrFormat("scene %d/%d", s + 1, scenes));
     DON_ASSIGN_OR_RETURN(
-        robot::ScanSummary summary,
-        robot::ScanScene(*robot, trajectory, {}, &log,
-                         [&](int index, const robot::RgbdFrame&, int done, int total) {
-                           bar.Update(done, total, "frames");
-                           return sim::WriteGroundTruthFrame(log.ground_truth_dir(), index,
-                                                             robot->last_ground_truth());
-                         }));
+        robot::CollectedScene collected,
+        robot::CollectScene(*robot, models, collect_options, &rng, &log, [&](int done, int total) {
+          bar.Update(done, total, "frames");
+          return absl::OkStatus();
+        }));
     bar.Finish();
-    DON_RETURN_IF_ERROR(WriteContactSheet(log, scene_dir / "contact_sheet.png"));
-    std::vector<std::string> placed;
-    for (const auto& object : world_ref.objects()) {
-      placed.push_back(absl::StrCat(object.model->name, " (", object.deformation.DebugString(), ")"));
-    }
+    DON_RETURN_IF_ERROR(sim::WriteContactSheet(log, scene_dir / "contact_sheet.png"));
+    const robot::ScanSummary& summary = collected.scan;
     const double seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     std::printf("%s: %d of %d trajectory poses kept, %.1f s; objects: %s\n",
-                scene_dir.string().c_str(), summary.kept_frames, summary.trajectory_poses,
-                seconds, absl::StrJoin(placed, ", ").c_str());
+                scene_dir.string().c_str(), summary.kept_frames, summary.trajectory_poses, seconds,
+                absl::StrJoin(collected.object_descriptions, ", ").c_str());
     std::printf("RESULT scene=%s kept_frames=%d trajectory_poses=%d seconds=%.2f\n",
                 scene_dir.filename().string().c_str(), summary.kept_frames,
                 summary.trajectory_poses, seconds);
@@ -186,9 +128,9 @@ absl::Status Collect(const Flags& flags) {
 }  // namespace
 
 int RunCollect(int argc, char** argv) {
-  auto flags = Flags::Parse(argc, argv, 2,
-                            {"out", "objects", "scenes", "objects-per-scene", "deformation",
-                             "duration-s", "seed"});
+  auto flags = Flags::Parse(
+      argc, argv, 2,
+      {"out", "objects", "scenes", "objects-per-scene", "deformation", "duration-s", "seed"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "collect");
   return ExitCodeFor(Collect(*flags), "collect");
 }

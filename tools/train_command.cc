@@ -73,13 +73,16 @@ absl::Status ApplyPreset(const std::string& name, training::TrainerOptions* o) {
     // pixelwise NT-Xent loss (optimises the best-match search directly), two pairs per step.
     *o = paper;
     o->model.backbone = model::Backbone::kResNet18;
+    o->model.decoder = model::Decoder::kFpn;
     o->model.descriptor_dim = 16;
     o->model.normalize_descriptors = true;
     o->dataset.image_width = 320;
     o->dataset.image_height = 240;
     o->loss.type = "ntxent";
     o->loss.temperature = 0.07;
-    o->loss.ntxent_max_matches = 512;
+    o->loss.ntxent_max_matches = 1024;
+    o->masked_nonmatches = 1024;
+    o->background_nonmatches = 512;
     o->pairs_per_step = 2;
     o->learning_rate = 3e-4;
     o->steps = 1500;
@@ -120,7 +123,12 @@ absl::Status TrainFromFlags(const Flags& flags) {
   if (flags.Has("backbone")) {
     DON_ASSIGN_OR_RETURN(o.model.backbone, model::ParseBackbone(flags.String("backbone")));
   }
+  if (flags.Has("decoder")) {
+    DON_ASSIGN_OR_RETURN(o.model.decoder, model::ParseDecoder(flags.String("decoder")));
+  }
   if (flags.Has("loss")) o.loss.type = flags.String("loss");
+  DON_ASSIGN_OR_RETURN(o.matches_per_pair, flags.Int("matches", o.matches_per_pair, 1, 1000000));
+  DON_ASSIGN_OR_RETURN(o.loss.temperature, flags.Double("temperature", o.loss.temperature, 1e-4, 10));
   o.initial_weights = flags.String("init", "");
   ProgressBar bar("train");
   DON_ASSIGN_OR_RETURN(
@@ -196,7 +204,7 @@ int RunTrain(int argc, char** argv) {
   auto flags = Flags::Parse(argc, argv, 2,
                             {"scenes", "scenes-root", "out", "preset", "steps", "pairs-per-step",
                              "width", "dim", "threads", "seed", "lr", "backbone", "loss", "init",
-                             "checkpoint-every"});
+                             "checkpoint-every", "decoder", "matches", "temperature"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "train");
   return ExitCodeFor(TrainFromFlags(*flags), "train");
 }

@@ -86,6 +86,18 @@ absl::StatusOr<ModelConfig> ConfigFromDict(const c10::impl::GenericDict& dict,
   if (!parsed_dilation.ok()) return parsed_dilation.status();
   config.dilation = *parsed_dilation;
 
+  // Files written before the decoder option existed are the paper's dilated network.
+  if (dict.contains(torch::IValue(std::string("decoder")))) {
+    const torch::IValue decoder = dict.at(torch::IValue(std::string("decoder")));
+    if (!decoder.isString()) return absl::InvalidArgumentError("\"decoder\" is not a string");
+    auto parsed_decoder = ParseDecoder(decoder.toStringRef());
+    if (!parsed_decoder.ok()) return parsed_decoder.status();
+    config.decoder = *parsed_decoder;
+    auto channels = Field(dict, "fpn_channels", path);
+    if (!channels.ok()) return channels.status();
+    if (!channels->isInt()) return absl::InvalidArgumentError("\"fpn_channels\" is not an int");
+    config.fpn_channels = static_cast<int>(channels->toInt());
+  }
   auto dim = Field(dict, "descriptor_dim", path);
   if (!dim.ok()) return dim.status();
   if (!dim->isInt()) return absl::InvalidArgumentError("\"descriptor_dim\" is not an int");
@@ -153,11 +165,32 @@ DescriptorNetImpl::DescriptorNetImpl(const ModelConfig& config) : config_(config
   bn1_ = register_module("bn1", torch::nn::BatchNorm2d(64));
   layer1_ = register_module("layer1", MakeLayer(64, 64, blocks[0], 1, 1, 1));
   layer2_ = register_module("layer2", MakeLayer(64, 128, blocks[1], 2, 1, 1));
-  // Output stride 8: layer3 and layer4 keep stride 1 and dilate instead.
-  layer3_ = register_module("layer3", MakeLayer(128, 256, blocks[2], 1, 2, torchvision ? 1 : 2));
-  layer4_ = register_module("layer4", MakeLayer(256, 512, blocks[3], 1, 4, torchvision ? 2 : 4));
-  head_ = register_module(
-      "head", torch::nn::Conv2d(torch::nn::Conv2dOptions(512, config.descriptor_dim, 1)));
+  if (config.decoder == Decoder::kFpn) {
+    // Plain ResNet strides (32 at layer4) and a feature-pyramid decoder back to stride 4.
+    layer3_ = register_module("layer3", MakeLayer(128, 256, blocks[2], 2, 1, 1));
+    layer4_ = register_module("layer4", MakeLayer(256, 512, blocks[3], 2, 1, 1));
+    const int64_t c = config.fpn_channels;
+    auto lateral = [&](const char* name, int64_t in) {
+      return register_module(name, torch::nn::Conv2d(torch::nn::Conv2dOptions(in, c, 1)));
+    };
+    lateral1_ = lateral("lateral1", 64);
+    lateral2_ = lateral("lateral2", 128);
+    lateral3_ = lateral("lateral3", 256);
+    lateral4_ = lateral("lateral4", 512);
+    smooth_ = register_module(
+        "smooth", torch::nn::Conv2d(torch::nn::Conv2dOptions(c, c, 3).padding(1).bias(false)));
+    smooth_bn_ = register_module("smooth_bn", torch::nn::BatchNorm2d(c));
+    head_ = register_module(
+        "head", torch::nn::Conv2d(torch::nn::Conv2dOptions(c, config.descriptor_dim, 1)));
+  } else {
+    // Output stride 8: layer3 and layer4 keep stride 1 and dilate instead.
+    layer3_ =
+        register_module("layer3", MakeLayer(128, 256, blocks[2], 1, 2, torchvision ? 1 : 2));
+    layer4_ =
+        register_module("layer4", MakeLayer(256, 512, blocks[3], 1, 4, torchvision ? 2 : 4));
+    head_ = register_module(
+        "head", torch::nn::Conv2d(torch::nn::Conv2dOptions(512, config.descriptor_dim, 1)));
+  }
 
   torch::NoGradGuard no_grad;
   for (auto& module : modules(/*include_self=*/false)) {
@@ -192,6 +225,24 @@ torch::nn::Sequential DescriptorNetImpl::MakeLayer(int64_t in_planes, int64_t pl
 torch::Tensor DescriptorNetImpl::ForwardCoarse(torch::Tensor images) {
   torch::Tensor x = torch::relu(bn1_->forward(conv1_->forward(images)));
   x = torch::max_pool2d(x, /*kernel_size=*/3, /*stride=*/2, /*padding=*/1);
+  if (config_.decoder == Decoder::kFpn) {
+    const torch::Tensor c1 = layer1_->forward(x);
+    const torch::Tensor c2 = layer2_->forward(c1);
+    const torch::Tensor c3 = layer3_->forward(c2);
+    const torch::Tensor c4 = layer4_->forward(c3);
+    auto up_add = [](const torch::Tensor& coarse, const torch::Tensor& fine) {
+      return fine + F::interpolate(coarse, F::InterpolateFuncOptions()
+                                               .size(std::vector<int64_t>{fine.size(2), fine.size(3)})
+                                               .mode(torch::kBilinear)
+                                               .align_corners(false));
+    };
+    torch::Tensor p = lateral4_->forward(c4);
+    p = up_add(p, lateral3_->forward(c3));
+    p = up_add(p, lateral2_->forward(c2));
+    p = up_add(p, lateral1_->forward(c1));
+    p = torch::relu(smooth_bn_->forward(smooth_->forward(p)));
+    return head_->forward(p);
+  }
   x = layer1_->forward(x);
   x = layer2_->forward(x);
   x = layer3_->forward(x);
@@ -233,6 +284,8 @@ absl::Status SaveDescriptorNet(DescriptorNet& net, const std::string& path) {
     dict.insert(std::string("version"), kFormatVersion);
     dict.insert(std::string("backbone"), BackboneName(config.backbone));
     dict.insert(std::string("dilation"), DilationSchemeName(config.dilation));
+    dict.insert(std::string("decoder"), DecoderName(config.decoder));
+    dict.insert(std::string("fpn_channels"), static_cast<int64_t>(config.fpn_channels));
     dict.insert(std::string("descriptor_dim"), static_cast<int64_t>(config.descriptor_dim));
     dict.insert(std::string("normalize_descriptors"), config.normalize_descriptors);
     dict.insert(

@@ -75,6 +75,11 @@ class DescriptorNetImpl : public torch::nn::Module {
   torch::nn::BatchNorm2d bn1_{nullptr};
   torch::nn::Sequential layer1_{nullptr}, layer2_{nullptr}, layer3_{nullptr}, layer4_{nullptr};
   torch::nn::Conv2d head_{nullptr};
+  // Decoder::kFpn only: lateral 1x1 convs (layer1..layer4 -> fpn_channels) and the smoothing
+  // 3x3 conv + BatchNorm at stride 4.
+  torch::nn::Conv2d lateral1_{nullptr}, lateral2_{nullptr}, lateral3_{nullptr},
+      lateral4_{nullptr}, smooth_{nullptr};
+  torch::nn::BatchNorm2d smooth_bn_{nullptr};
   torch::Tensor mean_, std_;  // 1 x 3 x 1 x 1, not registered (not part of the state dict)
 };
 TORCH_MODULE(DescriptorNet);

@@ -23,6 +23,17 @@ absl::StatusOr<Backbone> ParseBackbone(const std::string& name) {
       absl::StrCat("unknown backbone \"", name, "\" (expected resnet18 or resnet34)"));
 }
 
+std::string DecoderName(Decoder decoder) {
+  return decoder == Decoder::kFpn ? "fpn" : "dilated8";
+}
+
+absl::StatusOr<Decoder> ParseDecoder(const std::string& name) {
+  if (name == "dilated8") return Decoder::kDilated8;
+  if (name == "fpn") return Decoder::kFpn;
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown decoder \"", name, "\" (expected dilated8 or fpn)"));
+}
+
 std::string DilationSchemeName(DilationScheme scheme) {
   switch (scheme) {
     case DilationScheme::kEveryBlock:
@@ -44,6 +55,10 @@ absl::Status ValidateModelConfig(const ModelConfig& config) {
   if (config.descriptor_dim < 1 || config.descriptor_dim > 512) {
     return absl::InvalidArgumentError(
         absl::StrCat("descriptor_dim ", config.descriptor_dim, " outside [1, 512]"));
+  }
+  if (config.fpn_channels < 8 || config.fpn_channels > 1024) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("fpn_channels ", config.fpn_channels, " outside [8, 1024]"));
   }
   if (config.num_threads < 0) {
     return absl::InvalidArgumentError(

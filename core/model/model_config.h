@@ -34,6 +34,17 @@ enum class DilationScheme {
 };
 
 /// "resnet18" / "resnet34"; "every_block" / "torchvision" (the names used in weight files).
+/// How descriptors get back to full resolution.
+/// - kDilated8 (the paper): layer3/layer4 dilated instead of strided (output stride 8), a 1x1
+///   head, bilinear upsampling. Expensive: layer4 runs at 1/8 resolution.
+/// - kFpn: a plain stride-32 ResNet with a feature-pyramid decoder (lateral 1x1 convs from
+///   layer1..layer4, top-down upsample-and-add to stride 4, a 3x3 conv), then the 1x1 head and
+///   bilinear upsampling. About 4x cheaper for ResNet-18 at 320x240, with skip connections for
+///   pixel precision (DESIGN.md, "levers").
+enum class Decoder { kDilated8, kFpn };
+std::string DecoderName(Decoder decoder);
+absl::StatusOr<Decoder> ParseDecoder(const std::string& name);
+
 std::string BackboneName(Backbone backbone);
 absl::StatusOr<Backbone> ParseBackbone(const std::string& name);
 std::string DilationSchemeName(DilationScheme scheme);
@@ -43,6 +54,8 @@ struct ModelConfig {
   Backbone backbone = Backbone::kResNet34;
   DilationScheme dilation = DilationScheme::kEveryBlock;
   /// Descriptor dimension D, 1..512 (the paper's default is 3).
+  Decoder decoder = Decoder::kDilated8;
+  int fpn_channels = 96;  ///< decoder width for kFpn
   int descriptor_dim = 3;
   /// Scale every descriptor to unit length (off in the paper).
   bool normalize_descriptors = false;

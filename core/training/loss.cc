@@ -105,22 +105,58 @@ LossTerms NtXentLoss(const torch::Tensor& da, const torch::Tensor& db, const Pai
     terms.total = (da.sum() + db.sum()) * 0.0;
     return terms;
   }
-  const int64_t dim = da.size(0);
-  const torch::Tensor fa = torch::nn::functional::normalize(
-      da.reshape({dim, -1}), torch::nn::functional::NormalizeFuncOptions().dim(0));
-  const torch::Tensor fb = torch::nn::functional::normalize(
-      db.reshape({dim, -1}), torch::nn::functional::NormalizeFuncOptions().dim(0));
+  const int64_t dim = da.size(0), height = db.size(1), width = db.size(2);
+  namespace F = torch::nn::functional;
+  const torch::Tensor fa = F::normalize(da.reshape({dim, -1}), F::NormalizeFuncOptions().dim(0));
+  const torch::Tensor fb = F::normalize(db.reshape({dim, -1}), F::NormalizeFuncOptions().dim(0));
   const torch::Tensor qa = fa.index_select(1, matches_a).t();  // N x D
-  const torch::Tensor qb = fb.index_select(1, matches_b).t();
-  const torch::Tensor logits_ab = torch::mm(qa, fb) / o.temperature;  // N x HW
-  const torch::Tensor logits_ba = torch::mm(qb, fa) / o.temperature;
-  const torch::Tensor loss_ab = torch::nn::functional::cross_entropy(logits_ab, matches_b);
-  const torch::Tensor loss_ba = torch::nn::functional::cross_entropy(logits_ba, matches_a);
-  terms.total = 0.5 * (loss_ab + loss_ba);
+  const torch::Tensor positive = (qa * fb.index_select(1, matches_b).t()).sum(1, true);  // N x 1
+  const torch::Tensor b_u = matches_b.remainder(width), b_v = matches_b.div(width, "floor");
+  std::vector<torch::Tensor> logits = {positive};
+  std::vector<torch::Tensor> valid = {torch::ones_like(positive, torch::kBool)};
+  // Local negatives: random pixels at 2..radius px from the true match.
+  if (o.local_negatives > 0) {
+    const int64_t n = matches_b.size(0), k = o.local_negatives;
+    const torch::Tensor radius = torch::rand({n, k}) * (o.local_radius_px - 2.0) + 2.0;
+    const torch::Tensor angle = torch::rand({n, k}) * (2.0 * M_PI);
+    const torch::Tensor u = (b_u.unsqueeze(1).to(torch::kFloat) + radius * angle.cos())
+                                .round().clamp(0, width - 1).to(torch::kInt64);
+    const torch::Tensor v = (b_v.unsqueeze(1).to(torch::kFloat) + radius * angle.sin())
+                                .round().clamp(0, height - 1).to(torch::kInt64);
+    const torch::Tensor flat = (v * width + u).reshape({-1});
+    const torch::Tensor local = fb.index_select(1, flat).t().reshape({n, k, dim});
+    logits.push_back((local * qa.unsqueeze(1)).sum(2));  // N x K
+    const torch::Tensor gap = ((u - b_u.unsqueeze(1)).pow(2) + (v - b_v.unsqueeze(1)).pow(2))
+                                  .to(torch::kFloat);
+    valid.push_back(gap > o.exclusion_radius_px * o.exclusion_radius_px);
+  }
+  // Pool negatives (masked and background pixels of B), by one matrix product.
+  std::vector<torch::Tensor> pools;
+  for (const torch::Tensor& p : {s.masked_pool_b, s.background_pool_b}) {
+    if (p.defined() && p.numel() > 0) pools.push_back(p);
+  }
+  if (!pools.empty()) {
+    const torch::Tensor pool = torch::cat(pools);
+    logits.push_back(torch::mm(qa, fb.index_select(1, pool)));  // N x P
+    const torch::Tensor pool_u = pool.remainder(width), pool_v = pool.div(width, "floor");
+    const torch::Tensor gap = ((pool_u.unsqueeze(0) - b_u.unsqueeze(1)).pow(2) +
+                               (pool_v.unsqueeze(0) - b_v.unsqueeze(1)).pow(2))
+                                  .to(torch::kFloat);
+    valid.push_back(gap > o.exclusion_radius_px * o.exclusion_radius_px);
+  }
+  const torch::Tensor all_valid = torch::cat(valid, 1);
+  const torch::Tensor scores = torch::cat(logits, 1);
+  const torch::Tensor masked =
+      (scores / o.temperature).masked_fill(all_valid.logical_not(), -1e9);
+  const torch::Tensor target = torch::zeros({terms.matches}, torch::kInt64);
+  terms.total = F::cross_entropy(masked, target);
   terms.match = terms.total.item<double>();
-  // "Hard negatives" here: pixels scoring above the true match, as a fraction of all pixels.
-  const torch::Tensor true_logit = logits_ab.gather(1, matches_b.unsqueeze(1));
-  terms.hard_negative_rate = (logits_ab > true_logit).to(torch::kFloat).mean().item<double>();
+  // "Hard negatives" here: negatives scoring above the true match.
+  const torch::Tensor negatives = scores.slice(1, 1);
+  const torch::Tensor negatives_valid = all_valid.slice(1, 1);
+  const int64_t count = negatives_valid.sum().item<int64_t>();
+  terms.hard_negative_rate =
+      count > 0 ? ((negatives > positive) & negatives_valid).sum().item<double>() / count : 0.0;
   return terms;
 }
 

@@ -14,10 +14,13 @@
 //    b_i are not non-matches of i. With pools of 75 + 75 pixels this is the paper's 150
 //    non-matches per match, shared between the matches of one pair.
 //      ||a - p||^2 = ||a||^2 + ||p||^2 - 2 a.p   (N x P via one GEMM)
-// 2. Pixelwise NT-Xent (InfoNCE) on unit-length descriptors: for each match i, a softmax over
-//    all H x W pixels of B with logits a_i . b(u) / temperature and the true pixel b_i as the
-//    target — it optimises exactly the best-match search used at test time, with no margins.
-//    Symmetric (A->B and B->A).
+// 2. Pixelwise NT-Xent (InfoNCE) on unit-length descriptors: for each match i, a softmax with
+//    logits a_i . b(u) / temperature over the true pixel b_i (the target) and negatives u of B:
+//    the pool pixels (masked + background) and `local_negatives` pixels 2..`local_radius_px`
+//    around b_i, which teach the peak to be sharp where the best-match search needs it. It
+//    optimises the best-match search used at test time, with no margins. (A softmax over all
+//    H x W pixels is the exact version; at 320x240 it costs ~6 s per step here, mostly fresh
+//    memory for the N x H x W logits, so negatives are sampled.)
 
 #include <torch/torch.h>
 
@@ -39,7 +42,9 @@ struct LossOptions {
   bool use_background_nonmatches = true;  ///< false: the "no-masking" style ablation uses one pool
   double exclusion_radius_px = 2.0;
   double temperature = 0.1;        ///< NT-Xent
-  int ntxent_max_matches = 512;    ///< matches used per pair by NT-Xent (memory ~ N x H x W)
+  int ntxent_max_matches = 1024;   ///< matches used per pair by NT-Xent
+  int local_negatives = 8;         ///< NT-Xent: negatives per match near its true pixel
+  double local_radius_px = 10.0;
 };
 
 /// The supervision of one image pair (flat pixel indices, int64 tensors on the descriptors'

@@ -229,12 +229,13 @@ std::string ConfigYaml(const TrainerOptions& o, int steps_done) {
   std::string scenes;
   for (const auto& s : o.scenes) absl::StrAppend(&scenes, "  - ", s.string(), "\n");
   return absl::StrFormat(
-      "backbone: %s\ndescriptor_dim: %d\nnormalize_descriptors: %s\nimage_width: %d\n"
+      "backbone: %s\ndecoder: %s\ndescriptor_dim: %d\nnormalize_descriptors: %s\nimage_width: %d\n"
       "image_height: %d\nloss: %s\nhard_negative_scaling: %s\nmasked_margin: %g\n"
       "background_margin: %g\ntemperature: %g\nsteps: %d\npairs_per_step: %d\n"
       "learning_rate: %g\nmatches_per_pair: %d\nmasked_nonmatches: %d\n"
       "background_nonmatches: %d\nsample_matches_on_mask: %s\nseed: %d\nscenes:\n%s",
-      model::BackboneName(o.model.backbone), o.model.descriptor_dim,
+      model::BackboneName(o.model.backbone), model::DecoderName(o.model.decoder),
+      o.model.descriptor_dim,
       o.model.normalize_descriptors ? "true" : "false", o.dataset.image_width,
       o.dataset.image_height, o.loss.type, o.loss.hard_negative_scaling ? "true" : "false",
       o.loss.masked_margin, o.loss.background_margin, o.loss.temperature, steps_done,
@@ -318,6 +319,7 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
       checkpoint.step = std::stoi(ReadText(resume_dir / "step"));
       checkpoint.log = ReadText(resume_dir / "log.csv");
       if (net->config().backbone != o.model.backbone ||
+          net->config().decoder != o.model.decoder ||
           net->config().descriptor_dim != o.model.descriptor_dim) {
         return absl::FailedPreconditionError(absl::StrCat(
             "checkpoint in ", resume_dir.string(),

@@ -34,7 +34,7 @@ struct LossSettings {
   bool hard_negative_scaling = true;
   bool use_background_nonmatches = true;
   double temperature = 0.1;
-  int ntxent_max_matches = 512;
+  int ntxent_max_matches = 1024;
 };
 
 struct TrainerOptions {

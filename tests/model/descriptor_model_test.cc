@@ -144,3 +144,35 @@ TEST(ModelConfigTest, NamesRoundTrip) {
 
 }  // namespace
 }  // namespace don::model
+
+namespace don::model {
+namespace {
+
+TEST(DescriptorModelFpnTest, FpnDecoderComputesFullSizeDescriptorsAndRoundTrips) {
+  ModelConfig config = TinyConfig();
+  config.decoder = Decoder::kFpn;
+  config.fpn_channels = 16;
+  config.descriptor_dim = 5;
+  auto model = DescriptorModel::Create(config);
+  ASSERT_TRUE(model.ok()) << model.status();
+  const cv::Mat image = RandomImage(80, 60, 9);  // not a multiple of 32: the decoder resizes
+  auto descriptors = (*model)->Compute(image);
+  ASSERT_TRUE(descriptors.ok()) << descriptors.status();
+  EXPECT_EQ(descriptors->cols, 80);
+  EXPECT_EQ(descriptors->rows, 60);
+  EXPECT_EQ(descriptors->channels(), 5);
+  const std::string path = TempPath("descriptor_model_test_fpn.pt");
+  ASSERT_TRUE((*model)->Save(path).ok());
+  auto loaded = DescriptorModel::Load(path, 2);
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  EXPECT_EQ((*loaded)->config().decoder, Decoder::kFpn);
+  EXPECT_EQ((*loaded)->config().fpn_channels, 16);
+  EXPECT_EQ(MaxAbsDifference(*descriptors, (*loaded)->Compute(image).value()), 0.0);
+  // The paper's dilated network is a different architecture of the same backbone.
+  EXPECT_EQ(ParseDecoder("dilated8").value(), Decoder::kDilated8);
+  EXPECT_EQ(ParseDecoder("unet").status().code(), absl::StatusCode::kInvalidArgument);
+  std::remove(path.c_str());
+}
+
+}  // namespace
+}  // namespace don::model

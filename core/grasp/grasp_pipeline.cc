@@ -1,0 +1,147 @@
+#include "core/grasp/grasp_pipeline.h"
+
+#include <algorithm>
+#include <chrono>
+#include <limits>
+
+#include "absl/strings/str_format.h"
+#include "core/common/status_macros.h"
+
+namespace don::grasp {
+namespace {
+
+double SecondsSince(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+}  // namespace
+
+const char* GraspPointResultName(GraspPointResult result) {
+  switch (result) {
+    case GraspPointResult::kMatchFound:
+      return "MATCH_FOUND";
+    case GraspPointResult::kNoMatch:
+      return "NO_MATCH";
+    case GraspPointResult::kDepthInvalid:
+      return "DEPTH_INVALID";
+    case GraspPointResult::kNoGrasp:
+      return "NO_GRASP";
+  }
+  return "UNKNOWN";
+}
+
+absl::StatusOr<GraspPipeline> GraspPipeline::Create(const GraspPipelineOptions& options) {
+  if (options.viewpoints_X_WC.empty()) {
+    return absl::InvalidArgumentError("GraspPipeline needs at least one viewpoint");
+  }
+  for (size_t i = 0; i < options.viewpoints_X_WC.size(); ++i) {
+    if (!options.viewpoints_X_WC[i].matrix().allFinite()) {
+      return absl::InvalidArgumentError(absl::StrFormat("viewpoint %d is not finite", i));
+    }
+  }
+  if (!(options.match_threshold > 0)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("match_threshold %g must be > 0", options.match_threshold));
+  }
+  return GraspPipeline(options);
+}
+
+absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
+                                                     const Matcher& matcher) const {
+  if (!matcher) return absl::InvalidArgumentError("GraspPipeline::Run needs a matcher");
+  using Clock = std::chrono::steady_clock;
+  GraspPointOutcome outcome;
+  const geometry::PinholeCamera camera = robot.camera();
+
+  // 1. Search: visit, capture, match.
+  std::vector<robot::RgbdFrame> frames;
+  std::vector<TriangulationView> observations;
+  for (const geometry::RigidTransform& X_WC : options_.viewpoints_X_WC) {
+    auto start = Clock::now();
+    DON_RETURN_IF_ERROR(robot.MoveCamera(X_WC));
+    DON_ASSIGN_OR_RETURN(robot::RgbdFrame frame, robot.Capture());
+    outcome.latency.capture_s += SecondsSince(start);
+
+    start = Clock::now();
+    DON_ASSIGN_OR_RETURN(PixelMatch match, matcher(frame.rgb));
+    if (!match.uv.allFinite() || !camera.Contains(match.uv)) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("matcher returned pixel (%.1f, %.1f) outside the %dx%d image",
+                          match.uv.x(), match.uv.y(), camera.width(), camera.height()));
+    }
+    ViewMatch view;
+    view.X_WC = frame.X_WC;  // the pose the robot reports for the capture
+    view.match = match;
+    view.accepted = match.distance <= options_.match_threshold;
+    if (view.accepted) {
+      auto depth = DepthAtMatch(frame.depth_mm, camera, frame.X_WC, match.uv, options_.depth);
+      if (depth.ok()) {
+        view.p_W_depth = depth->p_W;
+      } else if (depth.status().code() == absl::StatusCode::kFailedPrecondition) {
+        view.depth_detail = std::string(depth.status().message());
+      } else {
+        return depth.status();
+      }
+      TriangulationView observation;
+      observation.camera = camera;
+      observation.X_WC = frame.X_WC;
+      observation.uv = match.uv;
+      observation.p_W_depth = view.p_W_depth;
+      observation.match_distance = match.distance;
+      observations.push_back(observation);
+    }
+    outcome.latency.matching_s += SecondsSince(start);
+    outcome.views.push_back(std::move(view));
+    frames.push_back(std::move(frame));
+  }
+  if (observations.empty()) {
+    outcome.result = GraspPointResult::kNoMatch;
+    double best = std::numeric_limits<double>::infinity();
+    for (const ViewMatch& view : outcome.views) best = std::min(best, view.match.distance);
+    outcome.detail = absl::StrFormat("no match: best distance %.4g over %d views > threshold %.4g",
+                                     best, outcome.views.size(), options_.match_threshold);
+    return outcome;
+  }
+
+  // 2. 3D point.
+  auto start = Clock::now();
+  auto point = Triangulate(observations, options_.triangulation);
+  outcome.latency.triangulation_s = SecondsSince(start);
+  if (!point.ok()) {
+    if (point.status().code() != absl::StatusCode::kFailedPrecondition) return point.status();
+    outcome.result = GraspPointResult::kDepthInvalid;
+    outcome.detail = absl::StrFormat("%d matched view(s), no 3D point: %s", observations.size(),
+                                     point.status().message());
+    return outcome;
+  }
+  outcome.p_W = point->p_W;
+  outcome.point = *std::move(point);
+
+  // 3. Grasp on the fused cloud of all views.
+  start = Clock::now();
+  DON_ASSIGN_OR_RETURN(std::vector<Eigen::Vector3f> cloud_W,
+                       FusePointCloud(frames, camera, options_.cloud));
+  auto plan = PlanGrasp(cloud_W, outcome.p_W, options_.planner);
+  outcome.latency.planning_s = SecondsSince(start);
+  if (!plan.ok()) {
+    if (plan.status().code() != absl::StatusCode::kNotFound) return plan.status();
+    outcome.result = GraspPointResult::kNoGrasp;
+    outcome.detail = std::string(plan.status().message());
+    return outcome;
+  }
+  outcome.X_WG = plan->X_WG;
+  outcome.plan = *std::move(plan);
+  outcome.result = GraspPointResult::kMatchFound;
+
+  // 4. Execute.
+  if (options_.execute) {
+    start = Clock::now();
+    DON_ASSIGN_OR_RETURN(outcome.grasp,
+                         robot.ExecuteGrasp(outcome.X_WG, outcome.plan->approach_distance_m));
+    outcome.latency.execution_s = SecondsSince(start);
+    outcome.executed = true;
+  }
+  return outcome;
+}
+
+}  // namespace don::grasp

@@ -1,0 +1,120 @@
+#pragma once
+// GraspPoint: find the user's target point in new views and grasp it (paper Sec. 5.4,
+// appendix C), with multi-view triangulation instead of the paper's single view.
+//
+// What it is for: it ties the grasp module's pieces together on a Robot:
+//   for each viewpoint X_WC: move the camera, capture RGBD, ask the matcher for the best match
+//     (pixel, descriptor distance); a match counts when distance <= match_threshold; its depth is
+//     read by DepthAtMatch;
+//   triangulate the accepted matches (Triangulate) -> p_W;
+//   fuse all captured frames into a cloud (FusePointCloud) and plan a grasp at p_W (PlanGrasp);
+//   execute it (Robot::ExecuteGrasp) and report.
+// The matcher is any function from an RGB image to its best match, so this file knows nothing
+// of descriptor networks: production passes DescriptorModel + FindBestMatch, tests may pass a
+// simulator ground-truth lookup.
+//
+// Viewpoints: the matches need views that see the target, and the grasp needs both contact
+// surfaces in the cloud, so include a view of the object's far side (it need not match; all
+// captured frames are fused).
+//
+// Frames and units: W world, C camera (OpenCV), G gripper (core/robot/robot.h). Metres,
+// seconds; match distances in the matcher's units.
+// Thread-safety: a GraspPipeline is immutable; Run() drives the robot, so one Run() at a time
+// per robot. Stage latencies use the steady clock (reporting only, no behaviour depends on it).
+
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "Eigen/Core"
+#include "absl/status/statusor.h"
+#include "core/geometry/rigid_transform.h"
+#include "core/grasp/depth_at_match.h"
+#include "core/grasp/grasp_planner.h"
+#include "core/grasp/point_cloud.h"
+#include "core/grasp/triangulation.h"
+#include "core/robot/robot.h"
+#include "opencv2/core.hpp"
+
+namespace don::grasp {
+
+/// The best match of the reference in one image.
+struct PixelMatch {
+  Eigen::Vector2d uv = Eigen::Vector2d::Zero();  ///< pixel (u right, v down)
+  double distance = 0;                           ///< descriptor distance (lower is better)
+};
+
+/// Maps an RGB image (CV_8UC3, RGB order) to its best match. An error aborts Run(), and so
+/// does a pixel outside the image (INVALID_ARGUMENT).
+using Matcher = std::function<absl::StatusOr<PixelMatch>(const cv::Mat& rgb)>;
+
+struct GraspPipelineOptions {
+  /// Camera poses to visit, in order (at least one).
+  std::vector<geometry::RigidTransform> viewpoints_X_WC;
+  /// A view's match counts when its distance is <= this (calibrated per model; > 0).
+  double match_threshold = 0;
+  DepthAtMatchOptions depth;
+  TriangulationOptions triangulation;
+  PointCloudOptions cloud;
+  GraspPlannerOptions planner;
+  /// false: plan only (no ExecuteGrasp).
+  bool execute = true;
+};
+
+enum class GraspPointResult {
+  kMatchFound,    ///< located and planned (and executed unless execute = false): see `grasp`
+  kNoMatch,       ///< no view had a match under the threshold
+  kDepthInvalid,  ///< matches, but no 3D point (no depth and too few views to triangulate)
+  kNoGrasp,       ///< a point, but no feasible grasp around it
+};
+const char* GraspPointResultName(GraspPointResult result);
+
+/// One visited view.
+struct ViewMatch {
+  geometry::RigidTransform X_WC = geometry::RigidTransform::Identity();
+  PixelMatch match;
+  bool accepted = false;                     ///< distance <= threshold
+  std::optional<Eigen::Vector3d> p_W_depth;  ///< from DepthAtMatch, when accepted and valid
+  std::string depth_detail;                  ///< why depth was invalid, if it was
+};
+
+/// Seconds per stage.
+struct GraspPointLatency {
+  double capture_s = 0;   ///< moves and captures
+  double matching_s = 0;  ///< the matcher (inference + best match) and depth lookup
+  double triangulation_s = 0;
+  double planning_s = 0;  ///< cloud fusion + grasp planning
+  double execution_s = 0;
+};
+
+struct GraspPointOutcome {
+  GraspPointResult result = GraspPointResult::kNoMatch;
+  std::string detail;  ///< human-readable reason for anything but kMatchFound
+  std::vector<ViewMatch> views;
+  std::optional<TriangulatedPoint> point;
+  Eigen::Vector3d p_W = Eigen::Vector3d::Zero();  ///< the located point (point->p_W)
+  std::optional<GraspPlan> plan;
+  geometry::RigidTransform X_WG = geometry::RigidTransform::Identity();  ///< planned grasp
+  bool executed = false;
+  robot::GraspOutcome grasp;  ///< what the robot reported (when executed)
+  GraspPointLatency latency;
+};
+
+class GraspPipeline {
+ public:
+  /// INVALID_ARGUMENT: no viewpoints, a non-finite viewpoint, or match_threshold <= 0.
+  static absl::StatusOr<GraspPipeline> Create(const GraspPipelineOptions& options);
+
+  /// Runs one GraspPoint. Robot, matcher and internal errors are returned as a status; the
+  /// outcomes above (no match, no grasp, ...) are values.
+  absl::StatusOr<GraspPointOutcome> Run(robot::Robot& robot, const Matcher& matcher) const;
+
+  const GraspPipelineOptions& options() const { return options_; }
+
+ private:
+  explicit GraspPipeline(const GraspPipelineOptions& options) : options_(options) {}
+  GraspPipelineOptions options_;
+};
+
+}  // namespace don::grasp

@@ -1,0 +1,297 @@
+#include "core/grasp/grasp_planner.h"
+
+#include <algorithm>
+#include <cmath>
+#include <exception>
+#include <numeric>
+#include <random>
+
+#include "absl/strings/str_format.h"
+#include "pcl/features/normal_3d.h"
+#include "pcl/kdtree/kdtree_flann.h"
+#include "pcl/point_cloud.h"
+#include "pcl/point_types.h"
+
+namespace don::grasp {
+namespace {
+
+constexpr double kDegPerRad = 180.0 / M_PI;
+
+// An axis-aligned box in G.
+struct BoxG {
+  Eigen::Vector3d lo, hi;
+  bool Contains(const Eigen::Vector3d& p_G, double margin) const {
+    return (p_G.array() >= lo.array() - margin).all() && (p_G.array() <= hi.array() + margin).all();
+  }
+};
+
+// The gripper's boxes in G; sweep_m extends them toward -z (the approach sweep).
+std::vector<BoxG> GripperBoxes(const GripperGeometry& g, double sweep_m) {
+  const double h = g.max_opening_m / 2, fw = g.finger_width_m / 2, pw = g.palm_width_m / 2;
+  const double th = g.finger_thickness_m, fl = g.finger_length_m, pd = g.palm_depth_m;
+  return {
+      {{-fw, h, -fl - sweep_m}, {fw, h + th, 0}},               // finger at +y
+      {{-fw, -h - th, -fl - sweep_m}, {fw, -h, 0}},             // finger at -y
+      {{-pw, -h - th, -fl - pd - sweep_m}, {pw, h + th, -fl}},  // palm
+  };
+}
+
+// Lowest world z of a box in G posed at (R_WG, p_WG).
+double MinWorldZ(const BoxG& box, const Eigen::Matrix3d& R_WG, const Eigen::Vector3d& p_WG) {
+  double z = p_WG.z();
+  for (int i = 0; i < 3; ++i) {
+    z += std::min(R_WG(2, i) * box.lo[i], R_WG(2, i) * box.hi[i]);
+  }
+  return z;
+}
+
+double DistanceToSegment(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
+                         const Eigen::Vector3d& b) {
+  const Eigen::Vector3d ab = b - a;
+  const double t = std::clamp((p - a).dot(ab) / std::max(ab.squaredNorm(), 1e-18), 0.0, 1.0);
+  return (p - (a + t * ab)).norm();
+}
+
+absl::Status CheckOptions(const GraspPlannerOptions& o) {
+  const GripperGeometry& g = o.gripper;
+  if (!(g.max_opening_m > 0 && g.finger_length_m > 0 && g.finger_width_m > 0 &&
+        g.finger_thickness_m > 0 && g.palm_width_m > 0 && g.palm_depth_m > 0)) {
+    return absl::InvalidArgumentError("gripper dimensions must be > 0");
+  }
+  if (!(o.sample_radius_m > 0 && o.normal_radius_m > 0 && o.line_radius_m > 0 &&
+        o.max_samples > 0 && o.approach_samples > 0 && o.approach_distance_m >= 0 &&
+        o.max_antipodal_deg > 0 && o.max_antipodal_deg < 90 && o.target_distance_scale_m > 0 &&
+        o.antipodal_scale_deg > 0)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "bad grasp planner options: sample_radius_m %g, normal_radius_m %g, line_radius_m %g, "
+        "max_samples %d, approach_samples %d, approach_distance_m %g, max_antipodal_deg %g",
+        o.sample_radius_m, o.normal_radius_m, o.line_radius_m, o.max_samples, o.approach_samples,
+        o.approach_distance_m, o.max_antipodal_deg));
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+bool GripperContains(const geometry::RigidTransform& X_WG, const GripperGeometry& gripper,
+                     const Eigen::Vector3d& p_W, double margin_m) {
+  const Eigen::Vector3d p_G = X_WG.inverse() * p_W;
+  for (const BoxG& box : GripperBoxes(gripper, 0.0)) {
+    if (box.Contains(p_G, margin_m)) return true;
+  }
+  return false;
+}
+
+absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
+                                    const Eigen::Vector3d& target_W,
+                                    const GraspPlannerOptions& options) {
+  if (!target_W.allFinite()) return absl::InvalidArgumentError("target point is not finite");
+  if (absl::Status status = CheckOptions(options); !status.ok()) return status;
+  const GripperGeometry& g = options.gripper;
+  const double h = g.max_opening_m / 2;
+  const double m = options.collision_margin_m;
+
+  // 1. Object points (table removed) near the target: `local` for seeds, partners and normals,
+  // `obstacles` for collisions (everything the swept gripper could reach).
+  const double local_radius =
+      options.sample_radius_m + g.max_opening_m + options.normal_radius_m + 0.01;
+  const double reach =
+      std::sqrt(std::pow(g.finger_length_m + g.palm_depth_m + options.approach_distance_m + m, 2) +
+                std::pow(h + g.finger_thickness_m + m, 2) +
+                std::pow(std::max(g.palm_width_m, g.finger_width_m) / 2 + m, 2));
+  const double obstacle_radius = options.sample_radius_m + g.max_opening_m / 2 + reach + 0.01;
+  pcl::PointCloud<pcl::PointXYZ>::Ptr local(new pcl::PointCloud<pcl::PointXYZ>);
+  std::vector<Eigen::Vector3d> obstacles;
+  for (const Eigen::Vector3f& p : cloud_W) {
+    if (!p.allFinite() || p.z() < options.table_height_m + options.table_crop_m) continue;
+    const double distance = (p.cast<double>() - target_W).norm();
+    if (distance <= obstacle_radius) obstacles.push_back(p.cast<double>());
+    if (distance <= local_radius) local->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
+  }
+  if (local->empty()) {
+    return absl::NotFoundError(absl::StrFormat(
+        "no grasp: no cloud points above the table within %.3f m of the target (%.3f, %.3f, "
+        "%.3f)",
+        local_radius, target_W.x(), target_W.y(), target_W.z()));
+  }
+  pcl::PointCloud<pcl::Normal> normals;
+  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+  try {
+    tree.setInputCloud(local);
+    pcl::NormalEstimation<pcl::PointXYZ, pcl::Normal> estimation;
+    estimation.setInputCloud(local);
+    estimation.setSearchMethod(
+        pcl::search::KdTree<pcl::PointXYZ>::Ptr(new pcl::search::KdTree<pcl::PointXYZ>));
+    estimation.setRadiusSearch(options.normal_radius_m);
+    estimation.compute(normals);
+  } catch (const std::exception& e) {
+    return absl::InternalError(absl::StrFormat("PCL normal estimation failed: %s", e.what()));
+  }
+  auto point = [&](int i) {
+    const pcl::PointXYZ& p = (*local)[i];
+    return Eigen::Vector3d(p.x, p.y, p.z);
+  };
+  auto normal = [&](int i) {
+    const pcl::Normal& n = normals[i];
+    return Eigen::Vector3d(n.normal_x, n.normal_y, n.normal_z);
+  };
+
+  // 2. Seeds near the target.
+  const pcl::PointXYZ target_point(target_W.x(), target_W.y(), target_W.z());
+  std::vector<int> seeds;
+  std::vector<float> squared_distances;
+  tree.radiusSearch(target_point, options.sample_radius_m, seeds, squared_distances);
+  if (seeds.empty()) {
+    return absl::NotFoundError(
+        absl::StrFormat("no grasp: no cloud points within %.3f m of the target (%.3f, %.3f, %.3f)",
+                        options.sample_radius_m, target_W.x(), target_W.y(), target_W.z()));
+  }
+  std::sort(seeds.begin(), seeds.end());
+  if (static_cast<int>(seeds.size()) > options.max_samples) {
+    std::mt19937 rng(options.seed);
+    std::shuffle(seeds.begin(), seeds.end(), rng);
+    seeds.resize(options.max_samples);
+  }
+
+  GraspPlan plan;
+  plan.approach_distance_m = options.approach_distance_m;
+  const double cos_antipodal = std::cos(options.max_antipodal_deg / kDegPerRad);
+  const std::vector<BoxG> swept = GripperBoxes(g, options.approach_distance_m);
+  std::vector<GraspCandidate> feasible;
+  std::vector<int> neighbours;
+  for (int seed : seeds) {
+    ++plan.seeds;
+    const Eigen::Vector3d q = point(seed);
+    const Eigen::Vector3d n = normal(seed);
+    if (!n.allFinite() || n.norm() < 0.5) {
+      ++plan.no_opposite_contact;
+      continue;
+    }
+    // The opposite contact: nearest point on the normal line with a parallel normal.
+    tree.radiusSearch((*local)[seed], g.max_opening_m, neighbours, squared_distances);
+    int partner = -1;
+    double partner_t = 0;
+    for (int j : neighbours) {
+      const Eigen::Vector3d d = point(j) - q;
+      const double t = d.dot(n);
+      if (std::abs(t) < options.min_width_m || (d - t * n).norm() > options.line_radius_m) continue;
+      const Eigen::Vector3d nj = normal(j);
+      if (!nj.allFinite() || std::abs(nj.dot(n)) < cos_antipodal) continue;
+      if (partner < 0 || std::abs(t) < std::abs(partner_t)) {
+        partner = j;
+        partner_t = t;
+      }
+    }
+    if (partner < 0) {
+      ++plan.no_opposite_contact;
+      continue;
+    }
+    // The closing axis: the two normals averaged (each turned to point from q to q'), which is
+    // less noisy than the direction q -> q' between two noisy points.
+    const Eigen::Vector3d q2 = point(partner);
+    const Eigen::Vector3d n2 = normal(partner);
+    const Eigen::Vector3d q_to_q2 = q2 - q;
+    const Eigen::Vector3d y = ((n.dot(q_to_q2) >= 0 ? n : Eigen::Vector3d(-n)) +
+                               (n2.dot(q_to_q2) >= 0 ? n2 : Eigen::Vector3d(-n2)))
+                                  .normalized();
+    const double width = q_to_q2.dot(y);
+    const double antipodal_deg =
+        std::acos(std::min(std::min(std::abs(n.dot(y)), std::abs(n2.dot(y))), 1.0)) * kDegPerRad;
+    if (width > g.max_opening_m - 2 * options.contact_margin_m) {
+      ++plan.too_wide;
+      continue;
+    }
+    if (antipodal_deg > options.max_antipodal_deg) {
+      ++plan.not_antipodal;
+      continue;
+    }
+    const Eigen::Vector3d c = 0.5 * (q + q2);
+    const double target_distance = DistanceToSegment(target_W, q, q2);
+    // 3. Approaches perpendicular to y; theta = 0 is the most downward one.
+    Eigen::Vector3d e1 = -Eigen::Vector3d::UnitZ() + y * y.z();  // -z_W minus its y component
+    if (e1.norm() < 1e-3) e1 = y.unitOrthogonal();
+    e1.normalize();
+    const Eigen::Vector3d e2 = y.cross(e1);
+    for (int k = 0; k < options.approach_samples; ++k) {
+      const double theta = 2 * M_PI * k / options.approach_samples;
+      const Eigen::Vector3d z = std::cos(theta) * e1 + std::sin(theta) * e2;
+      const double from_vertical_deg = std::acos(std::clamp(-z.z(), -1.0, 1.0)) * kDegPerRad;
+      if (from_vertical_deg > options.max_approach_from_vertical_deg + 1e-9) continue;
+      ++plan.candidates;
+      Eigen::Matrix3d R_WG;
+      R_WG.col(0) = y.cross(z);
+      R_WG.col(1) = y;
+      R_WG.col(2) = z;
+      // 4. Table, then the cloud.
+      bool table_hit = false;
+      for (const BoxG& box : swept) {
+        if (MinWorldZ(box, R_WG, c) < options.table_height_m + options.table_clearance_m) {
+          table_hit = true;
+        }
+      }
+      if (table_hit) {
+        ++plan.table_collisions;
+        continue;
+      }
+      const Eigen::Matrix3d R_GW = R_WG.transpose();
+      const double closing_free = width / 2 + options.contact_margin_m;
+      bool cloud_hit = false;
+      for (const Eigen::Vector3d& p_W : obstacles) {
+        const Eigen::Vector3d p_G = R_GW * (p_W - c);
+        // Cheap reject: beyond the fingertips or outside the gripper's extent.
+        if (p_G.z() > m) continue;
+        for (const BoxG& box : swept) {
+          if (box.Contains(p_G, m)) {
+            cloud_hit = true;
+            break;
+          }
+        }
+        if (!cloud_hit && std::abs(p_G.x()) <= g.finger_width_m / 2 + m &&
+            std::abs(p_G.y()) > closing_free && std::abs(p_G.y()) < h &&
+            p_G.z() >= -g.finger_length_m - m) {
+          cloud_hit = true;  // in the closing sweep, outside the contacts
+        }
+        if (cloud_hit) break;
+      }
+      if (cloud_hit) {
+        ++plan.cloud_collisions;
+        continue;
+      }
+      // 5. Score.
+      GraspCandidate candidate;
+      candidate.X_WG.linear() = R_WG;
+      candidate.X_WG.translation() = c;
+      candidate.contact_a_W = q;
+      candidate.contact_b_W = q2;
+      candidate.width_m = width;
+      candidate.antipodal_deg = antipodal_deg;
+      candidate.target_distance_m = target_distance;
+      candidate.approach_from_vertical_deg = from_vertical_deg;
+      candidate.cost = target_distance / options.target_distance_scale_m +
+                       antipodal_deg / options.antipodal_scale_deg +
+                       options.approach_weight * from_vertical_deg / 90.0;
+      feasible.push_back(candidate);
+    }
+  }
+  if (feasible.empty()) {
+    return absl::NotFoundError(absl::StrFormat(
+        "no feasible grasp near the target (%.3f, %.3f, %.3f): %d seeds (%d without an "
+        "antipodal partner, %d wider than %.0f mm, %d not antipodal within %.0f deg), %d "
+        "candidates (%d hit the table, %d hit the cloud)",
+        target_W.x(), target_W.y(), target_W.z(), plan.seeds, plan.no_opposite_contact,
+        plan.too_wide, (g.max_opening_m - 2 * options.contact_margin_m) * 1e3, plan.not_antipodal,
+        options.max_antipodal_deg, plan.candidates, plan.table_collisions, plan.cloud_collisions));
+  }
+  std::stable_sort(
+      feasible.begin(), feasible.end(),
+      [](const GraspCandidate& a, const GraspCandidate& b) { return a.cost < b.cost; });
+  if (feasible.size() > 20) feasible.resize(20);
+  plan.best = feasible.front();
+  plan.X_WG = plan.best.X_WG;
+  plan.X_WG_pregrasp = plan.X_WG;
+  plan.X_WG_pregrasp.translation() -= options.approach_distance_m * plan.X_WG.linear().col(2);
+  plan.feasible = std::move(feasible);
+  return plan;
+}
+
+}  // namespace don::grasp

@@ -1,0 +1,125 @@
+#pragma once
+// Antipodal parallel-jaw grasp planning around a target point on a fused point cloud.
+//
+// What it is for: given the scene's point cloud and the 3D point the user wants grasped, find a
+// gripper pose that closes the fingers across the object at (or right next to) that point, with
+// the fingers and palm clear of the rest of the scene and of the table.
+//
+// Frames and units (core/robot/robot.h): W world, z up, the table top is the plane
+// z = table_height_m. G the gripper: origin between the fingertips, z_G the approach direction,
+// y_G the closing direction, x_G = y_G x z_G. Metres and degrees as named.
+//
+// Gripper model in G (a box per part; the open fingers' inner faces at y = +-h, h = opening/2):
+//   fingers  |x| <= finger_width/2, h <= |y| <= h + finger_thickness, -finger_length <= z <= 0
+//   palm     |x| <= palm_width/2,  |y| <= h + finger_thickness,
+//            -finger_length - palm_depth <= z <= -finger_length
+// The approach moves G from the pre-grasp pose (approach_distance_m back along z_G) to X_WG,
+// so fingers and palm sweep their boxes extended by that distance toward -z. Closing sweeps the
+// fingers' width between y = +-h and the contacts.
+//
+// Method (after antipodal samplers such as GPD / Dex-Net, simplified):
+//  1. The cloud minus the table (points below table + table_crop_m); normals by PCL
+//     (NormalEstimation, radius normal_radius_m, unoriented).
+//  2. Seeds: up to max_samples cloud points within sample_radius_m of the target. For seed q
+//     with normal n, the opposite contact q' is the nearest point within line_radius_m of the
+//     line q + t n (|t| >= min_width_m) whose normal is within max_antipodal_deg of n. The
+//     closing axis y is the mean of the two normals (each turned to point from q to q'), the
+//     centre c = (q + q') / 2, the width (q' - q) . y.
+//  3. Approaches: approach_samples directions z perpendicular to y, keeping those within
+//     max_approach_from_vertical_deg of straight down (-z_W); x = y x z.
+//  4. Pruning: width > opening - 2 contact_margin_m; antipodal angle
+//     max(angle(n_q, y), angle(n_q', y)) (normals unsigned) > max_antipodal_deg; any swept box
+//     below table + table_clearance_m; any cloud point in a swept box (inflated by
+//     collision_margin_m) or in the closing sweep outside the contacts (+ contact_margin_m).
+//  5. Cost (lower is better): d / target_distance_scale_m + antipodal / antipodal_scale_deg
+//     + approach_weight * (angle from vertical / 90 degrees), where d is the distance from the
+//     target to the contact segment [q, q'].
+// Limits: normals are unoriented, so a "grasp" across a gap between two objects whose facing
+// walls are parallel is possible when the closing sweep sees nothing else; the arm behind the
+// palm is not modelled.
+// Thread-safe: a pure function.
+
+#include <cstdint>
+#include <vector>
+
+#include "Eigen/Core"
+#include "absl/status/statusor.h"
+#include "core/geometry/rigid_transform.h"
+
+namespace don::grasp {
+
+/// The parallel-jaw gripper's geometry (defaults: the simulated gripper, 85 mm opening and 45
+/// mm fingers; the widths and palm are assumptions of this planner).
+struct GripperGeometry {
+  double max_opening_m = 0.085;
+  double finger_length_m = 0.045;
+  double finger_width_m = 0.02;      ///< along x_G
+  double finger_thickness_m = 0.01;  ///< along y_G
+  double palm_width_m = 0.04;        ///< along x_G
+  double palm_depth_m = 0.03;        ///< along z_G
+};
+
+struct GraspPlannerOptions {
+  GripperGeometry gripper;
+  double table_height_m = 0.0;
+  double table_crop_m = 0.008;       ///< cloud points below table + this are the table
+  double table_clearance_m = 0.004;  ///< the gripper stays this far above the table
+  double sample_radius_m = 0.035;
+  int max_samples = 96;
+  int approach_samples = 16;
+  double max_approach_from_vertical_deg = 90.0;
+  double normal_radius_m = 0.012;
+  double line_radius_m = 0.004;
+  double min_width_m = 0.006;
+  double contact_margin_m = 0.004;
+  double collision_margin_m = 0.003;
+  double max_antipodal_deg = 20.0;
+  double approach_distance_m = 0.10;  ///< pre-grasp back-off along -z_G
+  double target_distance_scale_m = 0.01;
+  double antipodal_scale_deg = 10.0;
+  double approach_weight = 0.5;
+  uint32_t seed = 1;  ///< seed subsampling when more than max_samples seeds
+};
+
+struct GraspCandidate {
+  geometry::RigidTransform X_WG = geometry::RigidTransform::Identity();
+  Eigen::Vector3d contact_a_W = Eigen::Vector3d::Zero();  ///< the seed contact q
+  Eigen::Vector3d contact_b_W = Eigen::Vector3d::Zero();  ///< the opposite contact q'
+  double width_m = 0;
+  double antipodal_deg = 0;
+  double target_distance_m = 0;  ///< from the target to the contact segment
+  double approach_from_vertical_deg = 0;
+  double cost = 0;
+};
+
+struct GraspPlan {
+  GraspCandidate best;
+  geometry::RigidTransform X_WG = geometry::RigidTransform::Identity();  ///< = best.X_WG
+  /// X_WG moved approach_distance_m back along its z axis.
+  geometry::RigidTransform X_WG_pregrasp = geometry::RigidTransform::Identity();
+  double approach_distance_m = 0;
+  /// Feasible candidates, best first (at most 20).
+  std::vector<GraspCandidate> feasible;
+  // Bookkeeping: seeds tried, and why candidates fell out.
+  int seeds = 0;
+  int no_opposite_contact = 0;  ///< seeds without an antipodal partner on their normal line
+  int too_wide = 0;
+  int not_antipodal = 0;
+  int candidates = 0;  ///< (seed, approach) pairs checked for collision
+  int table_collisions = 0;
+  int cloud_collisions = 0;
+};
+
+/// Plans a grasp of the target. INVALID_ARGUMENT: non-finite target or bad options.
+/// NOT_FOUND: no cloud points near the target, or no feasible grasp (the message counts the
+/// reasons).
+absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
+                                    const Eigen::Vector3d& target_W,
+                                    const GraspPlannerOptions& options = {});
+
+/// Whether point p_W lies in the gripper's volume (fingers and palm, inflated by margin_m) at
+/// pose X_WG, without the approach sweep. For tests and visualisation.
+bool GripperContains(const geometry::RigidTransform& X_WG, const GripperGeometry& gripper,
+                     const Eigen::Vector3d& p_W, double margin_m = 0.0);
+
+}  // namespace don::grasp

@@ -1,0 +1,38 @@
+#pragma once
+// A point cloud of the scene fused from the robot's RGBD frames, for grasp planning.
+//
+// Each frame's raw depth is back-projected through the camera (depth = z in C, millimetres,
+// 0 = invalid) and moved to the world frame with the frame's X_WC; the union is voxel-
+// downsampled (one point per occupied voxel: the centroid of its points). No normals, no
+// surface reconstruction: the grasp planner estimates normals itself.
+//
+// Frames and units: points in W, metres, float. Thread-safe: a pure function.
+
+#include <optional>
+#include <vector>
+
+#include "Eigen/Core"
+#include "Eigen/Geometry"
+#include "absl/status/statusor.h"
+#include "core/geometry/camera.h"
+#include "core/robot/robot.h"
+
+namespace don::grasp {
+
+struct PointCloudOptions {
+  double voxel_size_m = 0.004;  ///< > 0
+  int pixel_stride = 1;         ///< use every n-th pixel in u and v (>= 1)
+  double min_depth_m = 0.1;
+  double max_depth_m = 2.0;
+  /// Keep only points inside this box in W (e.g. the workspace above the table); none = all.
+  std::optional<Eigen::AlignedBox3d> crop_W;
+};
+
+/// Fuses the frames (all seen by `camera`) into one downsampled cloud in W.
+/// INVALID_ARGUMENT: no frames, a depth image that is not CV_16UC1 of the camera's size, or
+/// bad options. The result may be empty (nothing valid in range).
+absl::StatusOr<std::vector<Eigen::Vector3f>> FusePointCloud(
+    const std::vector<robot::RgbdFrame>& frames, const geometry::PinholeCamera& camera,
+    const PointCloudOptions& options = {});
+
+}  // namespace don::grasp

@@ -1,0 +1,210 @@
+#include "core/grasp/grasp_pipeline.h"
+
+#include <cstdio>
+#include <limits>
+#include <string>
+
+#include "core/robot/sim_robot.h"
+#include "gtest/gtest.h"
+
+namespace don::grasp {
+namespace {
+
+using geometry::RigidTransform;
+
+// A vertical 24-gon prism, radius 2.5 cm, height 8 cm (as in tests/robot).
+std::shared_ptr<sim::ObjectModel> MakeCylinder() {
+  auto model = std::make_shared<sim::ObjectModel>();
+  model->name = "test_cylinder";
+  model->category = "other";
+  sim::TriangleMesh& mesh = model->mesh;
+  const int sides = 24;
+  const float radius = 0.025f, height = 0.08f;
+  for (int ring = 0; ring <= 8; ++ring) {
+    for (int s = 0; s < sides; ++s) {
+      const float angle = 2.f * static_cast<float>(M_PI) * s / sides;
+      mesh.vertices.emplace_back(radius * std::cos(angle), radius * std::sin(angle),
+                                 height * ring / 8.f);
+    }
+  }
+  for (int ring = 0; ring < 8; ++ring) {
+    for (int s = 0; s < sides; ++s) {
+      const int a = ring * sides + s, b = ring * sides + (s + 1) % sides;
+      mesh.triangles.emplace_back(a, b, b + sides);
+      mesh.triangles.emplace_back(a, b + sides, a + sides);
+    }
+  }
+  const int top_centre = static_cast<int>(mesh.vertices.size());
+  mesh.vertices.emplace_back(0.f, 0.f, height);
+  for (int s = 0; s < sides; ++s) {
+    mesh.triangles.emplace_back(8 * sides + s, 8 * sides + (s + 1) % sides, top_centre);
+  }
+  mesh.triangle_materials.assign(mesh.triangles.size(), 0);
+  mesh.materials.push_back(sim::Material{});
+  return model;
+}
+
+std::string FormatVector(const Eigen::Vector3d& v) {
+  char text[64];
+  std::snprintf(text, sizeof(text), "(%.3f, %.3f, %.3f)", v.x(), v.y(), v.z());
+  return text;
+}
+
+constexpr double kThreshold = 0.004;  // ground-truth "descriptor distance": metres on the surface
+
+class GraspPipelineTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    auto world = sim::SimWorld::Create().value();
+    X_WO_.translation() = world->workspace_centre_W();
+    ASSERT_TRUE(world->AddObject(MakeCylinder(), X_WO_).ok());
+    ASSERT_TRUE(world->Commit().ok());
+    robot::SimRobotOptions options;
+    options.camera = geometry::PinholeCamera::Carmine().Scaled(0.5);
+    robot_ = robot::SimRobot::Create(std::move(world), options).value();
+  }
+
+  // Views at 0.45 m from the object, 40 degrees up, from azimuths around the -x side.
+  std::vector<RigidTransform> Viewpoints(const std::vector<double>& azimuths_deg) const {
+    const Eigen::Vector3d look_at = X_WO_.translation() + Eigen::Vector3d(0, 0, 0.04);
+    std::vector<RigidTransform> views;
+    for (double azimuth_deg : azimuths_deg) {
+      const double a = azimuth_deg * M_PI / 180, e = 40 * M_PI / 180;
+      views.push_back(
+          geometry::LookAt(look_at + 0.45 * Eigen::Vector3d(-std::cos(a) * std::cos(e),
+                                                            std::sin(a) * std::cos(e), std::sin(e)),
+                           look_at));
+    }
+    return views;
+  }
+
+  // Test-only matcher from simulator ground truth: the pixel whose undeformed surface point is
+  // nearest the target (in O); its "distance" is that 3D distance in metres.
+  Matcher GroundTruthMatcher(const Eigen::Vector3d& target_O) {
+    return [this, target_O](const cv::Mat&) -> absl::StatusOr<PixelMatch> {
+      const sim::RenderOutput& truth = robot_->last_ground_truth();
+      PixelMatch best;
+      best.distance = std::numeric_limits<double>::infinity();
+      for (int v = 0; v < truth.instance.rows; ++v) {
+        for (int u = 0; u < truth.instance.cols; ++u) {
+          if (truth.instance.at<uint16_t>(v, u) != 1) continue;
+          const cv::Vec3f s = truth.surface_O.at<cv::Vec3f>(v, u);
+          const double d = (Eigen::Vector3d(s[0], s[1], s[2]) - target_O).norm();
+          if (d < best.distance) {
+            best.distance = d;
+            best.uv = Eigen::Vector2d(u, v);
+          }
+        }
+      }
+      return best;
+    };
+  }
+
+  RigidTransform X_WO_ = RigidTransform::Identity();
+  std::unique_ptr<robot::SimRobot> robot_;
+};
+
+// Targets on the side that faces the three front views (24-gon faces: 0.99 of the radius).
+class GraspPipelineTargetTest : public GraspPipelineTest,
+                                public ::testing::WithParamInterface<Eigen::Vector3d> {};
+
+TEST_P(GraspPipelineTargetTest, FindsAndGraspsTheTargetPoint) {
+  const Eigen::Vector3d target_O = GetParam();
+  const Eigen::Vector3d target_W = X_WO_ * target_O;
+  GraspPipelineOptions options;
+  // Three views see the target; the last one, from behind, sees the far side (which the
+  // antipodal grasp through the target needs) but no match under the threshold.
+  options.viewpoints_X_WC = Viewpoints({-50, 0, 50, 180});
+  options.match_threshold = kThreshold;
+  auto pipeline = GraspPipeline::Create(options);
+  ASSERT_TRUE(pipeline.ok()) << pipeline.status();
+  auto outcome = pipeline->Run(*robot_, GroundTruthMatcher(target_O));
+  ASSERT_TRUE(outcome.ok()) << outcome.status();
+  ASSERT_EQ(outcome->result, GraspPointResult::kMatchFound)
+      << GraspPointResultName(outcome->result) << ": " << outcome->detail;
+  ASSERT_EQ(outcome->views.size(), 4u);
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_TRUE(outcome->views[i].accepted) << i;
+    EXPECT_TRUE(outcome->views[i].p_W_depth.has_value()) << outcome->views[i].depth_detail;
+  }
+  EXPECT_FALSE(outcome->views[3].accepted);
+  EXPECT_LT((outcome->p_W - target_W).norm(), 0.006) << outcome->p_W.transpose();
+  EXPECT_EQ(outcome->point->inlier_views.size(), 3u);
+  const GraspCandidate& best = outcome->plan->best;
+  std::printf(
+      "grasp: centre %s, closing %s, approach %s, width %.1f mm, antipodal %.1f deg, "
+      "target distance %.1f mm; %d seeds, %d candidates, %d feasible\n",
+      FormatVector(outcome->X_WG.translation()).c_str(),
+      FormatVector(outcome->X_WG.linear().col(1)).c_str(),
+      FormatVector(outcome->X_WG.linear().col(2)).c_str(), best.width_m * 1e3, best.antipodal_deg,
+      best.target_distance_m * 1e3, outcome->plan->seeds, outcome->plan->candidates,
+      static_cast<int>(outcome->plan->feasible.size()));
+  ASSERT_TRUE(outcome->executed);
+  const robot::GraspOutcome& grasp = outcome->grasp;
+  EXPECT_TRUE(grasp.held) << grasp.detail;
+  EXPECT_EQ(grasp.object_instance_id, 1);
+  // The finger contacts lie at midpoint +- width/2 along the closing axis; the nearer one is
+  // within 2 cm of the target.
+  const Eigen::Vector3d y_G = outcome->X_WG.linear().col(1);
+  const double nearer_contact_m =
+      std::min((grasp.contact_midpoint_W + grasp.width_m / 2 * y_G - target_W).norm(),
+               (grasp.contact_midpoint_W - grasp.width_m / 2 * y_G - target_W).norm());
+  EXPECT_LT(nearer_contact_m, 0.02);
+  std::printf(
+      "p_W error %.1f mm (std dev %.1f mm), nearer contact %.1f mm from the target, "
+      "latency: capture %.3f s, matching %.3f s, triangulation %.4f s, planning %.3f s\n",
+      (outcome->p_W - target_W).norm() * 1e3, outcome->point->std_dev_m * 1e3,
+      nearer_contact_m * 1e3, outcome->latency.capture_s, outcome->latency.matching_s,
+      outcome->latency.triangulation_s, outcome->latency.planning_s);
+}
+
+INSTANTIATE_TEST_SUITE_P(SidePoints, GraspPipelineTargetTest,
+                         ::testing::Values(Eigen::Vector3d(-0.025, 0.0,
+                                                           0.05),  // facing -x, 5 cm up
+                                           Eigen::Vector3d(0.99 * 0.025 * std::cos(2.88),
+                                                           0.99 * 0.025 * std::sin(2.88), 0.03),
+                                           Eigen::Vector3d(0.99 * 0.025 * std::cos(3.4),
+                                                           0.99 * 0.025 * std::sin(3.4), 0.07)));
+
+TEST_F(GraspPipelineTest, ReportsNoMatchWithoutMovingTheGripper) {
+  GraspPipelineOptions options;
+  options.viewpoints_X_WC = Viewpoints({-20, 20});
+  options.match_threshold = kThreshold;
+  auto pipeline = GraspPipeline::Create(options);
+  ASSERT_TRUE(pipeline.ok());
+  // A point that is not on the object (2 cm outside it): nothing matches under the threshold.
+  auto outcome = pipeline->Run(*robot_, GroundTruthMatcher({-0.045, 0.0, 0.05}));
+  ASSERT_TRUE(outcome.ok()) << outcome.status();
+  EXPECT_EQ(outcome->result, GraspPointResult::kNoMatch);
+  EXPECT_FALSE(outcome->executed);
+  EXPECT_FALSE(robot_->Status()->gripper_closed);
+  EXPECT_NE(outcome->detail.find("no match"), std::string::npos) << outcome->detail;
+}
+
+TEST_F(GraspPipelineTest, ReportsDepthInvalidForOneViewWithoutDepth) {
+  GraspPipelineOptions options;
+  // Looking horizontally: the top image row sees the sky (no depth).
+  options.viewpoints_X_WC = {geometry::LookAt({0.2, 0, 0.3}, {1.0, 0, 0.3})};
+  options.match_threshold = 1.0;
+  auto pipeline = GraspPipeline::Create(options);
+  ASSERT_TRUE(pipeline.ok());
+  auto outcome = pipeline->Run(*robot_, [](const cv::Mat& rgb) -> absl::StatusOr<PixelMatch> {
+    return PixelMatch{Eigen::Vector2d(rgb.cols / 2, 2), 0.1};
+  });
+  ASSERT_TRUE(outcome.ok()) << outcome.status();
+  EXPECT_EQ(outcome->result, GraspPointResult::kDepthInvalid) << outcome->detail;
+  EXPECT_FALSE(outcome->views[0].p_W_depth.has_value());
+  EXPECT_NE(outcome->views[0].depth_detail.find("depth invalid"), std::string::npos);
+}
+
+TEST(GraspPipelineCreateTest, ValidatesOptions) {
+  GraspPipelineOptions options;
+  options.match_threshold = 1;
+  EXPECT_EQ(GraspPipeline::Create(options).status().code(), absl::StatusCode::kInvalidArgument);
+  options.viewpoints_X_WC = {RigidTransform::Identity()};
+  options.match_threshold = 0;
+  EXPECT_EQ(GraspPipeline::Create(options).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+}  // namespace
+}  // namespace don::grasp

@@ -1,0 +1,210 @@
+#include "core/grasp/grasp_planner.h"
+
+#include <random>
+
+#include "core/grasp/point_cloud.h"
+#include "gtest/gtest.h"
+
+namespace don::grasp {
+namespace {
+
+using geometry::RigidTransform;
+
+constexpr double kSpacing = 0.003;  // synthetic sampling, about a fused cloud's voxel size
+
+// Synthetic scenes: the table top (z = 0) around the workspace centre plus objects' visible
+// surfaces, with 0.5 mm Gaussian noise (seeded).
+class Scene {
+ public:
+  explicit Scene(uint32_t seed = 3) : rng_(seed), noise_(0.0, 0.0005) {
+    for (double x = 0.45; x <= 0.75; x += 0.004) {
+      for (double y = -0.15; y <= 0.15; y += 0.004) Add({x, y, 0});
+    }
+  }
+  // Vertical cylinder standing on the table: side and top cap.
+  void AddCylinder(const Eigen::Vector2d& centre, double radius, double height) {
+    const int sides = static_cast<int>(2 * M_PI * radius / kSpacing);
+    for (double z = kSpacing; z <= height; z += kSpacing) {
+      for (int s = 0; s < sides; ++s) {
+        const double a = 2 * M_PI * s / sides;
+        Add({centre.x() + radius * std::cos(a), centre.y() + radius * std::sin(a), z});
+      }
+    }
+    for (double x = -radius; x <= radius; x += kSpacing) {
+      for (double y = -radius; y <= radius; y += kSpacing) {
+        if (x * x + y * y < radius * radius) Add({centre.x() + x, centre.y() + y, height});
+      }
+    }
+  }
+  // Axis-aligned box on the table: four sides and the top.
+  void AddBox(const Eigen::Vector2d& centre, const Eigen::Vector3d& size) {
+    const Eigen::Vector3d lo(centre.x() - size.x() / 2, centre.y() - size.y() / 2, 0);
+    const Eigen::Vector3d hi(centre.x() + size.x() / 2, centre.y() + size.y() / 2, size.z());
+    for (double a = lo.x(); a <= hi.x() + 1e-9; a += kSpacing) {
+      for (double b = lo.y(); b <= hi.y() + 1e-9; b += kSpacing) Add({a, b, hi.z()});
+      for (double z = kSpacing; z <= hi.z(); z += kSpacing) {
+        Add({a, lo.y(), z});
+        Add({a, hi.y(), z});
+      }
+    }
+    for (double b = lo.y(); b <= hi.y() + 1e-9; b += kSpacing) {
+      for (double z = kSpacing; z <= hi.z(); z += kSpacing) {
+        Add({lo.x(), b, z});
+        Add({hi.x(), b, z});
+      }
+    }
+  }
+  const std::vector<Eigen::Vector3f>& cloud() const { return cloud_; }
+
+ private:
+  void Add(const Eigen::Vector3d& p) {
+    cloud_.emplace_back(
+        (p + Eigen::Vector3d(noise_(rng_), noise_(rng_), noise_(rng_))).cast<float>());
+  }
+  std::mt19937 rng_;
+  std::normal_distribution<double> noise_;
+  std::vector<Eigen::Vector3f> cloud_;
+};
+
+double AngleDeg(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  return std::acos(std::clamp(std::abs(a.normalized().dot(b.normalized())), 0.0, 1.0)) * 180 / M_PI;
+}
+
+// Independent collision check at the final pose: no cloud point inside the fingers or palm, and
+// the gripper's lowest corner above the table.
+void ExpectCollisionFree(const GraspPlan& plan, const std::vector<Eigen::Vector3f>& cloud,
+                         const GripperGeometry& gripper) {
+  int inside = 0;
+  for (const Eigen::Vector3f& p : cloud) {
+    if (GripperContains(plan.X_WG, gripper, p.cast<double>())) ++inside;
+  }
+  EXPECT_EQ(inside, 0);
+  const double h = gripper.max_opening_m / 2 + gripper.finger_thickness_m;
+  double lowest = 1e9;
+  for (const RigidTransform& X_WG : {plan.X_WG, plan.X_WG_pregrasp}) {
+    for (double x : {-gripper.palm_width_m / 2, gripper.palm_width_m / 2}) {
+      for (double y : {-h, h}) {
+        for (double z : {0.0, -gripper.finger_length_m - gripper.palm_depth_m}) {
+          lowest = std::min(lowest, (X_WG * Eigen::Vector3d(x, y, z)).z());
+        }
+      }
+    }
+  }
+  EXPECT_GT(lowest, 0.0);
+}
+
+TEST(GraspPlannerTest, GraspsACylinderAcrossItsAxisAtTheTarget) {
+  Scene scene;
+  scene.AddCylinder({0.6, 0.0}, 0.025, 0.08);
+  const Eigen::Vector3d target_W(0.6 - 0.025, 0.0, 0.05);  // on the side, facing -x
+  GraspPlannerOptions options;
+  auto plan = PlanGrasp(scene.cloud(), target_W, options);
+  ASSERT_TRUE(plan.ok()) << plan.status();
+  const Eigen::Vector3d y_G = plan->X_WG.linear().col(1);
+  const Eigen::Vector3d z_G = plan->X_WG.linear().col(2);
+  // The closing axis is horizontal and radial (antipodal on a cylinder), the contacts straddle
+  // the target, the fingers reach around it.
+  EXPECT_LT(AngleDeg(y_G, Eigen::Vector3d::UnitZ()) - 90, 1e-9);
+  EXPECT_GT(AngleDeg(y_G, Eigen::Vector3d::UnitZ()), 85);
+  const Eigen::Vector3d c = plan->X_WG.translation();
+  EXPECT_LT(std::hypot(c.x() - 0.6, c.y()), 0.003) << c.transpose();
+  EXPECT_NEAR(c.z(), 0.05, 0.01);
+  EXPECT_LT(plan->best.antipodal_deg, 5);
+  EXPECT_NEAR(plan->best.width_m, 0.05, 0.003);
+  EXPECT_LT(plan->best.target_distance_m, 0.005);
+  EXPECT_LT(AngleDeg(z_G, -Eigen::Vector3d::UnitZ()), 1) << "top-down is preferred";
+  EXPECT_TRUE(plan->X_WG_pregrasp.translation().isApprox(c - 0.1 * z_G, 1e-12));
+  EXPECT_TRUE(plan->X_WG_pregrasp.linear().isApprox(plan->X_WG.linear(), 1e-12));
+  EXPECT_NEAR(plan->X_WG.linear().determinant(), 1.0, 1e-9);
+  ExpectCollisionFree(*plan, scene.cloud(), options.gripper);
+}
+
+TEST(GraspPlannerTest, GraspsABoxAcrossOppositeFaces) {
+  Scene scene;
+  scene.AddBox({0.6, 0.0}, {0.04, 0.06, 0.05});
+  const Eigen::Vector3d target_W(0.6, 0.0, 0.05);  // top centre
+  GraspPlannerOptions options;
+  auto plan = PlanGrasp(scene.cloud(), target_W, options);
+  ASSERT_TRUE(plan.ok()) << plan.status();
+  const Eigen::Vector3d y_G = plan->X_WG.linear().col(1);
+  // Across one pair of faces, antipodal within a few degrees of the faces' normals.
+  const double off_axis =
+      std::min(AngleDeg(y_G, Eigen::Vector3d::UnitX()), AngleDeg(y_G, Eigen::Vector3d::UnitY()));
+  EXPECT_LT(off_axis, 4) << y_G.transpose();
+  const double expected_width = AngleDeg(y_G, Eigen::Vector3d::UnitX()) < 45 ? 0.04 : 0.06;
+  EXPECT_NEAR(plan->best.width_m, expected_width, 0.003);
+  EXPECT_LT(plan->best.target_distance_m, 0.02);
+  ExpectCollisionFree(*plan, scene.cloud(), options.gripper);
+}
+
+TEST(GraspPlannerTest, ClutterPrunesCollidingCandidates) {
+  const Eigen::Vector3d size(0.04, 0.04, 0.06);
+  const Eigen::Vector3d target_W(0.6, -0.02, 0.04);  // on the face toward the -y neighbour
+  GraspPlannerOptions options;
+  // Alone, the best grasp closes along y, through the target.
+  Scene alone;
+  alone.AddBox({0.6, 0.0}, size);
+  auto free_plan = PlanGrasp(alone.cloud(), target_W, options);
+  ASSERT_TRUE(free_plan.ok()) << free_plan.status();
+  EXPECT_LT(AngleDeg(free_plan->X_WG.linear().col(1), Eigen::Vector3d::UnitY()), 4);
+  // With neighbours 2 cm away on both y sides, the fingers would hit them: closing along x.
+  Scene clutter;
+  clutter.AddBox({0.6, 0.0}, size);
+  clutter.AddBox({0.6, 0.06}, size);
+  clutter.AddBox({0.6, -0.06}, size);
+  auto plan = PlanGrasp(clutter.cloud(), target_W, options);
+  ASSERT_TRUE(plan.ok()) << plan.status();
+  EXPECT_GT(plan->cloud_collisions, 0);
+  EXPECT_GT(plan->cloud_collisions, free_plan->cloud_collisions);
+  EXPECT_LT(AngleDeg(plan->X_WG.linear().col(1), Eigen::Vector3d::UnitX()), 4);
+  EXPECT_NEAR(plan->best.width_m, 0.04, 0.003);
+  EXPECT_LT(plan->best.target_distance_m, 0.02);
+  ExpectCollisionFree(*plan, clutter.cloud(), options.gripper);
+  for (const GraspCandidate& candidate : plan->feasible) {
+    EXPECT_GT(AngleDeg(candidate.X_WG.linear().col(1), Eigen::Vector3d::UnitY()), 30);
+  }
+}
+
+TEST(GraspPlannerTest, NoFeasibleGraspIsAClearError) {
+  Scene scene;
+  scene.AddBox({0.6, 0.0}, {0.15, 0.15, 0.05});  // wider than the gripper opens, both ways
+  auto plan = PlanGrasp(scene.cloud(), {0.6, 0.0, 0.05});
+  EXPECT_EQ(plan.status().code(), absl::StatusCode::kNotFound);
+  EXPECT_NE(plan.status().message().find("no feasible grasp"), std::string::npos) << plan.status();
+  auto nowhere = PlanGrasp(scene.cloud(), {0.6, 0.5, 0.3});
+  EXPECT_EQ(nowhere.status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(PlanGrasp(scene.cloud(), {NAN, 0, 0}).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+TEST(PointCloudTest, FusesDepthIntoTheWorldAndDownsamples) {
+  const geometry::PinholeCamera camera = geometry::PinholeCamera::Carmine().Scaled(0.25);
+  robot::RgbdFrame frame;
+  frame.X_WC = geometry::LookAt({0.6, 0.0, 0.5}, {0.6, 0.0, 0.0}, Eigen::Vector3d::UnitX());
+  frame.depth_mm = cv::Mat(camera.height(), camera.width(), CV_16UC1, cv::Scalar(500));
+  frame.depth_mm.at<uint16_t>(0, 0) = 0;  // a hole
+  PointCloudOptions options;
+  options.voxel_size_m = 0.01;
+  auto cloud = FusePointCloud({frame, frame}, camera, options);
+  ASSERT_TRUE(cloud.ok()) << cloud.status();
+  // The table plane, 0.5 m below the camera: footprint 0.5 * (160 / 133.25) x 0.5 * (120 /
+  // 133.25) m, about 0.6 x 0.45 m -> about 60 x 45 voxels of 1 cm.
+  EXPECT_GT(cloud->size(), 2200u);
+  EXPECT_LT(cloud->size(), 3300u);
+  for (const Eigen::Vector3f& p : *cloud) EXPECT_NEAR(p.z(), 0.0, 1e-4);
+  options.crop_W =
+      Eigen::AlignedBox3d(Eigen::Vector3d(0.5, -0.1, -0.01), Eigen::Vector3d(0.7, 0.1, 0.01));
+  auto cropped = FusePointCloud({frame}, camera, options);
+  ASSERT_TRUE(cropped.ok());
+  EXPECT_LT(cropped->size(), 500u);
+  for (const Eigen::Vector3f& p : *cropped) {
+    EXPECT_TRUE(options.crop_W->contains(p.cast<double>()));
+  }
+  robot::RgbdFrame bad = frame;
+  bad.depth_mm = cv::Mat(10, 10, CV_16UC1, cv::Scalar(500));
+  EXPECT_EQ(FusePointCloud({bad}, camera).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(FusePointCloud({}, camera).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+}  // namespace
+}  // namespace don::grasp
