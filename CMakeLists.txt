@@ -87,7 +87,7 @@ file(GLOB DON_TOOL_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tools/*.cc)
 if(DON_TOOL_SOURCES)
   add_executable(don ${DON_TOOL_SOURCES})
   target_link_libraries(don PRIVATE don_robot don_sim don_scene don_training don_eval
-                        $<TARGET_NAME_IF_EXISTS:don_fusion> yaml-cpp)
+                        $<TARGET_NAME_IF_EXISTS:don_fusion> don_grasp yaml-cpp)
 endif()
 
 # Tests: one GoogleTest executable per module (each process pays ~1 s of library loading),

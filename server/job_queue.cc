@@ -22,6 +22,11 @@ absl::Status JobContext::ReportProgress(double fraction, const std::string& mess
   return absl::OkStatus();
 }
 
+bool JobContext::shutdown_requested() const {
+  std::lock_guard<std::mutex> lock(queue_->mutex_);
+  return queue_->shutting_down_;
+}
+
 absl::Status JobContext::SetResult(const std::string& result) {
   return queue_->UpdateResult(id_, result);
 }
@@ -131,8 +136,9 @@ absl::StatusOr<JobRecord> JobQueue::Submit(const std::string& type, const std::s
 absl::StatusOr<JobRecord> JobQueue::Get(const std::string& id) { return store_->Get(id); }
 
 absl::StatusOr<std::vector<JobRecord>> JobQueue::List(std::optional<JobState> state,
-                                                      int64_t before_sequence, int limit) {
-  return store_->List(state, before_sequence, limit);
+                                                      int64_t before_sequence, int limit,
+                                                      const std::string& type) {
+  return store_->List(state, before_sequence, limit, type);
 }
 
 absl::StatusOr<JobRecord> JobQueue::Cancel(const std::string& id) {
@@ -251,6 +257,11 @@ void JobQueue::RunJob(JobRecord job) {
     job.state = JobState::kCancelled;
     job.error_code = static_cast<int>(absl::StatusCode::kCancelled);
     job.error_message = "cancelled while running";
+  } else if (shutting_down && stop->load() && !types_.at(job.type).first.interrupt_on_restart) {
+    // Resumable: the next process runs it again from where the handler left it.
+    job.state = JobState::kQueued;
+    job.end_time_ns = 0;
+    job.progress_message = "the server shut down; resumes when it restarts";
   } else if (shutting_down && stop->load()) {
     job.state = JobState::kInterrupted;
     job.error_code = static_cast<int>(absl::StatusCode::kAborted);
@@ -263,10 +274,12 @@ void JobQueue::RunJob(JobRecord job) {
   if (absl::Status update = store_->Update(job); !update.ok()) {
     LogEvent("job_queue_error", {{"job", name}, {"error", update.ToString()}}, LogLevel::kError);
   }
-  LogEvent("job_finished", {{"job", name},
-                            {"state", JobStateName(job.state)},
-                            {"seconds", absl::StrCat((job.end_time_ns - job.start_time_ns) / 1e9)},
-                            {"error", job.error_message}});
+  const int64_t end_ns = job.end_time_ns != 0 ? job.end_time_ns : NowNs();
+  LogEvent(job.state == JobState::kQueued ? "job_requeued" : "job_finished",
+           {{"job", name},
+            {"state", JobStateName(job.state)},
+            {"seconds", absl::StrCat((end_ns - job.start_time_ns) / 1e9)},
+            {"error", job.error_message}});
   NotifyChange();
 }
 

@@ -9,8 +9,10 @@
 // States: QUEUED -> RUNNING -> SUCCEEDED | FAILED | CANCELLED. Cancel() moves a queued job to
 // CANCELLED at once and asks a running one to stop (its next ReportProgress returns CANCELLED).
 // On restart (Start()), a job left RUNNING by a previous process becomes INTERRUPTED if its type
-// says `interrupt_on_restart` (robot work is never resumed) or QUEUED again otherwise. On
-// Shutdown(), running jobs are asked to stop and end INTERRUPTED.
+// says `interrupt_on_restart` (robot work is never resumed) or QUEUED again otherwise (training:
+// its handler resumes from a checkpoint). On Shutdown(), running jobs are asked to stop; they
+// end INTERRUPTED, or QUEUED again if their type is not `interrupt_on_restart`, so that the next
+// process resumes them.
 //
 // Thread-safe.
 
@@ -42,6 +44,9 @@ class JobContext {
   absl::Status ReportProgress(double fraction, const std::string& message);
   /// Whether the job was asked to stop (cancel or shutdown).
   bool stop_requested() const { return stop_->load(); }
+  /// Whether the stop (if any) comes from the queue shutting down rather than a cancel: a
+  /// resumable job then keeps what it needs to resume.
+  bool shutdown_requested() const;
   /// Records (and persists) the job's result so far; it stays even if the job later fails.
   absl::Status SetResult(const std::string& result);
 
@@ -85,7 +90,8 @@ class JobQueue {
                                    const std::string& params);
   absl::StatusOr<JobRecord> Get(const std::string& id);
   absl::StatusOr<std::vector<JobRecord>> List(std::optional<JobState> state,
-                                              int64_t before_sequence, int limit);
+                                              int64_t before_sequence, int limit,
+                                              const std::string& type = "");
   /// See the file comment. FAILED_PRECONDITION for a job that already ended otherwise.
   absl::StatusOr<JobRecord> Cancel(const std::string& id);
 

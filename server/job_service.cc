@@ -8,6 +8,7 @@
 #include "server/resource_names.h"
 #include "server/scene_collector.h"
 #include "server/status_mapping.h"
+#include "server/training_runner.h"
 
 namespace don::server {
 namespace {
@@ -30,7 +31,9 @@ v1::JobState StateToProto(JobState state) {
   return v1::JOB_STATE_UNSPECIFIED;
 }
 
-std::optional<JobState> StateFromProto(v1::JobState state) {
+}  // namespace
+
+std::optional<JobState> JobStateFromProto(v1::JobState state) {
   switch (state) {
     case v1::JOB_STATE_QUEUED:
       return JobState::kQueued;
@@ -49,13 +52,14 @@ std::optional<JobState> StateFromProto(v1::JobState state) {
   }
 }
 
-}  // namespace
-
 v1::Job JobToProto(const JobRecord& job) {
   v1::Job proto;
   proto.set_name(MakeName("jobs", job.id));
-  proto.set_type(job.type == kCollectScenesJobType ? v1::JOB_TYPE_COLLECT_SCENES
-                                                   : v1::JOB_TYPE_UNSPECIFIED);
+  if (job.type == kCollectScenesJobType) {
+    proto.set_type(v1::JOB_TYPE_COLLECT_SCENES);
+  } else if (job.type == kTrainModelJobType) {
+    proto.set_type(v1::JOB_TYPE_TRAIN_MODEL);
+  }
   proto.set_state(StateToProto(job.state));
   proto.set_request_id(job.request_id);
   proto.mutable_progress()->set_fraction(job.progress);
@@ -71,6 +75,11 @@ v1::Job JobToProto(const JobRecord& job) {
     // Written by the server itself; a parse failure would be a bug, so it is not hidden.
     const auto parsed =
         google::protobuf::util::JsonStringToMessage(job.result, proto.mutable_collect_scenes());
+    DON_CHECK(parsed.ok());
+  }
+  if (job.type == kTrainModelJobType && !job.result.empty()) {
+    const auto parsed =
+        google::protobuf::util::JsonStringToMessage(job.result, proto.mutable_training());
     DON_CHECK(parsed.ok());
   }
   proto.set_params_json(job.params);
@@ -93,7 +102,7 @@ grpc::Status JobServiceImpl::ListJobs(grpc::ServerContext*, const v1::ListJobsRe
   if (!page.ok()) return ToGrpcStatus(page.status());
   std::optional<JobState> state;
   if (request->state() != v1::JOB_STATE_UNSPECIFIED) {
-    state = StateFromProto(request->state());
+    state = JobStateFromProto(request->state());
     if (!state) {
       return ToGrpcStatus(
           absl::InvalidArgumentError(absl::StrCat("state: unknown job state ", request->state())));
@@ -120,16 +129,14 @@ grpc::Status JobServiceImpl::CancelJob(grpc::ServerContext*, const v1::CancelJob
   return grpc::Status::OK;
 }
 
-grpc::Status JobServiceImpl::WatchJob(grpc::ServerContext* context,
-                                      const v1::WatchJobRequest* request,
-                                      grpc::ServerWriter<v1::Job>* writer) {
-  absl::StatusOr<std::string> id = ParseName(request->name(), "jobs", "name");
-  if (!id.ok()) return ToGrpcStatus(id.status());
+grpc::Status StreamJobUpdates(JobQueue& queue, const std::atomic<bool>& stopping,
+                              grpc::ServerContext* context, const std::string& id,
+                              grpc::ServerWriter<v1::Job>* writer) {
   std::string last_sent;
   uint64_t seen = 0;
   while (true) {
-    seen = queue_->version();
-    absl::StatusOr<JobRecord> job = queue_->Get(*id);
+    seen = queue.version();
+    absl::StatusOr<JobRecord> job = queue.Get(id);
     if (!job.ok()) return ToGrpcStatus(job.status());
     const v1::Job proto = JobToProto(*job);
     const std::string serialized = proto.SerializeAsString();
@@ -139,12 +146,20 @@ grpc::Status JobServiceImpl::WatchJob(grpc::ServerContext* context,
     }
     if (IsTerminal(job->state)) return grpc::Status::OK;
     if (context->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled");
-    if (stopping_->load()) {
+    if (stopping.load()) {
       return grpc::Status(grpc::StatusCode::UNAVAILABLE,
                           "the server is shutting down; watch again after it restarts");
     }
-    queue_->WaitForChange(seen, 200);
+    queue.WaitForChange(seen, 200);
   }
+}
+
+grpc::Status JobServiceImpl::WatchJob(grpc::ServerContext* context,
+                                      const v1::WatchJobRequest* request,
+                                      grpc::ServerWriter<v1::Job>* writer) {
+  absl::StatusOr<std::string> id = ParseName(request->name(), "jobs", "name");
+  if (!id.ok()) return ToGrpcStatus(id.status());
+  return StreamJobUpdates(*queue_, *stopping_, context, *id, writer);
 }
 
 }  // namespace don::server

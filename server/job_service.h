@@ -2,6 +2,8 @@
 // don.v1.JobService: translates requests and delegates to the JobQueue.
 
 #include <atomic>
+#include <optional>
+#include <string>
 
 #include "proto/don/v1/jobs.grpc.pb.h"
 #include "server/job_queue.h"
@@ -10,6 +12,16 @@ namespace don::server {
 
 /// The API view of a stored job.
 v1::Job JobToProto(const JobRecord& job);
+
+/// A job state from the API (nullopt for JOB_STATE_UNSPECIFIED or an unknown value).
+std::optional<JobState> JobStateFromProto(v1::JobState state);
+
+/// Streams job `id` to `writer`: its current state, then each change, until a terminal state
+/// (OK), the client leaves (CANCELLED) or `stopping` turns true (UNAVAILABLE). Shared by
+/// JobService.WatchJob and TrainingService.WatchTraining.
+grpc::Status StreamJobUpdates(JobQueue& queue, const std::atomic<bool>& stopping,
+                              grpc::ServerContext* context, const std::string& id,
+                              grpc::ServerWriter<v1::Job>* writer);
 
 class JobServiceImpl final : public v1::JobService::Service {
  public:

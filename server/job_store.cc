@@ -122,12 +122,17 @@ absl::StatusOr<JobRecord> JobStore::Get(const std::string& id) {
 }
 
 absl::StatusOr<std::vector<JobRecord>> JobStore::List(std::optional<JobState> state,
-                                                      int64_t before_sequence, int limit) {
+                                                      int64_t before_sequence, int limit,
+                                                      const std::string& type) {
   std::string sql = absl::StrCat("SELECT ", kColumns, " FROM jobs WHERE (?1 = 0 OR sequence < ?1)");
   std::vector<SqlValue> params = {before_sequence};
   if (state) {
-    absl::StrAppend(&sql, " AND state = ?2");
     params.push_back(std::string(JobStateName(*state)));
+    absl::StrAppend(&sql, " AND state = ?", params.size());
+  }
+  if (!type.empty()) {
+    params.push_back(type);
+    absl::StrAppend(&sql, " AND type = ?", params.size());
   }
   absl::StrAppend(&sql, " ORDER BY sequence DESC LIMIT ", limit);
   DON_ASSIGN_OR_RETURN(auto rows, db_->Query(sql, params));

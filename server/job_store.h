@@ -51,9 +51,11 @@ class JobStore {
   absl::StatusOr<JobRecord> Insert(const JobRecord& job, bool* created);
   /// NOT_FOUND naming the job.
   absl::StatusOr<JobRecord> Get(const std::string& id);
-  /// Newest first, with sequence < `before_sequence` (0: no bound), optionally one state only.
+  /// Newest first, with sequence < `before_sequence` (0: no bound), optionally one state only
+  /// and one type only (`type` empty: all types).
   absl::StatusOr<std::vector<JobRecord>> List(std::optional<JobState> state,
-                                              int64_t before_sequence, int limit);
+                                              int64_t before_sequence, int limit,
+                                              const std::string& type = "");
   /// Rewrites the mutable columns (state, progress, error, result, times) of `job`.
   absl::Status Update(const JobRecord& job);
   /// The oldest queued job whose type is one of `types`, if any.

@@ -2,9 +2,11 @@
 //
 //   don_server --data_dir=DIR [--address=127.0.0.1:50051] [--robot=sim] [--camera_scale=1]
 //              [--max_message_mb=64] [--shutdown_grace_s=2] [--port_file=PATH]
+//              [--training_jobs=1] [--model_cache_mb=2048] [--torch_threads=2]
 //
 // Listens on loopback by default. SIGTERM or SIGINT shut it down gracefully: running robot jobs
-// stop at once and are recorded INTERRUPTED, then calls in flight get up to --shutdown_grace_s
+// stop at once and are recorded INTERRUPTED, running training jobs checkpoint and are queued to
+// resume on the next start, then calls in flight get up to --shutdown_grace_s
 // (the exit takes that long while idle clients keep connections open). Logs are one line per event
 // (logfmt) on stderr. --port_file writes the bound port (useful with --address=127.0.0.1:0).
 // Exit codes: 0 after a clean shutdown, 2 for bad flags, 1 when the server cannot start.
@@ -25,7 +27,8 @@ namespace {
 
 constexpr char kUsage[] =
     "usage: don_server --data_dir=DIR [--address=HOST:PORT] [--robot=sim] [--camera_scale=S]\n"
-    "                  [--max_message_mb=N] [--shutdown_grace_s=S] [--port_file=PATH]\n";
+    "                  [--max_message_mb=N] [--shutdown_grace_s=S] [--port_file=PATH]\n"
+    "                  [--training_jobs=N] [--model_cache_mb=N] [--torch_threads=N]\n";
 
 int Fail(const std::string& message, int code) {
   std::fprintf(stderr, "don_server: %s\n%s", message.c_str(), code == 2 ? kUsage : "");
@@ -39,7 +42,8 @@ int main(int argc, char** argv) {
   const std::map<std::string, std::string> defaults = {
       {"address", "127.0.0.1:50051"}, {"data_dir", ""},         {"robot", "sim"},
       {"camera_scale", "1"},          {"max_message_mb", "64"}, {"port_file", ""},
-      {"shutdown_grace_s", "2"}};
+      {"shutdown_grace_s", "2"},      {"training_jobs", "1"},   {"model_cache_mb", "2048"},
+      {"torch_threads", "2"}};
   std::map<std::string, std::string> flags = defaults;
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];
@@ -79,6 +83,20 @@ int main(int argc, char** argv) {
   double grace_s = 0;
   if (!absl::SimpleAtod(flags["shutdown_grace_s"], &grace_s) || !(grace_s >= 0 && grace_s <= 600)) {
     return Fail("--shutdown_grace_s must be a number of seconds in [0, 600]", 2);
+  }
+  if (!absl::SimpleAtoi(flags["training_jobs"], &options.training_jobs) ||
+      options.training_jobs < 1 || options.training_jobs > 64) {
+    return Fail("--training_jobs must be an integer in [1, 64]", 2);
+  }
+  int64_t model_cache_mb = 0;
+  if (!absl::SimpleAtoi(flags["model_cache_mb"], &model_cache_mb) || model_cache_mb < 1 ||
+      model_cache_mb > (int64_t{1} << 20)) {
+    return Fail("--model_cache_mb must be an integer in [1, 1048576]", 2);
+  }
+  options.model_cache_bytes = model_cache_mb << 20;
+  if (!absl::SimpleAtoi(flags["torch_threads"], &options.torch_threads) ||
+      options.torch_threads < 1 || options.torch_threads > 256) {
+    return Fail("--torch_threads must be an integer in [1, 256]", 2);
   }
   if (options.data_dir.empty()) return Fail("--data_dir is required", 2);
 

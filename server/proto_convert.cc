@@ -5,6 +5,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "core/common/status_macros.h"
 
 namespace don::server {
 
@@ -90,6 +91,70 @@ absl::Status ImageToProto(const cv::Mat& image, v1::Image* proto) {
     std::memcpy(data->data() + r * row_bytes, image.ptr(r), row_bytes);
   }
   return absl::OkStatus();
+}
+
+absl::StatusOr<cv::Mat> RgbImageFromProto(const v1::Image& image, const std::string& field) {
+  if (image.encoding() != v1::Image::ENCODING_RGB8) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("%s.encoding is %s; an RGB image (ENCODING_RGB8) is required", field,
+                        v1::Image::Encoding_Name(image.encoding())));
+  }
+  constexpr int kMinSide = 16, kMaxSide = 4096;
+  if (image.width() < kMinSide || image.width() > kMaxSide || image.height() < kMinSide ||
+      image.height() > kMaxSide) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("%s: size %dx%d; width and height must be in [%d, %d]", field,
+                        image.width(), image.height(), kMinSide, kMaxSide));
+  }
+  const size_t expected = static_cast<size_t>(image.width()) * image.height() * 3;
+  if (image.data().size() != expected) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("%s.data has %d bytes; a %dx%d RGB8 image has %d", field,
+                        image.data().size(), image.width(), image.height(), expected));
+  }
+  cv::Mat rgb(image.height(), image.width(), CV_8UC3);
+  std::memcpy(rgb.data, image.data().data(), expected);
+  return rgb;
+}
+
+void DescriptorsToTensor(const cv::Mat& descriptors, v1::Tensor* tensor) {
+  static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "float tensors assume little-endian");
+  DON_CHECK(descriptors.depth() == CV_32F);
+  tensor->Clear();
+  tensor->add_shape(descriptors.rows);
+  tensor->add_shape(descriptors.cols);
+  tensor->add_shape(descriptors.channels());
+  tensor->set_dtype(v1::DTYPE_FLOAT32);
+  const size_t row_bytes = descriptors.cols * descriptors.elemSize();
+  std::string* data = tensor->mutable_data();
+  data->resize(row_bytes * descriptors.rows);
+  for (int r = 0; r < descriptors.rows; ++r) {
+    std::memcpy(data->data() + r * row_bytes, descriptors.ptr(r), row_bytes);
+  }
+}
+
+absl::StatusOr<std::vector<float>> FloatVectorFromTensor(const v1::Tensor& tensor,
+                                                         const std::string& field) {
+  if (tensor.dtype() != v1::DTYPE_FLOAT32) {
+    return absl::InvalidArgumentError(absl::StrFormat("%s.dtype is %s; DTYPE_FLOAT32 is required",
+                                                      field, v1::DType_Name(tensor.dtype())));
+  }
+  const bool vector_shape =
+      tensor.shape_size() == 1 || (tensor.shape_size() == 2 && tensor.shape(0) == 1);
+  const int64_t count = vector_shape ? tensor.shape(tensor.shape_size() - 1) : -1;
+  if (!vector_shape || count < 1 || count > 4096) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("%s.shape must be [D] or [1, D] with D in [1, 4096] (%d dimensions given)",
+                        field, tensor.shape_size()));
+  }
+  if (tensor.data().size() != static_cast<size_t>(count) * sizeof(float)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("%s.data has %d bytes; shape [%d] float32 needs %d", field,
+                        tensor.data().size(), count, count * sizeof(float)));
+  }
+  std::vector<float> values(count);
+  std::memcpy(values.data(), tensor.data().data(), tensor.data().size());
+  return values;
 }
 
 void TimestampFromNs(int64_t unix_ns, google::protobuf::Timestamp* timestamp) {

@@ -8,6 +8,7 @@
 
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -29,6 +30,19 @@ void CameraToProto(const geometry::PinholeCamera& camera, v1::CameraIntrinsics* 
 
 /// CV_8UC3 (RGB) -> RGB8, CV_16UC1 -> DEPTH16_MM, CV_8UC1 -> MONO8. INVALID_ARGUMENT otherwise.
 absl::Status ImageToProto(const cv::Mat& image, v1::Image* proto);
+
+/// An uploaded RGB image as CV_8UC3 (RGB order). INVALID_ARGUMENT naming `field` (e.g.
+/// "image.image") for another encoding, width or height outside [16, 4096], or data that is not
+/// exactly width * height * 3 bytes.
+absl::StatusOr<cv::Mat> RgbImageFromProto(const v1::Image& image, const std::string& field);
+
+/// A CV_32FC(D) descriptor image as a Tensor of shape [H, W, D], DTYPE_FLOAT32, little-endian.
+void DescriptorsToTensor(const cv::Mat& descriptors, v1::Tensor* tensor);
+
+/// A float32 vector from a Tensor of shape [D] or [1, D]. INVALID_ARGUMENT naming `field` for
+/// another dtype or shape, or data of another size than D * 4 bytes.
+absl::StatusOr<std::vector<float>> FloatVectorFromTensor(const v1::Tensor& tensor,
+                                                         const std::string& field);
 
 void TimestampFromNs(int64_t unix_ns, google::protobuf::Timestamp* timestamp);
 

@@ -1,6 +1,7 @@
 #include "server/scene_collector.h"
 
 #include <algorithm>
+#include <filesystem>
 #include <functional>
 #include <random>
 #include <set>
@@ -9,10 +10,9 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
-#include "core/robot/scan.h"
+#include "core/robot/collect.h"
 #include "core/scene/scene_log.h"
-#include "core/sim/ground_truth.h"
-#include "core/sim/scan_trajectory.h"
+#include "core/sim/contact_sheet.h"
 #include "google/protobuf/util/json_util.h"
 #include "proto/don/v1/jobs.pb.h"
 #include "server/log.h"
@@ -110,50 +110,42 @@ absl::Status SceneCollector::Run(JobContext& context) {
       RobotOwner::Lease lease,
       owner_->Acquire(MakeName("jobs", context.id()), [&] { return context.stop_requested(); }));
   std::mt19937 rng(plan.seed);
+  robot::CollectSceneOptions collect_options;
+  collect_options.objects_per_scene = plan.objects_per_scene;
+  collect_options.deformation = plan.deformation;
+  collect_options.duration_s = plan.scan_duration_s;
   v1::CollectScenesResult result;
   for (int s = 0; s < plan.scene_count; ++s) {
-    // This scene's objects, arrangement, deformation and light.
-    std::vector<std::shared_ptr<const sim::ObjectModel>> chosen = models;
-    std::shuffle(chosen.begin(), chosen.end(), rng);
-    chosen.resize(plan.objects_per_scene);
-    sim::SimWorld& world = robot_->world();
-    DON_RETURN_IF_ERROR(world.PlaceRandomly(chosen, plan.deformation, &rng));
-    world.set_lighting(sim::SimWorld::RandomLighting(&rng));
-    DON_RETURN_IF_ERROR(world.Commit());
-
-    sim::ScanTrajectoryOptions trajectory_options;
-    trajectory_options.duration_s = plan.scan_duration_s;
-    trajectory_options.target_W = world.workspace_centre_W();
-    const std::vector<sim::TimedPose> trajectory =
-        sim::MakeScanTrajectory(trajectory_options, &rng);
-
     const std::string scene_id = NewId();
     DON_ASSIGN_OR_RETURN(const std::filesystem::path staging, scenes_->MakeStagingDir(scene_id));
-    absl::StatusOr<robot::ScanSummary> summary = [&]() -> absl::StatusOr<robot::ScanSummary> {
+    absl::StatusOr<robot::CollectedScene> collected =
+        [&]() -> absl::StatusOr<robot::CollectedScene> {
       DON_ASSIGN_OR_RETURN(scene::SceneLog log,
                            scene::SceneLog::Create(staging, lease.robot().camera()));
-      DON_RETURN_IF_ERROR(world.WriteDescription(log.ground_truth_dir() / "world.yaml"));
-      return robot::ScanScene(
-          lease.robot(), trajectory, {}, &log,
-          [&](int index, const robot::RgbdFrame&, int done, int total) -> absl::Status {
-            DON_RETURN_IF_ERROR(sim::WriteGroundTruthFrame(log.ground_truth_dir(), index,
-                                                           robot_->last_ground_truth()));
-            const double fraction =
-                (s + static_cast<double>(done) / std::max(1, total)) / plan.scene_count;
-            return context.ReportProgress(
-                fraction,
-                absl::StrFormat("scene %d/%d: frame %d/%d", s + 1, plan.scene_count, done, total));
-          });
+      // robot_ is the robot the lease holds (the simulated one, for its world and ground truth).
+      DON_ASSIGN_OR_RETURN(
+          robot::CollectedScene scene,
+          robot::CollectScene(*robot_, models, collect_options, &rng, &log,
+                              [&](int done, int total) -> absl::Status {
+                                const double fraction =
+                                    (s + static_cast<double>(done) / std::max(1, total)) /
+                                    plan.scene_count;
+                                return context.ReportProgress(
+                                    fraction, absl::StrFormat("scene %d/%d: frame %d/%d", s + 1,
+                                                              plan.scene_count, done, total));
+                              }));
+      DON_RETURN_IF_ERROR(sim::WriteContactSheet(log, staging / "contact_sheet.png"));
+      return scene;
     }();
-    if (!summary.ok()) {
+    if (!collected.ok()) {
       scenes_->DiscardStaging(scene_id);
-      return summary.status();
+      return collected.status();
     }
+    const robot::ScanSummary* summary = &collected->scan;
     SceneRecord record;
     record.id = scene_id;
     record.job_id = context.id();
-    for (const sim::PlacedObject& object : world.objects())
-      record.objects.push_back(object.model->name);
+    record.objects = collected->objects;
     record.frame_count = summary->kept_frames;
     record.create_time_ns = NowNs();
     if (absl::Status committed = scenes_->Commit(record); !committed.ok()) {

@@ -1,7 +1,9 @@
 #pragma once
 // The CollectScenes job: arranges objects on the simulated table, scans each arrangement with
 // the robot's wrist camera (robot::ScanScene) and stores one scene per arrangement in the
-// SceneStore, with the simulator's ground truth beside it (<scene>/ground_truth/).
+// SceneStore, with the simulator's ground truth beside it (<scene>/ground_truth/) and a
+// contact sheet (<scene>/contact_sheet.png, sim::WriteContactSheet). The per-scene sequence is
+// core's robot::CollectScene, shared with `don collect`.
 //
 // The job waits for the robot (RobotOwner::Acquire) and holds it for the whole collection.
 // An e-stop fails the job (the robot's FAILED_PRECONDITION); a cancel stops it within one frame.

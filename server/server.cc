@@ -15,16 +15,22 @@
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
 #include "grpcpp/server_builder.h"
+#include "server/descriptor_service.h"
 #include "server/job_queue.h"
 #include "server/job_service.h"
 #include "server/job_store.h"
 #include "server/log.h"
+#include "server/model_registry.h"
+#include "server/model_service.h"
+#include "server/model_store.h"
 #include "server/robot_owner.h"
 #include "server/robot_service.h"
 #include "server/scene_collector.h"
 #include "server/scene_service.h"
 #include "server/scene_store.h"
 #include "server/sqlite_db.h"
+#include "server/training_runner.h"
+#include "server/training_service.h"
 
 namespace don::server {
 namespace fs = std::filesystem;
@@ -35,13 +41,19 @@ struct DonServer::State {
   std::unique_ptr<SqliteDb> db;
   std::unique_ptr<JobStore> jobs;
   std::unique_ptr<SceneStore> scenes;
+  std::unique_ptr<ModelStore> models;
   std::unique_ptr<robot::SimRobot> robot;
   std::unique_ptr<RobotOwner> owner;
   std::unique_ptr<SceneCollector> collector;
+  std::unique_ptr<TrainingRunner> trainer;
   std::unique_ptr<JobQueue> queue;
+  std::unique_ptr<ModelRegistry> registry;
   std::unique_ptr<RobotServiceImpl> robot_service;
   std::unique_ptr<SceneServiceImpl> scene_service;
   std::unique_ptr<JobServiceImpl> job_service;
+  std::unique_ptr<TrainingServiceImpl> training_service;
+  std::unique_ptr<ModelServiceImpl> model_service;
+  std::unique_ptr<DescriptorServiceImpl> descriptor_service;
 
   ~State() {
     if (queue) queue->Shutdown();
@@ -78,6 +90,14 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
     return absl::InvalidArgumentError(
         absl::StrCat("camera_scale is ", options.camera_scale, "; it must be in (0, 1]"));
   }
+  if (options.training_jobs < 1 || options.training_jobs > 64) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("training_jobs is ", options.training_jobs, "; it must be in [1, 64]"));
+  }
+  if (options.torch_threads < 1 || options.torch_threads > 256) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("torch_threads is ", options.torch_threads, "; it must be in [1, 256]"));
+  }
   std::error_code error;
   fs::create_directories(options.data_dir, error);
   if (error) {
@@ -92,6 +112,8 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   DON_ASSIGN_OR_RETURN(state.jobs, JobStore::Create(state.db.get()));
   DON_ASSIGN_OR_RETURN(state.scenes,
                        SceneStore::Create(state.db.get(), options.data_dir / "scenes"));
+  DON_ASSIGN_OR_RETURN(state.models,
+                       ModelStore::Create(state.db.get(), options.data_dir / "models"));
 
   // The simulated robot over an empty table; collection jobs place objects.
   DON_ASSIGN_OR_RETURN(std::unique_ptr<sim::SimWorld> world, sim::SimWorld::Create());
@@ -107,7 +129,12 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   state.collector = std::make_unique<SceneCollector>(state.owner.get(), state.robot.get(),
                                                      std::move(library), state.scenes.get());
 
-  DON_ASSIGN_OR_RETURN(state.queue, JobQueue::Create(state.jobs.get(), {{"robot", 1}}));
+  state.trainer = std::make_unique<TrainingRunner>(state.scenes.get(), state.models.get(),
+                                                   options.torch_threads);
+
+  DON_ASSIGN_OR_RETURN(
+      state.queue,
+      JobQueue::Create(state.jobs.get(), {{"robot", 1}, {"training", options.training_jobs}}));
   SceneCollector* collector = state.collector.get();
   JobTypeOptions robot_job;
   robot_job.lane = "robot";
@@ -115,12 +142,37 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   DON_RETURN_IF_ERROR(state.queue->RegisterType(
       kCollectScenesJobType, robot_job,
       [collector](JobContext& context) { return collector->Run(context); }));
+  TrainingRunner* trainer = state.trainer.get();
+  JobTypeOptions training_job;
+  training_job.lane = "training";
+  training_job.interrupt_on_restart = false;  // resumes from its checkpoint
+  DON_RETURN_IF_ERROR(
+      state.queue->RegisterType(kTrainModelJobType, training_job,
+                                [trainer](JobContext& context) { return trainer->Run(context); }));
   DON_RETURN_IF_ERROR(state.queue->Start());
+
+  ModelRegistryOptions registry_options;
+  registry_options.budget_bytes = options.model_cache_bytes;
+  registry_options.num_threads = options.torch_threads;
+  ModelStore* models = state.models.get();
+  JobQueue* queue = state.queue.get();
+  state.registry = std::make_unique<ModelRegistry>(
+      registry_options, [models, queue](const std::string& id) -> absl::StatusOr<fs::path> {
+        DON_RETURN_IF_ERROR(FindServableModel(*models, *queue, id, "model").status());
+        DON_ASSIGN_OR_RETURN(const fs::path dir, models->ModelDir(id));
+        return dir / "model.pt";
+      });
 
   state.robot_service = std::make_unique<RobotServiceImpl>(state.owner.get());
   state.scene_service = std::make_unique<SceneServiceImpl>(state.queue.get(), state.scenes.get(),
                                                            state.collector.get());
   state.job_service = std::make_unique<JobServiceImpl>(state.queue.get(), &server->stopping_);
+  state.training_service = std::make_unique<TrainingServiceImpl>(
+      state.queue.get(), state.trainer.get(), &server->stopping_);
+  state.model_service = std::make_unique<ModelServiceImpl>(state.models.get(), state.queue.get(),
+                                                           state.registry.get());
+  state.descriptor_service = std::make_unique<DescriptorServiceImpl>(
+      state.registry.get(), state.scenes.get(), options.max_message_bytes);
 
   grpc::EnableDefaultHealthCheckService(true);
   // Without this call, --as-needed linking drops the reflection library and its plugin.
@@ -132,6 +184,9 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   builder.RegisterService(state.robot_service.get());
   builder.RegisterService(state.scene_service.get());
   builder.RegisterService(state.job_service.get());
+  builder.RegisterService(state.training_service.get());
+  builder.RegisterService(state.model_service.get());
+  builder.RegisterService(state.descriptor_service.get());
   server->server_ = builder.BuildAndStart();
   if (!server->server_ || server->port_ == 0) {
     return absl::UnavailableError(absl::StrCat("cannot listen on ", options.address));
@@ -139,7 +194,8 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   grpc::HealthCheckServiceInterface* health = server->server_->GetHealthCheckService();
   if (health != nullptr) {
     for (const char* service :
-         {"", "don.v1.RobotService", "don.v1.SceneService", "don.v1.JobService"}) {
+         {"", "don.v1.RobotService", "don.v1.SceneService", "don.v1.JobService",
+          "don.v1.TrainingService", "don.v1.ModelService", "don.v1.DescriptorService"}) {
       health->SetServingStatus(service, true);
     }
   }
@@ -148,14 +204,18 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
                               {"data_dir", options.data_dir.string()},
                               {"robot", options.robot},
                               {"camera", state.robot->camera().DebugString()},
-                              {"max_message_bytes", absl::StrCat(options.max_message_bytes)}});
+                              {"max_message_bytes", absl::StrCat(options.max_message_bytes)},
+                              {"training_jobs", absl::StrCat(options.training_jobs)},
+                              {"model_cache_bytes", absl::StrCat(options.model_cache_bytes)},
+                              {"torch_threads", absl::StrCat(options.torch_threads)}});
   return server;
 }
 
 void DonServer::Shutdown(std::chrono::milliseconds grace) {
   if (stopping_.exchange(true)) return;
   LogEvent("server_stopping", {{"grace_ms", absl::StrCat(grace.count())}});
-  // Robot work stops first (running jobs end INTERRUPTED within a frame), then the RPCs.
+  // Jobs stop first (robot jobs end INTERRUPTED within a frame; training checkpoints within a
+  // step and is queued again to resume on restart), then the RPCs.
   if (state_ && state_->queue) state_->queue->Shutdown();
   if (server_) {
     if (auto* health = server_->GetHealthCheckService()) health->Shutdown();

@@ -3,12 +3,19 @@
 // services, and serves them (plus the standard health service and server reflection).
 //
 // Data directory layout:
-//   <data_dir>/don.db          SQLite (WAL): jobs and scenes tables
+//   <data_dir>/don.db          SQLite (WAL): jobs, scenes and models tables
 //   <data_dir>/scenes/<id>/    one scene log per scene (DON layout)
+//   <data_dir>/models/<id>/    one trained model per training job (model.pt, config.yaml,
+//                              training_log.csv, descriptor_stats.yaml); .training-<id>/ while
+//                              its job runs (with checkpoints, kept across restarts)
 //   <data_dir>/LOCK            held (flock) while a server uses the directory
 //
 // Message limits: requests and responses up to `max_message_bytes` (default 64 MiB; gRPC's own
-// default of 4 MiB is too small for a 640x480 descriptor image with D >= 4 floats).
+// default of 4 MiB is too small for a 640x480 descriptor image with D >= 4 floats: 1.2 MB per
+// descriptor dimension). The limits are documented for clients in proto/don/v1/common.proto.
+//
+// Job lanes: "robot" (one worker: the robot is exclusive) and "training" (`training_jobs`
+// workers). Interactive calls run on gRPC's threads and share no lock with either lane.
 //
 // Thread-safe: Shutdown may be called from any thread, once or more.
 
@@ -36,6 +43,12 @@ struct ServerOptions {
   double camera_scale = 1.0;
   uint32_t robot_seed = 1;
   int max_message_bytes = 64 << 20;
+  /// Training jobs that may run at once (the "training" lane's workers), >= 1.
+  int training_jobs = 1;
+  /// Memory budget of the model cache (ModelRegistry), bytes.
+  int64_t model_cache_bytes = int64_t{2} << 30;
+  /// LibTorch intra-op threads for training and inference (process-wide), >= 1.
+  int torch_threads = 2;
 };
 
 class DonServer {

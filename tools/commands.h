@@ -10,6 +10,7 @@ int RunObjects(int argc, char** argv);
 int RunCollect(int argc, char** argv);
 int RunProcess(int argc, char** argv);
 int RunTrain(int argc, char** argv);
+int RunGrasp(int argc, char** argv);
 int RunEvaluate(int argc, char** argv);
 
 /// Maps a status to an exit code, printing its message to stderr.

@@ -27,7 +27,9 @@ void PrintUsage() {
                "                                          self-supervised training\n"
                "  evaluate --scenes A,B | --scenes-root DIR --models M1,M2 [--untrained]\n"
                "           [--object NAME] [--pairs N] [--json FILE]\n"
-               "                                          correspondence metrics (sim ground truth)\n");
+               "                                          correspondence metrics (sim ground truth)\n"
+               "  grasp    --model M --reference-scene DIR --reference-frame N --pixel U,V\n"
+               "           [--trials N] [--out DIR]     grasp the clicked point in new scenes\n");
 }
 
 }  // namespace
@@ -42,6 +44,7 @@ int main(int argc, char** argv) {
   if (command == "collect") return don::tools::RunCollect(argc, argv);
   if (command == "process") return don::tools::RunProcess(argc, argv);
   if (command == "train") return don::tools::RunTrain(argc, argv);
+  if (command == "grasp") return don::tools::RunGrasp(argc, argv);
   if (command == "evaluate") return don::tools::RunEvaluate(argc, argv);
   std::fprintf(stderr, "don: unknown command '%s'\n", command.c_str());
   PrintUsage();

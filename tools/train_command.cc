@@ -9,6 +9,7 @@
 #include "absl/strings/str_join.h"
 #include "core/common/status_macros.h"
 #include "core/eval/correspondence_eval.h"
+#include "core/training/presets.h"
 #include "core/training/trainer.h"
 #include "tools/commands.h"
 #include "tools/flags.h"
@@ -44,68 +45,11 @@ absl::StatusOr<std::vector<fs::path>> SceneList(const Flags& flags) {
 
 }  // namespace
 
-/// Presets: the paper's recipe and its ablations (paper §5.1, Fig. 4), and the CPU default.
-absl::Status ApplyPreset(const std::string& name, training::TrainerOptions* o) {
-  training::TrainerOptions paper;  // defaults are the paper's standard-SO recipe
-  paper.model.backbone = model::Backbone::kResNet34;
-  paper.model.descriptor_dim = 3;
-  paper.dataset.image_width = 640;
-  paper.dataset.image_height = 480;
-  if (name == "standard-so" || name == "paper") {
-    *o = paper;
-  } else if (name == "no-hard-neg") {
-    *o = paper;
-    o->loss.hard_negative_scaling = false;
-  } else if (name == "no-masking") {
-    *o = paper;
-    o->sample_matches_on_mask = false;
-    o->loss.use_background_nonmatches = false;
-    o->background_randomization_probability = 0;
-  } else if (name == "schmidt") {
-    // Schmidt et al. 2017: no masking, no hard-negative scaling, no background randomisation.
-    *o = paper;
-    o->sample_matches_on_mask = false;
-    o->loss.use_background_nonmatches = false;
-    o->loss.hard_negative_scaling = false;
-    o->background_randomization_probability = 0;
-  } else if (name == "cpu-default") {
-    // Chosen for ~20 minutes on 2 CPU cores: ResNet-18 at 320x240, unit descriptors with the
-    // pixelwise NT-Xent loss (optimises the best-match search directly), two pairs per step.
-    *o = paper;
-    o->model.backbone = model::Backbone::kResNet18;
-    o->model.decoder = model::Decoder::kFpn;
-    o->model.descriptor_dim = 16;
-    o->model.normalize_descriptors = true;
-    o->dataset.image_width = 320;
-    o->dataset.image_height = 240;
-    o->loss.type = "ntxent";
-    o->loss.temperature = 0.07;
-    o->loss.ntxent_max_matches = 1024;
-    o->masked_nonmatches = 1024;
-    o->background_nonmatches = 512;
-    o->pairs_per_step = 2;
-    o->learning_rate = 3e-4;
-    o->steps = 1500;
-    o->lr_decay_every = 300;
-    o->lr_decay = 0.7;
-    o->matches_per_pair = 2000;
-  } else if (name == "specific" || name == "consistent") {
-    return absl::UnimplementedError(absl::StrCat(
-        "preset '", name, "' needs the multi-object samplers (cross-object loss, synthetic "
-        "multi-object scenes), which are not built yet"));
-  } else {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "unknown preset '", name,
-        "' (known: standard-so, no-hard-neg, no-masking, schmidt, cpu-default)"));
-  }
-  return absl::OkStatus();
-}
-
 namespace {
 
 absl::Status TrainFromFlags(const Flags& flags) {
   training::TrainerOptions o;
-  DON_RETURN_IF_ERROR(ApplyPreset(flags.String("preset", "cpu-default"), &o));
+  DON_RETURN_IF_ERROR(training::ApplyTrainingPreset(flags.String("preset", "cpu-default"), &o));
   DON_ASSIGN_OR_RETURN(o.scenes, SceneList(flags));
   o.output_dir = flags.String("out");
   if (o.output_dir.empty()) return absl::InvalidArgumentError("--out DIR is required");

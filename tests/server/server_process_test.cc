@@ -1,5 +1,6 @@
 // Runs the don_server executable as a separate process: health service, SIGKILL during a robot
-// job and restart (the job becomes INTERRUPTED, nothing else is lost), SIGTERM shutdown.
+// job and restart (the job becomes INTERRUPTED, nothing else is lost), SIGKILL during a training
+// job and restart (the job resumes from its checkpoint), SIGTERM shutdown.
 
 #include <fcntl.h>
 #include <signal.h>
@@ -13,10 +14,16 @@
 #include <string>
 #include <thread>
 
+#include "core/model/descriptor_model.h"
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
+#include "proto/don/v1/descriptors.grpc.pb.h"
 #include "proto/don/v1/jobs.grpc.pb.h"
+#include "proto/don/v1/models.grpc.pb.h"
 #include "proto/don/v1/scenes.grpc.pb.h"
+#include "proto/don/v1/training.grpc.pb.h"
+#include "server/log.h"
+#include "tests/server/training_fixture.h"
 #ifdef DON_HAVE_HEALTH_PROTO
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "grpc/reflection/v1alpha/reflection.grpc.pb.h"
@@ -153,13 +160,84 @@ TEST_F(ServerProcessTest, KilledDuringARobotJobRestartsWithTheJobInterrupted) {
   EXPECT_EQ(server.Signal(SIGTERM), 0) << Log();
 }
 
+TEST_F(ServerProcessTest, KilledDuringTrainingRestartsAndTheJobResumesFromItsCheckpoint) {
+  don::server::SetLoggingEnabled(false);
+  const fs::path data = root_ / "data";
+  const std::vector<std::string> scenes = don::server::testing::ImportProcessedScenes(data, 2);
+  ASSERT_EQ(scenes.size(), 2u);
+  const int kSteps = 12;
+  std::string job_name;
+  int killed_at_step = 0;
+  {
+    ServerProcess server(data, root_ / "server.log");
+    ASSERT_GT(server.port(), 0) << Log();
+    auto training = don::v1::TrainingService::NewStub(server.Channel());
+    grpc::ClientContext context;
+    don::v1::Job job;
+    ASSERT_TRUE(
+        training
+            ->SubmitTraining(&context, don::server::testing::TinyTraining(scenes, kSteps, 2), &job)
+            .ok());
+    job_name = job.name();
+    auto jobs = don::v1::JobService::NewStub(server.Channel());
+    for (int i = 0; i < 12000; ++i) {
+      job = GetJob(*jobs, job_name);
+      killed_at_step = job.training().progress().step();
+      if (killed_at_step >= 3 || job.state() >= don::v1::JOB_STATE_SUCCEEDED) break;
+      std::this_thread::sleep_for(milliseconds(10));
+    }
+    ASSERT_EQ(job.state(), don::v1::JOB_STATE_RUNNING) << job.DebugString();
+    ASSERT_LT(killed_at_step, kSteps);
+    EXPECT_EQ(server.Signal(SIGKILL), -SIGKILL);
+  }
+  ServerProcess server(data, root_ / "server.log");
+  ASSERT_GT(server.port(), 0) << Log();
+  auto jobs = don::v1::JobService::NewStub(server.Channel());
+  don::v1::Job job;
+  for (int i = 0; i < 12000; ++i) {
+    job = GetJob(*jobs, job_name);
+    if (job.state() >= don::v1::JOB_STATE_SUCCEEDED) break;
+    std::this_thread::sleep_for(milliseconds(10));
+  }
+  ASSERT_EQ(job.state(), don::v1::JOB_STATE_SUCCEEDED) << job.DebugString() << Log();
+  EXPECT_GT(job.training().resumed_from_step(), 0);
+  EXPECT_LT(job.training().resumed_from_step(), kSteps);
+  EXPECT_EQ(job.training().steps(), kSteps);
+  EXPECT_NE(Log().find("event=job_recovered"), std::string::npos);
+  // The model is registered, loads, and serves descriptors; nothing of the training is left.
+  const std::string id = job_name.substr(std::string("jobs/").size());
+  EXPECT_TRUE(don::model::DescriptorModel::Load((data / "models" / id / "model.pt").string()).ok());
+  EXPECT_FALSE(fs::exists(data / "models" / (".training-" + id)));
+  auto models = don::v1::ModelService::NewStub(server.Channel());
+  grpc::ClientContext get_context;
+  don::v1::GetModelRequest get;
+  get.set_name(job.training().model());
+  don::v1::Model model;
+  ASSERT_TRUE(models->GetModel(&get_context, get, &model).ok());
+  EXPECT_EQ(model.steps(), kSteps);
+  auto descriptors = don::v1::DescriptorService::NewStub(server.Channel());
+  grpc::ClientContext compute_context;
+  don::v1::ComputeDescriptorsRequest compute;
+  compute.set_model(model.name());
+  auto log = don::scene::SceneLog::Open(data / scenes[0]);
+  ASSERT_TRUE(log.ok());
+  compute.mutable_image()->set_frame(scenes[0] + "/frames/" +
+                                     std::to_string(log->FrameIndices().front()));
+  don::v1::ComputeDescriptorsResponse response;
+  const grpc::Status status = descriptors->ComputeDescriptors(&compute_context, compute, &response);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  EXPECT_EQ(response.descriptors().data().size(), 48u * 64u * 3u * 4u);
+  EXPECT_EQ(server.Signal(SIGTERM), 0) << Log();
+}
+
 #ifdef DON_HAVE_HEALTH_PROTO
 TEST_F(ServerProcessTest, HealthServiceServesEveryServiceAndSigtermExitsCleanly) {
   ServerProcess server(root_ / "data", root_ / "server.log");
   ASSERT_GT(server.port(), 0) << Log();
   auto health = grpc::health::v1::Health::NewStub(server.Channel());
   for (const char* service :
-       {"", "don.v1.RobotService", "don.v1.SceneService", "don.v1.JobService"}) {
+       {"", "don.v1.RobotService", "don.v1.SceneService", "don.v1.JobService",
+        "don.v1.TrainingService", "don.v1.ModelService", "don.v1.DescriptorService"}) {
     grpc::ClientContext context;
     grpc::health::v1::HealthCheckRequest request;
     request.set_service(service);
@@ -190,7 +268,8 @@ TEST_F(ServerProcessTest, HealthServiceServesEveryServiceAndSigtermExitsCleanly)
       names.insert(service.name());
     }
     for (const char* expected : {"don.v1.RobotService", "don.v1.SceneService", "don.v1.JobService",
-                                 "grpc.health.v1.Health"}) {
+                                 "don.v1.TrainingService", "don.v1.ModelService",
+                                 "don.v1.DescriptorService", "grpc.health.v1.Health"}) {
       EXPECT_EQ(names.count(expected), 1u) << expected;
     }
     EXPECT_TRUE(stream->Finish().ok());

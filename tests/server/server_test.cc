@@ -290,6 +290,7 @@ TEST_F(ServerTest, CollectScenesWritesDonScenesAndWatchStreamsProgress) {
   EXPECT_EQ(static_cast<int>(log->frames().size()), scene.frame_count());
   EXPECT_TRUE(log->HasImages(log->FrameIndices().front()));
   EXPECT_TRUE(fs::exists(dir / "ground_truth" / "world.yaml"));
+  EXPECT_TRUE(fs::exists(dir / "contact_sheet.png"));
   for (const auto& entry : fs::directory_iterator(data_dir_ / "scenes")) {
     EXPECT_EQ(entry.path().filename().string().rfind(".staging", 0), std::string::npos);
   }

@@ -1,0 +1,185 @@
+#include "server/descriptor_service.h"
+
+#include <algorithm>
+
+#include "absl/strings/escaping.h"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/common/status_macros.h"
+#include "core/model/best_match.h"
+#include "core/scene/scene_log.h"
+#include "server/proto_convert.h"
+#include "server/resource_names.h"
+#include "server/status_mapping.h"
+
+namespace don::server {
+namespace {
+
+constexpr int kMaxTargets = 64;
+
+absl::Status WithField(const absl::Status& status, const std::string& field) {
+  if (status.ok()) return status;
+  return absl::Status(status.code(), absl::StrCat(field, ": ", status.message()));
+}
+
+}  // namespace
+
+absl::StatusOr<std::pair<std::string, int>> ParseFrameName(const std::string& name,
+                                                           const std::string& field) {
+  const std::string marker = "/frames/";
+  const size_t at = name.find(marker);
+  int index = -1;
+  if (name.rfind("scenes/", 0) != 0 || at == std::string::npos ||
+      !absl::SimpleAtoi(name.substr(at + marker.size()), &index) || index < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("%s: \"%s\" is not a frame name (\"scenes/{id}/frames/{index}\")", field,
+                        absl::CHexEscape(name)));
+  }
+  DON_ASSIGN_OR_RETURN(const std::string id, ParseName(name.substr(0, at), "scenes", field));
+  return std::make_pair(id, index);
+}
+
+absl::StatusOr<std::shared_ptr<const LoadedModel>> DescriptorServiceImpl::Model(
+    const std::string& name) const {
+  DON_ASSIGN_OR_RETURN(const std::string id, ParseName(name, "models", "model"));
+  return registry_->Get(id);
+}
+
+absl::StatusOr<cv::Mat> DescriptorServiceImpl::ResolveImage(const v1::ImageSource& source,
+                                                            const std::string& field) const {
+  switch (source.source_case()) {
+    case v1::ImageSource::kImage:
+      return RgbImageFromProto(source.image(), absl::StrCat(field, ".image"));
+    case v1::ImageSource::kFrame: {
+      const std::string frame_field = absl::StrCat(field, ".frame");
+      DON_ASSIGN_OR_RETURN(const auto frame, ParseFrameName(source.frame(), frame_field));
+      DON_RETURN_IF_ERROR(WithField(scenes_->Get(frame.first).status(), frame_field));
+      DON_ASSIGN_OR_RETURN(const auto dir, scenes_->SceneDir(frame.first));
+      absl::StatusOr<scene::SceneLog> log = scene::SceneLog::Open(dir);
+      DON_RETURN_IF_ERROR(WithField(log.status(), frame_field));
+      const std::vector<int> indices = log->FrameIndices();
+      if (std::find(indices.begin(), indices.end(), frame.second) == indices.end()) {
+        return absl::NotFoundError(absl::StrFormat(
+            "%s: scenes/%s has no frame %d (%d frames, indices %d..%d)", frame_field, frame.first,
+            frame.second, indices.size(), indices.empty() ? 0 : indices.front(),
+            indices.empty() ? 0 : indices.back()));
+      }
+      absl::StatusOr<cv::Mat> rgb = log->ReadRgb(frame.second);
+      DON_RETURN_IF_ERROR(WithField(rgb.status(), frame_field));
+      return *rgb;
+    }
+    case v1::ImageSource::SOURCE_NOT_SET:
+      break;
+  }
+  return absl::InvalidArgumentError(
+      absl::StrCat(field, " is required: set image (RGB8) or frame (\"scenes/{id}/frames/{n}\")"));
+}
+
+absl::Status DescriptorServiceImpl::CheckFits(const cv::Mat& rgb, int descriptor_dim,
+                                              const std::string& field) const {
+  const int64_t bytes = int64_t{rgb.rows} * rgb.cols * descriptor_dim * 4;
+  constexpr int64_t kOverheadBytes = 4096;  // the tensor's shape, dtype and framing
+  if (bytes + kOverheadBytes > max_message_bytes_) {
+    return absl::ResourceExhaustedError(absl::StrFormat(
+        "%s: the descriptor image of a %dx%d image with D = %d is %d bytes, above the server's "
+        "message limit of %d bytes (--max_message_mb); send a smaller image",
+        field, rgb.cols, rgb.rows, descriptor_dim, bytes, max_message_bytes_));
+  }
+  return absl::OkStatus();
+}
+
+grpc::Status DescriptorServiceImpl::ComputeDescriptors(grpc::ServerContext*,
+                                                       const v1::ComputeDescriptorsRequest* request,
+                                                       v1::ComputeDescriptorsResponse* response) {
+  auto model = Model(request->model());
+  if (!model.ok()) return ToGrpcStatus(model.status());
+  absl::StatusOr<cv::Mat> rgb = ResolveImage(request->image(), "image");
+  if (!rgb.ok()) return ToGrpcStatus(rgb.status());
+  if (absl::Status fits = CheckFits(*rgb, (*model)->config().descriptor_dim, "image"); !fits.ok()) {
+    return ToGrpcStatus(fits);
+  }
+  absl::StatusOr<cv::Mat> descriptors = (*model)->Compute(*rgb);
+  if (!descriptors.ok()) return ToGrpcStatus(descriptors.status());
+  response->set_model(request->model());
+  DescriptorsToTensor(*descriptors, response->mutable_descriptors());
+  return grpc::Status::OK;
+}
+
+grpc::Status DescriptorServiceImpl::FindBestMatch(grpc::ServerContext*,
+                                                  const v1::FindBestMatchRequest* request,
+                                                  v1::FindBestMatchResponse* response) {
+  auto model = Model(request->model());
+  if (!model.ok()) return ToGrpcStatus(model.status());
+  const int dim = (*model)->config().descriptor_dim;
+  if (request->targets().empty() || request->targets_size() > kMaxTargets) {
+    return ToGrpcStatus(absl::InvalidArgumentError(
+        absl::StrFormat("targets: %d given; 1..%d target images are required",
+                        request->targets_size(), kMaxTargets)));
+  }
+  // Every input is checked before any network runs.
+  std::vector<cv::Mat> targets;
+  for (int i = 0; i < request->targets_size(); ++i) {
+    absl::StatusOr<cv::Mat> rgb =
+        ResolveImage(request->targets(i), absl::StrCat("targets[", i, "]"));
+    if (!rgb.ok()) return ToGrpcStatus(rgb.status());
+    targets.push_back(std::move(*rgb));
+  }
+
+  std::vector<float> reference;
+  switch (request->reference_case()) {
+    case v1::FindBestMatchRequest::kReferencePixel: {
+      const v1::ReferencePixel& pixel = request->reference_pixel();
+      absl::StatusOr<cv::Mat> rgb = ResolveImage(pixel.image(), "reference_pixel.image");
+      if (!rgb.ok()) return ToGrpcStatus(rgb.status());
+      if (pixel.u() < 0 || pixel.u() >= rgb->cols || pixel.v() < 0 || pixel.v() >= rgb->rows) {
+        return ToGrpcStatus(absl::InvalidArgumentError(absl::StrFormat(
+            "reference_pixel: pixel (%d, %d) outside the %dx%d reference image (u in [0, %d), "
+            "v in [0, %d))",
+            pixel.u(), pixel.v(), rgb->cols, rgb->rows, rgb->cols, rgb->rows)));
+      }
+      absl::StatusOr<cv::Mat> descriptors = (*model)->Compute(*rgb);
+      if (!descriptors.ok()) return ToGrpcStatus(descriptors.status());
+      absl::StatusOr<std::vector<float>> at =
+          model::DescriptorAt(*descriptors, pixel.u(), pixel.v());
+      if (!at.ok()) return ToGrpcStatus(at.status());
+      reference = std::move(*at);
+      break;
+    }
+    case v1::FindBestMatchRequest::kReferenceDescriptor: {
+      absl::StatusOr<std::vector<float>> values =
+          FloatVectorFromTensor(request->reference_descriptor(), "reference_descriptor");
+      if (!values.ok()) return ToGrpcStatus(values.status());
+      if (static_cast<int>(values->size()) != dim) {
+        return ToGrpcStatus(absl::InvalidArgumentError(
+            absl::StrFormat("reference_descriptor has %d values; %s has descriptor_dim %d",
+                            values->size(), request->model(), dim)));
+      }
+      reference = std::move(*values);
+      break;
+    }
+    case v1::FindBestMatchRequest::REFERENCE_NOT_SET:
+      return ToGrpcStatus(absl::InvalidArgumentError(
+          "reference is required: set reference_pixel or reference_descriptor"));
+  }
+
+  model::MatchOptions options;
+  options.with_distance_map = false;
+  for (size_t i = 0; i < targets.size(); ++i) {
+    absl::StatusOr<cv::Mat> descriptors = (*model)->Compute(targets[i]);
+    if (!descriptors.ok()) return ToGrpcStatus(descriptors.status());
+    absl::StatusOr<model::BestMatch> best = model::FindBestMatch(*descriptors, reference, options);
+    if (!best.ok()) {
+      return ToGrpcStatus(WithField(best.status(), absl::StrCat("targets[", i, "]")));
+    }
+    v1::Match* match = response->add_matches();
+    match->set_u(best->u);
+    match->set_v(best->v);
+    match->set_distance(best->distance);
+  }
+  response->set_model(request->model());
+  for (float value : reference) response->add_reference_descriptor(value);
+  return grpc::Status::OK;
+}
+
+}  // namespace don::server

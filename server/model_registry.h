@@ -1,0 +1,92 @@
+#pragma once
+// Trained models held in memory for the interactive calls (descriptors, matches), loaded on
+// demand and cached under a memory budget.
+//
+// Get(id) returns the loaded model, loading it on first use through model::DescriptorModel::Load
+// from the path the locator gives (the locator decides what may be served: the server's only
+// resolves models whose training job SUCCEEDED, so a model being written is never loaded).
+// A model's memory is estimated as the size of its weight file. When the resident models exceed
+// the budget, the least recently used ones are dropped from the cache (calls still holding one
+// keep it alive until they finish); the model just used always stays, even if alone it exceeds
+// the budget.
+//
+// Thread-safe. The registry's own lock is held only for map updates, never while loading or
+// computing, so a slow load of one model does not block calls on another. DescriptorModel is not
+// safe for concurrent Compute calls, so each model serialises its own calls.
+
+#include <atomic>
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <list>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "core/model/descriptor_model.h"
+#include "opencv2/core.hpp"
+
+namespace don::server {
+
+/// One model of the registry.
+class LoadedModel {
+ public:
+  /// The descriptor image of `rgb` (CV_8UC3, RGB): CV_32FC(D), same size. Thread-safe
+  /// (serialised per model).
+  absl::StatusOr<cv::Mat> Compute(const cv::Mat& rgb) const;
+  const model::ModelConfig& config() const { return model_->config(); }
+  int64_t bytes() const { return bytes_.load(); }
+
+ private:
+  friend class ModelRegistry;
+  mutable std::mutex mutex_;  // guards model_ (loading and Compute)
+  std::unique_ptr<model::DescriptorModel> model_;
+  absl::Status load_status_ = absl::UnknownError("not loaded yet");
+  bool attempted_ = false;
+  std::atomic<int64_t> bytes_{0};  // read by the registry without mutex_
+};
+
+struct ModelRegistryOptions {
+  int64_t budget_bytes = int64_t{2} << 30;
+  int num_threads = 2;  ///< for DescriptorModel::Load (LibTorch's thread count is process-wide)
+};
+
+struct ModelRegistryStats {
+  int64_t loads = 0;      ///< successful loads from disk
+  int64_t hits = 0;       ///< calls served by a model already in memory
+  int64_t evictions = 0;  ///< models dropped for the budget
+  int64_t resident_bytes = 0;
+  int resident_models = 0;
+};
+
+class ModelRegistry {
+ public:
+  /// Maps a model id to its weight file (model.pt), or an error for the caller (NOT_FOUND,
+  /// FAILED_PRECONDITION for a model not ready).
+  using Locator = std::function<absl::StatusOr<std::filesystem::path>(const std::string& id)>;
+
+  ModelRegistry(const ModelRegistryOptions& options, Locator locator)
+      : options_(options), locator_(std::move(locator)) {}
+
+  /// The model, loaded if needed. The locator's error, or the load's (e.g. DATA_LOSS for a
+  /// corrupt file).
+  absl::StatusOr<std::shared_ptr<const LoadedModel>> Get(const std::string& id);
+  /// Drops the model from the cache (after DeleteModel).
+  void Evict(const std::string& id);
+
+  ModelRegistryStats stats() const;
+
+ private:
+  void EvictForBudget(const std::string& keep);  // with mutex_ held
+
+  ModelRegistryOptions options_;
+  Locator locator_;
+  mutable std::mutex mutex_;
+  std::map<std::string, std::shared_ptr<LoadedModel>> models_;
+  std::list<std::string> recency_;  // most recently used first
+  ModelRegistryStats stats_;
+};
+
+}  // namespace don::server

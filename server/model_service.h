@@ -1,0 +1,43 @@
+#pragma once
+// don.v1.ModelService: the trained models (list, get with lineage and metrics, delete).
+
+#include <string>
+
+#include "absl/status/statusor.h"
+#include "proto/don/v1/models.grpc.pb.h"
+#include "server/job_queue.h"
+#include "server/model_registry.h"
+#include "server/model_store.h"
+
+namespace don::server {
+
+/// The committed model `id`, which alone may be served. Errors name `field`: NOT_FOUND for an
+/// unknown (or deleted, or never finished) model; FAILED_PRECONDITION, naming the job, while
+/// its training job is queued or running.
+absl::StatusOr<ModelRecord> FindServableModel(ModelStore& models, JobQueue& queue,
+                                              const std::string& id, const std::string& field);
+
+/// The API view of a model; reads descriptor_stats.yaml (metrics) and model.pt's size from
+/// `dir`.
+v1::Model ModelToProto(const ModelRecord& record, const std::filesystem::path& dir);
+
+class ModelServiceImpl final : public v1::ModelService::Service {
+ public:
+  /// All pointers must outlive the service.
+  ModelServiceImpl(ModelStore* models, JobQueue* queue, ModelRegistry* registry)
+      : models_(models), queue_(queue), registry_(registry) {}
+
+  grpc::Status ListModels(grpc::ServerContext*, const v1::ListModelsRequest* request,
+                          v1::ListModelsResponse* response) override;
+  grpc::Status GetModel(grpc::ServerContext*, const v1::GetModelRequest* request,
+                        v1::Model* response) override;
+  grpc::Status DeleteModel(grpc::ServerContext*, const v1::DeleteModelRequest* request,
+                           v1::DeleteModelResponse* response) override;
+
+ private:
+  ModelStore* models_;
+  JobQueue* queue_;
+  ModelRegistry* registry_;
+};
+
+}  // namespace don::server

@@ -1,0 +1,94 @@
+#include "server/training_service.h"
+
+#include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
+#include "google/protobuf/util/json_util.h"
+#include "server/job_service.h"
+#include "server/pagination.h"
+#include "server/resource_names.h"
+#include "server/status_mapping.h"
+
+namespace don::server {
+
+absl::StatusOr<std::string> TrainingServiceImpl::TrainingJobId(const std::string& name) const {
+  DON_ASSIGN_OR_RETURN(std::string id, ParseName(name, "jobs", "name"));
+  DON_ASSIGN_OR_RETURN(JobRecord job, queue_->Get(id));
+  if (job.type != kTrainModelJobType) {
+    return absl::NotFoundError(
+        absl::StrCat("name: ", name, " is a ", job.type, " job, not a training job"));
+  }
+  return id;
+}
+
+grpc::Status TrainingServiceImpl::SubmitTraining(grpc::ServerContext*,
+                                                 const v1::SubmitTrainingRequest* request,
+                                                 v1::Job* response) {
+  if (absl::Status valid = runner_->Validate(*request); !valid.ok()) return ToGrpcStatus(valid);
+  // The params identify the request for idempotency: everything but the request_id.
+  v1::SubmitTrainingRequest params = *request;
+  params.clear_request_id();
+  std::string params_json;
+  if (!google::protobuf::util::MessageToJsonString(params, &params_json).ok()) {
+    return ToGrpcStatus(absl::InternalError("cannot serialise the request"));
+  }
+  absl::StatusOr<JobRecord> job =
+      queue_->Submit(kTrainModelJobType, request->request_id(), params_json);
+  if (!job.ok()) return ToGrpcStatus(job.status());
+  *response = JobToProto(*job);
+  return grpc::Status::OK;
+}
+
+grpc::Status TrainingServiceImpl::GetTraining(grpc::ServerContext*,
+                                              const v1::GetTrainingRequest* request,
+                                              v1::Job* response) {
+  absl::StatusOr<std::string> id = TrainingJobId(request->name());
+  if (!id.ok()) return ToGrpcStatus(id.status());
+  absl::StatusOr<JobRecord> job = queue_->Get(*id);
+  if (!job.ok()) return ToGrpcStatus(job.status());
+  *response = JobToProto(*job);
+  return grpc::Status::OK;
+}
+
+grpc::Status TrainingServiceImpl::ListTrainings(grpc::ServerContext*,
+                                                const v1::ListTrainingsRequest* request,
+                                                v1::ListTrainingsResponse* response) {
+  absl::StatusOr<PageRequest> page = ParsePageRequest(request->page_size(), request->page_token());
+  if (!page.ok()) return ToGrpcStatus(page.status());
+  std::optional<JobState> state;
+  if (request->state() != v1::JOB_STATE_UNSPECIFIED) {
+    state = JobStateFromProto(request->state());
+    if (!state) {
+      return ToGrpcStatus(
+          absl::InvalidArgumentError(absl::StrCat("state: unknown job state ", request->state())));
+    }
+  }
+  absl::StatusOr<std::vector<JobRecord>> jobs =
+      queue_->List(state, page->before_sequence, page->limit + 1, kTrainModelJobType);
+  if (!jobs.ok()) return ToGrpcStatus(jobs.status());
+  const bool more = static_cast<int>(jobs->size()) > page->limit;
+  if (more) jobs->resize(page->limit);
+  for (const JobRecord& job : *jobs) *response->add_trainings() = JobToProto(job);
+  if (more) response->set_next_page_token(NextPageToken(jobs->back().sequence));
+  return grpc::Status::OK;
+}
+
+grpc::Status TrainingServiceImpl::CancelTraining(grpc::ServerContext*,
+                                                 const v1::CancelTrainingRequest* request,
+                                                 v1::Job* response) {
+  absl::StatusOr<std::string> id = TrainingJobId(request->name());
+  if (!id.ok()) return ToGrpcStatus(id.status());
+  absl::StatusOr<JobRecord> job = queue_->Cancel(*id);
+  if (!job.ok()) return ToGrpcStatus(job.status());
+  *response = JobToProto(*job);
+  return grpc::Status::OK;
+}
+
+grpc::Status TrainingServiceImpl::WatchTraining(grpc::ServerContext* context,
+                                                const v1::WatchTrainingRequest* request,
+                                                grpc::ServerWriter<v1::Job>* writer) {
+  absl::StatusOr<std::string> id = TrainingJobId(request->name());
+  if (!id.ok()) return ToGrpcStatus(id.status());
+  return StreamJobUpdates(*queue_, *stopping_, context, *id, writer);
+}
+
+}  // namespace don::server

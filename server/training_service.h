@@ -1,0 +1,41 @@
+#pragma once
+// don.v1.TrainingService: training jobs (submit, get, list, cancel, watch). Translates requests
+// and delegates to the JobQueue (type kTrainModelJobType) and the TrainingRunner's checks.
+
+#include <atomic>
+
+#include "proto/don/v1/training.grpc.pb.h"
+#include "server/job_queue.h"
+#include "server/training_runner.h"
+
+namespace don::server {
+
+class TrainingServiceImpl final : public v1::TrainingService::Service {
+ public:
+  /// All pointers must outlive the service; `stopping` turns true when the server shuts down.
+  TrainingServiceImpl(JobQueue* queue, const TrainingRunner* runner,
+                      const std::atomic<bool>* stopping)
+      : queue_(queue), runner_(runner), stopping_(stopping) {}
+
+  grpc::Status SubmitTraining(grpc::ServerContext*, const v1::SubmitTrainingRequest* request,
+                              v1::Job* response) override;
+  grpc::Status GetTraining(grpc::ServerContext*, const v1::GetTrainingRequest* request,
+                           v1::Job* response) override;
+  grpc::Status ListTrainings(grpc::ServerContext*, const v1::ListTrainingsRequest* request,
+                             v1::ListTrainingsResponse* response) override;
+  grpc::Status CancelTraining(grpc::ServerContext*, const v1::CancelTrainingRequest* request,
+                              v1::Job* response) override;
+  grpc::Status WatchTraining(grpc::ServerContext* context, const v1::WatchTrainingRequest* request,
+                             grpc::ServerWriter<v1::Job>* writer) override;
+
+ private:
+  /// The id of training job `name`: INVALID_ARGUMENT for a malformed name, NOT_FOUND for an
+  /// unknown job or one of another type.
+  absl::StatusOr<std::string> TrainingJobId(const std::string& name) const;
+
+  JobQueue* queue_;
+  const TrainingRunner* runner_;
+  const std::atomic<bool>* stopping_;
+};
+
+}  // namespace don::server

@@ -1,0 +1,132 @@
+#include "server/model_registry.h"
+
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "gtest/gtest.h"
+#include "server/log.h"
+
+namespace don::server {
+namespace {
+namespace fs = std::filesystem;
+
+class ModelRegistryTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    SetLoggingEnabled(false);
+    root_ = new fs::path(fs::temp_directory_path() /
+                         ("don_model_registry_test_" + std::to_string(getpid())));
+    fs::create_directories(*root_);
+    // Two small random networks (ResNet-18, D = 3 and D = 5), saved like trained ones.
+    for (int dim : {3, 5}) {
+      model::ModelConfig config;
+      config.backbone = model::Backbone::kResNet18;
+      config.descriptor_dim = dim;
+      config.num_threads = 2;
+      config.seed = dim;
+      auto model = model::DescriptorModel::Create(config);
+      ASSERT_TRUE(model.ok()) << model.status();
+      fs::create_directories(*root_ / ("d" + std::to_string(dim)));
+      ASSERT_TRUE(
+          (*model)->Save((*root_ / ("d" + std::to_string(dim)) / "model.pt").string()).ok());
+    }
+  }
+  static void TearDownTestSuite() {
+    fs::remove_all(*root_);
+    delete root_;
+  }
+  static ModelRegistry::Locator Locator() {
+    return [](const std::string& id) -> absl::StatusOr<fs::path> {
+      if (id == "not-ready")
+        return absl::FailedPreconditionError("model: models/not-ready is not ready");
+      const fs::path path = *root_ / id / "model.pt";
+      if (!fs::exists(path)) return absl::NotFoundError("model: models/" + id + " not found");
+      return path;
+    };
+  }
+  static int64_t ModelBytes() {
+    return static_cast<int64_t>(fs::file_size(*root_ / "d3" / "model.pt"));
+  }
+  static fs::path* root_;
+};
+fs::path* ModelRegistryTest::root_ = nullptr;
+
+TEST_F(ModelRegistryTest, LoadsOnDemandAndServesFromMemoryAfterwards) {
+  ModelRegistry registry({}, Locator());
+  auto first = registry.Get("d3");
+  ASSERT_TRUE(first.ok()) << first.status();
+  EXPECT_EQ((*first)->config().descriptor_dim, 3);
+  auto again = registry.Get("d3");
+  ASSERT_TRUE(again.ok());
+  EXPECT_EQ(first->get(), again->get());
+  const ModelRegistryStats stats = registry.stats();
+  EXPECT_EQ(stats.loads, 1);
+  EXPECT_EQ(stats.hits, 1);
+  EXPECT_EQ(stats.resident_models, 1);
+  EXPECT_EQ(stats.resident_bytes, ModelBytes());
+  cv::Mat rgb(24, 32, CV_8UC3, cv::Scalar(10, 200, 30));
+  auto descriptors = (*again)->Compute(rgb);
+  ASSERT_TRUE(descriptors.ok()) << descriptors.status();
+  EXPECT_EQ(descriptors->type(), CV_32FC3);
+  EXPECT_EQ(descriptors->rows, 24);
+}
+
+TEST_F(ModelRegistryTest, EvictsTheLeastRecentlyUsedModelOverTheBudget) {
+  ModelRegistryOptions options;
+  options.budget_bytes = ModelBytes() * 3 / 2;  // room for one model
+  ModelRegistry registry(options, Locator());
+  auto a = registry.Get("d3");
+  ASSERT_TRUE(a.ok());
+  ASSERT_TRUE(registry.Get("d5").ok());
+  ModelRegistryStats stats = registry.stats();
+  EXPECT_EQ(stats.resident_models, 1);
+  EXPECT_EQ(stats.evictions, 1);
+  // A caller still holding the evicted model can use it.
+  EXPECT_TRUE((*a)->Compute(cv::Mat(16, 16, CV_8UC3, cv::Scalar(1, 2, 3))).ok());
+  ASSERT_TRUE(registry.Get("d3").ok());  // loaded again
+  stats = registry.stats();
+  EXPECT_EQ(stats.loads, 3);
+  EXPECT_EQ(stats.evictions, 2);
+  // A budget below one model still keeps the model in use.
+  options.budget_bytes = 1;
+  ModelRegistry tiny(options, Locator());
+  ASSERT_TRUE(tiny.Get("d3").ok());
+  EXPECT_EQ(tiny.stats().resident_models, 1);
+}
+
+TEST_F(ModelRegistryTest, LocatorErrorsPassThroughAndEvictDropsTheModel) {
+  ModelRegistry registry({}, Locator());
+  EXPECT_EQ(registry.Get("nothing").status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(registry.Get("not-ready").status().code(), absl::StatusCode::kFailedPrecondition);
+  ASSERT_TRUE(registry.Get("d3").ok());
+  registry.Evict("d3");
+  EXPECT_EQ(registry.stats().resident_models, 0);
+  // A corrupt file is an error naming the model, and is not cached.
+  fs::create_directories(*root_ / "bad");
+  { std::ofstream(*root_ / "bad" / "model.pt") << "not a model"; }
+  const absl::Status bad = registry.Get("bad").status();
+  EXPECT_FALSE(bad.ok());
+  EXPECT_NE(bad.message().find("models/bad"), std::string::npos) << bad;
+  EXPECT_EQ(registry.stats().resident_models, 0);
+}
+
+TEST_F(ModelRegistryTest, ConcurrentFirstCallsLoadOnce) {
+  ModelRegistry registry({}, Locator());
+  std::vector<std::thread> threads;
+  std::atomic<int> ok{0};
+  for (int i = 0; i < 4; ++i) {
+    threads.emplace_back([&] {
+      auto model = registry.Get("d5");
+      if (model.ok() && (*model)->Compute(cv::Mat(16, 16, CV_8UC3, cv::Scalar(5, 5, 5))).ok()) ++ok;
+    });
+  }
+  for (auto& thread : threads) thread.join();
+  EXPECT_EQ(ok.load(), 4);
+  EXPECT_EQ(registry.stats().loads, 1);
+}
+
+}  // namespace
+}  // namespace don::server

@@ -1,0 +1,59 @@
+#include "core/training/presets.h"
+
+#include "gtest/gtest.h"
+
+namespace don::training {
+namespace {
+
+TEST(TrainingPresetsTest, CpuDefaultIsTheCpuRecipe) {
+  TrainerOptions o;
+  ASSERT_TRUE(ApplyTrainingPreset("cpu-default", &o).ok());
+  EXPECT_EQ(o.model.backbone, model::Backbone::kResNet18);
+  EXPECT_EQ(o.model.decoder, model::Decoder::kFpn);
+  EXPECT_EQ(o.model.descriptor_dim, 16);
+  EXPECT_TRUE(o.model.normalize_descriptors);
+  EXPECT_EQ(o.dataset.image_width, 320);
+  EXPECT_EQ(o.dataset.image_height, 240);
+  EXPECT_EQ(o.loss.type, "ntxent");
+  EXPECT_EQ(o.pairs_per_step, 2);
+  TrainerOptions empty_name;
+  ASSERT_TRUE(ApplyTrainingPreset("", &empty_name).ok());
+  EXPECT_EQ(empty_name.model.decoder, model::Decoder::kFpn);
+}
+
+TEST(TrainingPresetsTest, StandardSoIsThePapersRecipeAndAblationsDifferByOneTrick) {
+  TrainerOptions o;
+  ASSERT_TRUE(ApplyTrainingPreset("standard-so", &o).ok());
+  const TrainerOptions defaults;
+  EXPECT_EQ(o.model.backbone, model::Backbone::kResNet34);
+  EXPECT_EQ(o.model.decoder, model::Decoder::kDilated8);
+  EXPECT_EQ(o.model.descriptor_dim, 3);
+  EXPECT_FALSE(o.model.normalize_descriptors);
+  EXPECT_EQ(o.dataset.image_width, 640);
+  EXPECT_EQ(o.loss.type, "contrastive");
+  EXPECT_TRUE(o.loss.hard_negative_scaling);
+  EXPECT_EQ(o.steps, 3500);
+  EXPECT_DOUBLE_EQ(o.learning_rate, 1e-4);
+  EXPECT_EQ(o.masked_nonmatches + o.background_nonmatches, 150);
+  TrainerOptions no_hard_neg;
+  ASSERT_TRUE(ApplyTrainingPreset("no-hard-neg", &no_hard_neg).ok());
+  EXPECT_FALSE(no_hard_neg.loss.hard_negative_scaling);
+  EXPECT_TRUE(no_hard_neg.sample_matches_on_mask);
+  TrainerOptions schmidt;
+  ASSERT_TRUE(ApplyTrainingPreset("schmidt", &schmidt).ok());
+  EXPECT_FALSE(schmidt.loss.hard_negative_scaling);
+  EXPECT_FALSE(schmidt.sample_matches_on_mask);
+  EXPECT_EQ(schmidt.background_randomization_probability, 0);
+}
+
+TEST(TrainingPresetsTest, UnknownAndUnbuiltPresetsAreClearErrors) {
+  TrainerOptions o;
+  const absl::Status status = ApplyTrainingPreset("schmidt-ish", &o);
+  EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(status.message().find("preset"), std::string::npos);
+  EXPECT_NE(status.message().find("standard-so"), std::string::npos);
+  EXPECT_EQ(ApplyTrainingPreset("consistent", &o).code(), absl::StatusCode::kUnimplemented);
+}
+
+}  // namespace
+}  // namespace don::training

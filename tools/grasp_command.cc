@@ -1,0 +1,220 @@
+// `don grasp`: the user's click -> a grasp in new scenes, on the simulated robot (paper §5.4).
+//
+// A reference pixel in a frame of a collected scene defines the point. For each trial the
+// object is placed, deformed and relit anew; the robot visits a few viewpoints, the model finds
+// the best match in each, the views are triangulated, a grasp is planned on the fused cloud
+// and executed. Success is scored with simulator ground truth (evaluation only): the grasp
+// holds and a finger contact lies within 2 cm of the true location of the clicked point.
+
+#include <cstdio>
+#include <filesystem>
+#include <random>
+
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
+#include "core/common/status_macros.h"
+#include "core/grasp/grasp_pipeline.h"
+#include "core/model/best_match.h"
+#include "core/model/descriptor_model.h"
+#include "core/robot/sim_robot.h"
+#include "core/scene/scene_log.h"
+#include "core/sim/ground_truth.h"
+#include "core/sim/object_library.h"
+#include "opencv2/imgproc.hpp"
+#include "tools/commands.h"
+#include "tools/flags.h"
+#include "yaml-cpp/yaml.h"
+
+namespace don::tools {
+namespace fs = std::filesystem;
+namespace {
+
+struct ModelInfo {
+  int image_width = 320;
+  double match_threshold = 0;
+};
+
+ModelInfo ReadModelInfo(const fs::path& model_path) {
+  ModelInfo info;
+  try {
+    const YAML::Node config = YAML::LoadFile((model_path.parent_path() / "config.yaml").string());
+    if (config["image_width"]) info.image_width = config["image_width"].as<int>();
+    const YAML::Node stats =
+        YAML::LoadFile((model_path.parent_path() / "descriptor_stats.yaml").string());
+    if (stats["match_threshold"]) info.match_threshold = stats["match_threshold"].as<double>();
+  } catch (const YAML::Exception&) {
+  }
+  return info;
+}
+
+// Descriptors of an RGB image at the model's resolution.
+absl::StatusOr<cv::Mat> Describe(const model::DescriptorModel& model, const cv::Mat& rgb, int width) {
+  cv::Mat small;
+  cv::resize(rgb, small, cv::Size(width, rgb.rows * width / rgb.cols), 0, 0, cv::INTER_AREA);
+  return model.Compute(small);
+}
+
+absl::Status Grasp(const Flags& flags) {
+  const fs::path model_path = flags.String("model");
+  const fs::path reference_scene = flags.String("reference-scene");
+  if (model_path.empty() || reference_scene.empty()) {
+    return absl::InvalidArgumentError("--model FILE and --reference-scene DIR are required");
+  }
+  DON_ASSIGN_OR_RETURN(const int reference_frame, flags.Int("reference-frame", 0, 0, 1 << 30));
+  const std::vector<std::string> pixel = absl::StrSplit(flags.String("pixel"), ',');
+  int u = -1, v = -1;
+  const bool centre_of_mask = flags.String("pixel") == "mask-centre";
+  if (!centre_of_mask &&
+      (pixel.size() != 2 || !absl::SimpleAtoi(pixel[0], &u) || !absl::SimpleAtoi(pixel[1], &v))) {
+    return absl::InvalidArgumentError(
+        "--pixel U,V (reference pixel, full resolution) or --pixel mask-centre is required");
+  }
+  DON_ASSIGN_OR_RETURN(const int trials, flags.Int("trials", 5, 1, 1000));
+  DON_ASSIGN_OR_RETURN(const double deformation, flags.Double("deformation", 0.6, 0.0, 1.0));
+  DON_ASSIGN_OR_RETURN(const int seed, flags.Int("seed", 100, 0, 1 << 30));
+  const fs::path out = flags.String("out", "");
+
+  DON_ASSIGN_OR_RETURN(auto model, model::DescriptorModel::Load(model_path.string()));
+  ModelInfo info = ReadModelInfo(model_path);
+  DON_ASSIGN_OR_RETURN(info.match_threshold,
+                       flags.Double("threshold", info.match_threshold * 1.5, 0.0, 1e6));
+  DON_ASSIGN_OR_RETURN(scene::SceneLog log, scene::SceneLog::Open(reference_scene));
+  DON_ASSIGN_OR_RETURN(cv::Mat reference_rgb, log.ReadRgb(reference_frame));
+  if (centre_of_mask) {
+    // The object pixel nearest the centre of the frame's object mask (from change detection).
+    DON_ASSIGN_OR_RETURN(cv::Mat mask, log.ReadMask(reference_frame));
+    const cv::Moments moments = cv::moments(mask, true);
+    if (moments.m00 < 1) return absl::FailedPreconditionError("the reference frame's mask is empty");
+    const cv::Point2d centre(moments.m10 / moments.m00, moments.m01 / moments.m00);
+    double best = 1e18;
+    for (int r = 0; r < mask.rows; ++r)
+      for (int c = 0; c < mask.cols; ++c)
+        if (mask.at<uint8_t>(r, c) && cv::norm(cv::Point2d(c, r) - centre) < best) {
+          best = cv::norm(cv::Point2d(c, r) - centre);
+          u = c;
+          v = r;
+        }
+  }
+  if (u < 0 || v < 0 || u >= reference_rgb.cols || v >= reference_rgb.rows) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "pixel (%d, %d) outside the %dx%d reference image", u, v, reference_rgb.cols,
+        reference_rgb.rows));
+  }
+  const double scale = static_cast<double>(info.image_width) / reference_rgb.cols;
+  DON_ASSIGN_OR_RETURN(cv::Mat reference_descriptors,
+                       Describe(*model, reference_rgb, info.image_width));
+  const int su = std::min(reference_descriptors.cols - 1, static_cast<int>(std::lround((u + 0.5) * scale - 0.5)));
+  const int sv = std::min(reference_descriptors.rows - 1, static_cast<int>(std::lround((v + 0.5) * scale - 0.5)));
+  DON_ASSIGN_OR_RETURN(std::vector<float> reference, model::DescriptorAt(reference_descriptors, su, sv));
+
+  // Ground truth of the clicked point (evaluation only): the undeformed surface point it sees.
+  DON_ASSIGN_OR_RETURN(sim::GroundTruthFrame truth,
+                       sim::ReadGroundTruthFrame(log.ground_truth_dir(), reference_frame));
+  if (truth.instance.at<uint16_t>(v, u) == 0) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("pixel (%d, %d) of the reference frame is not on an object", u, v));
+  }
+  const cv::Vec3f s = truth.surface_O.at<cv::Vec3f>(v, u);
+  const Eigen::Vector3f p_O(s[0], s[1], s[2]);
+  const YAML::Node world_yaml = YAML::LoadFile((log.ground_truth_dir() / "world.yaml").string());
+  std::string object_name;
+  for (const auto& object : world_yaml["objects"]) {
+    if (object["instance_id"].as<int>() == truth.instance.at<uint16_t>(v, u))
+      object_name = object["name"].as<std::string>();
+  }
+  DON_ASSIGN_OR_RETURN(sim::ObjectLibrary library, sim::ObjectLibrary::Create());
+  DON_ASSIGN_OR_RETURN(auto object_model, library.Load(object_name));
+  if (!out.empty()) {
+    fs::create_directories(out);
+    cv::Mat picture = reference_rgb.clone();
+    cv::circle(picture, cv::Point(u, v), 6, cv::Scalar(0, 255, 0), 2, cv::LINE_AA);
+    DON_RETURN_IF_ERROR(scene::WriteImage(out / "reference.png", picture));
+  }
+
+  DON_ASSIGN_OR_RETURN(std::unique_ptr<sim::SimWorld> world, sim::SimWorld::Create());
+  robot::SimRobotOptions robot_options;
+  robot_options.seed = static_cast<uint32_t>(seed);
+  DON_ASSIGN_OR_RETURN(auto robot, robot::SimRobot::Create(std::move(world), robot_options));
+  std::mt19937 rng(static_cast<uint32_t>(seed));
+  int successes = 0;
+  std::vector<double> errors_mm;
+  for (int trial = 0; trial < trials; ++trial) {
+    sim::SimWorld& w = robot->world();
+    DON_RETURN_IF_ERROR(w.PlaceRandomly({object_model}, deformation, &rng));
+    w.set_lighting(sim::SimWorld::RandomLighting(&rng));
+    DON_RETURN_IF_ERROR(w.Commit());
+    const sim::PlacedObject& placed = w.objects().front();
+    const Eigen::Vector3d p_WTarget =
+        (placed.X_WO.cast<float>() *
+         sim::Deform({p_O}, object_model->mesh.Bounds(), placed.deformation)[0])
+            .cast<double>();
+    grasp::GraspPipelineOptions options;
+    options.match_threshold = info.match_threshold;
+    const Eigen::Vector3d centre = w.workspace_centre_W() + Eigen::Vector3d(0, 0, 0.05);
+    for (double azimuth : {0.0, 1.6, 3.14, 4.7}) {
+      const Eigen::Vector3d eye =
+          centre + 0.55 * Eigen::Vector3d(std::cos(0.9) * std::cos(azimuth + M_PI),
+                                          std::cos(0.9) * std::sin(azimuth + M_PI), std::sin(0.9));
+      options.viewpoints_X_WC.push_back(geometry::LookAt(eye, centre));
+    }
+    DON_ASSIGN_OR_RETURN(grasp::GraspPipeline pipeline, grasp::GraspPipeline::Create(options));
+    int view = 0;
+    auto matcher = [&](const cv::Mat& rgb) -> absl::StatusOr<grasp::PixelMatch> {
+      DON_ASSIGN_OR_RETURN(cv::Mat descriptors, Describe(*model, rgb, info.image_width));
+      DON_ASSIGN_OR_RETURN(model::BestMatch best, model::FindBestMatch(descriptors, reference));
+      grasp::PixelMatch match;
+      match.uv = Eigen::Vector2d((best.u + 0.5) / scale - 0.5, (best.v + 0.5) / scale - 0.5);
+      match.distance = best.distance;
+      if (!out.empty()) {
+        cv::Mat picture = rgb.clone();
+        cv::circle(picture, cv::Point(static_cast<int>(match.uv.x()), static_cast<int>(match.uv.y())),
+                   6, cv::Scalar(0, 255, 0), 2, cv::LINE_AA);
+        (void)scene::WriteImage(out / absl::StrFormat("trial_%02d_view_%d.png", trial, view), picture);
+      }
+      ++view;
+      return match;
+    };
+    DON_ASSIGN_OR_RETURN(grasp::GraspPointOutcome outcome, pipeline.Run(*robot, matcher));
+    bool success = false;
+    double contact_mm = NAN;
+    if (outcome.result == grasp::GraspPointResult::kMatchFound) {
+      errors_mm.push_back((outcome.p_W - p_WTarget).norm() * 1000.0);
+      if (outcome.executed && outcome.grasp.contact) {
+        const Eigen::Vector3d y_G = outcome.X_WG.linear().col(1);
+        const Eigen::Vector3d mid = outcome.grasp.contact_midpoint_W;
+        const double half = outcome.grasp.width_m / 2;
+        contact_mm = 1000.0 * std::min((mid + half * y_G - p_WTarget).norm(),
+                                       (mid - half * y_G - p_WTarget).norm());
+        success = outcome.grasp.held && contact_mm <= 20.0;
+      }
+    }
+    successes += success;
+    std::printf("trial %d: %s; located point error %.1f mm; finger contact %.1f mm from target; "
+                "%s%s\n",
+                trial, grasp::GraspPointResultName(outcome.result),
+                errors_mm.empty() || outcome.result != grasp::GraspPointResult::kMatchFound
+                    ? NAN : errors_mm.back(),
+                contact_mm, success ? "SUCCESS" : "failed",
+                outcome.detail.empty() ? "" : (" (" + outcome.detail + ")").c_str());
+    (void)robot->Reset();
+  }
+  std::sort(errors_mm.begin(), errors_mm.end());
+  const double median = errors_mm.empty() ? NAN : errors_mm[errors_mm.size() / 2];
+  std::printf("RESULT trials=%d successes=%d success_rate=%.3f median_point_error_mm=%.1f\n", trials,
+              successes, static_cast<double>(successes) / trials, median);
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+int RunGrasp(int argc, char** argv) {
+  auto flags = Flags::Parse(argc, argv, 2,
+                            {"model", "reference-scene", "reference-frame", "pixel", "trials",
+                             "deformation", "seed", "out", "threshold"});
+  if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");
+  return ExitCodeFor(Grasp(*flags), "grasp");
+}
+
+}  // namespace don::tools
