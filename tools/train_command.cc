@@ -72,6 +72,9 @@ absl::Status TrainFromFlags(const Flags& flags) {
   }
   if (flags.Has("loss")) o.loss.type = flags.String("loss");
   DON_ASSIGN_OR_RETURN(o.matches_per_pair, flags.Int("matches", o.matches_per_pair, 1, 1000000));
+  DON_ASSIGN_OR_RETURN(o.background_randomization_probability,
+                       flags.Double("background-randomization",
+                                    o.background_randomization_probability, 0.0, 1.0));
   DON_ASSIGN_OR_RETURN(o.loss.temperature, flags.Double("temperature", o.loss.temperature, 1e-4, 10));
   o.initial_weights = flags.String("init", "");
   ProgressBar bar("train");
@@ -148,7 +151,8 @@ int RunTrain(int argc, char** argv) {
   auto flags = Flags::Parse(argc, argv, 2,
                             {"scenes", "scenes-root", "out", "preset", "steps", "pairs-per-step",
                              "width", "dim", "threads", "seed", "lr", "backbone", "loss", "init",
-                             "checkpoint-every", "decoder", "matches", "temperature"});
+                             "checkpoint-every", "decoder", "matches", "temperature",
+                             "background-randomization"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "train");
   return ExitCodeFor(TrainFromFlags(*flags), "train");
 }
