@@ -1,6 +1,8 @@
 #include "tools/flags.h"
 
+#include <algorithm>
 #include <cstdlib>
+#include <filesystem>
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
@@ -75,6 +77,28 @@ std::vector<std::string> Flags::List(const std::string& name) const {
   auto it = values_.find(name);
   if (it == values_.end()) return {};
   return absl::StrSplit(it->second, ',', absl::SkipEmpty());
+}
+
+// Scene folders from --scenes A,B,... and/or --scenes-root DIR (every child with processed/).
+absl::StatusOr<std::vector<std::filesystem::path>> SceneList(const Flags& flags) {
+  std::vector<std::filesystem::path> scenes;
+  for (const auto& s : flags.List("scenes")) scenes.emplace_back(s);
+  const std::string root = flags.String("scenes-root");
+  if (!root.empty()) {
+    if (!std::filesystem::is_directory(root)) {
+      return absl::InvalidArgumentError(absl::StrCat("--scenes-root ", root, " is not a folder"));
+    }
+    std::vector<std::filesystem::path> found;
+    for (const auto& entry : std::filesystem::directory_iterator(root)) {
+      if (std::filesystem::is_directory(entry.path() / "processed")) found.push_back(entry.path());
+    }
+    std::sort(found.begin(), found.end());
+    scenes.insert(scenes.end(), found.begin(), found.end());
+  }
+  if (scenes.empty()) {
+    return absl::InvalidArgumentError("give scenes with --scenes A,B,... or --scenes-root DIR");
+  }
+  return scenes;
 }
 
 }  // namespace don::tools

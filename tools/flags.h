@@ -1,6 +1,7 @@
 #pragma once
 // A small --key=value / --key value flag parser for the `don` tool.
 
+#include <filesystem>
 #include <map>
 #include <set>
 #include <string>
@@ -29,5 +30,8 @@ class Flags {
  private:
   std::map<std::string, std::string> values_;
 };
+
+/// Scene folders from --scenes A,B,... and/or --scenes-root DIR (every child with processed/).
+absl::StatusOr<std::vector<std::filesystem::path>> SceneList(const Flags& flags);
 
 }  // namespace don::tools

@@ -1,5 +1,4 @@
-// `don train`: self-supervised training on processed scenes; `don evaluate`: correspondence
-// metrics against simulator ground truth.
+// `don train`: self-supervised training on processed scenes.
 
 #include <cstdio>
 #include <filesystem>
@@ -8,7 +7,6 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "core/common/status_macros.h"
-#include "core/eval/correspondence_eval.h"
 #include "core/training/presets.h"
 #include "core/training/trainer.h"
 #include "tools/commands.h"
@@ -18,32 +16,6 @@
 
 namespace don::tools {
 namespace fs = std::filesystem;
-
-namespace {
-
-// Scene folders from --scenes A,B,... and/or --scenes-root DIR (every child with processed/).
-absl::StatusOr<std::vector<fs::path>> SceneList(const Flags& flags) {
-  std::vector<fs::path> scenes;
-  for (const auto& s : flags.List("scenes")) scenes.emplace_back(s);
-  const std::string root = flags.String("scenes-root");
-  if (!root.empty()) {
-    if (!fs::is_directory(root)) {
-      return absl::InvalidArgumentError(absl::StrCat("--scenes-root ", root, " is not a folder"));
-    }
-    std::vector<fs::path> found;
-    for (const auto& entry : fs::directory_iterator(root)) {
-      if (fs::is_directory(entry.path() / "processed")) found.push_back(entry.path());
-    }
-    std::sort(found.begin(), found.end());
-    scenes.insert(scenes.end(), found.begin(), found.end());
-  }
-  if (scenes.empty()) {
-    return absl::InvalidArgumentError("give scenes with --scenes A,B,... or --scenes-root DIR");
-  }
-  return scenes;
-}
-
-}  // namespace
 
 namespace {
 
@@ -76,6 +48,19 @@ absl::Status TrainFromFlags(const Flags& flags) {
                        flags.Double("background-randomization",
                                     o.background_randomization_probability, 0.0, 1.0));
   DON_ASSIGN_OR_RETURN(o.loss.temperature, flags.Double("temperature", o.loss.temperature, 1e-4, 10));
+  DON_ASSIGN_OR_RETURN(o.rotation_probability,
+                       flags.Double("rotation", o.rotation_probability, 0.0, 1.0));
+  DON_ASSIGN_OR_RETURN(o.colour_jitter, flags.Double("colour-jitter", o.colour_jitter, 0.0, 1.0));
+  DON_ASSIGN_OR_RETURN(o.loss.local_negatives,
+                       flags.Int("local-negatives", o.loss.local_negatives, 0, 1024));
+  DON_ASSIGN_OR_RETURN(o.loss.local_radius_px,
+                       flags.Double("local-radius", o.loss.local_radius_px, 2.5, 1000));
+  DON_ASSIGN_OR_RETURN(o.loss.exclusion_radius_px,
+                       flags.Double("exclusion-radius", o.loss.exclusion_radius_px, 0.0, 1000));
+  DON_ASSIGN_OR_RETURN(o.masked_nonmatches, flags.Int("masked-nonmatches", o.masked_nonmatches, 0, 100000));
+  DON_ASSIGN_OR_RETURN(o.background_nonmatches, flags.Int("background-nonmatches", o.background_nonmatches, 0, 100000));
+  DON_ASSIGN_OR_RETURN(o.lr_decay_every, flags.Int("lr-decay-every", o.lr_decay_every, 1, 1000000));
+  DON_ASSIGN_OR_RETURN(o.lr_decay, flags.Double("lr-decay", o.lr_decay, 0.01, 1.0));
   o.initial_weights = flags.String("init", "");
   ProgressBar bar("train");
   DON_ASSIGN_OR_RETURN(
@@ -96,55 +81,6 @@ absl::Status TrainFromFlags(const Flags& flags) {
   return absl::OkStatus();
 }
 
-int ModelWidth(const fs::path& model_path) {
-  try {
-    const YAML::Node config = YAML::LoadFile((model_path.parent_path() / "config.yaml").string());
-    if (config["image_width"]) return config["image_width"].as<int>();
-  } catch (const YAML::Exception&) {
-  }
-  return 320;
-}
-
-absl::Status EvaluateFromFlags(const Flags& flags) {
-  DON_ASSIGN_OR_RETURN(std::vector<fs::path> scenes, SceneList(flags));
-  const std::vector<std::string> model_paths = flags.List("models");
-  std::vector<std::unique_ptr<model::DescriptorModel>> owned;
-  std::vector<eval::ModelUnderTest> models;
-  for (const auto& path : model_paths) {
-    DON_ASSIGN_OR_RETURN(auto loaded, model::DescriptorModel::Load(path));
-    models.push_back({fs::path(path).parent_path().filename().string(), loaded.get(),
-                      ModelWidth(path)});
-    owned.push_back(std::move(loaded));
-  }
-  if (flags.Has("untrained")) {
-    model::ModelConfig config;
-    config.backbone = model::Backbone::kResNet18;
-    config.descriptor_dim = 16;
-    DON_ASSIGN_OR_RETURN(auto untrained, model::DescriptorModel::Create(config));
-    models.push_back({"untrained resnet18", untrained.get(), 320});
-    owned.push_back(std::move(untrained));
-  }
-  eval::EvalOptions options;
-  options.object = flags.String("object");
-  DON_ASSIGN_OR_RETURN(options.pairs, flags.Int("pairs", 30, 1, 100000));
-  DON_ASSIGN_OR_RETURN(options.queries_per_pair, flags.Int("queries", 20, 1, 10000));
-  options.cross_scene = flags.String("pairing", "cross-scene") != "within-scene";
-  DON_ASSIGN_OR_RETURN(int seed, flags.Int("seed", 1, 0, 1 << 30));
-  options.seed = seed;
-  DON_ASSIGN_OR_RETURN(eval::EvalReport report,
-                       eval::EvaluateCorrespondences(models, scenes, options));
-  std::printf("%s", report.Table().c_str());
-  const std::string json = flags.String("json");
-  if (!json.empty()) {
-    FILE* out = std::fopen(json.c_str(), "w");
-    if (!out) return absl::PermissionDeniedError(absl::StrCat("cannot write ", json));
-    std::fputs(report.Json().c_str(), out);
-    std::fclose(out);
-  }
-  std::printf("%s\n", report.ResultLine().c_str());
-  return absl::OkStatus();
-}
-
 }  // namespace
 
 int RunTrain(int argc, char** argv) {
@@ -152,18 +88,12 @@ int RunTrain(int argc, char** argv) {
                             {"scenes", "scenes-root", "out", "preset", "steps", "pairs-per-step",
                              "width", "dim", "threads", "seed", "lr", "backbone", "loss", "init",
                              "checkpoint-every", "decoder", "matches", "temperature",
-                             "background-randomization"});
+                             "background-randomization", "rotation", "colour-jitter",
+                             "local-negatives", "local-radius", "exclusion-radius",
+                             "masked-nonmatches", "background-nonmatches", "lr-decay-every",
+                             "lr-decay"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "train");
   return ExitCodeFor(TrainFromFlags(*flags), "train");
-}
-
-int RunEvaluate(int argc, char** argv) {
-  auto flags = Flags::Parse(argc, argv, 2,
-                            {"scenes", "scenes-root", "models", "object", "pairs", "queries",
-                             "pairing", "seed", "json"},
-                            {"untrained"});
-  if (!flags.ok()) return ExitCodeFor(flags.status(), "evaluate");
-  return ExitCodeFor(EvaluateFromFlags(*flags), "evaluate");
 }
 
 }  // namespace don::tools
