@@ -1,23 +1,23 @@
 #!/usr/bin/env bash
 # The main job: the end-to-end demo on the simulated robot.
 #   scripts/demo.sh [output-folder]            (default: out/demo)
-#   DEMO_STEPS=N scripts/demo.sh               (training steps, default 1200)
+#   DEMO_STEPS=N scripts/demo.sh               (training steps, default 2500, ~8 minutes)
 #
-# 1. installs and builds; 2. the simulated robot scans 5 scenes of a plush toy (moved, deformed
-# and relit between scenes); 3. fusion, rendered depth and change-detection masks; 4. trains the
+# 1. installs and builds; 2. the simulated robot scans 5 scenes of a wooden toy train (moved,
+# bent and relit between scenes); 3. fusion, rendered depth and change-detection masks; 4. trains the
 # CPU default model (self-supervised: RGB, depth and poses only); 5. evaluates correspondences
-# on a held-out scene against simulator ground truth; 6. clicks a point on the toy in a
+# on a held-out scene against simulator ground truth; 6. clicks a point on the train in a
 # reference frame and grasps that point in new deformed configurations.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-out/demo}"
-STEPS="${DEMO_STEPS:-1200}"
+STEPS="${DEMO_STEPS:-2500}"
 scripts/setup.sh build
 rm -rf "$OUT"
 mkdir -p "$OUT"
 DON=build/don
-echo "[demo] 1/5 collecting 5 scenes of a teddy bear with the simulated robot"
-$DON collect --out "$OUT/scenes" --objects teddy_bear --scenes 5 --deformation 0.6 --seed 1
+echo "[demo] 1/5 collecting 5 scenes of a toy train with the simulated robot"
+$DON collect --out "$OUT/scenes" --objects toy_train --scenes 5 --deformation 0.6 --seed 1
 echo "[demo] 2/5 fusion, rendered depth and object masks"
 $DON process --scenes-root "$OUT/scenes"
 S="$OUT/scenes"

@@ -61,6 +61,8 @@ absl::Status TrainFromFlags(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(o.background_nonmatches, flags.Int("background-nonmatches", o.background_nonmatches, 0, 100000));
   DON_ASSIGN_OR_RETURN(o.lr_decay_every, flags.Int("lr-decay-every", o.lr_decay_every, 1, 1000000));
   DON_ASSIGN_OR_RETURN(o.lr_decay, flags.Double("lr-decay", o.lr_decay, 0.01, 1.0));
+  DON_ASSIGN_OR_RETURN(o.synthetic_pair_probability,
+                       flags.Double("synthetic-pairs", o.synthetic_pair_probability, 0.0, 1.0));
   o.initial_weights = flags.String("init", "");
   ProgressBar bar("train");
   DON_ASSIGN_OR_RETURN(
@@ -91,7 +93,7 @@ int RunTrain(int argc, char** argv) {
                              "background-randomization", "rotation", "colour-jitter",
                              "local-negatives", "local-radius", "exclusion-radius",
                              "masked-nonmatches", "background-nonmatches", "lr-decay-every",
-                             "lr-decay"});
+                             "lr-decay", "synthetic-pairs"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "train");
   return ExitCodeFor(TrainFromFlags(*flags), "train");
 }

@@ -33,26 +33,35 @@ absl::Status ApplyTrainingPreset(const std::string& name, TrainerOptions* o) {
     o->loss.hard_negative_scaling = false;
     o->background_randomization_probability = 0;
   } else if (name == "cpu-default" || name.empty()) {
-    // Chosen for ~20 minutes on 2 CPU cores: ResNet-18 at 320x240, unit descriptors with the
-    // pixelwise NT-Xent loss (optimises the best-match search directly), two pairs per step.
+    // Chosen for ~20 minutes on 2 CPU cores (measurements in docs/results.md): ResNet-18 with the
+    // stride-4 FPN decoder at 160x120 (4x cheaper per step than 320x240, so ~4x more steps),
+    // unit descriptors with the pixelwise NT-Xent loss (optimises the best-match search
+    // directly), two pairs per step, lr 1e-3. No 180-degree rotation: from scratch it halved
+    // within-scene precision after 300 steps (62 px against 31 px median). No local negatives
+    // within 2-10 px: they made the loss floor high and precision worse (38 against 31 px).
     *o = paper;
     o->model.backbone = model::Backbone::kResNet18;
     o->model.decoder = model::Decoder::kFpn;
     o->model.descriptor_dim = 16;
     o->model.normalize_descriptors = true;
-    o->dataset.image_width = 320;
-    o->dataset.image_height = 240;
+    o->dataset.image_width = 160;
+    o->dataset.image_height = 120;
     o->loss.type = "ntxent";
     o->loss.temperature = 0.07;
     o->loss.ntxent_max_matches = 1024;
+    o->loss.local_negatives = 0;
+    o->loss.exclusion_radius_px = 3.0;
     o->masked_nonmatches = 1024;
     o->background_nonmatches = 512;
     o->pairs_per_step = 2;
-    o->learning_rate = 3e-4;
-    o->steps = 1500;
-    o->lr_decay_every = 300;
-    o->lr_decay = 0.7;
+    o->learning_rate = 1e-3;
+    o->steps = 5000;
+    o->lr_decay_every = 1700;
+    o->lr_decay = 0.5;
     o->matches_per_pair = 2000;
+    o->rotation_probability = 0.0;
+    o->background_randomization_probability = 0.5;
+    o->checkpoint_every = 250;
   } else if (name == "specific" || name == "consistent") {
     return absl::UnimplementedError(absl::StrCat(
         "preset '", name, "' needs the multi-object samplers (cross-object loss, synthetic "

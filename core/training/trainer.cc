@@ -3,6 +3,7 @@
 #include <malloc.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <fstream>
@@ -13,6 +14,7 @@
 #include "core/common/status_macros.h"
 #include "core/model/descriptor_net.h"
 #include "core/training/loss.h"
+#include "opencv2/imgproc.hpp"
 
 namespace don::training {
 namespace fs = std::filesystem;
@@ -47,6 +49,9 @@ LossOptions ToLossOptions(const LossSettings& s) {
   o.use_background_nonmatches = s.use_background_nonmatches;
   o.temperature = s.temperature;
   o.ntxent_max_matches = s.ntxent_max_matches;
+  o.local_negatives = s.local_negatives;
+  o.local_radius_px = s.local_radius_px;
+  o.exclusion_radius_px = s.exclusion_radius_px;
   return o;
 }
 
@@ -75,11 +80,76 @@ void RandomizeBackground(cv::Mat* rgb, const cv::Mat& mask, std::mt19937* rng) {
   }
 }
 
+// Photometric jitter standing in for a change of lighting: contrast, brightness, per-channel
+// gain (colour of the light), gamma and a linear shading gradient in a random direction.
 void JitterColour(cv::Mat* rgb, double amount, std::mt19937* rng) {
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
   const double contrast = 1.0 + amount * unit(*rng);
   const double brightness = 255.0 * amount * 0.5 * unit(*rng);
-  rgb->convertTo(*rgb, CV_8UC3, contrast, brightness);
+  const double gamma = std::exp(amount * unit(*rng));
+  double gain[3];
+  for (double& g : gain) g = 1.0 + 0.5 * amount * unit(*rng);
+  const double angle = M_PI * unit(*rng), slope = amount * unit(*rng);
+  const double gx = std::cos(angle) * slope / rgb->cols, gy = std::sin(angle) * slope / rgb->rows;
+  uint8_t table[256];
+  for (int i = 0; i < 256; ++i)
+    table[i] = cv::saturate_cast<uint8_t>(255.0 * std::pow(i / 255.0, gamma));
+  const double cx = rgb->cols / 2.0, cy = rgb->rows / 2.0;
+  for (int r = 0; r < rgb->rows; ++r) {
+    cv::Vec3b* row = rgb->ptr<cv::Vec3b>(r);
+    for (int c = 0; c < rgb->cols; ++c) {
+      const double shade = 1.0 + gx * (c - cx) + gy * (r - cy);
+      for (int k = 0; k < 3; ++k) {
+        const double v = (table[row[c][k]] * contrast * gain[k] + brightness) * shade;
+        row[c][k] = cv::saturate_cast<uint8_t>(v);
+      }
+    }
+  }
+}
+
+// A synthetic pair from one frame: B = A resampled through a random similarity transform about
+// the object plus a smooth random displacement field. map_x/map_y give, for every pixel of B,
+// its source position in A; matches are B's object pixels whose source lands on A's object.
+struct SyntheticWarp {
+  cv::Mat map_x, map_y;  // CV_32FC1, B's size
+};
+
+SyntheticWarp RandomWarp(const cv::Mat& mask, const TrainerOptions& o, std::mt19937* rng) {
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  const int width = mask.cols, height = mask.rows;
+  const cv::Moments m = cv::moments(mask, true);
+  const cv::Point2d centre = m.m00 > 0 ? cv::Point2d(m.m10 / m.m00, m.m01 / m.m00)
+                                       : cv::Point2d(width / 2.0, height / 2.0);
+  const double angle = o.synthetic_max_rotation_deg * M_PI / 180.0 * unit(*rng);
+  const double scale = std::exp(std::log(o.synthetic_max_scale) * unit(*rng));
+  const cv::Point2d shift(0.1 * width * unit(*rng), 0.1 * height * unit(*rng));
+  // Inverse map B -> A: p_A = centre + R(-angle) (p_B - centre - shift) / scale.
+  const double c = std::cos(-angle) / scale, s = std::sin(-angle) / scale;
+  // Smooth displacement: a coarse random grid upsampled bicubically.
+  cv::Mat coarse_x(4, 4, CV_32FC1), coarse_y(4, 4, CV_32FC1);
+  const double amplitude = o.synthetic_elastic_px * width;
+  for (int i = 0; i < 16; ++i) {
+    coarse_x.at<float>(i) = static_cast<float>(amplitude * unit(*rng));
+    coarse_y.at<float>(i) = static_cast<float>(amplitude * unit(*rng));
+  }
+  cv::Mat dx, dy;
+  cv::resize(coarse_x, dx, mask.size(), 0, 0, cv::INTER_CUBIC);
+  cv::resize(coarse_y, dy, mask.size(), 0, 0, cv::INTER_CUBIC);
+  SyntheticWarp warp;
+  warp.map_x.create(mask.size(), CV_32FC1);
+  warp.map_y.create(mask.size(), CV_32FC1);
+  for (int v = 0; v < height; ++v) {
+    float* mx = warp.map_x.ptr<float>(v);
+    float* my = warp.map_y.ptr<float>(v);
+    const float* ddx = dx.ptr<float>(v);
+    const float* ddy = dy.ptr<float>(v);
+    for (int u = 0; u < width; ++u) {
+      const double x = u - centre.x - shift.x, y = v - centre.y - shift.y;
+      mx[u] = static_cast<float>(centre.x + c * x - s * y + ddx[u]);
+      my[u] = static_cast<float>(centre.y + s * x + c * y + ddy[u]);
+    }
+  }
+  return warp;
 }
 
 torch::Tensor ToIndexTensor(const std::vector<int32_t>& flat) {
@@ -117,6 +187,52 @@ absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const T
   CorrespondenceOptions correspondence;
   correspondence.max_samples = o.matches_per_pair;
   correspondence.sample_on_mask = o.sample_matches_on_mask;
+  std::uniform_real_distribution<double> chance(0.0, 1.0);
+  if (o.synthetic_pair_probability > 0 && chance(*rng) < o.synthetic_pair_probability) {
+    for (int attempt = 0; attempt < 20; ++attempt) {
+      const FramePair pair = dataset.SamplePair(rng);
+      DON_ASSIGN_OR_RETURN(auto a, dataset.Load(pair.scene, pair.index_a));
+      const cv::Mat& mask_a = a->geometry.mask;
+      const SyntheticWarp warp = RandomWarp(mask_a, o, rng);
+      PreparedPair prepared;
+      prepared.rgb_a = a->rgb.clone();
+      cv::remap(a->rgb, prepared.rgb_b, warp.map_x, warp.map_y, cv::INTER_LINEAR,
+                cv::BORDER_REFLECT101);
+      cv::Mat mask_b;
+      cv::remap(mask_a, mask_b, warp.map_x, warp.map_y, cv::INTER_NEAREST, cv::BORDER_CONSTANT,
+                cv::Scalar(0));
+      std::vector<int32_t> on_b;
+      for (int v = 0; v < mask_b.rows; ++v) {
+        const uint8_t* m = mask_b.ptr<uint8_t>(v);
+        for (int u = 0; u < mask_b.cols; ++u)
+          if (m[u]) on_b.push_back(v * mask_b.cols + u);
+      }
+      if (on_b.size() < 50) continue;
+      std::shuffle(on_b.begin(), on_b.end(), *rng);
+      const int width = mask_b.cols, height = mask_b.rows;
+      for (size_t k = 0; k < on_b.size() &&
+                         static_cast<int>(prepared.matches_b.size()) < o.matches_per_pair;
+           ++k) {
+        const int u = on_b[k] % width, v = on_b[k] / width;
+        const int ua = static_cast<int>(std::lround(warp.map_x.at<float>(v, u)));
+        const int va = static_cast<int>(std::lround(warp.map_y.at<float>(v, u)));
+        if (ua < 0 || va < 0 || ua >= width || va >= height || !mask_a.at<uint8_t>(va, ua)) continue;
+        prepared.matches_a.push_back(va * width + ua);
+        prepared.matches_b.push_back(on_b[k]);
+      }
+      if (prepared.matches_a.size() < 50) continue;
+      SamplePools(mask_b, o.masked_nonmatches, o.background_nonmatches, rng,
+                  &prepared.masked_pool, &prepared.background_pool);
+      if (chance(*rng) < o.background_randomization_probability)
+        RandomizeBackground(&prepared.rgb_a, mask_a, rng);
+      if (chance(*rng) < o.background_randomization_probability)
+        RandomizeBackground(&prepared.rgb_b, mask_b, rng);
+      const double jitter = std::max(o.colour_jitter, 0.2);
+      JitterColour(&prepared.rgb_a, jitter, rng);
+      JitterColour(&prepared.rgb_b, jitter, rng);
+      return prepared;
+    }
+  }
   for (int attempt = 0; attempt < 20; ++attempt) {
     const FramePair pair = dataset.SamplePair(rng);
     DON_ASSIGN_OR_RETURN(auto a, dataset.Load(pair.scene, pair.index_a));

@@ -35,6 +35,9 @@ struct LossSettings {
   bool use_background_nonmatches = true;
   double temperature = 0.1;
   int ntxent_max_matches = 1024;
+  int local_negatives = 8;          ///< NT-Xent: negatives per match near its true pixel
+  double local_radius_px = 10.0;    ///< ... drawn at 2..radius px
+  double exclusion_radius_px = 2.0; ///< negatives this close to the true match are ignored
 };
 
 struct TrainerOptions {
@@ -56,6 +59,14 @@ struct TrainerOptions {
   double rotation_probability = 0.5;
   double background_randomization_probability = 0.5;
   double colour_jitter = 0.0;       ///< 0 = off; else max relative brightness/contrast change
+                                    ///< (also per-channel gain, gamma and a shading gradient)
+  /// Probability that a pair is synthesised from one frame: B is A warped by a random similarity
+  /// transform plus a smooth random displacement field (a stand-in for deformation), with its
+  /// own photometric jitter; the matches are exact by construction.
+  double synthetic_pair_probability = 0.0;
+  double synthetic_max_rotation_deg = 30.0;
+  double synthetic_max_scale = 1.3;      ///< scale drawn log-uniformly in [1/s, s]
+  double synthetic_elastic_px = 0.03;    ///< displacement amplitude, as a fraction of the width
   int checkpoint_every = 100;
   int num_threads = 2;
   uint64_t seed = 1;

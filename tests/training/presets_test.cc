@@ -12,8 +12,10 @@ TEST(TrainingPresetsTest, CpuDefaultIsTheCpuRecipe) {
   EXPECT_EQ(o.model.decoder, model::Decoder::kFpn);
   EXPECT_EQ(o.model.descriptor_dim, 16);
   EXPECT_TRUE(o.model.normalize_descriptors);
-  EXPECT_EQ(o.dataset.image_width, 320);
-  EXPECT_EQ(o.dataset.image_height, 240);
+  EXPECT_EQ(o.dataset.image_width, 160);
+  EXPECT_EQ(o.dataset.image_height, 120);
+  EXPECT_EQ(o.rotation_probability, 0.0);
+  EXPECT_EQ(o.loss.local_negatives, 0);
   EXPECT_EQ(o.loss.type, "ntxent");
   EXPECT_EQ(o.pairs_per_step, 2);
   TrainerOptions empty_name;

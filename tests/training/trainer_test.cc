@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include <cmath>
 #include <filesystem>
 
 #include "core/training/loss.h"
@@ -126,6 +127,22 @@ TEST_F(TrainerTest, TrainsWritesModelAndResumesFromCheckpoint) {
   ASSERT_TRUE(resumed.ok()) << resumed.status();
   EXPECT_EQ(resumed->resumed_from_step, 6);
   EXPECT_EQ(resumed->steps, 8);
+}
+
+TEST_F(TrainerTest, SyntheticWarpedPairsAndColourJitterTrain) {
+  TrainerOptions o = TinyOptions("synthetic");
+  o.steps = 3;
+  o.synthetic_pair_probability = 1.0;
+  o.colour_jitter = 0.3;
+  o.loss.type = "ntxent";
+  double matches = 0;
+  auto result = Train(o, [&](const TrainingProgress& p) {
+    matches = p.matches_per_pair;
+    EXPECT_TRUE(std::isfinite(p.loss)) << p.step;
+    return true;
+  });
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_GT(matches, 50);  // warped pairs yield matches by construction
 }
 
 TEST_F(TrainerTest, CancelCheckpointsAndResumeFinishes) {
