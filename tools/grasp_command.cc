@@ -4,8 +4,10 @@
 // object is placed, deformed and relit anew; the robot visits a few viewpoints, the model finds
 // the best match in each, the views are triangulated, a grasp is planned on the fused cloud
 // and executed. Success is scored with simulator ground truth (evaluation only): the grasp
-// holds and a finger contact lies within 2 cm of the true location of the clicked point.
+// holds and the grasp closes within 2 cm of the true location of the clicked point (distance from
+// the point to the segment between the two finger contacts).
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <random>
@@ -178,25 +180,30 @@ absl::Status Grasp(const Flags& flags) {
     };
     DON_ASSIGN_OR_RETURN(grasp::GraspPointOutcome outcome, pipeline.Run(*robot, matcher));
     bool success = false;
-    double contact_mm = NAN;
+    double contact_mm = NAN, finger_mm = NAN;
     if (outcome.result == grasp::GraspPointResult::kMatchFound) {
       errors_mm.push_back((outcome.p_W - p_WTarget).norm() * 1000.0);
       if (outcome.executed && outcome.grasp.contact) {
         const Eigen::Vector3d y_G = outcome.X_WG.linear().col(1);
         const Eigen::Vector3d mid = outcome.grasp.contact_midpoint_W;
         const double half = outcome.grasp.width_m / 2;
-        contact_mm = 1000.0 * std::min((mid + half * y_G - p_WTarget).norm(),
-                                       (mid - half * y_G - p_WTarget).norm());
+        finger_mm = 1000.0 * std::min((mid + half * y_G - p_WTarget).norm(),
+                                      (mid - half * y_G - p_WTarget).norm());
+        // The grasped point: the target's distance to the closing segment between the two
+        // finger contacts (a pinch of a 4 cm wide part has both fingers 2 cm from a target on
+        // its top, yet grasps exactly that point).
+        const double along = std::clamp((p_WTarget - mid).dot(y_G), -half, half);
+        contact_mm = 1000.0 * (mid + along * y_G - p_WTarget).norm();
         success = outcome.grasp.held && contact_mm <= 20.0;
       }
     }
     successes += success;
-    std::printf("trial %d: %s; located point error %.1f mm; finger contact %.1f mm from target; "
-                "%s%s\n",
+    std::printf("trial %d: %s; located point error %.1f mm; grasp %.1f mm from target (nearest "
+                "finger %.1f mm); %s%s\n",
                 trial, grasp::GraspPointResultName(outcome.result),
                 errors_mm.empty() || outcome.result != grasp::GraspPointResult::kMatchFound
                     ? NAN : errors_mm.back(),
-                contact_mm, success ? "SUCCESS" : "failed",
+                contact_mm, finger_mm, success ? "SUCCESS" : "failed",
                 outcome.detail.empty() ? "" : (" (" + outcome.detail + ")").c_str());
     (void)robot->Reset();
   }
