@@ -1,8 +1,14 @@
 // `don evaluate`: correspondence metrics against simulator ground truth.
+//
+//   don evaluate --scenes A,B --models M1,M2 [--untrained] [--pairs N] [--queries K]
+//       [--pairing within-scene] [--baselines sift,orb,sift-oriented,orb-oriented|none]
+//       [--baseline-stride 4] [--sift-bin 8] [--json F] [--plots DIR [--heatmaps 4]
+//       [--descriptor-frames 3]]
 
 #include <cstdio>
 #include <filesystem>
 
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
@@ -33,8 +39,8 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
   std::vector<eval::ModelUnderTest> models;
   for (const auto& path : model_paths) {
     DON_ASSIGN_OR_RETURN(auto loaded, model::DescriptorModel::Load(path));
-    models.push_back({fs::path(path).parent_path().filename().string(), loaded.get(),
-                      ModelWidth(path)});
+    models.push_back(
+        {fs::path(path).parent_path().filename().string(), loaded.get(), ModelWidth(path)});
     owned.push_back(std::move(loaded));
   }
   if (flags.Has("untrained")) {
@@ -52,9 +58,39 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
   options.cross_scene = flags.String("pairing", "cross-scene") != "within-scene";
   DON_ASSIGN_OR_RETURN(int seed, flags.Int("seed", 1, 0, 1 << 30));
   options.seed = seed;
+  DON_ASSIGN_OR_RETURN(int stride, flags.Int("baseline-stride", 4, 1, 64));
+  DON_ASSIGN_OR_RETURN(double sift_bin, flags.Double("sift-bin", 8.0, 1.0, 64.0));
+  const std::vector<std::string> baselines =
+      flags.Has("baselines") ? flags.List("baselines") : std::vector<std::string>{"sift", "orb"};
+  for (const auto& name : baselines) {
+    if (name == "none") continue;
+    eval::DenseFeatureOptions feature;
+    feature.stride_px = stride;
+    feature.sift_bin_px = static_cast<float>(sift_bin);
+    feature.oriented = absl::EndsWith(name, "-oriented");
+    const std::string kind = feature.oriented ? name.substr(0, name.size() - 9) : name;
+    if (kind == "sift") {
+      feature.kind = eval::FeatureKind::kSift;
+    } else if (kind == "orb") {
+      feature.kind = eval::FeatureKind::kOrb;
+    } else {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "--baselines: unknown '", name, "' (sift, orb, sift-oriented, orb-oriented, none)"));
+    }
+    options.feature_baselines.push_back(feature);
+  }
+  const std::string plots = flags.String("plots");
+  if (!plots.empty()) {
+    DON_ASSIGN_OR_RETURN(options.heatmap_queries, flags.Int("heatmaps", 4, 0, 1000));
+    DON_ASSIGN_OR_RETURN(options.descriptor_frames, flags.Int("descriptor-frames", 3, 0, 100));
+  }
   DON_ASSIGN_OR_RETURN(eval::EvalReport report,
                        eval::EvaluateCorrespondences(models, scenes, options));
   std::printf("%s", report.Table().c_str());
+  if (!plots.empty()) {
+    DON_ASSIGN_OR_RETURN(std::vector<fs::path> written, eval::WritePlots(report, plots));
+    for (const auto& path : written) std::printf("wrote %s\n", path.c_str());
+  }
   const std::string json = flags.String("json");
   if (!json.empty()) {
     FILE* out = std::fopen(json.c_str(), "w");
@@ -69,10 +105,11 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
 }  // namespace
 
 int RunEvaluate(int argc, char** argv) {
-  auto flags = Flags::Parse(argc, argv, 2,
-                            {"scenes", "scenes-root", "models", "object", "pairs", "queries",
-                             "pairing", "seed", "json"},
-                            {"untrained"});
+  auto flags = Flags::Parse(
+      argc, argv, 2,
+      {"scenes", "scenes-root", "models", "object", "pairs", "queries", "pairing", "seed", "json",
+       "baselines", "baseline-stride", "sift-bin", "plots", "heatmaps", "descriptor-frames"},
+      {"untrained"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "evaluate");
   return ExitCodeFor(EvaluateFromFlags(*flags), "evaluate");
 }

@@ -1,85 +1,97 @@
 #include "core/eval/correspondence_eval.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
+#include <limits>
 #include <numeric>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
+#include "core/eval/plots.h"
 #include "core/model/best_match.h"
 #include "core/scene/scene_log.h"
 #include "core/sim/ground_truth.h"
+#include "opencv2/imgcodecs.hpp"
 #include "opencv2/imgproc.hpp"
 #include "yaml-cpp/yaml.h"
 
 namespace don::eval {
 namespace fs = std::filesystem;
 
-double MethodResult::Median() const {
-  if (errors_px.empty()) return NAN;
-  std::vector<double> v = errors_px;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
+namespace {
+
+// JSON has no NaN: unknown values are null.
+std::string JsonNumber(double value, int decimals = 4) {
+  if (!std::isfinite(value)) return "null";
+  return absl::StrFormat("%.*f", decimals, value);
 }
 
-double MethodResult::Mean() const {
-  if (errors_px.empty()) return NAN;
-  return std::accumulate(errors_px.begin(), errors_px.end(), 0.0) / errors_px.size();
-}
-
-double MethodResult::Pck(double k_px) const {
-  if (errors_px.empty()) return NAN;
-  return static_cast<double>(std::count_if(errors_px.begin(), errors_px.end(),
-                                           [&](double e) { return e <= k_px; })) /
-         errors_px.size();
-}
-
-double MethodResult::AucPck(double max_px) const {
-  double sum = 0;
-  const int steps = static_cast<int>(max_px);
-  for (int k = 1; k <= steps; ++k) sum += Pck(k);
-  return sum / steps;
-}
-
-double MethodResult::FractionBelowNormalized(double fraction, double diagonal_px) const {
-  return Pck(fraction * diagonal_px);
-}
-
-std::string EvalReport::Table() const {
-  std::string out = absl::StrFormat(
-      "%d pairs, %d queries; pixel errors at full resolution (diagonal %.0f px)\n", pairs,
-      queries, image_diagonal_px);
-  absl::StrAppendFormat(&out, "%-22s %8s %8s %7s %7s %7s %7s %7s %8s %9s\n", "method",
-                        "median", "mean", "PCK@3", "PCK@5", "PCK@10", "PCK@20", "AUC100",
-                        "<13%diag", "closer%");
-  for (const auto& m : methods) {
-    double closer = NAN;
-    if (!m.fraction_closer.empty()) {
-      closer = 100.0 * std::accumulate(m.fraction_closer.begin(), m.fraction_closer.end(), 0.0) /
-               m.fraction_closer.size();
-    }
-    absl::StrAppendFormat(&out, "%-22s %8.1f %8.1f %7.3f %7.3f %7.3f %7.3f %7.3f %8.3f %9.2f\n",
-                          m.method, m.Median(), m.Mean(), m.Pck(3), m.Pck(5), m.Pck(10),
-                          m.Pck(20), m.AucPck(), m.FractionBelowNormalized(0.13, image_diagonal_px),
-                          closer);
+std::string JsonEscape(const std::string& text) {
+  std::string out;
+  for (char c : text) {
+    if (c == '"' || c == '\\') out += '\\';
+    out += c;
   }
   return out;
 }
 
-std::string EvalReport::Json() const {
-  std::string out = absl::StrFormat("{\"pairs\": %d, \"queries\": %d, \"image_diagonal_px\": %.1f, \"methods\": [", pairs, queries, image_diagonal_px);
+}  // namespace
+
+std::string EvalReport::Table() const {
+  std::string out = absl::StrFormat(
+      "%s: %d pairs, %d queries; pixel errors at full resolution (diagonal %.0f px); 3D error in "
+      "the object frame over on-object matches\n",
+      object.empty() ? "object" : object, pairs, queries, image_diagonal_px);
+  absl::StrAppendFormat(&out, "%-24s %7s %7s %6s %6s %6s %6s %6s %8s %8s %8s %8s %8s %7s\n",
+                        "method", "median", "mean", "PCK@3", "PCK@5", "PCK@10", "PCK@20", "AUC100",
+                        "<13%diag", "closer%", "3Dmed_mm", "offobj%", "wrongobj%", "time_s");
   for (size_t i = 0; i < methods.size(); ++i) {
     const auto& m = methods[i];
     absl::StrAppendFormat(
         &out,
-        "%s{\"method\": \"%s\", \"median_px\": %.3f, \"mean_px\": %.3f, \"pck3\": %.4f, "
-        "\"pck5\": %.4f, \"pck10\": %.4f, \"pck20\": %.4f, \"auc_pck_100\": %.4f, "
-        "\"fraction_below_13pct_diagonal\": %.4f, \"errors_px\": [",
-        i ? ", " : "", m.method, m.Median(), m.Mean(), m.Pck(3), m.Pck(5), m.Pck(10), m.Pck(20),
-        m.AucPck(), m.FractionBelowNormalized(0.13, image_diagonal_px));
+        "%-24s %7.1f %7.1f %6.3f %6.3f %6.3f %6.3f %6.3f %8.3f %8.2f %8.1f %8.1f %8.1f %7.1f\n",
+        m.method, m.Median(), m.Mean(), m.Pck(3), m.Pck(5), m.Pck(10), m.Pck(20), m.AucPck(),
+        m.FractionBelowNormalized(0.13, image_diagonal_px), 100.0 * m.MeanFractionCloser(),
+        1000.0 * m.Median3dM(), 100.0 * m.OffObjectFraction(), 100.0 * m.WrongObjectFraction(),
+        i < method_seconds.size() ? method_seconds[i] : NAN);
+  }
+  for (const auto& note : notes) absl::StrAppend(&out, "note: ", note, "\n");
+  return out;
+}
+
+std::string EvalReport::Json() const {
+  std::string out = absl::StrFormat(
+      "{\"object\": \"%s\", \"pairs\": %d, \"queries\": %d, \"image_diagonal_px\": %.1f, "
+      "\"notes\": [",
+      JsonEscape(object), pairs, queries, image_diagonal_px);
+  for (size_t i = 0; i < notes.size(); ++i) {
+    absl::StrAppend(&out, i ? ", " : "", "\"", JsonEscape(notes[i]), "\"");
+  }
+  out += "], \"methods\": [";
+  for (size_t i = 0; i < methods.size(); ++i) {
+    const auto& m = methods[i];
+    absl::StrAppendFormat(
+        &out,
+        "%s{\"method\": \"%s\", \"median_px\": %s, \"mean_px\": %s, \"pck3\": %s, "
+        "\"pck5\": %s, \"pck10\": %s, \"pck20\": %s, \"auc_pck_100\": %s, "
+        "\"fraction_below_13pct_diagonal\": %s, \"mean_fraction_closer\": %s, "
+        "\"median_3d_error_mm\": %s, \"mean_3d_error_mm\": %s, \"off_object_fraction\": %s, "
+        "\"wrong_object_fraction\": %s, \"seconds\": %s, \"errors_px\": [",
+        i ? ", " : "", JsonEscape(m.method), JsonNumber(m.Median()), JsonNumber(m.Mean()),
+        JsonNumber(m.Pck(3)), JsonNumber(m.Pck(5)), JsonNumber(m.Pck(10)), JsonNumber(m.Pck(20)),
+        JsonNumber(m.AucPck()), JsonNumber(m.FractionBelowNormalized(0.13, image_diagonal_px)),
+        JsonNumber(m.MeanFractionCloser()), JsonNumber(1000.0 * m.Median3dM(), 3),
+        JsonNumber(1000.0 * m.Mean3dM(), 3), JsonNumber(m.OffObjectFraction()),
+        JsonNumber(m.WrongObjectFraction()),
+        JsonNumber(i < method_seconds.size() ? method_seconds[i] : NAN, 3));
     for (size_t k = 0; k < m.errors_px.size(); ++k) {
-      absl::StrAppendFormat(&out, "%s%.2f", k ? ", " : "", m.errors_px[k]);
+      absl::StrAppend(&out, k ? ", " : "", JsonNumber(m.errors_px[k], 2));
+    }
+    out += "], \"errors_3d_mm\": [";
+    for (size_t k = 0; k < m.errors_3d_m.size(); ++k) {
+      absl::StrAppend(&out, k ? ", " : "", JsonNumber(1000.0 * m.errors_3d_m[k], 2));
     }
     out += "]}";
   }
@@ -91,8 +103,13 @@ std::string EvalReport::ResultLine() const {
   for (const auto& m : methods) {
     std::string key = m.method;
     std::replace(key.begin(), key.end(), ' ', '_');
-    absl::StrAppendFormat(&out, " %s_median_px=%.2f %s_pck10=%.3f %s_auc=%.3f", key, m.Median(),
-                          key, m.Pck(10), key, m.AucPck());
+    absl::StrAppendFormat(&out,
+                          " %s_median_px=%.2f %s_pck10=%.3f %s_auc=%.3f %s_below13=%.3f"
+                          " %s_median3d_mm=%.1f %s_offobj=%.3f %s_wrongobj=%.3f",
+                          key, m.Median(), key, m.Pck(10), key, m.AucPck(), key,
+                          m.FractionBelowNormalized(0.13, image_diagonal_px), key,
+                          1000.0 * m.Median3dM(), key, m.OffObjectFraction(), key,
+                          m.WrongObjectFraction());
   }
   return out;
 }
@@ -110,9 +127,10 @@ absl::StatusOr<EvalScene> OpenScene(const fs::path& dir) {
   EvalScene scene{std::move(log), {}, {}};
   const fs::path world = scene.log.ground_truth_dir() / "world.yaml";
   if (!fs::exists(world)) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "scene ", dir.string(), " has no ground_truth/world.yaml: evaluation needs a scene "
-        "collected by the simulator"));
+    return absl::FailedPreconditionError(
+        absl::StrCat("scene ", dir.string(),
+                     " has no ground_truth/world.yaml: evaluation needs a scene "
+                     "collected by the simulator"));
   }
   try {
     const YAML::Node root = YAML::LoadFile(world.string());
@@ -144,36 +162,116 @@ int InstanceOf(const EvalScene& scene, const std::string& name) {
 
 struct Query {
   cv::Point a, b_true;
+  cv::Vec3f surface_O;  // the point of the object seen at a
+};
+
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+cv::Point2d FullToSmallScale(cv::Point p, double scale) {
+  return {(p.x + 0.5) * scale - 0.5, (p.y + 0.5) * scale - 0.5};
+}
+
+// A stride-s grid map (grid point j at s/2 + j*s) as a full-resolution map: every pixel takes its
+// nearest grid point, which is exactly a nearest-neighbour upscale by s, cropped.
+cv::Mat GridMapToFull(const cv::Mat& grid_map, int stride, cv::Size full) {
+  cv::Mat up;
+  cv::resize(grid_map, up, cv::Size(grid_map.cols * stride, grid_map.rows * stride), 0, 0,
+             cv::INTER_NEAREST);
+  cv::Mat out(full, CV_32F, cv::Scalar(std::numeric_limits<float>::infinity()));
+  const cv::Rect roi(0, 0, std::min(full.width, up.cols), std::min(full.height, up.rows));
+  up(roi).copyTo(out(roi));
+  return out;
+}
+
+// Per-model descriptor images kept for the descriptor figure.
+struct DescriptorSample {
+  cv::Mat rgb;                       // at the first model's resolution
+  std::vector<cv::Mat> descriptors;  // one per model
 };
 
 }  // namespace
+
+absl::StatusOr<DescriptorQueryResult> MatchDescriptorImages(const cv::Mat& descriptors_a,
+                                                            const cv::Mat& descriptors_b,
+                                                            const cv::Mat& mask_b, double scale,
+                                                            cv::Point query_a, cv::Point true_b) {
+  if (descriptors_a.empty() || descriptors_b.empty() || !(scale > 0) ||
+      mask_b.size() != descriptors_b.size() || mask_b.type() != CV_8UC1) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("descriptor images %dx%d / %dx%d, mask %dx%d type %d, scale %g",
+                        descriptors_a.cols, descriptors_a.rows, descriptors_b.cols,
+                        descriptors_b.rows, mask_b.cols, mask_b.rows, mask_b.type(), scale));
+  }
+  auto to_small = [&](cv::Point p, cv::Size size) {
+    const cv::Point2d s = FullToSmallScale(p, scale);
+    return cv::Point(std::clamp(static_cast<int>(std::lround(s.x)), 0, size.width - 1),
+                     std::clamp(static_cast<int>(std::lround(s.y)), 0, size.height - 1));
+  };
+  const cv::Point qa = to_small(query_a, descriptors_a.size());
+  const cv::Point qb = to_small(true_b, descriptors_b.size());
+  DON_ASSIGN_OR_RETURN(std::vector<float> reference,
+                       model::DescriptorAt(descriptors_a, qa.x, qa.y));
+  DON_ASSIGN_OR_RETURN(model::BestMatch best, model::FindBestMatch(descriptors_b, reference));
+  DescriptorQueryResult result;
+  result.found_b = cv::Point2d((best.u + 0.5) / scale - 0.5, (best.v + 0.5) / scale - 0.5);
+  const float true_distance = best.distance_map.at<float>(qb);
+  const cv::Mat closer = (best.distance_map < true_distance) & mask_b;
+  result.fraction_closer =
+      static_cast<double>(cv::countNonZero(closer)) / std::max(1, cv::countNonZero(mask_b));
+  result.distance_map = std::move(best.distance_map);
+  return result;
+}
 
 absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderTest>& models,
                                                    const std::vector<fs::path>& scene_dirs,
                                                    const EvalOptions& options) {
   if (scene_dirs.empty()) return absl::InvalidArgumentError("no evaluation scenes given");
+  std::vector<DenseFeatureMatcher> matchers;
+  for (const auto& feature : options.feature_baselines) {
+    DON_ASSIGN_OR_RETURN(DenseFeatureMatcher matcher, DenseFeatureMatcher::Create(feature));
+    matchers.push_back(std::move(matcher));
+  }
   std::vector<EvalScene> scenes;
   for (const auto& dir : scene_dirs) {
     DON_ASSIGN_OR_RETURN(EvalScene scene, OpenScene(dir));
     scenes.push_back(std::move(scene));
   }
   const std::string object =
-      !options.object.empty() ? options.object
-                              : (scenes.front().names.empty() ? "" : scenes.front().names.begin()->second);
+      !options.object.empty()
+          ? options.object
+          : (scenes.front().names.empty() ? "" : scenes.front().names.begin()->second);
   if (object.empty() || InstanceOf(scenes.front(), object) == 0) {
-    return absl::InvalidArgumentError(absl::StrCat("object '", object, "' is not in scene ",
-                                                   scene_dirs.front().string()));
+    return absl::InvalidArgumentError(
+        absl::StrCat("object '", object, "' is not in scene ", scene_dirs.front().string()));
   }
   const bool cross = options.cross_scene && scenes.size() > 1;
   std::mt19937 rng(options.seed);
   EvalReport report;
+  report.object = object;
   const int full_width = scenes.front().log.camera().width();
   const int full_height = scenes.front().log.camera().height();
   report.image_diagonal_px = std::hypot(full_width, full_height);
-  for (const auto& m : models) report.methods.push_back({m.name, {}, {}});
-  report.methods.push_back({"baseline mask centre", {}, {}});
-  report.methods.push_back({"baseline same pixel", {}, {}});
-  const size_t mask_centre = models.size(), same_pixel = models.size() + 1;
+  for (const auto& m : models) report.methods.push_back({m.name});
+  const size_t first_feature = report.methods.size();
+  for (const auto& matcher : matchers) report.methods.push_back({matcher.Name()});
+  const size_t mask_centre = report.methods.size(), same_pixel = mask_centre + 1;
+  report.methods.push_back({"baseline mask centre"});
+  report.methods.push_back({"baseline same pixel"});
+  report.method_seconds.assign(report.methods.size(), 0.0);
+  for (const auto& matcher : matchers) {
+    const auto& o = matcher.options();
+    report.notes.push_back(absl::StrFormat(
+        "%s: %s descriptors (%s, %s) at the query pixel of A and on a %d px grid over all of B "
+        "(full resolution), nearest neighbour (%s); up to %.1f px grid quantisation",
+        matcher.Name(), o.kind == FeatureKind::kSift ? "OpenCV SIFT" : "OpenCV ORB",
+        o.kind == FeatureKind::kSift ? absl::StrFormat("4x4 bins of %.0f px", o.sift_bin_px)
+                                     : std::string("31 px patch"),
+        o.oriented ? "intensity-centroid orientation" : "upright", o.stride_px,
+        o.kind == FeatureKind::kSift ? "L2" : "Hamming", o.stride_px / std::sqrt(2.0)));
+  }
+  std::vector<DescriptorSample> descriptor_samples;
 
   int attempts = 0;
   while (report.pairs < options.pairs && attempts++ < options.pairs * 20) {
@@ -189,16 +287,22 @@ absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderT
         pick_b(0, B.frames.size() - 1);
     const int fa = A.frames[pick_a(rng)], fb = B.frames[pick_b(rng)];
     if (sa == sb && fa == fb) continue;
-    DON_ASSIGN_OR_RETURN(sim::GroundTruthFrame ta, sim::ReadGroundTruthFrame(A.log.ground_truth_dir(), fa));
-    DON_ASSIGN_OR_RETURN(sim::GroundTruthFrame tb, sim::ReadGroundTruthFrame(B.log.ground_truth_dir(), fb));
-    // Object pixels and their surface points in B.
+    DON_ASSIGN_OR_RETURN(sim::GroundTruthFrame ta,
+                         sim::ReadGroundTruthFrame(A.log.ground_truth_dir(), fa));
+    DON_ASSIGN_OR_RETURN(sim::GroundTruthFrame tb,
+                         sim::ReadGroundTruthFrame(B.log.ground_truth_dir(), fb));
+    // Object pixels and their surface points in B; other objects in B.
     std::vector<cv::Point> pixels_b;
     std::vector<cv::Vec3f> surface_b;
+    bool others_visible = false;
     for (int r = 0; r < tb.instance.rows; ++r) {
       for (int c = 0; c < tb.instance.cols; ++c) {
-        if (tb.instance.at<uint16_t>(r, c) == ib) {
+        const int id = tb.instance.at<uint16_t>(r, c);
+        if (id == ib) {
           pixels_b.emplace_back(c, r);
           surface_b.push_back(tb.surface_O.at<cv::Vec3f>(r, c));
+        } else if (id != 0) {
+          others_visible = true;
         }
       }
     }
@@ -224,24 +328,33 @@ absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderT
           best_index = j;
         }
       }
-      if (best <= tolerance2) queries.push_back({pixels_a[k], pixels_b[best_index]});
+      if (best <= tolerance2) queries.push_back({pixels_a[k], pixels_b[best_index], s});
     }
     if (queries.size() < 3) continue;
-    ++report.pairs;
+    const int pair_index = report.pairs++;
     report.queries += static_cast<int>(queries.size());
+    auto score = [&](size_t method, const Query& q, cv::Point2d found) {
+      report.methods[method].Add(
+          ScoreMatch(tb.instance, tb.surface_O, ib, q.surface_O, cv::Point2d(q.b_true), found),
+          others_visible);
+    };
 
-    // Baselines.
+    // Trivial baselines.
     cv::Point2d centre(0, 0);
     for (const auto& p : pixels_b) centre += cv::Point2d(p.x, p.y);
     centre *= 1.0 / pixels_b.size();
     for (const Query& q : queries) {
-      report.methods[mask_centre].errors_px.push_back(cv::norm(centre - cv::Point2d(q.b_true)));
-      report.methods[same_pixel].errors_px.push_back(cv::norm(cv::Point2d(q.a - q.b_true)));
+      score(mask_centre, q, centre);
+      score(same_pixel, q, cv::Point2d(q.a));
     }
-    // Models.
     DON_ASSIGN_OR_RETURN(cv::Mat rgb_a, A.log.ReadRgb(fa));
     DON_ASSIGN_OR_RETURN(cv::Mat rgb_b, B.log.ReadRgb(fb));
+    const bool heatmap = pair_index < options.heatmap_queries;
+    std::vector<HeatmapPanel> panels;  // for the first query of this pair
+    DescriptorSample sample;
+    // Models.
     for (size_t m = 0; m < models.size(); ++m) {
+      const auto start = std::chrono::steady_clock::now();
       const double scale = static_cast<double>(models[m].image_width) / full_width;
       const cv::Size size(models[m].image_width,
                           static_cast<int>(std::lround(full_height * scale)));
@@ -251,22 +364,71 @@ absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderT
       cv::resize(tb.instance == ib, mask_b, size, 0, 0, cv::INTER_NEAREST);
       DON_ASSIGN_OR_RETURN(cv::Mat da, models[m].model->Compute(small_a));
       DON_ASSIGN_OR_RETURN(cv::Mat db, models[m].model->Compute(small_b));
-      auto to_small = [&](cv::Point p) {
-        return cv::Point(std::clamp(static_cast<int>(std::lround((p.x + 0.5) * scale - 0.5)), 0, size.width - 1),
-                         std::clamp(static_cast<int>(std::lround((p.y + 0.5) * scale - 0.5)), 0, size.height - 1));
-      };
-      const int object_pixels = std::max(1, cv::countNonZero(mask_b));
-      for (const Query& q : queries) {
-        const cv::Point qa = to_small(q.a), qb = to_small(q.b_true);
-        DON_ASSIGN_OR_RETURN(std::vector<float> reference, model::DescriptorAt(da, qa.x, qa.y));
-        DON_ASSIGN_OR_RETURN(model::BestMatch best, model::FindBestMatch(db, reference));
-        const cv::Point2d found((best.u + 0.5) / scale - 0.5, (best.v + 0.5) / scale - 0.5);
-        report.methods[m].errors_px.push_back(cv::norm(found - cv::Point2d(q.b_true)));
-        const float true_distance = best.distance_map.at<float>(qb);
-        cv::Mat closer = (best.distance_map < true_distance) & mask_b;
-        report.methods[m].fraction_closer.push_back(
-            static_cast<double>(cv::countNonZero(closer)) / object_pixels);
+      for (size_t k = 0; k < queries.size(); ++k) {
+        const Query& q = queries[k];
+        DON_ASSIGN_OR_RETURN(DescriptorQueryResult match,
+                             MatchDescriptorImages(da, db, mask_b, scale, q.a, q.b_true));
+        score(m, q, match.found_b);
+        report.methods[m].fraction_closer.push_back(match.fraction_closer);
+        if (heatmap && k == 0) {
+          panels.push_back({models[m].name, std::move(match.distance_map), match.found_b});
+        }
       }
+      report.method_seconds[m] += Seconds(start);
+      if (pair_index < options.descriptor_frames) {
+        if (m == 0) sample.rgb = small_a;
+        sample.descriptors.push_back(da);
+      }
+    }
+    if (!models.empty() && pair_index < options.descriptor_frames) {
+      descriptor_samples.push_back(std::move(sample));
+    }
+    // Dense SIFT / ORB on the full-resolution images.
+    if (!matchers.empty()) {
+      std::vector<cv::Point2f> query_pixels, true_pixels;
+      for (const Query& q : queries) {
+        query_pixels.emplace_back(static_cast<float>(q.a.x), static_cast<float>(q.a.y));
+        true_pixels.emplace_back(static_cast<float>(q.b_true.x), static_cast<float>(q.b_true.y));
+      }
+      for (size_t f = 0; f < matchers.size(); ++f) {
+        const auto start = std::chrono::steady_clock::now();
+        const size_t method = first_feature + f;
+        const DenseFeatureMatcher& matcher = matchers[f];
+        DON_ASSIGN_OR_RETURN(cv::Mat references, matcher.DescribeAt(rgb_a, query_pixels));
+        DON_ASSIGN_OR_RETURN(cv::Mat at_truth, matcher.DescribeAt(rgb_b, true_pixels));
+        DON_ASSIGN_OR_RETURN(DescriptorGrid grid, matcher.DescribeGrid(rgb_b));
+        DON_ASSIGN_OR_RETURN(std::vector<FeatureMatch> matches, matcher.Match(references, grid));
+        // Grid points on the object, for the fraction closer than the true match.
+        std::vector<int> object_cells;
+        for (int index = 0; index < grid.cols * grid.rows; ++index) {
+          const cv::Point2d p = grid.Pixel(index);
+          if (tb.instance.at<uint16_t>(static_cast<int>(p.y), static_cast<int>(p.x)) == ib) {
+            object_cells.push_back(index);
+          }
+        }
+        for (size_t k = 0; k < queries.size(); ++k) {
+          score(method, queries[k], matches[k].pixel);
+          const double true_distance = matcher.Distance(references.row(static_cast<int>(k)),
+                                                        at_truth.row(static_cast<int>(k)));
+          const float* map = matches[k].distance_map.ptr<float>();
+          const auto closer = std::count_if(object_cells.begin(), object_cells.end(),
+                                            [&](int index) { return map[index] < true_distance; });
+          report.methods[method].fraction_closer.push_back(
+              object_cells.empty() ? 0.0 : static_cast<double>(closer) / object_cells.size());
+          if (heatmap && k == 0) {
+            panels.push_back({matcher.Name(),
+                              GridMapToFull(matches[k].distance_map, grid.stride, rgb_b.size()),
+                              matches[k].pixel});
+          }
+        }
+        report.method_seconds[method] += Seconds(start);
+      }
+    }
+    if (heatmap && !panels.empty()) {
+      const Query& q = queries.front();
+      report.figures.push_back(
+          {absl::StrFormat("heatmap_%02d.png", pair_index),
+           DrawMatchHeatmap(rgb_a, cv::Point2d(q.a), rgb_b, cv::Point2d(q.b_true), panels)});
     }
   }
   if (report.pairs == 0) {
@@ -274,7 +436,66 @@ absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderT
         "found no frame pair where '%s' is visible in both frames with matching surface points",
         object));
   }
+  // Descriptor images: one colouring per model, fitted on all kept frames.
+  if (!descriptor_samples.empty()) {
+    std::vector<DescriptorColoring> colorings;
+    for (size_t m = 0; m < models.size(); ++m) {
+      std::vector<cv::Mat> images;
+      for (const auto& sample : descriptor_samples) images.push_back(sample.descriptors[m]);
+      colorings.push_back(DescriptorColoring::Fit(images));
+    }
+    std::vector<cv::Mat> rows;
+    for (const auto& sample : descriptor_samples) {
+      cv::Mat bgr;
+      cv::cvtColor(sample.rgb, bgr, cv::COLOR_RGB2BGR);
+      std::vector<cv::Mat> images{bgr};
+      std::vector<std::string> captions{"RGB"};
+      for (size_t m = 0; m < models.size(); ++m) {
+        images.push_back(colorings[m].Render(sample.descriptors[m]));
+        const int dim = sample.descriptors[m].channels();
+        captions.push_back(
+            absl::StrFormat("%s (D=%d%s)", models[m].name, dim, dim > 3 ? ", PCA to 3" : ""));
+      }
+      rows.push_back(LabelledRow(images, captions, 240));
+    }
+    cv::Mat figure;
+    cv::vconcat(rows, figure);
+    report.figures.push_back({"descriptors.png", figure});
+  }
   return report;
+}
+
+absl::StatusOr<std::vector<fs::path>> WritePlots(const EvalReport& report, const fs::path& dir) {
+  std::error_code error;
+  fs::create_directories(dir, error);
+  if (error) {
+    return absl::PermissionDeniedError(
+        absl::StrCat("cannot create ", dir.string(), ": ", error.message()));
+  }
+  std::vector<CdfCurve> curves;
+  for (const auto& m : report.methods) {
+    CdfCurve curve{m.method, {}};
+    for (double e : m.errors_px) curve.normalized_errors.push_back(e / report.image_diagonal_px);
+    curves.push_back(std::move(curve));
+  }
+  std::vector<Figure> figures{
+      {"cdf.png", DrawCdfPlot(curves, absl::StrFormat("%s: %d pairs, %d queries (diagonal %.0f px)",
+                                                      report.object, report.pairs, report.queries,
+                                                      report.image_diagonal_px))}};
+  figures.insert(figures.end(), report.figures.begin(), report.figures.end());
+  std::vector<fs::path> written;
+  for (const auto& figure : figures) {
+    const fs::path path = dir / figure.name;
+    bool ok = false;
+    try {
+      ok = cv::imwrite(path.string(), figure.bgr);
+    } catch (const cv::Exception& e) {
+      return absl::InternalError(absl::StrCat("writing ", path.string(), ": ", e.what()));
+    }
+    if (!ok) return absl::PermissionDeniedError(absl::StrCat("cannot write ", path.string()));
+    written.push_back(path);
+  }
+  return written;
 }
 
 }  // namespace don::eval

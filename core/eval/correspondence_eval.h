@@ -13,8 +13,11 @@
 //   best-match error |û_b - u_b*|, û_b = argmin_u ||f(I_a)(u_a) - f(I_b)(u)|| over all pixels;
 //   PCK@k (fraction with error <= k px), AUC of PCK over 1..100 px, mean / median error;
 //   the CDF at 13% of the diagonal (the paper's headline threshold);
-//   the fraction of the object's pixels in B closer in descriptor space than the true match.
-// Baselines in the same table: the centre of the object's mask in B, and the same pixel as in A.
+//   the fraction of the object's pixels in B closer in descriptor space than the true match;
+//   the 3D error of the match in the object frame and where matches land (target object, another
+//   object, background) — see core/eval/match_metrics.h.
+// Baselines in the same table: dense SIFT / ORB (core/eval/dense_feature_baseline.h), the centre
+// of the object's mask in B, and the same pixel as in A.
 // Reads ground_truth/: evaluation only, never training.
 
 #include <filesystem>
@@ -24,37 +27,44 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
+#include "core/eval/dense_feature_baseline.h"
+#include "core/eval/match_metrics.h"
 #include "core/model/descriptor_model.h"
 
 namespace don::eval {
 
 struct EvalOptions {
-  std::string object;          ///< object name; empty = the first object of scene A
-  int pairs = 30;              ///< frame pairs, each from two different scenes when possible
-  int queries_per_pair = 20;   ///< object pixels of A per pair
+  std::string object;         ///< object name; empty = the first object of scene A
+  int pairs = 30;             ///< frame pairs, each from two different scenes when possible
+  int queries_per_pair = 20;  ///< object pixels of A per pair
   double visibility_tolerance_m = 0.004;
-  bool cross_scene = true;     ///< false: both frames from one scene (within-scene pairs)
+  bool cross_scene = true;  ///< false: both frames from one scene (within-scene pairs)
   uint32_t seed = 1;
+  /// Hand-crafted baselines run on the full-resolution images (empty = none).
+  std::vector<DenseFeatureOptions> feature_baselines;
+  /// Figures kept in EvalReport::figures: a match-distance heatmap for the first query of each
+  /// of the first `heatmap_queries` pairs, and descriptor images of frame A of the first
+  /// `descriptor_frames` pairs (models only).
+  int heatmap_queries = 0;
+  int descriptor_frames = 0;
 };
 
-struct MethodResult {
-  std::string method;
-  std::vector<double> errors_px;          ///< one per query, full-resolution pixels
-  std::vector<double> fraction_closer;    ///< models only: per query
-  double Median() const;
-  double Mean() const;
-  double Pck(double k_px) const;
-  double AucPck(double max_px = 100.0) const;  ///< mean of PCK@1..max_px
-  double FractionBelowNormalized(double fraction_of_diagonal, double diagonal_px) const;
+struct Figure {
+  std::string name;  ///< file name, e.g. "heatmap_00.png"
+  cv::Mat bgr;       ///< CV_8UC3, BGR
 };
 
 struct EvalReport {
   int pairs = 0, queries = 0;
   double image_diagonal_px = 800;
-  std::vector<MethodResult> methods;  ///< models first, then the baselines
-  std::string Table() const;          ///< human-readable table
+  std::string object;
+  std::vector<MethodResult> methods;   ///< models, then SIFT/ORB, then the trivial baselines
+  std::vector<double> method_seconds;  ///< per method: descriptor + matching time
+  std::vector<std::string> notes;      ///< how baselines were run (printed under the table)
+  std::vector<Figure> figures;         ///< heatmaps and descriptor images (see EvalOptions)
+  std::string Table() const;           ///< human-readable table
   std::string Json() const;
-  std::string ResultLine() const;     ///< "RESULT ..." with the headline figures
+  std::string ResultLine() const;  ///< "RESULT ..." with the headline figures
 };
 
 struct ModelUnderTest {
@@ -63,10 +73,31 @@ struct ModelUnderTest {
   int image_width = 320;  ///< the resolution it runs at (height keeps the aspect ratio)
 };
 
+/// One query of a descriptor network, given both descriptor images (CV_32FC(D)) computed at
+/// `scale` = descriptor width / full image width. `query_a` and `true_b` are full-resolution
+/// pixels; they map to descriptor pixels by the pixel-centre rule u_s = round((u + 0.5) * scale
+/// - 0.5), and the best descriptor pixel maps back to full resolution by its centre,
+/// u = (u_s + 0.5) / scale - 0.5. `mask_b` (CV_8UC1, the descriptor images' size) holds the
+/// target object's pixels for the fraction closer in descriptor space than the true match.
+struct DescriptorQueryResult {
+  cv::Point2d found_b;  ///< full-resolution pixel of B
+  double fraction_closer = 0;
+  cv::Mat distance_map;  ///< CV_32F at the descriptor resolution
+};
+absl::StatusOr<DescriptorQueryResult> MatchDescriptorImages(const cv::Mat& descriptors_a,
+                                                            const cv::Mat& descriptors_b,
+                                                            const cv::Mat& mask_b, double scale,
+                                                            cv::Point query_a, cv::Point true_b);
+
 /// Evaluates `models` on ground-truth pairs drawn from `scenes` (collected by the simulator,
 /// with ground_truth/). Every model sees the same pairs and queries.
 absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderTest>& models,
                                                    const std::vector<std::filesystem::path>& scenes,
                                                    const EvalOptions& options);
+
+/// Writes `cdf.png` (every method's CDF of normalised pixel error on one axis) and the report's
+/// figures into `dir` (created if missing); returns the paths written.
+absl::StatusOr<std::vector<std::filesystem::path>> WritePlots(const EvalReport& report,
+                                                              const std::filesystem::path& dir);
 
 }  // namespace don::eval
