@@ -27,8 +27,8 @@ $DON train --scenes "$S/scene_000,$S/scene_001,$S/scene_002,$S/scene_003" --out 
 echo "[demo] 4/5 correspondence quality on the held-out scene (vs. trivial baselines)"
 $DON evaluate --scenes "$S/scene_000,$S/scene_004" --models "$OUT/model/model.pt" --pairs 20 \
   --json "$OUT/evaluation.json"
-echo "[demo] 5/5 grasping the clicked point in 5 new deformed configurations"
+echo "[demo] 5/5 grasping the clicked point (pixel 220,225: the roof of the rear car) in 5 new deformed configurations"
 FIRST=$(ls "$S/scene_004/processed/images/" | grep -m1 _rgb.png | cut -c1-6)
 $DON grasp --model "$OUT/model/model.pt" --reference-scene "$S/scene_004" \
-  --reference-frame "$((10#$FIRST))" --pixel mask-centre --trials 5 --out "$OUT/grasps"
+  --reference-frame "$((10#$FIRST))" --pixel 220,225 --trials 5 --out "$OUT/grasps"
 echo "[demo] pictures: $OUT/scenes/*/contact_sheet.png, $OUT/scenes/*/fusion_overview.png, $OUT/grasps/"
