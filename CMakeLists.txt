@@ -145,3 +145,7 @@ endif()
 if(EXISTS ${CMAKE_SOURCE_DIR}/server/CMakeLists.txt)
   add_subdirectory(server)
 endif()
+# donctl (needs don_proto from the server subdirectory; skips itself without it) and its tests.
+if(EXISTS ${CMAKE_SOURCE_DIR}/client/CMakeLists.txt)
+  add_subdirectory(client)
+endif()

@@ -1,0 +1,38 @@
+# donctl: the command-line client for every RPC of proto/don/v1 (built from don_proto only: no
+# core module, no LibTorch, so it starts in milliseconds), and its tests (client_test).
+#
+# Hooked into the top-level build by one line there: add_subdirectory(client).
+
+if(NOT TARGET don_proto)
+  message(STATUS "client: don_proto is not built (the server subdirectory was skipped); skipping donctl")
+  return()
+endif()
+
+find_package(Protobuf REQUIRED)
+find_package(gRPC CONFIG REQUIRED)
+
+file(GLOB DON_CLIENT_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/client/*.cc)
+list(REMOVE_ITEM DON_CLIENT_SOURCES ${CMAKE_SOURCE_DIR}/client/main.cc)
+add_library(don_client STATIC ${DON_CLIENT_SOURCES})
+target_link_libraries(don_client PUBLIC don_proto gRPC::grpc++ ${DON_ABSL}
+                      opencv_core opencv_imgproc opencv_imgcodecs)
+
+add_executable(donctl ${CMAKE_SOURCE_DIR}/client/main.cc)
+target_link_libraries(donctl PRIVATE don_client)
+
+# Tests: unit tests of the client library, and donctl driven as a subprocess against a real
+# don_server process (labelled `client`).
+file(GLOB DON_CLIENT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/client/*_test.cc)
+if(DON_CLIENT_TEST_SOURCES AND TARGET don_server_main AND TARGET don_server)
+  add_executable(client_test ${DON_CLIENT_TEST_SOURCES})
+  # don_server: the test writes processed scenes into the data directory before the server
+  # starts (tests/server/training_fixture.h), as the server tests do.
+  target_link_libraries(client_test PRIVATE don_client don_server
+                        GTest::gtest GTest::gmock GTest::gtest_main)
+  target_compile_definitions(client_test PRIVATE
+    DON_SERVER_PATH="$<TARGET_FILE:don_server_main>"
+    DONCTL_PATH="$<TARGET_FILE:donctl>")
+  add_dependencies(client_test don_server_main donctl)
+  gtest_discover_tests(client_test PROPERTIES LABELS client DISCOVERY_MODE PRE_TEST
+                       DISCOVERY_TIMEOUT 60)
+endif()

@@ -1,0 +1,220 @@
+// donctl robot status | estop | reset | capture | gripper | move.
+
+#include <filesystem>
+
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
+#include "client/context.h"
+#include "client/images.h"
+#include "client/output.h"
+#include "proto/don/v1/robot.grpc.pb.h"
+
+namespace don::client {
+namespace {
+
+namespace fs = std::filesystem;
+using Kind = FlagSpec::Kind;
+
+std::string FormatPose(const v1::Pose& pose) {
+  const v1::Vector3& t = pose.translation_m();
+  const v1::Quaternion& q = pose.rotation();
+  return absl::StrFormat("xyz (%.4f, %.4f, %.4f) m  wxyz (%.4f, %.4f, %.4f, %.4f)", t.x(), t.y(),
+                         t.z(), q.w(), q.x(), q.y(), q.z());
+}
+
+void PrintStatus(std::ostream& out, const v1::RobotStatus& s) {
+  out << "robot (" << s.backend() << "): " << (s.estopped() ? "E-STOPPED" : "ready")
+      << ", gripper " << (s.gripper_closed() ? "closed" : "open") << ", "
+      << (s.busy_with().empty() ? "idle" : "busy with " + s.busy_with()) << "\n";
+  out << "  X_WE: " << FormatPose(s.x_we()) << "\n";
+  out << "  X_WC: " << FormatPose(s.x_wc()) << "\n";
+  out << "  X_EC: " << FormatPose(s.x_ec()) << "\n";
+  const v1::CameraIntrinsics& c = s.camera();
+  out << absl::StrFormat("  camera: %dx%d  fx %.2f fy %.2f  cx %.2f cy %.2f\n", c.width(),
+                         c.height(), c.fx(), c.fy(), c.cx(), c.cy());
+  if (s.estopped()) out << "  clear the e-stop with `donctl robot reset`\n";
+}
+
+using StatusCall = std::function<grpc::Status(v1::RobotService::Stub&, grpc::ClientContext*,
+                                              v1::RobotStatus*)>;
+
+int RunStatusCall(Context& context, const StatusCall& rpc, const std::string& done) {
+  auto stub = v1::RobotService::NewStub(context.channel());
+  auto call = context.NewCall();
+  v1::RobotStatus status;
+  grpc::Status result = rpc(*stub, call.get(), &status);
+  if (!result.ok()) return context.Fail(result);
+  context.Emit(ToValue(status), [&] {
+    if (!done.empty()) context.out() << done << "\n";
+    PrintStatus(context.out(), status);
+  });
+  return kExitOk;
+}
+
+int Status(Context& context, const ParsedArgs&) {
+  return RunStatusCall(
+      context,
+      [](v1::RobotService::Stub& stub, grpc::ClientContext* call, v1::RobotStatus* out) {
+        return stub.GetStatus(call, v1::GetRobotStatusRequest(), out);
+      },
+      "");
+}
+
+int EStop(Context& context, const ParsedArgs&) {
+  return RunStatusCall(
+      context,
+      [](v1::RobotService::Stub& stub, grpc::ClientContext* call, v1::RobotStatus* out) {
+        return stub.EStop(call, v1::EStopRequest(), out);
+      },
+      "e-stop latched");
+}
+
+int Reset(Context& context, const ParsedArgs&) {
+  return RunStatusCall(
+      context,
+      [](v1::RobotService::Stub& stub, grpc::ClientContext* call, v1::RobotStatus* out) {
+        return stub.Reset(call, v1::ResetRequest(), out);
+      },
+      "reset");
+}
+
+int Gripper(Context& context, const ParsedArgs& args) {
+  const std::string& state = args.positionals()[0];
+  if (state != "open" && state != "close") {
+    return context.Fail(kExitUsage, absl::StrCat("expects open or close, got \"", state, "\""));
+  }
+  v1::SetGripperRequest request;
+  request.set_closed(state == "close");
+  return RunStatusCall(
+      context,
+      [&](v1::RobotService::Stub& stub, grpc::ClientContext* call, v1::RobotStatus* out) {
+        return stub.SetGripper(call, request, out);
+      },
+      state == "close" ? "gripper closed" : "gripper opened");
+}
+
+/// "a,b,c" into `count` numbers.
+bool ParseNumbers(const std::string& text, size_t count, std::vector<double>* values) {
+  values->clear();
+  for (absl::string_view part : absl::StrSplit(text, ',')) {
+    double value = 0;
+    if (!absl::SimpleAtod(part, &value)) return false;
+    values->push_back(value);
+  }
+  return values->size() == count;
+}
+
+int Move(Context& context, const ParsedArgs& args) {
+  const std::string frame = args.String("frame", "camera");
+  if (frame != "camera" && frame != "end-effector") {
+    return context.Fail(kExitUsage,
+                        absl::StrCat("--frame: \"", frame, "\" is neither camera nor end-effector"));
+  }
+  std::vector<double> xyz, wxyz;
+  if (!ParseNumbers(args.String("xyz"), 3, &xyz)) {
+    return context.Fail(kExitUsage, "--xyz must be X,Y,Z in metres (robot base frame)");
+  }
+  if (!ParseNumbers(args.String("wxyz", "1,0,0,0"), 4, &wxyz)) {
+    return context.Fail(kExitUsage, "--wxyz must be a unit quaternion W,X,Y,Z");
+  }
+  v1::Pose pose;
+  pose.mutable_translation_m()->set_x(xyz[0]);
+  pose.mutable_translation_m()->set_y(xyz[1]);
+  pose.mutable_translation_m()->set_z(xyz[2]);
+  pose.mutable_rotation()->set_w(wxyz[0]);
+  pose.mutable_rotation()->set_x(wxyz[1]);
+  pose.mutable_rotation()->set_y(wxyz[2]);
+  pose.mutable_rotation()->set_z(wxyz[3]);
+  if (frame == "camera") {
+    v1::MoveCameraRequest request;
+    *request.mutable_x_wc() = pose;
+    return RunStatusCall(
+        context,
+        [&](v1::RobotService::Stub& stub, grpc::ClientContext* call, v1::RobotStatus* out) {
+          return stub.MoveCamera(call, request, out);
+        },
+        "moved the camera");
+  }
+  v1::MoveEndEffectorRequest request;
+  *request.mutable_x_we() = pose;
+  return RunStatusCall(
+      context,
+      [&](v1::RobotService::Stub& stub, grpc::ClientContext* call, v1::RobotStatus* out) {
+        return stub.MoveEndEffector(call, request, out);
+      },
+      "moved the end effector");
+}
+
+int Capture(Context& context, const ParsedArgs& args) {
+  auto stub = v1::RobotService::NewStub(context.channel());
+  auto call = context.NewCall();
+  v1::CaptureResponse frame;
+  grpc::Status status = stub->Capture(call.get(), v1::CaptureRequest(), &frame);
+  if (!status.ok()) return context.Fail(status);
+  const std::string prefix = args.String("out", "capture");
+  const fs::path rgb_path = prefix + "_rgb.png", depth_path = prefix + "_depth.png";
+  std::error_code error;
+  if (rgb_path.has_parent_path()) fs::create_directories(rgb_path.parent_path(), error);
+  if (absl::Status written = WritePng(rgb_path, frame.rgb()); !written.ok()) {
+    return context.Fail(written);
+  }
+  if (absl::Status written = WritePng(depth_path, frame.depth()); !written.ok()) {
+    return context.Fail(written);
+  }
+  // The images went to files; the rest of the response is the output.
+  v1::CaptureResponse metadata = frame;
+  metadata.mutable_rgb()->clear_data();
+  metadata.mutable_depth()->clear_data();
+  google::protobuf::Value out;
+  auto& fields = *out.mutable_struct_value()->mutable_fields();
+  fields["capture"] = ToValue(metadata);
+  fields["rgb_png"] = StringValue(rgb_path.string());
+  fields["depth_png"] = StringValue(depth_path.string());
+  context.Emit(out, [&] {
+    context.out() << absl::StrFormat("captured %dx%d at t = %d ns\n", frame.rgb().width(),
+                                     frame.rgb().height(), frame.timestamp_ns());
+    context.out() << "  X_WC: " << FormatPose(frame.x_wc()) << "\n";
+    context.out() << "  wrote " << rgb_path.string() << " and " << depth_path.string()
+                  << " (16-bit depth, mm)\n";
+  });
+  return kExitOk;
+}
+
+Command Simple(const std::string& verb, const std::string& summary,
+               std::function<int(Context&, const ParsedArgs&)> run) {
+  Command command;
+  command.group = "robot";
+  command.verb = verb;
+  command.summary = summary;
+  command.run = std::move(run);
+  return command;
+}
+
+}  // namespace
+
+std::vector<Command> RobotCommands() {
+  Command status = Simple("status", "show the robot: e-stop, gripper, poses, camera, holder",
+                          Status);
+  Command estop = Simple("estop", "latch the e-stop now (never refused; a running job fails)",
+                         EStop);
+  Command reset = Simple("reset", "clear the e-stop", Reset);
+  Command capture = Simple(
+      "capture", "capture one RGBD frame; writes OUT_rgb.png and OUT_depth.png", Capture);
+  capture.flags = {{"out", Kind::kString, "PREFIX", "output path prefix (default capture)"}};
+  Command gripper = Simple("gripper", "open or close the gripper", Gripper);
+  gripper.arguments = "open|close";
+  gripper.min_positionals = gripper.max_positionals = 1;
+  Command move = Simple("move", "move the camera (or end effector) to a pose in the base frame",
+                        Move);
+  move.flags = {
+      {"frame", Kind::kString, "camera|end-effector", "which frame to move (default camera)"},
+      {"xyz", Kind::kString, "X,Y,Z", "position, metres, robot base frame (required)"},
+      {"wxyz", Kind::kString, "W,X,Y,Z", "orientation quaternion (default 1,0,0,0)"},
+  };
+  move.field_flags = {{"X_WC", "--xyz/--wxyz"}, {"X_WE", "--xyz/--wxyz"}};
+  return {status, estop, reset, capture, gripper, move};
+}
+
+}  // namespace don::client
