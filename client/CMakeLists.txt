@@ -20,11 +20,19 @@ target_link_libraries(don_client PUBLIC don_proto gRPC::grpc++ ${DON_ABSL}
 add_executable(donctl ${CMAKE_SOURCE_DIR}/client/main.cc)
 target_link_libraries(donctl PRIVATE don_client)
 
-# Tests: unit tests of the client library, and donctl driven as a subprocess against a real
-# don_server process (labelled `client`).
-file(GLOB DON_CLIENT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/client/*_test.cc)
-if(DON_CLIENT_TEST_SOURCES AND TARGET don_server_main AND TARGET don_server)
-  add_executable(client_test ${DON_CLIENT_TEST_SOURCES})
+# Tests, labelled `client`: client_library_test (the pieces that need no server; links no
+# LibTorch, so each test process starts fast) and client_test (donctl run as a subprocess
+# against a real don_server process).
+if(EXISTS ${CMAKE_SOURCE_DIR}/tests/client/client_library_test.cc)
+  add_executable(client_library_test ${CMAKE_SOURCE_DIR}/tests/client/client_library_test.cc)
+  target_link_libraries(client_library_test PRIVATE don_client
+                        GTest::gtest GTest::gmock GTest::gtest_main)
+  gtest_discover_tests(client_library_test PROPERTIES LABELS client DISCOVERY_MODE PRE_TEST
+                       DISCOVERY_TIMEOUT 60)
+endif()
+if(EXISTS ${CMAKE_SOURCE_DIR}/tests/client/donctl_test.cc AND TARGET don_server_main AND
+   TARGET don_server)
+  add_executable(client_test ${CMAKE_SOURCE_DIR}/tests/client/donctl_test.cc)
   # don_server: the test writes processed scenes into the data directory before the server
   # starts (tests/server/training_fixture.h), as the server tests do.
   target_link_libraries(client_test PRIVATE don_client don_server

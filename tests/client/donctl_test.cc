@@ -57,10 +57,18 @@ class ServerProcess {
             static_cast<char*>(nullptr));
       _exit(127);
     }
-    for (int i = 0; i < 3000 && port_ == 0; ++i) {
+    // Normally about a second (loading LibTorch); generous for a loaded 2-core machine. Stops
+    // early if the server exits.
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(180);
+    while (port_ == 0 && std::chrono::steady_clock::now() < deadline) {
       std::ifstream in(port_file_);
       if (!(in >> port_)) port_ = 0;
-      if (port_ == 0) std::this_thread::sleep_for(milliseconds(10));
+      if (port_ != 0) break;
+      if (waitpid(pid_, nullptr, WNOHANG) == pid_) {
+        pid_ = -1;
+        break;
+      }
+      std::this_thread::sleep_for(milliseconds(10));
     }
   }
   ~ServerProcess() {
@@ -149,7 +157,7 @@ std::string Describe(const Result& r) {
 }
 
 TEST_F(DonctlTest, BadFlagsExitTwoAndUnknownIdsExitThree) {
-  StartServer();
+  ASSERT_NO_FATAL_FAILURE(StartServer());
   Result r = Donctl({"scenes", "list", "--bogus"});
   EXPECT_EQ(r.code, 2) << Describe(r);
   EXPECT_THAT(r.err, HasSubstr("unknown flag --bogus"));
@@ -178,7 +186,7 @@ TEST_F(DonctlTest, BadFlagsExitTwoAndUnknownIdsExitThree) {
 }
 
 TEST_F(DonctlTest, CollectsListsGetsAndDeletesAScene) {
-  StartServer();
+  ASSERT_NO_FATAL_FAILURE(StartServer());
   Result r = Donctl({"scenes", "collect", "--object=mug", "--scan-duration-s=1", "--seed=5"});
   ASSERT_EQ(r.code, 0) << Describe(r);
   EXPECT_THAT(r.err, HasSubstr("SUCCEEDED 100%"));  // the progress line's last state
@@ -222,7 +230,7 @@ TEST_F(DonctlTest, TrainsThenComputesDescriptorsAndMatches) {
   ASSERT_TRUE(log.ok()) << log.status();
   const std::string frame_a = scenes[0] + "/frames/0";
   const std::string frame_b = scenes[1] + "/frames/" + std::to_string(log->FrameIndices().back());
-  StartServer();
+  ASSERT_NO_FATAL_FAILURE(StartServer());
 
   const std::vector<std::string> tiny = {
       "--image-width=64",    "--descriptor-dim=3",     "--backbone=resnet18",
@@ -344,7 +352,7 @@ TEST_F(DonctlTest, TrainsThenComputesDescriptorsAndMatches) {
 }
 
 TEST_F(DonctlTest, RobotStatusEStopCaptureAndReset) {
-  StartServer();
+  ASSERT_NO_FATAL_FAILURE(StartServer());
   Result r = Donctl({"--json", "robot", "status"});
   ASSERT_EQ(r.code, 0) << Describe(r);
   auto status = Parse<don::v1::RobotStatus>(r);
@@ -389,7 +397,7 @@ TEST_F(DonctlTest, GraspReferenceAndPoint) {
   const std::vector<std::string> scenes =
       don::server::testing::ImportProcessedScenes(root_ / "data", 2);
   ASSERT_EQ(scenes.size(), 2u);
-  StartServer();
+  ASSERT_NO_FATAL_FAILURE(StartServer());
   Result r = Donctl({"grasp", "references"});
   if (r.code != 0 && r.err.find("UNIMPLEMENTED") != std::string::npos) {
     GTEST_SKIP() << "this don_server does not implement GraspingService yet (UNIMPLEMENTED); "
