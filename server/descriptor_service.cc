@@ -46,16 +46,16 @@ absl::StatusOr<std::shared_ptr<const LoadedModel>> DescriptorServiceImpl::Model(
   return registry_->Get(id);
 }
 
-absl::StatusOr<cv::Mat> DescriptorServiceImpl::ResolveImage(const v1::ImageSource& source,
-                                                            const std::string& field) const {
+absl::StatusOr<cv::Mat> ResolveImageSource(SceneStore& scenes, const v1::ImageSource& source,
+                                           const std::string& field) {
   switch (source.source_case()) {
     case v1::ImageSource::kImage:
       return RgbImageFromProto(source.image(), absl::StrCat(field, ".image"));
     case v1::ImageSource::kFrame: {
       const std::string frame_field = absl::StrCat(field, ".frame");
       DON_ASSIGN_OR_RETURN(const auto frame, ParseFrameName(source.frame(), frame_field));
-      DON_RETURN_IF_ERROR(WithField(scenes_->Get(frame.first).status(), frame_field));
-      DON_ASSIGN_OR_RETURN(const auto dir, scenes_->SceneDir(frame.first));
+      DON_RETURN_IF_ERROR(WithField(scenes.Get(frame.first).status(), frame_field));
+      DON_ASSIGN_OR_RETURN(const auto dir, scenes.SceneDir(frame.first));
       absl::StatusOr<scene::SceneLog> log = scene::SceneLog::Open(dir);
       DON_RETURN_IF_ERROR(WithField(log.status(), frame_field));
       const std::vector<int> indices = log->FrameIndices();

@@ -15,6 +15,16 @@
 
 namespace don::server {
 
+/// Parses "scenes/{id}/frames/{index}". INVALID_ARGUMENT naming `field` otherwise.
+absl::StatusOr<std::pair<std::string, int>> ParseFrameName(const std::string& name,
+                                                           const std::string& field);
+
+/// The RGB image (CV_8UC3, RGB order) an ImageSource names: the uploaded image (checked by
+/// RgbImageFromProto) or the stored frame. Errors name `field` (e.g. "targets[1]"):
+/// INVALID_ARGUMENT for a malformed or missing source, NOT_FOUND for an unknown scene or frame.
+absl::StatusOr<cv::Mat> ResolveImageSource(SceneStore& scenes, const v1::ImageSource& source,
+                                           const std::string& field);
+
 class DescriptorServiceImpl final : public v1::DescriptorService::Service {
  public:
   /// All pointers must outlive the service. `max_message_bytes`: the server's send limit, which
@@ -31,9 +41,10 @@ class DescriptorServiceImpl final : public v1::DescriptorService::Service {
  private:
   /// The model of request field `field` ("model": "models/{id}").
   absl::StatusOr<std::shared_ptr<const LoadedModel>> Model(const std::string& name) const;
-  /// The RGB image (CV_8UC3) an ImageSource names; `field` e.g. "targets[1]".
   absl::StatusOr<cv::Mat> ResolveImage(const v1::ImageSource& source,
-                                       const std::string& field) const;
+                                       const std::string& field) const {
+    return ResolveImageSource(*scenes_, source, field);
+  }
   absl::Status CheckFits(const cv::Mat& rgb, int descriptor_dim, const std::string& field) const;
 
   ModelRegistry* registry_;
@@ -41,8 +52,5 @@ class DescriptorServiceImpl final : public v1::DescriptorService::Service {
   int64_t max_message_bytes_;
 };
 
-/// Parses "scenes/{id}/frames/{index}". INVALID_ARGUMENT naming `field` otherwise.
-absl::StatusOr<std::pair<std::string, int>> ParseFrameName(const std::string& name,
-                                                           const std::string& field);
 
 }  // namespace don::server

@@ -7,6 +7,7 @@
 #include "server/proto_convert.h"
 #include "server/resource_names.h"
 #include "server/scene_collector.h"
+#include "server/scene_processing.h"
 #include "server/status_mapping.h"
 #include "server/training_runner.h"
 
@@ -59,6 +60,8 @@ v1::Job JobToProto(const JobRecord& job) {
     proto.set_type(v1::JOB_TYPE_COLLECT_SCENES);
   } else if (job.type == kTrainModelJobType) {
     proto.set_type(v1::JOB_TYPE_TRAIN_MODEL);
+  } else if (job.type == kProcessSceneJobType) {
+    proto.set_type(v1::JOB_TYPE_PROCESS_SCENE);
   }
   proto.set_state(StateToProto(job.state));
   proto.set_request_id(job.request_id);
@@ -80,6 +83,11 @@ v1::Job JobToProto(const JobRecord& job) {
   if (job.type == kTrainModelJobType && !job.result.empty()) {
     const auto parsed =
         google::protobuf::util::JsonStringToMessage(job.result, proto.mutable_training());
+    DON_CHECK(parsed.ok());
+  }
+  if (job.type == kProcessSceneJobType && !job.result.empty()) {
+    const auto parsed =
+        google::protobuf::util::JsonStringToMessage(job.result, proto.mutable_process_scene());
     DON_CHECK(parsed.ok());
   }
   proto.set_params_json(job.params);

@@ -133,6 +133,14 @@ void DescriptorsToTensor(const cv::Mat& descriptors, v1::Tensor* tensor) {
   }
 }
 
+void FloatVectorToTensor(const std::vector<float>& values, v1::Tensor* tensor) {
+  static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "float tensors assume little-endian");
+  tensor->Clear();
+  tensor->add_shape(static_cast<int64_t>(values.size()));
+  tensor->set_dtype(v1::DTYPE_FLOAT32);
+  tensor->set_data(reinterpret_cast<const char*>(values.data()), values.size() * sizeof(float));
+}
+
 absl::StatusOr<std::vector<float>> FloatVectorFromTensor(const v1::Tensor& tensor,
                                                          const std::string& field) {
   if (tensor.dtype() != v1::DTYPE_FLOAT32) {

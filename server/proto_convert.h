@@ -39,6 +39,9 @@ absl::StatusOr<cv::Mat> RgbImageFromProto(const v1::Image& image, const std::str
 /// A CV_32FC(D) descriptor image as a Tensor of shape [H, W, D], DTYPE_FLOAT32, little-endian.
 void DescriptorsToTensor(const cv::Mat& descriptors, v1::Tensor* tensor);
 
+/// A float32 vector as a Tensor of shape [D], DTYPE_FLOAT32, little-endian.
+void FloatVectorToTensor(const std::vector<float>& values, v1::Tensor* tensor);
+
 /// A float32 vector from a Tensor of shape [D] or [1, D]. INVALID_ARGUMENT naming `field` for
 /// another dtype or shape, or data of another size than D * 4 bytes.
 absl::StatusOr<std::vector<float>> FloatVectorFromTensor(const v1::Tensor& tensor,

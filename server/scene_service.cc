@@ -3,6 +3,7 @@
 #include <filesystem>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
 #include "core/scene/scene_log.h"
 #include "google/protobuf/util/json_util.h"
@@ -10,6 +11,8 @@
 #include "server/pagination.h"
 #include "server/proto_convert.h"
 #include "server/resource_names.h"
+#include "server/scene_import.h"
+#include "server/scene_processing.h"
 #include "server/status_mapping.h"
 
 namespace don::server {
@@ -32,6 +35,68 @@ grpc::Status SceneServiceImpl::CollectScenes(grpc::ServerContext*,
   }
   absl::StatusOr<JobRecord> job =
       queue_->Submit(kCollectScenesJobType, request->request_id(), params_json);
+  if (!job.ok()) return ToGrpcStatus(job.status());
+  *response = JobToProto(*job);
+  return grpc::Status::OK;
+}
+
+absl::Status SceneServiceImpl::Import(grpc::ServerContext* context,
+                                      grpc::ServerReader<v1::ImportSceneRequest>* reader,
+                                      v1::Scene* response) {
+  v1::ImportSceneRequest message;
+  if (!reader->Read(&message)) {
+    return absl::InvalidArgumentError("header: the stream is empty; send the header first");
+  }
+  if (message.part_case() != v1::ImportSceneRequest::kHeader) {
+    return absl::InvalidArgumentError(
+        "header: the stream's first message must be the header (request_id, camera)");
+  }
+  const std::string request_id = message.header().request_id();
+  // A retry of an import that succeeded: the scene is there; the frames sent again are ignored.
+  if (absl::StatusOr<SceneRecord> earlier = scenes_->FindByRequestId(request_id); earlier.ok()) {
+    while (reader->Read(&message)) {
+    }
+    return FillScene(*earlier, /*read_log=*/true, response);
+  }
+  DON_ASSIGN_OR_RETURN(std::unique_ptr<SceneImport> import,
+                       SceneImport::Begin(scenes_, message.header()));
+  while (reader->Read(&message)) {
+    if (context->IsCancelled()) return absl::CancelledError("the client cancelled the import");
+    if (message.part_case() != v1::ImportSceneRequest::kFrame) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "frames[%d]: a second header; after the header every message must be a frame",
+          import->frames()));
+    }
+    DON_RETURN_IF_ERROR(import->AddFrame(message.frame()));
+  }
+  if (context->IsCancelled()) return absl::CancelledError("the client cancelled the import");
+  // Two concurrent uploads with one request_id: the first to finish wins.
+  if (absl::StatusOr<SceneRecord> earlier = scenes_->FindByRequestId(request_id); earlier.ok()) {
+    return FillScene(*earlier, /*read_log=*/true, response);
+  }
+  DON_ASSIGN_OR_RETURN(const SceneRecord record, import->Finish());
+  return FillScene(record, /*read_log=*/true, response);
+}
+
+grpc::Status SceneServiceImpl::ImportScene(grpc::ServerContext* context,
+                                           grpc::ServerReader<v1::ImportSceneRequest>* reader,
+                                           v1::Scene* response) {
+  return ToGrpcStatus(Import(context, reader, response));
+}
+
+grpc::Status SceneServiceImpl::ProcessScene(grpc::ServerContext*,
+                                            const v1::ProcessSceneRequest* request,
+                                            v1::Job* response) {
+  absl::Status valid = ValidateProcessSceneRequest(*request, *scenes_);
+  if (!valid.ok()) return ToGrpcStatus(valid);
+  v1::ProcessSceneRequest params = *request;
+  params.clear_request_id();
+  std::string params_json;
+  if (!google::protobuf::util::MessageToJsonString(params, &params_json).ok()) {
+    return ToGrpcStatus(absl::InternalError("cannot serialise the request"));
+  }
+  absl::StatusOr<JobRecord> job =
+      queue_->Submit(kProcessSceneJobType, request->request_id(), params_json);
   if (!job.ok()) return ToGrpcStatus(job.status());
   *response = JobToProto(*job);
   return grpc::Status::OK;

@@ -1,5 +1,6 @@
 #pragma once
-// don.v1.SceneService: scene collection (a job) and the stored scenes.
+// don.v1.SceneService: scene collection (a robot job), import (a client stream, SceneImport),
+// processing (a processing-lane job, SceneProcessingRunner) and the stored scenes.
 
 #include "proto/don/v1/scenes.grpc.pb.h"
 #include "server/job_queue.h"
@@ -17,6 +18,11 @@ class SceneServiceImpl final : public v1::SceneService::Service {
 
   grpc::Status CollectScenes(grpc::ServerContext*, const v1::CollectScenesRequest* request,
                              v1::Job* response) override;
+  grpc::Status ImportScene(grpc::ServerContext* context,
+                           grpc::ServerReader<v1::ImportSceneRequest>* reader,
+                           v1::Scene* response) override;
+  grpc::Status ProcessScene(grpc::ServerContext*, const v1::ProcessSceneRequest* request,
+                            v1::Job* response) override;
   grpc::Status ListScenes(grpc::ServerContext*, const v1::ListScenesRequest* request,
                           v1::ListScenesResponse* response) override;
   grpc::Status GetScene(grpc::ServerContext*, const v1::GetSceneRequest* request,
@@ -25,6 +31,8 @@ class SceneServiceImpl final : public v1::SceneService::Service {
                            v1::DeleteSceneResponse* response) override;
 
  private:
+  absl::Status Import(grpc::ServerContext* context,
+                      grpc::ServerReader<v1::ImportSceneRequest>* reader, v1::Scene* response);
   absl::Status FillScene(const SceneRecord& record, bool read_log, v1::Scene* scene) const;
 
   JobQueue* queue_;

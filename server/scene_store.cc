@@ -11,7 +11,8 @@ namespace don::server {
 namespace fs = std::filesystem;
 namespace {
 
-constexpr char kColumns[] = "id, job_id, objects, frame_count, create_time_ns, sequence";
+constexpr char kColumns[] =
+    "id, job_id, objects, frame_count, create_time_ns, sequence, request_id";
 
 SceneRecord FromRow(const SqlRow& row) {
   SceneRecord scene;
@@ -22,6 +23,7 @@ SceneRecord FromRow(const SqlRow& row) {
   scene.frame_count = static_cast<int>(SqlInt(row[3]));
   scene.create_time_ns = SqlInt(row[4]);
   scene.sequence = SqlInt(row[5]);
+  scene.request_id = SqlText(row[6]);
   return scene;
 }
 
@@ -46,6 +48,14 @@ absl::StatusOr<std::unique_ptr<SceneStore>> SceneStore::Create(SqliteDb* db,
       frame_count INTEGER NOT NULL,
       create_time_ns INTEGER NOT NULL);
   )sql"));
+  // Added with ImportScene: data directories of earlier servers gain the column.
+  DON_ASSIGN_OR_RETURN(auto columns, db->Query("SELECT name FROM pragma_table_info('scenes')"));
+  bool has_request_id = false;
+  for (const SqlRow& column : columns) has_request_id |= SqlText(column[0]) == "request_id";
+  if (!has_request_id) {
+    DON_RETURN_IF_ERROR(
+        db->Exec("ALTER TABLE scenes ADD COLUMN request_id TEXT NOT NULL DEFAULT ''"));
+  }
   for (const auto& entry : fs::directory_iterator(scenes_dir, error)) {
     const std::string name = entry.path().filename().string();
     if (name.rfind(".staging-", 0) == 0 || name.rfind(".trash-", 0) == 0) {
@@ -83,10 +93,11 @@ absl::Status SceneStore::Commit(const SceneRecord& record) {
   if (error) return FileError("cannot move the scene into", target, error);
   absl::Status inserted =
       db_->Query(
-             "INSERT INTO scenes (id, job_id, objects, frame_count, create_time_ns) "
-             "VALUES (?1, ?2, ?3, ?4, ?5)",
+             "INSERT INTO scenes (id, job_id, objects, frame_count, create_time_ns, request_id) "
+             "VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
              {record.id, record.job_id, absl::StrJoin(record.objects, ","),
-              static_cast<int64_t>(record.frame_count), record.create_time_ns})
+              static_cast<int64_t>(record.frame_count), record.create_time_ns,
+              record.request_id})
           .status();
   if (!inserted.ok()) fs::remove_all(target, error);
   return inserted;
@@ -96,6 +107,18 @@ absl::StatusOr<SceneRecord> SceneStore::Get(const std::string& id) {
   DON_ASSIGN_OR_RETURN(
       auto rows, db_->Query(absl::StrCat("SELECT ", kColumns, " FROM scenes WHERE id = ?1"), {id}));
   if (rows.empty()) return absl::NotFoundError(absl::StrCat("scene scenes/", id, " not found"));
+  return FromRow(rows[0]);
+}
+
+absl::StatusOr<SceneRecord> SceneStore::FindByRequestId(const std::string& request_id) {
+  if (request_id.empty()) return absl::NotFoundError("no request_id given");
+  DON_ASSIGN_OR_RETURN(auto rows,
+                       db_->Query(absl::StrCat("SELECT ", kColumns,
+                                               " FROM scenes WHERE request_id = ?1 LIMIT 1"),
+                                  {request_id}));
+  if (rows.empty()) {
+    return absl::NotFoundError(absl::StrCat("no scene was imported with request_id ", request_id));
+  }
   return FromRow(rows[0]);
 }
 

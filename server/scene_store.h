@@ -23,6 +23,7 @@ namespace don::server {
 struct SceneRecord {
   std::string id;
   std::string job_id;                ///< the job that collected it ("" if imported)
+  std::string request_id;            ///< ImportScene's request_id ("" otherwise)
   std::vector<std::string> objects;  ///< object library names (simulator)
   int frame_count = 0;
   int64_t create_time_ns = 0;
@@ -43,6 +44,8 @@ class SceneStore {
 
   /// NOT_FOUND naming the scene.
   absl::StatusOr<SceneRecord> Get(const std::string& id);
+  /// The scene an import with this (non-empty) request_id created; NOT_FOUND if none.
+  absl::StatusOr<SceneRecord> FindByRequestId(const std::string& request_id);
   /// Newest first, sequence < before_sequence (0: no bound).
   absl::StatusOr<std::vector<SceneRecord>> List(int64_t before_sequence, int limit);
   absl::Status Delete(const std::string& id);

@@ -16,6 +16,7 @@
 #include "grpcpp/health_check_service_interface.h"
 #include "grpcpp/server_builder.h"
 #include "server/descriptor_service.h"
+#include "server/grasping_service.h"
 #include "server/job_queue.h"
 #include "server/job_service.h"
 #include "server/job_store.h"
@@ -23,9 +24,11 @@
 #include "server/model_registry.h"
 #include "server/model_service.h"
 #include "server/model_store.h"
+#include "server/reference_store.h"
 #include "server/robot_owner.h"
 #include "server/robot_service.h"
 #include "server/scene_collector.h"
+#include "server/scene_processing.h"
 #include "server/scene_service.h"
 #include "server/scene_store.h"
 #include "server/sqlite_db.h"
@@ -42,10 +45,12 @@ struct DonServer::State {
   std::unique_ptr<JobStore> jobs;
   std::unique_ptr<SceneStore> scenes;
   std::unique_ptr<ModelStore> models;
+  std::unique_ptr<ReferenceStore> references;
   std::unique_ptr<robot::SimRobot> robot;
   std::unique_ptr<RobotOwner> owner;
   std::unique_ptr<SceneCollector> collector;
   std::unique_ptr<TrainingRunner> trainer;
+  std::unique_ptr<SceneProcessingRunner> processor;
   std::unique_ptr<JobQueue> queue;
   std::unique_ptr<ModelRegistry> registry;
   std::unique_ptr<RobotServiceImpl> robot_service;
@@ -54,6 +59,7 @@ struct DonServer::State {
   std::unique_ptr<TrainingServiceImpl> training_service;
   std::unique_ptr<ModelServiceImpl> model_service;
   std::unique_ptr<DescriptorServiceImpl> descriptor_service;
+  std::unique_ptr<GraspingServiceImpl> grasping_service;
 
   ~State() {
     if (queue) queue->Shutdown();
@@ -114,6 +120,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
                        SceneStore::Create(state.db.get(), options.data_dir / "scenes"));
   DON_ASSIGN_OR_RETURN(state.models,
                        ModelStore::Create(state.db.get(), options.data_dir / "models"));
+  DON_ASSIGN_OR_RETURN(state.references, ReferenceStore::Create(options.data_dir / "references"));
 
   // The simulated robot over an empty table; collection jobs place objects.
   DON_ASSIGN_OR_RETURN(std::unique_ptr<sim::SimWorld> world, sim::SimWorld::Create());
@@ -132,9 +139,13 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   state.trainer = std::make_unique<TrainingRunner>(state.scenes.get(), state.models.get(),
                                                    options.torch_threads);
 
-  DON_ASSIGN_OR_RETURN(
-      state.queue,
-      JobQueue::Create(state.jobs.get(), {{"robot", 1}, {"training", options.training_jobs}}));
+  state.processor =
+      std::make_unique<SceneProcessingRunner>(state.scenes.get(), options.torch_threads);
+
+  DON_ASSIGN_OR_RETURN(state.queue,
+                       JobQueue::Create(state.jobs.get(), {{"robot", 1},
+                                                           {"training", options.training_jobs},
+                                                           {"processing", 1}}));
   SceneCollector* collector = state.collector.get();
   JobTypeOptions robot_job;
   robot_job.lane = "robot";
@@ -149,6 +160,13 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   DON_RETURN_IF_ERROR(
       state.queue->RegisterType(kTrainModelJobType, training_job,
                                 [trainer](JobContext& context) { return trainer->Run(context); }));
+  SceneProcessingRunner* processor = state.processor.get();
+  JobTypeOptions processing_job;
+  processing_job.lane = "processing";
+  processing_job.interrupt_on_restart = false;  // idempotent: runs again after a restart
+  DON_RETURN_IF_ERROR(state.queue->RegisterType(
+      kProcessSceneJobType, processing_job,
+      [processor](JobContext& context) { return processor->Run(context); }));
   DON_RETURN_IF_ERROR(state.queue->Start());
 
   ModelRegistryOptions registry_options;
@@ -173,6 +191,11 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
                                                            state.registry.get());
   state.descriptor_service = std::make_unique<DescriptorServiceImpl>(
       state.registry.get(), state.scenes.get(), options.max_message_bytes);
+  GraspingOptions grasping_options;
+  grasping_options.target_W = state.robot->world().workspace_centre_W();
+  state.grasping_service = std::make_unique<GraspingServiceImpl>(
+      grasping_options, state.registry.get(), state.models.get(), state.queue.get(),
+      state.scenes.get(), state.references.get(), state.owner.get());
 
   grpc::EnableDefaultHealthCheckService(true);
   // Without this call, --as-needed linking drops the reflection library and its plugin.
@@ -187,6 +210,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   builder.RegisterService(state.training_service.get());
   builder.RegisterService(state.model_service.get());
   builder.RegisterService(state.descriptor_service.get());
+  builder.RegisterService(state.grasping_service.get());
   server->server_ = builder.BuildAndStart();
   if (!server->server_ || server->port_ == 0) {
     return absl::UnavailableError(absl::StrCat("cannot listen on ", options.address));
@@ -195,7 +219,8 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   if (health != nullptr) {
     for (const char* service :
          {"", "don.v1.RobotService", "don.v1.SceneService", "don.v1.JobService",
-          "don.v1.TrainingService", "don.v1.ModelService", "don.v1.DescriptorService"}) {
+          "don.v1.TrainingService", "don.v1.ModelService", "don.v1.DescriptorService",
+          "don.v1.GraspingService"}) {
       health->SetServingStatus(service, true);
     }
   }

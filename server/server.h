@@ -8,14 +8,16 @@
 //   <data_dir>/models/<id>/    one trained model per training job (model.pt, config.yaml,
 //                              training_log.csv, descriptor_stats.yaml); .training-<id>/ while
 //                              its job runs (with checkpoints, kept across restarts)
+//   <data_dir>/references/<id>.pb  one grasp reference each (GraspingService.SetReference)
 //   <data_dir>/LOCK            held (flock) while a server uses the directory
 //
 // Message limits: requests and responses up to `max_message_bytes` (default 64 MiB; gRPC's own
 // default of 4 MiB is too small for a 640x480 descriptor image with D >= 4 floats: 1.2 MB per
 // descriptor dimension). The limits are documented for clients in proto/don/v1/common.proto.
 //
-// Job lanes: "robot" (one worker: the robot is exclusive) and "training" (`training_jobs`
-// workers). Interactive calls run on gRPC's threads and share no lock with either lane.
+// Job lanes: "robot" (one worker: the robot is exclusive), "training" (`training_jobs`
+// workers) and "processing" (one worker: scene fusion, no robot). Interactive calls run on
+// gRPC's threads and share no lock with any lane.
 //
 // Thread-safe: Shutdown may be called from any thread, once or more.
 

@@ -237,7 +237,8 @@ TEST_F(ServerProcessTest, HealthServiceServesEveryServiceAndSigtermExitsCleanly)
   auto health = grpc::health::v1::Health::NewStub(server.Channel());
   for (const char* service :
        {"", "don.v1.RobotService", "don.v1.SceneService", "don.v1.JobService",
-        "don.v1.TrainingService", "don.v1.ModelService", "don.v1.DescriptorService"}) {
+        "don.v1.TrainingService", "don.v1.ModelService", "don.v1.DescriptorService",
+        "don.v1.GraspingService"}) {
     grpc::ClientContext context;
     grpc::health::v1::HealthCheckRequest request;
     request.set_service(service);
@@ -269,7 +270,8 @@ TEST_F(ServerProcessTest, HealthServiceServesEveryServiceAndSigtermExitsCleanly)
     }
     for (const char* expected : {"don.v1.RobotService", "don.v1.SceneService", "don.v1.JobService",
                                  "don.v1.TrainingService", "don.v1.ModelService",
-                                 "don.v1.DescriptorService", "grpc.health.v1.Health"}) {
+                                 "don.v1.DescriptorService", "don.v1.GraspingService",
+                                 "grpc.health.v1.Health"}) {
       EXPECT_EQ(names.count(expected), 1u) << expected;
     }
     EXPECT_TRUE(stream->Finish().ok());

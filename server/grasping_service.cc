@@ -1,0 +1,434 @@
+#include "server/grasping_service.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/common/status_macros.h"
+#include "core/grasp/grasp_pipeline.h"
+#include "core/model/best_match.h"
+#include "opencv2/imgproc.hpp"
+#include "server/descriptor_service.h"
+#include "server/log.h"
+#include "server/model_service.h"
+#include "server/pagination.h"
+#include "server/proto_convert.h"
+#include "server/resource_names.h"
+#include "server/status_mapping.h"
+
+namespace don::server {
+namespace {
+
+constexpr int kMaxDisplayName = 256;
+constexpr int kMaxRequestId = 128;
+
+void VectorToProto(const Eigen::Vector3d& p, v1::Vector3* proto) {
+  proto->set_x(p.x());
+  proto->set_y(p.y());
+  proto->set_z(p.z());
+}
+
+// A model the grasping calls may use, with what they need of it.
+struct ServableModel {
+  ModelRecord record;
+  std::shared_ptr<const LoadedModel> model;
+  double match_threshold = 0;  // descriptor_stats.yaml; 0 when absent
+};
+
+// The model's descriptors of `rgb` at its training width (the height keeps rgb's aspect ratio),
+// and the scale from rgb's pixels to the descriptor image's.
+struct ScaledDescriptors {
+  cv::Mat descriptors;
+  double scale = 1;
+};
+
+absl::StatusOr<ScaledDescriptors> DescribeAtModelWidth(const ServableModel& model,
+                                                       const cv::Mat& rgb) {
+  ScaledDescriptors result;
+  const int width = model.record.image_width > 0 ? model.record.image_width : rgb.cols;
+  if (width == rgb.cols) {
+    DON_ASSIGN_OR_RETURN(result.descriptors, model.model->Compute(rgb));
+    return result;
+  }
+  const int height = std::max(1, static_cast<int>(std::lround(
+                                     static_cast<double>(rgb.rows) * width / rgb.cols)));
+  cv::Mat resized;
+  cv::resize(rgb, resized, cv::Size(width, height), 0, 0,
+             width < rgb.cols ? cv::INTER_AREA : cv::INTER_LINEAR);
+  result.scale = static_cast<double>(width) / rgb.cols;
+  DON_ASSIGN_OR_RETURN(result.descriptors, model.model->Compute(resized));
+  return result;
+}
+
+// Pixel centres map as (u + 0.5) * scale - 0.5 between resolutions.
+int ToScaledPixel(int pixel, double scale, int size) {
+  const int scaled = static_cast<int>(std::lround((pixel + 0.5) * scale - 0.5));
+  return std::clamp(scaled, 0, size - 1);
+}
+
+absl::StatusOr<ServableModel> ResolveModel(const std::string& name, const std::string& field,
+                                           ModelStore& models, JobQueue& queue,
+                                           ModelRegistry& registry) {
+  DON_ASSIGN_OR_RETURN(const std::string id, ParseName(name, "models", field));
+  ServableModel servable;
+  DON_ASSIGN_OR_RETURN(servable.record, FindServableModel(models, queue, id, field));
+  DON_ASSIGN_OR_RETURN(const std::filesystem::path dir, models.ModelDir(id));
+  const v1::Model proto = ModelToProto(servable.record, dir);
+  servable.match_threshold = proto.has_metrics() ? proto.metrics().match_threshold() : 0.0;
+  absl::StatusOr<std::shared_ptr<const LoadedModel>> loaded = registry.Get(id);
+  if (!loaded.ok()) {
+    return absl::Status(loaded.status().code(),
+                        absl::StrCat(field, ": ", name, ": ", loaded.status().message()));
+  }
+  servable.model = *std::move(loaded);
+  return servable;
+}
+
+absl::Status CheckRequestId(const std::string& request_id) {
+  if (request_id.size() > kMaxRequestId) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("request_id has %d characters; at most %d", request_id.size(),
+                        kMaxRequestId));
+  }
+  return absl::OkStatus();
+}
+
+v1::GraspPointResponse::Outcome OutcomeToProto(grasp::GraspPointResult result) {
+  switch (result) {
+    case grasp::GraspPointResult::kMatchFound:
+      return v1::GraspPointResponse::OUTCOME_MATCH_FOUND;
+    case grasp::GraspPointResult::kNoMatch:
+      return v1::GraspPointResponse::OUTCOME_NO_MATCH;
+    case grasp::GraspPointResult::kDepthInvalid:
+      return v1::GraspPointResponse::OUTCOME_DEPTH_INVALID;
+    case grasp::GraspPointResult::kNoGrasp:
+      return v1::GraspPointResponse::OUTCOME_NO_GRASP;
+  }
+  DON_CHECK(false);  // every GraspPointResult is mapped above
+  return v1::GraspPointResponse::OUTCOME_UNSPECIFIED;
+}
+
+void OutcomeToProto(const grasp::GraspPointOutcome& outcome, v1::GraspPointResponse* response) {
+  response->set_outcome(OutcomeToProto(outcome.result));
+  response->set_detail(outcome.detail);
+  // Triangulation numbers its observations over the accepted views only.
+  int observation = 0;
+  for (const grasp::ViewMatch& view : outcome.views) {
+    v1::ViewMatch* proto = response->add_views();
+    PoseToProto(view.X_WC, proto->mutable_x_wc());
+    proto->set_u(view.match.uv.x());
+    proto->set_v(view.match.uv.y());
+    proto->set_distance(static_cast<float>(view.match.distance));
+    proto->set_accepted(view.accepted);
+    if (view.p_W_depth) {
+      proto->set_has_depth(true);
+      VectorToProto(*view.p_W_depth, proto->mutable_p_w_depth());
+    }
+    proto->set_depth_detail(view.depth_detail);
+    if (view.accepted) {
+      if (outcome.point) {
+        const auto& inliers = outcome.point->inlier_views;
+        proto->set_inlier(std::binary_search(inliers.begin(), inliers.end(), observation));
+        if (observation < static_cast<int>(outcome.point->reprojection_error_px.size())) {
+          proto->set_reprojection_error_px(outcome.point->reprojection_error_px[observation]);
+        }
+      }
+      ++observation;
+    }
+  }
+  if (outcome.point) {
+    v1::LocatedPoint* point = response->mutable_point();
+    VectorToProto(outcome.point->p_W, point->mutable_p_w());
+    point->set_std_dev_m(outcome.point->std_dev_m);
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) point->add_covariance_w(outcome.point->covariance_W(r, c));
+    }
+    point->set_inlier_views(static_cast<int>(outcome.point->inlier_views.size()));
+    point->set_outlier_views(static_cast<int>(outcome.point->outlier_views.size()));
+  }
+  if (outcome.plan) {
+    v1::PlannedGrasp* grasp = response->mutable_grasp();
+    PoseToProto(outcome.plan->X_WG, grasp->mutable_x_wg());
+    PoseToProto(outcome.plan->X_WG_pregrasp, grasp->mutable_x_wg_pregrasp());
+    grasp->set_approach_distance_m(outcome.plan->approach_distance_m);
+    grasp->set_width_m(outcome.plan->best.width_m);
+    VectorToProto(outcome.plan->best.contact_a_W, grasp->mutable_contact_a_w());
+    VectorToProto(outcome.plan->best.contact_b_W, grasp->mutable_contact_b_w());
+    grasp->set_antipodal_deg(outcome.plan->best.antipodal_deg);
+    grasp->set_target_distance_m(outcome.plan->best.target_distance_m);
+    grasp->set_feasible_candidates(static_cast<int>(outcome.plan->feasible.size()));
+  }
+  response->set_executed(outcome.executed);
+  if (outcome.executed) {
+    v1::GraspExecution* execution = response->mutable_execution();
+    execution->set_contact(outcome.grasp.contact);
+    execution->set_held(outcome.grasp.held);
+    execution->set_width_m(outcome.grasp.width_m);
+    VectorToProto(outcome.grasp.contact_midpoint_W, execution->mutable_contact_midpoint_w());
+    execution->set_object_name(outcome.grasp.object_name);
+    execution->set_detail(outcome.grasp.detail);
+  }
+  v1::GraspPointLatency* latency = response->mutable_latency();
+  latency->set_capture_s(outcome.latency.capture_s);
+  latency->set_matching_s(outcome.latency.matching_s);
+  latency->set_triangulation_s(outcome.latency.triangulation_s);
+  latency->set_planning_s(outcome.latency.planning_s);
+  latency->set_execution_s(outcome.latency.execution_s);
+}
+
+}  // namespace
+
+std::vector<geometry::RigidTransform> GraspViewpoints(const GraspingOptions& options, int count) {
+  std::vector<geometry::RigidTransform> viewpoints;
+  const Eigen::Vector3d look_at_W = options.target_W + Eigen::Vector3d(0, 0, options.look_height_m);
+  const double horizontal = options.view_distance_m * std::cos(options.view_elevation_rad);
+  const double vertical = options.view_distance_m * std::sin(options.view_elevation_rad);
+  for (int i = 0; i < count; ++i) {
+    // The first view looks from the robot's side (-x of the workspace), the rest go around.
+    const double azimuth = M_PI + 2.0 * M_PI * i / count;
+    const Eigen::Vector3d p_WEye =
+        look_at_W +
+        Eigen::Vector3d(horizontal * std::cos(azimuth), horizontal * std::sin(azimuth), vertical);
+    viewpoints.push_back(geometry::LookAt(p_WEye, look_at_W));
+  }
+  return viewpoints;
+}
+
+// ----------------------------------------------------------------------------------------------
+// References.
+
+absl::Status GraspingServiceImpl::DoSetReference(const v1::SetReferenceRequest& request,
+                                                 v1::Reference* response) {
+  DON_RETURN_IF_ERROR(CheckRequestId(request.request_id()));
+  if (request.display_name().size() > kMaxDisplayName) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "display_name has %d characters; at most %d", request.display_name().size(),
+        kMaxDisplayName));
+  }
+  DON_ASSIGN_OR_RETURN(const ServableModel model,
+                       ResolveModel(request.model(), "model", *models_, *queue_, *registry_));
+  DON_ASSIGN_OR_RETURN(const cv::Mat rgb, ResolveImageSource(*scenes_, request.image(), "image"));
+  if (request.u() < 0 || request.u() >= rgb.cols || request.v() < 0 || request.v() >= rgb.rows) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "u, v: pixel (%d, %d) outside the %dx%d reference image (u in [0, %d), v in [0, %d))",
+        request.u(), request.v(), rgb.cols, rgb.rows, rgb.cols, rgb.rows));
+  }
+  v1::Reference reference;
+  reference.set_model(request.model());
+  if (request.image().source_case() == v1::ImageSource::kFrame) {
+    reference.set_frame(request.image().frame());
+  }
+  reference.set_u(request.u());
+  reference.set_v(request.v());
+  reference.set_image_width(rgb.cols);
+  reference.set_image_height(rgb.rows);
+  reference.set_request_id(request.request_id());
+  reference.set_display_name(request.display_name());
+  // A retry returns the stored reference without computing again.
+  if (std::optional<v1::Reference> earlier = references_->FindByRequestId(request.request_id());
+      earlier && ReferenceStore::SameRequest(*earlier, reference)) {
+    *response = *earlier;
+    return absl::OkStatus();
+  }
+  DON_ASSIGN_OR_RETURN(const ScaledDescriptors described, DescribeAtModelWidth(model, rgb));
+  const int su = ToScaledPixel(request.u(), described.scale, described.descriptors.cols);
+  const int sv = ToScaledPixel(request.v(), described.scale, described.descriptors.rows);
+  DON_ASSIGN_OR_RETURN(const std::vector<float> descriptor,
+                       model::DescriptorAt(described.descriptors, su, sv));
+  FloatVectorToTensor(descriptor, reference.mutable_reference_descriptor());
+  DON_ASSIGN_OR_RETURN(*response, references_->Add(std::move(reference)));
+  LogEvent("reference_set", {{"reference", response->name()},
+                             {"model", response->model()},
+                             {"frame", response->frame()},
+                             {"pixel", absl::StrFormat("%d,%d", response->u(), response->v())}});
+  return absl::OkStatus();
+}
+
+grpc::Status GraspingServiceImpl::SetReference(grpc::ServerContext*,
+                                               const v1::SetReferenceRequest* request,
+                                               v1::Reference* response) {
+  return ToGrpcStatus(DoSetReference(*request, response));
+}
+
+grpc::Status GraspingServiceImpl::GetReference(grpc::ServerContext*,
+                                               const v1::GetReferenceRequest* request,
+                                               v1::Reference* response) {
+  absl::StatusOr<std::string> id = ParseName(request->name(), "references", "name");
+  if (!id.ok()) return ToGrpcStatus(id.status());
+  absl::StatusOr<v1::Reference> reference = references_->Get(*id);
+  if (!reference.ok()) return ToGrpcStatus(reference.status());
+  *response = *std::move(reference);
+  return grpc::Status::OK;
+}
+
+grpc::Status GraspingServiceImpl::ListReferences(grpc::ServerContext*,
+                                                 const v1::ListReferencesRequest* request,
+                                                 v1::ListReferencesResponse* response) {
+  absl::StatusOr<PageRequest> page = ParsePageRequest(request->page_size(), request->page_token());
+  if (!page.ok()) return ToGrpcStatus(page.status());
+  if (!request->model().empty()) {
+    absl::StatusOr<std::string> id = ParseName(request->model(), "models", "model");
+    if (!id.ok()) return ToGrpcStatus(id.status());
+  }
+  auto references = references_->List(page->before_sequence, page->limit + 1, request->model());
+  const bool more = static_cast<int>(references.size()) > page->limit;
+  if (more) references.resize(page->limit);
+  for (auto& [sequence, reference] : references) *response->add_references() = reference;
+  if (more) response->set_next_page_token(NextPageToken(references.back().first));
+  return grpc::Status::OK;
+}
+
+grpc::Status GraspingServiceImpl::DeleteReference(grpc::ServerContext*,
+                                                  const v1::DeleteReferenceRequest* request,
+                                                  v1::DeleteReferenceResponse*) {
+  absl::StatusOr<std::string> id = ParseName(request->name(), "references", "name");
+  if (!id.ok()) return ToGrpcStatus(id.status());
+  absl::Status deleted = references_->Delete(*id);
+  if (deleted.ok()) LogEvent("reference_deleted", {{"reference", request->name()}});
+  return ToGrpcStatus(deleted);
+}
+
+// ----------------------------------------------------------------------------------------------
+// GraspPoint.
+
+bool GraspingServiceImpl::Remembered(const v1::GraspPointRequest& request,
+                                     v1::GraspPointResponse* response, absl::Status* status) {
+  if (request.request_id().empty()) return false;
+  v1::GraspPointRequest params = request;
+  params.clear_request_id();
+  std::lock_guard<std::mutex> lock(results_mutex_);
+  auto it = results_.find(request.request_id());
+  if (it == results_.end()) return false;
+  if (it->second.first != params.SerializeAsString()) {
+    *status = absl::AlreadyExistsError(absl::StrCat(
+        "request_id \"", request.request_id(),
+        "\" was already used for a GraspPoint with other parameters; use a new request_id"));
+  } else {
+    *response = it->second.second;
+    *status = absl::OkStatus();
+  }
+  return true;
+}
+
+void GraspingServiceImpl::Remember(const v1::GraspPointRequest& request,
+                                   const v1::GraspPointResponse& response) {
+  if (request.request_id().empty() || options_.remembered_results <= 0) return;
+  v1::GraspPointRequest params = request;
+  params.clear_request_id();
+  std::lock_guard<std::mutex> lock(results_mutex_);
+  if (results_.count(request.request_id()) == 0) result_order_.push_back(request.request_id());
+  results_[request.request_id()] = {params.SerializeAsString(), response};
+  while (static_cast<int>(result_order_.size()) > options_.remembered_results) {
+    results_.erase(result_order_.front());
+    result_order_.pop_front();
+  }
+}
+
+absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& request,
+                                               v1::GraspPointResponse* response) {
+  const auto start = std::chrono::steady_clock::now();
+  DON_RETURN_IF_ERROR(CheckRequestId(request.request_id()));
+  // Inputs first, then the model, then the robot: nothing moves for a request that cannot run.
+  DON_ASSIGN_OR_RETURN(const std::string reference_id,
+                       ParseName(request.reference(), "references", "reference"));
+  absl::StatusOr<v1::Reference> reference = references_->Get(reference_id);
+  if (!reference.ok()) {
+    return absl::Status(reference.status().code(),
+                        absl::StrCat("reference: ", reference.status().message()));
+  }
+  const int viewpoint_count =
+      request.viewpoint_count() == 0 ? options_.default_viewpoints : request.viewpoint_count();
+  if (viewpoint_count < 1 || viewpoint_count > options_.max_viewpoints) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("viewpoint_count is %d; it must be 1..%d (0 = %d)",
+                        request.viewpoint_count(), options_.max_viewpoints,
+                        options_.default_viewpoints));
+  }
+  if (!(std::isfinite(request.match_threshold()) && request.match_threshold() >= 0)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("match_threshold is %g; it must be > 0 (0 = the model's)",
+                        request.match_threshold()));
+  }
+  DON_ASSIGN_OR_RETURN(const ServableModel model,
+                       ResolveModel(reference->model(), "reference.model", *models_, *queue_,
+                                    *registry_));
+  const double threshold =
+      request.match_threshold() > 0 ? request.match_threshold() : model.match_threshold;
+  if (!(threshold > 0)) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "match_threshold: ", reference->model(),
+        " has no match_threshold (descriptor_stats.yaml); give match_threshold in the request"));
+  }
+  DON_ASSIGN_OR_RETURN(const std::vector<float> descriptor,
+                       FloatVectorFromTensor(reference->reference_descriptor(),
+                                             "reference.reference_descriptor"));
+  if (static_cast<int>(descriptor.size()) != model.record.descriptor_dim) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "reference: %s holds a %d-dimensional descriptor but %s has descriptor_dim %d",
+        reference->name(), descriptor.size(), reference->model(), model.record.descriptor_dim));
+  }
+
+  DON_ASSIGN_OR_RETURN(const robot::RobotStatus robot_status, owner_->robot().Status());
+  if (robot_status.estopped) {
+    return absl::FailedPreconditionError(
+        "robot is e-stopped; RobotService.Reset clears the latch before GraspPoint can move it");
+  }
+  DON_ASSIGN_OR_RETURN(RobotOwner::Lease lease, owner_->TryAcquire("interactive"));
+
+  grasp::GraspPipelineOptions pipeline_options;
+  pipeline_options.viewpoints_X_WC = GraspViewpoints(options_, viewpoint_count);
+  pipeline_options.match_threshold = threshold;
+  pipeline_options.execute = request.execute();
+  DON_ASSIGN_OR_RETURN(const grasp::GraspPipeline pipeline,
+                       grasp::GraspPipeline::Create(pipeline_options));
+  std::vector<cv::Mat> images;
+  const grasp::Matcher matcher = [&](const cv::Mat& rgb) -> absl::StatusOr<grasp::PixelMatch> {
+    if (request.return_images()) images.push_back(rgb.clone());
+    DON_ASSIGN_OR_RETURN(const ScaledDescriptors described, DescribeAtModelWidth(model, rgb));
+    model::MatchOptions match_options;
+    match_options.with_distance_map = false;
+    DON_ASSIGN_OR_RETURN(const model::BestMatch best,
+                         model::FindBestMatch(described.descriptors, descriptor, match_options));
+    grasp::PixelMatch match;
+    match.uv = Eigen::Vector2d((best.u + 0.5) / described.scale - 0.5,
+                               (best.v + 0.5) / described.scale - 0.5);
+    match.distance = best.distance;
+    return match;
+  };
+  DON_ASSIGN_OR_RETURN(const grasp::GraspPointOutcome outcome,
+                       pipeline.Run(lease.robot(), matcher));
+
+  response->set_reference(reference->name());
+  response->set_model(reference->model());
+  response->set_match_threshold(threshold);
+  response->set_request_id(request.request_id());
+  OutcomeToProto(outcome, response);
+  for (size_t i = 0; i < images.size() && i < static_cast<size_t>(response->views_size()); ++i) {
+    DON_RETURN_IF_ERROR(ImageToProto(images[i], response->mutable_views(i)->mutable_rgb()));
+  }
+  response->mutable_latency()->set_total_s(
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  LogEvent("grasp_point",
+           {{"reference", reference->name()},
+            {"model", reference->model()},
+            {"outcome", v1::GraspPointResponse::Outcome_Name(response->outcome())},
+            {"views", absl::StrCat(response->views_size())},
+            {"executed", outcome.executed ? "true" : "false"},
+            {"held", outcome.executed && outcome.grasp.held ? "true" : "false"},
+            {"seconds", absl::StrFormat("%.2f", response->latency().total_s())}});
+  return absl::OkStatus();
+}
+
+grpc::Status GraspingServiceImpl::GraspPoint(grpc::ServerContext*,
+                                             const v1::GraspPointRequest* request,
+                                             v1::GraspPointResponse* response) {
+  absl::Status status;
+  if (Remembered(*request, response, &status)) return ToGrpcStatus(status);
+  status = DoGraspPoint(*request, response);
+  if (status.ok()) Remember(*request, *response);
+  return ToGrpcStatus(status);
+}
+
+}  // namespace don::server

@@ -1,0 +1,682 @@
+// Integration tests of GraspingService and of SceneService's ImportScene and ProcessScene: a real
+// DonServer in this process on a loopback port, called through the generated C++ clients.
+//
+// One server for the suite (training a model and placing an object cost seconds): processed box
+// scenes imported before it starts, a tiny model trained on them (ResNet-18, 64x48, 4 steps),
+// and a short CollectScenes job so that the simulated table holds an object for GraspPoint.
+// The tiny model's matches are not meaningful, so GraspPoint tests pin the threshold to accept
+// every view (or none) and check what the pipeline reports, not where it grasps.
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <functional>
+#include <thread>
+
+#include "core/scene/scene_log.h"
+#include "grpcpp/grpcpp.h"
+#include "gtest/gtest.h"
+#include "opencv2/imgcodecs.hpp"
+#include "opencv2/imgproc.hpp"
+#include "proto/don/v1/descriptors.grpc.pb.h"
+#include "proto/don/v1/grasping.grpc.pb.h"
+#include "proto/don/v1/jobs.grpc.pb.h"
+#include "proto/don/v1/robot.grpc.pb.h"
+#include "proto/don/v1/scenes.grpc.pb.h"
+#include "proto/don/v1/training.grpc.pb.h"
+#include "server/log.h"
+#include "server/proto_convert.h"
+#include "server/server.h"
+#include "tests/server/training_fixture.h"
+
+namespace don::server {
+namespace {
+namespace fs = std::filesystem;
+using std::chrono::milliseconds;
+
+grpc::Status Call(const std::function<grpc::Status(grpc::ClientContext*)>& call) {
+  grpc::ClientContext context;
+  return call(&context);
+}
+
+void ExpectError(const grpc::Status& status, grpc::StatusCode code, const std::string& words) {
+  EXPECT_EQ(status.error_code(), code) << status.error_message();
+  EXPECT_NE(status.error_message().find(words), std::string::npos)
+      << "\"" << status.error_message() << "\" does not mention \"" << words << "\"";
+}
+
+class GraspingServerTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    SetLoggingEnabled(false);
+    data_dir_ = new fs::path(fs::temp_directory_path() /
+                             ("don_grasping_server_test_" + std::to_string(getpid())));
+    fs::remove_all(*data_dir_);
+    scene_names_ = new std::vector<std::string>(testing::ImportProcessedScenes(*data_dir_, 2));
+    ASSERT_EQ(scene_names_->size(), 2u);
+    StartServer();
+
+    // A tiny model.
+    v1::Job job;
+    ASSERT_TRUE(Call([&](auto* c) {
+                  return training_->SubmitTraining(c, testing::TinyTraining(*scene_names_, 4),
+                                                   &job);
+                }).ok());
+    job = WaitForJob(job.name(), 12000);
+    ASSERT_EQ(job.state(), v1::JOB_STATE_SUCCEEDED) << job.DebugString();
+    model_ = new std::string(job.training().model());
+
+    // An object on the simulated table: the last collected arrangement stays there.
+    v1::CollectScenesRequest collect;
+    collect.add_objects("mug");
+    collect.set_scan_duration_s(0.3);
+    collect.set_seed(5);
+    ASSERT_TRUE(Call([&](auto* c) { return scenes_->CollectScenes(c, collect, &job); }).ok());
+    job = WaitForJob(job.name(), 6000);
+    ASSERT_EQ(job.state(), v1::JOB_STATE_SUCCEEDED) << job.DebugString();
+  }
+
+  static void TearDownTestSuite() {
+    StopServer();
+    fs::remove_all(*data_dir_);
+    delete data_dir_;
+    delete scene_names_;
+    delete model_;
+  }
+
+  void SetUp() override {
+    ASSERT_NE(model_, nullptr) << "the suite's setup (training, collection) failed";
+    ASSERT_NE(server_, nullptr);
+  }
+
+  static void StartServer() {
+    ServerOptions options;
+    options.address = "127.0.0.1:0";
+    options.data_dir = *data_dir_;
+    options.camera_scale = 0.25;  // 160x120
+    auto server = DonServer::Start(options);
+    ASSERT_TRUE(server.ok()) << server.status();
+    server_ = server->release();
+    grpc::ChannelArguments arguments;
+    arguments.SetMaxReceiveMessageSize(64 << 20);
+    auto channel = grpc::CreateCustomChannel("127.0.0.1:" + std::to_string(server_->port()),
+                                             grpc::InsecureChannelCredentials(), arguments);
+    grasping_ = v1::GraspingService::NewStub(channel).release();
+    descriptors_ = v1::DescriptorService::NewStub(channel).release();
+    training_ = v1::TrainingService::NewStub(channel).release();
+    scenes_ = v1::SceneService::NewStub(channel).release();
+    jobs_ = v1::JobService::NewStub(channel).release();
+    robot_ = v1::RobotService::NewStub(channel).release();
+  }
+
+  static void StopServer() {
+    delete grasping_;
+    delete descriptors_;
+    delete training_;
+    delete scenes_;
+    delete jobs_;
+    delete robot_;
+    if (server_) server_->Shutdown(milliseconds(100));
+    delete server_;
+    server_ = nullptr;
+  }
+
+  // Polls the job every 10 ms until it ends or `polls` pass.
+  static v1::Job WaitForJob(const std::string& name, int polls,
+                            const std::function<bool(const v1::Job&)>& done = nullptr) {
+    v1::Job job;
+    for (int i = 0; i < polls; ++i) {
+      v1::GetJobRequest request;
+      request.set_name(name);
+      EXPECT_TRUE(Call([&](auto* c) { return jobs_->GetJob(c, request, &job); }).ok());
+      if (done ? done(job) : job.state() >= v1::JOB_STATE_SUCCEEDED) return job;
+      std::this_thread::sleep_for(milliseconds(10));
+    }
+    ADD_FAILURE() << "timed out waiting on " << name << ": " << job.DebugString();
+    return job;
+  }
+
+  static v1::ImageSource Frame(int scene, int index) {
+    v1::ImageSource source;
+    source.set_frame((*scene_names_)[scene] + "/frames/" + std::to_string(index));
+    return source;
+  }
+  static int FirstFrameIndex(int scene) {
+    auto log = scene::SceneLog::Open(*data_dir_ / (*scene_names_)[scene]);
+    EXPECT_TRUE(log.ok());
+    return log->FrameIndices().front();
+  }
+
+  static v1::SetReferenceRequest ReferenceRequest(const std::string& request_id, int u, int v) {
+    v1::SetReferenceRequest request;
+    request.set_request_id(request_id);
+    request.set_model(*model_);
+    *request.mutable_image() = Frame(0, FirstFrameIndex(0));
+    request.set_u(u);
+    request.set_v(v);
+    request.set_display_name("box corner");
+    return request;
+  }
+
+  static grpc::Status SetReference(const v1::SetReferenceRequest& request,
+                                   v1::Reference* reference) {
+    return Call([&](auto* c) { return grasping_->SetReference(c, request, reference); });
+  }
+
+  static v1::Reference MakeReference(const std::string& request_id) {
+    v1::Reference reference;
+    const grpc::Status status = SetReference(ReferenceRequest(request_id, 30, 20), &reference);
+    EXPECT_TRUE(status.ok()) << status.error_message();
+    return reference;
+  }
+
+  static grpc::Status GraspPoint(const v1::GraspPointRequest& request,
+                                 v1::GraspPointResponse* response) {
+    return Call([&](auto* c) { return grasping_->GraspPoint(c, request, response); });
+  }
+
+  static fs::path* data_dir_;
+  static std::vector<std::string>* scene_names_;
+  static std::string* model_;
+  static DonServer* server_;
+  static v1::GraspingService::Stub* grasping_;
+  static v1::DescriptorService::Stub* descriptors_;
+  static v1::TrainingService::Stub* training_;
+  static v1::SceneService::Stub* scenes_;
+  static v1::JobService::Stub* jobs_;
+  static v1::RobotService::Stub* robot_;
+};
+
+fs::path* GraspingServerTest::data_dir_ = nullptr;
+std::vector<std::string>* GraspingServerTest::scene_names_ = nullptr;
+std::string* GraspingServerTest::model_ = nullptr;
+DonServer* GraspingServerTest::server_ = nullptr;
+v1::GraspingService::Stub* GraspingServerTest::grasping_ = nullptr;
+v1::DescriptorService::Stub* GraspingServerTest::descriptors_ = nullptr;
+v1::TrainingService::Stub* GraspingServerTest::training_ = nullptr;
+v1::SceneService::Stub* GraspingServerTest::scenes_ = nullptr;
+v1::JobService::Stub* GraspingServerTest::jobs_ = nullptr;
+v1::RobotService::Stub* GraspingServerTest::robot_ = nullptr;
+
+// ------------------------------------------------------------------------------------------
+// References.
+
+TEST_F(GraspingServerTest, SetReferenceStoresTheModelsDescriptorOfThePixel) {
+  const v1::SetReferenceRequest request = ReferenceRequest("ref-descriptor", 30, 20);
+  v1::Reference reference;
+  ASSERT_TRUE(SetReference(request, &reference).ok());
+  EXPECT_EQ(reference.name().rfind("references/", 0), 0u) << reference.name();
+  EXPECT_EQ(reference.model(), *model_);
+  EXPECT_EQ(reference.frame(), request.image().frame());
+  EXPECT_EQ(reference.u(), 30);
+  EXPECT_EQ(reference.v(), 20);
+  EXPECT_EQ(reference.image_width(), 64);
+  EXPECT_EQ(reference.image_height(), 48);
+  EXPECT_EQ(reference.display_name(), "box corner");
+  EXPECT_GT(reference.create_time().seconds(), 0);
+  ASSERT_EQ(reference.reference_descriptor().shape_size(), 1);
+  ASSERT_EQ(reference.reference_descriptor().shape(0), 3);  // the model's D
+  EXPECT_EQ(reference.reference_descriptor().dtype(), v1::DTYPE_FLOAT32);
+
+  // The same descriptor as ComputeDescriptors at that pixel (the frame is at the model's size).
+  v1::ComputeDescriptorsRequest compute;
+  compute.set_model(*model_);
+  *compute.mutable_image() = request.image();
+  v1::ComputeDescriptorsResponse descriptors;
+  ASSERT_TRUE(Call([&](auto* c) {
+                return descriptors_->ComputeDescriptors(c, compute, &descriptors);
+              }).ok());
+  ASSERT_EQ(descriptors.descriptors().shape(1), 64);
+  const float* image = reinterpret_cast<const float*>(descriptors.descriptors().data().data());
+  const float* stored =
+      reinterpret_cast<const float*>(reference.reference_descriptor().data().data());
+  for (int d = 0; d < 3; ++d) EXPECT_NEAR(stored[d], image[(20 * 64 + 30) * 3 + d], 1e-5) << d;
+
+  // Get returns it; a retry with the same request_id returns it without a second reference.
+  v1::GetReferenceRequest get;
+  get.set_name(reference.name());
+  v1::Reference got;
+  ASSERT_TRUE(Call([&](auto* c) { return grasping_->GetReference(c, get, &got); }).ok());
+  EXPECT_EQ(got.SerializeAsString(), reference.SerializeAsString());
+  v1::Reference retried;
+  ASSERT_TRUE(SetReference(request, &retried).ok());
+  EXPECT_EQ(retried.name(), reference.name());
+  // The same request_id with another pixel is a different request.
+  ExpectError(SetReference(ReferenceRequest("ref-descriptor", 31, 20), &retried),
+              grpc::StatusCode::ALREADY_EXISTS, "request_id");
+}
+
+TEST_F(GraspingServerTest, SetReferenceFromAnUploadedImage) {
+  auto log = scene::SceneLog::Open(*data_dir_ / (*scene_names_)[1]);
+  ASSERT_TRUE(log.ok());
+  auto rgb = log->ReadRgb(log->FrameIndices().front());
+  ASSERT_TRUE(rgb.ok());
+  v1::SetReferenceRequest request;
+  request.set_model(*model_);
+  ASSERT_TRUE(ImageToProto(*rgb, request.mutable_image()->mutable_image()).ok());
+  request.set_u(63);
+  request.set_v(47);
+  v1::Reference reference;
+  ASSERT_TRUE(SetReference(request, &reference).ok());
+  EXPECT_TRUE(reference.frame().empty());
+  EXPECT_EQ(reference.u(), 63);
+  EXPECT_EQ(reference.reference_descriptor().shape(0), 3);
+}
+
+TEST_F(GraspingServerTest, SetReferenceErrorsNameTheField) {
+  v1::Reference reference;
+  ExpectError(SetReference(ReferenceRequest("", 64, 10), &reference),
+              grpc::StatusCode::INVALID_ARGUMENT, "pixel (64, 10) outside the 64x48");
+  ExpectError(SetReference(ReferenceRequest("", 10, -1), &reference),
+              grpc::StatusCode::INVALID_ARGUMENT, "u, v");
+
+  v1::SetReferenceRequest request = ReferenceRequest("", 1, 1);
+  request.set_model("models/nosuchmodel");
+  ExpectError(SetReference(request, &reference), grpc::StatusCode::NOT_FOUND,
+              "model: model models/nosuchmodel not found");
+  request.set_model("jobs/x");
+  ExpectError(SetReference(request, &reference), grpc::StatusCode::INVALID_ARGUMENT, "model");
+
+  request = ReferenceRequest("", 1, 1);
+  request.mutable_image()->set_frame("scenes/nosuchscene/frames/0");
+  ExpectError(SetReference(request, &reference), grpc::StatusCode::NOT_FOUND, "image.frame");
+  request.mutable_image()->set_frame((*scene_names_)[0] + "/frames/99999");
+  ExpectError(SetReference(request, &reference), grpc::StatusCode::NOT_FOUND, "no frame 99999");
+  request.mutable_image()->set_frame("scenes/../../etc/frames/0");
+  ExpectError(SetReference(request, &reference), grpc::StatusCode::INVALID_ARGUMENT,
+              "image.frame");
+
+  // An uploaded image whose data does not match its size.
+  request = ReferenceRequest("", 1, 1);
+  v1::Image* image = request.mutable_image()->mutable_image();
+  image->set_width(32);
+  image->set_height(32);
+  image->set_encoding(v1::Image::ENCODING_RGB8);
+  image->set_data(std::string(32 * 31 * 3, '\x40'));
+  ExpectError(SetReference(request, &reference), grpc::StatusCode::INVALID_ARGUMENT,
+              "image.image.data");
+  request.clear_image();
+  ExpectError(SetReference(request, &reference), grpc::StatusCode::INVALID_ARGUMENT,
+              "image is required");
+}
+
+TEST_F(GraspingServerTest, ListPagesAndDeleteRemovesReferences) {
+  std::vector<std::string> names;
+  for (int i = 0; i < 3; ++i) names.push_back(MakeReference("ref-list-" + std::to_string(i)).name());
+  // Newest first, two per page, filtered by model.
+  std::vector<std::string> listed;
+  std::string token;
+  do {
+    v1::ListReferencesRequest request;
+    request.set_page_size(2);
+    request.set_page_token(token);
+    request.set_model(*model_);
+    v1::ListReferencesResponse response;
+    ASSERT_TRUE(Call([&](auto* c) { return grasping_->ListReferences(c, request, &response); })
+                    .ok());
+    EXPECT_LE(response.references_size(), 2);
+    for (const auto& reference : response.references()) listed.push_back(reference.name());
+    token = response.next_page_token();
+  } while (!token.empty());
+  ASSERT_GE(listed.size(), 3u);
+  EXPECT_EQ(listed[0], names[2]);
+  EXPECT_EQ(listed[1], names[1]);
+  EXPECT_EQ(listed[2], names[0]);
+
+  v1::ListReferencesRequest other_model;
+  other_model.set_model("models/othermodel");
+  v1::ListReferencesResponse none;
+  ASSERT_TRUE(Call([&](auto* c) { return grasping_->ListReferences(c, other_model, &none); })
+                  .ok());
+  EXPECT_EQ(none.references_size(), 0);
+
+  v1::DeleteReferenceRequest remove;
+  remove.set_name(names[1]);
+  v1::DeleteReferenceResponse removed;
+  ASSERT_TRUE(Call([&](auto* c) { return grasping_->DeleteReference(c, remove, &removed); }).ok());
+  ExpectError(Call([&](auto* c) { return grasping_->DeleteReference(c, remove, &removed); }),
+              grpc::StatusCode::NOT_FOUND, names[1]);
+  v1::GetReferenceRequest get;
+  get.set_name(names[1]);
+  v1::Reference reference;
+  ExpectError(Call([&](auto* c) { return grasping_->GetReference(c, get, &reference); }),
+              grpc::StatusCode::NOT_FOUND, "not found");
+  get.set_name("references/Bad/Name");
+  ExpectError(Call([&](auto* c) { return grasping_->GetReference(c, get, &reference); }),
+              grpc::StatusCode::INVALID_ARGUMENT, "name");
+}
+
+// ------------------------------------------------------------------------------------------
+// GraspPoint.
+
+TEST_F(GraspingServerTest, GraspPointRunsThePipelineOnTheSimulatedRobot) {
+  const v1::Reference reference = MakeReference("ref-grasp");
+  v1::GraspPointRequest request;
+  request.set_request_id("grasp-accept-all");
+  request.set_reference(reference.name());
+  request.set_viewpoint_count(3);
+  request.set_match_threshold(1e9);  // every view's best match counts
+  request.set_execute(true);
+  request.set_return_images(true);
+  v1::GraspPointResponse response;
+  const grpc::Status status = GraspPoint(request, &response);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  EXPECT_NE(response.outcome(), v1::GraspPointResponse::OUTCOME_UNSPECIFIED);
+  EXPECT_NE(response.outcome(), v1::GraspPointResponse::OUTCOME_NO_MATCH);
+  EXPECT_EQ(response.reference(), reference.name());
+  EXPECT_EQ(response.model(), *model_);
+  EXPECT_EQ(response.match_threshold(), 1e9);
+  EXPECT_EQ(response.request_id(), "grasp-accept-all");
+  ASSERT_EQ(response.views_size(), 3);
+  for (const v1::ViewMatch& view : response.views()) {
+    EXPECT_TRUE(view.accepted());
+    EXPECT_GE(view.u(), -0.5);
+    EXPECT_LT(view.u(), 160);
+    EXPECT_GE(view.v(), -0.5);
+    EXPECT_LT(view.v(), 120);
+    EXPECT_GE(view.distance(), 0.0f);
+    EXPECT_EQ(view.rgb().width(), 160);
+    EXPECT_EQ(view.rgb().height(), 120);
+    EXPECT_EQ(view.rgb().data().size(), 160u * 120 * 3);
+    // The cameras look down at the workspace from 0.55 m.
+    EXPECT_NEAR(view.x_wc().translation_m().z(), 0.05 + 0.55 * std::sin(0.9), 1e-6);
+    if (view.has_depth()) EXPECT_TRUE(view.depth_detail().empty());
+  }
+  const bool located = response.outcome() == v1::GraspPointResponse::OUTCOME_MATCH_FOUND ||
+                       response.outcome() == v1::GraspPointResponse::OUTCOME_NO_GRASP;
+  EXPECT_EQ(response.has_point(), located) << response.detail();
+  if (located) {
+    EXPECT_EQ(response.point().covariance_w_size(), 9);
+    EXPECT_GE(response.point().std_dev_m(), 0.0);
+    EXPECT_EQ(response.point().inlier_views() + response.point().outlier_views(), 3);
+    int inliers = 0;
+    for (const v1::ViewMatch& view : response.views()) inliers += view.inlier();
+    EXPECT_EQ(inliers, response.point().inlier_views());
+  }
+  const bool found = response.outcome() == v1::GraspPointResponse::OUTCOME_MATCH_FOUND;
+  EXPECT_EQ(response.has_grasp(), found);
+  EXPECT_EQ(response.executed(), found);
+  EXPECT_EQ(response.detail().empty(), found) << response.detail();
+  if (found) {
+    EXPECT_GT(response.grasp().approach_distance_m(), 0.0);
+    EXPECT_GT(response.grasp().feasible_candidates(), 0);
+    EXPECT_TRUE(response.has_execution());
+  }
+  EXPECT_GT(response.latency().total_s(), 0.0);
+  EXPECT_GE(response.latency().total_s(),
+            response.latency().capture_s() + response.latency().matching_s());
+
+  // A retry with the same request_id returns the first result (same latencies: not rerun).
+  v1::GraspPointResponse retried;
+  ASSERT_TRUE(GraspPoint(request, &retried).ok());
+  EXPECT_EQ(retried.SerializeAsString(), response.SerializeAsString());
+  request.set_viewpoint_count(2);
+  ExpectError(GraspPoint(request, &retried), grpc::StatusCode::ALREADY_EXISTS, "request_id");
+
+  // A threshold no match reaches: NO_MATCH, nothing located, nothing executed.
+  request.clear_request_id();
+  request.set_match_threshold(1e-12);
+  request.set_return_images(false);
+  v1::GraspPointResponse no_match;
+  ASSERT_TRUE(GraspPoint(request, &no_match).ok());
+  EXPECT_EQ(no_match.outcome(), v1::GraspPointResponse::OUTCOME_NO_MATCH);
+  EXPECT_NE(no_match.detail().find("no match"), std::string::npos) << no_match.detail();
+  ASSERT_EQ(no_match.views_size(), 2);
+  for (const v1::ViewMatch& view : no_match.views()) {
+    EXPECT_FALSE(view.accepted());
+    EXPECT_FALSE(view.has_rgb());
+  }
+  EXPECT_FALSE(no_match.has_point());
+  EXPECT_FALSE(no_match.executed());
+}
+
+TEST_F(GraspingServerTest, GraspPointErrors) {
+  const v1::Reference reference = MakeReference("ref-errors");
+  v1::GraspPointRequest request;
+  request.set_reference("references/nosuchreference");
+  v1::GraspPointResponse response;
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::NOT_FOUND,
+              "reference: reference references/nosuchreference not found");
+  request.set_reference("models/x");
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT, "reference");
+  request.set_reference(reference.name());
+  request.set_viewpoint_count(17);
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+              "viewpoint_count");
+  request.set_viewpoint_count(1);
+  request.set_match_threshold(-1);
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+              "match_threshold");
+  request.set_match_threshold(1e9);
+
+  // E-stopped: refused before anything moves, until Reset.
+  v1::RobotStatus robot_status;
+  ASSERT_TRUE(Call([&](auto* c) { return robot_->EStop(c, {}, &robot_status); }).ok());
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::FAILED_PRECONDITION,
+              "e-stopped");
+  ASSERT_TRUE(Call([&](auto* c) { return robot_->Reset(c, {}, &robot_status); }).ok());
+  ASSERT_TRUE(GraspPoint(request, &response).ok());
+  EXPECT_EQ(response.views_size(), 1);
+
+  // Busy: a collection job holds the robot.
+  v1::CollectScenesRequest collect;
+  collect.add_objects("mug");
+  collect.set_scan_duration_s(600);
+  v1::Job job;
+  ASSERT_TRUE(Call([&](auto* c) { return scenes_->CollectScenes(c, collect, &job); }).ok());
+  WaitForJob(job.name(), 3000, [](const v1::Job& j) {
+    return j.state() >= v1::JOB_STATE_SUCCEEDED || j.progress().message().find("frame") !=
+                                                       std::string::npos;
+  });
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::ABORTED, "robot is busy");
+  v1::CancelJobRequest cancel;
+  cancel.set_name(job.name());
+  ASSERT_TRUE(Call([&](auto* c) { return jobs_->CancelJob(c, cancel, &job); }).ok());
+  job = WaitForJob(job.name(), 3000);
+  EXPECT_EQ(job.state(), v1::JOB_STATE_CANCELLED);
+
+  // A deleted reference.
+  v1::DeleteReferenceRequest remove;
+  remove.set_name(reference.name());
+  v1::DeleteReferenceResponse removed;
+  ASSERT_TRUE(Call([&](auto* c) { return grasping_->DeleteReference(c, remove, &removed); }).ok());
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::NOT_FOUND, reference.name());
+}
+
+TEST_F(GraspingServerTest, ReferencesSurviveARestart) {
+  const v1::Reference reference = MakeReference("ref-restart");
+  StopServer();
+  StartServer();
+  v1::GetReferenceRequest get;
+  get.set_name(reference.name());
+  v1::Reference got;
+  ASSERT_TRUE(Call([&](auto* c) { return grasping_->GetReference(c, get, &got); }).ok());
+  EXPECT_EQ(got.SerializeAsString(), reference.SerializeAsString());
+  // Its request_id is still known.
+  v1::Reference retried;
+  ASSERT_TRUE(SetReference(ReferenceRequest("ref-restart", 30, 20), &retried).ok());
+  EXPECT_EQ(retried.name(), reference.name());
+  EXPECT_TRUE(fs::exists(*data_dir_ / "references" / (reference.name().substr(11) + ".pb")));
+}
+
+// ------------------------------------------------------------------------------------------
+// ImportScene and ProcessScene.
+
+// Streams `messages` as one ImportScene call.
+grpc::Status Import(v1::SceneService::Stub* scenes,
+                    const std::vector<v1::ImportSceneRequest>& messages, v1::Scene* scene) {
+  grpc::ClientContext context;
+  auto writer = scenes->ImportScene(&context, scene);
+  for (const auto& message : messages) {
+    if (!writer->Write(message)) break;  // the server ended the call early
+  }
+  writer->WritesDone();
+  return writer->Finish();
+}
+
+v1::ImportSceneRequest Header(const std::string& request_id, const geometry::PinholeCamera& camera) {
+  v1::ImportSceneRequest message;
+  message.mutable_header()->set_request_id(request_id);
+  CameraToProto(camera, message.mutable_header()->mutable_camera());
+  return message;
+}
+
+// A frame of `log` as an upload; odd frames send PNG files, even ones raw pixels.
+v1::ImportSceneRequest FrameMessage(const scene::SceneLog& log, int index, bool png) {
+  v1::ImportSceneRequest message;
+  v1::ImportFrame* frame = message.mutable_frame();
+  const cv::Mat rgb = log.ReadRgb(index).value();
+  const cv::Mat depth = log.ReadDepthMm(index).value();
+  if (png) {
+    std::vector<uint8_t> bytes;
+    cv::Mat bgr;
+    cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+    cv::imencode(".png", bgr, bytes);
+    frame->mutable_rgb()->set_encoding(v1::Image::ENCODING_PNG);
+    frame->mutable_rgb()->set_width(rgb.cols);
+    frame->mutable_rgb()->set_height(rgb.rows);
+    frame->mutable_rgb()->set_data(bytes.data(), bytes.size());
+    cv::imencode(".png", depth, bytes);
+    frame->mutable_depth()->set_encoding(v1::Image::ENCODING_PNG);
+    frame->mutable_depth()->set_width(depth.cols);
+    frame->mutable_depth()->set_height(depth.rows);
+    frame->mutable_depth()->set_data(bytes.data(), bytes.size());
+  } else {
+    EXPECT_TRUE(ImageToProto(rgb, frame->mutable_rgb()).ok());
+    EXPECT_TRUE(ImageToProto(depth, frame->mutable_depth()).ok());
+  }
+  PoseToProto(log.X_WC(index).value(), frame->mutable_x_wc());
+  frame->set_timestamp_ns(log.Frame(index).value().timestamp_ns);
+  return message;
+}
+
+TEST_F(GraspingServerTest, ImportedSceneIsStoredInTheDonLayoutAndProcessed) {
+  // A scan of a box at 160x120 taken outside the server, as a client's own camera would.
+  const fs::path work = *data_dir_ / "client-capture";
+  const auto made = training::testing::MakeProcessedScenes(work, 1, 0.25, 3.0);
+  ASSERT_EQ(made.size(), 1u);
+  auto log = scene::SceneLog::Open(made[0]);
+  ASSERT_TRUE(log.ok());
+  const std::vector<int> indices = log->FrameIndices();
+  ASSERT_GE(indices.size(), 4u);
+  std::vector<v1::ImportSceneRequest> messages = {Header("import-box", log->camera())};
+  for (size_t i = 0; i < indices.size(); ++i) {
+    messages.push_back(FrameMessage(*log, indices[i], i % 2 == 1));
+  }
+  v1::Scene scene;
+  const grpc::Status status = Import(scenes_, messages, &scene);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  EXPECT_EQ(scene.name().rfind("scenes/", 0), 0u);
+  EXPECT_EQ(scene.frame_count(), static_cast<int>(indices.size()));
+  EXPECT_EQ(scene.camera().width(), 160);
+  EXPECT_FALSE(scene.has_masks());
+  EXPECT_FALSE(scene.has_reconstruction());
+
+  // The DON layout, with the uploaded pixels and poses.
+  auto stored = scene::SceneLog::Open(*data_dir_ / scene.name());
+  ASSERT_TRUE(stored.ok()) << stored.status();
+  ASSERT_EQ(stored->FrameIndices().size(), indices.size());
+  for (size_t i = 0; i < indices.size(); i += 3) {
+    const int index = static_cast<int>(i);
+    EXPECT_EQ(cv::norm(stored->ReadRgb(index).value(), log->ReadRgb(indices[i]).value(),
+                       cv::NORM_INF),
+              0.0);
+    EXPECT_EQ(cv::norm(stored->ReadDepthMm(index).value(), log->ReadDepthMm(indices[i]).value(),
+                       cv::NORM_INF),
+              0.0);
+    EXPECT_TRUE(stored->X_WC(index).value().isApprox(log->X_WC(indices[i]).value(), 1e-9));
+  }
+
+  // A retry of the same upload returns the same scene.
+  v1::Scene again;
+  ASSERT_TRUE(Import(scenes_, messages, &again).ok());
+  EXPECT_EQ(again.name(), scene.name());
+
+  // Processing: fusion, change detection, masks and rendered depth.
+  v1::ProcessSceneRequest process;
+  process.set_request_id("process-box");
+  process.set_scene(scene.name());
+  v1::Job job;
+  ASSERT_TRUE(Call([&](auto* c) { return scenes_->ProcessScene(c, process, &job); }).ok());
+  EXPECT_EQ(job.type(), v1::JOB_TYPE_PROCESS_SCENE);
+  job = WaitForJob(job.name(), 6000);
+  ASSERT_EQ(job.state(), v1::JOB_STATE_SUCCEEDED) << job.DebugString();
+  EXPECT_EQ(job.process_scene().scene(), scene.name());
+  EXPECT_EQ(job.process_scene().frames(), static_cast<int>(indices.size()));
+  EXPECT_GE(job.process_scene().objects(), 1);
+  EXPECT_GT(job.process_scene().mesh_triangles(), 0);
+  v1::GetSceneRequest get;
+  get.set_name(scene.name());
+  ASSERT_TRUE(Call([&](auto* c) { return scenes_->GetScene(c, get, &scene); }).ok());
+  EXPECT_TRUE(scene.has_masks());
+  EXPECT_TRUE(scene.has_reconstruction());
+  fs::remove_all(work);
+}
+
+TEST_F(GraspingServerTest, ImportRejectsBadUploadsAndStoresNothing) {
+  const geometry::PinholeCamera camera = geometry::PinholeCamera::Carmine().Scaled(0.05);  // 32x24
+  const cv::Mat rgb(24, 32, CV_8UC3, cv::Scalar(10, 20, 30));
+  const cv::Mat depth(24, 32, CV_16UC1, cv::Scalar(700));
+  auto frame = [&](const cv::Mat& colour, const cv::Mat& range) {
+    v1::ImportSceneRequest message;
+    EXPECT_TRUE(ImageToProto(colour, message.mutable_frame()->mutable_rgb()).ok());
+    EXPECT_TRUE(ImageToProto(range, message.mutable_frame()->mutable_depth()).ok());
+    PoseToProto(geometry::RigidTransform::Identity(), message.mutable_frame()->mutable_x_wc());
+    return message;
+  };
+  v1::ListScenesResponse before;
+  ASSERT_TRUE(Call([&](auto* c) { return scenes_->ListScenes(c, {}, &before); }).ok());
+
+  v1::Scene scene;
+  ExpectError(Import(scenes_, {frame(rgb, depth)}, &scene), grpc::StatusCode::INVALID_ARGUMENT,
+              "header");
+  ExpectError(Import(scenes_, {Header("", camera)}, &scene), grpc::StatusCode::INVALID_ARGUMENT,
+              "no frame");
+  v1::ImportSceneRequest bad_camera = Header("", camera);
+  bad_camera.mutable_header()->mutable_camera()->set_fx(0);
+  ExpectError(Import(scenes_, {bad_camera, frame(rgb, depth)}, &scene),
+              grpc::StatusCode::INVALID_ARGUMENT, "header.camera");
+  const cv::Mat small(20, 32, CV_8UC3, cv::Scalar(0));
+  ExpectError(Import(scenes_, {Header("", camera), frame(rgb, depth), frame(small, depth)}, &scene),
+              grpc::StatusCode::INVALID_ARGUMENT, "frames[1].rgb: image is 32x20");
+  v1::ImportSceneRequest tilted = frame(rgb, depth);
+  tilted.mutable_frame()->mutable_x_wc()->mutable_rotation()->set_x(0.5);
+  ExpectError(Import(scenes_, {Header("", camera), frame(rgb, depth), tilted}, &scene),
+              grpc::StatusCode::INVALID_ARGUMENT, "frames[1].X_WC.rotation");
+  v1::ImportSceneRequest not_png = frame(rgb, depth);
+  not_png.mutable_frame()->mutable_depth()->set_encoding(v1::Image::ENCODING_PNG);
+  ExpectError(Import(scenes_, {Header("", camera), not_png}, &scene),
+              grpc::StatusCode::INVALID_ARGUMENT, "frames[0].depth");
+  ExpectError(Import(scenes_, {Header("", camera), frame(rgb, depth), Header("", camera)}, &scene),
+              grpc::StatusCode::INVALID_ARGUMENT, "second header");
+
+  v1::ListScenesResponse after;
+  ASSERT_TRUE(Call([&](auto* c) { return scenes_->ListScenes(c, {}, &after); }).ok());
+  EXPECT_EQ(after.scenes_size(), before.scenes_size());
+  // No staging folder is left behind either.
+  for (const auto& entry : fs::directory_iterator(*data_dir_ / "scenes")) {
+    EXPECT_EQ(entry.path().filename().string().rfind(".staging-", 0), std::string::npos)
+        << entry.path();
+  }
+}
+
+TEST_F(GraspingServerTest, ProcessSceneValidatesItsRequest) {
+  v1::ProcessSceneRequest request;
+  v1::Job job;
+  request.set_scene("scenes/nosuchscene");
+  ExpectError(Call([&](auto* c) { return scenes_->ProcessScene(c, request, &job); }),
+              grpc::StatusCode::NOT_FOUND, "scene: scene scenes/nosuchscene not found");
+  request.set_scene("scenes/../models");
+  ExpectError(Call([&](auto* c) { return scenes_->ProcessScene(c, request, &job); }),
+              grpc::StatusCode::INVALID_ARGUMENT, "scene");
+  request.set_scene((*scene_names_)[0]);
+  request.set_voxel_size_mm(0.1);
+  ExpectError(Call([&](auto* c) { return scenes_->ProcessScene(c, request, &job); }),
+              grpc::StatusCode::INVALID_ARGUMENT, "voxel_size_mm");
+}
+
+}  // namespace
+}  // namespace don::server
