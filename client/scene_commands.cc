@@ -1,4 +1,4 @@
-// donctl scenes collect | list | get | delete.
+// donctl scenes collect | process | list | get | delete.
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -46,6 +46,39 @@ int Collect(Context& context, const ParsedArgs& args) {
   context.Emit(ToValue(job), [&] {
     if (job.state() == v1::JOB_STATE_SUCCEEDED) {
       for (const std::string& scene : job.collect_scenes().scenes()) context.out() << scene << "\n";
+    } else {
+      PrintJob(context.out(), job);
+    }
+  });
+  return args.Bool("detach") ? kExitOk : JobExitCode(context, job);
+}
+
+int Process(Context& context, const ParsedArgs& args) {
+  v1::ProcessSceneRequest request;
+  request.set_request_id(args.String("request-id", NewRequestId()));
+  request.set_scene(ResourceName("scenes", args.positionals()[0]));
+  request.set_voxel_size_mm(args.Double("voxel-size-mm", 0));
+  request.set_force(args.Bool("force"));
+  auto stub = v1::SceneService::NewStub(context.channel());
+  auto call = context.NewCall();
+  v1::Job job;
+  grpc::Status status = stub->ProcessScene(call.get(), request, &job);
+  if (!status.ok()) return context.Fail(status);
+  if (!args.Bool("detach")) {
+    if (!context.json()) context.err() << "processing: " << job.name() << "\n";
+    v1::Job last;
+    status = WatchToEnd(context, job.name(), /*training=*/false, &last);
+    if (!status.ok()) return context.Fail(status);
+    job = last;
+  }
+  context.Emit(ToValue(job), [&] {
+    if (job.state() == v1::JOB_STATE_SUCCEEDED && job.has_process_scene()) {
+      const v1::ProcessSceneResult& r = job.process_scene();
+      context.out() << absl::StrFormat("%s: %d frames, %d fused, %d objects, %d frames without "
+                                       "the object, mesh %d vertices\n",
+                                       r.scene(), r.frames(), r.frames_fused(), r.objects(),
+                                       r.frames_with_empty_mask(),
+                                       static_cast<int64_t>(r.mesh_vertices()));
     } else {
       PrintJob(context.out(), job);
     }
@@ -159,6 +192,24 @@ std::vector<Command> SceneCommands() {
                          {"request_id", "--request-id"}};
   collect.run = Collect;
 
+  Command process;
+  process.group = "scenes";
+  process.verb = "process";
+  process.arguments = "SCENE";
+  process.min_positionals = process.max_positionals = 1;
+  process.summary =
+      "fusion, change-detection masks and rendered depth for a stored scene (a job); waits "
+      "unless --detach";
+  process.flags = {
+      {"voxel-size-mm", Kind::kDouble, "MM", "TSDF voxel, 0.5..50 (default 3)"},
+      {"force", Kind::kBool, "", "rerun every step even when its outputs are up to date"},
+      {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
+      {"detach", Kind::kBool, "", "print the job and return without waiting"},
+  };
+  process.field_flags = {{"voxel_size_mm", "--voxel-size-mm"}, {"scene", "SCENE"},
+                         {"request_id", "--request-id"}};
+  process.run = Process;
+
   Command list;
   list.group = "scenes";
   list.verb = "list";
@@ -181,7 +232,7 @@ std::vector<Command> SceneCommands() {
   remove.min_positionals = remove.max_positionals = 1;
   remove.summary = "delete a scene and its files";
   remove.run = Delete;
-  return {collect, list, get, remove};
+  return {collect, process, list, get, remove};
 }
 
 }  // namespace don::client

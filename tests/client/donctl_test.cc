@@ -206,13 +206,26 @@ TEST_F(DonctlTest, CollectsListsGetsAndDeletesAScene) {
   EXPECT_THAT(r.out, HasSubstr("camera: 160x120"));
   EXPECT_THAT(r.out, HasSubstr("objects: mug"));
 
+  // Processing: fusion, masks and rendered depth, as a job in the processing lane.
+  r = Donctl({"scenes", "process", scene});
+  ASSERT_EQ(r.code, 0) << Describe(r);
+  EXPECT_THAT(r.out, HasSubstr(scene + ": "));
+  EXPECT_THAT(r.out, HasSubstr(" objects"));
+  r = Donctl({"scenes", "get", scene});
+  EXPECT_THAT(r.out, HasSubstr("masks: yes"));
+  EXPECT_EQ(Donctl({"scenes", "process", "scenes/nope"}).code, 3);
+
   r = Donctl({"--json", "jobs", "list", "--state=succeeded"});
   ASSERT_EQ(r.code, 0) << Describe(r);
   const auto jobs = Parse<don::v1::ListJobsResponse>(r);
-  ASSERT_EQ(jobs.jobs_size(), 1);
-  EXPECT_EQ(jobs.jobs(0).type(), don::v1::JOB_TYPE_COLLECT_SCENES);
-  EXPECT_EQ(jobs.jobs(0).collect_scenes().scenes(0), scene);
-  r = Donctl({"jobs", "get", jobs.jobs(0).name()});
+  ASSERT_EQ(jobs.jobs_size(), 2);  // the collection and the processing
+  int collect = -1;
+  for (int i = 0; i < jobs.jobs_size(); ++i) {
+    if (jobs.jobs(i).type() == don::v1::JOB_TYPE_COLLECT_SCENES) collect = i;
+  }
+  ASSERT_GE(collect, 0);
+  EXPECT_EQ(jobs.jobs(collect).collect_scenes().scenes(0), scene);
+  r = Donctl({"jobs", "get", jobs.jobs(collect).name()});
   EXPECT_EQ(r.code, 0) << Describe(r);
   EXPECT_THAT(r.out, HasSubstr("COLLECT_SCENES  SUCCEEDED"));
   EXPECT_EQ(Donctl({"jobs", "list", "--state=sleeping"}).code, 2);
