@@ -1,5 +1,7 @@
 // donctl scenes collect | process | list | get | delete.
 
+#include <functional>
+
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
@@ -15,6 +17,27 @@ using Kind = FlagSpec::Kind;
 
 std::vector<std::string> Strings(const google::protobuf::RepeatedPtrField<std::string>& values) {
   return {values.begin(), values.end()};
+}
+
+// Waits for the job unless --detach (printing "<verb>: jobs/ID" first), then prints it: the
+// `succeeded` summary when it succeeded, the job otherwise.
+int FinishJob(Context& context, const ParsedArgs& args, const char* verb, v1::Job job,
+              const std::function<void(const v1::Job&)>& succeeded) {
+  if (!args.Bool("detach")) {
+    if (!context.json()) context.err() << verb << ": " << job.name() << "\n";
+    v1::Job last;
+    grpc::Status status = WatchToEnd(context, job.name(), /*training=*/false, &last);
+    if (!status.ok()) return context.Fail(status);
+    job = last;
+  }
+  context.Emit(ToValue(job), [&] {
+    if (job.state() == v1::JOB_STATE_SUCCEEDED) {
+      succeeded(job);
+    } else {
+      PrintJob(context.out(), job);
+    }
+  });
+  return args.Bool("detach") ? kExitOk : JobExitCode(context, job);
 }
 
 int Collect(Context& context, const ParsedArgs& args) {
@@ -36,21 +59,9 @@ int Collect(Context& context, const ParsedArgs& args) {
   v1::Job job;
   grpc::Status status = stub->CollectScenes(call.get(), request, &job);
   if (!status.ok()) return context.Fail(status);
-  if (!args.Bool("detach")) {
-    if (!context.json()) context.err() << "collecting: " << job.name() << "\n";
-    v1::Job last;
-    status = WatchToEnd(context, job.name(), /*training=*/false, &last);
-    if (!status.ok()) return context.Fail(status);
-    job = last;
-  }
-  context.Emit(ToValue(job), [&] {
-    if (job.state() == v1::JOB_STATE_SUCCEEDED) {
-      for (const std::string& scene : job.collect_scenes().scenes()) context.out() << scene << "\n";
-    } else {
-      PrintJob(context.out(), job);
-    }
+  return FinishJob(context, args, "collecting", job, [&](const v1::Job& done) {
+    for (const std::string& scene : done.collect_scenes().scenes()) context.out() << scene << "\n";
   });
-  return args.Bool("detach") ? kExitOk : JobExitCode(context, job);
 }
 
 int Process(Context& context, const ParsedArgs& args) {
@@ -64,26 +75,13 @@ int Process(Context& context, const ParsedArgs& args) {
   v1::Job job;
   grpc::Status status = stub->ProcessScene(call.get(), request, &job);
   if (!status.ok()) return context.Fail(status);
-  if (!args.Bool("detach")) {
-    if (!context.json()) context.err() << "processing: " << job.name() << "\n";
-    v1::Job last;
-    status = WatchToEnd(context, job.name(), /*training=*/false, &last);
-    if (!status.ok()) return context.Fail(status);
-    job = last;
-  }
-  context.Emit(ToValue(job), [&] {
-    if (job.state() == v1::JOB_STATE_SUCCEEDED && job.has_process_scene()) {
-      const v1::ProcessSceneResult& r = job.process_scene();
-      context.out() << absl::StrFormat("%s: %d frames, %d fused, %d objects, %d frames without "
-                                       "the object, mesh %d vertices\n",
-                                       r.scene(), r.frames(), r.frames_fused(), r.objects(),
-                                       r.frames_with_empty_mask(),
-                                       static_cast<int64_t>(r.mesh_vertices()));
-    } else {
-      PrintJob(context.out(), job);
-    }
+  return FinishJob(context, args, "processing", job, [&](const v1::Job& done) {
+    const v1::ProcessSceneResult& r = done.process_scene();
+    context.out() << absl::StrFormat(
+        "%s: %d frames, %d fused, %d objects, %d frames without the object, mesh %d vertices\n",
+        r.scene(), r.frames(), r.frames_fused(), r.objects(), r.frames_with_empty_mask(),
+        static_cast<int64_t>(r.mesh_vertices()));
   });
-  return args.Bool("detach") ? kExitOk : JobExitCode(context, job);
 }
 
 int List(Context& context, const ParsedArgs& args) {
