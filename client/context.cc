@@ -100,20 +100,7 @@ int Context::Fail(const grpc::Status& status) {
   const std::string hint = HintFor(status);
   const std::string message =
       absl::StrCat(StatusCodeName(status.error_code()), ": ", status.error_message());
-  if (options_.json) {
-    google::protobuf::Struct error;
-    (*error.mutable_fields())["code"] = StringValue(StatusCodeName(status.error_code()));
-    (*error.mutable_fields())["message"] = StringValue(status.error_message());
-    (*error.mutable_fields())["hint"] = StringValue(hint);
-    (*error.mutable_fields())["exit_code"] = NumberValue(code);
-    google::protobuf::Struct wrapper;
-    *(*wrapper.mutable_fields())["error"].mutable_struct_value() = error;
-    err_ << ToJson(wrapper) << "\n";
-  } else {
-    err_ << command_ << ": " << message << "\n";
-    if (!hint.empty()) err_ << "  hint: " << hint << "\n";
-  }
-  return code;
+  return Report(code, StatusCodeName(status.error_code()), status.error_message(), message, hint);
 }
 
 int Context::Fail(const absl::Status& status) {
@@ -123,10 +110,16 @@ int Context::Fail(const absl::Status& status) {
 }
 
 int Context::Fail(ExitCode code, const std::string& message, const std::string& hint) {
+  return Report(code,
+                code == kExitUsage ? "USAGE" : code == kExitNotFound ? "NOT_FOUND" : "ERROR",
+                message, message, hint);
+}
+
+int Context::Report(int code, const std::string& code_name, const std::string& message,
+                    const std::string& human_message, const std::string& hint) {
   if (options_.json) {
     google::protobuf::Struct error;
-    (*error.mutable_fields())["code"] =
-        StringValue(code == kExitUsage ? "USAGE" : code == kExitNotFound ? "NOT_FOUND" : "ERROR");
+    (*error.mutable_fields())["code"] = StringValue(code_name);
     (*error.mutable_fields())["message"] = StringValue(message);
     (*error.mutable_fields())["hint"] = StringValue(hint);
     (*error.mutable_fields())["exit_code"] = NumberValue(code);
@@ -134,7 +127,7 @@ int Context::Fail(ExitCode code, const std::string& message, const std::string& 
     *(*wrapper.mutable_fields())["error"].mutable_struct_value() = error;
     err_ << ToJson(wrapper) << "\n";
   } else {
-    err_ << command_ << ": " << message << "\n";
+    err_ << command_ << ": " << human_message << "\n";
     if (!hint.empty()) err_ << "  hint: " << hint << "\n";
   }
   return code;

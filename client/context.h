@@ -54,6 +54,10 @@ class Context {
   void Emit(const google::protobuf::Value& value, const std::function<void()>& human);
 
  private:
+  // Writes an error (JSON on stderr with --json, else "command: human_message" and the hint)
+  // and returns `code`.
+  int Report(int code, const std::string& code_name, const std::string& message,
+             const std::string& human_message, const std::string& hint);
   std::string HintFor(const grpc::Status& status) const;
 
   GlobalOptions options_;
