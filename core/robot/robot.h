@@ -70,6 +70,10 @@ class Robot {
   /// `approach_m` back along G's z axis, approach, close, lift.
   virtual absl::StatusOr<GraspOutcome> ExecuteGrasp(const geometry::RigidTransform& X_WG,
                                                     double approach_m) = 0;
+  /// Sets the hand-eye extrinsics X_EC used from now on by MoveCamera() and for the X_WC that
+  /// Capture() reports (e.g. the result of a calibration). Allowed while e-stopped.
+  /// INVALID_ARGUMENT if X_EC is not a finite rigid transform.
+  virtual absl::Status SetHandEyeExtrinsics(const geometry::RigidTransform& X_EC) = 0;
   /// Latches the emergency stop. Never fails, never queued.
   virtual void EStop() = 0;
   /// Clears the e-stop latch (and reopens the gripper).

@@ -20,6 +20,7 @@ SimRobot::SimRobot(std::unique_ptr<sim::SimWorld> world, const SimRobotOptions& 
       sensor_(std::move(sensor)),
       X_WE_(geometry::RigidTransform::Identity()),
       rng_(options.seed) {
+  true_X_EC_ = options.true_X_EC.value_or(options.X_EC);
   // Home: above the workspace, camera looking down.
   const Eigen::Vector3d centre = world_->workspace_centre_W();
   const geometry::RigidTransform X_WC =
@@ -75,7 +76,28 @@ absl::Status SimRobot::MoveEndEffector(const geometry::RigidTransform& X_WE) {
 }
 
 absl::Status SimRobot::MoveCamera(const geometry::RigidTransform& X_WC) {
-  return MoveEndEffector(X_WC * options_.X_EC.inverse());
+  geometry::RigidTransform X_EC;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    X_EC = options_.X_EC;
+  }
+  return MoveEndEffector(X_WC * X_EC.inverse());
+}
+
+absl::Status SimRobot::SetHandEyeExtrinsics(const geometry::RigidTransform& X_EC) {
+  if (!X_EC.translation().allFinite() || !X_EC.linear().allFinite() ||
+      (X_EC.linear().transpose() * X_EC.linear() - Eigen::Matrix3d::Identity()).norm() > 1e-6 ||
+      X_EC.linear().determinant() < 0) {
+    return absl::InvalidArgumentError("hand-eye extrinsics X_EC are not a finite rigid transform");
+  }
+  if (X_EC.translation().norm() > 1.0) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "hand-eye extrinsics put the camera %.3f m from the flange (more than 1 m)",
+        X_EC.translation().norm()));
+  }
+  std::lock_guard<std::mutex> lock(mutex_);
+  options_.X_EC = X_EC;
+  return absl::OkStatus();
 }
 
 absl::StatusOr<RgbdFrame> SimRobot::Capture() {
@@ -83,7 +105,7 @@ absl::StatusOr<RgbdFrame> SimRobot::Capture() {
   std::lock_guard<std::mutex> lock(mutex_);
   RgbdFrame frame;
   frame.X_WC = X_WE_ * options_.X_EC;
-  DON_RETURN_IF_ERROR(world_->RenderInto(options_.camera, frame.X_WC, &last_render_));
+  DON_RETURN_IF_ERROR(world_->RenderInto(options_.camera, X_WE_ * true_X_EC_, &last_render_));
   DON_ASSIGN_OR_RETURN(frame.depth_mm, sensor_.Measure(last_render_, options_.camera, &rng_));
   // Colour sensor noise (sigma 2 grey levels).
   cv::Mat noise(last_render_.rgb.size(), CV_16SC3);

@@ -9,6 +9,7 @@
 #include <atomic>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <random>
 
 #include "core/robot/robot.h"
@@ -21,6 +22,10 @@ struct SimRobotOptions {
   geometry::PinholeCamera camera = geometry::PinholeCamera::Carmine();
   /// Camera on the wrist: X_EC. Default: 10 cm ahead of the flange, looking along E's z.
   geometry::RigidTransform X_EC = DefaultX_EC();
+  /// Simulation only: where the camera is physically mounted, when that differs from the
+  /// nominal X_EC above (an uncalibrated wrist camera). Images are rendered from
+  /// X_WE * true_X_EC while poses are reported through the X_EC in use. Unset: X_EC.
+  std::optional<geometry::RigidTransform> true_X_EC;
   sim::DepthSensor::Options depth_sensor;
   uint32_t seed = 1;
   double reach_m = 1.6;
@@ -45,6 +50,7 @@ class SimRobot : public Robot {
   absl::Status SetGripper(bool closed) override;
   absl::StatusOr<GraspOutcome> ExecuteGrasp(const geometry::RigidTransform& X_WG,
                                             double approach_m) override;
+  absl::Status SetHandEyeExtrinsics(const geometry::RigidTransform& X_EC) override;
   void EStop() override { estopped_.store(true); }
   absl::Status Reset() override;
 
@@ -59,7 +65,8 @@ class SimRobot : public Robot {
            sim::DepthSensor sensor);
   absl::Status CheckNotStopped() const;
 
-  SimRobotOptions options_;
+  SimRobotOptions options_;  ///< options_.X_EC: the extrinsics in use (guarded by mutex_)
+  geometry::RigidTransform true_X_EC_;  ///< the physical mount
   std::unique_ptr<sim::SimWorld> world_;
   sim::DepthSensor sensor_;
   mutable std::mutex mutex_;

@@ -53,6 +53,47 @@ TEST(SimRobotTest, CaptureSeesTheObjectAtTheReportedPose) {
   EXPECT_GT(frame->timestamp_ns, 0);
 }
 
+TEST(SimRobotTest, MiscalibratedMountIsSeenInImagesAndFixedBySettingTheExtrinsics) {
+  auto world = sim::SimWorld::Create().value();
+  geometry::RigidTransform X_WO = geometry::RigidTransform::Identity();
+  X_WO.translation() = world->workspace_centre_W();
+  ASSERT_TRUE(world->AddObject(MakeCylinder(), X_WO).ok());
+  ASSERT_TRUE(world->Commit().ok());
+  SimRobotOptions options;
+  options.camera = geometry::PinholeCamera::Carmine().Scaled(0.25);
+  geometry::RigidTransform true_X_EC = options.X_EC;
+  true_X_EC.translation() += Eigen::Vector3d(0.02, 0.0, 0.0);  // 2 cm off along E's x
+  options.true_X_EC = true_X_EC;
+  auto robot = SimRobot::Create(std::move(world), options).value();
+
+  const Eigen::Vector3d top_W = X_WO.translation() + Eigen::Vector3d(0, 0, 0.08);
+  const auto X_WC = geometry::LookAt(top_W + Eigen::Vector3d(-0.3, 0.0, 0.4), top_W);
+  // The object's pixels as a camera truly at X_WC sees them.
+  Eigen::Vector3d unused;
+  auto ideal = MakeRobot(&unused);
+  ASSERT_TRUE(ideal->MoveCamera(X_WC).ok());
+  ASSERT_TRUE(ideal->Capture().ok());
+  const cv::Mat truth = ideal->last_ground_truth().instance.clone();
+  // How many pixels' object labels differ from that, with the camera sent to X_WC.
+  auto differing_pixels = [&]() {
+    EXPECT_TRUE(robot->MoveCamera(X_WC).ok());
+    auto frame = robot->Capture();
+    EXPECT_TRUE(frame.ok()) << frame.status();
+    EXPECT_TRUE(frame->X_WC.isApprox(X_WC, 1e-9));  // reported through the extrinsics in use
+    return cv::countNonZero(robot->last_ground_truth().instance != truth);
+  };
+  const int miscalibrated = differing_pixels();
+  ASSERT_TRUE(robot->SetHandEyeExtrinsics(true_X_EC).ok());
+  EXPECT_TRUE(robot->Status()->X_EC.isApprox(true_X_EC, 1e-12));
+  const int calibrated = differing_pixels();
+  EXPECT_GT(miscalibrated, 50);  // 2 cm at ~0.5 m: a shift of several pixels along the outline
+  EXPECT_LE(calibrated, 2);
+
+  geometry::RigidTransform bad = true_X_EC;
+  bad.linear() *= 2.0;
+  EXPECT_EQ(robot->SetHandEyeExtrinsics(bad).code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST(SimRobotTest, AntipodalGraspAroundCylinderHolds) {
   Eigen::Vector3d object_W;
   auto robot = MakeRobot(&object_W);
