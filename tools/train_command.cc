@@ -63,14 +63,32 @@ absl::Status TrainFromFlags(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(o.lr_decay, flags.Double("lr-decay", o.lr_decay, 0.01, 1.0));
   DON_ASSIGN_OR_RETURN(o.synthetic_pair_probability,
                        flags.Double("synthetic-pairs", o.synthetic_pair_probability, 0.0, 1.0));
+  DON_ASSIGN_OR_RETURN(o.cross_object_probability,
+                       flags.Double("cross-object", o.cross_object_probability, 0.0, 1.0));
+  DON_ASSIGN_OR_RETURN(o.synthetic_multi_object_probability,
+                       flags.Double("synthetic-multi-object",
+                                    o.synthetic_multi_object_probability, 0.0, 1.0));
+  DON_ASSIGN_OR_RETURN(o.cross_object_margin,
+                       flags.Double("cross-object-margin", o.cross_object_margin, 1e-3, 100.0));
+  if (flags.Has("scene-labels")) {
+    o.dataset.scene_labels = flags.List("scene-labels");
+    if (o.dataset.scene_labels.size() != o.scenes.size()) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "--scene-labels gives %d labels for %d scenes; give one per scene, in order",
+          o.dataset.scene_labels.size(), o.scenes.size()));
+    }
+  }
   o.initial_weights = flags.String("init", "");
   ProgressBar bar("train");
   DON_ASSIGN_OR_RETURN(
       training::TrainingResult result,
       training::Train(o, [&](const training::TrainingProgress& p) {
         bar.Update(p.step, p.total_steps,
-                   absl::StrFormat("steps  loss %.4f  hard-neg %.3f  %.2f steps/s", p.loss,
-                                   p.hard_negative_rate, p.steps_per_second)
+                   absl::StrFormat("steps  loss %.4f  hard-neg %.3f  %.2f steps/s%s", p.loss,
+                                   p.hard_negative_rate, p.steps_per_second,
+                                   o.cross_object_probability > 0
+                                       ? absl::StrFormat("  cross-obj %.4f", p.cross_object_loss)
+                                       : std::string())
                        .c_str());
         return true;
       }));
@@ -93,7 +111,8 @@ int RunTrain(int argc, char** argv) {
                              "background-randomization", "rotation", "colour-jitter",
                              "local-negatives", "local-radius", "exclusion-radius",
                              "masked-nonmatches", "background-nonmatches", "lr-decay-every",
-                             "lr-decay", "synthetic-pairs"});
+                             "lr-decay", "synthetic-pairs", "cross-object",
+                             "synthetic-multi-object", "cross-object-margin", "scene-labels"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "train");
   return ExitCodeFor(TrainFromFlags(*flags), "train");
 }

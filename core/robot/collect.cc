@@ -53,6 +53,8 @@ absl::StatusOr<CollectedScene> CollectScene(
     collected.object_descriptions.push_back(
         absl::StrCat(object.model->name, " (", object.deformation.DebugString(), ")"));
   }
+  // What the operator put on the table (not simulator ground truth: a lab records this too).
+  DON_RETURN_IF_ERROR(log->WriteObjectLabels(collected.objects));
   return collected;
 }
 

@@ -400,4 +400,40 @@ absl::Status SceneLog::Flush() const {
   return WritePoseData(frames_, images_dir() / "pose_data.yaml");
 }
 
+absl::StatusOr<std::vector<std::string>> SceneLog::ReadObjectLabels() const {
+  std::vector<std::string> labels;
+  if (!fs::exists(scene_info_path())) return labels;
+  DON_ASSIGN_OR_RETURN(YAML::Node root, LoadYaml(scene_info_path()));
+  const YAML::Node node = root.IsMap() ? root["object_labels"] : YAML::Node();
+  if (!node || !node.IsSequence()) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        scene_info_path().string(), " has no 'object_labels' list (expected object_labels: [name, ...])"));
+  }
+  try {
+    for (const YAML::Node& label : node) labels.push_back(label.as<std::string>());
+  } catch (const YAML::Exception& e) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(scene_info_path().string(), ": object_labels: ", e.what()));
+  }
+  for (const std::string& label : labels) {
+    if (label.empty()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat(scene_info_path().string(), " has an empty object label"));
+    }
+  }
+  return labels;
+}
+
+absl::Status SceneLog::WriteObjectLabels(const std::vector<std::string>& labels) const {
+  YAML::Emitter out;
+  out << YAML::BeginMap << YAML::Key << "object_labels" << YAML::Value << YAML::Flow
+      << YAML::BeginSeq;
+  for (const std::string& label : labels) {
+    if (label.empty()) return absl::InvalidArgumentError("an object label is empty");
+    out << label;
+  }
+  out << YAML::EndSeq << YAML::EndMap;
+  return WriteTextAtomically(scene_info_path(), std::string(out.c_str()) + "\n");
+}
+
 }  // namespace don::scene

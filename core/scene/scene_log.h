@@ -9,6 +9,10 @@
 //   <scene>/processed/image_masks/NNNNNN_mask.png   object mask, 0/1 (instance ids when several)
 //   <scene>/processed/rendered_images/NNNNNN_depth.png  depth rendered from the reconstruction
 //   <scene>/processed/fusion_mesh.ply               reconstruction
+//   <scene>/scene_info.yaml                         optional: {object_labels: [name, ...]},
+//                                                   what the operator placed in the scene (as
+//                                                   the original dataset's per-object scene
+//                                                   lists); used by cross-object training
 //
 // Conventions written down once:
 // - `camera_to_world` in pose_data.yaml is X_WC (pose of camera C in world W), quaternion order
@@ -101,6 +105,14 @@ class SceneLog {
   absl::Status WriteRenderedDepthMm(int index, const cv::Mat& depth_mm) const;
   /// Writes pose_data.yaml.
   absl::Status Flush() const;
+
+  /// The labels of the objects in the scene (scene_info.yaml), as given by whoever set the
+  /// scene up (a robot operator, or the simulated collection); empty when the file is absent.
+  /// INVALID_ARGUMENT naming the file when it exists but is malformed.
+  absl::StatusOr<std::vector<std::string>> ReadObjectLabels() const;
+  /// Writes scene_info.yaml atomically. INVALID_ARGUMENT for an empty label.
+  absl::Status WriteObjectLabels(const std::vector<std::string>& labels) const;
+  std::filesystem::path scene_info_path() const { return scene_dir_ / "scene_info.yaml"; }
 
  private:
   SceneLog(std::filesystem::path scene_dir, geometry::PinholeCamera camera,

@@ -1,5 +1,7 @@
 #include "core/training/dataset.h"
 
+#include <algorithm>
+
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
@@ -23,8 +25,14 @@ absl::StatusOr<std::unique_ptr<TrainingDataset>> TrainingDataset::Open(
     return absl::InvalidArgumentError(absl::StrFormat(
         "training resolution %dx%d is not positive", options.image_width, options.image_height));
   }
+  if (!options.scene_labels.empty() && options.scene_labels.size() != scene_dirs.size()) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "%d scene labels given for %d scenes; give one label per scene",
+        options.scene_labels.size(), scene_dirs.size()));
+  }
   std::vector<scene::SceneLog> scenes;
   std::vector<std::vector<int>> usable;
+  std::vector<std::vector<std::string>> labels;
   for (const auto& dir : scene_dirs) {
     auto log = scene::SceneLog::Open(dir);
     if (!log.ok()) {
@@ -55,6 +63,13 @@ absl::StatusOr<std::unique_ptr<TrainingDataset>> TrainingDataset::Open(
           dir.string(), static_cast<int>(log->FrameIndices().size()), without_mask,
           without_depth));
     }
+    if (options.scene_labels.empty()) {
+      auto scene_labels = log->ReadObjectLabels();
+      if (!scene_labels.ok()) return scene_labels.status();
+      labels.push_back(std::move(*scene_labels));
+    } else {
+      labels.push_back({options.scene_labels[scenes.size()]});
+    }
     scenes.push_back(std::move(*log));
     usable.push_back(std::move(frames));
   }
@@ -68,6 +83,18 @@ absl::StatusOr<std::unique_ptr<TrainingDataset>> TrainingDataset::Open(
   }
   std::unique_ptr<TrainingDataset> dataset(
       new TrainingDataset(options, std::move(scenes), std::move(usable), camera));
+  dataset->labels_ = std::move(labels);
+  dataset->other_object_scenes_.resize(dataset->scenes_.size());
+  for (size_t i = 0; i < dataset->scenes_.size(); ++i) {
+    const auto& li = dataset->labels_[i];
+    for (size_t j = 0; j < dataset->scenes_.size() && !li.empty(); ++j) {
+      const auto& lj = dataset->labels_[j];
+      bool disjoint = !lj.empty();
+      for (const auto& label : lj)
+        disjoint = disjoint && std::find(li.begin(), li.end(), label) == li.end();
+      if (disjoint) dataset->other_object_scenes_[i].push_back(static_cast<int>(j));
+    }
+  }
   dataset->partners_.resize(dataset->scenes_.size());
   for (size_t s = 0; s < dataset->scenes_.size(); ++s) {
     const auto& frames = dataset->usable_[s];
@@ -118,6 +145,22 @@ std::pair<int, int> TrainingDataset::SampleFrameOfOtherScene(int not_scene,
   if (s >= not_scene) ++s;
   std::uniform_int_distribution<size_t> pick(0, usable_[s].size() - 1);
   return {s, usable_[s][pick(*rng)]};
+}
+
+std::pair<int, int> TrainingDataset::SampleFrameWithOtherObjects(int scene,
+                                                                 std::mt19937* rng) const {
+  if (scene < 0 || scene >= num_scenes() || other_object_scenes_[scene].empty()) return {-1, -1};
+  const auto& others = other_object_scenes_[scene];
+  std::uniform_int_distribution<size_t> pick_scene(0, others.size() - 1);
+  const int s = others[pick_scene(*rng)];
+  std::uniform_int_distribution<size_t> pick(0, usable_[s].size() - 1);
+  return {s, usable_[s][pick(*rng)]};
+}
+
+bool TrainingDataset::HasCrossObjectPairs() const {
+  for (const auto& others : other_object_scenes_)
+    if (!others.empty()) return true;
+  return false;
 }
 
 absl::StatusOr<std::shared_ptr<const TrainingFrame>> TrainingDataset::Load(int scene,

@@ -30,6 +30,10 @@ struct DatasetOptions {
   double min_pair_distance_m = 0.2;
   /// Cache decoded frames in memory (about 0.5 MB per 320x240 frame).
   bool cache_frames = true;
+  /// The object label of each scene, in the order of the scene folders (for cross-object and
+  /// synthetic multi-object pairs). Empty: each scene's scene_info.yaml (scene/scene_log.h),
+  /// and no label for scenes without one.
+  std::vector<std::string> scene_labels;
 };
 
 /// One frame at the training resolution.
@@ -67,6 +71,14 @@ class TrainingDataset {
   /// returns scene -1 when the dataset has one scene.
   std::pair<int, int> SampleFrameOfOtherScene(int not_scene, std::mt19937* rng) const;
 
+  /// Object labels of scene i (empty when unknown).
+  const std::vector<std::string>& object_labels(int scene) const { return labels_[scene]; }
+  /// A random frame of a scene whose labelled objects are all different from those of `scene`
+  /// (both labelled); scene -1 when there is none.
+  std::pair<int, int> SampleFrameWithOtherObjects(int scene, std::mt19937* rng) const;
+  /// Whether some scene has a scene with other objects to pair with (cross-object pairs).
+  bool HasCrossObjectPairs() const;
+
   absl::StatusOr<std::shared_ptr<const TrainingFrame>> Load(int scene, int index) const;
 
  private:
@@ -79,6 +91,8 @@ class TrainingDataset {
   // Per scene, for each usable frame position, the positions of partner frames far enough away.
   std::vector<std::vector<std::vector<int>>> partners_;
   std::vector<int> scenes_with_pairs_;
+  std::vector<std::vector<std::string>> labels_;
+  std::vector<std::vector<int>> other_object_scenes_;  // per scene: scenes with disjoint labels
   geometry::PinholeCamera camera_;
   mutable std::mutex mutex_;
   mutable std::map<std::pair<int, int>, std::shared_ptr<const TrainingFrame>> cache_;

@@ -172,4 +172,28 @@ LossTerms PairLoss(const torch::Tensor& descriptors_a, const torch::Tensor& desc
   return ContrastiveLoss(descriptors_a, descriptors_b, supervision, options);
 }
 
+LossTerms CrossObjectLoss(const torch::Tensor& descriptors_a, const torch::Tensor& descriptors_b,
+                          const torch::Tensor& object_pixels_a,
+                          const torch::Tensor& object_pixels_b, double margin,
+                          bool hard_negative_scaling) {
+  TORCH_CHECK(descriptors_a.dim() == 3 && descriptors_b.dim() == 3,
+              "descriptor images must be D x H x W");
+  LossTerms terms;
+  if (object_pixels_a.numel() == 0 || object_pixels_b.numel() == 0) {
+    terms.total = (descriptors_a.sum() + descriptors_b.sum()) * 0.0;
+    return terms;
+  }
+  const torch::Tensor a = Gather(descriptors_a, object_pixels_a);  // N x D
+  const torch::Tensor b_uv = torch::zeros({a.size(0), 2}, torch::kFloat);
+  // Exclusion radius -1: no pixel of B is near a "true match" (there is none).
+  const HingeResult hinge = PoolHinge(a, b_uv, descriptors_b, object_pixels_b,
+                                      descriptors_b.size(2), margin, -1.0);
+  const int64_t denominator = hard_negative_scaling ? hinge.hard : hinge.total;
+  terms.total = hinge.sum / static_cast<double>(std::max<int64_t>(1, denominator));
+  terms.cross_object = terms.total.item<double>();
+  terms.hard_negative_rate =
+      hinge.total > 0 ? static_cast<double>(hinge.hard) / hinge.total : 0.0;
+  return terms;
+}
+
 }  // namespace don::training

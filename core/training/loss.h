@@ -57,7 +57,7 @@ struct PairSupervision {
 
 struct LossTerms {
   torch::Tensor total;  ///< scalar, differentiable
-  double match = 0, masked_nonmatch = 0, background_nonmatch = 0;
+  double match = 0, masked_nonmatch = 0, background_nonmatch = 0, cross_object = 0;
   /// Fraction of non-match terms that are > 0 (the hard negatives), over both pools.
   double hard_negative_rate = 0;
   int64_t matches = 0;
@@ -66,5 +66,16 @@ struct LossTerms {
 /// The loss of one pair. `descriptors_a` and `descriptors_b` are D x H x W.
 LossTerms PairLoss(const torch::Tensor& descriptors_a, const torch::Tensor& descriptors_b,
                    const PairSupervision& supervision, const LossOptions& options);
+
+/// Cross-object loss (paper §4.1.i): A and B show different objects, so every pixel of A's
+/// object is a non-match of every pixel of B's object. For object pixels a_i of A (N) and b_j of
+/// B (M), all N x M pairs, by one matrix product:
+///   L_cross = 1/N_hard sum_{i,j} max(0, margin - ||a_i - b_j||)^2
+/// with hard-negative scaling (N_hard = terms > 0) or, without it, divided by N x M. Reported as
+/// `cross_object` and `hard_negative_rate`.
+LossTerms CrossObjectLoss(const torch::Tensor& descriptors_a, const torch::Tensor& descriptors_b,
+                          const torch::Tensor& object_pixels_a,
+                          const torch::Tensor& object_pixels_b, double margin,
+                          bool hard_negative_scaling);
 
 }  // namespace don::training

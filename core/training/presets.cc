@@ -2,11 +2,13 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "core/common/status_macros.h"
 
 namespace don::training {
 
 std::vector<std::string> TrainingPresetNames() {
-  return {"cpu-default", "standard-so", "no-hard-neg", "no-masking", "schmidt"};
+  return {"cpu-default", "standard-so", "no-hard-neg", "no-masking", "schmidt",
+          "consistent", "specific", "specific-clutter"};
 }
 
 absl::Status ApplyTrainingPreset(const std::string& name, TrainerOptions* o) {
@@ -62,10 +64,21 @@ absl::Status ApplyTrainingPreset(const std::string& name, TrainerOptions* o) {
     o->rotation_probability = 0.0;
     o->background_randomization_probability = 0.5;
     o->checkpoint_every = 250;
-  } else if (name == "specific" || name == "consistent") {
-    return absl::UnimplementedError(absl::StrCat(
-        "preset '", name, "' needs the multi-object samplers (cross-object loss, synthetic "
-        "multi-object scenes), which are not built yet"));
+  } else if (name == "consistent" || name == "specific" || name == "specific-clutter") {
+    // The paper's multi-object modes (§4.1, §5.3), on the CPU default's network and loss.
+    // consistent: single-object within-scene pairs only; trained on scenes of several instances
+    //   of a class, the descriptors become consistent across the class.
+    // specific: half the pairs cross-object (every pixel of one object is a non-match of every
+    //   pixel of another), so objects, even of one class, occupy distinct descriptor regions.
+    // specific-clutter: a third within-scene, a third cross-object and a third synthetic
+    //   multi-object pairs (the paper's shoe-in-clutter network, appendix).
+    DON_RETURN_IF_ERROR(ApplyTrainingPreset("cpu-default", o));
+    if (name == "specific") {
+      o->cross_object_probability = 0.5;
+    } else if (name == "specific-clutter") {
+      o->cross_object_probability = 1.0 / 3.0;
+      o->synthetic_multi_object_probability = 1.0 / 3.0;
+    }
   } else {
     return absl::InvalidArgumentError(absl::StrCat("unknown preset '", name, "' (known: ",
                                                    absl::StrJoin(TrainingPresetNames(), ", "),

@@ -1,6 +1,7 @@
 #pragma once
 // Training presets: the paper's recipe (standard-SO, paper §5.1) and its ablations (Fig. 4:
-// no-hard-neg, no-masking, Schmidt), and the CPU default chosen for ~20 minutes on 2 cores.
+// no-hard-neg, no-masking, Schmidt), the multi-object modes (consistent, specific,
+// specific-clutter) and the CPU default chosen for ~20 minutes on 2 cores.
 // One table for the `don` tool and the server.
 
 #include <string>

@@ -11,8 +11,10 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
 #include "core/common/status_macros.h"
 #include "core/model/descriptor_net.h"
+#include "core/training/compositing.h"
 #include "core/training/loss.h"
 #include "opencv2/imgproc.hpp"
 
@@ -33,6 +35,20 @@ absl::Status ValidateTrainerOptions(const TrainerOptions& o) {
     return absl::InvalidArgumentError("non-match pool sizes must be >= 0");
   }
   if (o.checkpoint_every <= 0) return absl::InvalidArgumentError("checkpoint_every must be > 0");
+  for (double p : {o.cross_object_probability, o.synthetic_multi_object_probability}) {
+    if (!(p >= 0 && p <= 1)) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "cross_object_probability and synthetic_multi_object_probability must be in [0, 1] "
+          "(got ", p, ")"));
+    }
+  }
+  if (o.cross_object_probability + o.synthetic_multi_object_probability > 1.0 + 1e-9) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "cross_object_probability + synthetic_multi_object_probability = ",
+        o.cross_object_probability + o.synthetic_multi_object_probability, " exceeds 1"));
+  }
+  if (o.cross_object_pixels <= 0) return absl::InvalidArgumentError("cross_object_pixels must be > 0");
+  if (!(o.cross_object_margin > 0)) return absl::InvalidArgumentError("cross_object_margin must be > 0");
   DON_ASSIGN_OR_RETURN(LossType type, ParseLossType(o.loss.type));
   (void)type;
   return model::ValidateModelConfig(o.model);
@@ -180,7 +196,54 @@ struct PreparedPair {
   cv::Mat rgb_a, rgb_b;
   bool rotate_a = false, rotate_b = false;
   std::vector<int32_t> matches_a, matches_b, masked_pool, background_pool;
+  /// Cross-object pairs: no matches; object pixels of A and of B, all mutual non-matches.
+  bool cross_object = false;
+  bool synthetic_multi_object = false;
+  std::vector<int32_t> object_a, object_b;
 };
+
+std::vector<int32_t> SampleOnMask(const cv::Mat& mask, int count, std::mt19937* rng) {
+  std::vector<int32_t> on, picked;
+  for (int r = 0; r < mask.rows; ++r) {
+    const uint8_t* m = mask.ptr<uint8_t>(r);
+    for (int c = 0; c < mask.cols; ++c)
+      if (m[c]) on.push_back(r * mask.cols + c);
+  }
+  if (on.empty()) return picked;
+  std::uniform_int_distribution<size_t> index(0, on.size() - 1);
+  for (int i = 0; i < count; ++i) picked.push_back(on[index(*rng)]);
+  return picked;
+}
+
+// Augmentation shared by the pair types: background randomisation outside each image's mask,
+// colour jitter, and 180-degree rotations (the pixel indices follow).
+void Augment(const cv::Mat& mask_a, const cv::Mat& mask_b, const TrainerOptions& o,
+             std::mt19937* rng, PreparedPair* pair) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  if (unit(*rng) < o.background_randomization_probability)
+    RandomizeBackground(&pair->rgb_a, mask_a, rng);
+  if (unit(*rng) < o.background_randomization_probability)
+    RandomizeBackground(&pair->rgb_b, mask_b, rng);
+  if (o.colour_jitter > 0) {
+    JitterColour(&pair->rgb_a, o.colour_jitter, rng);
+    JitterColour(&pair->rgb_b, o.colour_jitter, rng);
+  }
+  pair->rotate_a = unit(*rng) < o.rotation_probability;
+  pair->rotate_b = unit(*rng) < o.rotation_probability;
+  // A 180-degree rotation maps flat index i to H*W - 1 - i.
+  const int32_t last = pair->rgb_a.rows * pair->rgb_a.cols - 1;
+  if (pair->rotate_a) {
+    cv::rotate(pair->rgb_a, pair->rgb_a, cv::ROTATE_180);
+    for (auto* list : {&pair->matches_a, &pair->object_a})
+      for (auto& i : *list) i = last - i;
+  }
+  if (pair->rotate_b) {
+    cv::rotate(pair->rgb_b, pair->rgb_b, cv::ROTATE_180);
+    for (auto* list : {&pair->matches_b, &pair->masked_pool, &pair->background_pool,
+                       &pair->object_b})
+      for (auto& i : *list) i = last - i;
+  }
+}
 
 absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const TrainerOptions& o,
                                          std::mt19937* rng) {
@@ -233,6 +296,28 @@ absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const T
       return prepared;
     }
   }
+  if (o.cross_object_probability > 0 && chance(*rng) < o.cross_object_probability) {
+    for (int attempt = 0; attempt < 20; ++attempt) {
+      const FramePair pair = dataset.SamplePair(rng);
+      const auto [scene_b, index_b] = dataset.SampleFrameWithOtherObjects(pair.scene, rng);
+      if (scene_b < 0) continue;
+      DON_ASSIGN_OR_RETURN(auto a, dataset.Load(pair.scene, pair.index_a));
+      DON_ASSIGN_OR_RETURN(auto b, dataset.Load(scene_b, index_b));
+      PreparedPair prepared;
+      prepared.cross_object = true;
+      prepared.object_a = SampleOnMask(a->geometry.mask, o.cross_object_pixels, rng);
+      prepared.object_b = SampleOnMask(b->geometry.mask, o.cross_object_pixels, rng);
+      if (prepared.object_a.empty() || prepared.object_b.empty()) continue;
+      prepared.rgb_a = a->rgb.clone();
+      prepared.rgb_b = b->rgb.clone();
+      Augment(a->geometry.mask, b->geometry.mask, o, rng, &prepared);
+      return prepared;
+    }
+    return absl::FailedPreconditionError(
+        "20 cross-object pairs in a row had an empty object mask or no scene with other objects");
+  }
+  const bool synthetic_multi = o.synthetic_multi_object_probability > 0 &&
+                               chance(*rng) < o.synthetic_multi_object_probability;
   for (int attempt = 0; attempt < 20; ++attempt) {
     const FramePair pair = dataset.SamplePair(rng);
     DON_ASSIGN_OR_RETURN(auto a, dataset.Load(pair.scene, pair.index_a));
@@ -243,32 +328,31 @@ absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const T
     PreparedPair prepared;
     prepared.rgb_a = a->rgb.clone();
     prepared.rgb_b = b->rgb.clone();
+    cv::Mat mask_a = a->geometry.mask, mask_b = b->geometry.mask;
+    if (synthetic_multi) {
+      // Paste another object (two frames of one scene with other objects) into A and B, and
+      // drop the matches it hides in either image.
+      const auto [scene_c, index_c] = dataset.SampleFrameWithOtherObjects(pair.scene, rng);
+      if (scene_c < 0) continue;
+      const auto& frames_c = dataset.frames(scene_c);
+      std::uniform_int_distribution<size_t> pick(0, frames_c.size() - 1);
+      DON_ASSIGN_OR_RETURN(auto c, dataset.Load(scene_c, index_c));
+      DON_ASSIGN_OR_RETURN(auto c2, dataset.Load(scene_c, frames_c[pick(*rng)]));
+      const PastedObject pasted_a =
+          PasteObjectNear(c->rgb, c->geometry.mask, mask_a, rng, &prepared.rgb_a);
+      const PastedObject pasted_b =
+          PasteObjectNear(c2->rgb, c2->geometry.mask, mask_b, rng, &prepared.rgb_b);
+      DropOccludedMatches(pasted_a.mask, pasted_b.mask, &matches.flat_a, &matches.flat_b);
+      if (matches.flat_a.size() < 50) continue;
+      mask_a = (mask_a != 0) | (pasted_a.mask != 0);
+      mask_b = (mask_b != 0) | (pasted_b.mask != 0);
+      prepared.synthetic_multi_object = true;
+    }
     prepared.matches_a = std::move(matches.flat_a);
     prepared.matches_b = std::move(matches.flat_b);
-    SamplePools(b->geometry.mask, o.masked_nonmatches, o.background_nonmatches, rng,
+    SamplePools(mask_b, o.masked_nonmatches, o.background_nonmatches, rng,
                 &prepared.masked_pool, &prepared.background_pool);
-    std::uniform_real_distribution<double> unit(0.0, 1.0);
-    if (unit(*rng) < o.background_randomization_probability)
-      RandomizeBackground(&prepared.rgb_a, a->geometry.mask, rng);
-    if (unit(*rng) < o.background_randomization_probability)
-      RandomizeBackground(&prepared.rgb_b, b->geometry.mask, rng);
-    if (o.colour_jitter > 0) {
-      JitterColour(&prepared.rgb_a, o.colour_jitter, rng);
-      JitterColour(&prepared.rgb_b, o.colour_jitter, rng);
-    }
-    prepared.rotate_a = unit(*rng) < o.rotation_probability;
-    prepared.rotate_b = unit(*rng) < o.rotation_probability;
-    // A 180-degree rotation maps flat index i to H*W - 1 - i.
-    const int32_t last = dataset.camera().width() * dataset.camera().height() - 1;
-    if (prepared.rotate_a) {
-      cv::rotate(prepared.rgb_a, prepared.rgb_a, cv::ROTATE_180);
-      for (auto& i : prepared.matches_a) i = last - i;
-    }
-    if (prepared.rotate_b) {
-      cv::rotate(prepared.rgb_b, prepared.rgb_b, cv::ROTATE_180);
-      for (auto* list : {&prepared.matches_b, &prepared.masked_pool, &prepared.background_pool})
-        for (auto& i : *list) i = last - i;
-    }
+    Augment(mask_a, mask_b, o, rng, &prepared);
     return prepared;
   }
   return absl::FailedPreconditionError(
@@ -349,7 +433,9 @@ std::string ConfigYaml(const TrainerOptions& o, int steps_done) {
       "image_height: %d\nloss: %s\nhard_negative_scaling: %s\nmasked_margin: %g\n"
       "background_margin: %g\ntemperature: %g\nsteps: %d\npairs_per_step: %d\n"
       "learning_rate: %g\nmatches_per_pair: %d\nmasked_nonmatches: %d\n"
-      "background_nonmatches: %d\nsample_matches_on_mask: %s\nseed: %d\nscenes:\n%s",
+      "background_nonmatches: %d\nsample_matches_on_mask: %s\ncross_object_probability: %g\n"
+      "synthetic_multi_object_probability: %g\ncross_object_margin: %g\nseed: %d\n"
+      "scenes:\n%s",
       model::BackboneName(o.model.backbone), model::DecoderName(o.model.decoder),
       o.model.descriptor_dim,
       o.model.normalize_descriptors ? "true" : "false", o.dataset.image_width,
@@ -357,6 +443,7 @@ std::string ConfigYaml(const TrainerOptions& o, int steps_done) {
       o.loss.masked_margin, o.loss.background_margin, o.loss.temperature, steps_done,
       o.pairs_per_step, o.learning_rate, o.matches_per_pair, o.masked_nonmatches,
       o.background_nonmatches, o.sample_matches_on_mask ? "true" : "false",
+      o.cross_object_probability, o.synthetic_multi_object_probability, o.cross_object_margin,
       static_cast<int>(o.seed), scenes);
 }
 
@@ -372,6 +459,8 @@ absl::Status WriteDescriptorStats(model::DescriptorNet& net, const TrainingDatas
   clean.background_randomization_probability = 0;
   clean.colour_jitter = 0;
   clean.matches_per_pair = 500;
+  clean.cross_object_probability = 0;
+  clean.synthetic_multi_object_probability = 0;
   for (int i = 0; i < 8; ++i) {
     auto pair = PreparePair(dataset, clean, &rng);
     if (!pair.ok()) continue;
@@ -417,6 +506,20 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
   torch::set_num_threads(std::max(1, o.num_threads));
   DON_ASSIGN_OR_RETURN(std::unique_ptr<TrainingDataset> dataset,
                        TrainingDataset::Open(o.scenes, o.dataset));
+  if ((o.cross_object_probability > 0 || o.synthetic_multi_object_probability > 0) &&
+      !dataset->HasCrossObjectPairs()) {
+    std::string labels;
+    for (int i = 0; i < dataset->num_scenes(); ++i) {
+      absl::StrAppend(&labels, i ? "; " : "", dataset->scene(i).scene_dir().filename().string(),
+                      ": ", dataset->object_labels(i).empty()
+                                ? "(no label)"
+                                : absl::StrJoin(dataset->object_labels(i), "+"));
+    }
+    return absl::FailedPreconditionError(absl::StrCat(
+        "cross-object and synthetic multi-object pairs need scenes of at least two different "
+        "labelled objects (scene_info.yaml object_labels, or scene labels given with the "
+        "scenes); the scenes have: ", labels));
+  }
   std::error_code error;
   fs::create_directories(o.output_dir, error);
   if (error || !fs::is_directory(o.output_dir)) {
@@ -453,8 +556,8 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
     if (!resume_dir.empty()) torch::load(optimizer, (resume_dir / "optimizer.pt").string());
     if (checkpoint.log.empty()) {
       checkpoint.log =
-          "step,loss,match,masked_nonmatch,background_nonmatch,hard_negative_rate,matches,lr,"
-          "seconds\n";
+          "step,loss,match,masked_nonmatch,background_nonmatch,cross_object,hard_negative_rate,"
+          "matches,lr,seconds\n";
     }
     TrainingResult result;
     result.resumed_from_step = checkpoint.step;
@@ -478,6 +581,18 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
       torch::Tensor total = torch::zeros({});
       TrainingProgress report;
       for (size_t p = 0; p < pairs.size(); ++p) {
+        if (pairs[p].cross_object) {
+          const LossTerms terms = CrossObjectLoss(
+              descriptors[2 * p], descriptors[2 * p + 1], ToIndexTensor(pairs[p].object_a),
+              ToIndexTensor(pairs[p].object_b), o.cross_object_margin,
+              o.loss.hard_negative_scaling);
+          total = total + terms.total;
+          report.cross_object_loss += terms.cross_object / pairs.size();
+          report.hard_negative_rate += terms.hard_negative_rate / pairs.size();
+          ++report.cross_object_pairs;
+          continue;
+        }
+        report.synthetic_multi_object_pairs += pairs[p].synthetic_multi_object;
         PairSupervision supervision;
         supervision.matches_a = ToIndexTensor(pairs[p].matches_a);
         supervision.matches_b = ToIndexTensor(pairs[p].matches_b);
@@ -507,9 +622,10 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
       report.learning_rate = lr;
       report.steps_per_second = (step - result.resumed_from_step) / std::max(1e-9, seconds);
       report.eta_seconds = (o.steps - step) / std::max(1e-9, report.steps_per_second);
-      absl::StrAppendFormat(&checkpoint.log, "%d,%.6f,%.6f,%.6f,%.6f,%.4f,%.0f,%.3g,%.2f\n", step,
-                            report.loss, report.match_loss, report.masked_nonmatch_loss,
-                            report.background_nonmatch_loss, report.hard_negative_rate,
+      absl::StrAppendFormat(&checkpoint.log, "%d,%.6f,%.6f,%.6f,%.6f,%.6f,%.4f,%.0f,%.3g,%.2f\n",
+                            step, report.loss, report.match_loss, report.masked_nonmatch_loss,
+                            report.background_nonmatch_loss, report.cross_object_loss,
+                            report.hard_negative_rate,
                             report.matches_per_pair, lr, seconds);
       checkpoint.step = step;
       const bool keep_going = !progress || progress(report);

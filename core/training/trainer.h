@@ -67,6 +67,18 @@ struct TrainerOptions {
   double synthetic_max_rotation_deg = 30.0;
   double synthetic_max_scale = 1.3;      ///< scale drawn log-uniformly in [1/s, s]
   double synthetic_elastic_px = 0.03;    ///< displacement amplitude, as a fraction of the width
+  /// Multi-object training (paper §4.1 and appendix). Each pair of a step is, with these
+  /// probabilities, a cross-object pair (frames of two scenes whose labelled objects differ:
+  /// every object pixel of one is a non-match of every object pixel of the other, see
+  /// CrossObjectLoss) or a synthetic multi-object pair (a within-scene pair with another
+  /// object's masked pixels pasted into both images: matches the paste occludes are dropped,
+  /// and the pasted pixels join B's mask, so its non-match pool covers them); otherwise a
+  /// single-object within-scene pair. Both need scene labels (DatasetOptions::scene_labels or
+  /// each scene's scene_info.yaml) naming at least two different objects.
+  double cross_object_probability = 0.0;
+  double synthetic_multi_object_probability = 0.0;
+  int cross_object_pixels = 1024;    ///< object pixels sampled in each image (all N x N pairs)
+  double cross_object_margin = 0.5;  ///< hinge margin of the cross-object non-matches
   int checkpoint_every = 100;
   int num_threads = 2;
   uint64_t seed = 1;
@@ -77,6 +89,8 @@ struct TrainerOptions {
 struct TrainingProgress {
   int step = 0, total_steps = 0;
   double loss = 0, match_loss = 0, masked_nonmatch_loss = 0, background_nonmatch_loss = 0;
+  double cross_object_loss = 0;  ///< mean over the step's pairs (0 for other pair types)
+  int cross_object_pairs = 0, synthetic_multi_object_pairs = 0;  ///< of this step's pairs
   double hard_negative_rate = 0;
   double matches_per_pair = 0;
   double steps_per_second = 0, eta_seconds = 0;

@@ -154,6 +154,25 @@ TEST(SceneLogTest, ErrorsNameTheProblem) {
   fs::remove_all(dir);
 }
 
+TEST(SceneLogTest, ObjectLabelsRoundTripAndMalformedFilesAreNamed) {
+  const fs::path dir = TempDir("labels");
+  auto log = SceneLog::Create(dir / "s", geometry::PinholeCamera::Carmine());
+  ASSERT_TRUE(log.ok());
+  auto none = log->ReadObjectLabels();
+  ASSERT_TRUE(none.ok()) << none.status();
+  EXPECT_TRUE(none->empty());
+  ASSERT_TRUE(log->WriteObjectLabels({"sneakers", "hat: stripes"}).ok());
+  auto labels = log->ReadObjectLabels();
+  ASSERT_TRUE(labels.ok()) << labels.status();
+  EXPECT_EQ(*labels, (std::vector<std::string>{"sneakers", "hat: stripes"}));
+  EXPECT_EQ(log->WriteObjectLabels({""}).code(), absl::StatusCode::kInvalidArgument);
+  std::ofstream(log->scene_info_path()) << "objects: 3\n";
+  auto bad = log->ReadObjectLabels();
+  EXPECT_EQ(bad.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(bad.status().message().find("scene_info.yaml"), std::string::npos);
+  fs::remove_all(dir);
+}
+
 TEST(FrameSelectionTest, KeepsFrameAfterEnoughMotion) {
   std::vector<geometry::RigidTransform> poses;
   for (int i = 0; i < 30; ++i) {

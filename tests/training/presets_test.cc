@@ -48,13 +48,34 @@ TEST(TrainingPresetsTest, StandardSoIsThePapersRecipeAndAblationsDifferByOneTric
   EXPECT_EQ(schmidt.background_randomization_probability, 0);
 }
 
-TEST(TrainingPresetsTest, UnknownAndUnbuiltPresetsAreClearErrors) {
+TEST(TrainingPresetsTest, MultiObjectModesSetTheirPairMixes) {
+  TrainerOptions consistent, specific, clutter, cpu;
+  ASSERT_TRUE(ApplyTrainingPreset("cpu-default", &cpu).ok());
+  ASSERT_TRUE(ApplyTrainingPreset("consistent", &consistent).ok());
+  ASSERT_TRUE(ApplyTrainingPreset("specific", &specific).ok());
+  ASSERT_TRUE(ApplyTrainingPreset("specific-clutter", &clutter).ok());
+  EXPECT_EQ(consistent.cross_object_probability, 0);
+  EXPECT_EQ(consistent.synthetic_multi_object_probability, 0);
+  EXPECT_EQ(consistent.model.descriptor_dim, cpu.model.descriptor_dim);
+  EXPECT_EQ(specific.cross_object_probability, 0.5);
+  EXPECT_EQ(specific.synthetic_multi_object_probability, 0);
+  EXPECT_NEAR(clutter.cross_object_probability, 1.0 / 3.0, 1e-12);
+  EXPECT_NEAR(clutter.synthetic_multi_object_probability, 1.0 / 3.0, 1e-12);
+  for (const std::string& name : TrainingPresetNames()) {
+    TrainerOptions o;
+    EXPECT_TRUE(ApplyTrainingPreset(name, &o).ok()) << name;
+    o.scenes = {"x"};
+    o.output_dir = "y";
+    EXPECT_TRUE(ValidateTrainerOptions(o).ok()) << name;
+  }
+}
+
+TEST(TrainingPresetsTest, UnknownPresetsAreClearErrors) {
   TrainerOptions o;
   const absl::Status status = ApplyTrainingPreset("schmidt-ish", &o);
   EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
   EXPECT_NE(status.message().find("preset"), std::string::npos);
   EXPECT_NE(status.message().find("standard-so"), std::string::npos);
-  EXPECT_EQ(ApplyTrainingPreset("consistent", &o).code(), absl::StatusCode::kUnimplemented);
 }
 
 }  // namespace

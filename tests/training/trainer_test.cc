@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 
 #include "core/training/loss.h"
 #include "gtest/gtest.h"
@@ -65,6 +66,36 @@ TEST(LossTest, NtXentPrefersTheTrueMatchAndHasGradients) {
   EXPECT_LT(good.hard_negative_rate, 0.05);
   bad.total.backward();
   EXPECT_GT(da.grad().abs().sum().item<double>(), 0.0);
+}
+
+TEST(LossTest, CrossObjectMatchesHandComputedValuesAndPushesObjectsApart) {
+  // D = 1: object pixels of A at 0 and 0.4, of B at 0.2 and 2.0; margin 0.5.
+  const torch::Tensor da = torch::tensor({0.f, 0.4f, 9.f}).reshape({1, 1, 3});
+  const torch::Tensor db = torch::tensor({0.2f, 2.0f, 9.f}).reshape({1, 1, 3});
+  const torch::Tensor pa = torch::tensor({0, 1}, torch::kInt64);
+  const torch::Tensor pb = torch::tensor({0, 1}, torch::kInt64);
+  // Pairs: |0-0.2| = 0.2 -> 0.09; |0-2| -> 0; |0.4-0.2| = 0.2 -> 0.09; |0.4-2| -> 0.
+  const LossTerms t = CrossObjectLoss(da, db, pa, pb, 0.5, true);
+  EXPECT_NEAR(t.cross_object, 0.18 / 2, 1e-5);  // two hard negatives
+  EXPECT_NEAR(t.hard_negative_rate, 0.5, 1e-9);
+  const LossTerms u = CrossObjectLoss(da, db, pa, pb, 0.5, false);
+  EXPECT_NEAR(u.cross_object, 0.18 / 4, 1e-5);  // all four pairs
+  // Minimising it on free descriptors separates the two objects beyond the margin.
+  torch::manual_seed(0);
+  torch::Tensor a = (torch::randn({4, 8, 8}) * 0.01).requires_grad_(true);
+  torch::Tensor b = (torch::randn({4, 8, 8}) * 0.01).requires_grad_(true);
+  const torch::Tensor all = torch::arange(0, 64, torch::kInt64);
+  const LossTerms start = CrossObjectLoss(a, b, all, all, 0.5, true);
+  EXPECT_GT(start.hard_negative_rate, 0.99);
+  torch::optim::Adam adam({a, b}, 0.02);
+  for (int i = 0; i < 300; ++i) {
+    adam.zero_grad();
+    CrossObjectLoss(a, b, all, all, 0.5, true).total.backward();
+    adam.step();
+  }
+  const LossTerms end = CrossObjectLoss(a, b, all, all, 0.5, true);
+  EXPECT_LT(end.hard_negative_rate, 0.02);
+  EXPECT_LT(end.cross_object, 0.1 * start.cross_object);
 }
 
 class TrainerTest : public ::testing::Test {
@@ -143,6 +174,46 @@ TEST_F(TrainerTest, SyntheticWarpedPairsAndColourJitterTrain) {
   });
   ASSERT_TRUE(result.ok()) << result.status();
   EXPECT_GT(matches, 50);  // warped pairs yield matches by construction
+}
+
+TEST_F(TrainerTest, CrossObjectAndSyntheticMultiObjectPairsTrainWithSceneLabels) {
+  TrainerOptions o = TinyOptions("multi");
+  o.steps = 6;
+  o.pairs_per_step = 3;
+  o.cross_object_probability = 0.4;
+  o.synthetic_multi_object_probability = 0.4;
+  // Without labels there is no way to know the scenes show different objects.
+  auto unlabelled = Train(o);
+  EXPECT_EQ(unlabelled.status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_NE(unlabelled.status().message().find("labelled"), std::string::npos)
+      << unlabelled.status().message();
+  EXPECT_NE(unlabelled.status().message().find("(no label)"), std::string::npos);
+  o.dataset.scene_labels = {"box"};
+  EXPECT_EQ(Train(o).status().code(), absl::StatusCode::kInvalidArgument);  // 1 label, 2 scenes
+  // Two scenes labelled with one object: still no pair of different objects.
+  o.dataset.scene_labels = {"box", "box"};
+  EXPECT_EQ(Train(o).status().code(), absl::StatusCode::kFailedPrecondition);
+
+  o.dataset.scene_labels = {"red_box", "blue_box"};
+  int cross = 0, synthetic = 0;
+  double cross_loss = 0;
+  auto result = Train(o, [&](const TrainingProgress& p) {
+    cross += p.cross_object_pairs;
+    synthetic += p.synthetic_multi_object_pairs;
+    cross_loss += p.cross_object_loss;
+    EXPECT_TRUE(std::isfinite(p.loss)) << p.step;
+    EXPECT_GE(p.hard_negative_rate, 0.0);
+    return true;
+  });
+  ASSERT_TRUE(result.ok()) << result.status();
+  // 18 pairs at 0.4 / 0.4 / 0.2: each type shows up (seeded, so this is deterministic).
+  EXPECT_GT(cross, 0);
+  EXPECT_GT(synthetic, 0);
+  EXPECT_LT(cross + synthetic, 18);
+  EXPECT_GT(cross_loss, 0.0);
+  std::ifstream config(o.output_dir / "config.yaml");
+  const std::string text((std::istreambuf_iterator<char>(config)), {});
+  EXPECT_NE(text.find("cross_object_probability: 0.4"), std::string::npos) << text;
 }
 
 TEST_F(TrainerTest, CancelCheckpointsAndResumeFinishes) {
