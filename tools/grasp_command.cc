@@ -4,8 +4,11 @@
 // object is placed, deformed and relit anew; the robot visits a few viewpoints, the model finds
 // the best match in each, the views are triangulated, a grasp is planned on the fused cloud
 // and executed. Success is scored with simulator ground truth (evaluation only): the grasp
-// holds and the grasp closes within 2 cm of the true location of the clicked point (distance from
-// the point to the segment between the two finger contacts).
+// holds, on the target object, and the grasp closes within 2 cm of the true location of the
+// clicked point (distance from the point to the segment between the two finger contacts).
+// --distractors places other objects with the target in every trial (clutter, e.g. other
+// instances of its class); --absent-trials N adds N trials without the target, scored by
+// whether the pipeline correctly reports that there is no match.
 
 #include <algorithm>
 #include <cstdio>
@@ -128,6 +131,24 @@ absl::Status Grasp(const Flags& flags) {
   }
   DON_ASSIGN_OR_RETURN(sim::ObjectLibrary library, sim::ObjectLibrary::Create());
   DON_ASSIGN_OR_RETURN(auto object_model, library.Load(object_name));
+  // Clutter: other objects placed with the target in every trial (e.g. other instances of its
+  // class), and trials without the target, where the right answer is NO_MATCH.
+  std::vector<std::shared_ptr<const sim::ObjectModel>> distractors;
+  for (const std::string& name : flags.List("distractors")) {
+    if (name == object_name) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "--distractors lists the target object '", name, "' itself"));
+    }
+    DON_ASSIGN_OR_RETURN(auto distractor, library.Load(name));
+    distractors.push_back(distractor);
+  }
+  DON_ASSIGN_OR_RETURN(const int absent_trials, flags.Int("absent-trials", 0, 0, 1000));
+  DON_ASSIGN_OR_RETURN(const int min_views, flags.Int("min-views", 2, 1, 16));
+  const grasp::GraspPlannerOptions planner_defaults;
+  DON_ASSIGN_OR_RETURN(const double max_antipodal_deg,
+                       flags.Double("max-antipodal-deg", planner_defaults.max_antipodal_deg, 1.0, 89.0));
+  DON_ASSIGN_OR_RETURN(const double antipodal_scale_deg,
+                       flags.Double("antipodal-scale-deg", planner_defaults.antipodal_scale_deg, 0.1, 1000.0));
   if (!out.empty()) {
     fs::create_directories(out);
     cv::Mat picture = reference_rgb.clone();
@@ -140,20 +161,32 @@ absl::Status Grasp(const Flags& flags) {
   robot_options.seed = static_cast<uint32_t>(seed);
   DON_ASSIGN_OR_RETURN(auto robot, robot::SimRobot::Create(std::move(world), robot_options));
   std::mt19937 rng(static_cast<uint32_t>(seed));
-  int successes = 0;
+  int successes = 0, no_match_correct = 0, wrong_object = 0;
   std::vector<double> errors_mm;
-  for (int trial = 0; trial < trials; ++trial) {
+  for (int trial = 0; trial < trials + absent_trials; ++trial) {
+    const bool present = trial < trials;
     sim::SimWorld& w = robot->world();
-    DON_RETURN_IF_ERROR(w.PlaceRandomly({object_model}, deformation, &rng));
+    std::vector<std::shared_ptr<const sim::ObjectModel>> placed_models = distractors;
+    if (present) placed_models.insert(placed_models.begin(), object_model);
+    if (placed_models.empty()) {
+      w.ClearObjects();
+    } else {
+      DON_RETURN_IF_ERROR(w.PlaceRandomly(placed_models, deformation, &rng));
+    }
     w.set_lighting(sim::SimWorld::RandomLighting(&rng));
     DON_RETURN_IF_ERROR(w.Commit());
-    const sim::PlacedObject& placed = w.objects().front();
-    const Eigen::Vector3d p_WTarget =
-        (placed.X_WO.cast<float>() *
-         sim::Deform({p_O}, object_model->mesh.Bounds(), placed.deformation)[0])
-            .cast<double>();
+    Eigen::Vector3d p_WTarget = Eigen::Vector3d::Constant(NAN);
+    for (const sim::PlacedObject& placed : w.objects()) {
+      if (!present || placed.model != object_model) continue;
+      p_WTarget = (placed.X_WO.cast<float>() *
+                   sim::Deform({p_O}, object_model->mesh.Bounds(), placed.deformation)[0])
+                      .cast<double>();
+    }
     grasp::GraspPipelineOptions options;
     options.match_threshold = info.match_threshold;
+    options.min_agreeing_views = min_views;
+    options.planner.max_antipodal_deg = max_antipodal_deg;
+    options.planner.antipodal_scale_deg = antipodal_scale_deg;
     const Eigen::Vector3d centre = w.workspace_centre_W() + Eigen::Vector3d(0, 0, 0.05);
     for (double azimuth : {0.0, 1.6, 3.14, 4.7}) {
       const Eigen::Vector3d eye =
@@ -181,6 +214,15 @@ absl::Status Grasp(const Flags& flags) {
     DON_ASSIGN_OR_RETURN(grasp::GraspPointOutcome outcome, pipeline.Run(*robot, matcher));
     bool success = false;
     double contact_mm = NAN, finger_mm = NAN;
+    if (!present) {
+      const bool correct = outcome.result == grasp::GraspPointResult::kNoMatch;
+      no_match_correct += correct;
+      std::printf("trial %d (target absent): %s; %s\n", trial,
+                  grasp::GraspPointResultName(outcome.result),
+                  correct ? "correctly no match" : "WRONG: reported a match");
+      (void)robot->Reset();
+      continue;
+    }
     if (outcome.result == grasp::GraspPointResult::kMatchFound) {
       errors_mm.push_back((outcome.p_W - p_WTarget).norm() * 1000.0);
       if (outcome.executed && outcome.grasp.contact) {
@@ -194,23 +236,34 @@ absl::Status Grasp(const Flags& flags) {
         // its top, yet grasps exactly that point).
         const double along = std::clamp((p_WTarget - mid).dot(y_G), -half, half);
         contact_mm = 1000.0 * (mid + along * y_G - p_WTarget).norm();
-        success = outcome.grasp.held && contact_mm <= 20.0;
+        const bool right_object = outcome.grasp.object_name == object_name;
+        wrong_object += outcome.grasp.held && !right_object;
+        success = outcome.grasp.held && right_object && contact_mm <= 20.0;
       }
     }
     successes += success;
     std::printf("trial %d: %s; located point error %.1f mm; grasp %.1f mm from target (nearest "
-                "finger %.1f mm); %s%s\n",
+                "finger %.1f mm); %s; %s%s\n",
                 trial, grasp::GraspPointResultName(outcome.result),
                 errors_mm.empty() || outcome.result != grasp::GraspPointResult::kMatchFound
                     ? NAN : errors_mm.back(),
-                contact_mm, finger_mm, success ? "SUCCESS" : "failed",
+                contact_mm, finger_mm,
+                !outcome.executed        ? "not executed"
+                : !outcome.grasp.contact ? "no contact"
+                : !outcome.grasp.held    ? "not held"
+                                         : ("held " + outcome.grasp.object_name).c_str(),
+                success ? "SUCCESS" : "failed",
                 outcome.detail.empty() ? "" : (" (" + outcome.detail + ")").c_str());
     (void)robot->Reset();
   }
   std::sort(errors_mm.begin(), errors_mm.end());
   const double median = errors_mm.empty() ? NAN : errors_mm[errors_mm.size() / 2];
-  std::printf("RESULT trials=%d successes=%d success_rate=%.3f median_point_error_mm=%.1f\n", trials,
-              successes, static_cast<double>(successes) / trials, median);
+  std::printf(
+      "RESULT trials=%d successes=%d success_rate=%.3f median_point_error_mm=%.1f "
+      "wrong_object_grasps=%d absent_trials=%d no_match_correct=%d no_match_rate=%.3f\n",
+      trials, successes, static_cast<double>(successes) / trials, median, wrong_object,
+      absent_trials, no_match_correct,
+      absent_trials > 0 ? static_cast<double>(no_match_correct) / absent_trials : NAN);
   return absl::OkStatus();
 }
 
@@ -219,7 +272,9 @@ absl::Status Grasp(const Flags& flags) {
 int RunGrasp(int argc, char** argv) {
   auto flags = Flags::Parse(argc, argv, 2,
                             {"model", "reference-scene", "reference-frame", "pixel", "trials",
-                             "deformation", "seed", "out", "threshold"});
+                             "deformation", "seed", "out", "threshold", "distractors",
+                             "absent-trials", "min-views", "max-antipodal-deg",
+                             "antipodal-scale-deg"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");
   return ExitCodeFor(Grasp(*flags), "grasp");
 }

@@ -114,6 +114,18 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
                                      point.status().message());
     return outcome;
   }
+  const int needed = std::min<int>(std::max(1, options_.min_agreeing_views),
+                                   static_cast<int>(options_.viewpoints_X_WC.size()));
+  if (static_cast<int>(point->inlier_views.size()) < needed) {
+    outcome.result = GraspPointResult::kNoMatch;
+    outcome.detail = absl::StrFormat(
+        "no match: %d view(s) matched under the threshold but only %d agree on one 3D point "
+        "(need %d); the target is probably not in view",
+        observations.size(), point->inlier_views.size(), needed);
+    outcome.p_W = point->p_W;
+    outcome.point = *std::move(point);
+    return outcome;
+  }
   outcome.p_W = point->p_W;
   outcome.point = *std::move(point);
 

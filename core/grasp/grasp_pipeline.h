@@ -54,6 +54,11 @@ struct GraspPipelineOptions {
   std::vector<geometry::RigidTransform> viewpoints_X_WC;
   /// A view's match counts when its distance is <= this (calibrated per model; > 0).
   double match_threshold = 0;
+  /// The target counts as found only when at least this many views' matches agree on one 3D
+  /// point (triangulation inliers; capped at the number of viewpoints). A lone match under the
+  /// threshold is more often another object that looks alike than the target seen once, so the
+  /// default of 2 turns those into NO_MATCH when the target is absent.
+  int min_agreeing_views = 2;
   DepthAtMatchOptions depth;
   TriangulationOptions triangulation;
   PointCloudOptions cloud;

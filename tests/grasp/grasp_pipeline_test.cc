@@ -152,6 +152,38 @@ TEST_F(GraspPipelineTest, ReportsNoMatchWithoutMovingTheGripper) {
   EXPECT_NE(outcome->detail.find("no match"), std::string::npos) << outcome->detail;
 }
 
+TEST_F(GraspPipelineTest, ReportsNoMatchWhenTheViewsMatchesDisagree) {
+  // Every view "matches" well under the threshold, but at a different place each time (as when
+  // the target is absent and each view picks whatever looks most alike): no two views agree on
+  // a 3D point, so the target is not found and nothing is grasped.
+  GraspPipelineOptions options;
+  options.viewpoints_X_WC = Viewpoints({-40, 0, 40});
+  options.match_threshold = kThreshold;
+  auto pipeline = GraspPipeline::Create(options);
+  ASSERT_TRUE(pipeline.ok());
+  int view = 0;
+  Matcher scattered = [&](const cv::Mat& rgb) -> absl::StatusOr<PixelMatch> {
+    PixelMatch match;
+    match.uv = Eigen::Vector2d(0.15 * rgb.cols + 0.35 * rgb.cols * view, 0.8 * rgb.rows);
+    match.distance = 0.0;
+    ++view;
+    return match;
+  };
+  auto outcome = pipeline->Run(*robot_, scattered);
+  ASSERT_TRUE(outcome.ok()) << outcome.status();
+  EXPECT_EQ(outcome->result, GraspPointResult::kNoMatch) << outcome->detail;
+  EXPECT_NE(outcome->detail.find("agree"), std::string::npos) << outcome->detail;
+  EXPECT_FALSE(outcome->executed);
+  // Accepting a single view restores the old behaviour: it goes on to plan a grasp.
+  options.min_agreeing_views = 1;
+  auto lenient = GraspPipeline::Create(options);
+  ASSERT_TRUE(lenient.ok());
+  view = 0;
+  auto single = lenient->Run(*robot_, scattered);
+  ASSERT_TRUE(single.ok()) << single.status();
+  EXPECT_NE(single->result, GraspPointResult::kNoMatch) << single->detail;
+}
+
 TEST_F(GraspPipelineTest, ReportsDepthInvalidForOneViewWithoutDepth) {
   GraspPipelineOptions options;
   // Looking horizontally: the top image row sees the sky (no depth).
