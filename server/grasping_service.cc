@@ -346,6 +346,11 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
                         request.viewpoint_count(), options_.max_viewpoints,
                         options_.default_viewpoints));
   }
+  if (request.min_agreeing_views() < 0 || request.min_agreeing_views() > options_.max_viewpoints) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("min_agreeing_views is %d; it must be 0..%d (0 = 2)",
+                        request.min_agreeing_views(), options_.max_viewpoints));
+  }
   if (!(std::isfinite(request.match_threshold()) && request.match_threshold() >= 0)) {
     return absl::InvalidArgumentError(
         absl::StrFormat("match_threshold is %g; it must be > 0 (0 = the model's)",
@@ -380,6 +385,9 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
   grasp::GraspPipelineOptions pipeline_options;
   pipeline_options.viewpoints_X_WC = GraspViewpoints(options_, viewpoint_count);
   pipeline_options.match_threshold = threshold;
+  if (request.min_agreeing_views() > 0) {
+    pipeline_options.min_agreeing_views = request.min_agreeing_views();
+  }
   pipeline_options.execute = request.execute();
   DON_ASSIGN_OR_RETURN(const grasp::GraspPipeline pipeline,
                        grasp::GraspPipeline::Create(pipeline_options));

@@ -122,8 +122,6 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
         "no match: %d view(s) matched under the threshold but only %d agree on one 3D point "
         "(need %d); the target is probably not in view",
         observations.size(), point->inlier_views.size(), needed);
-    outcome.p_W = point->p_W;
-    outcome.point = *std::move(point);
     return outcome;
   }
   outcome.p_W = point->p_W;

@@ -359,6 +359,7 @@ TEST_F(GraspingServerTest, GraspPointRunsThePipelineOnTheSimulatedRobot) {
   request.set_reference(reference.name());
   request.set_viewpoint_count(3);
   request.set_match_threshold(1e9);  // every view's best match counts
+  request.set_min_agreeing_views(1);  // even when the tiny model's matches disagree
   request.set_execute(true);
   request.set_return_images(true);
   v1::GraspPointResponse response;
@@ -451,6 +452,10 @@ TEST_F(GraspingServerTest, GraspPointErrors) {
   ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
               "match_threshold");
   request.set_match_threshold(1e9);
+  request.set_min_agreeing_views(-1);
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+              "min_agreeing_views");
+  request.set_min_agreeing_views(0);
 
   // E-stopped: refused before anything moves, until Reset.
   v1::RobotStatus robot_status;
