@@ -80,7 +80,7 @@ if(TARGET don_grasp)
   target_include_directories(don_grasp SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
   target_compile_definitions(don_grasp PRIVATE ${PCL_DEFINITIONS})
 endif()
-don_module(calib PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS Ceres::ceres)
+don_module(calib PUBLIC_DEPS don_geometry don_robot ${OpenCV_LIBS} PRIVATE_DEPS Ceres::ceres)
 
 # Command-line tool ----------------------------------------------------------------------
 file(GLOB DON_TOOL_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tools/*.cc)

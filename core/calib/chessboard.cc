@@ -91,10 +91,22 @@ absl::StatusOr<ChessboardDetection> DetectChessboard(const cv::Mat& image,
       grey = image;
     }
     const cv::Size pattern(board.inner_cols, board.inner_rows);
+    const int flags =
+        cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE | cv::CALIB_CB_FAST_CHECK;
     std::vector<cv::Point2f> found;
-    const bool ok = cv::findChessboardCorners(
-        grey, pattern, found,
-        cv::CALIB_CB_ADAPTIVE_THRESH | cv::CALIB_CB_NORMALIZE_IMAGE | cv::CALIB_CB_FAST_CHECK);
+    bool ok = cv::findChessboardCorners(grey, pattern, found, flags);
+    if (!ok && grey.cols < options.upscale_below_width_px) {
+      // Small squares merge in the detector's quad search; look again at an enlarged copy and
+      // map its corners back (resize maps source pixel centre x to (x + 0.5) s - 0.5).
+      const int scale = std::min(
+          4, (options.upscale_below_width_px + grey.cols - 1) / std::max(1, grey.cols));
+      cv::Mat enlarged;
+      cv::resize(grey, enlarged, cv::Size(), scale, scale, cv::INTER_LINEAR);
+      ok = cv::findChessboardCorners(enlarged, pattern, found, flags);
+      for (cv::Point2f& p : found) {
+        p = cv::Point2f((p.x + 0.5f) / scale - 0.5f, (p.y + 0.5f) / scale - 0.5f);
+      }
+    }
     if (!ok || static_cast<int>(found.size()) != board.num_corners()) {
       return absl::NotFoundError(absl::StrFormat("no %d x %d chessboard found in the %d x %d image",
                                                  board.inner_cols, board.inner_rows, image.cols,

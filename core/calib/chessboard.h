@@ -52,6 +52,11 @@ struct ChessboardDetectionOptions {
   int max_subpixel_half_window_px = 11;
   /// Reorder corners canonically (see the file comment). Intrinsics do not need it.
   bool canonical_order = true;
+  /// In images narrower than this, a board the detector misses is searched for again in a copy
+  /// enlarged to about this width (at most 4x): OpenCV's detector loses squares smaller than
+  /// about 10 px (e.g. a 9 x 6 board in a 160 x 120 image). The corners are refined in the
+  /// original image either way. 0 disables it.
+  int upscale_below_width_px = 640;
 };
 
 /// Finds the board in `image` (CV_8UC1, or CV_8UC3 in RGB or BGR order: only its grey level is

@@ -103,4 +103,33 @@ std::shared_ptr<ObjectModel> MakeChessboardTarget(const ChessboardTargetOptions&
   return model;
 }
 
+absl::StatusOr<std::unique_ptr<ScopedChessboardTarget>> ScopedChessboardTarget::Place(
+    SimWorld* world, const geometry::RigidTransform& X_WO, const ChessboardTargetOptions& options) {
+  DON_CHECK(world != nullptr);
+  std::unique_ptr<ScopedChessboardTarget> target(
+      new ScopedChessboardTarget(world, world->objects()));
+  world->ClearObjects();
+  absl::Status placed = world->AddObject(MakeChessboardTarget(options), X_WO).status();
+  if (placed.ok()) placed = world->Commit();
+  if (!placed.ok()) {
+    (void)target->Remove();  // the world as it was; the placement's error is the news
+    return placed;
+  }
+  target->X_WB_ = X_WO * ChessboardTargetX_OB(options);
+  return target;
+}
+
+ScopedChessboardTarget::~ScopedChessboardTarget() { (void)Remove(); }
+
+absl::Status ScopedChessboardTarget::Remove() {
+  if (removed_) return absl::OkStatus();
+  removed_ = true;
+  world_->ClearObjects();
+  // Added back in their order, so they get their instance ids again.
+  for (const PlacedObject& object : set_aside_) {
+    DON_RETURN_IF_ERROR(world_->AddObject(object.model, object.X_WO, object.deformation).status());
+  }
+  return world_->Commit();
+}
+
 }  // namespace don::sim

@@ -12,9 +12,12 @@
 // The texture is sRGB; black squares are grey level 20, white ones 235.
 
 #include <memory>
+#include <vector>
 
+#include "absl/status/statusor.h"
 #include "core/geometry/rigid_transform.h"
 #include "core/sim/mesh.h"
+#include "core/sim/world.h"
 
 namespace don::sim {
 
@@ -32,5 +35,33 @@ std::shared_ptr<ObjectModel> MakeChessboardTarget(const ChessboardTargetOptions&
 
 /// X_OB: the board frame B (see the file comment) in the target's object frame O.
 geometry::RigidTransform ChessboardTargetX_OB(const ChessboardTargetOptions& options = {});
+
+/// The target put alone on the table for a calibration: the world's objects are set aside
+/// while it lies there, and put back (same poses, deformations and instance ids) by Remove() or,
+/// failing that, the destructor. Not thread-safe: mutates the world (which must outlive it).
+class ScopedChessboardTarget {
+ public:
+  /// Sets the current objects aside, adds the target at X_WO (origin on the table) and commits.
+  static absl::StatusOr<std::unique_ptr<ScopedChessboardTarget>> Place(
+      SimWorld* world, const geometry::RigidTransform& X_WO,
+      const ChessboardTargetOptions& options = {});
+  ~ScopedChessboardTarget();
+  ScopedChessboardTarget(const ScopedChessboardTarget&) = delete;
+  ScopedChessboardTarget& operator=(const ScopedChessboardTarget&) = delete;
+
+  /// Where the board frame B lies: X_WO * X_OB.
+  const geometry::RigidTransform& X_WB() const { return X_WB_; }
+  /// Takes the target away and puts the objects back (and commits). Idempotent.
+  absl::Status Remove();
+
+ private:
+  ScopedChessboardTarget(SimWorld* world, std::vector<PlacedObject> set_aside)
+      : world_(world), set_aside_(std::move(set_aside)) {}
+
+  SimWorld* world_;
+  std::vector<PlacedObject> set_aside_;
+  geometry::RigidTransform X_WB_ = geometry::RigidTransform::Identity();
+  bool removed_ = false;
+};
 
 }  // namespace don::sim
