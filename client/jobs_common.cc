@@ -92,7 +92,32 @@ void PrintJob(std::ostream& out, const v1::Job& job) {
                              FormatDuration(t.seconds()));
     }
   }
+  if (job.has_calibration()) {
+    const v1::HandEyeCalibration& c = job.calibration();
+    out << absl::StrFormat("  calibration: rms %.3f px over %d/%d views, moved X_EC %.3f deg %.2f mm\n",
+                           c.rms_px(), c.views_used(), c.views_planned(), c.change_rotation_deg(),
+                           c.change_translation_mm());
+  }
   if (!job.request_id().empty()) out << "  request id: " << job.request_id() << "\n";
+}
+
+int FinishJob(Context& context, const ParsedArgs& args, const char* verb, v1::Job job,
+              const std::function<void(const v1::Job&)>& succeeded) {
+  if (!args.Bool("detach")) {
+    if (!context.json()) context.err() << verb << ": " << job.name() << "\n";
+    v1::Job last;
+    grpc::Status status = WatchToEnd(context, job.name(), /*training=*/false, &last);
+    if (!status.ok()) return context.Fail(status);
+    job = last;
+  }
+  context.Emit(ToValue(job), [&] {
+    if (job.state() == v1::JOB_STATE_SUCCEEDED) {
+      succeeded(job);
+    } else {
+      PrintJob(context.out(), job);
+    }
+  });
+  return args.Bool("detach") ? kExitOk : JobExitCode(context, job);
 }
 
 std::string NewRequestId() {

@@ -2,6 +2,7 @@
 // Job helpers shared by the commands that start jobs (scenes collect, train) and `jobs`:
 // watching a job to its end with a live progress line, printing a job, and its exit code.
 
+#include <functional>
 #include <ostream>
 #include <string>
 
@@ -23,6 +24,12 @@ int JobExitCode(Context& context, const v1::Job& job);
 
 /// Human description of a job over a few lines.
 void PrintJob(std::ostream& out, const v1::Job& job);
+
+/// For the commands that start a job: waits for it unless --detach (printing "<verb>: jobs/ID"
+/// on stderr first), then prints it (the `succeeded` summary when it succeeded, the job
+/// otherwise) and returns the exit code (0 with --detach).
+int FinishJob(Context& context, const ParsedArgs& args, const char* verb, v1::Job job,
+              const std::function<void(const v1::Job&)>& succeeded);
 
 /// A fresh random request id (32 hex digits), so that a retried create is not run twice.
 std::string NewRequestId();

@@ -1,4 +1,4 @@
-// donctl robot status | estop | reset | capture | gripper | move.
+// donctl robot status | estop | reset | capture | gripper | move | calibrate | calibration.
 
 #include <filesystem>
 
@@ -8,7 +8,9 @@
 #include "absl/strings/str_split.h"
 #include "client/context.h"
 #include "client/images.h"
+#include "client/jobs_common.h"
 #include "client/output.h"
+#include "proto/don/v1/calibration.grpc.pb.h"
 #include "proto/don/v1/robot.grpc.pb.h"
 
 namespace don::client {
@@ -182,6 +184,82 @@ int Capture(Context& context, const ParsedArgs& args) {
   return kExitOk;
 }
 
+void PrintCalibration(std::ostream& out, const v1::HandEyeCalibration& c) {
+  out << "hand-eye calibration from " << (c.job().empty() ? "-" : c.job()) << ", "
+      << FormatTime(c.create_time()) << "\n";
+  out << "  X_EC:   " << FormatPose(c.x_ec()) << "\n";
+  out << "  before: " << FormatPose(c.x_ec_before())
+      << absl::StrFormat("  (moved %.3f deg, %.2f mm)\n", c.change_rotation_deg(),
+                         c.change_translation_mm());
+  out << absl::StrFormat("  rms %.3f px over %d of %d views", c.rms_px(), c.views_used(),
+                         c.views_planned());
+  if (c.views_unreachable() > 0) out << absl::StrFormat(" (%d unreachable)", c.views_unreachable());
+  out << absl::StrFormat("; closed form (%s) %.3f px\n", c.closed_form_method(),
+                         c.closed_form_rms_px());
+  const v1::Vector3& r = c.rotation_std_deg();
+  const v1::Vector3& t = c.translation_std_mm();
+  out << absl::StrFormat(
+      "  1-sigma: rotation %.3f deg (camera x %.3f, y %.3f, z %.3f), translation %.2f mm "
+      "(flange x %.2f, y %.2f, z %.2f)\n",
+      c.rotation_std_total_deg(), r.x(), r.y(), r.z(), c.translation_std_total_mm(), t.x(), t.y(),
+      t.z());
+  out << absl::StrFormat("  board: %d x %d inner corners, %.1f mm squares, X_WB: ",
+                         c.board().inner_cols(), c.board().inner_rows(),
+                         c.board().square_size_mm())
+      << FormatPose(c.x_wb()) << "\n";
+}
+
+/// "9x6" into 9 columns and 6 rows.
+bool ParseBoard(const std::string& text, int* cols, int* rows) {
+  const std::vector<std::string> parts = absl::StrSplit(text, 'x');
+  return parts.size() == 2 && absl::SimpleAtoi(parts[0], cols) &&
+         absl::SimpleAtoi(parts[1], rows);
+}
+
+int Calibrate(Context& context, const ParsedArgs& args) {
+  v1::CalibrateRequest request;
+  request.set_request_id(args.String("request-id", NewRequestId()));
+  if (args.Has("board")) {
+    int cols = 0, rows = 0;
+    if (!ParseBoard(args.String("board"), &cols, &rows)) {
+      return context.Fail(kExitUsage, "--board must be COLSxROWS inner corners, e.g. 9x6");
+    }
+    request.mutable_board()->set_inner_cols(cols);
+    request.mutable_board()->set_inner_rows(rows);
+  }
+  if (args.Has("square-mm")) request.mutable_board()->set_square_size_mm(args.Double("square-mm"));
+  if (args.Has("board-center")) {
+    std::vector<double> xyz;
+    if (!ParseNumbers(args.String("board-center"), 3, &xyz)) {
+      return context.Fail(kExitUsage, "--board-center must be X,Y,Z in metres (robot base frame)");
+    }
+    request.mutable_board_center_w()->set_x(xyz[0]);
+    request.mutable_board_center_w()->set_y(xyz[1]);
+    request.mutable_board_center_w()->set_z(xyz[2]);
+  }
+  request.set_view_count(static_cast<int>(args.Int("views", 0)));
+  request.set_seed(static_cast<uint32_t>(args.Int("seed", 0)));
+  auto stub = v1::CalibrationService::NewStub(context.channel());
+  auto call = context.NewCall();
+  v1::Job job;
+  grpc::Status status = stub->Calibrate(call.get(), request, &job);
+  if (!status.ok()) return context.Fail(status);
+  return FinishJob(context, args, "calibrating", job, [&](const v1::Job& done) {
+    PrintCalibration(context.out(), done.calibration());
+    context.out() << "  stored and in use: captures report poses through this X_EC\n";
+  });
+}
+
+int Calibration(Context& context, const ParsedArgs&) {
+  auto stub = v1::CalibrationService::NewStub(context.channel());
+  auto call = context.NewCall();
+  v1::HandEyeCalibration calibration;
+  grpc::Status status = stub->GetCalibration(call.get(), v1::GetCalibrationRequest(), &calibration);
+  if (!status.ok()) return context.Fail(status);
+  context.Emit(ToValue(calibration), [&] { PrintCalibration(context.out(), calibration); });
+  return kExitOk;
+}
+
 Command Simple(const std::string& verb, const std::string& summary,
                std::function<int(Context&, const ParsedArgs&)> run) {
   Command command;
@@ -214,7 +292,30 @@ std::vector<Command> RobotCommands() {
       {"wxyz", Kind::kString, "W,X,Y,Z", "orientation quaternion (default 1,0,0,0)"},
   };
   move.field_flags = {{"X_WC", "--xyz/--wxyz"}, {"X_WE", "--xyz/--wxyz"}};
-  return {status, estop, reset, capture, gripper, move};
+  Command calibrate = Simple(
+      "calibrate",
+      "hand-eye calibration: views around a chessboard, solve X_EC, store and apply it (a job)",
+      Calibrate);
+  calibrate.flags = {
+      {"board", Kind::kString, "COLSxROWS", "inner corners of the chessboard (default 9x6)"},
+      {"square-mm", Kind::kDouble, "MM", "side of one square (default 30)"},
+      {"board-center", Kind::kString, "X,Y,Z",
+       "where the board's centre lies, metres, robot base frame (default: workspace centre)"},
+      {"views", Kind::kInt, "N", "views to plan, 6..64 (default 16)"},
+      {"seed", Kind::kInt, "N", "jitter of the planned views (default 1)"},
+      {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
+      {"detach", Kind::kBool, "", "print the job and return without waiting"},
+  };
+  calibrate.field_flags = {{"board", "--board"},
+                           {"board.inner_cols", "--board"},
+                           {"board.inner_rows", "--board"},
+                           {"board.square_size_mm", "--square-mm"},
+                           {"board_center_W", "--board-center"},
+                           {"view_count", "--views"},
+                           {"request_id", "--request-id"}};
+  Command calibration = Simple("calibration", "show the stored hand-eye calibration (in use)",
+                               Calibration);
+  return {status, estop, reset, capture, gripper, move, calibrate, calibration};
 }
 
 }  // namespace don::client

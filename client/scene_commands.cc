@@ -19,27 +19,6 @@ std::vector<std::string> Strings(const google::protobuf::RepeatedPtrField<std::s
   return {values.begin(), values.end()};
 }
 
-// Waits for the job unless --detach (printing "<verb>: jobs/ID" first), then prints it: the
-// `succeeded` summary when it succeeded, the job otherwise.
-int FinishJob(Context& context, const ParsedArgs& args, const char* verb, v1::Job job,
-              const std::function<void(const v1::Job&)>& succeeded) {
-  if (!args.Bool("detach")) {
-    if (!context.json()) context.err() << verb << ": " << job.name() << "\n";
-    v1::Job last;
-    grpc::Status status = WatchToEnd(context, job.name(), /*training=*/false, &last);
-    if (!status.ok()) return context.Fail(status);
-    job = last;
-  }
-  context.Emit(ToValue(job), [&] {
-    if (job.state() == v1::JOB_STATE_SUCCEEDED) {
-      succeeded(job);
-    } else {
-      PrintJob(context.out(), job);
-    }
-  });
-  return args.Bool("detach") ? kExitOk : JobExitCode(context, job);
-}
-
 int Collect(Context& context, const ParsedArgs& args) {
   v1::CollectScenesRequest request;
   request.set_request_id(args.String("request-id", NewRequestId()));

@@ -3,6 +3,7 @@
 #include "absl/strings/str_cat.h"
 #include "core/common/status_macros.h"
 #include "google/protobuf/util/json_util.h"
+#include "server/calibration_runner.h"
 #include "server/pagination.h"
 #include "server/proto_convert.h"
 #include "server/resource_names.h"
@@ -62,6 +63,8 @@ v1::Job JobToProto(const JobRecord& job) {
     proto.set_type(v1::JOB_TYPE_TRAIN_MODEL);
   } else if (job.type == kProcessSceneJobType) {
     proto.set_type(v1::JOB_TYPE_PROCESS_SCENE);
+  } else if (job.type == kCalibrateHandEyeJobType) {
+    proto.set_type(v1::JOB_TYPE_CALIBRATE_HAND_EYE);
   }
   proto.set_state(StateToProto(job.state));
   proto.set_request_id(job.request_id);
@@ -88,6 +91,11 @@ v1::Job JobToProto(const JobRecord& job) {
   if (job.type == kProcessSceneJobType && !job.result.empty()) {
     const auto parsed =
         google::protobuf::util::JsonStringToMessage(job.result, proto.mutable_process_scene());
+    DON_CHECK(parsed.ok());
+  }
+  if (job.type == kCalibrateHandEyeJobType && !job.result.empty()) {
+    const auto parsed =
+        google::protobuf::util::JsonStringToMessage(job.result, proto.mutable_calibration());
     DON_CHECK(parsed.ok());
   }
   proto.set_params_json(job.params);

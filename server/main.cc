@@ -3,6 +3,7 @@
 //   don_server --data_dir=DIR [--address=127.0.0.1:50051] [--robot=sim] [--camera_scale=1]
 //              [--max_message_mb=64] [--shutdown_grace_s=2] [--port_file=PATH]
 //              [--training_jobs=1] [--model_cache_mb=2048] [--torch_threads=2]
+//              [--sim_mount_error_mm=0] [--sim_mount_error_deg=0] [--sim_mount_seed=1]
 //
 // Listens on loopback by default. SIGTERM or SIGINT shut it down gracefully: running robot jobs
 // stop at once and are recorded INTERRUPTED, running training jobs checkpoint and are queued to
@@ -28,7 +29,8 @@ namespace {
 constexpr char kUsage[] =
     "usage: don_server --data_dir=DIR [--address=HOST:PORT] [--robot=sim] [--camera_scale=S]\n"
     "                  [--max_message_mb=N] [--shutdown_grace_s=S] [--port_file=PATH]\n"
-    "                  [--training_jobs=N] [--model_cache_mb=N] [--torch_threads=N]\n";
+    "                  [--training_jobs=N] [--model_cache_mb=N] [--torch_threads=N]\n"
+    "                  [--sim_mount_error_mm=MM] [--sim_mount_error_deg=DEG] [--sim_mount_seed=N]\n";
 
 int Fail(const std::string& message, int code) {
   std::fprintf(stderr, "don_server: %s\n%s", message.c_str(), code == 2 ? kUsage : "");
@@ -43,7 +45,8 @@ int main(int argc, char** argv) {
       {"address", "127.0.0.1:50051"}, {"data_dir", ""},         {"robot", "sim"},
       {"camera_scale", "1"},          {"max_message_mb", "64"}, {"port_file", ""},
       {"shutdown_grace_s", "2"},      {"training_jobs", "1"},   {"model_cache_mb", "2048"},
-      {"torch_threads", "2"}};
+      {"torch_threads", "2"},          {"sim_mount_error_mm", "0"}, {"sim_mount_error_deg", "0"},
+      {"sim_mount_seed", "1"}};
   std::map<std::string, std::string> flags = defaults;
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];
@@ -97,6 +100,17 @@ int main(int argc, char** argv) {
   if (!absl::SimpleAtoi(flags["torch_threads"], &options.torch_threads) ||
       options.torch_threads < 1 || options.torch_threads > 256) {
     return Fail("--torch_threads must be an integer in [1, 256]", 2);
+  }
+  if (!absl::SimpleAtod(flags["sim_mount_error_mm"], &options.sim_mount_error_mm) ||
+      !(options.sim_mount_error_mm >= 0 && options.sim_mount_error_mm <= 100)) {
+    return Fail("--sim_mount_error_mm must be a number of millimetres in [0, 100]", 2);
+  }
+  if (!absl::SimpleAtod(flags["sim_mount_error_deg"], &options.sim_mount_error_deg) ||
+      !(options.sim_mount_error_deg >= 0 && options.sim_mount_error_deg <= 30)) {
+    return Fail("--sim_mount_error_deg must be a number of degrees in [0, 30]", 2);
+  }
+  if (!absl::SimpleAtoi(flags["sim_mount_seed"], &options.sim_mount_seed)) {
+    return Fail("--sim_mount_seed must be a non-negative integer", 2);
   }
   if (options.data_dir.empty()) return Fail("--data_dir is required", 2);
 

@@ -8,6 +8,7 @@
 #include <cstring>
 
 #include "absl/strings/str_cat.h"
+#include "core/calib/robot_calibration.h"
 #include "core/common/status_macros.h"
 #include "core/robot/sim_robot.h"
 #include "core/sim/object_library.h"
@@ -15,6 +16,9 @@
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
 #include "grpcpp/server_builder.h"
+#include "server/calibration_runner.h"
+#include "server/calibration_service.h"
+#include "server/calibration_store.h"
 #include "server/descriptor_service.h"
 #include "server/grasping_service.h"
 #include "server/job_queue.h"
@@ -46,11 +50,13 @@ struct DonServer::State {
   std::unique_ptr<SceneStore> scenes;
   std::unique_ptr<ModelStore> models;
   std::unique_ptr<ReferenceStore> references;
+  std::unique_ptr<CalibrationStore> calibration;
   std::unique_ptr<robot::SimRobot> robot;
   std::unique_ptr<RobotOwner> owner;
   std::unique_ptr<SceneCollector> collector;
   std::unique_ptr<TrainingRunner> trainer;
   std::unique_ptr<SceneProcessingRunner> processor;
+  std::unique_ptr<CalibrationRunner> calibrator;
   std::unique_ptr<JobQueue> queue;
   std::unique_ptr<ModelRegistry> registry;
   std::unique_ptr<RobotServiceImpl> robot_service;
@@ -60,6 +66,7 @@ struct DonServer::State {
   std::unique_ptr<ModelServiceImpl> model_service;
   std::unique_ptr<DescriptorServiceImpl> descriptor_service;
   std::unique_ptr<GraspingServiceImpl> grasping_service;
+  std::unique_ptr<CalibrationServiceImpl> calibration_service;
 
   ~State() {
     if (queue) queue->Shutdown();
@@ -121,6 +128,8 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   DON_ASSIGN_OR_RETURN(state.models,
                        ModelStore::Create(state.db.get(), options.data_dir / "models"));
   DON_ASSIGN_OR_RETURN(state.references, ReferenceStore::Create(options.data_dir / "references"));
+  DON_ASSIGN_OR_RETURN(state.calibration,
+                       CalibrationStore::Create(options.data_dir / "calibration"));
 
   // The simulated robot over an empty table; collection jobs place objects.
   DON_ASSIGN_OR_RETURN(std::unique_ptr<sim::SimWorld> world, sim::SimWorld::Create());
@@ -130,7 +139,19 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   if (options.camera_scale != 1.0) {
     robot_options.camera = robot_options.camera.Scaled(options.camera_scale);
   }
+  if (!(options.sim_mount_error_mm >= 0 && options.sim_mount_error_mm <= 100 &&
+        options.sim_mount_error_deg >= 0 && options.sim_mount_error_deg <= 30)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "sim mount error ", options.sim_mount_error_mm, " mm, ", options.sim_mount_error_deg,
+        " deg: it must be in [0, 100] mm and [0, 30] deg"));
+  }
+  if (options.sim_mount_error_mm > 0 || options.sim_mount_error_deg > 0) {
+    robot_options.true_X_EC = calib::PerturbedMount(
+        robot_options.X_EC, options.sim_mount_error_mm * 1e-3,
+        options.sim_mount_error_deg * M_PI / 180, options.sim_mount_seed);
+  }
   DON_ASSIGN_OR_RETURN(state.robot, robot::SimRobot::Create(std::move(world), robot_options));
+  DON_RETURN_IF_ERROR(ApplyStoredCalibration(*state.calibration, *state.robot));
   state.owner = std::make_unique<RobotOwner>(state.robot.get());
   DON_ASSIGN_OR_RETURN(sim::ObjectLibrary library, sim::ObjectLibrary::Create());
   state.collector = std::make_unique<SceneCollector>(state.owner.get(), state.robot.get(),
@@ -167,6 +188,13 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   DON_RETURN_IF_ERROR(state.queue->RegisterType(
       kProcessSceneJobType, processing_job,
       [processor](JobContext& context) { return processor->Run(context); }));
+  state.calibrator = std::make_unique<CalibrationRunner>(
+      state.owner.get(), state.robot.get(), state.calibration.get(),
+      state.robot->world().workspace_centre_W());
+  CalibrationRunner* calibrator = state.calibrator.get();
+  DON_RETURN_IF_ERROR(state.queue->RegisterType(
+      kCalibrateHandEyeJobType, robot_job,
+      [calibrator](JobContext& context) { return calibrator->Run(context); }));
   DON_RETURN_IF_ERROR(state.queue->Start());
 
   ModelRegistryOptions registry_options;
@@ -196,6 +224,8 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   state.grasping_service = std::make_unique<GraspingServiceImpl>(
       grasping_options, state.registry.get(), state.models.get(), state.queue.get(),
       state.scenes.get(), state.references.get(), state.owner.get());
+  state.calibration_service =
+      std::make_unique<CalibrationServiceImpl>(state.queue.get(), state.calibration.get());
 
   grpc::EnableDefaultHealthCheckService(true);
   // Without this call, --as-needed linking drops the reflection library and its plugin.
@@ -211,6 +241,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   builder.RegisterService(state.model_service.get());
   builder.RegisterService(state.descriptor_service.get());
   builder.RegisterService(state.grasping_service.get());
+  builder.RegisterService(state.calibration_service.get());
   server->server_ = builder.BuildAndStart();
   if (!server->server_ || server->port_ == 0) {
     return absl::UnavailableError(absl::StrCat("cannot listen on ", options.address));
@@ -220,7 +251,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
     for (const char* service :
          {"", "don.v1.RobotService", "don.v1.SceneService", "don.v1.JobService",
           "don.v1.TrainingService", "don.v1.ModelService", "don.v1.DescriptorService",
-          "don.v1.GraspingService"}) {
+          "don.v1.GraspingService", "don.v1.CalibrationService"}) {
       health->SetServingStatus(service, true);
     }
   }
@@ -229,6 +260,8 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
                               {"data_dir", options.data_dir.string()},
                               {"robot", options.robot},
                               {"camera", state.robot->camera().DebugString()},
+                              {"sim_mount_error", absl::StrCat(options.sim_mount_error_mm, " mm ",
+                                                               options.sim_mount_error_deg, " deg")},
                               {"max_message_bytes", absl::StrCat(options.max_message_bytes)},
                               {"training_jobs", absl::StrCat(options.training_jobs)},
                               {"model_cache_bytes", absl::StrCat(options.model_cache_bytes)},

@@ -9,6 +9,7 @@
 //                              training_log.csv, descriptor_stats.yaml); .training-<id>/ while
 //                              its job runs (with checkpoints, kept across restarts)
 //   <data_dir>/references/<id>.pb  one grasp reference each (GraspingService.SetReference)
+//   <data_dir>/calibration/hand_eye.json  the hand-eye calibration in use (applied at start)
 //   <data_dir>/LOCK            held (flock) while a server uses the directory
 //
 // Message limits: requests and responses up to `max_message_bytes` (default 64 MiB; gRPC's own
@@ -44,6 +45,12 @@ struct ServerOptions {
   /// Scale of the simulated camera's images (1 = 640x480; tests use 0.25).
   double camera_scale = 1.0;
   uint32_t robot_seed = 1;
+  /// Simulation only: mount the wrist camera off its nominal extrinsics by exactly this much
+  /// (a random direction and axis drawn from `sim_mount_seed`), so that hand-eye calibration
+  /// has something to find. Poses are still reported through the nominal (or calibrated) X_EC.
+  double sim_mount_error_mm = 0;
+  double sim_mount_error_deg = 0;
+  uint32_t sim_mount_seed = 1;
   int max_message_bytes = 64 << 20;
   /// Training jobs that may run at once (the "training" lane's workers), >= 1.
   int training_jobs = 1;
