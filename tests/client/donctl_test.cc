@@ -406,6 +406,50 @@ TEST_F(DonctlTest, RobotStatusEStopCaptureAndReset) {
   EXPECT_EQ(Donctl({"robot", "gripper", "sideways"}).code, 2);
 }
 
+TEST_F(DonctlTest, RobotCalibrateStoresAndShowsTheCalibration) {
+  ASSERT_NO_FATAL_FAILURE(StartServer());
+  Result r = Donctl({"robot", "calibration"});
+  EXPECT_EQ(r.code, 3) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("no hand-eye calibration is stored yet"));
+
+  r = Donctl({"robot", "calibrate"});
+  ASSERT_EQ(r.code, 0) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("calibrating: jobs/"));
+  EXPECT_THAT(r.out, HasSubstr("X_EC:"));
+  EXPECT_THAT(r.out, HasSubstr("of 16 views"));
+  EXPECT_THAT(r.out, HasSubstr("1-sigma: rotation"));
+  EXPECT_THAT(r.out, HasSubstr("stored and in use"));
+
+  r = Donctl({"--json", "robot", "calibrate", "--views=8", "--seed=2"});
+  ASSERT_EQ(r.code, 0) << Describe(r);
+  const auto job = Parse<don::v1::Job>(r);
+  EXPECT_EQ(job.state(), don::v1::JOB_STATE_SUCCEEDED);
+  EXPECT_EQ(job.calibration().views_planned(), 8);
+  EXPECT_GT(job.calibration().rms_px(), 0);
+  // The camera sits where it should (no mount error here): the calibration barely moves it.
+  EXPECT_LT(job.calibration().change_rotation_deg(), 0.5);
+  EXPECT_LT(job.calibration().change_translation_mm(), 3);
+  r = Donctl({"--json", "robot", "calibration"});
+  ASSERT_EQ(r.code, 0) << Describe(r);
+  EXPECT_EQ(Parse<don::v1::HandEyeCalibration>(r).SerializeAsString(),
+            job.calibration().SerializeAsString());
+  r = Donctl({"--json", "robot", "status"});
+  EXPECT_EQ(Parse<don::v1::RobotStatus>(r).x_ec().SerializeAsString(),
+            job.calibration().x_ec().SerializeAsString());
+
+  r = Donctl({"robot", "calibrate", "--board=9x7"});
+  EXPECT_EQ(r.code, 2) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("check --board"));
+  EXPECT_EQ(Donctl({"robot", "calibrate", "--board=nine"}).code, 2);
+  r = Donctl({"robot", "calibrate", "--board-center=0.6,0.7,0"});
+  EXPECT_EQ(r.code, 4) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("was found in none of the 16 views"));
+  ASSERT_EQ(Donctl({"robot", "estop"}).code, 0);
+  r = Donctl({"robot", "calibrate"});
+  EXPECT_EQ(r.code, 4) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("donctl robot reset"));
+}
+
 TEST_F(DonctlTest, GraspReferenceAndPoint) {
   const std::vector<std::string> scenes =
       don::server::testing::ImportProcessedScenes(root_ / "data", 2);
