@@ -94,9 +94,9 @@ void PrintJob(std::ostream& out, const v1::Job& job) {
   }
   if (job.has_calibration()) {
     const v1::HandEyeCalibration& c = job.calibration();
-    out << absl::StrFormat("  calibration: rms %.3f px over %d/%d views, moved X_EC %.3f deg %.2f mm\n",
-                           c.rms_px(), c.views_used(), c.views_planned(), c.change_rotation_deg(),
-                           c.change_translation_mm());
+    out << absl::StrFormat(
+        "  calibration: rms %.3f px over %d/%d views, moved X_EC %.3f deg %.2f mm\n", c.rms_px(),
+        c.views_used(), c.views_planned(), c.change_rotation_deg(), c.change_translation_mm());
   }
   if (!job.request_id().empty()) out << "  request id: " << job.request_id() << "\n";
 }

@@ -204,16 +204,14 @@ void PrintCalibration(std::ostream& out, const v1::HandEyeCalibration& c) {
       c.rotation_std_total_deg(), r.x(), r.y(), r.z(), c.translation_std_total_mm(), t.x(), t.y(),
       t.z());
   out << absl::StrFormat("  board: %d x %d inner corners, %.1f mm squares, X_WB: ",
-                         c.board().inner_cols(), c.board().inner_rows(),
-                         c.board().square_size_mm())
+                         c.board().inner_cols(), c.board().inner_rows(), c.board().square_size_mm())
       << FormatPose(c.x_wb()) << "\n";
 }
 
 /// "9x6" into 9 columns and 6 rows.
 bool ParseBoard(const std::string& text, int* cols, int* rows) {
   const std::vector<std::string> parts = absl::StrSplit(text, 'x');
-  return parts.size() == 2 && absl::SimpleAtoi(parts[0], cols) &&
-         absl::SimpleAtoi(parts[1], rows);
+  return parts.size() == 2 && absl::SimpleAtoi(parts[0], cols) && absl::SimpleAtoi(parts[1], rows);
 }
 
 int Calibrate(Context& context, const ParsedArgs& args) {
@@ -313,8 +311,8 @@ std::vector<Command> RobotCommands() {
                            {"board_center_W", "--board-center"},
                            {"view_count", "--views"},
                            {"request_id", "--request-id"}};
-  Command calibration = Simple("calibration", "show the stored hand-eye calibration (in use)",
-                               Calibration);
+  Command calibration =
+      Simple("calibration", "show the stored hand-eye calibration (in use)", Calibration);
   return {status, estop, reset, capture, gripper, move, calibrate, calibration};
 }
 

@@ -61,8 +61,7 @@ v1::HandEyeCalibration ToProto(const calib::RobotCalibrationResult& result,
   proto.set_translation_std_total_mm(r.translation_std_total_mm);
   proto.set_change_rotation_deg(geometry::RotationAngleBetween(r.X_EC, result.X_EC_before) *
                                 kDegPerRad);
-  proto.set_change_translation_mm(geometry::TranslationBetween(r.X_EC, result.X_EC_before) *
-                                  1e3);
+  proto.set_change_translation_mm(geometry::TranslationBetween(r.X_EC, result.X_EC_before) * 1e3);
   proto.set_views_planned(result.views_planned);
   proto.set_views_used(result.views_board_found);
   proto.set_views_unreachable(result.views_unreachable);
@@ -85,8 +84,7 @@ absl::Status ValidateCalibrateRequest(const v1::CalibrateRequest& request) {
           absl::StrFormat("%s is %d; it must be 3..30 inner corners (0 = default)", field, value));
     }
   }
-  if (spec.square_size_mm() != 0 &&
-      !(spec.square_size_mm() >= 5 && spec.square_size_mm() <= 200)) {
+  if (spec.square_size_mm() != 0 && !(spec.square_size_mm() >= 5 && spec.square_size_mm() <= 200)) {
     return absl::InvalidArgumentError(absl::StrFormat(
         "board.square_size_mm is %g; it must be in [5, 200] (0 = 30)", spec.square_size_mm()));
   }
@@ -107,8 +105,8 @@ absl::Status ValidateCalibrateRequest(const v1::CalibrateRequest& request) {
     }
   }
   if (request.view_count() != 0 && (request.view_count() < 6 || request.view_count() > 64)) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "view_count is %d; it must be 6..64 (0 = 16)", request.view_count()));
+    return absl::InvalidArgumentError(
+        absl::StrFormat("view_count is %d; it must be 6..64 (0 = 16)", request.view_count()));
   }
   return absl::OkStatus();
 }
@@ -144,22 +142,21 @@ absl::Status CalibrationRunner::Run(JobContext& context) {
     geometry::RigidTransform X_WO = geometry::RigidTransform::Identity();
     X_WO.linear() =
         Eigen::AngleAxisd(10.0 / kDegPerRad * unit(rng), Eigen::Vector3d::UnitZ()).matrix();
-    X_WO.translation() =
-        Eigen::Vector3d(board_place_W_.x() + 0.02 * unit(rng), board_place_W_.y() + 0.02 * unit(rng), 0);
+    X_WO.translation() = Eigen::Vector3d(board_place_W_.x() + 0.02 * unit(rng),
+                                         board_place_W_.y() + 0.02 * unit(rng), 0);
     sim::ChessboardTargetOptions target_options;
     target_options.inner_cols = options.board.inner_cols;
     target_options.inner_rows = options.board.inner_rows;
     target_options.square_size_m = options.board.square_size_m;
-    DON_ASSIGN_OR_RETURN(target, sim::ScopedChessboardTarget::Place(&sim_robot_->world(), X_WO,
-                                                                    target_options));
+    DON_ASSIGN_OR_RETURN(
+        target, sim::ScopedChessboardTarget::Place(&sim_robot_->world(), X_WO, target_options));
   }
   robot::Robot& robot = lease.robot();
-  DON_ASSIGN_OR_RETURN(
-      const calib::RobotCalibrationResult result,
-      calib::CalibrateHandEyeWithRobot(robot, options, [&](int done, int total) {
-        return context.ReportProgress(0.95 * done / total,
-                                      absl::StrFormat("view %d/%d", done, total));
-      }));
+  DON_ASSIGN_OR_RETURN(const calib::RobotCalibrationResult result,
+                       calib::CalibrateHandEyeWithRobot(robot, options, [&](int done, int total) {
+                         return context.ReportProgress(0.95 * done / total,
+                                                       absl::StrFormat("view %d/%d", done, total));
+                       }));
   if (target) DON_RETURN_IF_ERROR(target->Remove());
 
   const v1::HandEyeCalibration calibration =

@@ -42,9 +42,8 @@ absl::StatusOr<v1::HandEyeCalibration> CalibrationStore::Load() const {
                                             " cannot be read: ", parsed.ToString(),
                                             "; move it away to start uncalibrated"));
   }
-  if (absl::Status valid = PoseFromProto(calibration.has_x_ec() ? &calibration.x_ec() : nullptr,
-                                         "X_EC")
-                               .status();
+  if (absl::Status valid =
+          PoseFromProto(calibration.has_x_ec() ? &calibration.x_ec() : nullptr, "X_EC").status();
       !valid.ok()) {
     return absl::DataLossError(
         absl::StrCat("the calibration file ", file.string(), " is damaged: ", valid.message()));
@@ -68,8 +67,8 @@ absl::Status CalibrationStore::Save(const v1::HandEyeCalibration& calibration) {
     fs::copy_file(file, dir_ / "hand_eye.previous.json", fs::copy_options::overwrite_existing,
                   error);
     if (error) {
-      return absl::InternalError(absl::StrCat("cannot keep the previous calibration: ",
-                                              error.message()));
+      return absl::InternalError(
+          absl::StrCat("cannot keep the previous calibration: ", error.message()));
     }
   }
   return WriteFileAtomically(file, text);
@@ -85,10 +84,9 @@ absl::Status ApplyStoredCalibration(const CalibrationStore& store, robot::Robot&
     return absl::DataLossError(absl::StrCat("the calibration in ", store.path().string(),
                                             " cannot be applied: ", applied.message()));
   }
-  LogEvent("calibration_applied",
-           {{"file", store.path().string()},
-            {"job", calibration->job()},
-            {"rms_px", absl::StrFormat("%.3f", calibration->rms_px())}});
+  LogEvent("calibration_applied", {{"file", store.path().string()},
+                                   {"job", calibration->job()},
+                                   {"rms_px", absl::StrFormat("%.3f", calibration->rms_px())}});
   return absl::OkStatus();
 }
 

@@ -30,7 +30,8 @@ constexpr char kUsage[] =
     "usage: don_server --data_dir=DIR [--address=HOST:PORT] [--robot=sim] [--camera_scale=S]\n"
     "                  [--max_message_mb=N] [--shutdown_grace_s=S] [--port_file=PATH]\n"
     "                  [--training_jobs=N] [--model_cache_mb=N] [--torch_threads=N]\n"
-    "                  [--sim_mount_error_mm=MM] [--sim_mount_error_deg=DEG] [--sim_mount_seed=N]\n";
+    "                  [--sim_mount_error_mm=MM] [--sim_mount_error_deg=DEG]\n"
+    "                  [--sim_mount_seed=N]\n";
 
 int Fail(const std::string& message, int code) {
   std::fprintf(stderr, "don_server: %s\n%s", message.c_str(), code == 2 ? kUsage : "");
@@ -41,12 +42,19 @@ int Fail(const std::string& message, int code) {
 
 int main(int argc, char** argv) {
   // Flags: --name=value or --name value.
-  const std::map<std::string, std::string> defaults = {
-      {"address", "127.0.0.1:50051"}, {"data_dir", ""},         {"robot", "sim"},
-      {"camera_scale", "1"},          {"max_message_mb", "64"}, {"port_file", ""},
-      {"shutdown_grace_s", "2"},      {"training_jobs", "1"},   {"model_cache_mb", "2048"},
-      {"torch_threads", "2"},          {"sim_mount_error_mm", "0"}, {"sim_mount_error_deg", "0"},
-      {"sim_mount_seed", "1"}};
+  const std::map<std::string, std::string> defaults = {{"address", "127.0.0.1:50051"},
+                                                       {"data_dir", ""},
+                                                       {"robot", "sim"},
+                                                       {"camera_scale", "1"},
+                                                       {"max_message_mb", "64"},
+                                                       {"port_file", ""},
+                                                       {"shutdown_grace_s", "2"},
+                                                       {"training_jobs", "1"},
+                                                       {"model_cache_mb", "2048"},
+                                                       {"torch_threads", "2"},
+                                                       {"sim_mount_error_mm", "0"},
+                                                       {"sim_mount_error_deg", "0"},
+                                                       {"sim_mount_seed", "1"}};
   std::map<std::string, std::string> flags = defaults;
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];

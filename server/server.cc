@@ -146,9 +146,9 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
         " deg: it must be in [0, 100] mm and [0, 30] deg"));
   }
   if (options.sim_mount_error_mm > 0 || options.sim_mount_error_deg > 0) {
-    robot_options.true_X_EC = calib::PerturbedMount(
-        robot_options.X_EC, options.sim_mount_error_mm * 1e-3,
-        options.sim_mount_error_deg * M_PI / 180, options.sim_mount_seed);
+    robot_options.true_X_EC =
+        calib::PerturbedMount(robot_options.X_EC, options.sim_mount_error_mm * 1e-3,
+                              options.sim_mount_error_deg * M_PI / 180, options.sim_mount_seed);
   }
   DON_ASSIGN_OR_RETURN(state.robot, robot::SimRobot::Create(std::move(world), robot_options));
   DON_RETURN_IF_ERROR(ApplyStoredCalibration(*state.calibration, *state.robot));
@@ -188,9 +188,9 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   DON_RETURN_IF_ERROR(state.queue->RegisterType(
       kProcessSceneJobType, processing_job,
       [processor](JobContext& context) { return processor->Run(context); }));
-  state.calibrator = std::make_unique<CalibrationRunner>(
-      state.owner.get(), state.robot.get(), state.calibration.get(),
-      state.robot->world().workspace_centre_W());
+  state.calibrator = std::make_unique<CalibrationRunner>(state.owner.get(), state.robot.get(),
+                                                         state.calibration.get(),
+                                                         state.robot->world().workspace_centre_W());
   CalibrationRunner* calibrator = state.calibrator.get();
   DON_RETURN_IF_ERROR(state.queue->RegisterType(
       kCalibrateHandEyeJobType, robot_job,
@@ -260,8 +260,8 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
                               {"data_dir", options.data_dir.string()},
                               {"robot", options.robot},
                               {"camera", state.robot->camera().DebugString()},
-                              {"sim_mount_error", absl::StrCat(options.sim_mount_error_mm, " mm ",
-                                                               options.sim_mount_error_deg, " deg")},
+                              {"sim_mount_error_mm", absl::StrCat(options.sim_mount_error_mm)},
+                              {"sim_mount_error_deg", absl::StrCat(options.sim_mount_error_deg)},
                               {"max_message_bytes", absl::StrCat(options.max_message_bytes)},
                               {"training_jobs", absl::StrCat(options.training_jobs)},
                               {"model_cache_bytes", absl::StrCat(options.model_cache_bytes)},

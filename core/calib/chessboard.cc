@@ -98,8 +98,8 @@ absl::StatusOr<ChessboardDetection> DetectChessboard(const cv::Mat& image,
     if (!ok && grey.cols < options.upscale_below_width_px) {
       // Small squares merge in the detector's quad search; look again at an enlarged copy and
       // map its corners back (resize maps source pixel centre x to (x + 0.5) s - 0.5).
-      const int scale = std::min(
-          4, (options.upscale_below_width_px + grey.cols - 1) / std::max(1, grey.cols));
+      const int scale =
+          std::min(4, (options.upscale_below_width_px + grey.cols - 1) / std::max(1, grey.cols));
       cv::Mat enlarged;
       cv::resize(grey, enlarged, cv::Size(), scale, scale, cv::INTER_LINEAR);
       ok = cv::findChessboardCorners(enlarged, pattern, found, flags);

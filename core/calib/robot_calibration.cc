@@ -81,10 +81,10 @@ absl::StatusOr<std::vector<RigidTransform>> PlanCalibrationViews(
   const Eigen::Vector3d a_W = X_WB.linear().col(0), b_W = X_WB.linear().col(1);
   const Eigen::Vector3d normal_W = -X_WB.linear().col(2);  // out of the printed face
   // The checkered area reaches one square beyond the outer inner corners.
-  const double radius_m = 0.5 * board.square_size_m *
-                          std::hypot(board.inner_cols + 1.0, board.inner_rows + 1.0);
-  const double tan_half_fov = std::min(0.5 * camera.height() / camera.fy(),
-                                       0.5 * camera.width() / camera.fx());
+  const double radius_m =
+      0.5 * board.square_size_m * std::hypot(board.inner_cols + 1.0, board.inner_rows + 1.0);
+  const double tan_half_fov =
+      std::min(0.5 * camera.height() / camera.fy(), 0.5 * camera.width() / camera.fx());
   const double distance_m = radius_m / (options.fill_fraction * tan_half_fov);
 
   std::mt19937 rng(options.seed);
@@ -93,9 +93,9 @@ absl::StatusOr<std::vector<RigidTransform>> PlanCalibrationViews(
   const int n = options.num_views;
   for (int k = 0; k < n; ++k) {
     const double azimuth = 2 * M_PI * (k + 0.25 * unit(rng)) / n;
-    const double tilt = kRadPerDeg * (options.tilt_min_deg + (options.tilt_max_deg -
-                                                              options.tilt_min_deg) *
-                                                                 Fraction(0.5 + k * kGoldenFraction));
+    const double tilt =
+        kRadPerDeg * (options.tilt_min_deg + (options.tilt_max_deg - options.tilt_min_deg) *
+                                                 Fraction(0.5 + k * kGoldenFraction));
     const double roll =
         kRadPerDeg * options.roll_max_deg * (2 * Fraction(0.25 + 2 * k * kGoldenFraction) - 1);
     const Eigen::Vector3d aim_W =
@@ -119,14 +119,13 @@ absl::StatusOr<RobotCalibrationResult> CalibrateHandEyeWithRobot(
   }
   DON_ASSIGN_OR_RETURN(const robot::RobotStatus start, robot.Status());
   if (start.estopped) {
-    return absl::FailedPreconditionError(
-        "robot is e-stopped; reset it before calibrating");
+    return absl::FailedPreconditionError("robot is e-stopped; reset it before calibrating");
   }
   const geometry::PinholeCamera camera = robot.camera();
   std::vector<RigidTransform> planned = options.X_WC_views;
   if (planned.empty()) {
-    DON_ASSIGN_OR_RETURN(planned, PlanCalibrationViews(camera, options.board, options.X_WB_guess,
-                                                        options.views));
+    DON_ASSIGN_OR_RETURN(
+        planned, PlanCalibrationViews(camera, options.board, options.X_WB_guess, options.views));
   }
   RobotCalibrationResult result;
   result.X_EC_before = start.X_EC;
@@ -176,8 +175,8 @@ absl::StatusOr<RobotCalibrationResult> CalibrateHandEyeWithRobot(
   }
   if (result.views_board_found < options.min_views_found) {
     return absl::FailedPreconditionError(absl::StrFormat(
-        "the %s was found in only %d of %d views (calibration needs %d)%s; skipped: %s",
-        board_text, result.views_board_found, total, options.min_views_found, unreachable_text,
+        "the %s was found in only %d of %d views (calibration needs %d)%s; skipped: %s", board_text,
+        result.views_board_found, total, options.min_views_found, unreachable_text,
         absl::StrJoin(result.skipped, "; ")));
   }
   HandEyeOptions solver = options.solver;
@@ -186,8 +185,8 @@ absl::StatusOr<RobotCalibrationResult> CalibrateHandEyeWithRobot(
   return result;
 }
 
-RigidTransform PerturbedMount(const RigidTransform& X_EC, double translation_m,
-                              double rotation_rad, uint32_t seed) {
+RigidTransform PerturbedMount(const RigidTransform& X_EC, double translation_m, double rotation_rad,
+                              uint32_t seed) {
   std::mt19937 rng(seed);
   std::normal_distribution<double> normal(0.0, 1.0);
   auto random_unit = [&] {

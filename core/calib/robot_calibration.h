@@ -41,10 +41,10 @@
 namespace don::calib {
 
 struct CalibrationViewOptions {
-  int num_views = 16;             ///< 3..256
-  double tilt_min_deg = 30;       ///< from the board normal, [0, 80]
-  double tilt_max_deg = 50;       ///< >= tilt_min_deg, <= 80
-  double roll_max_deg = 60;       ///< about the optical axis, +-, [0, 180]
+  int num_views = 16;        ///< 3..256
+  double tilt_min_deg = 30;  ///< from the board normal, [0, 80]
+  double tilt_max_deg = 50;  ///< >= tilt_min_deg, <= 80
+  double roll_max_deg = 60;  ///< about the optical axis, +-, [0, 180]
   /// Fraction of the image's half height that the board's circumscribed circle fills, (0, 1].
   double fill_fraction = 0.8;
   /// Aim points are spread over a disc of this radius around the board centre (metres).
@@ -87,8 +87,8 @@ struct RobotCalibrationResult {
   /// The extrinsics in use when the calibration started (what the robot reported through).
   geometry::RigidTransform X_EC_before = geometry::RigidTransform::Identity();
   int views_planned = 0;
-  int views_unreachable = 0;    ///< skipped: the robot could not reach them
-  int views_board_found = 0;    ///< used in the solve
+  int views_unreachable = 0;         ///< skipped: the robot could not reach them
+  int views_board_found = 0;         ///< used in the solve
   std::vector<std::string> skipped;  ///< one line per skipped view: "view 3: board not found"
 };
 
@@ -105,8 +105,7 @@ absl::StatusOr<RobotCalibrationResult> CalibrateHandEyeWithRobot(
 /// Simulation and tests: `X_EC` moved by exactly `translation_m` along a random direction and
 /// turned by exactly `rotation_rad` about a random axis, both drawn from `seed`:
 /// X_EC * (Exp(rotation_rad a), translation_m d).
-geometry::RigidTransform PerturbedMount(const geometry::RigidTransform& X_EC,
-                                        double translation_m, double rotation_rad,
-                                        uint32_t seed);
+geometry::RigidTransform PerturbedMount(const geometry::RigidTransform& X_EC, double translation_m,
+                                        double rotation_rad, uint32_t seed);
 
 }  // namespace don::calib

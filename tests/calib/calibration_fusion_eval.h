@@ -70,9 +70,8 @@ inline absl::StatusOr<FusionComparison> CompareFusionWithCalibration(
   robot_options.seed = options.seed;
   FusionComparison comparison;
   comparison.X_EC_nominal = robot_options.X_EC;
-  comparison.X_EC_true =
-      PerturbedMount(robot_options.X_EC, options.mount_error_mm * 1e-3,
-                     options.mount_error_deg * kDeg, options.mount_seed);
+  comparison.X_EC_true = PerturbedMount(robot_options.X_EC, options.mount_error_mm * 1e-3,
+                                        options.mount_error_deg * kDeg, options.mount_seed);
   robot_options.true_X_EC = comparison.X_EC_true;
   DON_ASSIGN_OR_RETURN(std::unique_ptr<robot::SimRobot> robot,
                        robot::SimRobot::Create(std::move(world), robot_options));

@@ -26,14 +26,14 @@ TEST(CalibrationFusionTest, CalibratedExtrinsicsGiveBetterRenderedDepthThanNomin
   std::filesystem::remove_all(out);
   ASSERT_TRUE(comparison.ok()) << comparison.status();
   const FusionComparison& c = *comparison;
-  std::printf("X_EC error %.3f deg %.2f mm (nominal %.2f deg %.1f mm); rendered depth on object "
-              "pixels: nominal median %.2f mm p95 %.2f mm (mask IoU %.3f), calibrated median "
-              "%.2f mm p95 %.2f mm (mask IoU %.3f)\n",
-              c.calibrated_rotation_error_deg, c.calibrated_translation_error_mm,
-              c.nominal_rotation_error_deg, c.nominal_translation_error_mm,
-              c.nominal.depth_median_abs_mm, c.nominal.depth_p95_abs_mm, c.nominal.mask_median_iou,
-              c.calibrated.depth_median_abs_mm, c.calibrated.depth_p95_abs_mm,
-              c.calibrated.mask_median_iou);
+  std::printf(
+      "X_EC error %.3f deg %.2f mm (nominal %.2f deg %.1f mm); rendered depth on object "
+      "pixels: nominal median %.2f mm p95 %.2f mm (mask IoU %.3f), calibrated median "
+      "%.2f mm p95 %.2f mm (mask IoU %.3f)\n",
+      c.calibrated_rotation_error_deg, c.calibrated_translation_error_mm,
+      c.nominal_rotation_error_deg, c.nominal_translation_error_mm, c.nominal.depth_median_abs_mm,
+      c.nominal.depth_p95_abs_mm, c.nominal.mask_median_iou, c.calibrated.depth_median_abs_mm,
+      c.calibrated.depth_p95_abs_mm, c.calibrated.mask_median_iou);
   EXPECT_EQ(c.nominal_frames, c.calibrated_frames);  // the same trajectory
   EXPECT_LT(c.calibrated_rotation_error_deg, 0.5);
   EXPECT_LT(c.calibrated_translation_error_mm, 3.0);

@@ -31,7 +31,8 @@ struct Bench {
 
 // A robot whose camera sits 8 mm and 1.5 degrees off the nominal mount, with the board near the
 // workspace centre (2 cm off and turned 10 degrees from where the guess will say).
-Bench MakeBench(double camera_scale, uint32_t seed, const sim::ChessboardTargetOptions& target = {}) {
+Bench MakeBench(double camera_scale, uint32_t seed,
+                const sim::ChessboardTargetOptions& target = {}) {
   Bench bench;
   auto world = sim::SimWorld::Create().value();
   sim::SimWorld* world_ptr = world.get();
@@ -52,8 +53,7 @@ Bench MakeBench(double camera_scale, uint32_t seed, const sim::ChessboardTargetO
 
 RobotCalibrationOptions GuessedOptions(const Bench& bench) {
   RobotCalibrationOptions options;
-  options.X_WB_guess =
-      BoardLyingFlat_WB(options.board, bench.robot->world().workspace_centre_W());
+  options.X_WB_guess = BoardLyingFlat_WB(options.board, bench.robot->world().workspace_centre_W());
   options.solver.pose_sigma_translation_m = 0;  // the simulated arm reports exact poses
   options.solver.pose_sigma_rotation_deg = 0;
   return options;
@@ -69,8 +69,7 @@ double TranslationErrorMm(const RigidTransform& a, const RigidTransform& b) {
 TEST(RobotCalibrationTest, PlannedViewsSeeTheWholeBoardFromTiltedRolledViewpoints) {
   const geometry::PinholeCamera camera = geometry::PinholeCamera::Carmine();
   const ChessboardGeometry board;
-  const RigidTransform X_WB =
-      BoardLyingFlat_WB(board, Eigen::Vector3d(0.6, 0.1, 0), 20 * kDeg);
+  const RigidTransform X_WB = BoardLyingFlat_WB(board, Eigen::Vector3d(0.6, 0.1, 0), 20 * kDeg);
   EXPECT_LT((BoardCentre_W(board, X_WB) - Eigen::Vector3d(0.6, 0.1, 0)).norm(), 1e-12);
   EXPECT_NEAR(X_WB.linear().col(2).z(), -1.0, 1e-12);  // z_B into the table
   CalibrationViewOptions options;
@@ -144,8 +143,8 @@ TEST(RobotCalibrationTest, RecoversAMiscalibratedMount) {
     Bench bench = MakeBench(c.scale, 3);
     const RigidTransform X_WE_start = bench.robot->Status()->X_WE;
     int calls = 0;
-    absl::StatusOr<RobotCalibrationResult> result = CalibrateHandEyeWithRobot(
-        *bench.robot, GuessedOptions(bench), [&](int done, int total) {
+    absl::StatusOr<RobotCalibrationResult> result =
+        CalibrateHandEyeWithRobot(*bench.robot, GuessedOptions(bench), [&](int done, int total) {
           EXPECT_EQ(done, ++calls);
           EXPECT_EQ(total, 16);
           return absl::OkStatus();
@@ -158,13 +157,14 @@ TEST(RobotCalibrationTest, RecoversAMiscalibratedMount) {
     EXPECT_EQ(result->views_board_found + static_cast<int>(result->skipped.size()), 16);
     EXPECT_TRUE(result->X_EC_before.isApprox(bench.X_EC_nominal));
     const HandEyeResult& r = result->hand_eye;
-    std::printf("scale %.2f: %d/%d views, error %.4f deg %.3f mm (nominal %.2f deg %.1f mm), "
-                "std %.4f deg %.3f mm, rms %.3f px\n",
-                c.scale, result->views_board_found, result->views_planned,
-                RotationErrorDeg(r.X_EC, bench.X_EC_true), TranslationErrorMm(r.X_EC, bench.X_EC_true),
-                RotationErrorDeg(bench.X_EC_nominal, bench.X_EC_true),
-                TranslationErrorMm(bench.X_EC_nominal, bench.X_EC_true), r.rotation_std_total_deg,
-                r.translation_std_total_mm, r.rms_px);
+    std::printf(
+        "scale %.2f: %d/%d views, error %.4f deg %.3f mm (nominal %.2f deg %.1f mm), "
+        "std %.4f deg %.3f mm, rms %.3f px\n",
+        c.scale, result->views_board_found, result->views_planned,
+        RotationErrorDeg(r.X_EC, bench.X_EC_true), TranslationErrorMm(r.X_EC, bench.X_EC_true),
+        RotationErrorDeg(bench.X_EC_nominal, bench.X_EC_true),
+        TranslationErrorMm(bench.X_EC_nominal, bench.X_EC_true), r.rotation_std_total_deg,
+        r.translation_std_total_mm, r.rms_px);
     EXPECT_LT(RotationErrorDeg(r.X_EC, bench.X_EC_true), c.max_rotation_deg);
     EXPECT_LT(TranslationErrorMm(r.X_EC, bench.X_EC_true), c.max_translation_mm);
     EXPECT_LT(r.rms_px, 0.5);
@@ -182,8 +182,7 @@ TEST(RobotCalibrationTest, NoBoardInViewIsAClearError) {
   RobotCalibrationOptions options = GuessedOptions(bench);
   // The guess is 0.6 m off: every view looks at bare table.
   options.X_WB_guess.translation() += Eigen::Vector3d(0, 0.6, 0);
-  absl::StatusOr<RobotCalibrationResult> result =
-      CalibrateHandEyeWithRobot(*bench.robot, options);
+  absl::StatusOr<RobotCalibrationResult> result = CalibrateHandEyeWithRobot(*bench.robot, options);
   EXPECT_EQ(result.status().code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_THAT(std::string(result.status().message()),
               HasSubstr("9 x 6 chessboard (30.0 mm squares) was found in none of the 16 views"));
@@ -204,8 +203,7 @@ TEST(RobotCalibrationTest, TooFewViewsWithTheBoardIsAClearError) {
   views.resize(8);
   for (int k = 4; k < 8; ++k) views[k].translation() += Eigen::Vector3d(0, 0.6, 0);
   options.X_WC_views = views;
-  absl::StatusOr<RobotCalibrationResult> result =
-      CalibrateHandEyeWithRobot(*bench.robot, options);
+  absl::StatusOr<RobotCalibrationResult> result = CalibrateHandEyeWithRobot(*bench.robot, options);
   EXPECT_EQ(result.status().code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_THAT(std::string(result.status().message()),
               HasSubstr("found in only 4 of 8 views (calibration needs 6)"));
@@ -222,8 +220,7 @@ TEST(RobotCalibrationTest, PureTranslationIsDegenerate) {
     X_WC.translation() += Eigen::Vector3d(0.01 * (k % 3), 0.01 * (k / 3), 0.005 * k);
     options.X_WC_views.push_back(X_WC);
   }
-  absl::StatusOr<RobotCalibrationResult> result =
-      CalibrateHandEyeWithRobot(*bench.robot, options);
+  absl::StatusOr<RobotCalibrationResult> result = CalibrateHandEyeWithRobot(*bench.robot, options);
   EXPECT_EQ(result.status().code(), absl::StatusCode::kInvalidArgument) << result.status();
   EXPECT_THAT(std::string(result.status().message()), HasSubstr("pure translation"));
 }
@@ -240,9 +237,8 @@ TEST(RobotCalibrationTest, EStoppedRobotFailsBeforeMoving) {
 TEST(RobotCalibrationTest, ProgressCanStopTheCalibration) {
   Bench bench = MakeBench(0.25, 3);
   absl::StatusOr<RobotCalibrationResult> result = CalibrateHandEyeWithRobot(
-      *bench.robot, GuessedOptions(bench), [](int done, int) {
-        return done == 3 ? absl::CancelledError("stop") : absl::OkStatus();
-      });
+      *bench.robot, GuessedOptions(bench),
+      [](int done, int) { return done == 3 ? absl::CancelledError("stop") : absl::OkStatus(); });
   EXPECT_EQ(result.status().code(), absl::StatusCode::kCancelled);
 }
 
@@ -263,18 +259,20 @@ TEST(ScopedChessboardTargetTest, SetsTheObjectsAsideAndPutsThemBack) {
     EXPECT_EQ(world->objects()[0].model->name, "chessboard_target");
     EXPECT_TRUE(target->X_WB().isApprox(X_WT * sim::ChessboardTargetX_OB()));
     // Renderable while it lies there.
-    EXPECT_TRUE(world->Render(geometry::PinholeCamera::Carmine().Scaled(0.25),
-                              geometry::LookAt(Eigen::Vector3d(0.6, 0, 0.5),
-                                               Eigen::Vector3d(0.6, 0, 0)))
-                    .ok());
+    EXPECT_TRUE(
+        world
+            ->Render(geometry::PinholeCamera::Carmine().Scaled(0.25),
+                     geometry::LookAt(Eigen::Vector3d(0.6, 0, 0.5), Eigen::Vector3d(0.6, 0, 0)))
+            .ok());
   }  // the destructor puts the objects back
   ASSERT_EQ(world->objects().size(), 2u);
   EXPECT_EQ(world->objects()[1].instance_id, 2);
   EXPECT_TRUE(world->objects()[1].X_WO.isApprox(X_WO));
-  EXPECT_TRUE(world->Render(geometry::PinholeCamera::Carmine().Scaled(0.25),
-                            geometry::LookAt(Eigen::Vector3d(0.6, 0, 0.5),
-                                             Eigen::Vector3d(0.6, 0, 0)))
-                  .ok());
+  EXPECT_TRUE(
+      world
+          ->Render(geometry::PinholeCamera::Carmine().Scaled(0.25),
+                   geometry::LookAt(Eigen::Vector3d(0.6, 0, 0.5), Eigen::Vector3d(0.6, 0, 0)))
+          .ok());
 }
 
 }  // namespace

@@ -27,8 +27,8 @@
 namespace don::server {
 namespace {
 namespace fs = std::filesystem;
-using ::testing::HasSubstr;
 using std::chrono::milliseconds;
+using ::testing::HasSubstr;
 using testing::ServerProcess;
 
 constexpr double kDeg = M_PI / 180.0;
@@ -116,11 +116,12 @@ TEST_F(CalibrationServerTest, RecoversTheMountStoresAppliesAndReappliesItAfterAR
   const geometry::RigidTransform X_EC = Pose(result.x_ec());
   const double rotation_error_deg = geometry::RotationAngleBetween(X_EC, X_EC_true) / kDeg;
   const double translation_error_mm = geometry::TranslationBetween(X_EC, X_EC_true) * 1e3;
-  std::printf("calibrated at 160x120: error %.3f deg %.2f mm (nominal 1.5 deg 8 mm), 1-sigma "
-              "%.3f deg %.2f mm, rms %.3f px, %d/%d views\n",
-              rotation_error_deg, translation_error_mm, result.rotation_std_total_deg(),
-              result.translation_std_total_mm(), result.rms_px(), result.views_used(),
-              result.views_planned());
+  std::printf(
+      "calibrated at 160x120: error %.3f deg %.2f mm (nominal 1.5 deg 8 mm), 1-sigma "
+      "%.3f deg %.2f mm, rms %.3f px, %d/%d views\n",
+      rotation_error_deg, translation_error_mm, result.rotation_std_total_deg(),
+      result.translation_std_total_mm(), result.rms_px(), result.views_used(),
+      result.views_planned());
   EXPECT_LT(rotation_error_deg, 0.5);
   EXPECT_LT(translation_error_mm, 3.0);
   EXPECT_TRUE(Pose(result.x_ec_before()).isApprox(X_EC_nominal, 1e-9));

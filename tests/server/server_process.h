@@ -3,9 +3,9 @@
 // robot at quarter resolution and `extra_flags` appended, stderr going to `log_path`. For tests
 // that need the real executable: its flags, a restart on the same data directory, its exit.
 
+#include <fcntl.h>
 #include <signal.h>
 #include <sys/wait.h>
-#include <fcntl.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -26,9 +26,9 @@ class ServerProcess {
                 const std::vector<std::string>& extra_flags = {}) {
     port_file_ = data_dir.string() + ".port";
     std::filesystem::remove(port_file_);
-    std::vector<std::string> args = {DON_SERVER_PATH, "--data_dir=" + data_dir.string(),
+    std::vector<std::string> args = {DON_SERVER_PATH,         "--data_dir=" + data_dir.string(),
                                      "--address=127.0.0.1:0", "--camera_scale=0.25",
-                                     "--shutdown_grace_s=0", "--port_file=" + port_file_};
+                                     "--shutdown_grace_s=0",  "--port_file=" + port_file_};
     args.insert(args.end(), extra_flags.begin(), extra_flags.end());
     pid_ = fork();
     if (pid_ == 0) {
