@@ -1,6 +1,7 @@
 #pragma once
-// Job helpers shared by the commands that start jobs (scenes collect, train) and `jobs`:
-// watching a job to its end with a live progress line, printing a job, and its exit code.
+// Job helpers shared by the commands that start jobs (scenes collect, train, robot calibrate)
+// and `jobs`: watching a job to its end with a live progress line, printing a job, and its exit
+// code.
 
 #include <functional>
 #include <ostream>
