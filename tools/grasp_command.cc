@@ -171,7 +171,13 @@ absl::Status Grasp(const Flags& flags) {
     if (placed_models.empty()) {
       w.ClearObjects();
     } else {
-      DON_RETURN_IF_ERROR(w.PlaceRandomly(placed_models, deformation, &rng));
+      // Several large objects may not fit at the first random draw: draw again (seeded).
+      absl::Status placed = absl::OkStatus();
+      for (int attempt = 0; attempt < 50; ++attempt) {
+        placed = w.PlaceRandomly(placed_models, deformation, &rng);
+        if (placed.ok()) break;
+      }
+      DON_RETURN_IF_ERROR(placed);
     }
     w.set_lighting(sim::SimWorld::RandomLighting(&rng));
     DON_RETURN_IF_ERROR(w.Commit());
