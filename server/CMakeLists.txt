@@ -60,6 +60,7 @@ target_link_libraries(don_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
 # Server library ---------------------------------------------------------------------------
 file(GLOB DON_SERVER_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/server/*.cc)
 list(REMOVE_ITEM DON_SERVER_SOURCES ${CMAKE_SOURCE_DIR}/server/main.cc)
+list(REMOVE_ITEM DON_SERVER_SOURCES ${CMAKE_SOURCE_DIR}/server/robot_bridge_main.cc)
 add_library(don_server STATIC ${DON_SERVER_SOURCES})
 target_link_libraries(don_server
   PUBLIC don_proto don_robot don_sim don_scene don_training don_model don_grasp don_fusion
@@ -74,6 +75,11 @@ if(EXISTS ${CMAKE_SOURCE_DIR}/server/main.cc)
   set_target_properties(don_server_main PROPERTIES OUTPUT_NAME don_server)
   target_link_libraries(don_server_main PRIVATE don_server)
 endif()
+
+# don_robot_bridge: the simulated robot served over the RobotBridge protocol (the reference
+# bridge; tests run it as a separate process behind don_server --robot=bridge:HOST:PORT).
+add_executable(don_robot_bridge ${CMAKE_SOURCE_DIR}/server/robot_bridge_main.cc)
+target_link_libraries(don_robot_bridge PRIVATE don_server)
 
 # Tests ------------------------------------------------------------------------------------
 file(GLOB DON_SERVER_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/server/*_test.cc)
@@ -97,8 +103,9 @@ if(DON_SERVER_TEST_SOURCES AND TARGET don_server_main)
                         GTest::gtest GTest::gmock GTest::gtest_main)
   target_compile_definitions(server_test PRIVATE
     DON_SERVER_PATH="$<TARGET_FILE:don_server_main>"
+    DON_ROBOT_BRIDGE_PATH="$<TARGET_FILE:don_robot_bridge>"
     $<$<BOOL:${test_proto_sources}>:DON_HAVE_HEALTH_PROTO=1>)
-  add_dependencies(server_test don_server_main)
+  add_dependencies(server_test don_server_main don_robot_bridge)
   gtest_discover_tests(server_test PROPERTIES LABELS server DISCOVERY_MODE PRE_TEST
                        DISCOVERY_TIMEOUT 60)
 endif()

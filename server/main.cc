@@ -1,9 +1,13 @@
 // don_server: the Dense Object Nets gRPC server.
 //
-//   don_server --data_dir=DIR [--address=127.0.0.1:50051] [--robot=sim] [--camera_scale=1]
+//   don_server --data_dir=DIR [--address=127.0.0.1:50051] [--robot=sim|bridge:HOST:PORT]
+//              [--camera_scale=1]
 //              [--max_message_mb=64] [--shutdown_grace_s=2] [--port_file=PATH]
 //              [--training_jobs=1] [--model_cache_mb=2048] [--torch_threads=2]
 //
+// --robot: the simulated robot in this process (sim, the default; --camera_scale applies to it)
+// or a remote robot behind a RobotBridge gRPC server (bridge:HOST:PORT; see
+// proto/don/v1/robot_bridge.proto), which must answer within 5 s of the start.
 // Listens on loopback by default. SIGTERM or SIGINT shut it down gracefully: running robot jobs
 // stop at once and are recorded INTERRUPTED, running training jobs checkpoint and are queued to
 // resume on the next start, then calls in flight get up to --shutdown_grace_s
@@ -26,9 +30,10 @@
 namespace {
 
 constexpr char kUsage[] =
-    "usage: don_server --data_dir=DIR [--address=HOST:PORT] [--robot=sim] [--camera_scale=S]\n"
-    "                  [--max_message_mb=N] [--shutdown_grace_s=S] [--port_file=PATH]\n"
-    "                  [--training_jobs=N] [--model_cache_mb=N] [--torch_threads=N]\n";
+    "usage: don_server --data_dir=DIR [--address=HOST:PORT] [--robot=sim|bridge:HOST:PORT]\n"
+    "                  [--camera_scale=S] [--max_message_mb=N] [--shutdown_grace_s=S]\n"
+    "                  [--port_file=PATH] [--training_jobs=N] [--model_cache_mb=N]\n"
+    "                  [--torch_threads=N]\n";
 
 int Fail(const std::string& message, int code) {
   std::fprintf(stderr, "don_server: %s\n%s", message.c_str(), code == 2 ? kUsage : "");

@@ -91,6 +91,39 @@ absl::Status ValidateCollectScenesRequest(const v1::CollectScenesRequest& reques
   return absl::OkStatus();
 }
 
+absl::Status ValidateScanTableRequest(const v1::CollectScenesRequest& request) {
+  if (request.request_id().size() > 128) {
+    return absl::InvalidArgumentError("request_id has more than 128 characters");
+  }
+  if (!request.objects().empty()) return absl::FailedPreconditionError(kCollectNeedsSimMessage);
+  if (request.scene_count() < 0 || request.scene_count() > 1) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "scene_count is %d; through a robot bridge a job scans the table once (0 or 1)",
+        request.scene_count()));
+  }
+  if (request.objects_per_scene() != 0) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "objects_per_scene is %d; it must be 0 through a robot bridge (no objects are placed)",
+        request.objects_per_scene()));
+  }
+  if (request.deformation() != 0.0) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "deformation is %g; it must be 0 through a robot bridge (no objects are placed)",
+        request.deformation()));
+  }
+  if (request.scan_duration_s() != 0 &&
+      !(request.scan_duration_s() >= 0.1 && request.scan_duration_s() <= 600.0)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "scan_duration_s is %g; it must be in [0.1, 600] (0 = 70)", request.scan_duration_s()));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status SceneCollector::Validate(const v1::CollectScenesRequest& request) const {
+  return robot_ != nullptr ? ValidateCollectScenesRequest(request, library_)
+                           : ValidateScanTableRequest(request);
+}
+
 absl::Status SceneCollector::Run(JobContext& context) {
   v1::CollectScenesRequest request;
   const auto parsed = google::protobuf::util::JsonStringToMessage(context.params(), &request);
@@ -98,6 +131,9 @@ absl::Status SceneCollector::Run(JobContext& context) {
     return absl::DataLossError(
         absl::StrCat("job params are not a CollectScenesRequest: ", parsed.ToString()));
   }
+  // The params were validated at submission, but a job recorded by a server with another
+  // backend may come back after a restart.
+  DON_RETURN_IF_ERROR(Validate(request));
   const CollectPlan plan = PlanFor(request, context.id());
   std::vector<std::shared_ptr<const sim::ObjectModel>> models;
   for (const std::string& name : plan.objects) {
@@ -122,18 +158,33 @@ absl::Status SceneCollector::Run(JobContext& context) {
         [&]() -> absl::StatusOr<robot::CollectedScene> {
       DON_ASSIGN_OR_RETURN(scene::SceneLog log,
                            scene::SceneLog::Create(staging, lease.robot().camera()));
+      const auto progress = [&](int done, int total) -> absl::Status {
+        const double fraction =
+            (s + static_cast<double>(done) / std::max(1, total)) / plan.scene_count;
+        return context.ReportProgress(
+            fraction,
+            absl::StrFormat("scene %d/%d: frame %d/%d", s + 1, plan.scene_count, done, total));
+      };
+      if (robot_ == nullptr) {
+        // Not simulated: scan the table as it is, around the workspace centre.
+        sim::ScanTrajectoryOptions trajectory_options;
+        trajectory_options.duration_s = collect_options.duration_s;
+        trajectory_options.target_W = workspace_centre_W_;
+        const std::vector<sim::TimedPose> trajectory =
+            sim::MakeScanTrajectory(trajectory_options, &rng);
+        robot::CollectedScene scene;
+        DON_ASSIGN_OR_RETURN(
+            scene.scan,
+            robot::ScanScene(lease.robot(), trajectory, collect_options.selection, &log,
+                             [&](int, const robot::RgbdFrame&, int done, int total) {
+                               return progress(done, total);
+                             }));
+        return scene;
+      }
       // robot_ is the robot the lease holds (the simulated one, for its world and ground truth).
       DON_ASSIGN_OR_RETURN(
           robot::CollectedScene scene,
-          robot::CollectScene(*robot_, models, collect_options, &rng, &log,
-                              [&](int done, int total) -> absl::Status {
-                                const double fraction =
-                                    (s + static_cast<double>(done) / std::max(1, total)) /
-                                    plan.scene_count;
-                                return context.ReportProgress(
-                                    fraction, absl::StrFormat("scene %d/%d: frame %d/%d", s + 1,
-                                                              plan.scene_count, done, total));
-                              }));
+          robot::CollectScene(*robot_, models, collect_options, &rng, &log, progress));
       DON_RETURN_IF_ERROR(sim::WriteContactSheet(log, staging / "contact_sheet.png"));
       return scene;
     }();

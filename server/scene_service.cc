@@ -24,7 +24,7 @@ grpc::Status SceneServiceImpl::CollectScenes(grpc::ServerContext*,
     return ToGrpcStatus(absl::FailedPreconditionError(
         "this server's robot backend cannot collect scenes (needs --robot=sim)"));
   }
-  absl::Status valid = ValidateCollectScenesRequest(*request, collector_->library());
+  absl::Status valid = collector_->Validate(*request);
   if (!valid.ok()) return ToGrpcStatus(valid);
   // The params identify the request for idempotency: everything but the request_id.
   v1::CollectScenesRequest params = *request;

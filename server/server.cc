@@ -25,6 +25,8 @@
 #include "server/model_service.h"
 #include "server/model_store.h"
 #include "server/reference_store.h"
+#include "server/remote_robot.h"
+#include "server/robot_backend.h"
 #include "server/robot_owner.h"
 #include "server/robot_service.h"
 #include "server/scene_collector.h"
@@ -46,7 +48,8 @@ struct DonServer::State {
   std::unique_ptr<SceneStore> scenes;
   std::unique_ptr<ModelStore> models;
   std::unique_ptr<ReferenceStore> references;
-  std::unique_ptr<robot::SimRobot> robot;
+  std::unique_ptr<robot::Robot> robot;
+  robot::SimRobot* sim_robot = nullptr;  ///< `robot` when the backend is the simulator
   std::unique_ptr<RobotOwner> owner;
   std::unique_ptr<SceneCollector> collector;
   std::unique_ptr<TrainingRunner> trainer;
@@ -88,10 +91,7 @@ absl::StatusOr<int> LockDataDir(const fs::path& data_dir) {
 
 absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions& options) {
   if (options.data_dir.empty()) return absl::InvalidArgumentError("--data_dir is required");
-  if (options.robot != "sim") {
-    return absl::InvalidArgumentError(
-        absl::StrCat("--robot=", options.robot, " is not a known backend (available: sim)"));
-  }
+  DON_ASSIGN_OR_RETURN(const RobotBackendSpec backend, ParseRobotBackend(options.robot));
   if (!(options.camera_scale > 0.0 && options.camera_scale <= 1.0)) {
     return absl::InvalidArgumentError(
         absl::StrCat("camera_scale is ", options.camera_scale, "; it must be in (0, 1]"));
@@ -122,19 +122,32 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
                        ModelStore::Create(state.db.get(), options.data_dir / "models"));
   DON_ASSIGN_OR_RETURN(state.references, ReferenceStore::Create(options.data_dir / "references"));
 
-  // The simulated robot over an empty table; collection jobs place objects.
-  DON_ASSIGN_OR_RETURN(std::unique_ptr<sim::SimWorld> world, sim::SimWorld::Create());
-  DON_RETURN_IF_ERROR(world->Commit());  // renderable before any collection job ran
-  robot::SimRobotOptions robot_options;
-  robot_options.seed = options.robot_seed;
-  if (options.camera_scale != 1.0) {
-    robot_options.camera = robot_options.camera.Scaled(options.camera_scale);
+  // The robot: the simulator over an empty table (collection jobs place objects), or a remote
+  // robot behind a RobotBridge (collection jobs scan its table as it is).
+  Eigen::Vector3d workspace_centre_W;
+  if (backend.kind == RobotBackendSpec::Kind::kSim) {
+    SimRobotBackendOptions sim_options;
+    sim_options.camera_scale = options.camera_scale;
+    sim_options.seed = options.robot_seed;
+    DON_ASSIGN_OR_RETURN(std::unique_ptr<robot::SimRobot> sim_robot, MakeSimRobot(sim_options));
+    state.sim_robot = sim_robot.get();
+    workspace_centre_W = sim_robot->world().workspace_centre_W();
+    state.robot = std::move(sim_robot);
+  } else {
+    RemoteRobotOptions remote_options;
+    remote_options.address = backend.bridge_address;
+    remote_options.max_receive_message_bytes = options.max_message_bytes;
+    DON_ASSIGN_OR_RETURN(std::unique_ptr<RemoteRobot> remote, RemoteRobot::Create(remote_options));
+    LogEvent("robot_bridge_connected", {{"bridge", backend.bridge_address},
+                                        {"robot_name", remote->robot_name()}});
+    workspace_centre_W = remote->workspace_centre_W();
+    state.robot = std::move(remote);
   }
-  DON_ASSIGN_OR_RETURN(state.robot, robot::SimRobot::Create(std::move(world), robot_options));
   state.owner = std::make_unique<RobotOwner>(state.robot.get());
   DON_ASSIGN_OR_RETURN(sim::ObjectLibrary library, sim::ObjectLibrary::Create());
-  state.collector = std::make_unique<SceneCollector>(state.owner.get(), state.robot.get(),
-                                                     std::move(library), state.scenes.get());
+  state.collector =
+      std::make_unique<SceneCollector>(state.owner.get(), state.sim_robot, std::move(library),
+                                       state.scenes.get(), workspace_centre_W);
 
   state.trainer = std::make_unique<TrainingRunner>(state.scenes.get(), state.models.get(),
                                                    options.torch_threads);
@@ -192,7 +205,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   state.descriptor_service = std::make_unique<DescriptorServiceImpl>(
       state.registry.get(), state.scenes.get(), options.max_message_bytes);
   GraspingOptions grasping_options;
-  grasping_options.target_W = state.robot->world().workspace_centre_W();
+  grasping_options.target_W = workspace_centre_W;
   state.grasping_service = std::make_unique<GraspingServiceImpl>(
       grasping_options, state.registry.get(), state.models.get(), state.queue.get(),
       state.scenes.get(), state.references.get(), state.owner.get());

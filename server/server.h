@@ -40,8 +40,9 @@ struct ServerOptions {
   /// host:port to listen on; port 0 picks a free port (see DonServer::port()).
   std::string address = "127.0.0.1:50051";
   std::filesystem::path data_dir;  ///< required
-  std::string robot = "sim";       ///< robot backend; only "sim" so far
-  /// Scale of the simulated camera's images (1 = 640x480; tests use 0.25).
+  /// Robot backend: "sim" or "bridge:HOST:PORT" (server/robot_backend.h).
+  std::string robot = "sim";
+  /// Scale of the simulated camera's images (1 = 640x480; tests use 0.25); sim backend only.
   double camera_scale = 1.0;
   uint32_t robot_seed = 1;
   int max_message_bytes = 64 << 20;
