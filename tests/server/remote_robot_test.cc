@@ -3,6 +3,11 @@
 
 #include "server/remote_robot.h"
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <chrono>
 #include <thread>
 
@@ -249,13 +254,15 @@ TEST_F(RemoteRobotTest, ABridgeThatIsDownIsUnavailableAndEStopStillLatchesLocall
 
 TEST_F(RemoteRobotTest, NoBridgeAtTheAddressFailsToConnectWithUnavailable) {
   // A port that was just free: bind one, note it, close it.
-  int port = 0;
-  {
-    grpc::ServerBuilder builder;
-    builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port);
-    auto probe = builder.BuildAndStart();
-    probe->Shutdown(std::chrono::system_clock::now());
-  }
+  const int socket_fd = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in address{};
+  address.sin_family = AF_INET;
+  address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  ASSERT_EQ(bind(socket_fd, reinterpret_cast<sockaddr*>(&address), sizeof(address)), 0);
+  socklen_t length = sizeof(address);
+  ASSERT_EQ(getsockname(socket_fd, reinterpret_cast<sockaddr*>(&address), &length), 0);
+  const int port = ntohs(address.sin_port);
+  close(socket_fd);
   RemoteRobotOptions options;
   options.address = "127.0.0.1:" + std::to_string(port);
   options.connect_timeout = milliseconds(300);

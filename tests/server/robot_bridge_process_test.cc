@@ -1,6 +1,7 @@
 // The remote robot path end to end: don_robot_bridge (the simulator served over the RobotBridge
 // protocol) and don_server --robot=bridge:127.0.0.1:PORT as two separate processes on loopback
-// ports, driven through the server's RobotService and SceneService with the generated clients.
+// ports, driven through the server's RobotService and SceneService with the generated clients
+// (robot status, move, capture, gripper, e-stop and reset; a CollectScenes scan of the table).
 // Also: the bridge killed under a running server (clear errors, no hang, the e-stop still
 // latches, and the server recovers when a bridge comes back), and a server started with no
 // bridge to reach.
@@ -20,6 +21,7 @@
 #include "core/geometry/rigid_transform.h"
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
+#include "proto/don/v1/jobs.grpc.pb.h"
 #include "proto/don/v1/robot.grpc.pb.h"
 #include "proto/don/v1/scenes.grpc.pb.h"
 #include "server/proto_convert.h"
@@ -117,6 +119,7 @@ class RobotBridgeProcessTest : public ::testing::Test {
 
   /// Starts don_robot_bridge (160x120 camera) on `address`; its port.
   int StartBridge(const std::string& address = "127.0.0.1:0") {
+    bridge_.reset();  // first: its destructor removes the port file the new one will write
     bridge_ = std::make_unique<ChildProcess>(
         std::vector<std::string>{DON_ROBOT_BRIDGE_PATH, "--address=" + address,
                                  "--camera_scale=0.25", "--seed=4",
@@ -126,6 +129,7 @@ class RobotBridgeProcessTest : public ::testing::Test {
   }
   /// Starts don_server with --robot=bridge:127.0.0.1:`bridge_port`; its port (0 if it exited).
   int StartServer(int bridge_port) {
+    server_.reset();
     server_ = std::make_unique<ChildProcess>(
         std::vector<std::string>{DON_SERVER_PATH, "--data_dir=" + (root_ / "data").string(),
                                  "--address=127.0.0.1:0",
@@ -252,20 +256,70 @@ TEST_F(RobotBridgeProcessTest, TheServersRobotCallsGoThroughTheBridge) {
   EXPECT_FALSE(status.gripper_closed());
   EXPECT_TRUE(MoveCamera(X_WC, &status).ok());
 
-  // Scene collection arranges the simulator's world: refused with the reason, not queued.
-  grpc::ClientContext context;
-  v1::CollectScenesRequest collect;
-  collect.add_objects("mug");
-  v1::Job job;
-  const grpc::Status collected = scenes_->CollectScenes(&context, collect, &job);
-  EXPECT_EQ(collected.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
-  EXPECT_NE(collected.error_message().find("--robot=sim"), std::string::npos)
-      << collected.error_message();
-  EXPECT_NE(collected.error_message().find("ImportScene"), std::string::npos);
-
   EXPECT_NE(Log("server.log").find("robot_bridge_connected"), std::string::npos);
   EXPECT_EQ(server_->Signal(SIGTERM), 0) << Log("server.log");
   EXPECT_EQ(bridge_->Signal(SIGTERM), 0) << Log("bridge.log");
+}
+
+TEST_F(RobotBridgeProcessTest, CollectScenesScansTheBridgedTableAsItIs) {
+  const int bridge_port = StartBridge();
+  ASSERT_GT(bridge_port, 0) << Log("bridge.log");
+  ASSERT_GT(StartServer(bridge_port), 0) << Log("server.log");
+  auto submit = [&](const v1::CollectScenesRequest& request, v1::Job* job) {
+    grpc::ClientContext context;
+    context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(20));
+    return scenes_->CollectScenes(&context, request, job);
+  };
+  // Placing objects needs the simulator: refused with the reason, not queued.
+  v1::CollectScenesRequest with_objects;
+  with_objects.add_objects("mug");
+  v1::Job job;
+  grpc::Status refused = submit(with_objects, &job);
+  EXPECT_EQ(refused.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  EXPECT_NE(refused.error_message().find("--robot=sim"), std::string::npos)
+      << refused.error_message();
+  EXPECT_NE(refused.error_message().find("ImportScene"), std::string::npos);
+  v1::CollectScenesRequest two_scenes;
+  two_scenes.set_scene_count(2);
+  refused = submit(two_scenes, &job);
+  EXPECT_EQ(refused.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(refused.error_message().rfind("scene_count", 0), 0u) << refused.error_message();
+
+  // No objects: one scan of the table through the bridge.
+  v1::CollectScenesRequest scan;
+  scan.set_scan_duration_s(1.0);
+  scan.set_seed(7);
+  grpc::Status submitted = submit(scan, &job);
+  ASSERT_TRUE(submitted.ok()) << submitted.error_message();
+  auto jobs = v1::JobService::NewStub(grpc::CreateChannel(
+      "127.0.0.1:" + std::to_string(server_->port()), grpc::InsecureChannelCredentials()));
+  for (int i = 0; i < 3000; ++i) {
+    grpc::ClientContext context;
+    v1::GetJobRequest request;
+    request.set_name(job.name());
+    ASSERT_TRUE(jobs->GetJob(&context, request, &job).ok());
+    if (job.state() != v1::JOB_STATE_QUEUED && job.state() != v1::JOB_STATE_RUNNING) break;
+    std::this_thread::sleep_for(milliseconds(20));
+  }
+  ASSERT_EQ(job.state(), v1::JOB_STATE_SUCCEEDED) << job.DebugString() << Log("server.log");
+  ASSERT_EQ(job.collect_scenes().scenes_size(), 1);
+  grpc::ClientContext context;
+  v1::GetSceneRequest get;
+  get.set_name(job.collect_scenes().scenes(0));
+  v1::Scene scene;
+  ASSERT_TRUE(scenes_->GetScene(&context, get, &scene).ok());
+  EXPECT_GT(scene.frame_count(), 3);
+  EXPECT_EQ(scene.camera().width(), 160);
+  EXPECT_EQ(scene.objects_size(), 0);  // nobody told the server what is on the table
+  const fs::path scene_dir = root_ / "data" / "scenes" / scene.name().substr(7);
+  int rgb_files = 0;
+  for (const auto& entry : fs::directory_iterator(scene_dir / "processed" / "images")) {
+    rgb_files += entry.path().string().find("_rgb.png") != std::string::npos;
+  }
+  EXPECT_EQ(rgb_files, scene.frame_count());
+  EXPECT_TRUE(fs::exists(scene_dir / "processed" / "images" / "pose_data.yaml"));
+  EXPECT_FALSE(fs::exists(scene_dir / "ground_truth" / "world.yaml"));  // not the simulator's
+  EXPECT_EQ(server_->Signal(SIGTERM), 0) << Log("server.log");
 }
 
 TEST_F(RobotBridgeProcessTest, AKilledBridgeGivesClearErrorsAndTheEStopStillLatches) {
