@@ -3,17 +3,25 @@
 //   don_server --data_dir=DIR [--address=127.0.0.1:50051] [--robot=sim] [--camera_scale=1]
 //              [--max_message_mb=64] [--shutdown_grace_s=2] [--port_file=PATH]
 //              [--training_jobs=1] [--model_cache_mb=2048] [--torch_threads=2]
+//              [--tls_cert_file=PEM --tls_key_file=PEM] [--token_file=PATH] [--training_nice=10]
 //
-// Listens on loopback by default. SIGTERM or SIGINT shut it down gracefully: running robot jobs
-// stop at once and are recorded INTERRUPTED, running training jobs checkpoint and are queued to
-// resume on the next start, then calls in flight get up to --shutdown_grace_s
-// (the exit takes that long while idle clients keep connections open). Logs are one line per event
+// Listens on loopback by default. Security (server/auth.h): --tls_cert_file and --tls_key_file
+// serve TLS instead of plaintext; --token_file (or, without it, the environment variable
+// DON_SERVER_TOKEN) requires `authorization: Bearer <token>` on every mutating and robot call.
+// Training threads run --training_nice levels nicer than the rest (server/thread_priority.h), so
+// interactive calls keep the CPU while training runs.
+//
+// SIGTERM or SIGINT shut it down gracefully: running robot jobs stop at once and are recorded
+// INTERRUPTED, running training jobs checkpoint and are queued to resume on the next start, then
+// calls in flight get up to --shutdown_grace_s (the exit takes that long while idle clients keep
+// connections open). Logs are one line per event
 // (logfmt) on stderr. --port_file writes the bound port (useful with --address=127.0.0.1:0).
 // Exit codes: 0 after a clean shutdown, 2 for bad flags, 1 when the server cannot start.
 
 #include <signal.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <map>
 #include <string>
@@ -28,7 +36,9 @@ namespace {
 constexpr char kUsage[] =
     "usage: don_server --data_dir=DIR [--address=HOST:PORT] [--robot=sim] [--camera_scale=S]\n"
     "                  [--max_message_mb=N] [--shutdown_grace_s=S] [--port_file=PATH]\n"
-    "                  [--training_jobs=N] [--model_cache_mb=N] [--torch_threads=N]\n";
+    "                  [--training_jobs=N] [--model_cache_mb=N] [--torch_threads=N]\n"
+    "                  [--tls_cert_file=PEM --tls_key_file=PEM] [--token_file=PATH]\n"
+    "                  [--training_nice=N]\n";
 
 int Fail(const std::string& message, int code) {
   std::fprintf(stderr, "don_server: %s\n%s", message.c_str(), code == 2 ? kUsage : "");
@@ -43,7 +53,8 @@ int main(int argc, char** argv) {
       {"address", "127.0.0.1:50051"}, {"data_dir", ""},         {"robot", "sim"},
       {"camera_scale", "1"},          {"max_message_mb", "64"}, {"port_file", ""},
       {"shutdown_grace_s", "2"},      {"training_jobs", "1"},   {"model_cache_mb", "2048"},
-      {"torch_threads", "2"}};
+      {"torch_threads", "2"},         {"tls_cert_file", ""},    {"tls_key_file", ""},
+      {"token_file", ""},             {"training_nice", "10"}};
   std::map<std::string, std::string> flags = defaults;
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];
@@ -98,7 +109,23 @@ int main(int argc, char** argv) {
       options.torch_threads < 1 || options.torch_threads > 256) {
     return Fail("--torch_threads must be an integer in [1, 256]", 2);
   }
+  if (!absl::SimpleAtoi(flags["training_nice"], &options.training_nice) ||
+      options.training_nice < 0 || options.training_nice > 19) {
+    return Fail("--training_nice must be an integer in [0, 19] (0: training at the priority "
+                "of interactive calls)", 2);
+  }
   if (options.data_dir.empty()) return Fail("--data_dir is required", 2);
+  options.security.tls_cert_file = flags["tls_cert_file"];
+  options.security.tls_key_file = flags["tls_key_file"];
+  if (!flags["token_file"].empty()) {
+    absl::StatusOr<std::string> token = don::server::ReadTokenFile(flags["token_file"]);
+    if (!token.ok()) return Fail(absl::StrCat("--token_file: ", token.status().message()), 2);
+    options.security.token = *token;
+  } else if (const char* token = std::getenv("DON_SERVER_TOKEN"); token != nullptr && *token) {
+    const absl::Status valid = don::server::ValidateToken(token, "DON_SERVER_TOKEN");
+    if (!valid.ok()) return Fail(std::string(valid.message()), 2);
+    options.security.token = token;
+  }
 
   // Block the shutdown signals in every thread (the server's threads inherit the mask) and
   // wait for them here.

@@ -32,6 +32,7 @@
 #include "server/scene_service.h"
 #include "server/scene_store.h"
 #include "server/sqlite_db.h"
+#include "server/thread_priority.h"
 #include "server/training_runner.h"
 #include "server/training_service.h"
 
@@ -100,10 +101,17 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
     return absl::InvalidArgumentError(
         absl::StrCat("training_jobs is ", options.training_jobs, "; it must be in [1, 64]"));
   }
+  if (options.training_nice < 0 || options.training_nice > 19) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("training_nice is ", options.training_nice, "; it must be in [0, 19]"));
+  }
   if (options.torch_threads < 1 || options.torch_threads > 256) {
     return absl::InvalidArgumentError(
         absl::StrCat("torch_threads is ", options.torch_threads, "; it must be in [1, 256]"));
   }
+  // TLS files and the token are checked before anything is opened.
+  DON_ASSIGN_OR_RETURN(const std::shared_ptr<grpc::ServerCredentials> credentials,
+                       MakeServerCredentials(options.security));
   std::error_code error;
   fs::create_directories(options.data_dir, error);
   if (error) {
@@ -157,9 +165,16 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   JobTypeOptions training_job;
   training_job.lane = "training";
   training_job.interrupt_on_restart = false;  // resumes from its checkpoint
-  DON_RETURN_IF_ERROR(
-      state.queue->RegisterType(kTrainModelJobType, training_job,
-                                [trainer](JobContext& context) { return trainer->Run(context); }));
+  // Training yields the CPU to interactive calls (server/thread_priority.h).
+  const int training_nice = options.training_nice;
+  DON_RETURN_IF_ERROR(state.queue->RegisterType(
+      kTrainModelJobType, training_job, [trainer, training_nice](JobContext& context) {
+        if (absl::Status lowered = LowerThreadPriority(training_nice); !lowered.ok()) {
+          LogEvent("training_priority_unchanged", {{"error", lowered.ToString()}},
+                   LogLevel::kWarning);
+        }
+        return trainer->Run(context);
+      }));
   SceneProcessingRunner* processor = state.processor.get();
   JobTypeOptions processing_job;
   processing_job.lane = "processing";
@@ -201,7 +216,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   // Without this call, --as-needed linking drops the reflection library and its plugin.
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
-  builder.AddListeningPort(options.address, grpc::InsecureServerCredentials(), &server->port_);
+  builder.AddListeningPort(options.address, credentials, &server->port_);
   builder.SetMaxReceiveMessageSize(options.max_message_bytes);
   builder.SetMaxSendMessageSize(options.max_message_bytes);
   builder.RegisterService(state.robot_service.get());
@@ -232,7 +247,10 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
                               {"max_message_bytes", absl::StrCat(options.max_message_bytes)},
                               {"training_jobs", absl::StrCat(options.training_jobs)},
                               {"model_cache_bytes", absl::StrCat(options.model_cache_bytes)},
-                              {"torch_threads", absl::StrCat(options.torch_threads)}});
+                              {"torch_threads", absl::StrCat(options.torch_threads)},
+                              {"training_nice", absl::StrCat(options.training_nice)},
+                              {"tls", options.security.tls_cert_file.empty() ? "off" : "on"},
+                              {"token", options.security.token.empty() ? "off" : "required"}});
   return server;
 }
 

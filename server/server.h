@@ -29,6 +29,7 @@
 
 #include "absl/status/statusor.h"
 #include "grpcpp/server.h"
+#include "server/auth.h"
 
 namespace don::robot {
 class SimRobot;
@@ -51,6 +52,11 @@ struct ServerOptions {
   int64_t model_cache_bytes = int64_t{2} << 30;
   /// LibTorch intra-op threads for training and inference (process-wide), >= 1.
   int torch_threads = 2;
+  /// How many nice levels the training lane's threads run below the rest of the server
+  /// (server/thread_priority.h), 0..19; 0 runs training at the interactive calls' priority.
+  int training_nice = 10;
+  /// TLS and the bearer token (server/auth.h); default: plaintext, no token.
+  SecurityOptions security;
 };
 
 class DonServer {
