@@ -1,5 +1,5 @@
-# donctl: the command-line client for every RPC of proto/don/v1 (built from don_proto only: no
-# core module, no LibTorch, so it starts in milliseconds), and its tests (client_test).
+# donctl: the command-line client for every RPC of proto/don/v1 (built from don_proto and
+# core/scene only: no LibTorch, so it starts in milliseconds), and its tests (client_test).
 #
 # Hooked into the top-level build by one line there: add_subdirectory(client).
 
@@ -14,8 +14,10 @@ find_package(gRPC CONFIG REQUIRED)
 file(GLOB DON_CLIENT_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/client/*.cc)
 list(REMOVE_ITEM DON_CLIENT_SOURCES ${CMAKE_SOURCE_DIR}/client/main.cc)
 add_library(don_client STATIC ${DON_CLIENT_SOURCES})
+# don_scene (no LibTorch): `scenes import` reads scene folders with core's reader.
 target_link_libraries(don_client PUBLIC don_proto gRPC::grpc++ ${DON_ABSL}
-                      opencv_core opencv_imgproc opencv_imgcodecs)
+                      opencv_core opencv_imgproc opencv_imgcodecs
+                      PRIVATE don_scene)
 
 add_executable(donctl ${CMAKE_SOURCE_DIR}/client/main.cc)
 target_link_libraries(donctl PRIVATE don_client)

@@ -18,8 +18,13 @@ std::shared_ptr<grpc::Channel> Context::channel() {
     // Descriptor images exceed gRPC's 4 MiB default (see proto/don/v1/common.proto).
     arguments.SetMaxReceiveMessageSize(options_.max_message_mb << 20);
     arguments.SetMaxSendMessageSize(options_.max_message_mb << 20);
-    channel_ = grpc::CreateCustomChannel(options_.server, grpc::InsecureChannelCredentials(),
-                                         arguments);
+    std::shared_ptr<grpc::ChannelCredentials> credentials = grpc::InsecureChannelCredentials();
+    if (!options_.tls_ca_pem.empty()) {
+      grpc::SslCredentialsOptions ssl;
+      ssl.pem_root_certs = options_.tls_ca_pem;
+      credentials = grpc::SslCredentials(ssl);
+    }
+    channel_ = grpc::CreateCustomChannel(options_.server, credentials, arguments);
   }
   return channel_;
 }
@@ -30,6 +35,7 @@ std::unique_ptr<grpc::ClientContext> Context::NewCall(bool with_deadline) const 
     call->set_deadline(std::chrono::system_clock::now() +
                        std::chrono::milliseconds(static_cast<int64_t>(options_.timeout_s * 1000)));
   }
+  if (!options_.token.empty()) call->AddMetadata("authorization", "Bearer " + options_.token);
   return call;
 }
 
@@ -47,6 +53,11 @@ std::string Context::HintFor(const grpc::Status& status) const {
     case grpc::StatusCode::DEADLINE_EXCEEDED:
       return absl::StrCat("no answer within ", options_.timeout_s,
                           " s; raise --timeout-s for slow calls (first use of a model loads it)");
+    case grpc::StatusCode::UNAUTHENTICATED:
+      return options_.token.empty()
+                 ? "this call needs the server's token: pass --token-file=PATH (or --token, or "
+                   "set DON_TOKEN)"
+                 : "the token was refused: use the one in the server's --token_file";
     case grpc::StatusCode::UNIMPLEMENTED:
       return absl::StrCat("the server at ", options_.server,
                           " does not implement this call; update don_server");

@@ -22,6 +22,12 @@ struct GlobalOptions {
   bool json = false;
   double timeout_s = 60;  ///< deadline of unary calls (streams have none)
   int max_message_mb = 64;  ///< receive limit; the server's default --max_message_mb
+  /// Sent as `authorization: Bearer <token>` on every call when set (--token, --token-file or
+  /// $DON_TOKEN); the server requires it on mutating and robot calls when it has a token.
+  std::string token;
+  /// PEM root certificate(s) that sign the server's TLS certificate (--tls-ca); empty:
+  /// plaintext.
+  std::string tls_ca_pem;
 };
 
 /// Thread-compatible: one per donctl invocation.
@@ -36,7 +42,7 @@ class Context {
   bool err_is_terminal() const { return err_is_terminal_; }
   /// Created on first use.
   std::shared_ptr<grpc::Channel> channel();
-  /// A call context with the unary deadline (or none, for streams).
+  /// A call context with the unary deadline (or none, for streams) and the token.
   std::unique_ptr<grpc::ClientContext> NewCall(bool with_deadline = true) const;
 
   /// The command's name ("scenes get") and its proto-field -> flag table, for error messages.

@@ -1,8 +1,12 @@
 // The donctl command line: global flags, dispatch to a subcommand, help.
 
 #include <algorithm>
+#include <cstdlib>
+#include <fstream>
 #include <set>
+#include <sstream>
 
+#include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "client/context.h"
@@ -17,6 +21,11 @@ std::vector<FlagSpec> GlobalFlags() {
       {"json", Kind::kBool, "", "machine-readable output: one JSON value on stdout"},
       {"timeout-s", Kind::kDouble, "S", "deadline of each call, seconds (default 60)"},
       {"max-message-mb", Kind::kInt, "N", "largest response accepted, MiB (default 64)"},
+      {"token", Kind::kString, "TOKEN",
+       "bearer token for mutating and robot calls (default: $DON_TOKEN)"},
+      {"token-file", Kind::kString, "FILE", "read the bearer token from FILE"},
+      {"tls-ca", Kind::kString, "FILE",
+       "connect with TLS, trusting the PEM certificate(s) in FILE (default: plaintext)"},
       {"help", Kind::kBool, "", "show help"},
   };
 }
@@ -81,6 +90,58 @@ std::vector<std::string> CommandWords(const std::vector<std::string>& args) {
     words.push_back(arg);
   }
   return words;
+}
+
+std::string ReadWholeFile(const std::string& path, bool* ok) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream text;
+  text << in.rdbuf();
+  *ok = static_cast<bool>(in) || in.eof();
+  return text.str();
+}
+
+// --token, --token-file, $DON_TOKEN (in that order) and --tls-ca into `options`.
+absl::Status ReadSecurityFlags(const ParsedArgs& parsed, GlobalOptions* options) {
+  if (parsed.Has("token") && parsed.Has("token-file")) {
+    return absl::InvalidArgumentError("give --token or --token-file, not both");
+  }
+  std::string token;
+  std::string source;
+  if (parsed.Has("token")) {
+    token = parsed.String("token");
+    source = "--token";
+  } else if (parsed.Has("token-file")) {
+    const std::string path = parsed.String("token-file");
+    bool ok = false;
+    token = ReadWholeFile(path, &ok);
+    if (!ok) return absl::InvalidArgumentError(absl::StrCat("--token-file ", path, " cannot be read"));
+    source = absl::StrCat("--token-file ", path);
+  } else if (const char* env = std::getenv("DON_TOKEN"); env != nullptr) {
+    token = env;
+    source = "DON_TOKEN";
+  }
+  token = std::string(absl::StripAsciiWhitespace(token));
+  if (!source.empty() && token.empty()) {
+    return absl::InvalidArgumentError(absl::StrCat(source, " holds no token"));
+  }
+  for (char c : token) {
+    if (c <= ' ' || c > '~') {
+      return absl::InvalidArgumentError(absl::StrCat(
+          source, " holds a character that is not printable ASCII; a token must fit in a header"));
+    }
+  }
+  options->token = token;
+  if (parsed.Has("tls-ca")) {
+    const std::string path = parsed.String("tls-ca");
+    bool ok = false;
+    options->tls_ca_pem = ReadWholeFile(path, &ok);
+    if (!ok) return absl::InvalidArgumentError(absl::StrCat("--tls-ca ", path, " cannot be read"));
+    if (options->tls_ca_pem.find("-----BEGIN CERTIFICATE-----") == std::string::npos) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--tls-ca ", path, " holds no PEM certificate"));
+    }
+  }
+  return absl::OkStatus();
 }
 
 }  // namespace
@@ -158,6 +219,7 @@ int RunDonctl(const std::vector<std::string>& args, std::ostream& out, std::ostr
   options.json = parsed->Bool("json");
   options.timeout_s = parsed->Double("timeout-s", options.timeout_s);
   options.max_message_mb = static_cast<int>(parsed->Int("max-message-mb", options.max_message_mb));
+  const absl::Status security = ReadSecurityFlags(*parsed, &options);
   Context context(options, out, err, err_is_terminal);
   context.SetCommand(name, command->field_flags);
   if (options.timeout_s <= 0) {
@@ -166,6 +228,7 @@ int RunDonctl(const std::vector<std::string>& args, std::ostream& out, std::ostr
   if (options.max_message_mb < 4 || options.max_message_mb > 1024) {
     return context.Fail(kExitUsage, "--max-message-mb must be in [4, 1024]", "");
   }
+  if (!security.ok()) return context.Fail(kExitUsage, std::string(security.message()), "");
 
   // Positionals after the command words.
   std::vector<std::string> positionals = parsed->positionals();

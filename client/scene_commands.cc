@@ -1,6 +1,10 @@
-// donctl scenes collect | process | list | get | delete.
+// donctl scenes collect | import | process | list | get | delete.
 
+#include <chrono>
+#include <filesystem>
+#include <fstream>
 #include <functional>
+#include <sstream>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -8,6 +12,8 @@
 #include "client/context.h"
 #include "client/jobs_common.h"
 #include "client/output.h"
+#include "core/geometry/rigid_transform.h"
+#include "core/scene/scene_log.h"
 #include "proto/don/v1/scenes.grpc.pb.h"
 
 namespace don::client {
@@ -62,6 +68,165 @@ int Collect(Context& context, const ParsedArgs& args) {
   return FinishJob(context, args, "collecting", job, [&](const v1::Job& done) {
     for (const std::string& scene : done.collect_scenes().scenes()) context.out() << scene << "\n";
   });
+}
+
+// The bytes of a file; false if it cannot be read.
+bool ReadBytes(const std::filesystem::path& path, std::string* bytes) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return false;
+  std::stringstream text;
+  text << in.rdbuf();
+  *bytes = text.str();
+  return !in.bad();
+}
+
+// The import's progress on stderr: one line redrawn on a terminal, else a line every ~10%.
+class ImportProgress {
+ public:
+  ImportProgress(std::ostream& err, bool terminal, std::string folder, int total)
+      : err_(err), terminal_(terminal), folder_(std::move(folder)), total_(total) {}
+  void Update(int sent, int64_t bytes, bool last) {
+    const int decile = total_ > 0 ? sent * 10 / total_ : 10;
+    const auto now = std::chrono::steady_clock::now();
+    if (!last && (terminal_ ? now - shown_ < std::chrono::milliseconds(100)
+                            : decile == decile_)) {
+      return;
+    }
+    shown_ = now;
+    decile_ = decile;
+    const std::string line = absl::StrFormat("importing %s: %d/%d frames, %.1f MB", folder_, sent,
+                                             total_, static_cast<double>(bytes) / 1e6);
+    if (terminal_) {
+      err_ << "\r" << line << "\x1b[K" << (last ? "\n" : "") << std::flush;
+    } else {
+      err_ << line << "\n";
+    }
+  }
+
+ private:
+  std::ostream& err_;
+  bool terminal_;
+  std::string folder_;
+  int total_;
+  int decile_ = -1;
+  std::chrono::steady_clock::time_point shown_{};
+};
+
+// Streams a scene folder (DON layout: processed/images/{camera_info.yaml, pose_data.yaml,
+// NNNNNN_rgb.png, NNNNNN_depth.png}) to SceneService.ImportScene. The folder is read and
+// checked here first (core's scene reader), so a malformed folder is a usage error naming the
+// file before anything is sent; the PNG files travel as they are (ENCODING_PNG).
+int Import(Context& context, const ParsedArgs& args) {
+  namespace fs = std::filesystem;
+  const fs::path folder = args.positionals()[0];
+  const std::string layout =
+      "a scene folder holds processed/images/camera_info.yaml, pose_data.yaml and per frame "
+      "NNNNNN_rgb.png (8-bit RGB) and NNNNNN_depth.png (16-bit mm)";
+  std::error_code error;
+  if (!fs::is_directory(folder, error)) {
+    return context.Fail(kExitUsage, absl::StrCat(folder.string(), " is not a folder"), layout);
+  }
+  const fs::path images = folder / "processed" / "images";
+  for (const char* file : {"camera_info.yaml", "pose_data.yaml"}) {
+    if (!fs::is_regular_file(images / file, error)) {
+      return context.Fail(kExitUsage,
+                          absl::StrCat((images / file).string(), " is missing"), layout);
+    }
+  }
+  absl::StatusOr<scene::SceneLog> log = scene::SceneLog::Open(folder);
+  if (!log.ok()) {
+    return context.Fail(kExitUsage, absl::StrCat("malformed scene folder: ", log.status().message()),
+                        layout);
+  }
+  if (log->frames().empty()) {
+    return context.Fail(kExitUsage,
+                        absl::StrCat((images / "pose_data.yaml").string(), " lists no frames"),
+                        layout);
+  }
+  const geometry::PinholeCamera& camera = log->camera();
+  v1::ImportSceneRequest header;
+  header.mutable_header()->set_request_id(args.String("request-id", NewRequestId()));
+  v1::CameraIntrinsics* intrinsics = header.mutable_header()->mutable_camera();
+  intrinsics->set_width(camera.width());
+  intrinsics->set_height(camera.height());
+  intrinsics->set_fx(camera.fx());
+  intrinsics->set_fy(camera.fy());
+  intrinsics->set_cx(camera.cx());
+  intrinsics->set_cy(camera.cy());
+  if (!camera.distortion().IsZero()) {
+    for (double k : camera.distortion().AsArray()) intrinsics->add_distortion(k);
+  }
+
+  auto stub = v1::SceneService::NewStub(context.channel());
+  auto call = context.NewCall(/*with_deadline=*/false);
+  v1::Scene scene;
+  std::unique_ptr<grpc::ClientWriter<v1::ImportSceneRequest>> writer =
+      stub->ImportScene(call.get(), &scene);
+  ImportProgress progress(context.err(), context.err_is_terminal(), folder.string(),
+                          static_cast<int>(log->frames().size()));
+  bool open = writer->Write(header);
+  int sent = 0;
+  int64_t bytes = 0;
+  for (const scene::FrameRecord& record : log->frames()) {
+    if (!open) break;  // the server ended the call; Finish() says why
+    // Decoding checks each image's size and type against the camera before it is sent.
+    const std::string where = absl::StrCat("frame ", record.index, " (", images.string(), "/");
+    absl::StatusOr<cv::Mat> rgb = log->ReadRgb(record.index);
+    absl::StatusOr<cv::Mat> depth = rgb.ok() ? log->ReadDepthMm(record.index) : rgb;
+    if (!rgb.ok() || !depth.ok()) {
+      call->TryCancel();
+      writer->Finish();
+      const absl::Status bad = rgb.ok() ? depth.status() : rgb.status();
+      return context.Fail(kExitUsage,
+                          absl::StrCat("malformed scene folder: frame ", record.index, ": ",
+                                       bad.message(), "; nothing was imported"),
+                          layout);
+    }
+    v1::ImportSceneRequest message;
+    v1::ImportFrame* frame = message.mutable_frame();
+    for (auto [image, file] : {std::pair{frame->mutable_rgb(), record.rgb_filename},
+                               std::pair{frame->mutable_depth(), record.depth_filename}}) {
+      image->set_width(camera.width());
+      image->set_height(camera.height());
+      image->set_encoding(v1::Image::ENCODING_PNG);
+      if (!ReadBytes(images / file, image->mutable_data())) {
+        call->TryCancel();
+        writer->Finish();
+        return context.Fail(kExitUsage, absl::StrCat(where, file, ") cannot be read"), layout);
+      }
+      bytes += static_cast<int64_t>(image->data().size());
+    }
+    const std::array<double, 4> q = geometry::QuaternionWxyz(record.X_WC);
+    v1::Pose* pose = frame->mutable_x_wc();
+    pose->mutable_rotation()->set_w(q[0]);
+    pose->mutable_rotation()->set_x(q[1]);
+    pose->mutable_rotation()->set_y(q[2]);
+    pose->mutable_rotation()->set_z(q[3]);
+    const Eigen::Vector3d p = record.X_WC.translation();
+    pose->mutable_translation_m()->set_x(p.x());
+    pose->mutable_translation_m()->set_y(p.y());
+    pose->mutable_translation_m()->set_z(p.z());
+    frame->set_timestamp_ns(record.timestamp_ns);
+    open = writer->Write(message);
+    if (open) progress.Update(++sent, bytes, false);
+  }
+  if (open) writer->WritesDone();
+  grpc::Status status = writer->Finish();
+  if (!status.ok()) {
+    if (!context.json()) context.err() << "\n";
+    return context.Fail(status);
+  }
+  progress.Update(sent, bytes, true);
+  context.Emit(ToValue(scene), [&] {
+    context.out() << scene.name() << "\n";
+    if (!context.json()) {
+      context.err() << absl::StrFormat("imported %d frames (%dx%d) as %s; next: `donctl scenes "
+                                       "process %s`\n",
+                                       scene.frame_count(), scene.camera().width(),
+                                       scene.camera().height(), scene.name(), scene.name());
+    }
+  });
+  return kExitOk;
 }
 
 int Process(Context& context, const ParsedArgs& args) {
@@ -190,6 +355,24 @@ std::vector<Command> SceneCommands() {
                          {"request_id", "--request-id"}};
   collect.run = Collect;
 
+  Command import;
+  import.group = "scenes";
+  import.verb = "import";
+  import.arguments = "FOLDER";
+  import.min_positionals = import.max_positionals = 1;
+  import.summary =
+      "upload a scene captured with your own camera (a DON scene folder: "
+      "processed/images/{camera_info.yaml, pose_data.yaml, NNNNNN_rgb.png, NNNNNN_depth.png}); "
+      "prints the new scene. Frames are renumbered 0, 1, ... in index order";
+  import.flags = {
+      {"request-id", Kind::kString, "ID",
+       "idempotency key: a retry with the same ID stores the scene once (default: random)"},
+  };
+  import.field_flags = {{"header.camera", "FOLDER (processed/images/camera_info.yaml)"},
+                        {"frames", "FOLDER (processed/images)"},
+                        {"request_id", "--request-id"}};
+  import.run = Import;
+
   Command process;
   process.group = "scenes";
   process.verb = "process";
@@ -230,7 +413,7 @@ std::vector<Command> SceneCommands() {
   remove.min_positionals = remove.max_positionals = 1;
   remove.summary = "delete a scene and its files";
   remove.run = Delete;
-  return {collect, process, list, get, remove};
+  return {collect, import, process, list, get, remove};
 }
 
 }  // namespace don::client

@@ -8,8 +8,10 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <string>
 #include <thread>
 #include <vector>
@@ -29,6 +31,7 @@
 #include "proto/don/v1/scenes.pb.h"
 #include "server/log.h"
 #include "tests/server/training_fixture.h"
+#include "tests/training/test_scenes.h"
 
 namespace {
 namespace fs = std::filesystem;
@@ -43,7 +46,8 @@ std::string ReadFile(const fs::path& path) {
 /// don_server on 127.0.0.1 with a free port and the simulated robot at quarter resolution.
 class ServerProcess {
  public:
-  ServerProcess(const fs::path& data_dir, const fs::path& log_path) {
+  ServerProcess(const fs::path& data_dir, const fs::path& log_path,
+                std::vector<std::string> extra_flags = {}) {
     port_file_ = data_dir.string() + ".port";
     fs::remove(port_file_);
     pid_ = fork();
@@ -52,9 +56,13 @@ class ServerProcess {
       dup2(fd, STDERR_FILENO);
       const std::string data_flag = "--data_dir=" + data_dir.string();
       const std::string port_flag = "--port_file=" + port_file_;
-      execl(DON_SERVER_PATH, DON_SERVER_PATH, data_flag.c_str(), "--address=127.0.0.1:0",
-            "--camera_scale=0.25", "--shutdown_grace_s=0", port_flag.c_str(),
-            static_cast<char*>(nullptr));
+      std::vector<std::string> args = {DON_SERVER_PATH, data_flag, "--address=127.0.0.1:0",
+                                       "--camera_scale=0.25", "--shutdown_grace_s=0", port_flag};
+      args.insert(args.end(), extra_flags.begin(), extra_flags.end());
+      std::vector<char*> argv;
+      for (std::string& arg : args) argv.push_back(arg.data());
+      argv.push_back(nullptr);
+      execv(DON_SERVER_PATH, argv.data());
       _exit(127);
     }
     // Normally about a second (loading LibTorch); generous for a loaded 2-core machine. Stops
@@ -108,8 +116,9 @@ class DonctlTest : public ::testing::Test {
   }
 
   /// Starts the server on root_/data (after anything written there).
-  void StartServer() {
-    server_ = std::make_unique<ServerProcess>(root_ / "data", root_ / "server.log");
+  void StartServer(std::vector<std::string> extra_flags = {}) {
+    server_ = std::make_unique<ServerProcess>(root_ / "data", root_ / "server.log",
+                                              std::move(extra_flags));
     ASSERT_GT(server_->port(), 0) << ReadFile(root_ / "server.log");
   }
 
@@ -124,6 +133,8 @@ class DonctlTest : public ::testing::Test {
       const int err = open(err_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
       dup2(out, STDOUT_FILENO);
       dup2(err, STDERR_FILENO);
+      unsetenv("DON_TOKEN");
+      for (const auto& [name, value] : env_) setenv(name.c_str(), value.c_str(), 1);
       std::vector<char*> argv = {const_cast<char*>(DONCTL_PATH)};
       for (std::string& arg : args) argv.push_back(arg.data());
       argv.push_back(nullptr);
@@ -150,6 +161,7 @@ class DonctlTest : public ::testing::Test {
 
   fs::path root_;
   std::unique_ptr<ServerProcess> server_;
+  std::map<std::string, std::string> env_;  ///< environment variables donctl runs with
 };
 
 std::string Describe(const Result& r) {
@@ -443,6 +455,178 @@ TEST_F(DonctlTest, GraspReferenceAndPoint) {
   ASSERT_TRUE(google::protobuf::util::JsonStringToMessage(r.out, &point).ok()) << r.out;
   EXPECT_NE(point.fields().at("outcome").string_value(), "OUTCOME_UNSPECIFIED");
   EXPECT_EQ(Donctl({"grasp", "delete", reference.name()}).code, 0);
+}
+
+// --- scenes import -----------------------------------------------------------------------
+
+TEST_F(DonctlTest, ImportsACapturedSceneFolderThatThenAppearsInTheList) {
+  // A scene folder in the DON layout, as a client's own camera rig would write it (the test
+  // scenes are simulated captures, 64x48).
+  const std::vector<fs::path> captured =
+      don::training::testing::MakeProcessedScenes(root_ / "capture", 1, 0.1, 2.0);
+  ASSERT_EQ(captured.size(), 1u);
+  auto source = don::scene::SceneLog::Open(captured[0]);
+  ASSERT_TRUE(source.ok()) << source.status();
+  const int frames = static_cast<int>(source->frames().size());
+  ASSERT_GT(frames, 1);
+  ASSERT_NO_FATAL_FAILURE(StartServer());
+
+  Result r = Donctl({"scenes", "import", captured[0].string()});
+  ASSERT_EQ(r.code, 0) << Describe(r);
+  ASSERT_THAT(r.out, ::testing::StartsWith("scenes/"));
+  const std::string scene = r.out.substr(0, r.out.find('\n'));
+  EXPECT_THAT(r.err, HasSubstr("importing " + captured[0].string() + ": " +
+                               std::to_string(frames) + "/" + std::to_string(frames) +
+                               " frames"));
+  EXPECT_THAT(r.err, HasSubstr("imported " + std::to_string(frames) + " frames (64x48)"));
+
+  r = Donctl({"--json", "scenes", "list"});
+  ASSERT_EQ(r.code, 0) << Describe(r);
+  const auto listed = Parse<don::v1::ListScenesResponse>(r);
+  ASSERT_EQ(listed.scenes_size(), 1);
+  EXPECT_EQ(listed.scenes(0).name(), scene);
+  EXPECT_EQ(listed.scenes(0).frame_count(), frames);
+  r = Donctl({"--json", "scenes", "get", scene});
+  ASSERT_EQ(r.code, 0) << Describe(r);
+  const auto got = Parse<don::v1::Scene>(r);
+  EXPECT_EQ(got.camera().width(), 64);
+  EXPECT_NEAR(got.camera().fx(), source->camera().fx(), 1e-9);
+
+  // The stored frames are the folder's, renumbered 0, 1, ... in index order, poses included.
+  auto stored = don::scene::SceneLog::Open(root_ / "data" / scene);
+  ASSERT_TRUE(stored.ok()) << stored.status();
+  ASSERT_EQ(static_cast<int>(stored->frames().size()), frames);
+  for (int i : {0, frames - 1}) {
+    const int original = source->frames()[i].index;
+    const cv::Mat a = source->ReadRgb(original).value(), b = stored->ReadRgb(i).value();
+    EXPECT_EQ(cv::norm(a, b, cv::NORM_INF), 0) << "frame " << i;
+    const cv::Mat da = source->ReadDepthMm(original).value(), db = stored->ReadDepthMm(i).value();
+    EXPECT_EQ(cv::norm(da, db, cv::NORM_INF), 0) << "frame " << i;
+    EXPECT_TRUE(source->frames()[i].X_WC.isApprox(stored->frames()[i].X_WC, 1e-9));
+  }
+
+  // Retrying with the same --request-id stores nothing new.
+  r = Donctl({"scenes", "import", captured[0].string(), "--request-id=retry-me"});
+  ASSERT_EQ(r.code, 0) << Describe(r);
+  const std::string second = r.out.substr(0, r.out.find('\n'));
+  r = Donctl({"scenes", "import", captured[0].string(), "--request-id=retry-me"});
+  ASSERT_EQ(r.code, 0) << Describe(r);
+  EXPECT_EQ(r.out.substr(0, r.out.find('\n')), second);
+  r = Donctl({"--json", "scenes", "list"});
+  EXPECT_EQ(Parse<don::v1::ListScenesResponse>(r).scenes_size(), 2);
+}
+
+TEST_F(DonctlTest, ImportOfAMalformedFolderSaysWhatIsWrongAndStoresNothing) {
+  const std::vector<fs::path> captured =
+      don::training::testing::MakeProcessedScenes(root_ / "capture", 1, 0.1, 2.0);
+  ASSERT_EQ(captured.size(), 1u);
+  const fs::path images = captured[0] / "processed" / "images";
+  ASSERT_NO_FATAL_FAILURE(StartServer());
+
+  Result r = Donctl({"scenes", "import", (root_ / "nowhere").string()});
+  EXPECT_EQ(r.code, 2) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("is not a folder"));
+  EXPECT_THAT(r.err, HasSubstr("processed/images/camera_info.yaml"));  // the hint: the layout
+
+  fs::create_directories(root_ / "empty" / "processed" / "images");
+  r = Donctl({"scenes", "import", (root_ / "empty").string()});
+  EXPECT_EQ(r.code, 2) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("camera_info.yaml is missing"));
+
+  // A frame whose RGB image is gone: named, and nothing is imported.
+  auto log = don::scene::SceneLog::Open(captured[0]);
+  ASSERT_TRUE(log.ok());
+  const don::scene::FrameRecord last = log->frames().back();
+  fs::rename(images / last.rgb_filename, root_ / "moved.png");
+  r = Donctl({"scenes", "import", captured[0].string()});
+  EXPECT_EQ(r.code, 2) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("frame " + std::to_string(last.index)));
+  EXPECT_THAT(r.err, HasSubstr("nothing was imported"));
+  // An image of the wrong size.
+  cv::imwrite((images / last.rgb_filename).string(), cv::Mat(10, 10, CV_8UC3, cv::Scalar(1, 2, 3)));
+  r = Donctl({"scenes", "import", captured[0].string()});
+  EXPECT_EQ(r.code, 2) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("frame " + std::to_string(last.index)));
+  fs::rename(root_ / "moved.png", images / last.rgb_filename);
+  // A broken pose file.
+  const std::string poses = ReadFile(images / "pose_data.yaml");
+  {
+    std::ofstream out(images / "pose_data.yaml");
+    out << "0: {camera_to_world: {quaternion: {w: 3, x: 0, y: 0, z: 0}, "
+           "translation: {x: 0, y: 0, z: 0}}}\n";
+  }
+  r = Donctl({"scenes", "import", captured[0].string()});
+  EXPECT_EQ(r.code, 2) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("malformed scene folder"));
+  EXPECT_THAT(r.err, HasSubstr("quaternion"));
+
+  r = Donctl({"--json", "scenes", "list"});
+  ASSERT_EQ(r.code, 0) << Describe(r);
+  EXPECT_EQ(Parse<don::v1::ListScenesResponse>(r).scenes_size(), 0);
+}
+
+// --- token and TLS flags -----------------------------------------------------------------
+
+constexpr char kToken[] = "donctl-test-token-0123456789";
+
+TEST_F(DonctlTest, TokenFlagsAndEnvironmentAttachTheBearerToken) {
+  {
+    std::ofstream out(root_ / "token");
+    out << kToken << "\n";
+  }
+  ASSERT_NO_FATAL_FAILURE(StartServer({"--token_file=" + (root_ / "token").string()}));
+
+  Result r = Donctl({"robot", "estop"});
+  EXPECT_EQ(r.code, 1) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("UNAUTHENTICATED"));
+  EXPECT_THAT(r.err, HasSubstr("header is missing"));
+  EXPECT_THAT(r.err, HasSubstr("hint: this call needs the server's token: pass --token-file"));
+  r = Donctl({"--token=wrong-token-wrong-token", "robot", "status"});
+  EXPECT_EQ(r.code, 1) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("wrong token"));
+  EXPECT_THAT(r.err, HasSubstr("the token was refused"));
+
+  // Read-only calls need no token.
+  r = Donctl({"scenes", "list"});
+  EXPECT_EQ(r.code, 0) << Describe(r);
+
+  r = Donctl({"--token-file=" + (root_ / "token").string(), "robot", "status"});
+  EXPECT_EQ(r.code, 0) << Describe(r);
+  r = Donctl({"robot", "estop", "--token", kToken});  // flags may follow the command words
+  EXPECT_EQ(r.code, 0) << Describe(r);
+  env_["DON_TOKEN"] = kToken;
+  r = Donctl({"--json", "robot", "reset"});
+  EXPECT_EQ(r.code, 0) << Describe(r);
+  EXPECT_FALSE(Parse<don::v1::RobotStatus>(r).estopped());
+  env_.clear();
+
+  // Bad token flags are usage errors.
+  r = Donctl({"--token-file=" + (root_ / "missing").string(), "robot", "status"});
+  EXPECT_EQ(r.code, 2) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("--token-file"));
+  EXPECT_THAT(r.err, HasSubstr("cannot be read"));
+  r = Donctl({"--token=a", "--token-file=" + (root_ / "token").string(), "robot", "status"});
+  EXPECT_EQ(r.code, 2) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("not both"));
+}
+
+TEST_F(DonctlTest, TlsCaConnectsToATlsServer) {
+  const std::string openssl =
+      "openssl req -x509 -newkey rsa:2048 -nodes -days 2 -subj /CN=localhost "
+      "-addext subjectAltName=DNS:localhost,IP:127.0.0.1 -keyout " +
+      (root_ / "key.pem").string() + " -out " + (root_ / "cert.pem").string() + " >" +
+      (root_ / "openssl.log").string() + " 2>&1";
+  ASSERT_EQ(std::system(openssl.c_str()), 0) << ReadFile(root_ / "openssl.log");
+  ASSERT_NO_FATAL_FAILURE(StartServer({"--tls_cert_file=" + (root_ / "cert.pem").string(),
+                                       "--tls_key_file=" + (root_ / "key.pem").string()}));
+  Result r = Donctl({"--tls-ca=" + (root_ / "cert.pem").string(), "scenes", "list"});
+  EXPECT_EQ(r.code, 0) << Describe(r);
+  EXPECT_THAT(r.out, HasSubstr("no scenes"));
+  r = Donctl({"--timeout-s=5", "scenes", "list"});  // plaintext to a TLS port
+  EXPECT_EQ(r.code, 1) << Describe(r);
+  r = Donctl({"--tls-ca=" + (root_ / "openssl.log").string(), "scenes", "list"});
+  EXPECT_EQ(r.code, 2) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("holds no PEM certificate"));
 }
 
 }  // namespace
