@@ -154,3 +154,7 @@ endif()
 if(EXISTS ${CMAKE_SOURCE_DIR}/client/CMakeLists.txt)
   add_subdirectory(client)
 endif()
+# The Python client test (stubs from protoc + grpc_python_plugin) and its test-data helper.
+if(EXISTS ${CMAKE_SOURCE_DIR}/tests/python/CMakeLists.txt)
+  add_subdirectory(tests/python)
+endif()
