@@ -154,6 +154,17 @@ endif()
 if(EXISTS ${CMAKE_SOURCE_DIR}/client/CMakeLists.txt)
   add_subdirectory(client)
 endif()
+# The server load benchmark drives a real don_server through the generated client.
+if(TARGET server_load_bench)
+  if(TARGET don_server_main)
+    target_link_libraries(server_load_bench PRIVATE don_server)
+    target_compile_definitions(server_load_bench PRIVATE
+                               DON_SERVER_PATH="$<TARGET_FILE:don_server_main>")
+    add_dependencies(server_load_bench don_server_main)
+  else()
+    set_target_properties(server_load_bench PROPERTIES EXCLUDE_FROM_ALL TRUE)
+  endif()
+endif()
 # The Python client test (stubs from protoc + grpc_python_plugin) and its test-data helper.
 if(EXISTS ${CMAKE_SOURCE_DIR}/tests/python/CMakeLists.txt)
   add_subdirectory(tests/python)
