@@ -92,8 +92,10 @@ class ImportProgress {
                             : decile == decile_)) {
       return;
     }
+    if (last && !terminal_ && sent == shown_sent_) return;  // that line is already out
     shown_ = now;
     decile_ = decile;
+    shown_sent_ = sent;
     const std::string line = absl::StrFormat("importing %s: %d/%d frames, %.1f MB", folder_, sent,
                                              total_, static_cast<double>(bytes) / 1e6);
     if (terminal_) {
@@ -109,6 +111,7 @@ class ImportProgress {
   std::string folder_;
   int total_;
   int decile_ = -1;
+  int shown_sent_ = -1;
   std::chrono::steady_clock::time_point shown_{};
 };
 
@@ -213,7 +216,7 @@ int Import(Context& context, const ParsedArgs& args) {
   if (open) writer->WritesDone();
   grpc::Status status = writer->Finish();
   if (!status.ok()) {
-    if (!context.json()) context.err() << "\n";
+    if (!context.json() && context.err_is_terminal()) context.err() << "\n";  // ends the line
     return context.Fail(status);
   }
   progress.Update(sent, bytes, true);
