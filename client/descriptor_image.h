@@ -23,4 +23,25 @@ enum class DescriptorVisualisation { kPca, kFirstThree };
 absl::StatusOr<cv::Mat> DescriptorsToRgb(const std::string& descriptors, int height, int width,
                                          int dim, DescriptorVisualisation method);
 
+/// The mapping DescriptorsToRgb fits to one image, kept to colour other images the same way:
+/// the same descriptor gets the same colour in every image coloured with it (what makes
+/// descriptor pictures of a reference and of new views comparable by eye).
+struct DescriptorColouring {
+  int dim = 0;
+  int channels = 0;        ///< output channels in use (min(D, 3))
+  cv::Mat mean;            ///< 1 x D, CV_32F (zero for kFirstThree)
+  cv::Mat components;      ///< channels x D, CV_32F (rows of the identity for kFirstThree)
+  float low[3] = {0, 0, 0}, high[3] = {0, 0, 0};  ///< per channel: maps to 0 and 255
+};
+
+/// Fits the colouring of `descriptors` (layout and errors as DescriptorsToRgb).
+absl::StatusOr<DescriptorColouring> FitDescriptorColouring(const std::string& descriptors,
+                                                           int height, int width, int dim,
+                                                           DescriptorVisualisation method);
+/// Colours `descriptors` with `colouring` (values beyond its range saturate).
+/// INVALID_ARGUMENT for sizes that do not match or a D other than the colouring's.
+absl::StatusOr<cv::Mat> ApplyDescriptorColouring(const DescriptorColouring& colouring,
+                                                 const std::string& descriptors, int height,
+                                                 int width, int dim);
+
 }  // namespace don::client

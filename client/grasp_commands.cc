@@ -1,16 +1,24 @@
 // donctl grasp reference | references | show | delete | point (proto/don/v1/grasping.proto).
 
 #include <cmath>
+#include <cstring>
 #include <filesystem>
+#include <optional>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "client/context.h"
+#include "client/descriptor_image.h"
+#include "client/grasp_pictures.h"
 #include "client/images.h"
 #include "client/jobs_common.h"
 #include "client/output.h"
+#include "opencv2/imgcodecs.hpp"
 #include "opencv2/imgproc.hpp"
+#include "proto/don/v1/descriptors.grpc.pb.h"
 #include "proto/don/v1/grasping.grpc.pb.h"
+#include "proto/don/v1/models.grpc.pb.h"
+#include "proto/don/v1/robot.grpc.pb.h"
 
 namespace don::client {
 namespace {
@@ -39,6 +47,130 @@ void PrintReference(std::ostream& out, const v1::Reference& r) {
       << "\n  created: " << FormatTime(r.create_time()) << "\n";
 }
 
+
+absl::Status FromGrpc(const grpc::Status& status) {
+  // grpc::StatusCode and absl::StatusCode share their numbering (google.rpc.Code).
+  return absl::Status(static_cast<absl::StatusCode>(status.error_code()), status.error_message());
+}
+
+/// The model's training width (ModelService.GetModel image_width): GraspPoint and SetReference
+/// compute descriptors at this width, so the pictures do too.
+absl::StatusOr<int> ModelImageWidth(Context& context, const std::string& model) {
+  auto stub = v1::ModelService::NewStub(context.channel());
+  auto call = context.NewCall();
+  v1::GetModelRequest request;
+  request.set_name(model);
+  v1::Model response;
+  grpc::Status status = stub->GetModel(call.get(), request, &response);
+  if (!status.ok()) return FromGrpc(status);
+  return response.image_width();
+}
+
+/// A descriptor image as the API sends it (height x width x dim float32).
+struct DescriptorImage {
+  std::string data;
+  int height = 0, width = 0, dim = 0;
+};
+
+/// The model's descriptors of a BGR image scaled to `model_width` (INTER_AREA, like the
+/// server's GraspPoint), computed by the server (DescriptorService.ComputeDescriptors).
+absl::StatusOr<DescriptorImage> DescribeAtModelWidth(Context& context, const std::string& model,
+                                                     int model_width, const cv::Mat& bgr) {
+  cv::Mat scaled = bgr;
+  if (model_width > 0 && model_width != bgr.cols) {
+    const int height = std::max(
+        1, static_cast<int>(std::lround(static_cast<double>(bgr.rows) * model_width / bgr.cols)));
+    cv::resize(bgr, scaled, cv::Size(model_width, height), 0, 0,
+               model_width < bgr.cols ? cv::INTER_AREA : cv::INTER_LINEAR);
+  }
+  cv::Mat rgb;
+  cv::cvtColor(scaled, rgb, cv::COLOR_BGR2RGB);
+  v1::ComputeDescriptorsRequest request;
+  request.set_model(model);
+  v1::Image* image = request.mutable_image()->mutable_image();
+  image->set_width(rgb.cols);
+  image->set_height(rgb.rows);
+  image->set_encoding(v1::Image::ENCODING_RGB8);
+  image->set_data(std::string(reinterpret_cast<const char*>(rgb.data), rgb.total() * 3));
+  auto stub = v1::DescriptorService::NewStub(context.channel());
+  auto call = context.NewCall();
+  v1::ComputeDescriptorsResponse response;
+  grpc::Status status = stub->ComputeDescriptors(call.get(), request, &response);
+  if (!status.ok()) return FromGrpc(status);
+  const v1::Tensor& tensor = response.descriptors();
+  if (tensor.dtype() != v1::DTYPE_FLOAT32 || tensor.shape_size() != 3) {
+    return absl::InternalError("the server sent descriptors that are not float32 [h, w, D]");
+  }
+  DescriptorImage result;
+  result.height = static_cast<int>(tensor.shape(0));
+  result.width = static_cast<int>(tensor.shape(1));
+  result.dim = static_cast<int>(tensor.shape(2));
+  result.data = tensor.data();
+  return result;
+}
+
+absl::StatusOr<std::vector<float>> FloatsOf(const v1::Tensor& tensor, const std::string& what) {
+  if (tensor.dtype() != v1::DTYPE_FLOAT32 || tensor.data().size() % 4 != 0) {
+    return absl::InternalError(absl::StrCat(what, " is not a float32 tensor"));
+  }
+  std::vector<float> values(tensor.data().size() / 4);
+  std::memcpy(values.data(), tensor.data().data(), tensor.data().size());
+  return values;
+}
+
+/// The descriptor picture of `described` coloured with `colouring`, scaled to `size`.
+absl::StatusOr<cv::Mat> ColouredDescriptors(const DescriptorColouring& colouring,
+                                            const DescriptorImage& described, const cv::Size& size) {
+  absl::StatusOr<cv::Mat> rgb = ApplyDescriptorColouring(colouring, described.data,
+                                                         described.height, described.width,
+                                                         described.dim);
+  if (!rgb.ok()) return rgb.status();
+  return DescriptorPicture(*rgb, size);
+}
+
+/// `donctl grasp reference --save-dir`: reference_rgb.png (the image as it is),
+/// reference.png (the picked pixel marked) and reference_descriptors.png (the model's
+/// descriptors, coloured by a PCA of this image's descriptors: `grasp point --reference-image`
+/// fits the same colouring, so the same point has the same colour in the views).
+absl::Status SaveReferencePictures(Context& context, const fs::path& dir,
+                                   const v1::Reference& reference,
+                                   std::vector<std::string>* written) {
+  absl::StatusOr<cv::Mat> bgr = ImageToMat(reference.image());
+  if (!bgr.ok()) return bgr.status();
+  const cv::Point2d at(reference.u(), reference.v());
+  const std::string label =
+      reference.display_name().empty() ? absl::StrFormat("(%d, %d)", reference.u(), reference.v())
+                                       : reference.display_name();
+  const fs::path raw = dir / "reference_rgb.png", marked_path = dir / "reference.png",
+                 descriptors_path = dir / "reference_descriptors.png";
+  if (absl::Status s = WritePicture(raw, *bgr); !s.ok()) return s;
+  cv::Mat marked = bgr->clone();
+  MarkPixel(marked, at, cv::Scalar(0, 255, 0), label);
+  Caption(marked, absl::StrFormat("%s: pixel (%d, %d) of %s", reference.name(), reference.u(),
+                                  reference.v(),
+                                  reference.frame().empty() ? "an uploaded image"
+                                                            : reference.frame()));
+  if (absl::Status s = WritePicture(marked_path, marked); !s.ok()) return s;
+  absl::StatusOr<int> width = ModelImageWidth(context, reference.model());
+  if (!width.ok()) return width.status();
+  absl::StatusOr<DescriptorImage> described =
+      DescribeAtModelWidth(context, reference.model(), *width, *bgr);
+  if (!described.ok()) return described.status();
+  absl::StatusOr<DescriptorColouring> colouring =
+      FitDescriptorColouring(described->data, described->height, described->width,
+                             described->dim, DescriptorVisualisation::kPca);
+  if (!colouring.ok()) return colouring.status();
+  absl::StatusOr<cv::Mat> picture = ColouredDescriptors(*colouring, *described, bgr->size());
+  if (!picture.ok()) return picture.status();
+  MarkPixel(*picture, at, cv::Scalar(255, 255, 255), label);
+  Caption(*picture, absl::StrFormat("descriptors of the reference under %s (%dx%d, D = %d, PCA)",
+                                    reference.model(), described->width, described->height,
+                                    described->dim));
+  if (absl::Status s = WritePicture(descriptors_path, *picture); !s.ok()) return s;
+  *written = {raw.string(), marked_path.string(), descriptors_path.string()};
+  return absl::OkStatus();
+}
+
 int SetReference(Context& context, const ParsedArgs& args) {
   if (!args.Has("model")) return context.Fail(kExitUsage, "--model is required (models/ID)");
   if (!args.Has("u") || !args.Has("v")) {
@@ -54,12 +186,31 @@ int SetReference(Context& context, const ParsedArgs& args) {
   request.set_u(static_cast<int>(args.Int("u")));
   request.set_v(static_cast<int>(args.Int("v")));
   request.set_display_name(args.String("name"));
+  request.set_return_image(args.Has("save-dir"));
   auto stub = v1::GraspingService::NewStub(context.channel());
   auto call = context.NewCall();
   v1::Reference reference;
   grpc::Status status = stub->SetReference(call.get(), request, &reference);
   if (!status.ok()) return context.Fail(status);
-  context.Emit(ToValue(reference), [&] { PrintReference(context.out(), reference); });
+  std::vector<std::string> pictures;
+  if (args.Has("save-dir")) {
+    if (absl::Status saved = SaveReferencePictures(context, args.String("save-dir"), reference,
+                                                   &pictures);
+        !saved.ok()) {
+      return context.Fail(saved);
+    }
+  }
+  reference.clear_image();  // in the files
+  google::protobuf::Value out = ToValue(reference);
+  if (!pictures.empty()) {
+    auto* files =
+        (*out.mutable_struct_value()->mutable_fields())["image_files"].mutable_list_value();
+    for (const std::string& path : pictures) *files->add_values() = StringValue(path);
+  }
+  context.Emit(out, [&] {
+    PrintReference(context.out(), reference);
+    for (const std::string& path : pictures) context.out() << "  wrote " << path << "\n";
+  });
   return kExitOk;
 }
 
@@ -148,6 +299,152 @@ absl::Status WriteViews(const fs::path& dir, const v1::GraspPointResponse& respo
   return absl::OkStatus();
 }
 
+
+/// The view whose match the grasp relies on most: the accepted inlier with the smallest
+/// descriptor distance, else the view with the smallest distance.
+int ChosenView(const v1::GraspPointResponse& response) {
+  int best = -1;
+  for (int pass = 0; pass < 2 && best < 0; ++pass) {
+    for (int i = 0; i < response.views_size(); ++i) {
+      const v1::ViewMatch& view = response.views(i);
+      if (pass == 0 && !(view.accepted() && view.inlier())) continue;
+      if (best < 0 || view.distance() < response.views(best).distance()) best = i;
+    }
+  }
+  return best;
+}
+
+std::string TrialSummary(const v1::GraspPointResponse& response) {
+  std::string text = OutcomeName(response.outcome());
+  if (response.executed()) {
+    const v1::GraspExecution& e = response.execution();
+    absl::StrAppend(&text, e.held() ? ", held" : e.contact() ? ", contact, not held" : ", missed");
+  }
+  if (response.has_simulated_trial()) {
+    const v1::SimulatedTrialResult& t = response.simulated_trial();
+    if (t.has_grasp_error_m()) {
+      absl::StrAppend(&text, absl::StrFormat(", grasp %.1f mm from the true point",
+                                             1000 * t.grasp_error_m()));
+    }
+    absl::StrAppend(&text, t.success() ? ": SUCCESS" : ": failed");
+  }
+  return text;
+}
+
+/// `donctl grasp point --save-dir`: per view view_NN.png (the image, its best match marked:
+/// green accepted, red not), view_NN_heatmap.png (the match heatmap of the reference
+/// descriptor) and view_NN_descriptors.png (the view's descriptors, coloured like the
+/// reference's when `reference_image` is given, else by a PCA of view 0), and grasp.png (the
+/// plan drawn into the chosen view).
+absl::Status SaveGraspPictures(Context& context, const fs::path& dir,
+                               const v1::GraspPointResponse& response,
+                               const std::string& reference_image,
+                               std::vector<std::string>* written) {
+  auto grasping = v1::GraspingService::NewStub(context.channel());
+  v1::GetReferenceRequest get;
+  get.set_name(response.reference());
+  v1::Reference reference;
+  auto call = context.NewCall();
+  if (grpc::Status s = grasping->GetReference(call.get(), get, &reference); !s.ok()) {
+    return FromGrpc(s);
+  }
+  absl::StatusOr<std::vector<float>> descriptor =
+      FloatsOf(reference.reference_descriptor(), "reference_descriptor");
+  if (!descriptor.ok()) return descriptor.status();
+  auto robot = v1::RobotService::NewStub(context.channel());
+  v1::RobotStatus robot_status;
+  auto robot_call = context.NewCall();
+  if (grpc::Status s = robot->GetStatus(robot_call.get(), v1::GetRobotStatusRequest(),
+                                        &robot_status);
+      !s.ok()) {
+    return FromGrpc(s);
+  }
+  absl::StatusOr<int> width = ModelImageWidth(context, response.model());
+  if (!width.ok()) return width.status();
+
+  std::optional<DescriptorColouring> colouring;
+  if (!reference_image.empty()) {
+    const cv::Mat bgr = cv::imread(reference_image, cv::IMREAD_COLOR);
+    if (bgr.empty()) {
+      return absl::NotFoundError(absl::StrCat("--reference-image: cannot read ", reference_image));
+    }
+    absl::StatusOr<DescriptorImage> described =
+        DescribeAtModelWidth(context, response.model(), *width, bgr);
+    if (!described.ok()) return described.status();
+    absl::StatusOr<DescriptorColouring> fitted =
+        FitDescriptorColouring(described->data, described->height, described->width,
+                               described->dim, DescriptorVisualisation::kPca);
+    if (!fitted.ok()) return fitted.status();
+    colouring = *fitted;
+  }
+  const int chosen = ChosenView(response);
+  for (int i = 0; i < response.views_size(); ++i) {
+    const v1::ViewMatch& view = response.views(i);
+    if (view.rgb().data().empty()) continue;
+    absl::StatusOr<cv::Mat> bgr = ImageToMat(view.rgb());
+    if (!bgr.ok()) return bgr.status();
+    const cv::Point2d at(view.u(), view.v());
+    const cv::Scalar colour = view.accepted() ? cv::Scalar(0, 255, 0) : cv::Scalar(0, 0, 255);
+    const std::string match_text =
+        absl::StrFormat("view %d: best match (%.0f, %.0f), distance %.3f %s threshold %.3f%s", i,
+                        view.u(), view.v(), view.distance(), view.accepted() ? "<=" : ">",
+                        response.match_threshold(), view.inlier() ? ", inlier" : "");
+
+    cv::Mat marked = bgr->clone();
+    MarkPixel(marked, at, colour, view.accepted() ? "match" : "rejected");
+    Caption(marked, match_text);
+    const fs::path view_path = dir / absl::StrFormat("view_%02d.png", i);
+    if (absl::Status s = WritePicture(view_path, marked); !s.ok()) return s;
+    written->push_back(view_path.string());
+
+    absl::StatusOr<DescriptorImage> described =
+        DescribeAtModelWidth(context, response.model(), *width, *bgr);
+    if (!described.ok()) return described.status();
+    absl::StatusOr<cv::Mat> heatmap =
+        MatchHeatmap(*bgr, described->data, described->height, described->width, described->dim,
+                     *descriptor, response.match_threshold());
+    if (!heatmap.ok()) return heatmap.status();
+    MarkPixel(*heatmap, at, colour);
+    Caption(*heatmap, absl::StrFormat("view %d: match heatmap exp(-d^2 / 2t^2), t = threshold "
+                                      "%.3f\nbest distance %.3f",
+                                      i, response.match_threshold(), view.distance()));
+    const fs::path heatmap_path = dir / absl::StrFormat("view_%02d_heatmap.png", i);
+    if (absl::Status s = WritePicture(heatmap_path, *heatmap); !s.ok()) return s;
+    written->push_back(heatmap_path.string());
+
+    if (!colouring) {
+      absl::StatusOr<DescriptorColouring> fitted =
+          FitDescriptorColouring(described->data, described->height, described->width,
+                                 described->dim, DescriptorVisualisation::kPca);
+      if (!fitted.ok()) return fitted.status();
+      colouring = *fitted;
+    }
+    absl::StatusOr<cv::Mat> picture = ColouredDescriptors(*colouring, *described, bgr->size());
+    if (!picture.ok()) return picture.status();
+    MarkPixel(*picture, at, cv::Scalar(255, 255, 255));
+    Caption(*picture, absl::StrFormat("view %d: descriptors (%dx%d, D = %d), coloured %s", i,
+                                      described->width, described->height, described->dim,
+                                      reference_image.empty() ? "by a PCA of view 0"
+                                                              : "like the reference's"));
+    const fs::path descriptors_path = dir / absl::StrFormat("view_%02d_descriptors.png", i);
+    if (absl::Status s = WritePicture(descriptors_path, *picture); !s.ok()) return s;
+    written->push_back(descriptors_path.string());
+
+    if (i == chosen) {
+      cv::Mat grasp = bgr->clone();
+      DrawGrasp(grasp, response, i, robot_status.camera());
+      Caption(grasp, absl::StrFormat("view %d: %s\ncyan located point, magenta finger contacts, "
+                                     "white approach%s",
+                                     i, TrialSummary(response),
+                                     response.has_simulated_trial() ? ", green true point" : ""));
+      const fs::path grasp_path = dir / "grasp.png";
+      if (absl::Status s = WritePicture(grasp_path, grasp); !s.ok()) return s;
+      written->push_back(grasp_path.string());
+    }
+  }
+  return absl::OkStatus();
+}
+
 int GraspPoint(Context& context, const ParsedArgs& args) {
   v1::GraspPointRequest request;
   request.set_request_id(args.String("request-id", NewRequestId()));
@@ -155,7 +452,20 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
   request.set_viewpoint_count(static_cast<int>(args.Int("views", 0)));
   request.set_match_threshold(args.Double("threshold", 0));
   request.set_execute(args.Bool("execute"));
-  request.set_return_images(args.Has("images"));
+  request.set_return_images(args.Has("images") || args.Has("save-dir"));
+  if (args.Bool("sim-trial") || args.Has("sim-seed") || args.Has("sim-deformation")) {
+    v1::SimulatedTrial* trial = request.mutable_simulated_trial();
+    const int64_t seed = args.Int("sim-seed", 0);
+    if (seed < 0 || seed > 0xffffffffLL) {
+      return context.Fail(kExitUsage, absl::StrCat("--sim-seed is ", seed, "; it must be 0..2^32-1"));
+    }
+    trial->set_seed(static_cast<uint32_t>(seed));
+    trial->set_deformation(args.Double("sim-deformation", 0.6));
+  }
+  if (args.Has("reference-image") && !args.Has("save-dir")) {
+    return context.Fail(kExitUsage, "--reference-image colours the pictures of --save-dir; give "
+                                     "--save-dir too");
+  }
   auto stub = v1::GraspingService::NewStub(context.channel());
   auto call = context.NewCall();
   v1::GraspPointResponse response;
@@ -164,6 +474,13 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
   std::vector<std::string> images;
   if (args.Has("images")) {
     if (absl::Status written = WriteViews(args.String("images"), response, &images);
+        !written.ok()) {
+      return context.Fail(written);
+    }
+  }
+  if (args.Has("save-dir")) {
+    if (absl::Status written = SaveGraspPictures(context, args.String("save-dir"), response,
+                                                 args.String("reference-image"), &images);
         !written.ok()) {
       return context.Fail(written);
     }
@@ -208,6 +525,21 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
         << (e.object_name().empty() ? "" : " " + e.object_name())
         << (e.detail().empty() ? "" : " (" + e.detail() + ")") << "\n";
     }
+    if (response.has_simulated_trial()) {
+      const v1::SimulatedTrialResult& t = response.simulated_trial();
+      o << "  simulated trial (seed " << t.seed() << "): " << t.object() << "\n"
+        << "    clicked point now at " << FormatPoint(t.p_w_true());
+      if (t.has_point_error_m()) {
+        o << absl::StrFormat(", located %.1f mm from it", 1000 * t.point_error_m());
+      }
+      if (t.has_grasp_error_m()) {
+        o << absl::StrFormat(", grasp %.1f mm from it", 1000 * t.grasp_error_m());
+      }
+      o << (t.success() ? absl::StrFormat(": SUCCESS (held, within %.0f mm)\n",
+                                          1000 * t.success_radius_m())
+                        : absl::StrFormat(": failed (success: held and within %.0f mm)\n",
+                                          1000 * t.success_radius_m()));
+    }
     o << absl::StrFormat("  latency %.2f s (capture %.2f, matching %.2f, triangulation %.2f, "
                          "planning %.2f, execution %.2f)\n",
                          response.latency().total_s(), response.latency().capture_s(),
@@ -234,6 +566,9 @@ std::vector<Command> GraspCommands() {
       {"u", Kind::kInt, "U", "pixel column (required)"},
       {"v", Kind::kInt, "V", "pixel row (required)"},
       {"name", Kind::kString, "TEXT", "a label, e.g. \"mug handle\""},
+      {"save-dir", Kind::kString, "DIR",
+       "write reference.png (the pixel marked), reference_rgb.png and "
+       "reference_descriptors.png to DIR"},
       {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
   };
   reference.field_flags = {{"model", "--model"}, {"image", "--frame or --image"},
@@ -277,10 +612,23 @@ std::vector<Command> GraspCommands() {
       {"threshold", Kind::kDouble, "X", "match acceptance distance (default: the model's)"},
       {"execute", Kind::kBool, "", "execute the planned grasp"},
       {"images", Kind::kString, "DIR", "write each view with its match marked to DIR"},
+      {"save-dir", Kind::kString, "DIR",
+       "write per view the match, its heatmap and descriptor pictures, and grasp.png (the "
+       "plan drawn into the best view), to DIR"},
+      {"reference-image", Kind::kString, "FILE",
+       "with --save-dir: colour the descriptor pictures like this reference image's "
+       "(reference_rgb.png of `grasp reference --save-dir`)"},
+      {"sim-trial", Kind::kBool, "",
+       "simulation only: place the reference's object anew (pose, deformation, light) first, "
+       "and score the result with ground truth"},
+      {"sim-seed", Kind::kInt, "N", "with --sim-trial: its seed (default: the server chooses)"},
+      {"sim-deformation", Kind::kDouble, "X", "with --sim-trial: deformation 0..1 (default 0.6)"},
       {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
   };
   point.field_flags = {{"viewpoint_count", "--views"}, {"match_threshold", "--threshold"},
-                       {"reference", "REFERENCE"}};
+                       {"reference", "REFERENCE"},
+                       {"simulated_trial.deformation", "--sim-deformation"},
+                       {"simulated_trial", "--sim-trial"}};
   point.run = GraspPoint;
   return {reference, references, show, remove, point};
 }

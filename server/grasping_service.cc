@@ -3,12 +3,15 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <optional>
+#include <random>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
 #include "core/grasp/grasp_pipeline.h"
 #include "core/model/best_match.h"
+#include "core/robot/sim_robot.h"
 #include "opencv2/imgproc.hpp"
 #include "server/descriptor_service.h"
 #include "server/log.h"
@@ -178,6 +181,25 @@ void OutcomeToProto(const grasp::GraspPointOutcome& outcome, v1::GraspPointRespo
   latency->set_execution_s(outcome.latency.execution_s);
 }
 
+// The reference image in the response (not in the store) when the request asks for it.
+absl::Status MaybeReturnImage(const v1::SetReferenceRequest& request, const cv::Mat& rgb,
+                              v1::Reference* response) {
+  if (!request.return_image()) return absl::OkStatus();
+  return ImageToProto(rgb, response->mutable_image());
+}
+
+constexpr double kSimulatedTrialSuccessRadiusM = 0.02;
+
+absl::Status CheckSimulatedTrial(const v1::GraspPointRequest& request) {
+  if (!request.has_simulated_trial()) return absl::OkStatus();
+  const double deformation = request.simulated_trial().deformation();
+  if (!(deformation >= 0.0 && deformation <= 1.0)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "simulated_trial.deformation is %g; it must be in [0, 1]", deformation));
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 std::vector<geometry::RigidTransform> GraspViewpoints(const GraspingOptions& options, int count) {
@@ -230,7 +252,7 @@ absl::Status GraspingServiceImpl::DoSetReference(const v1::SetReferenceRequest& 
   if (std::optional<v1::Reference> earlier = references_->FindByRequestId(request.request_id());
       earlier && ReferenceStore::SameRequest(*earlier, reference)) {
     *response = *earlier;
-    return absl::OkStatus();
+    return MaybeReturnImage(request, rgb, response);
   }
   DON_ASSIGN_OR_RETURN(const ScaledDescriptors described, DescribeAtModelWidth(model, rgb));
   const int su = ToScaledPixel(request.u(), described.scale, described.descriptors.cols);
@@ -239,6 +261,7 @@ absl::Status GraspingServiceImpl::DoSetReference(const v1::SetReferenceRequest& 
                        model::DescriptorAt(described.descriptors, su, sv));
   FloatVectorToTensor(descriptor, reference.mutable_reference_descriptor());
   DON_ASSIGN_OR_RETURN(*response, references_->Add(std::move(reference)));
+  DON_RETURN_IF_ERROR(MaybeReturnImage(request, rgb, response));
   LogEvent("reference_set", {{"reference", response->name()},
                              {"model", response->model()},
                              {"frame", response->frame()},
@@ -370,12 +393,34 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
         reference->name(), descriptor.size(), reference->model(), model.record.descriptor_dim));
   }
 
+  DON_RETURN_IF_ERROR(CheckSimulatedTrial(request));
+  std::optional<ClickedPoint> clicked;
+  if (request.has_simulated_trial()) {
+    DON_ASSIGN_OR_RETURN(clicked, ClickedPointOf(*reference));
+  }
+
   DON_ASSIGN_OR_RETURN(const robot::RobotStatus robot_status, owner_->robot().Status());
   if (robot_status.estopped) {
     return absl::FailedPreconditionError(
         "robot is e-stopped; RobotService.Reset clears the latch before GraspPoint can move it");
   }
   DON_ASSIGN_OR_RETURN(RobotOwner::Lease lease, owner_->TryAcquire("interactive"));
+  std::optional<SimulatedArrangement> arrangement;
+  uint32_t trial_seed = 0;
+  if (clicked) {
+    // The simulated backend only: the world to rearrange belongs to the SimRobot.
+    auto* sim_robot = dynamic_cast<robot::SimRobot*>(&lease.robot());
+    if (sim_robot == nullptr) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "simulated_trial: the robot backend is \"", robot_status.backend,
+          "\"; simulated trials need the simulated robot (don_server --robot=sim)"));
+    }
+    trial_seed = request.simulated_trial().seed() != 0 ? request.simulated_trial().seed()
+                                                       : std::random_device{}() | 1u;
+    DON_ASSIGN_OR_RETURN(arrangement,
+                         simulated_trials_.Arrange(*sim_robot, *clicked, trial_seed,
+                                                   request.simulated_trial().deformation()));
+  }
 
   grasp::GraspPipelineOptions pipeline_options;
   pipeline_options.viewpoints_X_WC = GraspViewpoints(options_, viewpoint_count);
@@ -405,6 +450,20 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
   response->set_match_threshold(threshold);
   response->set_request_id(request.request_id());
   OutcomeToProto(outcome, response);
+  if (arrangement) {
+    const SimulatedTrialScore score = ScoreSimulatedTrial(
+        arrangement->p_W_true,
+        outcome.point ? std::optional<Eigen::Vector3d>(outcome.point->p_W) : std::nullopt,
+        outcome.executed, outcome.X_WG, outcome.grasp, kSimulatedTrialSuccessRadiusM);
+    v1::SimulatedTrialResult* trial = response->mutable_simulated_trial();
+    trial->set_seed(trial_seed);
+    trial->set_object(arrangement->object);
+    VectorToProto(arrangement->p_W_true, trial->mutable_p_w_true());
+    if (score.point_error_m) trial->set_point_error_m(*score.point_error_m);
+    if (score.grasp_error_m) trial->set_grasp_error_m(*score.grasp_error_m);
+    trial->set_success_radius_m(kSimulatedTrialSuccessRadiusM);
+    trial->set_success(score.success);
+  }
   for (size_t i = 0; i < images.size() && i < static_cast<size_t>(response->views_size()); ++i) {
     DON_RETURN_IF_ERROR(ImageToProto(images[i], response->mutable_views(i)->mutable_rgb()));
   }
@@ -417,8 +476,35 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
             {"views", absl::StrCat(response->views_size())},
             {"executed", outcome.executed ? "true" : "false"},
             {"held", outcome.executed && outcome.grasp.held ? "true" : "false"},
+            {"simulated_trial",
+             arrangement ? (response->simulated_trial().success() ? "success" : "failed") : ""},
             {"seconds", absl::StrFormat("%.2f", response->latency().total_s())}});
   return absl::OkStatus();
+}
+
+absl::StatusOr<ClickedPoint> GraspingServiceImpl::ClickedPointOf(
+    const v1::Reference& reference) {
+  if (reference.frame().empty()) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "simulated_trial: ", reference.name(),
+        " was picked in an uploaded image; a simulated trial needs a reference picked in a "
+        "stored frame of a simulated scene (its ground truth locates the point)"));
+  }
+  DON_ASSIGN_OR_RETURN(const auto frame, ParseFrameName(reference.frame(), "reference.frame"));
+  absl::StatusOr<std::filesystem::path> dir = scenes_->SceneDir(frame.first);
+  if (!dir.ok()) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "simulated_trial: the reference's scene ", reference.frame(), " is gone: ",
+        dir.status().message()));
+  }
+  absl::StatusOr<ClickedPoint> point =
+      ClickedPointFromGroundTruth(*dir, frame.second, reference.u(), reference.v());
+  if (!point.ok()) {
+    return absl::Status(point.status().code(),
+                        absl::StrCat("simulated_trial: ", reference.frame(), ": ",
+                                     point.status().message()));
+  }
+  return point;
 }
 
 grpc::Status GraspingServiceImpl::GraspPoint(grpc::ServerContext*,

@@ -14,6 +14,9 @@
 // above the table, looking at a point `look_height_m` above the centre (the views `don grasp`
 // uses). Frames: W robot base, C camera (OpenCV), G gripper; metres, radians.
 //
+// Simulation only: GraspPointRequest.simulated_trial rearranges the simulated robot's world
+// before locating and scores the result with ground truth (server/simulated_trial.h).
+//
 // Thread-safe.
 
 #include <deque>
@@ -33,6 +36,7 @@
 #include "server/reference_store.h"
 #include "server/robot_owner.h"
 #include "server/scene_store.h"
+#include "server/simulated_trial.h"
 
 namespace don::server {
 
@@ -83,6 +87,8 @@ class GraspingServiceImpl final : public v1::GraspingService::Service {
   bool Remembered(const v1::GraspPointRequest& request, v1::GraspPointResponse* response,
                   absl::Status* status);
   void Remember(const v1::GraspPointRequest& request, const v1::GraspPointResponse& response);
+  /// Simulation only: the ground truth of the reference's pixel (GraspPointRequest.simulated_trial).
+  absl::StatusOr<ClickedPoint> ClickedPointOf(const v1::Reference& reference);
 
   GraspingOptions options_;
   ModelRegistry* registry_;
@@ -91,6 +97,7 @@ class GraspingServiceImpl final : public v1::GraspingService::Service {
   SceneStore* scenes_;
   ReferenceStore* references_;
   RobotOwner* owner_;
+  SimulatedTrials simulated_trials_;
 
   std::mutex results_mutex_;
   // request_id -> (request without request_id, serialised; response)

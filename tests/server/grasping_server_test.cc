@@ -17,6 +17,7 @@
 #include <thread>
 
 #include "core/scene/scene_log.h"
+#include "core/sim/ground_truth.h"
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
 #include "opencv2/imgcodecs.hpp"
@@ -30,6 +31,7 @@
 #include "server/log.h"
 #include "server/proto_convert.h"
 #include "server/server.h"
+#include "server/simulated_trial.h"
 #include "tests/server/training_fixture.h"
 
 namespace don::server {
@@ -484,6 +486,166 @@ TEST_F(GraspingServerTest, GraspPointErrors) {
   v1::DeleteReferenceResponse removed;
   ASSERT_TRUE(Call([&](auto* c) { return grasping_->DeleteReference(c, remove, &removed); }).ok());
   ExpectError(GraspPoint(request, &response), grpc::StatusCode::NOT_FOUND, reference.name());
+}
+
+TEST_F(GraspingServerTest, GraspPointSimulatedTrialRearrangesAndScoresWithGroundTruth) {
+  // A collected scene (with simulator ground truth) and a pixel on its object.
+  v1::CollectScenesRequest collect;
+  collect.add_objects("mug");
+  collect.set_scan_duration_s(0.3);
+  collect.set_seed(9);
+  v1::Job job;
+  ASSERT_TRUE(Call([&](auto* c) { return scenes_->CollectScenes(c, collect, &job); }).ok());
+  job = WaitForJob(job.name(), 6000);
+  ASSERT_EQ(job.state(), v1::JOB_STATE_SUCCEEDED) << job.DebugString();
+  const std::string scene = job.collect_scenes().scenes(0);
+  auto log = scene::SceneLog::Open(*data_dir_ / scene);
+  ASSERT_TRUE(log.ok()) << log.status();
+  const int index = log->FrameIndices().front();
+  auto truth = sim::ReadGroundTruthFrame(log->ground_truth_dir(), index);
+  ASSERT_TRUE(truth.ok()) << truth.status();
+  cv::Point on_object(-1, -1), off_object(-1, -1);
+  const cv::Moments moments = cv::moments(truth->instance > 0, true);
+  ASSERT_GT(moments.m00, 0) << "the mug is not in frame " << index;
+  const cv::Point centre(static_cast<int>(moments.m10 / moments.m00),
+                         static_cast<int>(moments.m01 / moments.m00));
+  double nearest = 1e9;
+  for (int v = 0; v < truth->instance.rows; ++v) {
+    for (int u = 0; u < truth->instance.cols; ++u) {
+      if (truth->instance.at<uint16_t>(v, u) == 0) {
+        off_object = cv::Point(u, v);
+      } else if (cv::norm(cv::Point(u, v) - centre) < nearest) {
+        nearest = cv::norm(cv::Point(u, v) - centre);
+        on_object = cv::Point(u, v);
+      }
+    }
+  }
+  ASSERT_GE(off_object.x, 0);
+
+  v1::SetReferenceRequest set;
+  set.set_model(*model_);
+  set.mutable_image()->set_frame(scene + "/frames/" + std::to_string(index));
+  set.set_u(on_object.x);
+  set.set_v(on_object.y);
+  set.set_return_image(true);
+  v1::Reference reference;
+  ASSERT_TRUE(SetReference(set, &reference).ok());
+  EXPECT_EQ(reference.image().width(), 160);  // returned on request ...
+  EXPECT_EQ(reference.image().data().size(), 160u * 120 * 3);
+  v1::Reference stored;
+  v1::GetReferenceRequest get;
+  get.set_name(reference.name());
+  ASSERT_TRUE(Call([&](auto* c) { return grasping_->GetReference(c, get, &stored); }).ok());
+  EXPECT_FALSE(stored.has_image());  // ... but not stored
+
+  v1::GraspPointRequest request;
+  request.set_reference(reference.name());
+  request.set_viewpoint_count(3);
+  request.set_match_threshold(1e9);
+  request.set_execute(true);
+  request.mutable_simulated_trial()->set_seed(7);
+  request.mutable_simulated_trial()->set_deformation(0.5);
+  v1::GraspPointResponse first;
+  grpc::Status status = GraspPoint(request, &first);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  ASSERT_TRUE(first.has_simulated_trial());
+  const v1::SimulatedTrialResult& trial = first.simulated_trial();
+  EXPECT_EQ(trial.seed(), 7u);
+  EXPECT_EQ(trial.object().rfind("mug (", 0), 0u) << trial.object();
+  EXPECT_EQ(trial.success_radius_m(), 0.02);
+  // On the table, in the workspace around (0.6, 0, 0).
+  EXPECT_NEAR(trial.p_w_true().x(), 0.6, 0.4);
+  EXPECT_NEAR(trial.p_w_true().y(), 0.0, 0.4);
+  EXPECT_GE(trial.p_w_true().z(), 0.0);
+  EXPECT_LT(trial.p_w_true().z(), 0.3);
+  EXPECT_EQ(trial.has_point_error_m(), first.has_point());
+  if (first.has_point()) {
+    const v1::Vector3& p = first.point().p_w();
+    const v1::Vector3& t = trial.p_w_true();
+    EXPECT_NEAR(trial.point_error_m(),
+                std::sqrt((p.x() - t.x()) * (p.x() - t.x()) + (p.y() - t.y()) * (p.y() - t.y()) +
+                          (p.z() - t.z()) * (p.z() - t.z())),
+                1e-9);
+  }
+  if (trial.success()) {
+    EXPECT_TRUE(first.execution().held());
+    EXPECT_LE(trial.grasp_error_m(), 0.02);
+  }
+
+  // The seed fixes the arrangement; another seed gives another.
+  v1::GraspPointResponse again, other;
+  request.set_execute(false);
+  ASSERT_TRUE(GraspPoint(request, &again).ok());
+  EXPECT_EQ(again.simulated_trial().p_w_true().SerializeAsString(),
+            trial.p_w_true().SerializeAsString());
+  EXPECT_EQ(again.simulated_trial().object(), trial.object());
+  EXPECT_FALSE(again.simulated_trial().has_grasp_error_m());  // not executed
+  EXPECT_FALSE(again.simulated_trial().success());
+  request.mutable_simulated_trial()->set_seed(8);
+  ASSERT_TRUE(GraspPoint(request, &other).ok());
+  EXPECT_NE(other.simulated_trial().p_w_true().SerializeAsString(),
+            trial.p_w_true().SerializeAsString());
+
+  // Errors, before the robot moves.
+  request.mutable_simulated_trial()->set_deformation(1.5);
+  ExpectError(GraspPoint(request, &other), grpc::StatusCode::INVALID_ARGUMENT,
+              "simulated_trial.deformation");
+  request.mutable_simulated_trial()->set_deformation(0.5);
+  set.set_u(off_object.x);
+  set.set_v(off_object.y);
+  ASSERT_TRUE(SetReference(set, &reference).ok());
+  request.set_reference(reference.name());
+  ExpectError(GraspPoint(request, &other), grpc::StatusCode::FAILED_PRECONDITION,
+              "shows no object");
+  // A scene without ground truth (as an imported one).
+  request.set_reference(first.reference());
+  fs::remove(log->ground_truth_dir() / "world.yaml");
+  ExpectError(GraspPoint(request, &other), grpc::StatusCode::FAILED_PRECONDITION,
+              "no simulator ground truth");
+  v1::SetReferenceRequest upload = set;
+  v1::Image* image = upload.mutable_image()->mutable_image();
+  image->set_width(32);
+  image->set_height(24);
+  image->set_encoding(v1::Image::ENCODING_RGB8);
+  image->set_data(std::string(32 * 24 * 3, '\x40'));
+  upload.set_u(3);
+  upload.set_v(3);
+  ASSERT_TRUE(SetReference(upload, &reference).ok());
+  request.set_reference(reference.name());
+  ExpectError(GraspPoint(request, &other), grpc::StatusCode::FAILED_PRECONDITION,
+              "uploaded image");
+}
+
+TEST(SimulatedTrialScoreTest, MeasuresTheTruePointAgainstTheFingerContactSegment) {
+  // Fingers close along y_G = W's y: contacts at y = +-0.02 around the midpoint (0.5, 0, 0.1).
+  geometry::RigidTransform X_WG = geometry::RigidTransform::Identity();
+  robot::GraspOutcome grasp;
+  grasp.contact = true;
+  grasp.held = true;
+  grasp.contact_midpoint_W = Eigen::Vector3d(0.5, 0.0, 0.1);
+  grasp.width_m = 0.04;
+  // 1.5 cm along the segment and 1 cm above it: 1 cm from the segment.
+  const Eigen::Vector3d p_W_true(0.5, 0.015, 0.11);
+  SimulatedTrialScore score = ScoreSimulatedTrial(
+      p_W_true, Eigen::Vector3d(0.5, 0.015, 0.14), true, X_WG, grasp, 0.02);
+  ASSERT_TRUE(score.point_error_m.has_value());
+  EXPECT_NEAR(*score.point_error_m, 0.03, 1e-12);
+  ASSERT_TRUE(score.grasp_error_m.has_value());
+  EXPECT_NEAR(*score.grasp_error_m, 0.01, 1e-12);
+  EXPECT_TRUE(score.success);
+  // 3 cm beyond the segment's end (y = 0.05): 3 cm from the nearer contact.
+  score = ScoreSimulatedTrial(Eigen::Vector3d(0.5, 0.05, 0.1), std::nullopt, true, X_WG, grasp,
+                              0.02);
+  EXPECT_FALSE(score.point_error_m.has_value());
+  EXPECT_NEAR(*score.grasp_error_m, 0.03, 1e-12);
+  EXPECT_FALSE(score.success);
+  // Close enough but not held; not executed.
+  grasp.held = false;
+  EXPECT_FALSE(ScoreSimulatedTrial(p_W_true, std::nullopt, true, X_WG, grasp, 0.02).success);
+  grasp.held = true;
+  score = ScoreSimulatedTrial(p_W_true, std::nullopt, false, X_WG, grasp, 0.02);
+  EXPECT_FALSE(score.grasp_error_m.has_value());
+  EXPECT_FALSE(score.success);
 }
 
 TEST_F(GraspingServerTest, ReferencesSurviveARestart) {
