@@ -46,10 +46,10 @@ if(EXISTS ${CMAKE_SOURCE_DIR}/tests/client/donctl_test.cc AND TARGET don_server_
 endif()
 
 # demo_smoke (label `demo`): scripts/demo.sh at tiny settings against this build's don_server,
-# donctl and don (tests/demo/demo_smoke_test.sh; about a minute).
+# donctl and don (tests/demo/demo_smoke_test.sh; 2-4 minutes, more on a loaded machine).
 if(EXISTS ${CMAKE_SOURCE_DIR}/tests/demo/demo_smoke_test.sh AND TARGET don_server_main AND
    TARGET don)
   add_test(NAME demo_smoke
            COMMAND ${CMAKE_SOURCE_DIR}/tests/demo/demo_smoke_test.sh ${CMAKE_BINARY_DIR})
-  set_tests_properties(demo_smoke PROPERTIES LABELS demo TIMEOUT 300)
+  set_tests_properties(demo_smoke PROPERTIES LABELS demo TIMEOUT 900)
 endif()

@@ -6,8 +6,8 @@
 #    trial, 2 evaluation pairs), exits 0 and ends with its RESULT line;
 # 2. it wrote its pictures (valid PNGs of the camera's size) and the evaluation report;
 # 3. its don_server is gone afterwards;
-# 4. a demo stopped during training (SIGTERM to its process group, as CTRL-C sends SIGINT) exits
-#    non-zero and leaves no don_server behind.
+# 4. a demo stopped while its robot scans (SIGTERM to its process group, as CTRL-C sends SIGINT
+#    to it) exits non-zero and leaves no don_server behind.
 set -euo pipefail
 BUILD_DIR="$(cd "$1" && pwd)"
 SOURCE_DIR="$(cd "$(dirname "$0")/../.." && pwd)"
@@ -17,7 +17,8 @@ trap 'rm -rf "$WORK"' EXIT
 fail() { echo "FAIL: $*" >&2; [ -f "$WORK/log" ] && tail -60 "$WORK/log" >&2; exit 1; }
 tiny() {
   env DEMO_SKIP_SETUP=1 DEMO_BUILD_DIR="$BUILD_DIR" DEMO_SCENES=2 DEMO_TRIALS=1 DEMO_SCAN_S=2 \
-    DEMO_CAMERA_SCALE=0.25 DEMO_PIXEL="${DEMO_SMOKE_PIXEL:-80,60}" DEMO_EVAL_PAIRS=2 "$@"
+    DEMO_CAMERA_SCALE=0.25 DEMO_VOXEL_MM=6 DEMO_PIXEL="${DEMO_SMOKE_PIXEL:-80,60}" DEMO_EVAL_PAIRS=2 \
+    "$@"
 }
 server_pid() { sed -n 's/.*server at .* (pid \([0-9]*\)).*/\1/p' "$1" | head -1; }
 
@@ -44,15 +45,16 @@ pid=$(server_pid "$WORK/log")
 [ -n "$pid" ] || fail "the demo did not report its server's pid"
 ! kill -0 "$pid" 2>/dev/null || fail "don_server (pid $pid) still runs after the demo ended"
 
-# 4: stopped during training.
+# 4: stopped while scanning.
 rm -f "$WORK/log"
-setsid env DEMO_STEPS=100000 bash -c "$(declare -f tiny); tiny \"$SOURCE_DIR/scripts/demo.sh\" \"$WORK/out2\"" \
-  >"$WORK/log" 2>&1 &
+# (tiny's settings, then these: env takes the last assignment of a name)
+setsid bash -c "$(declare -f tiny); BUILD_DIR='$BUILD_DIR'; tiny DEMO_STEPS=20 DEMO_SCAN_S=60 \
+  '$SOURCE_DIR/scripts/demo.sh' '$WORK/out2'" >"$WORK/log" 2>&1 &
 demo=$!
-for _ in $(seq 600); do grep -q '3/6 training' "$WORK/log" 2>/dev/null && break; sleep 0.2; done
-grep -q '3/6 training' "$WORK/log" || fail "the second demo never reached training"
-sleep 2
+for _ in $(seq 600); do grep -q 'frame [0-9]' "$WORK/log" 2>/dev/null && break; sleep 0.2; done
+grep -q 'frame [0-9]' "$WORK/log" || fail "the second demo never started scanning"
 pid=$(server_pid "$WORK/log")
+[ -n "$pid" ] || fail "the second demo did not report its server's pid"
 kill -TERM -- "-$demo"
 code=0
 wait "$demo" || code=$?
