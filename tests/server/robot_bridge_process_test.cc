@@ -37,7 +37,8 @@ double SecondsSince(steady_clock::time_point start) {
 }
 
 /// A child process (stderr appended to `log_path`) that writes its bound port to
-/// `port_file`; port() waits up to 20 s for it (0 if it never came, e.g. the process exited).
+/// `port_file`; port() waits up to 90 s for it (0 if it never came, e.g. the process exited):
+/// a loaded two-core machine takes tens of seconds to load a server's ~400 shared libraries.
 class ChildProcess {
  public:
   ChildProcess(const std::vector<std::string>& argv, const fs::path& log_path,
@@ -60,7 +61,7 @@ class ChildProcess {
     fs::remove(port_file_);
   }
   int port() {
-    for (int i = 0; i < 2000 && port_ == 0 && pid_ > 0; ++i) {
+    for (int i = 0; i < 9000 && port_ == 0 && pid_ > 0; ++i) {
       std::ifstream in(port_file_);
       if (!(in >> port_)) port_ = 0;
       if (port_ == 0) {
@@ -375,8 +376,9 @@ TEST_F(RobotBridgeProcessTest, AServerWithNoBridgeToReachExitsWithTheReason) {
   bridge_->Signal(SIGKILL);
   const auto start = steady_clock::now();
   EXPECT_EQ(StartServer(bridge_port), 0);
-  EXPECT_EQ(server_->WaitExit(std::chrono::seconds(20)), 1) << Log("server.log");
-  EXPECT_LT(SecondsSince(start), 15.0);
+  EXPECT_EQ(server_->WaitExit(std::chrono::seconds(90)), 1) << Log("server.log");
+  // Library loading plus the 5 s connect timeout: well under the 90 s a hang would take.
+  EXPECT_LT(SecondsSince(start), 80.0);
   EXPECT_NE(Log("server.log").find("robot bridge at 127.0.0.1:" + std::to_string(bridge_port)),
             std::string::npos)
       << Log("server.log");
@@ -385,19 +387,19 @@ TEST_F(RobotBridgeProcessTest, AServerWithNoBridgeToReachExitsWithTheReason) {
   ChildProcess bad({DON_SERVER_PATH, "--data_dir=" + (root_ / "data2").string(),
                     "--robot=bridge:localhost"},
                    root_ / "bad.log", root_ / "bad.port");
-  EXPECT_EQ(bad.WaitExit(std::chrono::seconds(20)), 2);
+  EXPECT_EQ(bad.WaitExit(std::chrono::seconds(90)), 2);
   EXPECT_NE(Log("bad.log").find("--robot=bridge:localhost"), std::string::npos) << Log("bad.log");
 }
 
 TEST_F(RobotBridgeProcessTest, TheBridgeRejectsBadFlagsWithUsage) {
   ChildProcess bad({DON_ROBOT_BRIDGE_PATH, "--camera_scale=3"}, root_ / "bad.log",
                    root_ / "bad.port");
-  EXPECT_EQ(bad.WaitExit(std::chrono::seconds(20)), 2);
+  EXPECT_EQ(bad.WaitExit(std::chrono::seconds(90)), 2);
   EXPECT_NE(Log("bad.log").find("--camera_scale"), std::string::npos) << Log("bad.log");
   ChildProcess unknown({DON_ROBOT_BRIDGE_PATH, "--objects=no_such_object",
                         "--address=127.0.0.1:0"},
                        root_ / "unknown.log", root_ / "unknown.port");
-  EXPECT_EQ(unknown.WaitExit(std::chrono::seconds(30)), 2);
+  EXPECT_EQ(unknown.WaitExit(std::chrono::seconds(90)), 2);
   EXPECT_NE(Log("unknown.log").find("no_such_object"), std::string::npos) << Log("unknown.log");
 }
 
