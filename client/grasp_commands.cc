@@ -404,10 +404,13 @@ absl::Status SaveGraspPictures(Context& context, const fs::path& dir,
         MatchHeatmap(*bgr, described->data, described->height, described->width, described->dim,
                      *descriptor, response.match_threshold());
     if (!heatmap.ok()) return heatmap.status();
-    MarkPixel(*heatmap, at, colour);
-    Caption(*heatmap, absl::StrFormat("view %d: match heatmap exp(-d^2 / 2t^2), t = threshold "
-                                      "%.3f\nbest distance %.3f",
-                                      i, response.match_threshold(), view.distance()));
+    cv::drawMarker(*heatmap, cv::Point(static_cast<int>(std::lround(at.x)),
+                                       static_cast<int>(std::lround(at.y))),
+                   colour, cv::MARKER_TILTED_CROSS, std::max(6, heatmap->cols / 40), 1,
+                   cv::LINE_AA);
+    Caption(*heatmap, absl::StrFormat("view %d: match heatmap exp(-(d - best)^2 / 2s^2), s = "
+                                      "threshold/6 = %.3f\nbest distance %.3f (x)",
+                                      i, response.match_threshold() / 6, view.distance()));
     const fs::path heatmap_path = dir / absl::StrFormat("view_%02d_heatmap.png", i);
     if (absl::Status s = WritePicture(heatmap_path, *heatmap); !s.ok()) return s;
     written->push_back(heatmap_path.string());

@@ -91,15 +91,24 @@ absl::StatusOr<cv::Mat> MatchHeatmap(const cv::Mat& bgr, const std::string& desc
   if (!(threshold > 0)) {
     return absl::InvalidArgumentError(absl::StrFormat("match threshold is %g; need > 0", threshold));
   }
-  cv::Mat heat(height, width, CV_32F);
+  cv::Mat distance(height, width, CV_32F);
   const float* values = reinterpret_cast<const float*>(descriptors.data());
-  const double two_sigma_squared = 2 * threshold * threshold;
   for (int v = 0; v < height; ++v) {
     for (int u = 0; u < width; ++u) {
       const float* d = values + (int64_t{v} * width + u) * dim;
       double squared = 0;
       for (int k = 0; k < dim; ++k) squared += (d[k] - reference[k]) * (d[k] - reference[k]);
-      heat.at<float>(v, u) = static_cast<float>(std::exp(-squared / two_sigma_squared));
+      distance.at<float>(v, u) = static_cast<float>(std::sqrt(squared));
+    }
+  }
+  double best = 0;
+  cv::minMaxLoc(distance, &best);
+  const double sigma = threshold / 6;
+  cv::Mat heat(height, width, CV_32F);
+  for (int v = 0; v < height; ++v) {
+    for (int u = 0; u < width; ++u) {
+      const double excess = distance.at<float>(v, u) - best;
+      heat.at<float>(v, u) = static_cast<float>(std::exp(-excess * excess / (2 * sigma * sigma)));
     }
   }
   cv::Mat heat_full, heat_bytes, coloured, grey, grey_bgr, picture;

@@ -36,8 +36,10 @@ void Caption(cv::Mat& bgr, const std::string& text);
 /// The match heatmap of `bgr` (the camera image) for one reference descriptor. `descriptors`:
 /// the model's descriptors of the image at the model's resolution (height x width x dim
 /// float32, the API's Tensor layout; any size, scaled up to the image's). Each pixel's
-/// heat is exp(-d^2 / (2 threshold^2)) of its descriptor distance d to `reference` (1 at d = 0,
-/// 0.61 at the match threshold), coloured (INFERNO) over a grey copy of the image.
+/// heat is exp(-(d - d_best)^2 / (2 s^2)), s = threshold / 6, of its descriptor distance d to
+/// `reference` (d_best: the image's smallest; 1 at the best match, 0.61 a sixth of the
+/// threshold further away, 0 for the background), coloured (INFERNO) over a grey copy of the
+/// image: where the model sees the point, and how sharply.
 /// INVALID_ARGUMENT for sizes that do not match, a reference of another D, threshold <= 0.
 absl::StatusOr<cv::Mat> MatchHeatmap(const cv::Mat& bgr, const std::string& descriptors,
                                      int height, int width, int dim,
