@@ -17,7 +17,9 @@
 #        50% cross-object pairs) at D=2 (scatter plots), and precision against D for the
 #        cross-object models at D=2, 3, 9 and 16.
 # Knobs (environment): STEPS (training steps per run, default 1500), THREADS (default 2),
-# PAIRS (evaluation pairs per object, default 30), BUILD (default build).
+# PAIRS (evaluation pairs per object, default 30), BUILD (default build), PROCESS_THREADS (fusion
+# threads, default 2; 1 is faster while other processes share the cores, whose OpenMP barriers
+# otherwise wait on descheduled threads).
 # Writes WORKDIR/EXPERIMENT/: models, evaluate JSON reports and plots, table.md; each experiment
 # ends by printing its `RESULT experiment=...` line (also in table.md).
 set -euo pipefail
@@ -27,6 +29,7 @@ W="${2:-out/experiments}"
 STEPS="${STEPS:-1500}"
 THREADS="${THREADS:-2}"
 PAIRS="${PAIRS:-30}"
+PROCESS_THREADS="${PROCESS_THREADS:-2}"
 BUILD="${BUILD:-build}"
 DON="$BUILD/don"
 [ -x "$DON" ] || { echo "error: $DON is not built (scripts/setup.sh $BUILD)" >&2; exit 2; }
@@ -39,7 +42,7 @@ collect() {  # collect OUT OBJECT SCENES SEED
   if [ -d "$1/scene_$(printf %03d $(($3 - 1)))/processed/image_masks" ]; then return; fi
   rm -rf "$1"
   "$DON" collect --out "$1" --objects "$2" --scenes "$3" --seed "$4"
-  "$DON" process --scenes-root "$1"
+  "$DON" process --scenes-root "$1" --threads "$PROCESS_THREADS"
 }
 
 data() {
@@ -66,7 +69,7 @@ evaluate_three() {  # evaluate_three DIR MODELS
   local dir="$1" models="$2"
   for obj in "${THREE_OBJECTS[@]}"; do
     "$DON" evaluate --scenes "$W/three/$obj/scene_000,$W/three/$obj/scene_002" --object "$obj" \
-      --models "$models" --pairs "$PAIRS" --queries 20 --seed 2 --baselines none \
+      --models "$models" --pairs "$PAIRS" --queries 20 --seed 2 --baselines none --subpixel \
       --json "$dir/$obj.json" --plots "$dir/plots_$obj" --heatmaps 2 --descriptor-frames 2 |
       tail -1
   done
@@ -88,7 +91,7 @@ experiment_a() {
     models+=("$dir/$preset/model.pt")
   done
   "$DON" evaluate --scenes "$d/scene_006,$d/scene_007" --models "$(IFS=,; echo "${models[*]}")" \
-    --pairs "$PAIRS" --queries 20 --seed 2 --baselines none --json "$dir/toy_train.json" \
+    --pairs "$PAIRS" --queries 20 --seed 2 --baselines none --subpixel --json "$dir/toy_train.json" \
     --plots "$dir/plots" --heatmaps 2 --descriptor-frames 2 | tail -1
   {
     for preset in standard-so no-hard-neg no-masking schmidt; do

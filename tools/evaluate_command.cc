@@ -3,7 +3,7 @@
 //   don evaluate --scenes A,B --models M1,M2 [--untrained] [--pairs N] [--queries K]
 //       [--pairing within-scene] [--baselines sift,orb,sift-oriented,orb-oriented|none]
 //       [--baseline-stride 4] [--sift-bin 8] [--json F] [--plots DIR [--heatmaps 4]
-//       [--descriptor-frames 3]]
+//       [--descriptor-frames 3]] [--subpixel]
 
 #include <cstdio>
 #include <filesystem>
@@ -56,6 +56,7 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(options.pairs, flags.Int("pairs", 30, 1, 100000));
   DON_ASSIGN_OR_RETURN(options.queries_per_pair, flags.Int("queries", 20, 1, 10000));
   options.cross_scene = flags.String("pairing", "cross-scene") != "within-scene";
+  options.subpixel = flags.Has("subpixel");
   DON_ASSIGN_OR_RETURN(int seed, flags.Int("seed", 1, 0, 1 << 30));
   options.seed = seed;
   DON_ASSIGN_OR_RETURN(int stride, flags.Int("baseline-stride", 4, 1, 64));
@@ -109,7 +110,7 @@ int RunEvaluate(int argc, char** argv) {
       argc, argv, 2,
       {"scenes", "scenes-root", "models", "object", "pairs", "queries", "pairing", "seed", "json",
        "baselines", "baseline-stride", "sift-bin", "plots", "heatmaps", "descriptor-frames"},
-      {"untrained"});
+      {"untrained", "subpixel"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "evaluate");
   return ExitCodeFor(EvaluateFromFlags(*flags), "evaluate");
 }

@@ -196,7 +196,8 @@ struct DescriptorSample {
 absl::StatusOr<DescriptorQueryResult> MatchDescriptorImages(const cv::Mat& descriptors_a,
                                                             const cv::Mat& descriptors_b,
                                                             const cv::Mat& mask_b, double scale,
-                                                            cv::Point query_a, cv::Point true_b) {
+                                                            cv::Point query_a, cv::Point true_b,
+                                                            bool subpixel) {
   if (descriptors_a.empty() || descriptors_b.empty() || !(scale > 0) ||
       mask_b.size() != descriptors_b.size() || mask_b.type() != CV_8UC1) {
     return absl::InvalidArgumentError(
@@ -211,11 +212,21 @@ absl::StatusOr<DescriptorQueryResult> MatchDescriptorImages(const cv::Mat& descr
   };
   const cv::Point qa = to_small(query_a, descriptors_a.size());
   const cv::Point qb = to_small(true_b, descriptors_b.size());
-  DON_ASSIGN_OR_RETURN(std::vector<float> reference,
-                       model::DescriptorAt(descriptors_a, qa.x, qa.y));
+  std::vector<float> reference;
+  if (subpixel) {
+    const cv::Point2d s = FullToSmallScale(query_a, scale);
+    DON_ASSIGN_OR_RETURN(
+        reference, model::DescriptorAtSubpixel(
+                       descriptors_a, std::clamp(s.x, -0.5, descriptors_a.cols - 0.5),
+                       std::clamp(s.y, -0.5, descriptors_a.rows - 0.5)));
+  } else {
+    DON_ASSIGN_OR_RETURN(reference, model::DescriptorAt(descriptors_a, qa.x, qa.y));
+  }
   DON_ASSIGN_OR_RETURN(model::BestMatch best, model::FindBestMatch(descriptors_b, reference));
   DescriptorQueryResult result;
-  result.found_b = cv::Point2d((best.u + 0.5) / scale - 0.5, (best.v + 0.5) / scale - 0.5);
+  const cv::Point2d found = subpixel ? model::RefineSubpixel(best.distance_map, best.u, best.v)
+                                     : cv::Point2d(best.u, best.v);
+  result.found_b = cv::Point2d((found.x + 0.5) / scale - 0.5, (found.y + 0.5) / scale - 0.5);
   const float true_distance = best.distance_map.at<float>(qb);
   const cv::Mat closer = (best.distance_map < true_distance) & mask_b;
   result.fraction_closer =
@@ -270,6 +281,11 @@ absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderT
                                      : std::string("31 px patch"),
         o.oriented ? "intensity-centroid orientation" : "upright", o.stride_px,
         o.kind == FeatureKind::kSift ? "L2" : "Hamming", o.stride_px / std::sqrt(2.0)));
+  }
+  if (options.subpixel) {
+    report.notes.push_back(
+        "networks: sub-pixel search (query descriptor interpolated bilinearly, best match refined "
+        "by a parabola through the squared distances)");
   }
   std::vector<DescriptorSample> descriptor_samples;
 
@@ -367,7 +383,8 @@ absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderT
       for (size_t k = 0; k < queries.size(); ++k) {
         const Query& q = queries[k];
         DON_ASSIGN_OR_RETURN(DescriptorQueryResult match,
-                             MatchDescriptorImages(da, db, mask_b, scale, q.a, q.b_true));
+                             MatchDescriptorImages(da, db, mask_b, scale, q.a, q.b_true,
+                                                   options.subpixel));
         score(m, q, match.found_b);
         report.methods[m].fraction_closer.push_back(match.fraction_closer);
         if (heatmap && k == 0) {

@@ -47,6 +47,9 @@ struct EvalOptions {
   /// `descriptor_frames` pairs (models only).
   int heatmap_queries = 0;
   int descriptor_frames = 0;
+  /// Sub-pixel best-match search for the networks: the query descriptor bilinearly interpolated
+  /// at the query's exact position, the best match refined by model::RefineSubpixel.
+  bool subpixel = false;
 };
 
 struct Figure {
@@ -79,6 +82,9 @@ struct ModelUnderTest {
 /// - 0.5), and the best descriptor pixel maps back to full resolution by its centre,
 /// u = (u_s + 0.5) / scale - 0.5. `mask_b` (CV_8UC1, the descriptor images' size) holds the
 /// target object's pixels for the fraction closer in descriptor space than the true match.
+/// With `subpixel`, the query descriptor is interpolated at the exact (sub-pixel) position of
+/// query_a in the descriptor image and the found pixel is refined by model::RefineSubpixel
+/// before mapping back.
 struct DescriptorQueryResult {
   cv::Point2d found_b;  ///< full-resolution pixel of B
   double fraction_closer = 0;
@@ -87,7 +93,8 @@ struct DescriptorQueryResult {
 absl::StatusOr<DescriptorQueryResult> MatchDescriptorImages(const cv::Mat& descriptors_a,
                                                             const cv::Mat& descriptors_b,
                                                             const cv::Mat& mask_b, double scale,
-                                                            cv::Point query_a, cv::Point true_b);
+                                                            cv::Point query_a, cv::Point true_b,
+                                                            bool subpixel = false);
 
 /// Evaluates `models` on ground-truth pairs drawn from `scenes` (collected by the simulator,
 /// with ground_truth/). Every model sees the same pairs and queries.

@@ -1,5 +1,6 @@
 #include "core/model/best_match.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -31,6 +32,56 @@ absl::StatusOr<std::vector<float>> DescriptorAt(const cv::Mat& descriptors, int 
   const int dim = descriptors.channels();
   const float* p = descriptors.ptr<float>(v) + static_cast<size_t>(u) * dim;
   return std::vector<float>(p, p + dim);
+}
+
+absl::StatusOr<std::vector<float>> DescriptorAtSubpixel(const cv::Mat& descriptors, double x,
+                                                        double y) {
+  absl::Status valid = CheckDescriptorImage(descriptors);
+  if (!valid.ok()) return valid;
+  if (!(x >= -0.5 && y >= -0.5 && x <= descriptors.cols - 0.5 && y <= descriptors.rows - 0.5)) {
+    return absl::InvalidArgumentError(absl::StrCat("point (", x, ", ", y, ") outside ",
+                                                   descriptors.cols, "x", descriptors.rows,
+                                                   " descriptor image"));
+  }
+  const int dim = descriptors.channels();
+  const double cx = std::clamp(x, 0.0, descriptors.cols - 1.0);
+  const double cy = std::clamp(y, 0.0, descriptors.rows - 1.0);
+  const int u0 = static_cast<int>(std::floor(cx)), v0 = static_cast<int>(std::floor(cy));
+  const int u1 = std::min(u0 + 1, descriptors.cols - 1), v1 = std::min(v0 + 1, descriptors.rows - 1);
+  const float fx = static_cast<float>(cx - u0), fy = static_cast<float>(cy - v0);
+  const float w[4] = {(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy};
+  const float* p[4] = {descriptors.ptr<float>(v0) + static_cast<size_t>(u0) * dim,
+                       descriptors.ptr<float>(v0) + static_cast<size_t>(u1) * dim,
+                       descriptors.ptr<float>(v1) + static_cast<size_t>(u0) * dim,
+                       descriptors.ptr<float>(v1) + static_cast<size_t>(u1) * dim};
+  std::vector<float> out(dim, 0.0f);
+  for (int k = 0; k < 4; ++k) {
+    for (int d = 0; d < dim; ++d) out[d] += w[k] * p[k][d];
+  }
+  return out;
+}
+
+cv::Point2d RefineSubpixel(const cv::Mat& distance_map, int u, int v) {
+  cv::Point2d refined(u, v);
+  if (distance_map.empty() || distance_map.type() != CV_32FC1 || u < 0 || v < 0 ||
+      u >= distance_map.cols || v >= distance_map.rows) {
+    return refined;
+  }
+  auto vertex = [](double before, double at, double after) {
+    if (!std::isfinite(before) || !std::isfinite(after)) return 0.0;
+    const double b = before * before, a = at * at, c = after * after;
+    const double curvature = b - 2 * a + c;
+    if (!(curvature > 0)) return 0.0;
+    return std::clamp(0.5 * (b - c) / curvature, -0.5, 0.5);
+  };
+  const float at = distance_map.at<float>(v, u);
+  if (u > 0 && u + 1 < distance_map.cols) {
+    refined.x += vertex(distance_map.at<float>(v, u - 1), at, distance_map.at<float>(v, u + 1));
+  }
+  if (v > 0 && v + 1 < distance_map.rows) {
+    refined.y += vertex(distance_map.at<float>(v - 1, u), at, distance_map.at<float>(v + 1, u));
+  }
+  return refined;
 }
 
 absl::StatusOr<BestMatch> FindBestMatch(const cv::Mat& descriptors,

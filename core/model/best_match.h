@@ -33,6 +33,19 @@ struct MatchOptions {
 /// image is not CV_32F.
 absl::StatusOr<std::vector<float>> DescriptorAt(const cv::Mat& descriptors, int u, int v);
 
+/// The descriptor at sub-pixel position (x, y) (pixel centres at integer coordinates), bilinearly
+/// interpolated between the four nearest pixels (clamped at the border). INVALID_ARGUMENT if
+/// (x, y) lies outside [-0.5, W - 0.5] x [-0.5, H - 0.5] or the image is not CV_32F.
+absl::StatusOr<std::vector<float>> DescriptorAtSubpixel(const cv::Mat& descriptors, double x,
+                                                        double y);
+
+/// Refines a best match (u, v) of `distance_map` (BestMatch::distance_map) to sub-pixel
+/// precision: along each axis a parabola through the squared distances at u-1, u, u+1 (squared
+/// descriptor distance is locally quadratic in position), its vertex clamped to +-0.5 px. An axis
+/// stays at the integer position at the image border, next to an infinite (masked) neighbour, or
+/// where the parabola does not open upwards.
+cv::Point2d RefineSubpixel(const cv::Mat& distance_map, int u, int v);
+
 /// Best match of one reference descriptor (size D). INVALID_ARGUMENT for a size mismatch, an
 /// empty or non-CV_32F image, a mask of the wrong size or type, or a mask with no nonzero pixel.
 absl::StatusOr<BestMatch> FindBestMatch(const cv::Mat& descriptors,

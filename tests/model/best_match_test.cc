@@ -94,5 +94,37 @@ TEST(BestMatchTest, RejectsBadInputsNamingValues) {
   EXPECT_EQ(*inside, (std::vector<float>{3.0f, 20.0f}));
 }
 
+
+// A descriptor field linear in position (d = 0.1 * (u, v)): bilinear interpolation is exact, and
+// the squared distance to a reference is an exact paraboloid, so refinement recovers the
+// reference's sub-pixel position.
+TEST(BestMatchTest, SubpixelDescriptorAndRefinementRecoverALinearField) {
+  cv::Mat descriptors(12, 16, CV_32FC2);
+  for (int v = 0; v < descriptors.rows; ++v)
+    for (int u = 0; u < descriptors.cols; ++u) descriptors.at<cv::Vec2f>(v, u) = {0.1f * u, 0.1f * v};
+  auto reference = DescriptorAtSubpixel(descriptors, 3.3, 4.7);
+  ASSERT_TRUE(reference.ok()) << reference.status();
+  EXPECT_NEAR((*reference)[0], 0.33f, 1e-6);
+  EXPECT_NEAR((*reference)[1], 0.47f, 1e-6);
+  auto best = FindBestMatch(descriptors, *reference);
+  ASSERT_TRUE(best.ok());
+  EXPECT_EQ(best->u, 3);
+  EXPECT_EQ(best->v, 5);
+  const cv::Point2d refined = RefineSubpixel(best->distance_map, best->u, best->v);
+  EXPECT_NEAR(refined.x, 3.3, 1e-4);
+  EXPECT_NEAR(refined.y, 4.7, 1e-4);
+  // At the border, and next to a masked (infinite) pixel, that axis is left as it is.
+  cv::Mat map = best->distance_map.clone();
+  EXPECT_EQ(RefineSubpixel(map, 0, 5).x, 0.0);
+  map.at<float>(5, 2) = std::numeric_limits<float>::infinity();
+  EXPECT_EQ(RefineSubpixel(map, 3, 5).x, 3.0);
+  EXPECT_NEAR(RefineSubpixel(map, 3, 5).y, 4.7, 1e-4);
+  // Off the image: an error naming the point.
+  auto outside = DescriptorAtSubpixel(descriptors, 15.6, 2.0);
+  EXPECT_EQ(outside.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(outside.status().message().find("15.6"), std::string::npos) << outside.status();
+  EXPECT_TRUE(DescriptorAtSubpixel(descriptors, 15.5, -0.5).ok());
+}
+
 }  // namespace
 }  // namespace don::model
