@@ -5,7 +5,7 @@
 //
 // Samples pixels inside the processed object masks of single-object scenes, groups them by the
 // scenes' object labels, draws the descriptors (D=2 directly, D>2 on two principal components)
-// and prints the leave-one-out nearest-neighbour agreement between objects.
+// and prints the leave-one-frame-out nearest-neighbour agreement between objects.
 
 #include <cstdio>
 #include <filesystem>

@@ -24,36 +24,33 @@ const cv::Scalar kPalette[] = {{180, 119, 31},  {14, 127, 255}, {44, 160, 44},  
                                {34, 189, 188},  {207, 190, 23}};
 const cv::Scalar kBackgroundColour(190, 190, 190);
 
-struct PixelSample {
-  int frame;
-  cv::Point pixel;  // at the model's resolution
-};
-
 }  // namespace
 
 std::pair<double, double> NearestNeighbourAgreement(const std::vector<ScatterGroup>& groups) {
   std::vector<const float*> rows;
-  std::vector<int> labels;
+  std::vector<int> labels, frames;
   std::vector<int> counts;
-  int dim = 0;
+  int dim = 0, next_own_frame = -1;
   for (size_t g = 0; g < groups.size(); ++g) {
     if (groups[g].background) continue;
     const cv::Mat& d = groups[g].descriptors;
+    const bool has_frames = static_cast<int>(groups[g].frame_ids.size()) == d.rows;
     dim = d.cols;
     counts.push_back(d.rows);
     for (int r = 0; r < d.rows; ++r) {
       rows.push_back(d.ptr<float>(r));
       labels.push_back(static_cast<int>(counts.size()) - 1);
+      frames.push_back(has_frames ? groups[g].frame_ids[r] : next_own_frame--);
     }
   }
   const size_t n = rows.size();
   if (n < 2) return {NAN, NAN};
-  size_t agree = 0;
+  size_t agree = 0, counted = 0;
   for (size_t i = 0; i < n; ++i) {
     float best = std::numeric_limits<float>::infinity();
     int best_label = -1;
     for (size_t j = 0; j < n; ++j) {
-      if (j == i) continue;
+      if (j == i || frames[j] == frames[i]) continue;
       float d2 = 0;
       for (int k = 0; k < dim; ++k) {
         const float diff = rows[i][k] - rows[j][k];
@@ -65,10 +62,12 @@ std::pair<double, double> NearestNeighbourAgreement(const std::vector<ScatterGro
       }
     }
     if (best_label == labels[i]) ++agree;
+    if (best_label >= 0) ++counted;
   }
+  if (counted == 0) return {NAN, NAN};
   double chance = 0;
   for (int c : counts) chance += (static_cast<double>(c) / n) * (static_cast<double>(c) / n);
-  return {static_cast<double>(agree) / n, chance};
+  return {static_cast<double>(agree) / counted, chance};
 }
 
 absl::StatusOr<DescriptorScatter> SampleDescriptorScatter(
@@ -108,6 +107,8 @@ absl::StatusOr<DescriptorScatter> SampleDescriptorScatter(
   result.dim = model.descriptor_dim();
   std::mt19937_64 rng(options.seed);
   cv::Mat background_rows;
+  std::vector<int> background_frames;
+  int frame_id = 0;
   const int background_per_frame =
       options.background_pixels == 0
           ? 0
@@ -147,15 +148,20 @@ absl::StatusOr<DescriptorScatter> SampleDescriptorScatter(
         }
         if (on.empty()) continue;
         DON_ASSIGN_OR_RETURN(cv::Mat descriptors, model.Compute(small_rgb));
-        auto take = [&](std::vector<cv::Point>& pool, int count, cv::Mat* rows) {
+        auto take = [&](std::vector<cv::Point>& pool, int count, cv::Mat* rows,
+                        std::vector<int>* frame_ids) {
           std::shuffle(pool.begin(), pool.end(), rng);
           for (int i = 0; i < std::min<int>(count, pool.size()); ++i) {
             const float* d = descriptors.ptr<float>(pool[i].y) + pool[i].x * result.dim;
             rows->push_back(cv::Mat(1, result.dim, CV_32F, const_cast<float*>(d)).clone());
+            frame_ids->push_back(frame_id);
           }
         };
-        take(on, per_frame, &group.descriptors);
-        if (background_per_frame > 0) take(off, background_per_frame, &background_rows);
+        take(on, per_frame, &group.descriptors, &group.frame_ids);
+        if (background_per_frame > 0) {
+          take(off, background_per_frame, &background_rows, &background_frames);
+        }
+        ++frame_id;
       }
     }
     if (group.descriptors.rows == 0) {
@@ -164,6 +170,7 @@ absl::StatusOr<DescriptorScatter> SampleDescriptorScatter(
     }
     if (group.descriptors.rows > options.pixels_per_object) {
       group.descriptors = group.descriptors.rowRange(0, options.pixels_per_object).clone();
+      group.frame_ids.resize(options.pixels_per_object);
     }
     result.groups.push_back(std::move(group));
   }
@@ -172,6 +179,7 @@ absl::StatusOr<DescriptorScatter> SampleDescriptorScatter(
     background.label = "background";
     background.background = true;
     background.descriptors = background_rows;
+    background.frame_ids = background_frames;
     result.groups.push_back(std::move(background));
   }
   std::tie(result.nn_same_object, result.chance) = NearestNeighbourAgreement(result.groups);

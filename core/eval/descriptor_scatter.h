@@ -8,10 +8,12 @@
 // (`scene_info.yaml`), so scenes of one object pool their samples. Optionally background pixels
 // (outside the mask) form one more group.
 //
-// Separation: the fraction of object samples whose nearest other object sample in descriptor
-// space (Euclidean, leave-one-out, background excluded) carries the same label. Chance level is
-// the sum over objects of (share of samples)^2; 1.0 means no sample has another object's sample
-// as its nearest neighbour.
+// Separation: the fraction of object samples whose nearest object sample from ANOTHER frame in
+// descriptor space (Euclidean, background excluded) carries the same label. Leaving the sample's
+// own frame out matters: neighbouring pixels of one image have nearly equal descriptors, so
+// within a frame the nearest neighbour is almost always on the same object whatever the model.
+// Chance level is the sum over objects of (share of samples)^2; 1.0 means that no sample's
+// nearest neighbour in the other frames lies on another object.
 
 #include <filesystem>
 #include <string>
@@ -34,6 +36,9 @@ struct ScatterOptions {
 struct ScatterGroup {
   std::string label;
   cv::Mat descriptors;  ///< N x D, CV_32F, one row per sampled pixel
+  /// The frame each row was sampled from (ids unique across scenes); empty: every row is its
+  /// own frame (only the row itself is left out).
+  std::vector<int> frame_ids;
   bool background = false;
 };
 
@@ -54,8 +59,8 @@ absl::StatusOr<DescriptorScatter> SampleDescriptorScatter(
     const model::DescriptorModel& model, const std::vector<std::filesystem::path>& scenes,
     const ScatterOptions& options);
 
-/// The leave-one-out nearest-neighbour agreement over `groups`' non-background rows, and its
-/// chance level. Returns {agreement, chance}; {NaN, NaN} with fewer than two samples.
+/// The leave-one-frame-out nearest-neighbour agreement over `groups`' non-background rows, and
+/// its chance level. Returns {agreement, chance}; {NaN, NaN} with fewer than two samples.
 std::pair<double, double> NearestNeighbourAgreement(const std::vector<ScatterGroup>& groups);
 
 /// The scatter (BGR, ready for cv::imwrite): D=1 against zero, D=2 as is, D>2 on the first two

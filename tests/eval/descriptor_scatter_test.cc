@@ -48,6 +48,17 @@ TEST(DescriptorScatterTest, BackgroundIsLeftOutAndChanceFollowsShares) {
   EXPECT_TRUE(std::isnan(none_chance));
 }
 
+TEST(DescriptorScatterTest, NeighboursFromTheSameFrameAreLeftOut) {
+  // Each object has two nearly equal samples in one frame; across frames the nearest sample is
+  // always the other object.
+  ScatterGroup a = Group("a", {{0, 0}, {0.01f, 0}, {5, 5}});
+  ScatterGroup b = Group("b", {{0.025f, 0}, {5.01f, 5}});
+  EXPECT_DOUBLE_EQ(NearestNeighbourAgreement({a, b}).first, 0.4);  // rows only leave themselves out
+  a.frame_ids = {0, 0, 1};
+  b.frame_ids = {2, 2};
+  EXPECT_DOUBLE_EQ(NearestNeighbourAgreement({a, b}).first, 0.0);
+}
+
 TEST(DescriptorScatterTest, DrawsEachGroupInItsColour) {
   DescriptorScatter scatter;
   scatter.dim = 2;
