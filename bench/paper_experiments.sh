@@ -15,7 +15,7 @@
 #        held-out scene_002.
 #  c     paper Fig. 5: three objects without and with the cross-object loss (specific mode,
 #        50% cross-object pairs) at D=2 (scatter plots), and precision against D for the
-#        cross-object models at D=2, 3, 9 and 16.
+#        cross-object models at D=2, 3 and 16.
 # Knobs (environment): STEPS (training steps per run, default 1500), THREADS (default 2),
 # PAIRS (evaluation pairs per object, default 30), BUILD (default build), PROCESS_THREADS (fusion
 # threads, default 2; 1 is faster while other processes share the cores, whose OpenMP barriers
@@ -121,23 +121,23 @@ experiment_c() {
   mkdir -p "$dir"
   scenes="$(three_scenes)"
   train "$dir/no-cross-object-D2" --preset consistent --dim 2 --scenes "$scenes"
-  for dim in 2 3 9 16; do
+  for dim in 2 3 16; do
     train "$dir/cross-object-D$dim" --preset specific --dim "$dim" --scenes "$scenes"
     models+=("$dir/cross-object-D$dim/model.pt")
   done
   local held_out=() obj
   for obj in "${THREE_OBJECTS[@]}"; do held_out+=("$W/three/$obj/scene_002"); done
-  for m in no-cross-object-D2 cross-object-D2 cross-object-D9; do
+  for m in no-cross-object-D2 cross-object-D2 cross-object-D16; do
     "$DON" scatter --model "$dir/$m/model.pt" --scenes "$(IFS=,; echo "${held_out[*]}")" \
       --pixels 3000 --out "$dir/scatter_$m.png" --json "$dir/scatter_$m.json" | tail -1 |
       tee "$dir/scatter_$m.result"
   done
   evaluate_three "$dir" "$dir/no-cross-object-D2/model.pt,$(IFS=,; echo "${models[*]}")"
   {
-    for m in no-cross-object-D2 cross-object-D2 cross-object-D3 cross-object-D9 cross-object-D16; do
+    for m in no-cross-object-D2 cross-object-D2 cross-object-D3 cross-object-D16; do
       echo "- $m: $(seconds "$dir/$m") s training"
     done
-    for m in no-cross-object-D2 cross-object-D2 cross-object-D9; do
+    for m in no-cross-object-D2 cross-object-D2 cross-object-D16; do
       echo "- scatter: $(cat "$dir/scatter_$m.result")"
     done
     echo

@@ -1,8 +1,12 @@
 # The Dense Object Nets server on Debian 12 (CPU). Build from the repository root:
 #   docker build -f docker/Dockerfile -t don-server .
 # The package list is the setup script's own (scripts/packages.txt), so the two cannot drift.
-# CUDA variant: replace libtorch-dev with a CUDA build of LibTorch 1.13 (a drop-in for
-# find_package(Torch)) on an nvidia/cuda base image and run with --gpus all.
+# CUDA variant (README, "GPU builds"; not built or run here, no GPU was available):
+#   FROM nvidia/cuda:11.7.1-cudnn8-devel-ubuntu22.04 (or a Debian 12 image with the CUDA
+#   toolkit), the same packages minus libtorch-dev, a CUDA LibTorch 1.13 unpacked to
+#   /opt/libtorch, `cmake ... -DCMAKE_PREFIX_PATH=/opt/libtorch`, then
+#   CMD [... "--torch_device", "cuda"] and `docker run --gpus all` (compose: deploy.resources.
+#   reservations.devices with capabilities [gpu]).
 FROM debian:12
 ENV DEBIAN_FRONTEND=noninteractive
 COPY scripts/packages.txt /tmp/packages.txt

@@ -33,6 +33,7 @@
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "core/model/model_config.h"
 #include "server/log.h"
 #include "server/server.h"
 
@@ -42,7 +43,8 @@ constexpr char kUsage[] =
     "usage: don_server --data_dir=DIR [--address=HOST:PORT] [--robot=sim|bridge:HOST:PORT]\n"
     "                  [--camera_scale=S] [--max_message_mb=N] [--shutdown_grace_s=S]\n"
     "                  [--port_file=PATH] [--training_jobs=N] [--model_cache_mb=N]\n"
-    "                  [--torch_threads=N] [--sim_mount_error_mm=MM]\n"
+    "                  [--torch_threads=N] [--torch_device=cpu|cuda|cuda:N]\n"
+    "                  [--sim_mount_error_mm=MM]\n"
     "                  [--sim_mount_error_deg=DEG] [--sim_mount_seed=N]\n"
     "                  [--tls_cert_file=PEM --tls_key_file=PEM] [--token_file=PATH]\n"
     "                  [--training_nice=N]\n";
@@ -60,7 +62,7 @@ int main(int argc, char** argv) {
       {"address", "127.0.0.1:50051"}, {"data_dir", ""},         {"robot", "sim"},
       {"camera_scale", "1"},          {"max_message_mb", "64"}, {"port_file", ""},
       {"shutdown_grace_s", "2"},      {"training_jobs", "1"},   {"model_cache_mb", "2048"},
-      {"torch_threads", "2"},         {"tls_cert_file", ""},    {"tls_key_file", ""},
+      {"torch_threads", "2"},         {"torch_device", "cpu"},         {"tls_cert_file", ""},    {"tls_key_file", ""},
       {"token_file", ""},             {"training_nice", "10"},  {"sim_mount_error_mm", "0"},
       {"sim_mount_error_deg", "0"},   {"sim_mount_seed", "1"}};
   std::map<std::string, std::string> flags = defaults;
@@ -116,6 +118,10 @@ int main(int argc, char** argv) {
   if (!absl::SimpleAtoi(flags["torch_threads"], &options.torch_threads) ||
       options.torch_threads < 1 || options.torch_threads > 256) {
     return Fail("--torch_threads must be an integer in [1, 256]", 2);
+  }
+  options.torch_device = flags["torch_device"];
+  if (absl::Status device = don::model::ValidateDeviceName(options.torch_device); !device.ok()) {
+    return Fail(absl::StrCat("--torch_device: ", device.message()), 2);
   }
   if (!absl::SimpleAtod(flags["sim_mount_error_mm"], &options.sim_mount_error_mm) ||
       !(options.sim_mount_error_mm >= 0 && options.sim_mount_error_mm <= 100)) {

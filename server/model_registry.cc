@@ -47,7 +47,8 @@ absl::StatusOr<std::shared_ptr<const LoadedModel>> ModelRegistry::Get(const std:
   std::unique_lock<std::mutex> entry_lock(entry->mutex_);
   if (!entry->attempted_ || !entry->load_status_.ok()) {
     entry->attempted_ = true;
-    auto loaded = model::DescriptorModel::Load(path->string(), options_.num_threads);
+    auto loaded = model::DescriptorModel::Load(path->string(), options_.num_threads,
+                                               options_.device);
     if (!loaded.ok()) {
       entry->load_status_ = loaded.status();
       entry_lock.unlock();

@@ -51,6 +51,7 @@ class LoadedModel {
 struct ModelRegistryOptions {
   int64_t budget_bytes = int64_t{2} << 30;
   int num_threads = 2;  ///< for DescriptorModel::Load (LibTorch's thread count is process-wide)
+  std::string device = "cpu";  ///< for DescriptorModel::Load (model::ModelConfig::device)
 };
 
 struct ModelRegistryStats {

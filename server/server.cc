@@ -10,6 +10,7 @@
 #include "absl/strings/str_cat.h"
 #include "core/calib/robot_calibration.h"
 #include "core/common/status_macros.h"
+#include "core/model/descriptor_model.h"
 #include "core/robot/sim_robot.h"
 #include "core/sim/object_library.h"
 #include "core/sim/world.h"
@@ -116,6 +117,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
     return absl::InvalidArgumentError(
         absl::StrCat("torch_threads is ", options.torch_threads, "; it must be in [1, 256]"));
   }
+  DON_RETURN_IF_ERROR(model::CheckDeviceAvailable(options.torch_device));
   // TLS files and the token are checked before anything is opened.
   DON_ASSIGN_OR_RETURN(const std::shared_ptr<grpc::ServerCredentials> credentials,
                        MakeServerCredentials(options.security));
@@ -185,7 +187,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
                                        state.scenes.get(), workspace_centre_W);
 
   state.trainer = std::make_unique<TrainingRunner>(state.scenes.get(), state.models.get(),
-                                                   options.torch_threads);
+                                                   options.torch_threads, options.torch_device);
 
   state.processor =
       std::make_unique<SceneProcessingRunner>(state.scenes.get(), options.torch_threads);
@@ -234,6 +236,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   ModelRegistryOptions registry_options;
   registry_options.budget_bytes = options.model_cache_bytes;
   registry_options.num_threads = options.torch_threads;
+  registry_options.device = options.torch_device;
   ModelStore* models = state.models.get();
   JobQueue* queue = state.queue.get();
   state.registry = std::make_unique<ModelRegistry>(
@@ -300,6 +303,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
                               {"training_jobs", absl::StrCat(options.training_jobs)},
                               {"model_cache_bytes", absl::StrCat(options.model_cache_bytes)},
                               {"torch_threads", absl::StrCat(options.torch_threads)},
+                              {"torch_device", options.torch_device},
                               {"training_nice", absl::StrCat(options.training_nice)},
                               {"tls", options.security.tls_cert_file.empty() ? "off" : "on"},
                               {"token", options.security.token.empty() ? "off" : "required"}});

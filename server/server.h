@@ -60,6 +60,9 @@ struct ServerOptions {
   int64_t model_cache_bytes = int64_t{2} << 30;
   /// LibTorch intra-op threads for training and inference (process-wide), >= 1.
   int torch_threads = 2;
+  /// Where the networks run, for training and inference: "cpu", "cuda" or "cuda:N" (a CUDA
+  /// LibTorch build; README, GPU builds). Start fails with FAILED_PRECONDITION if it is not there.
+  std::string torch_device = "cpu";
   /// How many nice levels the training lane's threads run below the rest of the server
   /// (server/thread_priority.h), 0..19; 0 runs training at the interactive calls' priority.
   int training_nice = 10;

@@ -108,7 +108,8 @@ absl::Status SetResult(JobContext& context, const v1::TrainingResult& result) {
 absl::StatusOr<training::TrainerOptions> TrainerOptionsFor(const v1::SubmitTrainingRequest& request,
                                                            SceneStore& scenes,
                                                            const fs::path& output_dir,
-                                                           int torch_threads) {
+                                                           int torch_threads,
+                                                           const std::string& device) {
   if (request.request_id().size() > 128) {
     return absl::InvalidArgumentError("request_id has more than 128 characters");
   }
@@ -144,13 +145,14 @@ absl::StatusOr<training::TrainerOptions> TrainerOptionsFor(const v1::SubmitTrain
   options.output_dir = output_dir;
   options.num_threads = std::max(1, torch_threads);
   options.model.num_threads = options.num_threads;
+  options.model.device = device;
   absl::Status valid = training::ValidateTrainerOptions(options);
   if (!valid.ok()) return absl::InvalidArgumentError(absl::StrCat("overrides: ", valid.message()));
   return options;
 }
 
 absl::Status TrainingRunner::Validate(const v1::SubmitTrainingRequest& request) const {
-  return TrainerOptionsFor(request, *scenes_, "validation-only", torch_threads_).status();
+  return TrainerOptionsFor(request, *scenes_, "validation-only", torch_threads_, device_).status();
 }
 
 absl::Status TrainingRunner::Run(JobContext& context) {
@@ -169,7 +171,7 @@ absl::Status TrainingRunner::Run(JobContext& context) {
   }
   DON_ASSIGN_OR_RETURN(const fs::path output_dir, models_->TrainingDir(id));
   absl::StatusOr<training::TrainerOptions> options =
-      TrainerOptionsFor(request, *scenes_, output_dir, torch_threads_);
+      TrainerOptionsFor(request, *scenes_, output_dir, torch_threads_, device_);
   if (!options.ok()) {
     models_->DiscardTraining(id);
     return options.status();

@@ -34,13 +34,16 @@ inline constexpr char kTrainModelJobType[] = "train_model";
 absl::StatusOr<training::TrainerOptions> TrainerOptionsFor(const v1::SubmitTrainingRequest& request,
                                                            SceneStore& scenes,
                                                            const std::filesystem::path& output_dir,
-                                                           int torch_threads);
+                                                           int torch_threads,
+                                                           const std::string& device = "cpu");
 
 class TrainingRunner {
  public:
-  /// The stores must outlive the runner. `torch_threads`: LibTorch intra-op threads.
-  TrainingRunner(SceneStore* scenes, ModelStore* models, int torch_threads)
-      : scenes_(scenes), models_(models), torch_threads_(torch_threads) {}
+  /// The stores must outlive the runner. `torch_threads`: LibTorch intra-op threads; `device`:
+  /// where training runs (model::ModelConfig::device).
+  TrainingRunner(SceneStore* scenes, ModelStore* models, int torch_threads,
+                 std::string device = "cpu")
+      : scenes_(scenes), models_(models), torch_threads_(torch_threads), device_(std::move(device)) {}
 
   /// Checks a request before it is queued (as TrainerOptionsFor).
   absl::Status Validate(const v1::SubmitTrainingRequest& request) const;
@@ -52,6 +55,7 @@ class TrainingRunner {
   SceneStore* scenes_;
   ModelStore* models_;
   int torch_threads_;
+  std::string device_;
 };
 
 }  // namespace don::server

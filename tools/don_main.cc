@@ -24,6 +24,7 @@ void PrintUsage() {
                "                                          fusion, rendered depth, object masks\n"
                "  train    --scenes A,B | --scenes-root DIR --out DIR [--preset P] [--steps N]\n"
                "           [--width W] [--dim D] [--backbone resnet18|resnet34] [--loss L]\n"
+               "           [--device cpu|cuda|cuda:N]\n"
                "                                          self-supervised training\n"
                "  evaluate --scenes A,B | --scenes-root DIR --models M1,M2 [--untrained]\n"
                "           [--object NAME] [--pairs N] [--json FILE]\n"

@@ -79,6 +79,7 @@ absl::Status TrainFromFlags(const Flags& flags) {
     }
   }
   o.initial_weights = flags.String("init", "");
+  o.model.device = flags.String("device", "cpu");
   ProgressBar bar("train");
   DON_ASSIGN_OR_RETURN(
       training::TrainingResult result,
@@ -112,7 +113,8 @@ int RunTrain(int argc, char** argv) {
                              "local-negatives", "local-radius", "exclusion-radius",
                              "masked-nonmatches", "background-nonmatches", "lr-decay-every",
                              "lr-decay", "synthetic-pairs", "cross-object",
-                             "synthetic-multi-object", "cross-object-margin", "scene-labels"});
+                             "synthetic-multi-object", "cross-object-margin", "scene-labels",
+                             "device"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "train");
   return ExitCodeFor(TrainFromFlags(*flags), "train");
 }

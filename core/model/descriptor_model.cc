@@ -19,10 +19,16 @@ void SetThreads(int num_threads) {
 
 }  // namespace
 
+absl::Status CheckDeviceAvailable(const std::string& device) {
+  return ResolveDevice(device).status();
+}
+
 struct DescriptorModel::Impl {
-  explicit Impl(DescriptorNet network) : net(std::move(network)), config(net->config()) {}
+  Impl(DescriptorNet network, torch::Device on)
+      : net(std::move(network)), config(net->config()), device(on) {}
   DescriptorNet net;
   ModelConfig config;
+  torch::Device device;
 };
 
 DescriptorModel::DescriptorModel(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -35,11 +41,16 @@ absl::StatusOr<std::unique_ptr<DescriptorModel>> DescriptorModel::Create(
   absl::Status valid = ValidateModelConfig(config);
   if (!valid.ok()) return valid;
   try {
+    absl::StatusOr<torch::Device> device = ResolveDevice(config.device);
+    if (!device.ok()) return device.status();
     SetThreads(config.num_threads);
     torch::manual_seed(config.seed);
     DescriptorNet net(config);
     net->eval();
-    return std::unique_ptr<DescriptorModel>(new DescriptorModel(std::make_unique<Impl>(net)));
+    net->to(*device);
+    auto impl = std::make_unique<Impl>(net, *device);
+    impl->config.device = config.device;
+    return std::unique_ptr<DescriptorModel>(new DescriptorModel(std::move(impl)));
   } catch (const c10::Error& e) {
     return absl::InternalError(
         absl::StrCat("building the descriptor network failed: ", e.what_without_backtrace()));
@@ -47,16 +58,26 @@ absl::StatusOr<std::unique_ptr<DescriptorModel>> DescriptorModel::Create(
 }
 
 absl::StatusOr<std::unique_ptr<DescriptorModel>> DescriptorModel::Load(const std::string& path,
-                                                                       int num_threads) {
+                                                                       int num_threads,
+                                                                       const std::string& device) {
   if (num_threads < 0) {
     return absl::InvalidArgumentError(absl::StrCat("num_threads ", num_threads, " is negative"));
   }
+  absl::StatusOr<torch::Device> on = ResolveDevice(device);
+  if (!on.ok()) return on.status();
   SetThreads(num_threads);
   auto net = LoadDescriptorNet(path);
   if (!net.ok()) return net.status();
   (*net)->eval();
-  auto impl = std::make_unique<Impl>(*net);
+  try {
+    (*net)->to(*on);
+  } catch (const c10::Error& e) {
+    return absl::InternalError(absl::StrCat("moving ", path, " to ", device, " failed: ",
+                                            e.what_without_backtrace()));
+  }
+  auto impl = std::make_unique<Impl>(*net, *on);
   impl->config.num_threads = num_threads;
+  impl->config.device = device;
   return std::unique_ptr<DescriptorModel>(new DescriptorModel(std::move(impl)));
 }
 
@@ -79,10 +100,11 @@ absl::StatusOr<cv::Mat> DescriptorModel::Compute(const cv::Mat& rgb) const {
   try {
     torch::NoGradGuard no_grad;
     const torch::Tensor pixels = torch::from_blob(const_cast<uint8_t*>(input.ptr<uint8_t>()),
-                                                  {1, height, width, 3}, torch::kUInt8);
+                                                  {1, height, width, 3}, torch::kUInt8)
+                                     .to(impl_->device);
     const torch::Tensor output = impl_->net->forward(impl_->net->NormalizeImages(pixels));
     torch::from_blob(descriptors.ptr<float>(), {height, width, dim}, torch::kFloat)
-        .copy_(output[0].permute({1, 2, 0}));
+        .copy_(output[0].permute({1, 2, 0}).to(torch::kCPU));
   } catch (const c10::Error& e) {
     return absl::InternalError(absl::StrCat("descriptor network failed on a ", width, "x", height,
                                             " image: ", e.what_without_backtrace()));

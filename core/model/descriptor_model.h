@@ -21,17 +21,25 @@
 
 namespace don::model {
 
+/// OK when networks can run on `device` (ModelConfig::device) in this build; INVALID_ARGUMENT for
+/// a malformed name, FAILED_PRECONDITION naming it when it is not there (e.g. "cuda" with a
+/// CPU-only LibTorch).
+absl::Status CheckDeviceAvailable(const std::string& device);
+
 class DescriptorModel {
  public:
   /// A randomly initialised network (torchvision-style init, head N(0, 0.01)) seeded with
-  /// config.seed. INVALID_ARGUMENT for a bad config.
+  /// config.seed, on config.device. INVALID_ARGUMENT for a bad config, FAILED_PRECONDITION for a
+  /// device that is not there.
   static absl::StatusOr<std::unique_ptr<DescriptorModel>> Create(const ModelConfig& config);
 
   /// A network from a weight file (core/model/descriptor_net.h documents the format; write one
   /// from torchvision or original-implementation weights with scripts/import_weights.py).
-  /// `num_threads` as in ModelConfig.
+  /// `num_threads` and `device` as in ModelConfig (FAILED_PRECONDITION for a device that is
+  /// not there).
   static absl::StatusOr<std::unique_ptr<DescriptorModel>> Load(const std::string& path,
-                                                               int num_threads = 0);
+                                                               int num_threads = 0,
+                                                               const std::string& device = "cpu");
 
   ~DescriptorModel();
   DescriptorModel(const DescriptorModel&) = delete;

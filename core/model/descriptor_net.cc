@@ -265,7 +265,29 @@ torch::Tensor DescriptorNetImpl::forward(torch::Tensor images) {
 }
 
 torch::Tensor DescriptorNetImpl::NormalizeImages(const torch::Tensor& rgb) const {
-  return rgb.permute({0, 3, 1, 2}).to(torch::kFloat).div(255.0f).sub(mean_).div(std_);
+  return rgb.permute({0, 3, 1, 2})
+      .to(torch::kFloat)
+      .div(255.0f)
+      .sub(mean_.to(rgb.device()))
+      .div(std_.to(rgb.device()));
+}
+
+absl::StatusOr<torch::Device> ResolveDevice(const std::string& name) {
+  if (absl::Status valid = ValidateDeviceName(name); !valid.ok()) return valid;
+  if (name == "cpu") return torch::Device(torch::kCPU);
+  if (!torch::cuda::is_available()) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "device '", name, "': this LibTorch has no CUDA support or sees no GPU "
+        "(torch::cuda::is_available() is false); build against a CUDA LibTorch "
+        "(README, GPU builds) or use the cpu device"));
+  }
+  const int index = name == "cuda" ? 0 : std::stoi(name.substr(5));
+  const int count = static_cast<int>(torch::cuda::device_count());
+  if (index >= count) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("device '", name, "': only ", count, " GPU(s) visible"));
+  }
+  return torch::Device(torch::kCUDA, static_cast<c10::DeviceIndex>(index));
 }
 
 absl::Status SaveDescriptorNet(DescriptorNet& net, const std::string& path) {
@@ -274,10 +296,10 @@ absl::Status SaveDescriptorNet(DescriptorNet& net, const std::string& path) {
     c10::Dict<std::string, torch::Tensor> state;
     torch::NoGradGuard no_grad;
     for (const auto& item : net->named_parameters(/*recurse=*/true)) {
-      state.insert(item.key(), item.value().detach().clone().contiguous());
+      state.insert(item.key(), item.value().detach().to(torch::kCPU).clone().contiguous());
     }
     for (const auto& item : net->named_buffers(/*recurse=*/true)) {
-      state.insert(item.key(), item.value().detach().clone().contiguous());
+      state.insert(item.key(), item.value().detach().to(torch::kCPU).clone().contiguous());
     }
     c10::impl::GenericDict dict(c10::StringType::get(), c10::AnyType::get());
     dict.insert(std::string("format"), std::string(kFormatName));

@@ -84,7 +84,13 @@ class DescriptorNetImpl : public torch::nn::Module {
 };
 TORCH_MODULE(DescriptorNet);
 
-/// Writes the network and its config in the weight-file format above. Catches Torch errors.
+/// The Torch device for a ModelConfig::device name. INVALID_ARGUMENT for a malformed name;
+/// FAILED_PRECONDITION naming the device when this LibTorch has no CUDA support, no GPU is
+/// visible, or the index is past the last GPU.
+absl::StatusOr<torch::Device> ResolveDevice(const std::string& name);
+
+/// Writes the network and its config in the weight-file format above, from CPU copies of the
+/// tensors (the file loads on any device). Catches Torch errors.
 absl::Status SaveDescriptorNet(DescriptorNet& net, const std::string& path);
 
 /// Reads a weight file: builds the network from the stored config (num_threads and seed keep

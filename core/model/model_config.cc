@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include "absl/strings/match.h"
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 
 namespace don::model {
@@ -51,6 +53,17 @@ absl::StatusOr<DilationScheme> ParseDilationScheme(const std::string& name) {
       absl::StrCat("unknown dilation scheme \"", name, "\" (expected every_block or torchvision)"));
 }
 
+absl::Status ValidateDeviceName(const std::string& device) {
+  int index = 0;
+  if (device == "cpu" || device == "cuda" ||
+      (absl::StartsWith(device, "cuda:") && absl::SimpleAtoi(device.substr(5), &index) &&
+       index >= 0)) {
+    return absl::OkStatus();
+  }
+  return absl::InvalidArgumentError(
+      absl::StrCat("device '", device, "' is not one of cpu, cuda, cuda:N"));
+}
+
 absl::Status ValidateModelConfig(const ModelConfig& config) {
   if (config.descriptor_dim < 1 || config.descriptor_dim > 512) {
     return absl::InvalidArgumentError(
@@ -64,6 +77,7 @@ absl::Status ValidateModelConfig(const ModelConfig& config) {
     return absl::InvalidArgumentError(
         absl::StrCat("num_threads ", config.num_threads, " is negative"));
   }
+  if (absl::Status device = ValidateDeviceName(config.device); !device.ok()) return device;
   for (int c = 0; c < 3; ++c) {
     if (!std::isfinite(config.image_mean[c])) {
       return absl::InvalidArgumentError(

@@ -66,9 +66,17 @@ struct ModelConfig {
   int num_threads = 0;
   /// Seed for the random initialisation in DescriptorModel::Create (seeds Torch's global RNG).
   uint64_t seed = 0;
+  /// Where the network runs (a runtime choice, not stored in weight files): "cpu", "cuda" or
+  /// "cuda:N". CUDA needs a CUDA build of LibTorch and a visible GPU (README, "GPU builds");
+  /// weight files are written from CPU copies, so they load on any device.
+  std::string device = "cpu";
 };
 
 /// OK, or INVALID_ARGUMENT naming the bad field and value.
 absl::Status ValidateModelConfig(const ModelConfig& config);
+
+/// OK for "cpu", "cuda" and "cuda:N"; INVALID_ARGUMENT naming the value otherwise. (Whether the
+/// device exists is checked where the network is built: model::ResolveDevice.)
+absl::Status ValidateDeviceName(const std::string& device);
 
 }  // namespace don::model

@@ -117,8 +117,9 @@ LossTerms NtXentLoss(const torch::Tensor& da, const torch::Tensor& db, const Pai
   // Local negatives: random pixels at 2..radius px from the true match.
   if (o.local_negatives > 0) {
     const int64_t n = matches_b.size(0), k = o.local_negatives;
-    const torch::Tensor radius = torch::rand({n, k}) * (o.local_radius_px - 2.0) + 2.0;
-    const torch::Tensor angle = torch::rand({n, k}) * (2.0 * M_PI);
+    const torch::Tensor radius =
+        torch::rand({n, k}).to(fb.device()) * (o.local_radius_px - 2.0) + 2.0;
+    const torch::Tensor angle = torch::rand({n, k}).to(fb.device()) * (2.0 * M_PI);
     const torch::Tensor u = (b_u.unsqueeze(1).to(torch::kFloat) + radius * angle.cos())
                                 .round().clamp(0, width - 1).to(torch::kInt64);
     const torch::Tensor v = (b_v.unsqueeze(1).to(torch::kFloat) + radius * angle.sin())
@@ -148,7 +149,7 @@ LossTerms NtXentLoss(const torch::Tensor& da, const torch::Tensor& db, const Pai
   const torch::Tensor scores = torch::cat(logits, 1);
   const torch::Tensor masked =
       (scores / o.temperature).masked_fill(all_valid.logical_not(), -1e9);
-  const torch::Tensor target = torch::zeros({terms.matches}, torch::kInt64);
+  const torch::Tensor target = torch::zeros({terms.matches}, matches_a.options());
   terms.total = F::cross_entropy(masked, target);
   terms.match = terms.total.item<double>();
   // "Hard negatives" here: negatives scoring above the true match.
@@ -184,7 +185,7 @@ LossTerms CrossObjectLoss(const torch::Tensor& descriptors_a, const torch::Tenso
     return terms;
   }
   const torch::Tensor a = Gather(descriptors_a, object_pixels_a);  // N x D
-  const torch::Tensor b_uv = torch::zeros({a.size(0), 2}, torch::kFloat);
+  const torch::Tensor b_uv = torch::zeros({a.size(0), 2}, a.options().dtype(torch::kFloat));
   // Exclusion radius -1: no pixel of B is near a "true match" (there is none).
   const HingeResult hinge = PoolHinge(a, b_uv, descriptors_b, object_pixels_b,
                                       descriptors_b.size(2), margin, -1.0);

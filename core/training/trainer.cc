@@ -168,10 +168,10 @@ SyntheticWarp RandomWarp(const cv::Mat& mask, const TrainerOptions& o, std::mt19
   return warp;
 }
 
-torch::Tensor ToIndexTensor(const std::vector<int32_t>& flat) {
+torch::Tensor ToIndexTensor(const std::vector<int32_t>& flat, torch::Device device) {
   return torch::from_blob(const_cast<int32_t*>(flat.data()), {static_cast<int64_t>(flat.size())},
                           torch::kInt32)
-      .to(torch::kInt64);
+      .to(device, torch::kInt64);
 }
 
 // Random pools of B's pixels on and off the mask.
@@ -449,7 +449,8 @@ std::string ConfigYaml(const TrainerOptions& o, int steps_done) {
 
 // Distances between descriptors of true matches on held-out pairs, for a match threshold.
 absl::Status WriteDescriptorStats(model::DescriptorNet& net, const TrainingDataset& dataset,
-                                  const TrainerOptions& o, const fs::path& path) {
+                                  const TrainerOptions& o, torch::Device device,
+                                  const fs::path& path) {
   torch::NoGradGuard no_grad;
   net->eval();
   std::mt19937 rng(static_cast<uint32_t>(o.seed) + 7919u);
@@ -464,15 +465,16 @@ absl::Status WriteDescriptorStats(model::DescriptorNet& net, const TrainingDatas
   for (int i = 0; i < 8; ++i) {
     auto pair = PreparePair(dataset, clean, &rng);
     if (!pair.ok()) continue;
-    const torch::Tensor images = net->NormalizeImages(BatchImages({*pair}));
+    const torch::Tensor images = net->NormalizeImages(BatchImages({*pair}).to(device));
     const torch::Tensor d = net->forward(images);
     const int64_t dim = d.size(1);
     const torch::Tensor fa = d[0].reshape({dim, -1}), fb = d[1].reshape({dim, -1});
-    const torch::Tensor a = fa.index_select(1, ToIndexTensor(pair->matches_a));
-    const torch::Tensor b = fb.index_select(1, ToIndexTensor(pair->matches_b));
-    const torch::Tensor matched = (a - b).norm(2, 0);
-    const torch::Tensor shuffled = b.index_select(1, torch::randperm(b.size(1)));
-    const torch::Tensor unmatched = (a - shuffled).norm(2, 0);
+    const torch::Tensor a = fa.index_select(1, ToIndexTensor(pair->matches_a, device));
+    const torch::Tensor b = fb.index_select(1, ToIndexTensor(pair->matches_b, device));
+    const torch::Tensor matched = (a - b).norm(2, 0).to(torch::kCPU);
+    const torch::Tensor shuffled = b.index_select(
+        1, torch::randperm(b.size(1)).to(device));
+    const torch::Tensor unmatched = (a - shuffled).norm(2, 0).to(torch::kCPU);
     for (int64_t k = 0; k < matched.size(0); ++k) {
       match_distances.push_back(matched[k].item<float>());
       nonmatch_distances.push_back(unmatched[k].item<float>());
@@ -500,6 +502,7 @@ absl::Status WriteDescriptorStats(model::DescriptorNet& net, const TrainingDatas
 
 absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCallback& progress) {
   DON_RETURN_IF_ERROR(ValidateTrainerOptions(o));
+  DON_ASSIGN_OR_RETURN(const torch::Device device, model::ResolveDevice(o.model.device));
   // Fresh memory is expensive on this VM (first touch ~11 us per page): keep freed memory.
   mallopt(M_MMAP_MAX, 0);
   mallopt(M_TRIM_THRESHOLD, 1 << 30);
@@ -550,6 +553,7 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
       net = model::DescriptorNet(o.model);
     }
     net->train();
+    net->to(device);  // before the optimiser, so that its state lives on the device too
     torch::optim::Adam optimizer(
         net->parameters(),
         torch::optim::AdamOptions(o.learning_rate).weight_decay(o.weight_decay));
@@ -575,16 +579,16 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
         DON_ASSIGN_OR_RETURN(PreparedPair pair, PreparePair(*dataset, o, &rng));
         pairs.push_back(std::move(pair));
       }
-      const torch::Tensor images = net->NormalizeImages(BatchImages(pairs));
+      const torch::Tensor images = net->NormalizeImages(BatchImages(pairs).to(device));
       // (The 180-degree rotations were applied to the images and indices in PreparePair.)
       const torch::Tensor descriptors = net->forward(images);
-      torch::Tensor total = torch::zeros({});
+      torch::Tensor total = torch::zeros({}, descriptors.options());
       TrainingProgress report;
       for (size_t p = 0; p < pairs.size(); ++p) {
         if (pairs[p].cross_object) {
           const LossTerms terms = CrossObjectLoss(
-              descriptors[2 * p], descriptors[2 * p + 1], ToIndexTensor(pairs[p].object_a),
-              ToIndexTensor(pairs[p].object_b), o.cross_object_margin,
+              descriptors[2 * p], descriptors[2 * p + 1], ToIndexTensor(pairs[p].object_a, device),
+              ToIndexTensor(pairs[p].object_b, device), o.cross_object_margin,
               o.loss.hard_negative_scaling);
           total = total + terms.total;
           report.cross_object_loss += terms.cross_object / pairs.size();
@@ -594,10 +598,10 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
         }
         report.synthetic_multi_object_pairs += pairs[p].synthetic_multi_object;
         PairSupervision supervision;
-        supervision.matches_a = ToIndexTensor(pairs[p].matches_a);
-        supervision.matches_b = ToIndexTensor(pairs[p].matches_b);
-        supervision.masked_pool_b = ToIndexTensor(pairs[p].masked_pool);
-        supervision.background_pool_b = ToIndexTensor(pairs[p].background_pool);
+        supervision.matches_a = ToIndexTensor(pairs[p].matches_a, device);
+        supervision.matches_b = ToIndexTensor(pairs[p].matches_b, device);
+        supervision.masked_pool_b = ToIndexTensor(pairs[p].masked_pool, device);
+        supervision.background_pool_b = ToIndexTensor(pairs[p].background_pool, device);
         const LossTerms terms =
             PairLoss(descriptors[2 * p], descriptors[2 * p + 1], supervision, loss_options);
         total = total + terms.total;
@@ -647,7 +651,7 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
     DON_RETURN_IF_ERROR(WriteText(o.output_dir / "training_log.csv", checkpoint.log));
     DON_RETURN_IF_ERROR(WriteText(o.output_dir / "config.yaml", ConfigYaml(o, step)));
     DON_RETURN_IF_ERROR(
-        WriteDescriptorStats(net, *dataset, o, o.output_dir / "descriptor_stats.yaml"));
+        WriteDescriptorStats(net, *dataset, o, device, o.output_dir / "descriptor_stats.yaml"));
     return result;
   } catch (const c10::Error& e) {
     return absl::InternalError(absl::StrCat("torch: ", e.what_without_backtrace()));

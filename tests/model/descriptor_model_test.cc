@@ -134,6 +134,45 @@ TEST(DescriptorModelTest, RejectsBadConfigsAndFiles) {
   std::remove(garbage.c_str());
 }
 
+// The device option: names are checked, "cpu" always works, and a CUDA device is refused with a
+// clear message where this LibTorch has none (this machine); with a GPU it must work.
+TEST(DescriptorModelTest, DeviceOptionIsCheckedAndCudaNeedsAGpu) {
+  EXPECT_TRUE(ValidateDeviceName("cpu").ok());
+  EXPECT_TRUE(ValidateDeviceName("cuda").ok());
+  EXPECT_TRUE(ValidateDeviceName("cuda:1").ok());
+  for (const char* bad : {"gpu", "cuda:", "cuda:-1", "CPU", ""}) {
+    const absl::Status status = ValidateDeviceName(bad);
+    EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument) << bad;
+    EXPECT_NE(status.message().find(std::string("'") + bad + "'"), std::string::npos) << status;
+  }
+  ModelConfig config = TinyConfig();
+  config.device = "gpu";
+  EXPECT_EQ(DescriptorModel::Create(config).status().code(), absl::StatusCode::kInvalidArgument);
+  config.device = "cpu";
+  ASSERT_TRUE(DescriptorModel::Create(config).ok());
+  config.device = "cuda";
+  auto on_cuda = DescriptorModel::Create(config);
+  const absl::Status available = CheckDeviceAvailable("cuda");
+  if (!available.ok()) {
+    EXPECT_EQ(available.code(), absl::StatusCode::kFailedPrecondition);
+    EXPECT_EQ(on_cuda.status().code(), absl::StatusCode::kFailedPrecondition);
+    EXPECT_NE(on_cuda.status().message().find("'cuda'"), std::string::npos) << on_cuda.status();
+    EXPECT_NE(on_cuda.status().message().find("CUDA"), std::string::npos) << on_cuda.status();
+  } else {
+    // A GPU build: CPU and GPU give the same descriptors, and the saved file loads on the CPU.
+    ASSERT_TRUE(on_cuda.ok()) << on_cuda.status();
+    const std::string path = TempPath("cuda_model.pt");
+    ASSERT_TRUE((*on_cuda)->Save(path).ok());
+    auto on_cpu = DescriptorModel::Load(path, 1, "cpu");
+    ASSERT_TRUE(on_cpu.ok()) << on_cpu.status();
+    const cv::Mat rgb = RandomImage(64, 48, 3);
+    EXPECT_LT(MaxAbsDifference((*on_cuda)->Compute(rgb).value(), (*on_cpu)->Compute(rgb).value()),
+              1e-3);
+  }
+  EXPECT_EQ(DescriptorModel::Load("/nonexistent.pt", 1, "gpu").status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 TEST(ModelConfigTest, NamesRoundTrip) {
   EXPECT_EQ(ParseBackbone(BackboneName(Backbone::kResNet34)).value(), Backbone::kResNet34);
   EXPECT_EQ(ParseBackbone("resnet18").value(), Backbone::kResNet18);

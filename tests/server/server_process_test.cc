@@ -13,6 +13,8 @@
 #include <set>
 #include <string>
 #include <thread>
+#include <tuple>
+#include <utility>
 
 #include "core/model/descriptor_model.h"
 #include "grpcpp/grpcpp.h"
@@ -304,6 +306,33 @@ TEST_F(ServerProcessTest, BadFlagsExitWithUsage) {
   while (size_t n = fread(buffer, 1, sizeof(buffer), pipe)) output.append(buffer, n);
   EXPECT_EQ(WEXITSTATUS(pclose(pipe)), 2);
   EXPECT_NE(output.find("unknown flag --bogus"), std::string::npos) << output;
+}
+
+// --torch_device: a malformed name is a usage error; "cuda" without a GPU build stops at start
+// with the device named (a GPU build may start; that case is not checked here).
+TEST_F(ServerProcessTest, TorchDeviceIsCheckedAtStart) {
+  auto run = [](const std::string& flags) {
+    // `timeout`: a server that does start (a GPU build) would otherwise run until stopped.
+    const std::string command =
+        std::string("timeout 30 ") + DON_SERVER_PATH + " " + flags + " 2>&1";
+    FILE* pipe = popen(command.c_str(), "r");
+    std::string output;
+    char buffer[4096];
+    while (size_t n = fread(buffer, 1, sizeof(buffer), pipe)) output.append(buffer, n);
+    return std::make_pair(WEXITSTATUS(pclose(pipe)), output);
+  };
+  auto [code, output] = run("--torch_device=gpu");
+  EXPECT_EQ(code, 2);
+  EXPECT_NE(output.find("--torch_device: device 'gpu'"), std::string::npos) << output;
+  const std::string data_dir = testing::TempDir() + "/torch_device_data";
+  std::tie(code, output) =
+      run("--torch_device=cuda --address=127.0.0.1:0 --data_dir=" + data_dir);
+  if (output.find("torch::cuda::is_available() is false") != std::string::npos) {
+    EXPECT_NE(code, 0);
+    EXPECT_NE(output.find("device 'cuda'"), std::string::npos) << output;
+  } else {
+    GTEST_SKIP() << "this build has a GPU, the server started: " << output;
+  }
 }
 
 }  // namespace

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "core/model/descriptor_model.h"
 #include "core/training/loss.h"
 #include "gtest/gtest.h"
 #include "tests/training/test_scenes.h"
@@ -259,6 +260,18 @@ TEST_F(TrainerTest, BadScenesFailNamingTheSceneAndProblem) {
   status = Train(o).status();
   EXPECT_EQ(status.code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_NE(status.message().find("no valid frame pair"), std::string::npos) << status.message();
+}
+
+TEST_F(TrainerTest, UnavailableDeviceFailsBeforeTraining) {
+  TrainerOptions o = TinyOptions("device");
+  o.model.device = "tpu";
+  EXPECT_EQ(Train(o).status().code(), absl::StatusCode::kInvalidArgument);
+  if (model::CheckDeviceAvailable("cuda").ok()) GTEST_SKIP() << "this build has a GPU";
+  o.model.device = "cuda";
+  const absl::Status status = Train(o).status();
+  EXPECT_EQ(status.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_NE(status.message().find("'cuda'"), std::string::npos) << status.message();
+  EXPECT_FALSE(fs::exists(o.output_dir / "model.pt"));
 }
 
 }  // namespace
