@@ -17,7 +17,8 @@
 #        50% cross-object pairs) at D=2 (scatter plots), and precision against D for the
 #        cross-object models at D=2, 3 and 16.
 # Knobs (environment): STEPS (training steps per run, default 1500), THREADS (default 2),
-# PAIRS (evaluation pairs per object, default 30), BUILD (default build), PROCESS_THREADS (fusion
+# PAIRS (evaluation pairs per object, default 30), C_DIMS (experiment c's descriptor dimensions
+# with the cross-object loss, default "2 3 16"), BUILD (default build), PROCESS_THREADS (fusion
 # threads, default 2; 1 is faster while other processes share the cores, whose OpenMP barriers
 # otherwise wait on descheduled threads).
 # Writes WORKDIR/EXPERIMENT/: models, evaluate JSON reports and plots, table.md; each experiment
@@ -30,6 +31,7 @@ STEPS="${STEPS:-1500}"
 THREADS="${THREADS:-2}"
 PAIRS="${PAIRS:-30}"
 PROCESS_THREADS="${PROCESS_THREADS:-2}"
+C_DIMS="${C_DIMS:-2 3 16}"
 BUILD="${BUILD:-build}"
 DON="$BUILD/don"
 [ -x "$DON" ] || { echo "error: $DON is not built (scripts/setup.sh $BUILD)" >&2; exit 2; }
@@ -121,7 +123,7 @@ experiment_c() {
   mkdir -p "$dir"
   scenes="$(three_scenes)"
   train "$dir/no-cross-object-D2" --preset consistent --dim 2 --scenes "$scenes"
-  for dim in 2 3 16; do
+  for dim in $C_DIMS; do
     train "$dir/cross-object-D$dim" --preset specific --dim "$dim" --scenes "$scenes"
     models+=("$dir/cross-object-D$dim/model.pt")
   done
@@ -134,7 +136,7 @@ experiment_c() {
   done
   evaluate_three "$dir" "$dir/no-cross-object-D2/model.pt,$(IFS=,; echo "${models[*]}")"
   {
-    for m in no-cross-object-D2 cross-object-D2 cross-object-D3 cross-object-D16; do
+    for m in no-cross-object-D2 $(for dim in $C_DIMS; do echo cross-object-D$dim; done); do
       echo "- $m: $(seconds "$dir/$m") s training"
     done
     for m in no-cross-object-D2 cross-object-D2 cross-object-D16; do
