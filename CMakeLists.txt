@@ -61,7 +61,7 @@ don_module(common PUBLIC_DEPS ${DON_ABSL})
 don_module(geometry PUBLIC_DEPS don_common Eigen3::Eigen)
 don_module(scene PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS yaml-cpp)
 don_module(sim PUBLIC_DEPS don_geometry don_scene ${OpenCV_LIBS} Threads::Threads
-           PRIVATE_DEPS embree assimp::assimp PkgConfig::LIBZIP)
+           PRIVATE_DEPS embree assimp::assimp PkgConfig::LIBZIP yaml-cpp)
 don_module(robot PUBLIC_DEPS don_sim don_scene)
 don_module(fusion PUBLIC_DEPS don_scene don_geometry ${OpenCV_LIBS}
            PRIVATE_DEPS Open3D::Open3D embree ${PCL_LIBRARIES})

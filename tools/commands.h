@@ -12,6 +12,7 @@ int RunProcess(int argc, char** argv);
 int RunTrain(int argc, char** argv);
 int RunGrasp(int argc, char** argv);
 int RunEvaluate(int argc, char** argv);
+int RunKeypoints(int argc, char** argv);
 
 /// Maps a status to an exit code, printing its message to stderr.
 int ExitCodeFor(const absl::Status& status, const char* what);

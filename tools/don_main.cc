@@ -28,6 +28,8 @@ void PrintUsage() {
                "  evaluate --scenes A,B | --scenes-root DIR --models M1,M2 [--untrained]\n"
                "           [--object NAME] [--pairs N] [--json FILE]\n"
                "                                          correspondence metrics (sim ground truth)\n"
+               "  keypoints [--objects A,B | --category C] --out DIR [--deformation S]\n"
+               "                                          draw the objects' cross-instance keypoints\n"
                "  grasp    --model M --reference-scene DIR --reference-frame N --pixel U,V\n"
                "           [--trials N] [--out DIR]     grasp the clicked point in new scenes\n");
 }
@@ -46,6 +48,7 @@ int main(int argc, char** argv) {
   if (command == "train") return don::tools::RunTrain(argc, argv);
   if (command == "grasp") return don::tools::RunGrasp(argc, argv);
   if (command == "evaluate") return don::tools::RunEvaluate(argc, argv);
+  if (command == "keypoints") return don::tools::RunKeypoints(argc, argv);
   std::fprintf(stderr, "don: unknown command '%s'\n", command.c_str());
   PrintUsage();
   return 2;

@@ -4,6 +4,10 @@
 //       [--pairing within-scene] [--baselines sift,orb,sift-oriented,orb-oriented|none]
 //       [--baseline-stride 4] [--sift-bin 8] [--json F] [--plots DIR [--heatmaps 4]
 //       [--descriptor-frames 3]]
+//   don evaluate --keypoints --scenes A,B,... --models M1,M2 [--category shoe]
+//       [--target-objects O1,O2] [--pairs N] [--seed S] [--json F]
+//       cross-instance keypoints: the same-named keypoint on a DIFFERENT instance of the class
+//       (core/eval/keypoint_eval.h); --target-objects restricts frame B to those instances.
 
 #include <cstdio>
 #include <filesystem>
@@ -13,6 +17,7 @@
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
 #include "core/eval/correspondence_eval.h"
+#include "core/eval/keypoint_eval.h"
 #include "core/model/descriptor_model.h"
 #include "tools/commands.h"
 #include "tools/flags.h"
@@ -32,8 +37,49 @@ int ModelWidth(const fs::path& model_path) {
   return 320;
 }
 
+absl::Status WriteJson(const std::string& json, const std::string& text) {
+  if (json.empty()) return absl::OkStatus();
+  FILE* out = std::fopen(json.c_str(), "w");
+  if (!out) return absl::PermissionDeniedError(absl::StrCat("cannot write ", json));
+  std::fputs(text.c_str(), out);
+  std::fclose(out);
+  return absl::OkStatus();
+}
+
+absl::Status EvaluateKeypointsFromFlags(const Flags& flags, const std::vector<fs::path>& scenes,
+                                        const std::vector<eval::ModelUnderTest>& models) {
+  for (const char* flag : {"object", "queries", "pairing", "baselines", "baseline-stride",
+                           "sift-bin", "plots", "heatmaps", "descriptor-frames"}) {
+    if (flags.Has(flag)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--", flag, " does not apply to --keypoints (its flags: --scenes, "
+                       "--scenes-root, --models, --untrained, --category, --target-objects, "
+                       "--pairs, --seed, --json)"));
+    }
+  }
+  eval::KeypointEvalOptions options;
+  options.category = flags.String("category");
+  options.target_objects = flags.List("target-objects");
+  DON_ASSIGN_OR_RETURN(options.pairs, flags.Int("pairs", 50, 1, 100000));
+  DON_ASSIGN_OR_RETURN(int seed, flags.Int("seed", 1, 0, 1 << 30));
+  options.seed = seed;
+  DON_ASSIGN_OR_RETURN(eval::KeypointEvalReport report,
+                       eval::EvaluateKeypoints(models, scenes, options));
+  std::printf("%s", report.Table().c_str());
+  DON_RETURN_IF_ERROR(WriteJson(flags.String("json"), report.Json()));
+  std::printf("%s\n", report.ResultLine().c_str());
+  return absl::OkStatus();
+}
+
 absl::Status EvaluateFromFlags(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(std::vector<fs::path> scenes, SceneList(flags));
+  if (!flags.Has("keypoints")) {
+    for (const char* flag : {"category", "target-objects"}) {
+      if (flags.Has(flag)) {
+        return absl::InvalidArgumentError(absl::StrCat("--", flag, " needs --keypoints"));
+      }
+    }
+  }
   const std::vector<std::string> model_paths = flags.List("models");
   std::vector<std::unique_ptr<model::DescriptorModel>> owned;
   std::vector<eval::ModelUnderTest> models;
@@ -51,6 +97,7 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
     models.push_back({"untrained resnet18", untrained.get(), 320});
     owned.push_back(std::move(untrained));
   }
+  if (flags.Has("keypoints")) return EvaluateKeypointsFromFlags(flags, scenes, models);
   eval::EvalOptions options;
   options.object = flags.String("object");
   DON_ASSIGN_OR_RETURN(options.pairs, flags.Int("pairs", 30, 1, 100000));
@@ -91,13 +138,7 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
     DON_ASSIGN_OR_RETURN(std::vector<fs::path> written, eval::WritePlots(report, plots));
     for (const auto& path : written) std::printf("wrote %s\n", path.c_str());
   }
-  const std::string json = flags.String("json");
-  if (!json.empty()) {
-    FILE* out = std::fopen(json.c_str(), "w");
-    if (!out) return absl::PermissionDeniedError(absl::StrCat("cannot write ", json));
-    std::fputs(report.Json().c_str(), out);
-    std::fclose(out);
-  }
+  DON_RETURN_IF_ERROR(WriteJson(flags.String("json"), report.Json()));
   std::printf("%s\n", report.ResultLine().c_str());
   return absl::OkStatus();
 }
@@ -108,8 +149,9 @@ int RunEvaluate(int argc, char** argv) {
   auto flags = Flags::Parse(
       argc, argv, 2,
       {"scenes", "scenes-root", "models", "object", "pairs", "queries", "pairing", "seed", "json",
-       "baselines", "baseline-stride", "sift-bin", "plots", "heatmaps", "descriptor-frames"},
-      {"untrained"});
+       "baselines", "baseline-stride", "sift-bin", "plots", "heatmaps", "descriptor-frames",
+       "category", "target-objects"},
+      {"untrained", "keypoints"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "evaluate");
   return ExitCodeFor(EvaluateFromFlags(*flags), "evaluate");
 }

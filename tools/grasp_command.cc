@@ -9,6 +9,13 @@
 // --distractors places other objects with the target in every trial (clutter, e.g. other
 // instances of its class); --absent-trials N adds N trials without the target, scored by
 // whether the pipeline correctly reports that there is no match.
+//
+// Scenario (ii), a class-general point on other instances: --reference-keypoint NAME takes the
+// reference pixel from the ground-truth projection of the object's keypoint NAME (e.g. "heel",
+// core/sim/keypoints.h) in the reference frame, and --trial-objects A[,B...] places a DIFFERENT
+// instance of the class in each trial (A, B, A, ...); the target is then that instance's
+// same-named keypoint (held, and the keypoint within 2 cm of the segment between the finger
+// contacts).
 
 #include <algorithm>
 #include <cstdio>
@@ -18,6 +25,7 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "core/common/status_macros.h"
 #include "core/grasp/grasp_pipeline.h"
@@ -26,6 +34,8 @@
 #include "core/robot/sim_robot.h"
 #include "core/scene/scene_log.h"
 #include "core/sim/ground_truth.h"
+#include "core/sim/keypoint_projection.h"
+#include "core/sim/keypoints.h"
 #include "core/sim/object_library.h"
 #include "opencv2/imgproc.hpp"
 #include "tools/commands.h"
@@ -70,23 +80,72 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const int reference_frame, flags.Int("reference-frame", 0, 0, 1 << 30));
   const std::vector<std::string> pixel = absl::StrSplit(flags.String("pixel"), ',');
   int u = -1, v = -1;
+  const std::string reference_keypoint = flags.String("reference-keypoint");
+  const std::vector<std::string> trial_objects = flags.List("trial-objects");
+  if (flags.Has("reference-keypoint") && reference_keypoint.empty()) {
+    return absl::InvalidArgumentError("--reference-keypoint needs a keypoint name, e.g. heel");
+  }
+  if (!reference_keypoint.empty() && flags.Has("pixel")) {
+    return absl::InvalidArgumentError("give either --pixel or --reference-keypoint, not both");
+  }
+  if (!trial_objects.empty() && reference_keypoint.empty()) {
+    return absl::InvalidArgumentError(
+        "--trial-objects needs --reference-keypoint NAME: on another instance, the target is "
+        "the same-named keypoint");
+  }
   const bool centre_of_mask = flags.String("pixel") == "mask-centre";
-  if (!centre_of_mask &&
+  if (reference_keypoint.empty() && !centre_of_mask &&
       (pixel.size() != 2 || !absl::SimpleAtoi(pixel[0], &u) || !absl::SimpleAtoi(pixel[1], &v))) {
     return absl::InvalidArgumentError(
-        "--pixel U,V (reference pixel, full resolution) or --pixel mask-centre is required");
+        "--pixel U,V (reference pixel, full resolution), --pixel mask-centre or "
+        "--reference-keypoint NAME is required");
   }
   DON_ASSIGN_OR_RETURN(const int trials, flags.Int("trials", 5, 1, 1000));
   DON_ASSIGN_OR_RETURN(const double deformation, flags.Double("deformation", 0.6, 0.0, 1.0));
   DON_ASSIGN_OR_RETURN(const int seed, flags.Int("seed", 100, 0, 1 << 30));
   const fs::path out = flags.String("out", "");
 
-  DON_ASSIGN_OR_RETURN(auto model, model::DescriptorModel::Load(model_path.string()));
-  ModelInfo info = ReadModelInfo(model_path);
-  DON_ASSIGN_OR_RETURN(info.match_threshold,
-                       flags.Double("threshold", info.match_threshold * 1.5, 0.0, 1e6));
   DON_ASSIGN_OR_RETURN(scene::SceneLog log, scene::SceneLog::Open(reference_scene));
   DON_ASSIGN_OR_RETURN(cv::Mat reference_rgb, log.ReadRgb(reference_frame));
+  DON_ASSIGN_OR_RETURN(sim::ObjectLibrary library, sim::ObjectLibrary::Create());
+  if (!reference_keypoint.empty()) {
+    // The keypoint's ground-truth projection in the reference frame (evaluation-only truth,
+    // standing in for a user who clicks the heel).
+    DON_ASSIGN_OR_RETURN(sim::SceneKeypoints scene_keypoints,
+                         sim::SceneKeypoints::Open(reference_scene, library));
+    DON_ASSIGN_OR_RETURN(std::vector<sim::KeypointObservation> observations,
+                         scene_keypoints.Observe(reference_frame));
+    std::vector<std::string> valid;
+    const sim::KeypointObservation* chosen = nullptr;
+    bool named = false;
+    for (const auto& o : observations) {
+      if (std::find(valid.begin(), valid.end(), o.keypoint.name) == valid.end()) {
+        valid.push_back(o.keypoint.name);
+      }
+      if (o.keypoint.name != reference_keypoint) continue;
+      named = true;
+      if (o.visible && chosen == nullptr) chosen = &o;
+    }
+    if (!named) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "--reference-keypoint: no object of ", reference_scene.string(), " has a keypoint '",
+          reference_keypoint, "'; valid names there: ",
+          valid.empty() ? "none (objects with keypoints: " +
+                              absl::StrJoin(sim::ObjectsWithKeypoints(), ", ") + ")"
+                        : absl::StrJoin(valid, ", ")));
+    }
+    if (chosen == nullptr) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "--reference-keypoint: '%s' is not visible in frame %d of %s (hidden or out of view); "
+          "pick another frame",
+          reference_keypoint, reference_frame, reference_scene.string()));
+    }
+    u = chosen->pixel.x;
+    v = chosen->pixel.y;
+    std::printf("reference keypoint '%s' of %s at pixel (%d, %d) of frame %d\n",
+                reference_keypoint.c_str(), chosen->keypoint.object.c_str(), u, v,
+                reference_frame);
+  }
   if (centre_of_mask) {
     // The object pixel nearest the centre of the frame's object mask (from change detection).
     DON_ASSIGN_OR_RETURN(cv::Mat mask, log.ReadMask(reference_frame));
@@ -107,6 +166,11 @@ absl::Status Grasp(const Flags& flags) {
         "pixel (%d, %d) outside the %dx%d reference image", u, v, reference_rgb.cols,
         reference_rgb.rows));
   }
+  // The model is loaded once the reference is known to be valid.
+  DON_ASSIGN_OR_RETURN(auto model, model::DescriptorModel::Load(model_path.string()));
+  ModelInfo info = ReadModelInfo(model_path);
+  DON_ASSIGN_OR_RETURN(info.match_threshold,
+                       flags.Double("threshold", info.match_threshold * 1.5, 0.0, 1e6));
   const double scale = static_cast<double>(info.image_width) / reference_rgb.cols;
   DON_ASSIGN_OR_RETURN(cv::Mat reference_descriptors,
                        Describe(*model, reference_rgb, info.image_width));
@@ -129,15 +193,49 @@ absl::Status Grasp(const Flags& flags) {
     if (object["instance_id"].as<int>() == truth.instance.at<uint16_t>(v, u))
       object_name = object["name"].as<std::string>();
   }
-  DON_ASSIGN_OR_RETURN(sim::ObjectLibrary library, sim::ObjectLibrary::Create());
-  DON_ASSIGN_OR_RETURN(auto object_model, library.Load(object_name));
+  DON_ASSIGN_OR_RETURN(auto reference_model, library.Load(object_name));
+  // What each trial places and aims at: the reference object and the clicked surface point, or
+  // with --trial-objects another instance and its same-named keypoint.
+  struct TrialTarget {
+    std::shared_ptr<const sim::ObjectModel> model;
+    Eigen::Vector3f p_O;
+  };
+  std::vector<TrialTarget> targets;
+  if (trial_objects.empty()) {
+    Eigen::Vector3f target_O = p_O;
+    if (!reference_keypoint.empty()) {
+      DON_ASSIGN_OR_RETURN(auto keypoints, sim::ComputeKeypoints(*reference_model));
+      DON_ASSIGN_OR_RETURN(auto keypoint,
+                           sim::FindKeypoint(keypoints, object_name, reference_keypoint));
+      target_O = keypoint.p_O;
+    }
+    targets.push_back({reference_model, target_O});
+  }
+  for (const std::string& name : trial_objects) {
+    DON_ASSIGN_OR_RETURN(auto trial_model, library.Load(name));
+    if (!sim::HasKeypoints(name)) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--trial-objects: '", name, "' has no keypoints (objects with them: ",
+                       absl::StrJoin(sim::ObjectsWithKeypoints(), ", "), ")"));
+    }
+    DON_ASSIGN_OR_RETURN(auto keypoints, sim::ComputeKeypoints(*trial_model));
+    absl::StatusOr<sim::ObjectKeypoint> keypoint =
+        sim::FindKeypoint(keypoints, name, reference_keypoint);
+    if (!keypoint.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--trial-objects: ", keypoint.status().message()));
+    }
+    targets.push_back({trial_model, keypoint->p_O});
+  }
   // Clutter: other objects placed with the target in every trial (e.g. other instances of its
   // class), and trials without the target, where the right answer is NO_MATCH.
   std::vector<std::shared_ptr<const sim::ObjectModel>> distractors;
   for (const std::string& name : flags.List("distractors")) {
-    if (name == object_name) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "--distractors lists the target object '", name, "' itself"));
+    for (const TrialTarget& target : targets) {
+      if (name == target.model->name) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "--distractors lists the target object '", name, "' itself"));
+      }
     }
     DON_ASSIGN_OR_RETURN(auto distractor, library.Load(name));
     distractors.push_back(distractor);
@@ -165,6 +263,8 @@ absl::Status Grasp(const Flags& flags) {
   std::vector<double> errors_mm;
   for (int trial = 0; trial < trials + absent_trials; ++trial) {
     const bool present = trial < trials;
+    const TrialTarget& target = targets[static_cast<size_t>(trial) % targets.size()];
+    const auto& object_model = target.model;
     sim::SimWorld& w = robot->world();
     std::vector<std::shared_ptr<const sim::ObjectModel>> placed_models = distractors;
     if (present) placed_models.insert(placed_models.begin(), object_model);
@@ -185,7 +285,7 @@ absl::Status Grasp(const Flags& flags) {
     for (const sim::PlacedObject& placed : w.objects()) {
       if (!present || placed.model != object_model) continue;
       p_WTarget = (placed.X_WO.cast<float>() *
-                   sim::Deform({p_O}, object_model->mesh.Bounds(), placed.deformation)[0])
+                   sim::Deform({target.p_O}, object_model->mesh.Bounds(), placed.deformation)[0])
                       .cast<double>();
     }
     grasp::GraspPipelineOptions options;
@@ -242,15 +342,16 @@ absl::Status Grasp(const Flags& flags) {
         // its top, yet grasps exactly that point).
         const double along = std::clamp((p_WTarget - mid).dot(y_G), -half, half);
         contact_mm = 1000.0 * (mid + along * y_G - p_WTarget).norm();
-        const bool right_object = outcome.grasp.object_name == object_name;
+        const bool right_object = outcome.grasp.object_name == object_model->name;
         wrong_object += outcome.grasp.held && !right_object;
         success = outcome.grasp.held && right_object && contact_mm <= 20.0;
       }
     }
     successes += success;
-    std::printf("trial %d: %s; located point error %.1f mm; grasp %.1f mm from target (nearest "
+    std::printf("trial %d%s: %s; located point error %.1f mm; grasp %.1f mm from target (nearest "
                 "finger %.1f mm); %s; %s%s\n",
-                trial, grasp::GraspPointResultName(outcome.result),
+                trial, trial_objects.empty() ? "" : (" (" + object_model->name + ")").c_str(),
+                grasp::GraspPointResultName(outcome.result),
                 errors_mm.empty() || outcome.result != grasp::GraspPointResult::kMatchFound
                     ? NAN : errors_mm.back(),
                 contact_mm, finger_mm,
@@ -280,7 +381,7 @@ int RunGrasp(int argc, char** argv) {
                             {"model", "reference-scene", "reference-frame", "pixel", "trials",
                              "deformation", "seed", "out", "threshold", "distractors",
                              "absent-trials", "min-views", "max-antipodal-deg",
-                             "antipodal-scale-deg"});
+                             "antipodal-scale-deg", "reference-keypoint", "trial-objects"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");
   return ExitCodeFor(Grasp(*flags), "grasp");
 }

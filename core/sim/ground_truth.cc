@@ -7,6 +7,7 @@
 #include "core/scene/scene_log.h"
 #include "opencv2/imgcodecs.hpp"
 #include "opencv2/imgproc.hpp"
+#include "yaml-cpp/yaml.h"
 
 namespace don::sim {
 namespace fs = std::filesystem;
@@ -80,6 +81,37 @@ absl::StatusOr<GroundTruthFrame> ReadGroundTruthFrame(const fs::path& dir, int i
     }
   }
   return frame;
+}
+
+absl::StatusOr<std::vector<WorldObjectRecord>> ReadWorldObjects(const fs::path& world_yaml) {
+  if (!fs::exists(world_yaml)) {
+    return absl::NotFoundError(absl::StrCat(world_yaml.string(), " not found"));
+  }
+  std::vector<WorldObjectRecord> objects;
+  try {
+    const YAML::Node root = YAML::LoadFile(world_yaml.string());
+    for (const auto& object : root["objects"]) {
+      WorldObjectRecord record;
+      record.instance_id = object["instance_id"].as<int>();
+      record.name = object["name"].as<std::string>();
+      record.category = object["category"] ? object["category"].as<std::string>() : "";
+      const YAML::Node q = object["X_WO"]["quaternion"];
+      const YAML::Node t = object["X_WO"]["translation"];
+      record.X_WO = geometry::FromQuaternionTranslation(
+          {q["w"].as<double>(), q["x"].as<double>(), q["y"].as<double>(), q["z"].as<double>()},
+          Eigen::Vector3d(t["x"].as<double>(), t["y"].as<double>(), t["z"].as<double>()));
+      const YAML::Node d = object["deformation"];
+      if (d) {
+        record.deformation.squash = d["squash"].as<double>();
+        record.deformation.twist_rad = d["twist_rad"].as<double>();
+        record.deformation.bend_curvature_per_m = d["bend_curvature_per_m"].as<double>();
+      }
+      objects.push_back(std::move(record));
+    }
+  } catch (const YAML::Exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat(world_yaml.string(), ": ", e.what()));
+  }
+  return objects;
 }
 
 }  // namespace don::sim

@@ -13,9 +13,13 @@
 // The encodings are lossless to 10 um / 0.1 mm, far below the sensor noise.
 
 #include <filesystem>
+#include <string>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "core/geometry/rigid_transform.h"
+#include "core/sim/deformation.h"
 #include "core/sim/renderer.h"
 
 namespace don::sim {
@@ -30,5 +34,19 @@ absl::Status WriteGroundTruthFrame(const std::filesystem::path& ground_truth_dir
                                    const RenderOutput& render);
 absl::StatusOr<GroundTruthFrame> ReadGroundTruthFrame(
     const std::filesystem::path& ground_truth_dir, int index);
+
+/// One object of ground_truth/world.yaml (written by SimWorld::WriteDescription).
+struct WorldObjectRecord {
+  int instance_id = 0;
+  std::string name;      ///< library name
+  std::string category;
+  geometry::RigidTransform X_WO = geometry::RigidTransform::Identity();
+  Deformation deformation;
+};
+
+/// Reads the objects of a world.yaml. NOT_FOUND when the file is missing, INVALID_ARGUMENT
+/// naming the file when it is malformed.
+absl::StatusOr<std::vector<WorldObjectRecord>> ReadWorldObjects(
+    const std::filesystem::path& world_yaml);
 
 }  // namespace don::sim
