@@ -31,6 +31,8 @@ void PrintUsage() {
                "                                          correspondence metrics (sim ground truth)\n"
                "  scatter  --model M --scenes A,B,C [--pixels N] [--out PNG]\n"
                "                                          each object's place in descriptor space\n"
+               "  keypoints [--objects A,B | --category C] --out DIR [--deformation S]\n"
+               "                                          draw the objects' cross-instance keypoints\n"
                "  grasp    --model M --reference-scene DIR --reference-frame N --pixel U,V\n"
                "           [--trials N] [--out DIR]     grasp the clicked point in new scenes\n");
 }
@@ -50,6 +52,7 @@ int main(int argc, char** argv) {
   if (command == "grasp") return don::tools::RunGrasp(argc, argv);
   if (command == "evaluate") return don::tools::RunEvaluate(argc, argv);
   if (command == "scatter") return don::tools::RunScatter(argc, argv);
+  if (command == "keypoints") return don::tools::RunKeypoints(argc, argv);
   std::fprintf(stderr, "don: unknown command '%s'\n", command.c_str());
   PrintUsage();
   return 2;
