@@ -248,12 +248,6 @@ absl::Status Grasp(const Flags& flags) {
       }
     }
     successes += success;
-    const grasp::GraspPointLatency& latency = outcome.latency;
-    std::printf("  latency ms: capture %.0f, matching %.0f, triangulation %.0f, planning %.0f "
-                "(matching + triangulation + planning %.0f)\n",
-                1e3 * latency.capture_s, 1e3 * latency.matching_s, 1e3 * latency.triangulation_s,
-                1e3 * latency.planning_s,
-                1e3 * (latency.matching_s + latency.triangulation_s + latency.planning_s));
     std::printf("trial %d: %s; located point error %.1f mm; grasp %.1f mm from target (nearest "
                 "finger %.1f mm); %s; %s%s\n",
                 trial, grasp::GraspPointResultName(outcome.result),
@@ -266,6 +260,12 @@ absl::Status Grasp(const Flags& flags) {
                                          : ("held " + outcome.grasp.object_name).c_str(),
                 success ? "SUCCESS" : "failed",
                 outcome.detail.empty() ? "" : (" (" + outcome.detail + ")").c_str());
+    const grasp::GraspPointLatency& latency = outcome.latency;
+    std::printf("  latency ms: capture %.0f, matching %.0f, triangulation %.0f, planning %.0f "
+                "(matching + triangulation + planning %.0f)\n",
+                1e3 * latency.capture_s, 1e3 * latency.matching_s, 1e3 * latency.triangulation_s,
+                1e3 * latency.planning_s,
+                1e3 * (latency.matching_s + latency.triangulation_s + latency.planning_s));
     (void)robot->Reset();
   }
   std::sort(errors_mm.begin(), errors_mm.end());
