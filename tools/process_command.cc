@@ -1,6 +1,6 @@
 // `don process`: TSDF fusion, rendered depth and object masks for collected scenes.
 //
-//   don process --scene DIR [--voxel-mm 3] [--force] [--no-overview]
+//   don process --scene DIR [--voxel-mm 3] [--truncation-voxels T] [--force] [--no-overview]
 //   don process --scenes-root DIR ...     every scene folder (one holding processed/) below DIR
 
 #include <algorithm>
@@ -55,6 +55,9 @@ absl::Status Process(const Flags& flags) {
   fusion::ProcessOptions options;
   DON_ASSIGN_OR_RETURN(const double voxel_mm, flags.Double("voxel-mm", 3.0, 0.5, 50.0));
   options.fusion.voxel_size_m = voxel_mm * 1e-3;
+  DON_ASSIGN_OR_RETURN(options.fusion.truncation_voxels,
+                       flags.Double("truncation-voxels", options.fusion.truncation_voxels, 1.0,
+                                    20.0));
   DON_ASSIGN_OR_RETURN(const int threads, flags.Int("threads", 2, 1, 64));
   options.num_threads = threads;
   options.force = flags.Has("force");
@@ -121,7 +124,7 @@ absl::Status Process(const Flags& flags) {
 }  // namespace
 
 int RunProcess(int argc, char** argv) {
-  auto flags = Flags::Parse(argc, argv, 2, {"scene", "scenes-root", "voxel-mm", "threads"},
+  auto flags = Flags::Parse(argc, argv, 2, {"scene", "scenes-root", "voxel-mm", "truncation-voxels", "threads"},
                             {"force", "no-overview"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "process");
   return ExitCodeFor(Process(*flags), "process");

@@ -74,6 +74,7 @@ struct TsdfVolume::Impl {
   FusionOptions options;
   std::unique_ptr<o3d::pipelines::integration::ScalableTSDFVolume> volume;
   o3d::geometry::RGBDImage rgbd;  // reused buffers (fresh memory is slow here)
+  cv::Mat local_max, local_min, invalid_as_far;  // depth-discontinuity filter buffers
 };
 
 TsdfVolume::TsdfVolume(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -120,6 +121,20 @@ absl::StatusOr<int> TsdfVolume::Integrate(const cv::Mat& depth_mm_in, const cv::
   }
   const cv::Mat depth_mm =
       camera.distortion().IsZero() ? depth_mm_in : UndistortDepth(depth_mm_in, camera);
+  // Depth-discontinuity filter: the range of valid depths around each pixel.
+  const bool edge_filter = options.depth_edge_relative > 0 && options.depth_edge_radius_px > 0;
+  cv::Mat& local_max = impl_->local_max;
+  cv::Mat& local_min = impl_->local_min;
+  if (edge_filter) {
+    const int side = 2 * options.depth_edge_radius_px + 1;
+    const cv::Mat kernel = cv::getStructuringElement(cv::MORPH_RECT, cv::Size(side, side));
+    cv::dilate(depth_mm, local_max, kernel);  // invalid pixels are 0: never the maximum
+    impl_->invalid_as_far.create(depth_mm.size(), CV_16UC1);
+    impl_->invalid_as_far.setTo(cv::Scalar(65535));
+    depth_mm.copyTo(impl_->invalid_as_far, depth_mm > 0);
+    cv::erode(impl_->invalid_as_far, local_min, kernel);  // ... and never the minimum
+  }
+  const float edge_relative = static_cast<float>(options.depth_edge_relative);
 
   o3d::geometry::Image& depth = impl_->rgbd.depth_;
   if (depth.width_ != width || depth.height_ != height) depth.Prepare(width, height, 1, 4);
@@ -131,13 +146,16 @@ absl::StatusOr<int> TsdfVolume::Integrate(const cv::Mat& depth_mm_in, const cv::
   int integrated = 0;
   for (int v = 0; v < height; ++v) {
     const uint16_t* in = depth_mm.ptr<uint16_t>(v);
+    const uint16_t* row_max = edge_filter ? local_max.ptr<uint16_t>(v) : nullptr;
+    const uint16_t* row_min = edge_filter ? local_min.ptr<uint16_t>(v) : nullptr;
     float* out = depth.PointerAt<float>(0, v);
     const double y = (v - cy) / fy;
     // p_W(z) = p_WC + z * (R_WC * ray): linear in z, so precompute the row's pieces.
     for (int u = 0; u < width; ++u) {
       const uint16_t z_mm = in[u];
       float z_m = 0.f;
-      if (z_mm > 0 && z_mm <= max_depth_mm) {
+      if (z_mm > 0 && z_mm <= max_depth_mm &&
+          !(edge_filter && row_max[u] - row_min[u] > edge_relative * z_mm)) {
         z_m = z_mm * 1e-3f;
         if (crop) {
           const Eigen::Vector3d ray_C((u - cx) / fx, y, 1.0);

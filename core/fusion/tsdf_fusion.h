@@ -54,9 +54,17 @@ BoxW DefaultBoundsW();
 struct FusionOptions {
   double voxel_size_m = 0.003;
   /// Truncation distance of the signed distance, in voxels.
-  double truncation_voxels = 4.0;
+  double truncation_voxels = 3.0;
   /// Depth beyond this is ignored (sensor noise grows with depth), metres.
   double max_depth_m = 1.5;
+  /// Depth-discontinuity filter: a pixel is not integrated when the valid depths in its
+  /// (2 r + 1)^2 neighbourhood (r = depth_edge_radius_px) span more than
+  /// depth_edge_relative * its own depth (0 = off). Such pixels sit on silhouettes, where a real
+  /// sensor writes mixed ("flying") depth and where a voxel's nearest-pixel projection lands on
+  /// the wrong side of the edge, and on surfaces seen at grazing angles, whose projective
+  /// distances are least accurate. Other views see the same surface away from its edges.
+  double depth_edge_relative = 0.02;
+  int depth_edge_radius_px = 1;
   /// Depth whose 3D point falls outside this box is not integrated. An empty box (the default
   /// constructed BoxW) integrates everything, like plain Open3D.
   BoxW bounds_W = DefaultBoundsW();

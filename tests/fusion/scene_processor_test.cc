@@ -88,18 +88,35 @@ TEST_F(SimSceneTest, RenderedDepthAndMasksMatchGroundTruth) {
 }
 
 // Evaluation of already collected scenes (full-size acceptance figures); runs only when
-// DON_FUSION_EVAL_SCENES=dir1,dir2,... is set.
+// DON_FUSION_EVAL_SCENES=dir1,dir2,... is set. Each scene is processed anew (force) with the
+// default options, or with DON_FUSION_EVAL_VOXEL_MM, DON_FUSION_EVAL_TRUNCATION_VOXELS or
+// DON_FUSION_EVAL_DEPTH_EDGE_RELATIVE when set;
+// object pixels are the simulator's true object pixels (see fusion_eval.h).
 TEST(FusionEvaluation, ScenesFromEnvironment) {
   const char* scenes = std::getenv("DON_FUSION_EVAL_SCENES");
   if (!scenes) GTEST_SKIP() << "set DON_FUSION_EVAL_SCENES to evaluate collected scenes";
+  ProcessOptions options;
+  options.force = true;
+  if (const char* voxel_mm = std::getenv("DON_FUSION_EVAL_VOXEL_MM")) {
+    options.fusion.voxel_size_m = std::atof(voxel_mm) * 1e-3;
+  }
+  if (const char* truncation = std::getenv("DON_FUSION_EVAL_TRUNCATION_VOXELS")) {
+    options.fusion.truncation_voxels = std::atof(truncation);
+  }
+  if (const char* edge = std::getenv("DON_FUSION_EVAL_DEPTH_EDGE_RELATIVE")) {
+    options.fusion.depth_edge_relative = std::atof(edge);
+  }
   for (const auto& scene : absl::StrSplit(scenes, ',', absl::SkipEmpty())) {
-    auto report = ProcessScene(std::string(scene), ProcessOptions());
+    auto report = ProcessScene(std::string(scene), options);
     ASSERT_TRUE(report.ok()) << report.status();
     auto evaluation = testing::EvaluateScene(std::string(scene));
     ASSERT_TRUE(evaluation.ok()) << evaluation.status();
-    std::printf("RESULT scene=%s frames=%d objects=%d depth_median_mm=%.2f depth_p95_mm=%.2f "
+    std::printf("RESULT scene=%s frames=%d objects=%d voxel_mm=%.2f truncation_voxels=%.2f "
+                "depth_edge_relative=%.3f process_s=%.1f depth_median_mm=%.2f depth_p95_mm=%.2f "
                 "depth_missing=%.4f iou_median=%.3f iou_min=%.3f\n",
                 std::string(scene).c_str(), evaluation->frames, report->objects,
+                options.fusion.voxel_size_m * 1e3, options.fusion.truncation_voxels,
+                options.fusion.depth_edge_relative, report->total_seconds,
                 evaluation->depth_median_abs_mm, evaluation->depth_p95_abs_mm,
                 evaluation->depth_missing_fraction, evaluation->mask_median_iou,
                 evaluation->mask_min_iou);
