@@ -1,5 +1,6 @@
 // Fusion benchmark: the same frames fused with the project's path (Open3D's ScalableTSDFVolume
-// fed only the depth inside the workspace bounds, see core/fusion/tsdf_fusion.h) and with plain
+// fed only the depth inside the workspace bounds and off depth discontinuities, see
+// core/fusion/tsdf_fusion.h; the filter's cost is timed with it) and with plain
 // Open3D ScalableTSDFVolume (every depth pixel up to the depth limit), same voxel size and
 // truncation, in one run. Frames are decoded into memory first, so only integration is timed
 // (plus mesh extraction, reported separately).
@@ -87,6 +88,7 @@ int main(int argc, char** argv) {
   ours.voxel_size_m = voxel_mm * 1e-3;
   don::fusion::FusionOptions open3d = ours;
   open3d.bounds_W = don::fusion::BoxW();  // empty box: integrate everything, like plain Open3D
+  open3d.depth_edge_relative = 0;         // ... and no depth-discontinuity filter
   // Plain Open3D with its default OpenMP threads (all cores) and with one thread; the ratio is
   // taken against the faster of the two.
   open3d.open3d_threads = 0;

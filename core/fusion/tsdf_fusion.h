@@ -16,9 +16,11 @@
 //   (depth_scale 1000), with depth beyond `max_depth_m` set to 0.
 // - The mesh is in W, metres, like the DON dataset's fusion_mesh.ply.
 //
-// The project's path differs from plain Open3D in one measured way: depth pixels whose 3D point
-// falls outside `bounds_W` (the workspace box around the table centre) are dropped before
-// integration, so the far table and the room are never integrated (see bench/fusion_bench.cc).
+// The project's path differs from plain Open3D in two ways, both before integration: depth
+// pixels whose 3D point falls outside `bounds_W` (the workspace box around the table centre) are
+// dropped, so the far table and the room are never integrated (faster, see
+// bench/fusion_bench.cc); and pixels on depth discontinuities are dropped (more accurate
+// silhouettes and thin parts, see `depth_edge_relative` and docs/results.md).
 //
 // Thread safety: a TsdfVolume is not thread-safe; Open3D uses OpenMP threads inside Integrate.
 

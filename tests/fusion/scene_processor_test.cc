@@ -96,7 +96,7 @@ TEST(FusionEvaluation, ScenesFromEnvironment) {
   const char* scenes = std::getenv("DON_FUSION_EVAL_SCENES");
   if (!scenes) GTEST_SKIP() << "set DON_FUSION_EVAL_SCENES to evaluate collected scenes";
   ProcessOptions options;
-  options.force = true;
+  options.force = std::getenv("DON_FUSION_EVAL_REUSE") == nullptr;  // set: keep up-to-date steps
   if (const char* voxel_mm = std::getenv("DON_FUSION_EVAL_VOXEL_MM")) {
     options.fusion.voxel_size_m = std::atof(voxel_mm) * 1e-3;
   }
@@ -229,6 +229,39 @@ TEST_F(DegenerateSceneTest, PosesThatNeverOverlap) {
   }
   WriteScene(eyes, targets, Eigen::Vector3d::UnitZ(), 0.0);
   ExpectError(Process(), "never overlap");
+}
+
+// ---- The depth-discontinuity filter ------------------------------------------------------------
+
+// Integrated pixel counts of one 640x480 frame: a step edge loses exactly the two columns beside
+// the step, a plane tilted 60 degrees (a 4 mm span in 3x3 at 0.6 m) loses nothing, and with the
+// filter off nothing is dropped.
+TEST(DepthEdgeFilter, DropsPixelsBesideDepthJumpsOnly) {
+  const geometry::PinholeCamera camera = geometry::PinholeCamera::Carmine();
+  const int w = camera.width(), h = camera.height();
+  const geometry::RigidTransform X_WC = geometry::LookAt(
+      Eigen::Vector3d(0.6, 0.0, 0.6), Eigen::Vector3d(0.6, 0.0, 0.0), Eigen::Vector3d::UnitX());
+  cv::Mat step(h, w, CV_16UC1, cv::Scalar(600));
+  step.colRange(w / 2, w).setTo(cv::Scalar(500));  // a 10 cm box edge: 100 mm > 2% of depth
+  // A plane through (0.6, 0, 0) tilted 60 degrees about the camera's y axis.
+  const Eigen::Vector3d n_W =
+      X_WC.linear() * Eigen::Vector3d(std::sin(M_PI / 3), 0, -std::cos(M_PI / 3));
+  cv::Mat tilted = PlaneDepthMm(camera, X_WC, n_W, n_W.dot(Eigen::Vector3d(0.6, 0.0, 0.0)));
+  const int tilted_valid = cv::countNonZero(tilted);
+  ASSERT_GT(tilted_valid, w * h / 4);
+  // (Its far end beyond 1.4 m is 0 in the image: missing depth is no jump.)
+  FusionOptions options;
+  options.bounds_W = BoxW();  // integrate everything
+  ASSERT_GT(options.depth_edge_relative, 0) << "the filter is on by default";
+  auto count = [&](const FusionOptions& o, const cv::Mat& depth) {
+    auto volume = TsdfVolume::Create(o).value();
+    return volume->Integrate(depth, cv::Mat(), camera, X_WC).value();
+  };
+  EXPECT_EQ(count(options, step), w * h - 2 * h);
+  EXPECT_EQ(count(options, tilted), tilted_valid);
+  FusionOptions off = options;
+  off.depth_edge_relative = 0;
+  EXPECT_EQ(count(off, step), w * h);
 }
 
 }  // namespace
