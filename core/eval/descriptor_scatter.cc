@@ -244,20 +244,28 @@ cv::Mat DrawDescriptorScatter(const DescriptorScatter& scatter, const std::strin
               cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
   cv::putText(canvas, title, cv::Point(left, 35), cv::FONT_HERSHEY_SIMPLEX, 0.65,
               cv::Scalar(0, 0, 0), 2, cv::LINE_AA);
-  // Background first, so objects draw over it.
   int colour_index = 0;
   std::vector<cv::Scalar> colours(scatter.groups.size());
   for (size_t g = 0; g < scatter.groups.size(); ++g) {
     colours[g] = scatter.groups[g].background ? kBackgroundColour : kPalette[colour_index++ % 10];
   }
-  for (int pass = 0; pass < 2; ++pass) {
-    for (size_t g = 0; g < scatter.groups.size(); ++g) {
-      if (scatter.groups[g].background != (pass == 0)) continue;
-      for (int r = 0; r < xy[g].rows; ++r) {
-        cv::circle(canvas, to_px(xy[g].at<float>(r, 0), xy[g].at<float>(r, 1)), 2, colours[g],
-                   cv::FILLED, cv::LINE_AA);
-      }
-    }
+  // Background first; the objects' samples in one shuffled order, so that no object hides the
+  // others where they overlap.
+  std::vector<std::pair<size_t, int>> order;
+  for (size_t g = 0; g < scatter.groups.size(); ++g) {
+    if (!scatter.groups[g].background) continue;
+    for (int r = 0; r < xy[g].rows; ++r) order.emplace_back(g, r);
+  }
+  const size_t first_object = order.size();
+  for (size_t g = 0; g < scatter.groups.size(); ++g) {
+    if (scatter.groups[g].background) continue;
+    for (int r = 0; r < xy[g].rows; ++r) order.emplace_back(g, r);
+  }
+  std::mt19937 shuffle_rng(1);
+  std::shuffle(order.begin() + first_object, order.end(), shuffle_rng);
+  for (const auto& [g, r] : order) {
+    cv::circle(canvas, to_px(xy[g].at<float>(r, 0), xy[g].at<float>(r, 1)), 2, colours[g],
+               cv::FILLED, cv::LINE_AA);
   }
   int y = top + 20;
   for (size_t g = 0; g < scatter.groups.size(); ++g) {
