@@ -383,6 +383,8 @@ absl::Status SceneLog::WriteFrame(int index, const cv::Mat& rgb, const cv::Mat& 
 absl::Status SceneLog::WriteMask(int index, const cv::Mat& mask) const {
   if (mask.type() != CV_8UC1) return absl::InvalidArgumentError("mask must be CV_8UC1");
   DON_RETURN_IF_ERROR(CheckImageSize(mask, "mask"));
+  std::error_code error;
+  fs::create_directories(masks_dir(), error);  // a scene imported without the folder
   return WriteImage(masks_dir() / (FrameStem(index) + "_mask.png"), mask);
 }
 
