@@ -9,6 +9,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
+#include "core/eval/json_text.h"
 #include "core/eval/plots.h"
 #include "core/model/best_match.h"
 #include "core/scene/scene_log.h"
@@ -19,25 +20,6 @@
 
 namespace don::eval {
 namespace fs = std::filesystem;
-
-namespace {
-
-// JSON has no NaN: unknown values are null.
-std::string JsonNumber(double value, int decimals = 4) {
-  if (!std::isfinite(value)) return "null";
-  return absl::StrFormat("%.*f", decimals, value);
-}
-
-std::string JsonEscape(const std::string& text) {
-  std::string out;
-  for (char c : text) {
-    if (c == '"' || c == '\\') out += '\\';
-    out += c;
-  }
-  return out;
-}
-
-}  // namespace
 
 std::string EvalReport::Table() const {
   std::string out = absl::StrFormat(

@@ -10,6 +10,7 @@
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
 #include "core/common/status_macros.h"
+#include "core/eval/json_text.h"
 #include "core/scene/scene_log.h"
 #include "core/sim/ground_truth.h"
 #include "core/sim/keypoint_projection.h"
@@ -19,20 +20,6 @@
 namespace don::eval {
 namespace fs = std::filesystem;
 namespace {
-
-std::string JsonNumber(double value, int decimals = 4) {
-  if (!std::isfinite(value)) return "null";
-  return absl::StrFormat("%.*f", decimals, value);
-}
-
-std::string JsonEscape(const std::string& text) {
-  std::string out;
-  for (char c : text) {
-    if (c == '"' || c == '\\') out += '\\';
-    out += c;
-  }
-  return out;
-}
 
 constexpr double kPckThresholdsPx[] = {10, 20, 40};
 

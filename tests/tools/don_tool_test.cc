@@ -16,24 +16,13 @@
 
 #include "core/scene/scene_log.h"
 #include "gtest/gtest.h"
+#include "tests/tools/run_don.h"
 
 namespace {
 namespace fs = std::filesystem;
 
-struct Result {
-  int exit_code;
-  std::string output;
-};
-
-Result RunDon(const std::string& args) {
-  const std::string command = std::string(DON_TOOL_PATH) + " " + args + " 2>&1";
-  FILE* pipe = popen(command.c_str(), "r");
-  std::string output;
-  std::array<char, 4096> buffer;
-  while (size_t n = fread(buffer.data(), 1, buffer.size(), pipe)) output.append(buffer.data(), n);
-  const int status = pclose(pipe);
-  return {WEXITSTATUS(status), output};
-}
+using Result = don::testing::DonResult;
+using don::testing::RunDon;
 
 TEST(DonToolTest, ObjectsListsTheLibrary) {
   const Result result = RunDon("objects --category shoe");
