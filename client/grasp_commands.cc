@@ -543,10 +543,11 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
                         : absl::StrFormat(": failed (success: held and within %.0f mm)\n",
                                           1000 * t.success_radius_m()));
     }
-    o << absl::StrFormat("  latency %.2f s (capture %.2f, matching %.2f, triangulation %.2f, "
-                         "planning %.2f, execution %.2f)\n",
+    o << absl::StrFormat("  latency %.2f s (capture %.2f, inference %.2f, matching %.2f, "
+                         "triangulation %.2f, planning %.2f, execution %.2f)\n",
                          response.latency().total_s(), response.latency().capture_s(),
-                         response.latency().matching_s(), response.latency().triangulation_s(),
+                         response.latency().inference_s(), response.latency().matching_s(),
+                         response.latency().triangulation_s(),
                          response.latency().planning_s(), response.latency().execution_s());
     for (const std::string& path : images) o << "  wrote " << path << "\n";
   });

@@ -65,12 +65,6 @@ absl::StatusOr<ScaledDescriptors> DescribeAtModelWidth(const ServableModel& mode
   return result;
 }
 
-// Pixel centres map as (u + 0.5) * scale - 0.5 between resolutions.
-int ToScaledPixel(int pixel, double scale, int size) {
-  const int scaled = static_cast<int>(std::lround((pixel + 0.5) * scale - 0.5));
-  return std::clamp(scaled, 0, size - 1);
-}
-
 absl::StatusOr<ServableModel> ResolveModel(const std::string& name, const std::string& field,
                                            ModelStore& models, JobQueue& queue,
                                            ModelRegistry& registry) {
@@ -175,6 +169,7 @@ void OutcomeToProto(const grasp::GraspPointOutcome& outcome, v1::GraspPointRespo
   }
   v1::GraspPointLatency* latency = response->mutable_latency();
   latency->set_capture_s(outcome.latency.capture_s);
+  latency->set_inference_s(outcome.latency.inference_s);
   latency->set_matching_s(outcome.latency.matching_s);
   latency->set_triangulation_s(outcome.latency.triangulation_s);
   latency->set_planning_s(outcome.latency.planning_s);
@@ -255,10 +250,14 @@ absl::Status GraspingServiceImpl::DoSetReference(const v1::SetReferenceRequest& 
     return MaybeReturnImage(request, rgb, response);
   }
   DON_ASSIGN_OR_RETURN(const ScaledDescriptors described, DescribeAtModelWidth(model, rgb));
-  const int su = ToScaledPixel(request.u(), described.scale, described.descriptors.cols);
-  const int sv = ToScaledPixel(request.v(), described.scale, described.descriptors.rows);
+  // The clicked pixel's centre in the descriptor image (pixel centres map as
+  // (u + 0.5) * scale - 0.5 between resolutions), the descriptor interpolated there.
+  const double sx = std::clamp((request.u() + 0.5) * described.scale - 0.5, -0.5,
+                               described.descriptors.cols - 0.5);
+  const double sy = std::clamp((request.v() + 0.5) * described.scale - 0.5, -0.5,
+                               described.descriptors.rows - 0.5);
   DON_ASSIGN_OR_RETURN(const std::vector<float> descriptor,
-                       model::DescriptorAt(described.descriptors, su, sv));
+                       model::DescriptorAtSubpixel(described.descriptors, sx, sy));
   FloatVectorToTensor(descriptor, reference.mutable_reference_descriptor());
   DON_ASSIGN_OR_RETURN(*response, references_->Add(std::move(reference)));
   DON_RETURN_IF_ERROR(MaybeReturnImage(request, rgb, response));
@@ -439,14 +438,18 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
   std::vector<cv::Mat> images;
   const grasp::Matcher matcher = [&](const cv::Mat& rgb) -> absl::StatusOr<grasp::PixelMatch> {
     if (request.return_images()) images.push_back(rgb.clone());
+    const auto inference_start = std::chrono::steady_clock::now();
     DON_ASSIGN_OR_RETURN(const ScaledDescriptors described, DescribeAtModelWidth(model, rgb));
-    model::MatchOptions match_options;
-    match_options.with_distance_map = false;
+    const double inference_s = std::chrono::duration<double>(
+                                   std::chrono::steady_clock::now() - inference_start)
+                                   .count();
     DON_ASSIGN_OR_RETURN(const model::BestMatch best,
-                         model::FindBestMatch(described.descriptors, descriptor, match_options));
+                         model::FindBestMatch(described.descriptors, descriptor));
+    const cv::Point2d found = model::RefineSubpixel(best.distance_map, best.u, best.v);
     grasp::PixelMatch match;
-    match.uv = Eigen::Vector2d((best.u + 0.5) / described.scale - 0.5,
-                               (best.v + 0.5) / described.scale - 0.5);
+    match.inference_s = inference_s;
+    match.uv = Eigen::Vector2d((found.x + 0.5) / described.scale - 0.5,
+                               (found.y + 0.5) / described.scale - 0.5);
     match.distance = best.distance;
     return match;
   };

@@ -95,11 +95,7 @@ SimulatedTrialScore ScoreSimulatedTrial(const Eigen::Vector3d& p_W_true,
   SimulatedTrialScore score;
   if (p_W_located) score.point_error_m = (*p_W_located - p_W_true).norm();
   if (executed && grasp.contact) {
-    const Eigen::Vector3d y_G = X_WG.linear().col(1);
-    const Eigen::Vector3d& mid = grasp.contact_midpoint_W;
-    const double half = grasp.width_m / 2;
-    const double along = std::clamp((p_W_true - mid).dot(y_G), -half, half);
-    score.grasp_error_m = (mid + along * y_G - p_W_true).norm();
+    score.grasp_error_m = robot::DistanceToGraspedSegment(grasp, X_WG.linear().col(1), p_W_true);
     score.success = grasp.held && *score.grasp_error_m <= success_radius_m;
   }
   return score;

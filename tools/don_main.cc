@@ -34,7 +34,10 @@ void PrintUsage() {
                "  keypoints [--objects A,B | --category C] --out DIR [--deformation S]\n"
                "                                          draw the objects' cross-instance keypoints\n"
                "  grasp    --model M --reference-scene DIR --reference-frame N --pixel U,V\n"
-               "           [--trials N] [--out DIR]     grasp the clicked point in new scenes\n");
+               "           [--trials N] [--out DIR]     grasp the clicked point in new scenes\n"
+               "           [--distractors A,B] [--absent-trials N] [--finger-pad-mm W,L]\n"
+               "           [--axis-directions N] [--contact-depths-mm 10,0]\n"
+               "           [--reference-keypoint NAME --trial-objects A,B]\n");
 }
 
 }  // namespace

@@ -18,6 +18,7 @@
 // contacts).
 
 #include <algorithm>
+#include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <random>
@@ -174,9 +175,14 @@ absl::Status Grasp(const Flags& flags) {
   const double scale = static_cast<double>(info.image_width) / reference_rgb.cols;
   DON_ASSIGN_OR_RETURN(cv::Mat reference_descriptors,
                        Describe(*model, reference_rgb, info.image_width));
-  const int su = std::min(reference_descriptors.cols - 1, static_cast<int>(std::lround((u + 0.5) * scale - 0.5)));
-  const int sv = std::min(reference_descriptors.rows - 1, static_cast<int>(std::lround((v + 0.5) * scale - 0.5)));
-  DON_ASSIGN_OR_RETURN(std::vector<float> reference, model::DescriptorAt(reference_descriptors, su, sv));
+  // Sub-pixel, as GraspPoint: the reference descriptor interpolated at the clicked pixel's
+  // centre, each view's best match refined by a parabola (model/best_match.h).
+  DON_ASSIGN_OR_RETURN(
+      std::vector<float> reference,
+      model::DescriptorAtSubpixel(
+          reference_descriptors,
+          std::clamp((u + 0.5) * scale - 0.5, -0.5, reference_descriptors.cols - 0.5),
+          std::clamp((v + 0.5) * scale - 0.5, -0.5, reference_descriptors.rows - 0.5)));
 
   // Ground truth of the clicked point (evaluation only): the undeformed surface point it sees.
   DON_ASSIGN_OR_RETURN(sim::GroundTruthFrame truth,
@@ -247,6 +253,18 @@ absl::Status Grasp(const Flags& flags) {
                        flags.Double("max-antipodal-deg", planner_defaults.max_antipodal_deg, 1.0, 89.0));
   DON_ASSIGN_OR_RETURN(const double antipodal_scale_deg,
                        flags.Double("antipodal-scale-deg", planner_defaults.antipodal_scale_deg, 0.1, 1000.0));
+  // Planner ablations: target-line seed directions (0: point seeds only) and contact depths.
+  DON_ASSIGN_OR_RETURN(const int axis_directions,
+                       flags.Int("axis-directions", planner_defaults.axis_directions, 0, 180));
+  std::vector<double> contact_depths_m;
+  for (const std::string& text : flags.List("contact-depths-mm")) {
+    double depth_mm = 0;
+    if (!absl::SimpleAtod(text, &depth_mm) || !(depth_mm >= 0 && depth_mm < 45)) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "--contact-depths-mm: '", text, "' is not a depth in mm in [0, 45), e.g. 10,0"));
+    }
+    contact_depths_m.push_back(depth_mm / 1000.0);
+  }
   if (!out.empty()) {
     fs::create_directories(out);
     cv::Mat picture = reference_rgb.clone();
@@ -257,6 +275,18 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(std::unique_ptr<sim::SimWorld> world, sim::SimWorld::Create());
   robot::SimRobotOptions robot_options;
   robot_options.seed = static_cast<uint32_t>(seed);
+  if (flags.Has("finger-pad-mm")) {
+    // The simulated finger's contact pad, width and length in mm; 0,0 is one ray at the tip.
+    const std::vector<std::string> pad = flags.List("finger-pad-mm");
+    double width_mm = 0, length_mm = 0;
+    if (pad.size() != 2 || !absl::SimpleAtod(pad[0], &width_mm) ||
+        !absl::SimpleAtod(pad[1], &length_mm)) {
+      return absl::InvalidArgumentError(
+          "--finger-pad-mm needs WIDTH,LENGTH in mm (e.g. 20,20; 0,0 for one ray at the tip)");
+    }
+    robot_options.finger_pad_width_m = width_mm / 1000.0;
+    robot_options.finger_pad_length_m = length_mm / 1000.0;
+  }
   DON_ASSIGN_OR_RETURN(auto robot, robot::SimRobot::Create(std::move(world), robot_options));
   std::mt19937 rng(static_cast<uint32_t>(seed));
   int successes = 0, no_match_correct = 0, wrong_object = 0;
@@ -293,6 +323,8 @@ absl::Status Grasp(const Flags& flags) {
     options.min_agreeing_views = min_views;
     options.planner.max_antipodal_deg = max_antipodal_deg;
     options.planner.antipodal_scale_deg = antipodal_scale_deg;
+    options.planner.axis_directions = axis_directions;
+    if (!contact_depths_m.empty()) options.planner.contact_depths_m = contact_depths_m;
     const Eigen::Vector3d centre = w.workspace_centre_W() + Eigen::Vector3d(0, 0, 0.05);
     for (double azimuth : {0.0, 1.6, 3.14, 4.7}) {
       const Eigen::Vector3d eye =
@@ -303,10 +335,16 @@ absl::Status Grasp(const Flags& flags) {
     DON_ASSIGN_OR_RETURN(grasp::GraspPipeline pipeline, grasp::GraspPipeline::Create(options));
     int view = 0;
     auto matcher = [&](const cv::Mat& rgb) -> absl::StatusOr<grasp::PixelMatch> {
+      const auto inference_start = std::chrono::steady_clock::now();
       DON_ASSIGN_OR_RETURN(cv::Mat descriptors, Describe(*model, rgb, info.image_width));
+      const double inference_s = std::chrono::duration<double>(
+                                     std::chrono::steady_clock::now() - inference_start)
+                                     .count();
       DON_ASSIGN_OR_RETURN(model::BestMatch best, model::FindBestMatch(descriptors, reference));
+      const cv::Point2d found = model::RefineSubpixel(best.distance_map, best.u, best.v);
       grasp::PixelMatch match;
-      match.uv = Eigen::Vector2d((best.u + 0.5) / scale - 0.5, (best.v + 0.5) / scale - 0.5);
+      match.inference_s = inference_s;
+      match.uv = Eigen::Vector2d((found.x + 0.5) / scale - 0.5, (found.y + 0.5) / scale - 0.5);
       match.distance = best.distance;
       if (!out.empty()) {
         cv::Mat picture = rgb.clone();
@@ -337,11 +375,7 @@ absl::Status Grasp(const Flags& flags) {
         const double half = outcome.grasp.width_m / 2;
         finger_mm = 1000.0 * std::min((mid + half * y_G - p_WTarget).norm(),
                                       (mid - half * y_G - p_WTarget).norm());
-        // The grasped point: the target's distance to the closing segment between the two
-        // finger contacts (a pinch of a 4 cm wide part has both fingers 2 cm from a target on
-        // its top, yet grasps exactly that point).
-        const double along = std::clamp((p_WTarget - mid).dot(y_G), -half, half);
-        contact_mm = 1000.0 * (mid + along * y_G - p_WTarget).norm();
+        contact_mm = 1000.0 * robot::DistanceToGraspedSegment(outcome.grasp, y_G, p_WTarget);
         const bool right_object = outcome.grasp.object_name == object_model->name;
         wrong_object += outcome.grasp.held && !right_object;
         success = outcome.grasp.held && right_object && contact_mm <= 20.0;
@@ -362,9 +396,10 @@ absl::Status Grasp(const Flags& flags) {
                 success ? "SUCCESS" : "failed",
                 outcome.detail.empty() ? "" : (" (" + outcome.detail + ")").c_str());
     const grasp::GraspPointLatency& latency = outcome.latency;
-    std::printf("  latency ms: capture %.0f, matching %.0f, triangulation %.0f, planning %.0f "
-                "(matching + triangulation + planning %.0f)\n",
-                1e3 * latency.capture_s, 1e3 * latency.matching_s, 1e3 * latency.triangulation_s,
+    std::printf("  latency ms: capture %.0f, inference %.0f, matching %.0f, triangulation %.0f, "
+                "planning %.0f (matching + triangulation + planning %.0f)\n",
+                1e3 * latency.capture_s, 1e3 * latency.inference_s, 1e3 * latency.matching_s,
+                1e3 * latency.triangulation_s,
                 1e3 * latency.planning_s,
                 1e3 * (latency.matching_s + latency.triangulation_s + latency.planning_s));
     (void)robot->Reset();
@@ -387,7 +422,8 @@ int RunGrasp(int argc, char** argv) {
                             {"model", "reference-scene", "reference-frame", "pixel", "trials",
                              "deformation", "seed", "out", "threshold", "distractors",
                              "absent-trials", "min-views", "max-antipodal-deg",
-                             "antipodal-scale-deg", "reference-keypoint", "trial-objects"});
+                             "antipodal-scale-deg", "reference-keypoint", "trial-objects",
+                             "finger-pad-mm", "axis-directions", "contact-depths-mm"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");
   return ExitCodeFor(Grasp(*flags), "grasp");
 }

@@ -90,7 +90,9 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
       observation.match_distance = match.distance;
       observations.push_back(observation);
     }
-    outcome.latency.matching_s += SecondsSince(start);
+    const double inference_s = std::clamp(match.inference_s, 0.0, SecondsSince(start));
+    outcome.latency.inference_s += inference_s;
+    outcome.latency.matching_s += SecondsSince(start) - inference_s;
     outcome.views.push_back(std::move(view));
     frames.push_back(std::move(frame));
   }

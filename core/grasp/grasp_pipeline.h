@@ -43,6 +43,9 @@ namespace don::grasp {
 struct PixelMatch {
   Eigen::Vector2d uv = Eigen::Vector2d::Zero();  ///< pixel (u right, v down)
   double distance = 0;                           ///< descriptor distance (lower is better)
+  /// Seconds the matcher spent computing the image's descriptors (the network's forward pass),
+  /// reported as the inference stage; the rest of the matcher's time counts as matching.
+  double inference_s = 0;
 };
 
 /// Maps an RGB image (CV_8UC3, RGB order) to its best match. An error aborts Run(), and so
@@ -87,7 +90,8 @@ struct ViewMatch {
 /// Seconds per stage.
 struct GraspPointLatency {
   double capture_s = 0;   ///< moves and captures
-  double matching_s = 0;  ///< the matcher (inference + best match) and depth lookup
+  double inference_s = 0;  ///< descriptors of the captured images (PixelMatch::inference_s)
+  double matching_s = 0;   ///< the rest of the matcher (best match) and depth lookup
   double triangulation_s = 0;
   double planning_s = 0;  ///< cloud fusion + grasp planning
   double execution_s = 0;

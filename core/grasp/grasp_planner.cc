@@ -61,12 +61,30 @@ absl::Status CheckOptions(const GraspPlannerOptions& o) {
   if (!(o.sample_radius_m > 0 && o.normal_radius_m > 0 && o.line_radius_m > 0 &&
         o.max_samples > 0 && o.approach_samples > 0 && o.approach_distance_m >= 0 &&
         o.max_antipodal_deg > 0 && o.max_antipodal_deg < 90 && o.target_distance_scale_m > 0 &&
-        o.antipodal_scale_deg > 0)) {
+        o.antipodal_scale_deg > 0 && !o.contact_depths_m.empty())) {
     return absl::InvalidArgumentError(absl::StrFormat(
         "bad grasp planner options: sample_radius_m %g, normal_radius_m %g, line_radius_m %g, "
-        "max_samples %d, approach_samples %d, approach_distance_m %g, max_antipodal_deg %g",
+        "max_samples %d, approach_samples %d, approach_distance_m %g, max_antipodal_deg %g, "
+        "%d contact depths",
         o.sample_radius_m, o.normal_radius_m, o.line_radius_m, o.max_samples, o.approach_samples,
-        o.approach_distance_m, o.max_antipodal_deg));
+        o.approach_distance_m, o.max_antipodal_deg, static_cast<int>(o.contact_depths_m.size())));
+  }
+  if (!(o.axis_directions >= 0 && o.axis_directions <= 180)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("axis_directions %d outside [0, 180]", o.axis_directions));
+  }
+  for (double depth : o.contact_depths_m) {
+    if (!(depth >= 0 && depth < o.gripper.finger_length_m)) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("contact depth %g m outside [0, the finger length %g m)", depth,
+                          o.gripper.finger_length_m));
+    }
+  }
+  for (double depth : o.axis_depths_m) {
+    if (!(depth >= 0 && depth <= 0.05)) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("axis depth %g m outside [0, 0.05]", depth));
+    }
   }
   return absl::OkStatus();
 }
@@ -159,6 +177,107 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   const std::vector<BoxG> swept = GripperBoxes(g, options.approach_distance_m);
   std::vector<GraspCandidate> feasible;
   std::vector<int> neighbours;
+  // Evaluates the contact pair (q, n) / (q2, n2) with G's origin contact_depth beyond the
+  // contacts: closing axis, width, approaches, pruning. first_pass: count width and antipodal
+  // rejections (once per pair, not once per depth).
+  double contact_depth = 0;
+  bool first_pass = true;
+  auto add_candidates = [&](const Eigen::Vector3d& q, const Eigen::Vector3d& n,
+                            const Eigen::Vector3d& q2, const Eigen::Vector3d& n2) {
+    // The closing axis: the two normals averaged (each turned to point from q to q'), which is
+    // less noisy than the direction q -> q' between two noisy points.
+    const Eigen::Vector3d q_to_q2 = q2 - q;
+    const Eigen::Vector3d y = ((n.dot(q_to_q2) >= 0 ? n : Eigen::Vector3d(-n)) +
+                               (n2.dot(q_to_q2) >= 0 ? n2 : Eigen::Vector3d(-n2)))
+                                  .normalized();
+    const double width = q_to_q2.dot(y);
+    const double antipodal_deg =
+        std::acos(std::min(std::min(std::abs(n.dot(y)), std::abs(n2.dot(y))), 1.0)) * kDegPerRad;
+    if (width > g.max_opening_m - 2 * options.contact_margin_m) {
+      plan.too_wide += first_pass;
+      return;
+    }
+    if (antipodal_deg > options.max_antipodal_deg) {
+      plan.not_antipodal += first_pass;
+      return;
+    }
+    const Eigen::Vector3d c = 0.5 * (q + q2);
+    const double target_distance = DistanceToSegment(target_W, q, q2);
+    // 3. Approaches perpendicular to y; theta = 0 is the most downward one.
+    Eigen::Vector3d e1 = -Eigen::Vector3d::UnitZ() + y * y.z();  // -z_W minus its y component
+    if (e1.norm() < 1e-3) e1 = y.unitOrthogonal();
+    e1.normalize();
+    const Eigen::Vector3d e2 = y.cross(e1);
+    for (int k = 0; k < options.approach_samples; ++k) {
+      const double theta = 2 * M_PI * k / options.approach_samples;
+      const Eigen::Vector3d z = std::cos(theta) * e1 + std::sin(theta) * e2;
+      const double from_vertical_deg = std::acos(std::clamp(-z.z(), -1.0, 1.0)) * kDegPerRad;
+      if (from_vertical_deg > options.max_approach_from_vertical_deg + 1e-9) continue;
+      ++plan.candidates;
+      Eigen::Matrix3d R_WG;
+      R_WG.col(0) = y.cross(z);
+      R_WG.col(1) = y;
+      R_WG.col(2) = z;
+      // G's origin (the fingertips) goes contact_depth beyond the contacts, so that they meet
+      // the pads' centres.
+      const Eigen::Vector3d origin = c + contact_depth * z;
+      // 4. Table, then the cloud.
+      bool table_hit = false;
+      for (const BoxG& box : swept) {
+        if (MinWorldZ(box, R_WG, origin) < options.table_height_m + options.table_clearance_m) {
+          table_hit = true;
+        }
+      }
+      if (table_hit) {
+        ++plan.table_collisions;
+        continue;
+      }
+      const Eigen::Matrix3d R_GW = R_WG.transpose();
+      const double closing_free = width / 2 + options.contact_margin_m;
+      bool cloud_hit = false;
+      for (const Eigen::Vector3d& p_W : obstacles) {
+        const Eigen::Vector3d p_G = R_GW * (p_W - origin);
+        // Cheap reject: beyond the fingertips or outside the gripper's extent.
+        if (p_G.z() > m) continue;
+        for (const BoxG& box : swept) {
+          if (box.Contains(p_G, m)) {
+            cloud_hit = true;
+            break;
+          }
+        }
+        if (!cloud_hit && std::abs(p_G.x()) <= g.finger_width_m / 2 + m &&
+            std::abs(p_G.y()) > closing_free && std::abs(p_G.y()) < h &&
+            p_G.z() >= -g.finger_length_m - m) {
+          cloud_hit = true;  // in the closing sweep, outside the contacts
+        }
+        if (cloud_hit) break;
+      }
+      if (cloud_hit) {
+        ++plan.cloud_collisions;
+        continue;
+      }
+      // 5. Score.
+      GraspCandidate candidate;
+      candidate.X_WG.linear() = R_WG;
+      candidate.X_WG.translation() = origin;
+      candidate.contact_a_W = q;
+      candidate.contact_b_W = q2;
+      candidate.width_m = width;
+      candidate.antipodal_deg = antipodal_deg;
+      candidate.target_distance_m = target_distance;
+      candidate.approach_from_vertical_deg = from_vertical_deg;
+      candidate.cost = target_distance / options.target_distance_scale_m +
+                       antipodal_deg / options.antipodal_scale_deg +
+                       options.approach_weight * from_vertical_deg / 90.0;
+      feasible.push_back(candidate);
+    }
+  };
+
+  // 2. Contact pairs from the point seeds, then from the target lines (2b).
+  struct ContactPair {
+    Eigen::Vector3d q, n, q2, n2;
+  };
+  std::vector<ContactPair> pairs;
   for (int seed : seeds) {
     ++plan.seeds;
     const Eigen::Vector3d q = point(seed);
@@ -186,92 +305,69 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       ++plan.no_opposite_contact;
       continue;
     }
-    // The closing axis: the two normals averaged (each turned to point from q to q'), which is
-    // less noisy than the direction q -> q' between two noisy points.
-    const Eigen::Vector3d q2 = point(partner);
-    const Eigen::Vector3d n2 = normal(partner);
-    const Eigen::Vector3d q_to_q2 = q2 - q;
-    const Eigen::Vector3d y = ((n.dot(q_to_q2) >= 0 ? n : Eigen::Vector3d(-n)) +
-                               (n2.dot(q_to_q2) >= 0 ? n2 : Eigen::Vector3d(-n2)))
-                                  .normalized();
-    const double width = q_to_q2.dot(y);
-    const double antipodal_deg =
-        std::acos(std::min(std::min(std::abs(n.dot(y)), std::abs(n2.dot(y))), 1.0)) * kDegPerRad;
-    if (width > g.max_opening_m - 2 * options.contact_margin_m) {
-      ++plan.too_wide;
-      continue;
+    pairs.push_back({q, n, point(partner), normal(partner)});
+  }
+  // Seeds of a second kind: pinches whose closing segment passes through the target. A
+  // point seed needs its partner on its own normal line, so a target on a top face (whose normal
+  // line leaves the object through the table) gets few pinches nearby; these lines lie across
+  // the object just under the target. Each line through target - s * n_t (n_t the target's
+  // normal, turned outward: away from the centroid of the points around it) along a direction y
+  // perpendicular to n_t, gives the outermost cloud points near the line on either side: where
+  // closing fingers would first touch.
+  if (options.axis_directions > 0 && !options.axis_depths_m.empty()) {
+    std::vector<int> nearest(1);
+    std::vector<float> nearest_distance(1);
+    Eigen::Vector3d n_t = Eigen::Vector3d::UnitZ();
+    if (tree.nearestKSearch(target_point, 1, nearest, nearest_distance) > 0 &&
+        normal(nearest[0]).allFinite() && normal(nearest[0]).norm() > 0.5) {
+      n_t = normal(nearest[0]).normalized();
+      // Outward: away from the centroid of the points around the target.
+      Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+      for (int j : seeds) centroid += point(j);
+      centroid /= static_cast<double>(seeds.size());
+      if ((target_W - centroid).dot(n_t) < 0) n_t = -n_t;
     }
-    if (antipodal_deg > options.max_antipodal_deg) {
-      ++plan.not_antipodal;
-      continue;
-    }
-    const Eigen::Vector3d c = 0.5 * (q + q2);
-    const double target_distance = DistanceToSegment(target_W, q, q2);
-    // 3. Approaches perpendicular to y; theta = 0 is the most downward one.
-    Eigen::Vector3d e1 = -Eigen::Vector3d::UnitZ() + y * y.z();  // -z_W minus its y component
-    if (e1.norm() < 1e-3) e1 = y.unitOrthogonal();
-    e1.normalize();
-    const Eigen::Vector3d e2 = y.cross(e1);
-    for (int k = 0; k < options.approach_samples; ++k) {
-      const double theta = 2 * M_PI * k / options.approach_samples;
-      const Eigen::Vector3d z = std::cos(theta) * e1 + std::sin(theta) * e2;
-      const double from_vertical_deg = std::acos(std::clamp(-z.z(), -1.0, 1.0)) * kDegPerRad;
-      if (from_vertical_deg > options.max_approach_from_vertical_deg + 1e-9) continue;
-      ++plan.candidates;
-      Eigen::Matrix3d R_WG;
-      R_WG.col(0) = y.cross(z);
-      R_WG.col(1) = y;
-      R_WG.col(2) = z;
-      // 4. Table, then the cloud.
-      bool table_hit = false;
-      for (const BoxG& box : swept) {
-        if (MinWorldZ(box, R_WG, c) < options.table_height_m + options.table_clearance_m) {
-          table_hit = true;
-        }
-      }
-      if (table_hit) {
-        ++plan.table_collisions;
-        continue;
-      }
-      const Eigen::Matrix3d R_GW = R_WG.transpose();
-      const double closing_free = width / 2 + options.contact_margin_m;
-      bool cloud_hit = false;
-      for (const Eigen::Vector3d& p_W : obstacles) {
-        const Eigen::Vector3d p_G = R_GW * (p_W - c);
-        // Cheap reject: beyond the fingertips or outside the gripper's extent.
-        if (p_G.z() > m) continue;
-        for (const BoxG& box : swept) {
-          if (box.Contains(p_G, m)) {
-            cloud_hit = true;
-            break;
+    const Eigen::Vector3d u1 = n_t.unitOrthogonal(), u2 = n_t.cross(u1);
+    std::vector<int> near_line;
+    for (double depth : options.axis_depths_m) {
+      const Eigen::Vector3d o = target_W - depth * n_t;
+      tree.radiusSearch(pcl::PointXYZ(o.x(), o.y(), o.z()), h, near_line, squared_distances);
+      // Directions over half a turn: y and -y are the same line.
+      for (int k = 0; k < options.axis_directions; ++k) {
+        const double phi = M_PI * k / options.axis_directions;
+        const Eigen::Vector3d y = std::cos(phi) * u1 + std::sin(phi) * u2;
+        int lo = -1, hi = -1;
+        double t_lo = 0, t_hi = 0;
+        for (int j : near_line) {
+          const Eigen::Vector3d d = point(j) - o;
+          const double t = d.dot(y);
+          if ((d - t * y).norm() > options.line_radius_m) continue;
+          if (t > t_hi || hi < 0) {
+            hi = j;
+            t_hi = t;
+          }
+          if (t < t_lo || lo < 0) {
+            lo = j;
+            t_lo = t;
           }
         }
-        if (!cloud_hit && std::abs(p_G.x()) <= g.finger_width_m / 2 + m &&
-            std::abs(p_G.y()) > closing_free && std::abs(p_G.y()) < h &&
-            p_G.z() >= -g.finger_length_m - m) {
-          cloud_hit = true;  // in the closing sweep, outside the contacts
+        ++plan.seeds;
+        if (lo < 0 || hi < 0 || t_hi - t_lo < options.min_width_m || t_lo > 0 || t_hi < 0 ||
+            !normal(lo).allFinite() || !normal(hi).allFinite() || normal(lo).norm() < 0.5 ||
+            normal(hi).norm() < 0.5) {
+          ++plan.no_opposite_contact;
+          continue;
         }
-        if (cloud_hit) break;
+        pairs.push_back({point(lo), normal(lo), point(hi), normal(hi)});
       }
-      if (cloud_hit) {
-        ++plan.cloud_collisions;
-        continue;
-      }
-      // 5. Score.
-      GraspCandidate candidate;
-      candidate.X_WG.linear() = R_WG;
-      candidate.X_WG.translation() = c;
-      candidate.contact_a_W = q;
-      candidate.contact_b_W = q2;
-      candidate.width_m = width;
-      candidate.antipodal_deg = antipodal_deg;
-      candidate.target_distance_m = target_distance;
-      candidate.approach_from_vertical_deg = from_vertical_deg;
-      candidate.cost = target_distance / options.target_distance_scale_m +
-                       antipodal_deg / options.antipodal_scale_deg +
-                       options.approach_weight * from_vertical_deg / 90.0;
-      feasible.push_back(candidate);
     }
+  }
+  // The contact depths in order; a shallower one only when nothing is feasible at the deeper.
+  for (double depth : options.contact_depths_m) {
+    contact_depth = depth;
+    for (const ContactPair& pair : pairs) add_candidates(pair.q, pair.n, pair.q2, pair.n2);
+    first_pass = false;
+    if (!feasible.empty()) break;
   }
   if (feasible.empty()) {
     return absl::NotFoundError(absl::StrFormat(

@@ -25,8 +25,17 @@
 //     line q + t n (|t| >= min_width_m) whose normal is within max_antipodal_deg of n. The
 //     closing axis y is the mean of the two normals (each turned to point from q to q'), the
 //     centre c = (q + q') / 2, the width (q' - q) . y.
+//  2b. Target-line seeds: for lines through target - s * n_t (s in axis_depths_m, n_t the
+//     target's normal turned outward) along axis_directions directions y perpendicular to n_t, the
+//     outermost cloud points within line_radius_m of the line on either side are a contact pair
+//     (closing fingers touch the outermost surface first); pairs then go through 2-5 like seeds.
+//     They give pinches whose segment passes right under a target on a top face, where point
+//     seeds rarely find a partner.
 //  3. Approaches: approach_samples directions z perpendicular to y, keeping those within
 //     max_approach_from_vertical_deg of straight down (-z_W); x = y x z.
+//     G's origin is the contacts' midpoint c moved contact_depths_m[0] along z, so the contacts
+//     meet the pads' centres rather than the fingertips' edges; when nothing is feasible, the
+//     next (shallower) depth.
 //  4. Pruning: width > opening - 2 contact_margin_m; antipodal angle
 //     max(angle(n_q, y), angle(n_q', y)) (normals unsigned) > max_antipodal_deg; any swept box
 //     below table + table_clearance_m; any cloud point in a swept box (inflated by
@@ -74,7 +83,15 @@ struct GraspPlannerOptions {
   double contact_margin_m = 0.004;
   double collision_margin_m = 0.003;
   double max_antipodal_deg = 20.0;
+  /// Target-line seeds (step 2b): axis_directions closing directions over half a turn, on lines
+  /// axis_depths_m under the target. 0 or empty: point seeds only.
+  int axis_directions = 12;
+  std::vector<double> axis_depths_m = {0.004, 0.008, 0.012};
   double approach_distance_m = 0.10;  ///< pre-grasp back-off along -z_G
+  /// How far the fingertips (G's origin) go beyond the contacts along z_G, tried in order: the
+  /// first puts the contacts at the finger pads' centres (the simulated pads are 20 mm long
+  /// from the tip); the next is tried only when no candidate is feasible at the one before.
+  std::vector<double> contact_depths_m = {0.01, 0.0};
   double target_distance_scale_m = 0.01;
   double antipodal_scale_deg = 10.0;
   double approach_weight = 0.5;

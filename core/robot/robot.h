@@ -9,6 +9,7 @@
 // FAILED_PRECONDITION until Reset(). Implementations must be thread-safe (one caller at a time
 // owns the robot at the server level, but EStop may arrive concurrently from any thread).
 
+#include <algorithm>
 #include <cstdint>
 #include <string>
 
@@ -50,6 +51,17 @@ struct GraspOutcome {
   double width_m = 0;  ///< finger separation at closure
   std::string detail;  ///< why it failed, if it did
 };
+
+/// How far p_W is from the point a grasp closed on: its distance to the closing segment between
+/// the two finger contacts (contact_midpoint_W +- width_m / 2 along y_G, the closing axis of the
+/// executed pose). The segment, not the midpoint: a pinch of a 4 cm wide part has both fingers
+/// 2 cm from a target on its top, yet grasps exactly that point.
+inline double DistanceToGraspedSegment(const GraspOutcome& grasp, const Eigen::Vector3d& y_G,
+                                       const Eigen::Vector3d& p_W) {
+  const double half = grasp.width_m / 2;
+  const double along = std::clamp((p_W - grasp.contact_midpoint_W).dot(y_G), -half, half);
+  return (grasp.contact_midpoint_W + along * y_G - p_W).norm();
+}
 
 class Robot {
  public:

@@ -1,6 +1,8 @@
 #include "core/robot/sim_robot.h"
 
+#include <algorithm>
 #include <cmath>
+#include <vector>
 
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
@@ -31,6 +33,17 @@ SimRobot::SimRobot(std::unique_ptr<sim::SimWorld> world, const SimRobotOptions& 
 absl::StatusOr<std::unique_ptr<SimRobot>> SimRobot::Create(std::unique_ptr<sim::SimWorld> world,
                                                            const SimRobotOptions& options) {
   if (!world) return absl::InvalidArgumentError("SimRobot needs a world");
+  if (!(options.finger_pad_width_m >= 0 && options.finger_pad_width_m <= 0.1 &&
+        options.finger_pad_length_m >= 0 &&
+        options.finger_pad_length_m <= options.finger_length_m &&
+        options.finger_pad_spacing_m >= 0.001 && options.finger_pad_compliance_m >= 0 &&
+        options.finger_pad_compliance_m <= 0.01)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "finger pad: width %g m (0 to 0.1), length %g m (0 to the finger's %g m), spacing %g m "
+        "(at least 0.001), compliance %g m (0 to 0.01)",
+        options.finger_pad_width_m, options.finger_pad_length_m, options.finger_length_m,
+        options.finger_pad_spacing_m, options.finger_pad_compliance_m));
+  }
   DON_ASSIGN_OR_RETURN(sim::DepthSensor sensor, sim::DepthSensor::Create(options.depth_sensor));
   return std::unique_ptr<SimRobot>(new SimRobot(std::move(world), options, std::move(sensor)));
 }
@@ -91,9 +104,9 @@ absl::Status SimRobot::SetHandEyeExtrinsics(const geometry::RigidTransform& X_EC
     return absl::InvalidArgumentError("hand-eye extrinsics X_EC are not a finite rigid transform");
   }
   if (X_EC.translation().norm() > 1.0) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "hand-eye extrinsics put the camera %.3f m from the flange (more than 1 m)",
-        X_EC.translation().norm()));
+    return absl::InvalidArgumentError(
+        absl::StrFormat("hand-eye extrinsics put the camera %.3f m from the flange (more than 1 m)",
+                        X_EC.translation().norm()));
   }
   std::lock_guard<std::mutex> lock(mutex_);
   options_.X_EC = X_EC;
@@ -143,38 +156,99 @@ absl::StatusOr<GraspOutcome> SimRobot::ExecuteGrasp(const geometry::RigidTransfo
   X_WFlange.translation() = p_WG - z_G * options_.finger_length_m;
   DON_RETURN_IF_ERROR(MoveEndEffector(X_WFlange));
 
+  // The pad's sample offsets in G: x across the finger, z from the tip back toward the palm.
+  std::vector<Eigen::Vector2d> pad_xz;
+  {
+    const double spacing = std::max(options_.finger_pad_spacing_m, 1e-4);
+    const int nx = 1 + static_cast<int>(std::ceil(options_.finger_pad_width_m / spacing - 1e-9));
+    const int nz = 1 + static_cast<int>(std::ceil(options_.finger_pad_length_m / spacing - 1e-9));
+    for (int i = 0; i < nx; ++i) {
+      const double x = nx == 1 ? 0.0 : options_.finger_pad_width_m * (i / (nx - 1.0) - 0.5);
+      for (int k = 0; k < nz; ++k) {
+        const double z = nz == 1 ? 0.0 : -options_.finger_pad_length_m * k / (nz - 1.0);
+        pad_xz.emplace_back(x, z);
+      }
+    }
+  }
+  const Eigen::Vector3d x_G = X_WG.linear().col(0);
+
   std::lock_guard<std::mutex> lock(mutex_);
   GraspOutcome outcome;
-  // 1. Approach: the fingertips and the palm sweep along +z_G; anything hit is a collision.
+  // 1. Approach: the fingertips (across the pad's width) and the palm sweep along +z_G;
+  // anything hit is a collision.
   const Eigen::Vector3d palm_W = p_WG - z_G * options_.finger_length_m;
-  for (const Eigen::Vector3d& start :
-       {Eigen::Vector3d(p_WG + half_open * y_G - approach_m * z_G),
-        Eigen::Vector3d(p_WG - half_open * y_G - approach_m * z_G),
-        Eigen::Vector3d(palm_W - approach_m * z_G)}) {
+  std::vector<Eigen::Vector3d> sweep_starts = {palm_W - approach_m * z_G};
+  for (const Eigen::Vector2d& xz : pad_xz) {
+    if (xz.y() != 0.0) continue;  // the tip row
+    for (double side : {1.0, -1.0}) {
+      sweep_starts.push_back(p_WG + side * half_open * y_G + xz.x() * x_G - approach_m * z_G);
+    }
+  }
+  for (const Eigen::Vector3d& start : sweep_starts) {
     const sim::Renderer::Hit hit = world_->CastRay(start, z_G);
     if (hit.hit && hit.distance_m < approach_m) {
-      outcome.detail = absl::StrFormat("collision during approach with %s at %.3f m",
-                                       hit.instance_id == 0 ? std::string("the table")
-                                                            : absl::StrFormat("object %d", hit.instance_id),
-                                       hit.distance_m);
+      outcome.detail =
+          absl::StrFormat("collision during approach with %s at %.3f m",
+                          hit.instance_id == 0 ? std::string("the table")
+                                               : absl::StrFormat("object %d", hit.instance_id),
+                          hit.distance_m);
       gripper_closed_ = true;
       return outcome;
     }
   }
-  // 2. Close: each finger moves toward the other along the closing axis.
-  const sim::Renderer::Hit left = world_->CastRay(p_WG + half_open * y_G, -y_G);
-  const sim::Renderer::Hit right = world_->CastRay(p_WG - half_open * y_G, y_G);
+  // 2. Close: each finger's pad moves toward the other along the closing axis until its first
+  // touch; the contact patch is every pad ray within the compliance of that touch.
   gripper_closed_ = true;
   const double max_travel = 2 * half_open;
-  if (!left.hit || !right.hit || left.distance_m > max_travel ||
-      right.distance_m > max_travel || left.distance_m + right.distance_m > max_travel) {
+  struct Patch {
+    bool touched = false;
+    double travel = 0;  // to the first touch
+    int instance_id = -1;
+    bool mixed = false;  // the patch touches two instances
+    int rays = 0;
+    Eigen::Vector3d p_W = Eigen::Vector3d::Zero(), p_O = Eigen::Vector3d::Zero(),
+                    normal_W = Eigen::Vector3d::Zero();
+  };
+  auto close_finger = [&](double side) {
+    // side +1: the finger at +y_G, moving along -y_G.
+    std::vector<sim::Renderer::Hit> hits;
+    Patch patch;
+    patch.travel = max_travel;
+    for (const Eigen::Vector2d& xz : pad_xz) {
+      const Eigen::Vector3d origin = p_WG + side * half_open * y_G + xz.x() * x_G + xz.y() * z_G;
+      hits.push_back(world_->CastRay(origin, -side * y_G));
+      if (hits.back().hit && hits.back().distance_m <= max_travel) {
+        patch.touched = true;
+        patch.travel = std::min(patch.travel, hits.back().distance_m);
+      }
+    }
+    if (!patch.touched) return patch;
+    for (const sim::Renderer::Hit& hit : hits) {
+      if (!hit.hit || hit.distance_m > patch.travel + options_.finger_pad_compliance_m) continue;
+      if (patch.instance_id >= 0 && hit.instance_id != patch.instance_id) patch.mixed = true;
+      if (patch.instance_id < 0 || hit.instance_id == 0) patch.instance_id = hit.instance_id;
+      ++patch.rays;
+      patch.p_W += hit.p_W;
+      patch.p_O += hit.p_O_rest;
+      patch.normal_W += hit.normal_W;
+    }
+    patch.p_W /= patch.rays;
+    patch.p_O /= patch.rays;
+    patch.normal_W.normalize();
+    return patch;
+  };
+  const Patch left = close_finger(1.0);
+  const Patch right = close_finger(-1.0);
+  if (!left.touched || !right.touched || left.travel + right.travel > max_travel) {
     outcome.detail = "fingers closed on nothing";
     return outcome;
   }
-  if (left.instance_id != right.instance_id || left.instance_id == 0) {
-    outcome.detail = left.instance_id == 0 || right.instance_id == 0
-                         ? "a finger touched the table"
-                         : "fingers touched two different objects";
+  if (left.instance_id == 0 || right.instance_id == 0) {
+    outcome.detail = "a finger touched the table";
+    return outcome;
+  }
+  if (left.mixed || right.mixed || left.instance_id != right.instance_id) {
+    outcome.detail = "fingers touched two different objects";
     return outcome;
   }
   outcome.contact = true;
@@ -183,19 +257,21 @@ absl::StatusOr<GraspOutcome> SimRobot::ExecuteGrasp(const geometry::RigidTransfo
     if (object.instance_id == left.instance_id) outcome.object_name = object.model->name;
   }
   outcome.contact_midpoint_W = 0.5 * (left.p_W + right.p_W);
-  outcome.contact_midpoint_O = 0.5 * (left.p_O_rest + right.p_O_rest);
-  outcome.width_m = (left.p_W - right.p_W).norm();
-  // 3. Antipodal: each finger pushes along its closing direction; the surface normal (facing
-  // the finger) must lie within the friction cone around the opposite of that direction.
+  outcome.contact_midpoint_O = 0.5 * (left.p_O + right.p_O);
+  outcome.width_m = max_travel - left.travel - right.travel;
+  // 3. Antipodal: each finger pushes along its closing direction; the patch's mean surface
+  // normal (facing the finger) must lie within the friction cone around the opposite of that
+  // direction.
   const double cos_cone = std::cos(options_.friction_cone_rad);
-  const double left_alignment = left.normal_W.dot(y_G);    // finger moves along -y_G
+  const double left_alignment = left.normal_W.dot(y_G);     // finger moves along -y_G
   const double right_alignment = right.normal_W.dot(-y_G);  // finger moves along +y_G
   if (left_alignment < cos_cone || right_alignment < cos_cone) {
     outcome.detail = absl::StrFormat(
-        "contact not antipodal: normals %.0f and %.0f degrees off the closing axis (cone %.0f)",
+        "contact not antipodal: normals %.0f and %.0f degrees off the closing axis (cone %.0f; "
+        "patches of %d and %d rays)",
         std::acos(std::clamp(left_alignment, -1.0, 1.0)) * 180 / M_PI,
         std::acos(std::clamp(right_alignment, -1.0, 1.0)) * 180 / M_PI,
-        options_.friction_cone_rad * 180 / M_PI);
+        options_.friction_cone_rad * 180 / M_PI, left.rays, right.rays);
     return outcome;
   }
   outcome.held = true;

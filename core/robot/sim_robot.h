@@ -33,6 +33,16 @@ struct SimRobotOptions {
   double finger_length_m = 0.045;  ///< how far the fingertips reach beyond G's origin along -z
   /// Friction cone half-angle for an antipodal hold (atan of the friction coefficient).
   double friction_cone_rad = 0.6;
+  /// Each finger's contact pad: its inner face, finger_pad_width_m along x_G by
+  /// finger_pad_length_m from the fingertip back along -z_G, sampled by rays about
+  /// finger_pad_spacing_m apart. Closing stops at the pad's first touch; the pad's rubber gives
+  /// finger_pad_compliance_m, so every ray within that of the first touch is in contact. The
+  /// hold test uses the contact rays' mean normal (the pad's resultant contact force direction).
+  /// Width and length 0: a single ray at the fingertip centre (the model before 2026-12-16).
+  double finger_pad_width_m = 0.02;
+  double finger_pad_length_m = 0.02;
+  double finger_pad_spacing_m = 0.005;
+  double finger_pad_compliance_m = 0.0015;
 
   static geometry::RigidTransform DefaultX_EC();
 };

@@ -166,11 +166,17 @@ TEST_F(GraspPipelineTest, ReportsNoMatchWhenTheViewsMatchesDisagree) {
     PixelMatch match;
     match.uv = Eigen::Vector2d(0.15 * rgb.cols + 0.35 * rgb.cols * view, 0.8 * rgb.rows);
     match.distance = 0.0;
+    // What the matcher says its network took: at most the time it really spent (none here).
+    match.inference_s = view == 0 ? 10.0 : 0.0;
     ++view;
     return match;
   };
   auto outcome = pipeline->Run(*robot_, scattered);
   ASSERT_TRUE(outcome.ok()) << outcome.status();
+  // The inference stage is the matcher's own account, capped at the matcher's time.
+  EXPECT_GT(outcome->latency.inference_s, 0.0);
+  EXPECT_LT(outcome->latency.inference_s, 1.0);
+  EXPECT_GE(outcome->latency.matching_s, 0.0);
   EXPECT_EQ(outcome->result, GraspPointResult::kNoMatch) << outcome->detail;
   EXPECT_NE(outcome->detail.find("agree"), std::string::npos) << outcome->detail;
   EXPECT_FALSE(outcome->executed);

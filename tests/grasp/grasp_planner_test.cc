@@ -108,7 +108,10 @@ TEST(GraspPlannerTest, GraspsACylinderAcrossItsAxisAtTheTarget) {
   EXPECT_GT(AngleDeg(y_G, Eigen::Vector3d::UnitZ()), 85);
   const Eigen::Vector3d c = plan->X_WG.translation();
   EXPECT_LT(std::hypot(c.x() - 0.6, c.y()), 0.003) << c.transpose();
-  EXPECT_NEAR(c.z(), 0.05, 0.01);
+  // The contacts near the target's height; the fingertips contact_depths_m[0] beyond them.
+  const Eigen::Vector3d contacts_mid = 0.5 * (plan->best.contact_a_W + plan->best.contact_b_W);
+  EXPECT_NEAR(contacts_mid.z(), 0.05, 0.01);
+  EXPECT_TRUE(c.isApprox(contacts_mid + options.contact_depths_m[0] * z_G, 1e-9));
   EXPECT_LT(plan->best.antipodal_deg, 5);
   EXPECT_NEAR(plan->best.width_m, 0.05, 0.003);
   EXPECT_LT(plan->best.target_distance_m, 0.005);
@@ -163,6 +166,62 @@ TEST(GraspPlannerTest, ClutterPrunesCollidingCandidates) {
   for (const GraspCandidate& candidate : plan->feasible) {
     EXPECT_GT(AngleDeg(candidate.X_WG.linear().col(1), Eigen::Vector3d::UnitY()), 30);
   }
+}
+
+// A target in the middle of a wide top face: every point within the sample radius is on the top,
+// whose normal line leaves through the table, so point seeds find no partner. The target-line
+// seeds pinch across the box right under the target.
+TEST(GraspPlannerTest, TargetLineSeedsPinchUnderATargetOnAWideTop) {
+  Scene scene;
+  scene.AddBox({0.6, 0.0}, {0.075, 0.2, 0.03});
+  const Eigen::Vector3d target_W(0.6, 0.0, 0.03);
+  GraspPlannerOptions point_seeds_only;
+  point_seeds_only.axis_directions = 0;
+  auto without = PlanGrasp(scene.cloud(), target_W, point_seeds_only);
+  EXPECT_EQ(without.status().code(), absl::StatusCode::kNotFound) << without.status();
+  GraspPlannerOptions options;
+  auto plan = PlanGrasp(scene.cloud(), target_W, options);
+  ASSERT_TRUE(plan.ok()) << plan.status();
+  EXPECT_LT(AngleDeg(plan->X_WG.linear().col(1), Eigen::Vector3d::UnitX()), 4);
+  EXPECT_NEAR(plan->best.width_m, 0.075, 0.004);
+  EXPECT_LT(plan->best.target_distance_m, 0.013);
+  ExpectCollisionFree(*plan, scene.cloud(), options.gripper);
+
+  GraspPlannerOptions bad;
+  bad.axis_depths_m = {0.2};
+  EXPECT_EQ(PlanGrasp(scene.cloud(), target_W, bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+// A low box (12 mm): with the contacts at the pads' centres the fingertips would go 10 mm
+// below the contacts, into the table; the planner falls back to the fingertip depth.
+TEST(GraspPlannerTest, FallsBackToAShallowerContactDepthNearTheTable) {
+  Scene scene;
+  scene.AddBox({0.6, 0.0}, {0.04, 0.04, 0.012});
+  const Eigen::Vector3d target_W(0.6, 0.0, 0.012);
+  // The box's sides are short: keep them in the cloud (a thin table crop) and estimate their
+  // normals at a radius below their height.
+  GraspPlannerOptions options;  // contact depths {0.01, 0.0}
+  options.table_crop_m = 0.002;
+  options.normal_radius_m = 0.006;
+  GraspPlannerOptions pad_centre_only = options;
+  pad_centre_only.contact_depths_m = {0.01};
+  auto deep = PlanGrasp(scene.cloud(), target_W, pad_centre_only);
+  EXPECT_EQ(deep.status().code(), absl::StatusCode::kNotFound) << deep.status();
+  EXPECT_NE(deep.status().message().find("hit the table"), std::string::npos) << deep.status();
+  auto plan = PlanGrasp(scene.cloud(), target_W, options);
+  ASSERT_TRUE(plan.ok()) << plan.status();
+  const Eigen::Vector3d contacts_mid = 0.5 * (plan->best.contact_a_W + plan->best.contact_b_W);
+  EXPECT_TRUE(plan->X_WG.translation().isApprox(contacts_mid, 1e-9));  // depth 0
+  EXPECT_GT(contacts_mid.z(), options.table_clearance_m);
+  // Across the box: between its 4 cm faces and its 5.7 cm diagonal.
+  EXPECT_GT(plan->best.width_m, 0.037);
+  EXPECT_LT(plan->best.width_m, 0.058);
+  ExpectCollisionFree(*plan, scene.cloud(), options.gripper);
+  GraspPlannerOptions bad;
+  bad.contact_depths_m = {0.05};  // beyond the 45 mm fingers
+  EXPECT_EQ(PlanGrasp(scene.cloud(), target_W, bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
 }
 
 TEST(GraspPlannerTest, NoFeasibleGraspIsAClearError) {

@@ -1,5 +1,6 @@
 #include "core/robot/sim_robot.h"
 
+#include <cmath>
 #include <filesystem>
 
 #include "core/robot/scan.h"
@@ -103,9 +104,10 @@ TEST(SimRobotTest, AntipodalGraspAroundCylinderHolds) {
   EXPECT_EQ(outcome->object_instance_id, 1);
   EXPECT_EQ(outcome->object_name, "test_cylinder");
   EXPECT_NEAR(outcome->width_m, 0.05, 0.003);
-  // Midpoint of the contacts: on the axis, at the grasp height; in O, 6 cm up the axis.
-  EXPECT_LT((outcome->contact_midpoint_W - (object_W + Eigen::Vector3d(0, 0, 0.06))).norm(), 0.002);
-  EXPECT_LT((outcome->contact_midpoint_O - Eigen::Vector3d(0, 0, 0.06)).norm(), 0.002);
+  // Midpoint of the contacts: on the axis, at the centre of the pads, which touch the cylinder
+  // over their whole 2 cm length: 1 cm above the fingertips at 6 cm, so 7 cm up the axis in O.
+  EXPECT_LT((outcome->contact_midpoint_W - (object_W + Eigen::Vector3d(0, 0, 0.07))).norm(), 0.002);
+  EXPECT_LT((outcome->contact_midpoint_O - Eigen::Vector3d(0, 0, 0.07)).norm(), 0.002);
 }
 
 TEST(SimRobotTest, GraspsThatCannotHoldAreReported) {
@@ -121,17 +123,59 @@ TEST(SimRobotTest, GraspsThatCannotHoldAreReported) {
   ASSERT_TRUE(low.ok());
   EXPECT_FALSE(low->held);
   EXPECT_NE(low->detail.find("table"), std::string::npos) << low->detail;
-  // Off-centre by 2 cm: the contacts are on the cylinder's flank, outside the friction cone.
-  auto off = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0.021, 0, 0.05)), 0.1);
+  // Off-centre by 3.2 cm: only the pads' inner edges (2.2 cm from the axis) touch the
+  // cylinder's flank, 62 degrees off the closing axis, outside the friction cone.
+  auto off = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0.032, 0, 0.05)), 0.1);
   ASSERT_TRUE(off.ok());
   EXPECT_TRUE(off->contact);
   EXPECT_FALSE(off->held) << off->detail;
+  EXPECT_NE(off->detail.find("not antipodal"), std::string::npos) << off->detail;
   // From the top, straight into the object: the palm collides during the approach.
   geometry::RigidTransform deep = TopDownGrasp(object_W + Eigen::Vector3d(0, 0, 0.01));
   auto collide = robot->ExecuteGrasp(deep, 0.1);
   ASSERT_TRUE(collide.ok());
   EXPECT_FALSE(collide->held);
   EXPECT_NE(collide->detail.find("collision"), std::string::npos) << collide->detail;
+}
+
+// The finger is a pad (20 mm wide): off-centre by 2.1 cm, the pad's inner edge still touches the
+// cylinder 1.1 cm from its axis (26 degrees, inside the 34-degree cone) and holds, where a
+// single ray at the fingertip centre meets the flank at 57 degrees and slips.
+TEST(SimRobotTest, FingerPadHoldsWhereASingleFingertipRaySlips) {
+  Eigen::Vector3d object_W;
+  auto pad_robot = MakeRobot(&object_W);
+  const geometry::RigidTransform X_WG = TopDownGrasp(object_W + Eigen::Vector3d(0.021, 0, 0.05));
+  auto pad = pad_robot->ExecuteGrasp(X_WG, 0.1);
+  ASSERT_TRUE(pad.ok()) << pad.status();
+  EXPECT_TRUE(pad->held) << pad->detail;
+  // The contact patches' centres are the pads' edges at x = 1.1 cm.
+  EXPECT_NEAR(pad->contact_midpoint_W.x() - object_W.x(), 0.011, 0.002);
+  EXPECT_NEAR(pad->width_m, 2 * std::sqrt(0.025 * 0.025 - 0.011 * 0.011), 0.003);
+
+  auto world = sim::SimWorld::Create().value();
+  geometry::RigidTransform X_WO = geometry::RigidTransform::Identity();
+  X_WO.translation() = world->workspace_centre_W();
+  ASSERT_TRUE(world->AddObject(MakeCylinder(), X_WO).ok());
+  ASSERT_TRUE(world->Commit().ok());
+  SimRobotOptions options;
+  options.camera = geometry::PinholeCamera::Carmine().Scaled(0.25);
+  options.finger_pad_width_m = 0;
+  options.finger_pad_length_m = 0;
+  auto tip_robot = SimRobot::Create(std::move(world), options).value();
+  auto tip = tip_robot->ExecuteGrasp(X_WG, 0.1);
+  ASSERT_TRUE(tip.ok()) << tip.status();
+  EXPECT_TRUE(tip->contact);
+  EXPECT_FALSE(tip->held);
+  EXPECT_NE(tip->detail.find("not antipodal"), std::string::npos) << tip->detail;
+
+  options.finger_pad_length_m = 0.2;  // longer than the finger
+  auto world2 = sim::SimWorld::Create().value();
+  ASSERT_TRUE(world2->AddObject(MakeCylinder(), X_WO).ok());
+  ASSERT_TRUE(world2->Commit().ok());
+  auto bad = SimRobot::Create(std::move(world2), options);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(bad.status().message().find("finger pad"), std::string::npos) << bad.status();
 }
 
 TEST(SimRobotTest, EStopLatchesUntilReset) {

@@ -409,8 +409,10 @@ TEST_F(GraspingServerTest, GraspPointRunsThePipelineOnTheSimulatedRobot) {
     EXPECT_TRUE(response.has_execution());
   }
   EXPECT_GT(response.latency().total_s(), 0.0);
-  EXPECT_GE(response.latency().total_s(),
-            response.latency().capture_s() + response.latency().matching_s());
+  EXPECT_GT(response.latency().inference_s(), 0.0);  // the network ran on every view
+  EXPECT_GE(response.latency().total_s(), response.latency().capture_s() +
+                                              response.latency().inference_s() +
+                                              response.latency().matching_s());
 
   // A retry with the same request_id returns the first result (same latencies: not rerun).
   v1::GraspPointResponse retried;

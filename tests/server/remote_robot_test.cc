@@ -169,9 +169,10 @@ TEST_F(RemoteRobotTest, GraspOutcomeAndGripperComeBackFromTheSimulator) {
   EXPECT_EQ(outcome->object_instance_id, 1);
   EXPECT_EQ(outcome->object_name, "test_cylinder");
   EXPECT_NEAR(outcome->width_m, 0.05, 0.003);
-  EXPECT_LT((outcome->contact_midpoint_W - (object_W_ + Eigen::Vector3d(0, 0, 0.06))).norm(),
+  // The contact patches' centre: the pads' centres, 1 cm above the fingertips at 6 cm.
+  EXPECT_LT((outcome->contact_midpoint_W - (object_W_ + Eigen::Vector3d(0, 0, 0.07))).norm(),
             0.002);
-  EXPECT_LT((outcome->contact_midpoint_O - Eigen::Vector3d(0, 0, 0.06)).norm(), 0.002);
+  EXPECT_LT((outcome->contact_midpoint_O - Eigen::Vector3d(0, 0, 0.07)).norm(), 0.002);
   auto miss = remote->ExecuteGrasp(TopDownGrasp(object_W_ + Eigen::Vector3d(0.15, 0, 0.03)), 0.1);
   ASSERT_TRUE(miss.ok()) << miss.status();
   EXPECT_FALSE(miss->held);
