@@ -13,16 +13,21 @@ namespace {
 
 using don::testing::MakeCylinder;
 
-std::unique_ptr<SimRobot> MakeRobot(Eigen::Vector3d* object_W) {
+// The test cylinder at the workspace centre, and a robot with a small camera and `options`.
+absl::StatusOr<std::unique_ptr<SimRobot>> CreateRobot(Eigen::Vector3d* object_W,
+                                                      SimRobotOptions options = {}) {
   auto world = sim::SimWorld::Create().value();
   geometry::RigidTransform X_WO = geometry::RigidTransform::Identity();
   X_WO.translation() = world->workspace_centre_W();
   *object_W = X_WO.translation();
   EXPECT_TRUE(world->AddObject(MakeCylinder(), X_WO).ok());
   EXPECT_TRUE(world->Commit().ok());
-  SimRobotOptions options;
   options.camera = geometry::PinholeCamera::Carmine().Scaled(0.25);
-  return SimRobot::Create(std::move(world), options).value();
+  return SimRobot::Create(std::move(world), options);
+}
+
+std::unique_ptr<SimRobot> MakeRobot(Eigen::Vector3d* object_W) {
+  return CreateRobot(object_W).value();
 }
 
 // Gripper pose: approach straight down (z_G = -z_W), fingers closing along y_W.
@@ -152,16 +157,10 @@ TEST(SimRobotTest, FingerPadHoldsWhereASingleFingertipRaySlips) {
   EXPECT_NEAR(pad->contact_midpoint_W.x() - object_W.x(), 0.011, 0.002);
   EXPECT_NEAR(pad->width_m, 2 * std::sqrt(0.025 * 0.025 - 0.011 * 0.011), 0.003);
 
-  auto world = sim::SimWorld::Create().value();
-  geometry::RigidTransform X_WO = geometry::RigidTransform::Identity();
-  X_WO.translation() = world->workspace_centre_W();
-  ASSERT_TRUE(world->AddObject(MakeCylinder(), X_WO).ok());
-  ASSERT_TRUE(world->Commit().ok());
   SimRobotOptions options;
-  options.camera = geometry::PinholeCamera::Carmine().Scaled(0.25);
   options.finger_pad_width_m = 0;
   options.finger_pad_length_m = 0;
-  auto tip_robot = SimRobot::Create(std::move(world), options).value();
+  auto tip_robot = CreateRobot(&object_W, options).value();
   auto tip = tip_robot->ExecuteGrasp(X_WG, 0.1);
   ASSERT_TRUE(tip.ok()) << tip.status();
   EXPECT_TRUE(tip->contact);
@@ -169,10 +168,7 @@ TEST(SimRobotTest, FingerPadHoldsWhereASingleFingertipRaySlips) {
   EXPECT_NE(tip->detail.find("not antipodal"), std::string::npos) << tip->detail;
 
   options.finger_pad_length_m = 0.2;  // longer than the finger
-  auto world2 = sim::SimWorld::Create().value();
-  ASSERT_TRUE(world2->AddObject(MakeCylinder(), X_WO).ok());
-  ASSERT_TRUE(world2->Commit().ok());
-  auto bad = SimRobot::Create(std::move(world2), options);
+  auto bad = CreateRobot(&object_W, options);
   ASSERT_FALSE(bad.ok());
   EXPECT_EQ(bad.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_NE(bad.status().message().find("finger pad"), std::string::npos) << bad.status();
