@@ -250,14 +250,9 @@ absl::Status GraspingServiceImpl::DoSetReference(const v1::SetReferenceRequest& 
     return MaybeReturnImage(request, rgb, response);
   }
   DON_ASSIGN_OR_RETURN(const ScaledDescriptors described, DescribeAtModelWidth(model, rgb));
-  // The clicked pixel's centre in the descriptor image (pixel centres map as
-  // (u + 0.5) * scale - 0.5 between resolutions), the descriptor interpolated there.
-  const double sx = std::clamp((request.u() + 0.5) * described.scale - 0.5, -0.5,
-                               described.descriptors.cols - 0.5);
-  const double sy = std::clamp((request.v() + 0.5) * described.scale - 0.5, -0.5,
-                               described.descriptors.rows - 0.5);
   DON_ASSIGN_OR_RETURN(const std::vector<float> descriptor,
-                       model::DescriptorAtSubpixel(described.descriptors, sx, sy));
+                       model::DescriptorAtFullResolutionPixel(described.descriptors, request.u(),
+                                                              request.v(), described.scale));
   FloatVectorToTensor(descriptor, reference.mutable_reference_descriptor());
   DON_ASSIGN_OR_RETURN(*response, references_->Add(std::move(reference)));
   DON_RETURN_IF_ERROR(MaybeReturnImage(request, rgb, response));
@@ -443,13 +438,12 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
     const double inference_s = std::chrono::duration<double>(
                                    std::chrono::steady_clock::now() - inference_start)
                                    .count();
-    DON_ASSIGN_OR_RETURN(const model::BestMatch best,
-                         model::FindBestMatch(described.descriptors, descriptor));
-    const cv::Point2d found = model::RefineSubpixel(best.distance_map, best.u, best.v);
+    DON_ASSIGN_OR_RETURN(
+        const model::SubpixelMatch best,
+        model::FindSubpixelMatch(described.descriptors, descriptor, described.scale));
     grasp::PixelMatch match;
     match.inference_s = inference_s;
-    match.uv = Eigen::Vector2d((found.x + 0.5) / described.scale - 0.5,
-                               (found.y + 0.5) / described.scale - 0.5);
+    match.uv = Eigen::Vector2d(best.uv.x, best.uv.y);
     match.distance = best.distance;
     return match;
   };

@@ -177,12 +177,8 @@ absl::Status Grasp(const Flags& flags) {
                        Describe(*model, reference_rgb, info.image_width));
   // Sub-pixel, as GraspPoint: the reference descriptor interpolated at the clicked pixel's
   // centre, each view's best match refined by a parabola (model/best_match.h).
-  DON_ASSIGN_OR_RETURN(
-      std::vector<float> reference,
-      model::DescriptorAtSubpixel(
-          reference_descriptors,
-          std::clamp((u + 0.5) * scale - 0.5, -0.5, reference_descriptors.cols - 0.5),
-          std::clamp((v + 0.5) * scale - 0.5, -0.5, reference_descriptors.rows - 0.5)));
+  DON_ASSIGN_OR_RETURN(std::vector<float> reference,
+                       model::DescriptorAtFullResolutionPixel(reference_descriptors, u, v, scale));
 
   // Ground truth of the clicked point (evaluation only): the undeformed surface point it sees.
   DON_ASSIGN_OR_RETURN(sim::GroundTruthFrame truth,
@@ -340,11 +336,11 @@ absl::Status Grasp(const Flags& flags) {
       const double inference_s = std::chrono::duration<double>(
                                      std::chrono::steady_clock::now() - inference_start)
                                      .count();
-      DON_ASSIGN_OR_RETURN(model::BestMatch best, model::FindBestMatch(descriptors, reference));
-      const cv::Point2d found = model::RefineSubpixel(best.distance_map, best.u, best.v);
+      DON_ASSIGN_OR_RETURN(const model::SubpixelMatch best,
+                           model::FindSubpixelMatch(descriptors, reference, scale));
       grasp::PixelMatch match;
       match.inference_s = inference_s;
-      match.uv = Eigen::Vector2d((found.x + 0.5) / scale - 0.5, (found.y + 0.5) / scale - 0.5);
+      match.uv = Eigen::Vector2d(best.uv.x, best.uv.y);
       match.distance = best.distance;
       if (!out.empty()) {
         cv::Mat picture = rgb.clone();

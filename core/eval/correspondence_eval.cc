@@ -196,11 +196,8 @@ absl::StatusOr<DescriptorQueryResult> MatchDescriptorImages(const cv::Mat& descr
   const cv::Point qb = to_small(true_b, descriptors_b.size());
   std::vector<float> reference;
   if (subpixel) {
-    const cv::Point2d s = FullToSmallScale(query_a, scale);
-    DON_ASSIGN_OR_RETURN(
-        reference, model::DescriptorAtSubpixel(
-                       descriptors_a, std::clamp(s.x, -0.5, descriptors_a.cols - 0.5),
-                       std::clamp(s.y, -0.5, descriptors_a.rows - 0.5)));
+    DON_ASSIGN_OR_RETURN(reference, model::DescriptorAtFullResolutionPixel(
+                                        descriptors_a, query_a.x, query_a.y, scale));
   } else {
     DON_ASSIGN_OR_RETURN(reference, model::DescriptorAt(descriptors_a, qa.x, qa.y));
   }

@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
 
 namespace don::model {
 namespace {
@@ -159,6 +160,24 @@ absl::StatusOr<std::vector<BestMatch>> FindBestMatches(
   }
   for (size_t r = 0; r < count; ++r) best[r].distance = std::sqrt(best_squared[r]);
   return best;
+}
+
+absl::StatusOr<std::vector<float>> DescriptorAtFullResolutionPixel(const cv::Mat& descriptors,
+                                                                   int u, int v, double scale) {
+  if (!(scale > 0)) return absl::InvalidArgumentError("scale must be > 0");
+  return DescriptorAtSubpixel(
+      descriptors, std::clamp((u + 0.5) * scale - 0.5, -0.5, descriptors.cols - 0.5),
+      std::clamp((v + 0.5) * scale - 0.5, -0.5, descriptors.rows - 0.5));
+}
+
+absl::StatusOr<SubpixelMatch> FindSubpixelMatch(const cv::Mat& descriptors,
+                                                const std::vector<float>& reference,
+                                                double scale) {
+  if (!(scale > 0)) return absl::InvalidArgumentError("scale must be > 0");
+  DON_ASSIGN_OR_RETURN(const BestMatch best, FindBestMatch(descriptors, reference));
+  const cv::Point2d found = RefineSubpixel(best.distance_map, best.u, best.v);
+  return SubpixelMatch{
+      cv::Point2d((found.x + 0.5) / scale - 0.5, (found.y + 0.5) / scale - 0.5), best.distance};
 }
 
 }  // namespace don::model

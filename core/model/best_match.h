@@ -52,6 +52,22 @@ absl::StatusOr<BestMatch> FindBestMatch(const cv::Mat& descriptors,
                                         const std::vector<float>& reference,
                                         const MatchOptions& options = {});
 
+/// Between a full-resolution image and its descriptor image, `scale` times as wide, pixel
+/// centres map as (u + 0.5) * scale - 0.5. The descriptor at full-resolution pixel (u, v):
+/// interpolated at that position (clamped to the image). INVALID_ARGUMENT as
+/// DescriptorAtSubpixel, or for scale <= 0.
+absl::StatusOr<std::vector<float>> DescriptorAtFullResolutionPixel(const cv::Mat& descriptors,
+                                                                   int u, int v, double scale);
+
+/// The best match refined to sub-pixel precision (RefineSubpixel), in full-resolution pixels.
+struct SubpixelMatch {
+  cv::Point2d uv;      ///< full-resolution pixel (u right, v down)
+  float distance = 0;  ///< L2 descriptor distance at the best descriptor pixel
+};
+absl::StatusOr<SubpixelMatch> FindSubpixelMatch(const cv::Mat& descriptors,
+                                                const std::vector<float>& reference,
+                                                double scale);
+
 /// Best match of each of several reference descriptors (one pass over the image).
 absl::StatusOr<std::vector<BestMatch>> FindBestMatches(
     const cv::Mat& descriptors, const std::vector<std::vector<float>>& references,
