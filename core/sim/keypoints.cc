@@ -31,7 +31,8 @@ struct ObjectRules {
 
 // Shoes. Every shoe model of the library is a PAIR, side by side along x, toes toward -y and
 // heels toward +y (the mocassin after its catalog rotation). The keypoints are those of the
-// shoe at +x (region x in [0.5, 1]); the other shoe of the pair has the same parts.
+// shoe at +x (region x in [0.5, 1]); the other shoe of the pair has the same parts. The
+// `*_single` objects are that +x shoe alone (region x in [0, 1]).
 struct ShoeShape {
   float x_min = 0.5f;     ///< where the +x shoe starts (normalised x)
   float heel_top = 0.45f;  ///< the heel is the rearmost point below this (normalised z)
@@ -60,18 +61,24 @@ const std::vector<ObjectRules>& AllRules() {
     for (const char* name : {"sneakers", "mocassin", "mocassin_noise"}) {
       all->push_back({name, ShoeRules({})});
     }
+    for (const char* name : {"sneakers_single", "mocassin_single"}) {
+      all->push_back({name, ShoeRules({0.0f})});
+    }
     for (const char* name : {"bootie", "bootie_noise"}) {
       all->push_back({name, ShoeRules({0.5f, 0.3f, 0.3f, 0.6f})});
     }
+    all->push_back({"bootie_single", ShoeRules({0.0f, 0.3f, 0.3f, 0.6f})});
     // High heels: the back of the heel is high above the stiletto's tip, and the other shoe
     // of the pair leans across x = 0.
     for (const char* name : {"woman_shoes", "woman_shoes_stripes"}) {
       all->push_back({name, ShoeRules({0.6f, 0.7f, 0.3f, 0.5f})});
     }
+    all->push_back({"woman_shoes_single", ShoeRules({0.0f, 0.7f, 0.3f, 0.5f})});
     // Slides: open at the back, no collar.
     for (const char* name : {"slippers", "slippers_checker"}) {
       all->push_back({name, ShoeRules({0.5f, 0.5f, 0.5f, -1})});
     }
+    all->push_back({"slippers_single", ShoeRules({0.0f, 0.5f, 0.5f, -1})});
     // Mugs: "handle" is the handle's outermost point, "rim_handle_side" the rim above it and
     // "rim_front" the rim opposite the handle (the side a person faces when holding it).
     for (const char* name : {"coffee_mug", "coffee_mug_noise"}) {  // handle toward -y

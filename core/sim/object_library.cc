@@ -61,6 +61,11 @@ struct CuratedObject {
   const char* texture = "";
   /// A procedural texture replacing the model's own appearance (for colour-only models).
   Pattern pattern = Pattern::kNone;
+  /// Keep only the +x shoe of a pair (the connected parts whose centroid lies at x > 0 in O),
+  /// re-centred, at the catalog's scale. Every shoe model of the catalogs is a mirrored pair of
+  /// one mesh, so a scene of pairs always holds two copies of every point; a single shoe makes
+  /// "this one shoe" (specific mode in clutter) well defined.
+  bool single = false;
 };
 
 constexpr const char* kScopia = "Scopia.sh3f";
@@ -83,6 +88,17 @@ const CuratedObject kCuratedObjects[] = {
     {"woman_shoes_stripes", "shoe", kSh3d, kScopia, "Scopia#woman_shoes", 1, 0, "", "",
      Pattern::kStripes},
     {"mocassin_noise", "shoe", kSh3d, kScopia, "Scopia#mocassin", 1, 0, "", "", Pattern::kNoise},
+    // Single shoes: the +x shoe of each pair.
+    {"sneakers_single", "shoe", kSh3d, kScopia, "Scopia#sneakers", 1, 0, "", "", Pattern::kNone,
+     true},
+    {"slippers_single", "shoe", kSh3d, kCc0, "Blend Swap CC-0#slippers", 1, 0, "", "",
+     Pattern::kNone, true},
+    {"bootie_single", "shoe", kSh3d, kCc0, "Blend Swap CC-0#bootie", 1, 0, "", "", Pattern::kNone,
+     true},
+    {"woman_shoes_single", "shoe", kSh3d, kScopia, "Scopia#woman_shoes", 1, 0, "", "",
+     Pattern::kNone, true},
+    {"mocassin_single", "shoe", kSh3d, kScopia, "Scopia#mocassin", 1, 0, "", "", Pattern::kNone,
+     true},
     // Hats, caps and helmets.
     {"cap", "hat", kSh3d, kScopia, "Scopia#casquette"},  // 24x33x15, image
     {"helmet", "hat", kSh3d, kScopia, "Scopia#casque"},  // 26x38x30, image
@@ -783,6 +799,50 @@ void PlaceInObjectFrame(const ModelPlacement& placement, TriangleMesh* mesh) {
   for (Eigen::Vector3f& p : mesh->vertices) p -= bottom_center;
 }
 
+/// Keeps the connected parts (triangles joined by shared vertices) whose vertex centroid lies at
+/// x > 0, drops the unused vertices (and their uvs), and moves the box's bottom centre back to
+/// the origin. Used to take one shoe out of a pair placed side by side along x.
+void KeepPlusXParts(TriangleMesh* mesh) {
+  const int n = static_cast<int>(mesh->vertices.size());
+  std::vector<int> parent(n);
+  for (int i = 0; i < n; ++i) parent[i] = i;
+  auto find = [&](int i) {
+    while (parent[i] != i) i = parent[i] = parent[parent[i]];
+    return i;
+  };
+  for (const Eigen::Vector3i& t : mesh->triangles) {
+    for (int k = 1; k < 3; ++k) parent[find(t[k])] = find(t[0]);
+  }
+  std::vector<double> sum_x(n, 0.0);  // per part's root: its centroid's x times its size
+  for (int i = 0; i < n; ++i) sum_x[find(i)] += mesh->vertices[i].x();
+  std::vector<int> new_index(n, -1);
+  TriangleMesh kept;
+  kept.materials = mesh->materials;
+  for (size_t t = 0; t < mesh->triangles.size(); ++t) {
+    const Eigen::Vector3i& triangle = mesh->triangles[t];
+    const int root = find(triangle[0]);
+    if (sum_x[root] <= 0.0) continue;  // centroid at x <= 0
+    Eigen::Vector3i remapped;
+    for (int k = 0; k < 3; ++k) {
+      int& index = new_index[triangle[k]];
+      if (index < 0) {
+        index = static_cast<int>(kept.vertices.size());
+        kept.vertices.push_back(mesh->vertices[triangle[k]]);
+        if (!mesh->uvs.empty()) kept.uvs.push_back(mesh->uvs[triangle[k]]);
+      }
+      remapped[k] = index;
+    }
+    kept.triangles.push_back(remapped);
+    kept.triangle_materials.push_back(mesh->triangle_materials[t]);
+  }
+  const Eigen::AlignedBox3f box = kept.Bounds();
+  if (!kept.vertices.empty()) {
+    const Eigen::Vector3f bottom_center(box.center().x(), box.center().y(), box.min().z());
+    for (Eigen::Vector3f& p : kept.vertices) p -= bottom_center;
+  }
+  *mesh = std::move(kept);
+}
+
 /// Simplifies a mesh by vertex clustering on the finest grid (cell sizes growing by 1.5x) that
 /// reaches `max_triangles`. Each cluster keeps the first vertex's uv; triangles that collapse are
 /// dropped. Clusters first also split by coarse uv (so texture seams stay apart); if that cannot
@@ -926,6 +986,7 @@ struct ObjectLibrary::Entry {
   std::string texture_override;               // absolute file path, or ""
   ModelPlacement placement;
   Pattern pattern = Pattern::kNone;
+  bool single = false;
 };
 
 struct ObjectLibrary::Cache {
@@ -961,10 +1022,12 @@ absl::StatusOr<ObjectLibrary> ObjectLibrary::Create(const ObjectLibraryOptions& 
     entry.info.category = curated.category;
     entry.source = curated.source;
     entry.pattern = curated.pattern;
-    const std::string variant =
+    entry.single = curated.single;
+    std::string variant =
         curated.pattern == Pattern::kNone
             ? std::string()
             : absl::StrCat(" + procedural ", PatternName(curated.pattern), " texture");
+    if (curated.single) absl::StrAppend(&variant, ", the +x shoe of the pair");
     if (curated.source == Source::kSweetHome3d) {
       if (!has_sweethome3d) continue;
       auto it = catalogs.find(curated.file);
@@ -1143,6 +1206,12 @@ absl::StatusOr<std::shared_ptr<const ObjectModel>> ObjectLibrary::Load(
     DecimateByClustering(options_.max_triangles, &model->mesh);
   }
   PlaceInObjectFrame(entry.placement, &model->mesh);
+  if (entry.single) {
+    KeepPlusXParts(&model->mesh);
+    if (model->mesh.triangles.empty()) {
+      return absl::DataLossError(absl::StrCat(where, " has no part at x > 0 to keep"));
+    }
+  }
   if (!model->mesh.HasTexture()) {
     model->mesh.uvs.clear();  // uvs of a colour-only model mean nothing
   } else if (model->mesh.uvs.empty()) {

@@ -6,6 +6,7 @@
 
 #include <unistd.h>
 
+#include "absl/strings/match.h"
 #include "core/sim/ground_truth.h"
 #include "core/sim/keypoint_projection.h"
 #include "core/sim/object_library.h"
@@ -100,7 +101,8 @@ TEST(KeypointsTest, HeelIsAtTheRearOfTheShoeAndToeAtTheFront) {
   SKIP_UNLESS_PACKAGES_INSTALLED();
   // Heel and toe are the two ends of the shoe's long horizontal extent: far apart, low, and at
   // opposite ends of the shoe's mask in a render.
-  for (const std::string& name : {"sneakers", "mocassin", "bootie", "woman_shoes"}) {
+  for (const std::string& name : {"sneakers", "mocassin", "bootie", "woman_shoes",
+                                  "sneakers_single", "bootie_single", "woman_shoes_single"}) {
     auto model = Load(name);
     const auto keypoints = ComputeKeypoints(*model).value();
     const ObjectKeypoint heel = FindKeypoint(keypoints, name, "heel").value();
@@ -124,13 +126,14 @@ TEST(KeypointsTest, HeelIsAtTheRearOfTheShoeAndToeAtTheFront) {
     const KeypointObservation& t = Find(seen, "toe");
     ASSERT_TRUE(h.in_view && t.in_view) << name;
     const Eigen::Vector2d axis = (t.uv - h.uv).normalized();
+    const bool single = absl::EndsWith(name, "_single");
     double lo = 1e9, hi = -1e9;
     for (int v = 0; v < render.instance.rows; ++v)
       for (int u = 0; u < render.instance.cols; ++u)
         // The shoe at +x of the pair (the keypoints' shoe; see keypoints.cc), by the
-        // ground-truth surface point of each pixel.
+        // ground-truth surface point of each pixel; a single shoe is all of it.
         if (render.instance.at<uint16_t>(v, u) == 1 &&
-            render.surface_O.at<cv::Vec3f>(v, u)[0] > 0.03f) {
+            (single || render.surface_O.at<cv::Vec3f>(v, u)[0] > 0.03f)) {
           const double s = axis.dot(Eigen::Vector2d(u, v));
           lo = std::min(lo, s);
           hi = std::max(hi, s);

@@ -1,5 +1,6 @@
 #include "core/sim/object_library.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <set>
 #include <string>
@@ -100,6 +101,47 @@ TEST(ObjectLibraryTest, LoadsTexturedShoeInObjectFrame) {
   EXPECT_NEAR(box.sizes().x(), 0.283f, 1e-3f);
   EXPECT_NEAR(box.sizes().y(), 0.356f, 1e-3f);
   EXPECT_NEAR(box.sizes().z(), 0.117f, 1e-3f);
+}
+
+TEST(ObjectLibraryTest, SingleShoeIsTheRightHalfOfThePair) {
+  SKIP_UNLESS_PACKAGES_INSTALLED();
+  for (const std::string& name : {"sneakers", "mocassin", "bootie", "slippers", "woman_shoes"}) {
+    const std::shared_ptr<const ObjectModel> pair = Library().Load(name).value();
+    const std::shared_ptr<const ObjectModel> single = Library().Load(name + "_single").value();
+    EXPECT_EQ(single->category, "shoe");
+    EXPECT_THAT(single->source, HasSubstr("the +x shoe of the pair"));
+    const TriangleMesh& mesh = single->mesh;
+    ASSERT_FALSE(mesh.triangles.empty()) << name;
+    EXPECT_EQ(mesh.triangle_materials.size(), mesh.triangles.size());
+    EXPECT_TRUE(mesh.uvs.empty() || mesh.uvs.size() == mesh.vertices.size()) << name;
+    for (const Eigen::Vector3i& triangle : mesh.triangles) {
+      for (int k = 0; k < 3; ++k) {
+        ASSERT_GE(triangle[k], 0);
+        ASSERT_LT(triangle[k], static_cast<int>(mesh.vertices.size()));
+      }
+    }
+    // One of two mirrored shoes: about half the triangles, and every vertex used.
+    const double ratio = static_cast<double>(mesh.triangles.size()) / pair->mesh.triangles.size();
+    EXPECT_GT(ratio, 0.35) << name;
+    EXPECT_LT(ratio, 0.65) << name;
+    std::vector<bool> used(mesh.vertices.size(), false);
+    for (const Eigen::Vector3i& triangle : mesh.triangles) {
+      for (int k = 0; k < 3; ++k) used[triangle[k]] = true;
+    }
+    EXPECT_EQ(std::count(used.begin(), used.end(), false), 0) << name;
+    // At the pair's scale (as high; the pair's shoes are staggered along y, so the pair's box
+    // is up to a fifth longer than one shoe), narrower, re-centred on the origin.
+    const Eigen::AlignedBox3f box = mesh.Bounds();
+    const Eigen::AlignedBox3f pair_box = pair->mesh.Bounds();
+    EXPECT_NEAR(box.min().z(), 0.0f, 1e-4f) << name;
+    EXPECT_NEAR(box.center().x(), 0.0f, 1e-4f) << name;
+    EXPECT_NEAR(box.center().y(), 0.0f, 1e-4f) << name;
+    EXPECT_LE(box.sizes().y(), pair_box.sizes().y() + 1e-4f) << name;
+    EXPECT_GT(box.sizes().y(), 0.8f * pair_box.sizes().y()) << name;
+    EXPECT_NEAR(box.sizes().z(), pair_box.sizes().z(), 0.1f * pair_box.sizes().z()) << name;
+    EXPECT_LT(box.sizes().x(), 0.7f * pair_box.sizes().x()) << name;
+    EXPECT_GT(box.sizes().x(), 0.3f * pair_box.sizes().x()) << name;
+  }
 }
 
 TEST(ObjectLibraryTest, AppliesCatalogModelRotation) {
