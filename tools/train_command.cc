@@ -70,6 +70,11 @@ absl::Status TrainFromFlags(const Flags& flags) {
                                     o.synthetic_multi_object_probability, 0.0, 1.0));
   DON_ASSIGN_OR_RETURN(o.cross_object_margin,
                        flags.Double("cross-object-margin", o.cross_object_margin, 1e-3, 100.0));
+  DON_ASSIGN_OR_RETURN(o.cross_instance_probability,
+                       flags.Double("cross-instance", o.cross_instance_probability, 0.0, 1.0));
+  DON_ASSIGN_OR_RETURN(o.cross_instance_max_distance,
+                       flags.Double("cross-instance-distance", o.cross_instance_max_distance,
+                                    1e-3, 1.0));
   if (flags.Has("scene-labels")) {
     o.dataset.scene_labels = flags.List("scene-labels");
     if (o.dataset.scene_labels.size() != o.scenes.size()) {
@@ -114,7 +119,7 @@ int RunTrain(int argc, char** argv) {
                              "masked-nonmatches", "background-nonmatches", "lr-decay-every",
                              "lr-decay", "synthetic-pairs", "cross-object",
                              "synthetic-multi-object", "cross-object-margin", "scene-labels",
-                             "device"});
+                             "cross-instance", "cross-instance-distance", "device"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "train");
   return ExitCodeFor(TrainFromFlags(*flags), "train");
 }

@@ -8,7 +8,7 @@ namespace don::training {
 
 std::vector<std::string> TrainingPresetNames() {
   return {"cpu-default", "standard-so", "no-hard-neg", "no-masking", "schmidt",
-          "consistent", "specific", "specific-clutter"};
+          "consistent", "consistent-aligned", "specific", "specific-clutter"};
 }
 
 absl::Status ApplyTrainingPreset(const std::string& name, TrainerOptions* o) {
@@ -64,6 +64,12 @@ absl::Status ApplyTrainingPreset(const std::string& name, TrainerOptions* o) {
     o->rotation_probability = 0.0;
     o->background_randomization_probability = 0.5;
     o->checkpoint_every = 250;
+  } else if (name == "consistent-aligned") {
+    // consistent, with half the pairs across instances matched through the scenes' canonical
+    // object frames (canonical_frame.h): from scratch, nothing else ties one instance's
+    // descriptors to another's.
+    DON_RETURN_IF_ERROR(ApplyTrainingPreset("consistent", o));
+    o->cross_instance_probability = 0.5;
   } else if (name == "consistent" || name == "specific" || name == "specific-clutter") {
     // The paper's multi-object modes (§4.1, §5.3), on the CPU default's network and loss.
     // consistent: single-object within-scene pairs only; trained on scenes of several instances

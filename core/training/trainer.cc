@@ -14,6 +14,7 @@
 #include "absl/strings/str_join.h"
 #include "core/common/status_macros.h"
 #include "core/model/descriptor_net.h"
+#include "core/training/canonical_frame.h"
 #include "core/training/compositing.h"
 #include "core/training/loss.h"
 #include "opencv2/imgproc.hpp"
@@ -35,17 +36,25 @@ absl::Status ValidateTrainerOptions(const TrainerOptions& o) {
     return absl::InvalidArgumentError("non-match pool sizes must be >= 0");
   }
   if (o.checkpoint_every <= 0) return absl::InvalidArgumentError("checkpoint_every must be > 0");
-  for (double p : {o.cross_object_probability, o.synthetic_multi_object_probability}) {
+  for (double p : {o.cross_object_probability, o.synthetic_multi_object_probability,
+                   o.cross_instance_probability}) {
     if (!(p >= 0 && p <= 1)) {
       return absl::InvalidArgumentError(absl::StrCat(
-          "cross_object_probability and synthetic_multi_object_probability must be in [0, 1] "
-          "(got ", p, ")"));
+          "cross_object_probability, synthetic_multi_object_probability and "
+          "cross_instance_probability must be in [0, 1] (got ", p, ")"));
     }
   }
-  if (o.cross_object_probability + o.synthetic_multi_object_probability > 1.0 + 1e-9) {
+  const double multi_object = o.cross_object_probability + o.synthetic_multi_object_probability +
+                              o.cross_instance_probability;
+  if (multi_object > 1.0 + 1e-9) {
     return absl::InvalidArgumentError(absl::StrCat(
-        "cross_object_probability + synthetic_multi_object_probability = ",
-        o.cross_object_probability + o.synthetic_multi_object_probability, " exceeds 1"));
+        "cross_object_probability + synthetic_multi_object_probability + "
+        "cross_instance_probability = ", multi_object, " exceeds 1"));
+  }
+  if (!(o.cross_instance_max_distance > 0 && o.cross_instance_max_distance <= 1)) {
+    return absl::InvalidArgumentError(absl::StrCat("cross_instance_max_distance (",
+                                                   o.cross_instance_max_distance,
+                                                   ") must be in (0, 1]"));
   }
   if (o.cross_object_pixels <= 0) return absl::InvalidArgumentError("cross_object_pixels must be > 0");
   if (!(o.cross_object_margin > 0)) return absl::InvalidArgumentError("cross_object_margin must be > 0");
@@ -199,6 +208,7 @@ struct PreparedPair {
   /// Cross-object pairs: no matches; object pixels of A and of B, all mutual non-matches.
   bool cross_object = false;
   bool synthetic_multi_object = false;
+  bool cross_instance = false;
   std::vector<int32_t> object_a, object_b;
 };
 
@@ -246,6 +256,7 @@ void Augment(const cv::Mat& mask_a, const cv::Mat& mask_b, const TrainerOptions&
 }
 
 absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const TrainerOptions& o,
+                                         const std::vector<CanonicalFrame>& canonical,
                                          std::mt19937* rng) {
   CorrespondenceOptions correspondence;
   correspondence.max_samples = o.matches_per_pair;
@@ -315,6 +326,36 @@ absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const T
     }
     return absl::FailedPreconditionError(
         "20 cross-object pairs in a row had an empty object mask or no scene with other objects");
+  }
+  if (o.cross_instance_probability > 0 &&
+      chance(*rng) * (1.0 - o.cross_object_probability) < o.cross_instance_probability) {
+    // (Scaled so that cross_instance_probability is the share of all pairs.)
+    for (int attempt = 0; attempt < 20; ++attempt) {
+      const FramePair pair = dataset.SamplePair(rng);
+      const auto [scene_b, index_b] = dataset.SampleFrameWithOtherObjects(pair.scene, rng);
+      if (scene_b < 0) continue;
+      DON_ASSIGN_OR_RETURN(auto a, dataset.Load(pair.scene, pair.index_a));
+      DON_ASSIGN_OR_RETURN(auto b, dataset.Load(scene_b, index_b));
+      DON_ASSIGN_OR_RETURN(
+          Correspondences matches,
+          FindCanonicalCorrespondences(a->geometry, canonical[pair.scene], b->geometry,
+                                       canonical[scene_b], o.matches_per_pair,
+                                       o.cross_instance_max_distance, rng));
+      if (matches.size() < 50) continue;
+      PreparedPair prepared;
+      prepared.cross_instance = true;
+      prepared.rgb_a = a->rgb.clone();
+      prepared.rgb_b = b->rgb.clone();
+      prepared.matches_a = std::move(matches.flat_a);
+      prepared.matches_b = std::move(matches.flat_b);
+      SamplePools(b->geometry.mask, o.masked_nonmatches, o.background_nonmatches, rng,
+                  &prepared.masked_pool, &prepared.background_pool);
+      Augment(a->geometry.mask, b->geometry.mask, o, rng, &prepared);
+      return prepared;
+    }
+    return absl::FailedPreconditionError(
+        "20 cross-instance pairs in a row had fewer than 50 matches in canonical coordinates "
+        "or no scene with other objects");
   }
   const bool synthetic_multi = o.synthetic_multi_object_probability > 0 &&
                                chance(*rng) < o.synthetic_multi_object_probability;
@@ -434,7 +475,8 @@ std::string ConfigYaml(const TrainerOptions& o, int steps_done) {
       "background_margin: %g\ntemperature: %g\nsteps: %d\npairs_per_step: %d\n"
       "learning_rate: %g\nmatches_per_pair: %d\nmasked_nonmatches: %d\n"
       "background_nonmatches: %d\nsample_matches_on_mask: %s\ncross_object_probability: %g\n"
-      "synthetic_multi_object_probability: %g\ncross_object_margin: %g\nseed: %d\n"
+      "synthetic_multi_object_probability: %g\ncross_object_margin: %g\n"
+      "cross_instance_probability: %g\ncross_instance_max_distance: %g\nseed: %d\n"
       "scenes:\n%s",
       model::BackboneName(o.model.backbone), model::DecoderName(o.model.decoder),
       o.model.descriptor_dim,
@@ -444,7 +486,29 @@ std::string ConfigYaml(const TrainerOptions& o, int steps_done) {
       o.pairs_per_step, o.learning_rate, o.matches_per_pair, o.masked_nonmatches,
       o.background_nonmatches, o.sample_matches_on_mask ? "true" : "false",
       o.cross_object_probability, o.synthetic_multi_object_probability, o.cross_object_margin,
-      static_cast<int>(o.seed), scenes);
+      o.cross_instance_probability, o.cross_instance_max_distance, static_cast<int>(o.seed),
+      scenes);
+}
+
+// Each scene's canonical object frame (cross-instance pairs), for inspection.
+std::string CanonicalFramesYaml(const TrainingDataset& dataset,
+                                const SceneCanonicalFrames& canonical) {
+  std::string text =
+      "# Canonical object frames of the scenes (core/training/canonical_frame.h), aligned to the\n"
+      "# first scene's: axes are rows of R_KW; chamfer is the normalised distance to scene 0.\n"
+      "scenes:\n";
+  for (int s = 0; s < dataset.num_scenes(); ++s) {
+    const CanonicalFrame& f = canonical.frames[s];
+    absl::StrAppendFormat(
+        &text,
+        "  - scene: %s\n    x_K: [%.4f, %.4f, %.4f]\n    y_K: [%.4f, %.4f, %.4f]\n"
+        "    origin_W: [%.4f, %.4f, %.4f]\n    extent_m: [%.4f, %.4f, %.4f]\n"
+        "    points: %d\n    chamfer: %.4f\n",
+        dataset.scene(s).scene_dir().string(), f.R_KW(0, 0), f.R_KW(0, 1), f.R_KW(0, 2),
+        f.R_KW(1, 0), f.R_KW(1, 1), f.R_KW(1, 2), f.origin_W.x(), f.origin_W.y(), f.origin_W.z(),
+        f.extent.x(), f.extent.y(), f.extent.z(), canonical.points[s], canonical.chamfer[s]);
+  }
+  return text;
 }
 
 // Distances between descriptors of true matches on held-out pairs, for a match threshold.
@@ -462,8 +526,9 @@ absl::Status WriteDescriptorStats(model::DescriptorNet& net, const TrainingDatas
   clean.matches_per_pair = 500;
   clean.cross_object_probability = 0;
   clean.synthetic_multi_object_probability = 0;
+  clean.cross_instance_probability = 0;
   for (int i = 0; i < 8; ++i) {
-    auto pair = PreparePair(dataset, clean, &rng);
+    auto pair = PreparePair(dataset, clean, {}, &rng);
     if (!pair.ok()) continue;
     const torch::Tensor images = net->NormalizeImages(BatchImages({*pair}).to(device));
     const torch::Tensor d = net->forward(images);
@@ -509,7 +574,8 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
   torch::set_num_threads(std::max(1, o.num_threads));
   DON_ASSIGN_OR_RETURN(std::unique_ptr<TrainingDataset> dataset,
                        TrainingDataset::Open(o.scenes, o.dataset));
-  if ((o.cross_object_probability > 0 || o.synthetic_multi_object_probability > 0) &&
+  if ((o.cross_object_probability > 0 || o.synthetic_multi_object_probability > 0 ||
+       o.cross_instance_probability > 0) &&
       !dataset->HasCrossObjectPairs()) {
     std::string labels;
     for (int i = 0; i < dataset->num_scenes(); ++i) {
@@ -519,7 +585,7 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
                                 : absl::StrJoin(dataset->object_labels(i), "+"));
     }
     return absl::FailedPreconditionError(absl::StrCat(
-        "cross-object and synthetic multi-object pairs need scenes of at least two different "
+        "cross-object, cross-instance and synthetic multi-object pairs need scenes of at least two different "
         "labelled objects (scene_info.yaml object_labels, or scene labels given with the "
         "scenes); the scenes have: ", labels));
   }
@@ -530,6 +596,13 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
         absl::StrCat("cannot create output folder ", o.output_dir.string()));
   }
   const LossOptions loss_options = ToLossOptions(o.loss);
+  SceneCanonicalFrames canonical;
+  if (o.cross_instance_probability > 0) {
+    DON_ASSIGN_OR_RETURN(canonical, ComputeSceneCanonicalFrames(*dataset, 12, 1500,
+                                                                static_cast<uint32_t>(o.seed)));
+    DON_RETURN_IF_ERROR(
+        WriteText(o.output_dir / "canonical_frames.yaml", CanonicalFramesYaml(*dataset, canonical)));
+  }
 
   try {
     torch::manual_seed(o.seed);
@@ -576,7 +649,7 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
 
       std::vector<PreparedPair> pairs;
       for (int p = 0; p < o.pairs_per_step; ++p) {
-        DON_ASSIGN_OR_RETURN(PreparedPair pair, PreparePair(*dataset, o, &rng));
+        DON_ASSIGN_OR_RETURN(PreparedPair pair, PreparePair(*dataset, o, canonical.frames, &rng));
         pairs.push_back(std::move(pair));
       }
       const torch::Tensor images = net->NormalizeImages(BatchImages(pairs).to(device));
@@ -597,6 +670,7 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
           continue;
         }
         report.synthetic_multi_object_pairs += pairs[p].synthetic_multi_object;
+        report.cross_instance_pairs += pairs[p].cross_instance;
         PairSupervision supervision;
         supervision.matches_a = ToIndexTensor(pairs[p].matches_a, device);
         supervision.matches_b = ToIndexTensor(pairs[p].matches_b, device);

@@ -77,6 +77,12 @@ struct TrainerOptions {
   /// each scene's scene_info.yaml) naming at least two different objects.
   double cross_object_probability = 0.0;
   double synthetic_multi_object_probability = 0.0;
+  /// Probability that a pair is a cross-instance pair: frames of two scenes whose labelled
+  /// objects differ, matched through each scene's canonical object frame (normalised box
+  /// coordinates from the reconstruction; see canonical_frame.h), for class-consistent
+  /// descriptors. Needs labels like the cross-object pairs; the three probabilities sum to <= 1.
+  double cross_instance_probability = 0.0;
+  double cross_instance_max_distance = 0.05;  ///< in normalised box coordinates
   int cross_object_pixels = 1024;    ///< object pixels sampled in each image (all N x N pairs)
   double cross_object_margin = 0.5;  ///< hinge margin of the cross-object non-matches
   int checkpoint_every = 100;
@@ -91,6 +97,7 @@ struct TrainingProgress {
   double loss = 0, match_loss = 0, masked_nonmatch_loss = 0, background_nonmatch_loss = 0;
   double cross_object_loss = 0;  ///< mean over the step's pairs (0 for other pair types)
   int cross_object_pairs = 0, synthetic_multi_object_pairs = 0;  ///< of this step's pairs
+  int cross_instance_pairs = 0;
   double hard_negative_rate = 0;
   double matches_per_pair = 0;
   double steps_per_second = 0, eta_seconds = 0;

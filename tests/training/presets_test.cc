@@ -61,6 +61,11 @@ TEST(TrainingPresetsTest, MultiObjectModesSetTheirPairMixes) {
   EXPECT_EQ(specific.synthetic_multi_object_probability, 0);
   EXPECT_NEAR(clutter.cross_object_probability, 1.0 / 3.0, 1e-12);
   EXPECT_NEAR(clutter.synthetic_multi_object_probability, 1.0 / 3.0, 1e-12);
+  TrainerOptions aligned;
+  ASSERT_TRUE(ApplyTrainingPreset("consistent-aligned", &aligned).ok());
+  EXPECT_EQ(aligned.cross_instance_probability, 0.5);
+  EXPECT_EQ(aligned.cross_object_probability, 0);
+  EXPECT_EQ(consistent.cross_instance_probability, 0);
   for (const std::string& name : TrainingPresetNames()) {
     TrainerOptions o;
     EXPECT_TRUE(ApplyTrainingPreset(name, &o).ok()) << name;

@@ -217,6 +217,37 @@ TEST_F(TrainerTest, CrossObjectAndSyntheticMultiObjectPairsTrainWithSceneLabels)
   EXPECT_NE(text.find("cross_object_probability: 0.4"), std::string::npos) << text;
 }
 
+TEST_F(TrainerTest, CrossInstancePairsTrainAndWriteCanonicalFrames) {
+  TrainerOptions o = TinyOptions("cross_instance");
+  o.steps = 4;
+  o.pairs_per_step = 2;
+  o.cross_instance_probability = 0.6;
+  EXPECT_EQ(Train(o).status().code(), absl::StatusCode::kFailedPrecondition);  // no labels
+  o.dataset.scene_labels = {"red_box", "blue_box"};
+  int cross_instance = 0;
+  double matches = 0;
+  auto result = Train(o, [&](const TrainingProgress& p) {
+    cross_instance += p.cross_instance_pairs;
+    matches += p.matches_per_pair;
+    EXPECT_TRUE(std::isfinite(p.loss)) << p.step;
+    return true;
+  });
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_GT(cross_instance, 0);  // 8 pairs at 0.6 (seeded)
+  EXPECT_LT(cross_instance, 8);
+  EXPECT_GT(matches, 50);
+  std::ifstream frames(o.output_dir / "canonical_frames.yaml");
+  const std::string text((std::istreambuf_iterator<char>(frames)), {});
+  EXPECT_NE(text.find("extent_m:"), std::string::npos) << text;
+  EXPECT_NE(text.find("chamfer:"), std::string::npos) << text;
+
+  o.cross_object_probability = 0.5;  // 0.5 + 0.6 > 1
+  EXPECT_EQ(ValidateTrainerOptions(o).code(), absl::StatusCode::kInvalidArgument);
+  o.cross_object_probability = 0;
+  o.cross_instance_max_distance = 0;
+  EXPECT_EQ(ValidateTrainerOptions(o).code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST_F(TrainerTest, CancelCheckpointsAndResumeFinishes) {
   TrainerOptions o = TinyOptions("cancel");
   auto cancelled = Train(o, [](const TrainingProgress& p) { return p.step < 3; });
