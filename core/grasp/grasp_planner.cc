@@ -365,6 +365,7 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   // The contact depths in order; a shallower one only when nothing is feasible at the deeper.
   for (double depth : options.contact_depths_m) {
     contact_depth = depth;
+    ++plan.contact_depths_tried;
     for (const ContactPair& pair : pairs) add_candidates(pair.q, pair.n, pair.q2, pair.n2);
     first_pass = false;
     if (!feasible.empty()) break;
@@ -373,10 +374,11 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
     return absl::NotFoundError(absl::StrFormat(
         "no feasible grasp near the target (%.3f, %.3f, %.3f): %d seeds (%d without an "
         "antipodal partner, %d wider than %.0f mm, %d not antipodal within %.0f deg), %d "
-        "candidates (%d hit the table, %d hit the cloud)",
+        "gripper poses over %d contact depths (%d hit the table, %d hit the cloud)",
         target_W.x(), target_W.y(), target_W.z(), plan.seeds, plan.no_opposite_contact,
         plan.too_wide, (g.max_opening_m - 2 * options.contact_margin_m) * 1e3, plan.not_antipodal,
-        options.max_antipodal_deg, plan.candidates, plan.table_collisions, plan.cloud_collisions));
+        options.max_antipodal_deg, plan.candidates, plan.contact_depths_tried,
+        plan.table_collisions, plan.cloud_collisions));
   }
   std::stable_sort(
       feasible.begin(), feasible.end(),

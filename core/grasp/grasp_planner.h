@@ -122,9 +122,12 @@ struct GraspPlan {
   int no_opposite_contact = 0;  ///< seeds without an antipodal partner on their normal line
   int too_wide = 0;
   int not_antipodal = 0;
-  int candidates = 0;  ///< (seed, approach) pairs checked for collision
+  /// (seed, approach, contact depth) poses checked for collision: each contact depth tried
+  /// (see contact_depths_m) checks its own poses, and these counts add them up.
+  int candidates = 0;
   int table_collisions = 0;
   int cloud_collisions = 0;
+  int contact_depths_tried = 0;  ///< how many of contact_depths_m were tried
 };
 
 /// Plans a grasp of the target. INVALID_ARGUMENT: non-finite target or bad options.

@@ -209,8 +209,11 @@ TEST(GraspPlannerTest, FallsBackToAShallowerContactDepthNearTheTable) {
   auto deep = PlanGrasp(scene.cloud(), target_W, pad_centre_only);
   EXPECT_EQ(deep.status().code(), absl::StatusCode::kNotFound) << deep.status();
   EXPECT_NE(deep.status().message().find("hit the table"), std::string::npos) << deep.status();
+  EXPECT_NE(deep.status().message().find("over 1 contact depths"), std::string::npos)
+      << deep.status();
   auto plan = PlanGrasp(scene.cloud(), target_W, options);
   ASSERT_TRUE(plan.ok()) << plan.status();
+  EXPECT_EQ(plan->contact_depths_tried, 2);
   const Eigen::Vector3d contacts_mid = 0.5 * (plan->best.contact_a_W + plan->best.contact_b_W);
   EXPECT_TRUE(plan->X_WG.translation().isApprox(contacts_mid, 1e-9));  // depth 0
   EXPECT_GT(contacts_mid.z(), options.table_clearance_m);
