@@ -431,7 +431,8 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
   DON_ASSIGN_OR_RETURN(const grasp::GraspPipeline pipeline,
                        grasp::GraspPipeline::Create(pipeline_options));
   std::vector<cv::Mat> images;
-  const grasp::Matcher matcher = [&](const cv::Mat& rgb) -> absl::StatusOr<grasp::PixelMatch> {
+  const grasp::Matcher matcher = [&](const cv::Mat& rgb,
+                                     const cv::Mat& search_mask) -> absl::StatusOr<grasp::PixelMatch> {
     if (request.return_images()) images.push_back(rgb.clone());
     const auto inference_start = std::chrono::steady_clock::now();
     DON_ASSIGN_OR_RETURN(const ScaledDescriptors described, DescribeAtModelWidth(model, rgb));
@@ -440,7 +441,7 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
                                    .count();
     DON_ASSIGN_OR_RETURN(
         const model::SubpixelMatch best,
-        model::FindSubpixelMatch(described.descriptors, descriptor, described.scale));
+        model::FindSubpixelMatch(described.descriptors, descriptor, described.scale, search_mask));
     grasp::PixelMatch match;
     match.inference_s = inference_s;
     match.uv = Eigen::Vector2d(best.uv.x, best.uv.y);

@@ -244,6 +244,13 @@ absl::Status Grasp(const Flags& flags) {
   }
   DON_ASSIGN_OR_RETURN(const int absent_trials, flags.Int("absent-trials", 0, 0, 1000));
   DON_ASSIGN_OR_RETURN(const int min_views, flags.Int("min-views", 2, 1, 16));
+  grasp::GraspPipelineOptions defaults;
+  DON_ASSIGN_OR_RETURN(const double max_reprojection_px,
+                       flags.Double("max-reprojection-px",
+                                    defaults.triangulation.max_reprojection_px, 0.5, 1000.0));
+  DON_ASSIGN_OR_RETURN(const double search_min_height_mm,
+                       flags.Double("search-min-height-mm", defaults.search_min_height_m * 1e3,
+                                    0.0, 1000.0));
   const grasp::GraspPlannerOptions planner_defaults;
   DON_ASSIGN_OR_RETURN(const double max_antipodal_deg,
                        flags.Double("max-antipodal-deg", planner_defaults.max_antipodal_deg, 1.0, 89.0));
@@ -317,6 +324,8 @@ absl::Status Grasp(const Flags& flags) {
     grasp::GraspPipelineOptions options;
     options.match_threshold = info.match_threshold;
     options.min_agreeing_views = min_views;
+    options.triangulation.max_reprojection_px = max_reprojection_px;
+    options.search_min_height_m = search_min_height_mm * 1e-3;
     options.planner.max_antipodal_deg = max_antipodal_deg;
     options.planner.antipodal_scale_deg = antipodal_scale_deg;
     options.planner.axis_directions = axis_directions;
@@ -330,14 +339,15 @@ absl::Status Grasp(const Flags& flags) {
     }
     DON_ASSIGN_OR_RETURN(grasp::GraspPipeline pipeline, grasp::GraspPipeline::Create(options));
     int view = 0;
-    auto matcher = [&](const cv::Mat& rgb) -> absl::StatusOr<grasp::PixelMatch> {
+    auto matcher = [&](const cv::Mat& rgb,
+                       const cv::Mat& search_mask) -> absl::StatusOr<grasp::PixelMatch> {
       const auto inference_start = std::chrono::steady_clock::now();
       DON_ASSIGN_OR_RETURN(cv::Mat descriptors, Describe(*model, rgb, info.image_width));
       const double inference_s = std::chrono::duration<double>(
                                      std::chrono::steady_clock::now() - inference_start)
                                      .count();
       DON_ASSIGN_OR_RETURN(const model::SubpixelMatch best,
-                           model::FindSubpixelMatch(descriptors, reference, scale));
+                           model::FindSubpixelMatch(descriptors, reference, scale, search_mask));
       grasp::PixelMatch match;
       match.inference_s = inference_s;
       match.uv = Eigen::Vector2d(best.uv.x, best.uv.y);
@@ -419,7 +429,8 @@ int RunGrasp(int argc, char** argv) {
                              "deformation", "seed", "out", "threshold", "distractors",
                              "absent-trials", "min-views", "max-antipodal-deg",
                              "antipodal-scale-deg", "reference-keypoint", "trial-objects",
-                             "finger-pad-mm", "axis-directions", "contact-depths-mm"});
+                             "finger-pad-mm", "axis-directions", "contact-depths-mm",
+                             "max-reprojection-px", "search-min-height-mm"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");
   return ExitCodeFor(Grasp(*flags), "grasp");
 }

@@ -6,6 +6,7 @@
 
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
+#include "opencv2/imgproc.hpp"
 
 namespace don::grasp {
 namespace {
@@ -46,6 +47,26 @@ absl::StatusOr<GraspPipeline> GraspPipeline::Create(const GraspPipelineOptions& 
   return GraspPipeline(options);
 }
 
+cv::Mat AboveTableMask(const cv::Mat& depth_mm, const geometry::PinholeCamera& camera,
+                       const geometry::RigidTransform& X_WC, double min_z_W) {
+  cv::Mat mask(depth_mm.size(), CV_8UC1, cv::Scalar(0));
+  if (depth_mm.type() != CV_16UC1) return mask;
+  const Eigen::Matrix3d R = X_WC.linear();
+  const Eigen::Vector3d t = X_WC.translation();
+  for (int v = 0; v < depth_mm.rows; ++v) {
+    const uint16_t* depth = depth_mm.ptr<uint16_t>(v);
+    uint8_t* out = mask.ptr<uint8_t>(v);
+    for (int u = 0; u < depth_mm.cols; ++u) {
+      if (depth[u] == 0) continue;
+      const Eigen::Vector3d p_W =
+          R * camera.BackProject(Eigen::Vector2d(u, v), depth[u] * 1e-3) + t;
+      if (p_W.z() >= min_z_W) out[u] = 255;
+    }
+  }
+  cv::morphologyEx(mask, mask, cv::MORPH_OPEN, cv::Mat::ones(3, 3, CV_8U));
+  return mask;
+}
+
 absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
                                                      const Matcher& matcher) const {
   if (!matcher) return absl::InvalidArgumentError("GraspPipeline::Run needs a matcher");
@@ -63,14 +84,29 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
     outcome.latency.capture_s += SecondsSince(start);
 
     start = Clock::now();
-    DON_ASSIGN_OR_RETURN(PixelMatch match, matcher(frame.rgb));
+    ViewMatch view;
+    view.X_WC = frame.X_WC;  // the pose the robot reports for the capture
+    cv::Mat search_mask;
+    view.search_pixels = frame.rgb.rows * frame.rgb.cols;
+    if (options_.search_min_height_m > 0) {
+      search_mask = AboveTableMask(frame.depth_mm, camera, frame.X_WC,
+                                   options_.planner.table_height_m + options_.search_min_height_m);
+      view.search_pixels = cv::countNonZero(search_mask);
+    }
+    if (view.search_pixels < std::max(1, options_.min_search_pixels)) {
+      view.search_pixels = 0;
+      view.match.distance = std::numeric_limits<double>::infinity();
+      outcome.latency.matching_s += SecondsSince(start);
+      outcome.views.push_back(std::move(view));
+      frames.push_back(std::move(frame));
+      continue;
+    }
+    DON_ASSIGN_OR_RETURN(PixelMatch match, matcher(frame.rgb, search_mask));
     if (!match.uv.allFinite() || !camera.Contains(match.uv)) {
       return absl::InvalidArgumentError(
           absl::StrFormat("matcher returned pixel (%.1f, %.1f) outside the %dx%d image",
                           match.uv.x(), match.uv.y(), camera.width(), camera.height()));
     }
-    ViewMatch view;
-    view.X_WC = frame.X_WC;  // the pose the robot reports for the capture
     view.match = match;
     view.accepted = match.distance <= options_.match_threshold;
     if (view.accepted) {
@@ -99,9 +135,18 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
   if (observations.empty()) {
     outcome.result = GraspPointResult::kNoMatch;
     double best = std::numeric_limits<double>::infinity();
-    for (const ViewMatch& view : outcome.views) best = std::min(best, view.match.distance);
-    outcome.detail = absl::StrFormat("no match: best distance %.4g over %d views > threshold %.4g",
-                                     best, outcome.views.size(), options_.match_threshold);
+    int searched = 0;
+    for (const ViewMatch& view : outcome.views) {
+      best = std::min(best, view.match.distance);
+      searched += view.search_pixels > 0;
+    }
+    outcome.detail =
+        searched == 0
+            ? absl::StrFormat("no match: no view has an object above the table (%d views)",
+                              outcome.views.size())
+            : absl::StrFormat(
+                  "no match: best distance %.4g over %d searched views > threshold %.4g", best,
+                  searched, options_.match_threshold);
     return outcome;
   }
 

@@ -48,9 +48,11 @@ struct PixelMatch {
   double inference_s = 0;
 };
 
-/// Maps an RGB image (CV_8UC3, RGB order) to its best match. An error aborts Run(), and so
-/// does a pixel outside the image (INVALID_ARGUMENT).
-using Matcher = std::function<absl::StatusOr<PixelMatch>(const cv::Mat& rgb)>;
+/// Maps an RGB image (CV_8UC3, RGB order) to its best match among the pixels where
+/// `search_mask` (CV_8UC1, the image's size) is nonzero; an empty mask means every pixel. An
+/// error aborts Run(), and so does a pixel outside the image (INVALID_ARGUMENT).
+using Matcher =
+    std::function<absl::StatusOr<PixelMatch>(const cv::Mat& rgb, const cv::Mat& search_mask)>;
 
 struct GraspPipelineOptions {
   /// Camera poses to visit, in order (at least one).
@@ -62,6 +64,15 @@ struct GraspPipelineOptions {
   /// threshold is more often another object that looks alike than the target seen once, so the
   /// default of 2 turns those into NO_MATCH when the target is absent.
   int min_agreeing_views = 2;
+  /// > 0: the target is on an object, so each view's match is searched only among pixels whose
+  /// depth puts them at least this far above the table (z_W = planner.table_height_m, the plane
+  /// the planner assumes), after a 3x3 opening against depth noise; a view with fewer than
+  /// `min_search_pixels` such pixels has no match (nothing stands on the table there).
+  /// <= 0 (default): search every pixel, as the paper does. Measured on shoes (docs/results.md,
+  /// "Scenarios ii and iii"), 6 mm moved matches from the table onto the shoes but also onto
+  /// the distractors, so "no match" with the target absent got rarer; hence off by default.
+  double search_min_height_m = 0.0;
+  int min_search_pixels = 50;
   DepthAtMatchOptions depth;
   TriangulationOptions triangulation;
   PointCloudOptions cloud;
@@ -83,6 +94,9 @@ struct ViewMatch {
   geometry::RigidTransform X_WC = geometry::RigidTransform::Identity();
   PixelMatch match;
   bool accepted = false;                     ///< distance <= threshold
+  /// Pixels the match was searched among (the whole image without search_min_height_m); 0: too
+  /// few above the table, not searched (match.distance is then +infinity).
+  int search_pixels = 0;
   std::optional<Eigen::Vector3d> p_W_depth;  ///< from DepthAtMatch, when accepted and valid
   std::string depth_detail;                  ///< why depth was invalid, if it was
 };
@@ -109,6 +123,11 @@ struct GraspPointOutcome {
   robot::GraspOutcome grasp;  ///< what the robot reported (when executed)
   GraspPointLatency latency;
 };
+
+/// CV_8UC1, depth_mm's size: 255 where the pixel's depth (CV_16UC1, mm, 0 = none) puts its
+/// point at z_W >= min_z_W, after a 3x3 opening; all 0 for another depth type.
+cv::Mat AboveTableMask(const cv::Mat& depth_mm, const geometry::PinholeCamera& camera,
+                       const geometry::RigidTransform& X_WC, double min_z_W);
 
 class GraspPipeline {
  public:

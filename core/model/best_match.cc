@@ -5,7 +5,9 @@
 #include <limits>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
+#include "opencv2/imgproc.hpp"
 
 namespace don::model {
 namespace {
@@ -172,9 +174,29 @@ absl::StatusOr<std::vector<float>> DescriptorAtFullResolutionPixel(const cv::Mat
 
 absl::StatusOr<SubpixelMatch> FindSubpixelMatch(const cv::Mat& descriptors,
                                                 const std::vector<float>& reference,
-                                                double scale) {
+                                                double scale,
+                                                const cv::Mat& full_resolution_mask) {
   if (!(scale > 0)) return absl::InvalidArgumentError("scale must be > 0");
-  DON_ASSIGN_OR_RETURN(const BestMatch best, FindBestMatch(descriptors, reference));
+  MatchOptions options;
+  if (!full_resolution_mask.empty()) {
+    const int width = static_cast<int>(std::lround(descriptors.cols / scale));
+    const int height = static_cast<int>(std::lround(descriptors.rows / scale));
+    if (full_resolution_mask.type() != CV_8UC1 || std::abs(full_resolution_mask.cols - width) > 1 ||
+        std::abs(full_resolution_mask.rows - height) > 1) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "search mask must be CV_8UC1 of the full-resolution image's size (%dx%d), got %dx%d",
+          width, height, full_resolution_mask.cols, full_resolution_mask.rows));
+    }
+    if (cv::countNonZero(full_resolution_mask) == 0) {
+      return absl::InvalidArgumentError("search mask has no nonzero pixel");
+    }
+    const cv::Mat binary = (full_resolution_mask != 0);  // 0 / 255
+    cv::Mat coverage;
+    cv::resize(binary, coverage, descriptors.size(), 0, 0, cv::INTER_AREA);
+    options.mask = coverage >= 128;
+    if (cv::countNonZero(options.mask) == 0) options.mask = coverage > 0;
+  }
+  DON_ASSIGN_OR_RETURN(const BestMatch best, FindBestMatch(descriptors, reference, options));
   const cv::Point2d found = RefineSubpixel(best.distance_map, best.u, best.v);
   return SubpixelMatch{
       cv::Point2d((found.x + 0.5) / scale - 0.5, (found.y + 0.5) / scale - 0.5), best.distance};

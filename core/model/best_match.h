@@ -64,9 +64,13 @@ struct SubpixelMatch {
   cv::Point2d uv;      ///< full-resolution pixel (u right, v down)
   float distance = 0;  ///< L2 descriptor distance at the best descriptor pixel
 };
+/// `full_resolution_mask` (optional, CV_8UC1, the full-resolution image's size): only
+/// descriptor pixels whose cell is at least half inside the mask are candidates (any overlap,
+/// if no cell is). INVALID_ARGUMENT for a mask of another type or size, or an empty one.
 absl::StatusOr<SubpixelMatch> FindSubpixelMatch(const cv::Mat& descriptors,
                                                 const std::vector<float>& reference,
-                                                double scale);
+                                                double scale,
+                                                const cv::Mat& full_resolution_mask = cv::Mat());
 
 /// Best match of each of several reference descriptors (one pass over the image).
 absl::StatusOr<std::vector<BestMatch>> FindBestMatches(

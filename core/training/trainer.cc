@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <fstream>
+#include <optional>
 #include <sstream>
 
 #include "absl/strings/str_cat.h"
@@ -255,6 +256,26 @@ void Augment(const cv::Mat& mask_a, const cv::Mat& mask_b, const TrainerOptions&
   }
 }
 
+// A frame A of a random within-scene pair's scene and a frame B of a scene whose labelled objects
+// differ (cross-object and cross-instance pairs); nullopt when A's scene has no such partner.
+struct CrossScenePair {
+  std::shared_ptr<const TrainingFrame> a, b;
+  int scene_a = 0, scene_b = 0;
+};
+
+absl::StatusOr<std::optional<CrossScenePair>> SampleCrossScenePair(const TrainingDataset& dataset,
+                                                                   std::mt19937* rng) {
+  const FramePair pair = dataset.SamplePair(rng);
+  const auto [scene_b, index_b] = dataset.SampleFrameWithOtherObjects(pair.scene, rng);
+  if (scene_b < 0) return std::nullopt;
+  CrossScenePair frames;
+  DON_ASSIGN_OR_RETURN(frames.a, dataset.Load(pair.scene, pair.index_a));
+  DON_ASSIGN_OR_RETURN(frames.b, dataset.Load(scene_b, index_b));
+  frames.scene_a = pair.scene;
+  frames.scene_b = scene_b;
+  return frames;
+}
+
 absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const TrainerOptions& o,
                                          const std::vector<CanonicalFrame>& canonical,
                                          std::mt19937* rng) {
@@ -309,11 +330,10 @@ absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const T
   }
   if (o.cross_object_probability > 0 && chance(*rng) < o.cross_object_probability) {
     for (int attempt = 0; attempt < 20; ++attempt) {
-      const FramePair pair = dataset.SamplePair(rng);
-      const auto [scene_b, index_b] = dataset.SampleFrameWithOtherObjects(pair.scene, rng);
-      if (scene_b < 0) continue;
-      DON_ASSIGN_OR_RETURN(auto a, dataset.Load(pair.scene, pair.index_a));
-      DON_ASSIGN_OR_RETURN(auto b, dataset.Load(scene_b, index_b));
+      DON_ASSIGN_OR_RETURN(const std::optional<CrossScenePair> frames,
+                           SampleCrossScenePair(dataset, rng));
+      if (!frames) continue;
+      const auto& [a, b, scene_a, scene_b] = *frames;
       PreparedPair prepared;
       prepared.cross_object = true;
       prepared.object_a = SampleOnMask(a->geometry.mask, o.cross_object_pixels, rng);
@@ -331,14 +351,13 @@ absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const T
       chance(*rng) * (1.0 - o.cross_object_probability) < o.cross_instance_probability) {
     // (Scaled so that cross_instance_probability is the share of all pairs.)
     for (int attempt = 0; attempt < 20; ++attempt) {
-      const FramePair pair = dataset.SamplePair(rng);
-      const auto [scene_b, index_b] = dataset.SampleFrameWithOtherObjects(pair.scene, rng);
-      if (scene_b < 0) continue;
-      DON_ASSIGN_OR_RETURN(auto a, dataset.Load(pair.scene, pair.index_a));
-      DON_ASSIGN_OR_RETURN(auto b, dataset.Load(scene_b, index_b));
+      DON_ASSIGN_OR_RETURN(const std::optional<CrossScenePair> frames,
+                           SampleCrossScenePair(dataset, rng));
+      if (!frames) continue;
+      const auto& [a, b, scene_a, scene_b] = *frames;
       DON_ASSIGN_OR_RETURN(
           Correspondences matches,
-          FindCanonicalCorrespondences(a->geometry, canonical[pair.scene], b->geometry,
+          FindCanonicalCorrespondences(a->geometry, canonical[scene_a], b->geometry,
                                        canonical[scene_b], o.matches_per_pair,
                                        o.cross_instance_max_distance, rng));
       if (matches.size() < 50) continue;

@@ -52,7 +52,7 @@ class GraspPipelineTest : public ::testing::Test {
   // Test-only matcher from simulator ground truth: the pixel whose undeformed surface point is
   // nearest the target (in O); its "distance" is that 3D distance in metres.
   Matcher GroundTruthMatcher(const Eigen::Vector3d& target_O) {
-    return [this, target_O](const cv::Mat&) -> absl::StatusOr<PixelMatch> {
+    return [this, target_O](const cv::Mat&, const cv::Mat&) -> absl::StatusOr<PixelMatch> {
       const sim::RenderOutput& truth = robot_->last_ground_truth();
       PixelMatch best;
       best.distance = std::numeric_limits<double>::infinity();
@@ -162,7 +162,7 @@ TEST_F(GraspPipelineTest, ReportsNoMatchWhenTheViewsMatchesDisagree) {
   auto pipeline = GraspPipeline::Create(options);
   ASSERT_TRUE(pipeline.ok());
   int view = 0;
-  Matcher scattered = [&](const cv::Mat& rgb) -> absl::StatusOr<PixelMatch> {
+  Matcher scattered = [&](const cv::Mat& rgb, const cv::Mat&) -> absl::StatusOr<PixelMatch> {
     PixelMatch match;
     match.uv = Eigen::Vector2d(0.15 * rgb.cols + 0.35 * rgb.cols * view, 0.8 * rgb.rows);
     match.distance = 0.0;
@@ -194,16 +194,76 @@ TEST_F(GraspPipelineTest, ReportsDepthInvalidForOneViewWithoutDepth) {
   GraspPipelineOptions options;
   // Looking horizontally: the top image row sees the sky (no depth).
   options.viewpoints_X_WC = {geometry::LookAt({0.2, 0, 0.3}, {1.0, 0, 0.3})};
-  options.match_threshold = 1.0;
+  options.match_threshold = 1.0;  // (search_min_height_m 0 by default: the sky is searched too)
   auto pipeline = GraspPipeline::Create(options);
   ASSERT_TRUE(pipeline.ok());
-  auto outcome = pipeline->Run(*robot_, [](const cv::Mat& rgb) -> absl::StatusOr<PixelMatch> {
-    return PixelMatch{Eigen::Vector2d(rgb.cols / 2, 2), 0.1};
-  });
+  auto outcome = pipeline->Run(
+      *robot_, [](const cv::Mat& rgb, const cv::Mat& search_mask) -> absl::StatusOr<PixelMatch> {
+        EXPECT_TRUE(search_mask.empty());
+        return PixelMatch{Eigen::Vector2d(rgb.cols / 2, 2), 0.1};
+      });
   ASSERT_TRUE(outcome.ok()) << outcome.status();
   EXPECT_EQ(outcome->result, GraspPointResult::kDepthInvalid) << outcome->detail;
   EXPECT_FALSE(outcome->views[0].p_W_depth.has_value());
   EXPECT_NE(outcome->views[0].depth_detail.find("depth invalid"), std::string::npos);
+}
+
+TEST_F(GraspPipelineTest, SearchesOnlyAboveTheTable) {
+  GraspPipelineOptions options;
+  options.viewpoints_X_WC = Viewpoints({-50, 0, 50});
+  options.match_threshold = kThreshold;
+  options.search_min_height_m = 0.006;
+  auto pipeline = GraspPipeline::Create(options);
+  ASSERT_TRUE(pipeline.ok());
+  // The mask the matcher gets covers the cylinder and leaves out the table (ground truth).
+  int calls = 0;
+  auto outcome = pipeline->Run(
+      *robot_, [&](const cv::Mat& rgb, const cv::Mat& search_mask) -> absl::StatusOr<PixelMatch> {
+        ++calls;
+        EXPECT_EQ(search_mask.type(), CV_8UC1);
+        EXPECT_EQ(search_mask.size(), rgb.size());
+        const cv::Mat& instance = robot_->last_ground_truth().instance;
+        int on_mask = 0, on_object = 0, both = 0;
+        for (int v = 0; v < rgb.rows; ++v)
+          for (int u = 0; u < rgb.cols; ++u) {
+            const bool m = search_mask.at<uint8_t>(v, u) != 0;
+            const bool o = instance.at<uint16_t>(v, u) == 1;
+            on_mask += m;
+            on_object += o;
+            both += m && o;
+          }
+        EXPECT_GT(on_object, 500);
+        EXPECT_GT(both, 0.9 * on_mask);    // what it searches is the object
+        EXPECT_GT(both, 0.8 * on_object);  // and most of the object (not its bottom rim)
+        PixelMatch match;
+        match.uv = Eigen::Vector2d(rgb.cols / 2, rgb.rows / 2);
+        match.distance = 1.0;  // over the threshold: no match
+        return match;
+      });
+  ASSERT_TRUE(outcome.ok()) << outcome.status();
+  EXPECT_EQ(calls, 3);
+  for (const ViewMatch& view : outcome->views) EXPECT_GT(view.search_pixels, 500);
+  EXPECT_NE(outcome->detail.find("over 3 searched views"), std::string::npos) << outcome->detail;
+
+  // With the table taken 1 m higher nothing stands above it: no view is searched.
+  options.planner.table_height_m = 1.0;
+  auto high = GraspPipeline::Create(options);
+  ASSERT_TRUE(high.ok());
+  calls = 0;
+  auto nothing =
+      high->Run(*robot_, [&](const cv::Mat&, const cv::Mat&) -> absl::StatusOr<PixelMatch> {
+        ++calls;
+        return PixelMatch{};
+      });
+  ASSERT_TRUE(nothing.ok()) << nothing.status();
+  EXPECT_EQ(calls, 0);
+  EXPECT_EQ(nothing->result, GraspPointResult::kNoMatch);
+  EXPECT_NE(nothing->detail.find("no view has an object above the table"), std::string::npos)
+      << nothing->detail;
+  for (const ViewMatch& view : nothing->views) {
+    EXPECT_EQ(view.search_pixels, 0);
+    EXPECT_FALSE(view.accepted);
+  }
 }
 
 TEST(GraspPipelineCreateTest, ValidatesOptions) {

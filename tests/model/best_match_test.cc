@@ -126,5 +126,51 @@ TEST(BestMatchTest, SubpixelDescriptorAndRefinementRecoverALinearField) {
   EXPECT_TRUE(DescriptorAtSubpixel(descriptors, 15.5, -0.5).ok());
 }
 
+TEST(BestMatchTest, SubpixelMatchSearchesOnlyUnderAFullResolutionMask) {
+  // Descriptor image 16x12 of a 64x48 image (scale 1/4); descriptor (0.1 u, 0.1 v).
+  cv::Mat descriptors(12, 16, CV_32FC2);
+  for (int v = 0; v < descriptors.rows; ++v)
+    for (int u = 0; u < descriptors.cols; ++u) descriptors.at<cv::Vec2f>(v, u) = {0.1f * u, 0.1f * v};
+  const std::vector<float> reference = {0.3f, 0.5f};  // descriptor pixel (3, 5)
+  auto free = FindSubpixelMatch(descriptors, reference, 0.25);
+  ASSERT_TRUE(free.ok()) << free.status();
+  EXPECT_NEAR(free->uv.x, 13.5, 1e-3);  // (3 + 0.5) * 4 - 0.5
+  EXPECT_NEAR(free->uv.y, 21.5, 1e-3);
+  // Only the full-resolution columns 40..63 are allowed: the best is descriptor column 10.
+  cv::Mat mask(48, 64, CV_8UC1, cv::Scalar(0));
+  mask.colRange(40, 64).setTo(1);
+  auto masked = FindSubpixelMatch(descriptors, reference, 0.25, mask);
+  ASSERT_TRUE(masked.ok()) << masked.status();
+  EXPECT_NEAR(masked->uv.x, 41.5, 1e-3);  // (10 + 0.5) * 4 - 0.5, left at its masked border
+  EXPECT_NEAR(masked->uv.y, 21.5, 1e-3);
+  EXPECT_NEAR(masked->distance, 0.7f, 1e-5);
+  // A cell only a quarter inside the mask is not a candidate while others are more inside...
+  mask.setTo(0);
+  mask.colRange(41, 64).setTo(1);  // column 10 covers 40..43: three quarters inside
+  mask.colRange(39, 40).setTo(1);  // column 9 covers 36..39: a quarter inside
+  masked = FindSubpixelMatch(descriptors, reference, 0.25, mask);
+  ASSERT_TRUE(masked.ok());
+  EXPECT_NEAR(masked->uv.x, 41.5, 1e-3);
+  // ... but a mask of a few pixels still finds their cells.
+  mask.setTo(0);
+  mask.at<uint8_t>(30, 5) = 1;  // descriptor pixel (1, 7)
+  masked = FindSubpixelMatch(descriptors, reference, 0.25, mask);
+  ASSERT_TRUE(masked.ok());
+  EXPECT_NEAR(masked->uv.x, 5.5, 1e-3);
+  EXPECT_NEAR(masked->uv.y, 29.5, 1e-3);
+  // Bad masks: empty of pixels, of another size or type.
+  mask.setTo(0);
+  EXPECT_EQ(FindSubpixelMatch(descriptors, reference, 0.25, mask).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(FindSubpixelMatch(descriptors, reference, 0.25, cv::Mat(30, 64, CV_8UC1, cv::Scalar(1)))
+                .status()
+                .code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(FindSubpixelMatch(descriptors, reference, 0.25, cv::Mat(48, 64, CV_32FC1, cv::Scalar(1)))
+                .status()
+                .code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 }  // namespace
 }  // namespace don::model
