@@ -93,7 +93,7 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
                                    options_.planner.table_height_m + options_.search_min_height_m);
       view.search_pixels = cv::countNonZero(search_mask);
     }
-    if (view.search_pixels < std::max(1, options_.min_search_pixels)) {
+    if (!search_mask.empty() && view.search_pixels < std::max(1, options_.min_search_pixels)) {
       view.search_pixels = 0;
       view.match.distance = std::numeric_limits<double>::infinity();
       outcome.latency.matching_s += SecondsSince(start);
