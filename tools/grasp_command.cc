@@ -252,6 +252,15 @@ absl::Status Grasp(const Flags& flags) {
                        flags.Double("search-min-height-mm", defaults.search_min_height_m * 1e3,
                                     0.0, 1000.0));
   const grasp::GraspPlannerOptions planner_defaults;
+  DON_ASSIGN_OR_RETURN(const double sample_radius_mm,
+                       flags.Double("sample-radius-mm", planner_defaults.sample_radius_m * 1e3,
+                                    1.0, 200.0));
+  DON_ASSIGN_OR_RETURN(const double normal_radius_mm,
+                       flags.Double("normal-radius-mm", planner_defaults.normal_radius_m * 1e3,
+                                    1.0, 100.0));
+  DON_ASSIGN_OR_RETURN(const double min_width_mm,
+                       flags.Double("min-width-mm", planner_defaults.min_width_m * 1e3, 0.0,
+                                    80.0));
   DON_ASSIGN_OR_RETURN(const double max_antipodal_deg,
                        flags.Double("max-antipodal-deg", planner_defaults.max_antipodal_deg, 1.0, 89.0));
   DON_ASSIGN_OR_RETURN(const double antipodal_scale_deg,
@@ -327,6 +336,9 @@ absl::Status Grasp(const Flags& flags) {
     options.triangulation.max_reprojection_px = max_reprojection_px;
     options.search_min_height_m = search_min_height_mm * 1e-3;
     options.planner.max_antipodal_deg = max_antipodal_deg;
+    options.planner.sample_radius_m = sample_radius_mm * 1e-3;
+    options.planner.normal_radius_m = normal_radius_mm * 1e-3;
+    options.planner.min_width_m = min_width_mm * 1e-3;
     options.planner.antipodal_scale_deg = antipodal_scale_deg;
     options.planner.axis_directions = axis_directions;
     if (!contact_depths_m.empty()) options.planner.contact_depths_m = contact_depths_m;
@@ -430,7 +442,8 @@ int RunGrasp(int argc, char** argv) {
                              "absent-trials", "min-views", "max-antipodal-deg",
                              "antipodal-scale-deg", "reference-keypoint", "trial-objects",
                              "finger-pad-mm", "axis-directions", "contact-depths-mm",
-                             "max-reprojection-px", "search-min-height-mm"});
+                             "max-reprojection-px", "search-min-height-mm", "sample-radius-mm",
+                             "normal-radius-mm", "min-width-mm"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");
   return ExitCodeFor(Grasp(*flags), "grasp");
 }
