@@ -31,18 +31,17 @@ std::vector<Eigen::Vector3d> NormalizeAll(const CanonicalFrame& frame,
   return q;
 }
 
-// The object pixels of a frame with depth, and their normalised coordinates.
-void NormalizedPixels(const FrameGeometry& frame, const CanonicalFrame& canonical,
-                      std::vector<int32_t>* flat, std::vector<Eigen::Vector3d>* q) {
+// Calls visit(flat index, p_W) for every `stride`-th row and column's object pixel with depth.
+template <typename Visit>
+void ForEachObjectPoint(const FrameGeometry& frame, int stride, Visit visit) {
   const bool masked = !frame.mask.empty();
-  for (int v = 0; v < frame.depth_mm.rows; ++v) {
+  for (int v = 0; v < frame.depth_mm.rows; v += stride) {
     const uint16_t* depth = frame.depth_mm.ptr<uint16_t>(v);
     const uint8_t* mask = masked ? frame.mask.ptr<uint8_t>(v) : nullptr;
-    for (int u = 0; u < frame.depth_mm.cols; ++u) {
+    for (int u = 0; u < frame.depth_mm.cols; u += stride) {
       if (depth[u] == 0 || (masked && !mask[u])) continue;
-      const Eigen::Vector3d p_C = frame.camera.BackProject(Eigen::Vector2d(u, v), depth[u] * 1e-3);
-      flat->push_back(v * frame.depth_mm.cols + u);
-      q->push_back(canonical.Normalize(frame.X_WC * p_C));
+      visit(v * frame.depth_mm.cols + u,
+            frame.X_WC * frame.camera.BackProject(Eigen::Vector2d(u, v), depth[u] * 1e-3));
     }
   }
 }
@@ -53,14 +52,8 @@ absl::StatusOr<std::vector<Eigen::Vector3d>> ObjectPointsW(const FrameGeometry& 
   DON_RETURN_IF_ERROR(ValidateFrameGeometry(frame, "frame"));
   if (stride < 1) return absl::InvalidArgumentError(absl::StrCat("stride ", stride, " < 1"));
   std::vector<Eigen::Vector3d> points;
-  const bool masked = !frame.mask.empty();
-  for (int v = 0; v < frame.depth_mm.rows; v += stride) {
-    for (int u = 0; u < frame.depth_mm.cols; u += stride) {
-      const uint16_t depth = frame.depth_mm.at<uint16_t>(v, u);
-      if (depth == 0 || (masked && !frame.mask.at<uint8_t>(v, u))) continue;
-      points.push_back(frame.X_WC * frame.camera.BackProject(Eigen::Vector2d(u, v), depth * 1e-3));
-    }
-  }
+  ForEachObjectPoint(frame, stride,
+                     [&](int32_t, const Eigen::Vector3d& p_W) { points.push_back(p_W); });
   return points;
 }
 
@@ -117,17 +110,26 @@ CanonicalFrame AlignCanonicalFrame(const CanonicalFrame& frame,
                                    double* chamfer) {
   CanonicalFrame best = frame;
   double best_distance = std::numeric_limits<double>::infinity();
+  if (points_W.empty() || reference_points_W.empty()) {
+    if (chamfer != nullptr) *chamfer = best_distance;
+    return best;
+  }
+  const std::vector<Eigen::Vector3d> q = NormalizeAll(frame, points_W);
+  const std::vector<Eigen::Vector3d> q_reference = NormalizeAll(reference, reference_points_W);
   for (const double sx : {1.0, -1.0}) {
     for (const double sy : {1.0, -1.0}) {
-      CanonicalFrame candidate = frame;
-      candidate.R_KW.row(0) *= sx;
-      candidate.R_KW.row(1) *= sy;
-      // The box is centred on the origin in x and y, so the flips keep origin and extent.
+      // The box is centred on the origin in x and y, so flipping an axis keeps origin and
+      // extent and negates that normalised coordinate.
+      const Eigen::Vector3d flip(sx, sy, 1.0);
+      std::vector<Eigen::Vector3d> flipped = q;
+      for (Eigen::Vector3d& p : flipped) p = p.cwiseProduct(flip);
       const double distance =
-          NormalizedChamferDistance(candidate, points_W, reference, reference_points_W);
+          0.5 * (MeanNearest(flipped, q_reference) + MeanNearest(q_reference, flipped));
       if (distance < best_distance) {
         best_distance = distance;
-        best = candidate;
+        best = frame;
+        best.R_KW.row(0) *= sx;
+        best.R_KW.row(1) *= sy;
       }
     }
   }
@@ -146,8 +148,14 @@ absl::StatusOr<Correspondences> FindCanonicalCorrespondences(
   }
   std::vector<int32_t> flat_a, flat_b;
   std::vector<Eigen::Vector3d> q_a, q_b;
-  NormalizedPixels(a, frame_a, &flat_a, &q_a);
-  NormalizedPixels(b, frame_b, &flat_b, &q_b);
+  ForEachObjectPoint(a, 1, [&](int32_t flat, const Eigen::Vector3d& p_W) {
+    flat_a.push_back(flat);
+    q_a.push_back(frame_a.Normalize(p_W));
+  });
+  ForEachObjectPoint(b, 1, [&](int32_t flat, const Eigen::Vector3d& p_W) {
+    flat_b.push_back(flat);
+    q_b.push_back(frame_b.Normalize(p_W));
+  });
   Correspondences result;
   if (q_a.empty() || q_b.empty()) return result;
   std::vector<size_t> order(q_a.size());
