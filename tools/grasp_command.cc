@@ -261,6 +261,12 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const double min_width_mm,
                        flags.Double("min-width-mm", planner_defaults.min_width_m * 1e3, 0.0,
                                     80.0));
+  DON_ASSIGN_OR_RETURN(const double wall_thickness_mm,
+                       flags.Double("wall-thickness-mm", planner_defaults.wall_thickness_m * 1e3,
+                                    0.0, 20.0));
+  DON_ASSIGN_OR_RETURN(const double wall_pinch_cost,
+                       flags.Double("wall-pinch-cost", planner_defaults.wall_pinch_cost, 0.0,
+                                    100.0));
   DON_ASSIGN_OR_RETURN(const double max_antipodal_deg,
                        flags.Double("max-antipodal-deg", planner_defaults.max_antipodal_deg, 1.0, 89.0));
   DON_ASSIGN_OR_RETURN(const double antipodal_scale_deg,
@@ -339,6 +345,8 @@ absl::Status Grasp(const Flags& flags) {
     options.planner.sample_radius_m = sample_radius_mm * 1e-3;
     options.planner.normal_radius_m = normal_radius_mm * 1e-3;
     options.planner.min_width_m = min_width_mm * 1e-3;
+    options.planner.wall_thickness_m = wall_thickness_mm * 1e-3;
+    options.planner.wall_pinch_cost = wall_pinch_cost;
     options.planner.antipodal_scale_deg = antipodal_scale_deg;
     options.planner.axis_directions = axis_directions;
     if (!contact_depths_m.empty()) options.planner.contact_depths_m = contact_depths_m;
@@ -443,7 +451,8 @@ int RunGrasp(int argc, char** argv) {
                              "antipodal-scale-deg", "reference-keypoint", "trial-objects",
                              "finger-pad-mm", "axis-directions", "contact-depths-mm",
                              "max-reprojection-px", "search-min-height-mm", "sample-radius-mm",
-                             "normal-radius-mm", "min-width-mm"});
+                             "normal-radius-mm", "min-width-mm", "wall-thickness-mm",
+                             "wall-pinch-cost"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");
   return ExitCodeFor(Grasp(*flags), "grasp");
 }

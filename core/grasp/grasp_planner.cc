@@ -69,6 +69,11 @@ absl::Status CheckOptions(const GraspPlannerOptions& o) {
         o.sample_radius_m, o.normal_radius_m, o.line_radius_m, o.max_samples, o.approach_samples,
         o.approach_distance_m, o.max_antipodal_deg, static_cast<int>(o.contact_depths_m.size())));
   }
+  if (!(o.wall_thickness_m >= 0 && o.wall_thickness_m <= 0.02 && o.wall_pinch_cost >= 0)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("wall_thickness_m %g outside [0, 0.02] or wall_pinch_cost %g < 0",
+                        o.wall_thickness_m, o.wall_pinch_cost));
+  }
   if (!(o.axis_directions >= 0 && o.axis_directions <= 180)) {
     return absl::InvalidArgumentError(
         absl::StrFormat("axis_directions %d outside [0, 180]", o.axis_directions));
@@ -183,7 +188,8 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   double contact_depth = 0;
   bool first_pass = true;
   auto add_candidates = [&](const Eigen::Vector3d& q, const Eigen::Vector3d& n,
-                            const Eigen::Vector3d& q2, const Eigen::Vector3d& n2) {
+                            const Eigen::Vector3d& q2, const Eigen::Vector3d& n2,
+                            bool wall_pinch) {
     // The closing axis: the two normals averaged (each turned to point from q to q'), which is
     // less noisy than the direction q -> q' between two noisy points.
     const Eigen::Vector3d q_to_q2 = q2 - q;
@@ -200,6 +206,18 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
     if (antipodal_deg > options.max_antipodal_deg) {
       plan.not_antipodal += first_pass;
       return;
+    }
+    // Two points of one face side by side (a target line along a thin wall) have parallel
+    // normals but are no pair across the object: closing along y, the fingers straddle the face
+    // between them, which is a wall pinch (or nothing, when wall pinches are off).
+    const double segment_deg =
+        std::acos(std::min(width / std::max(q_to_q2.norm(), 1e-12), 1.0)) * kDegPerRad;
+    if (!wall_pinch && (width < options.min_width_m || segment_deg > options.max_antipodal_deg)) {
+      if (options.wall_thickness_m <= 0) {
+        plan.not_antipodal += first_pass;
+        return;
+      }
+      wall_pinch = true;
     }
     const Eigen::Vector3d c = 0.5 * (q + q2);
     const double target_distance = DistanceToSegment(target_W, q, q2);
@@ -266,9 +284,11 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       candidate.antipodal_deg = antipodal_deg;
       candidate.target_distance_m = target_distance;
       candidate.approach_from_vertical_deg = from_vertical_deg;
+      candidate.wall_pinch = wall_pinch;
       candidate.cost = target_distance / options.target_distance_scale_m +
                        antipodal_deg / options.antipodal_scale_deg +
-                       options.approach_weight * from_vertical_deg / 90.0;
+                       options.approach_weight * from_vertical_deg / 90.0 +
+                       (wall_pinch ? options.wall_pinch_cost : 0.0);
       feasible.push_back(candidate);
     }
   };
@@ -276,6 +296,7 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   // 2. Contact pairs from the point seeds, then from the target lines (2b).
   struct ContactPair {
     Eigen::Vector3d q, n, q2, n2;
+    bool wall_pinch = false;
   };
   std::vector<ContactPair> pairs;
   for (int seed : seeds) {
@@ -290,16 +311,26 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
     tree.radiusSearch((*local)[seed], g.max_opening_m, neighbours, squared_distances);
     int partner = -1;
     double partner_t = 0;
+    // 2c: points on the normal line just behind q, on either side (the wall's far face).
+    const double wall_reach = options.wall_thickness_m + options.contact_margin_m;
+    int behind_plus = 0, behind_minus = 0;
     for (int j : neighbours) {
       const Eigen::Vector3d d = point(j) - q;
       const double t = d.dot(n);
-      if (std::abs(t) < options.min_width_m || (d - t * n).norm() > options.line_radius_m) continue;
+      if ((d - t * n).norm() > options.line_radius_m) continue;
+      if (std::abs(t) > 0.001 && std::abs(t) <= wall_reach) ++(t > 0 ? behind_plus : behind_minus);
+      if (std::abs(t) < options.min_width_m) continue;
       const Eigen::Vector3d nj = normal(j);
       if (!nj.allFinite() || std::abs(nj.dot(n)) < cos_antipodal) continue;
       if (partner < 0 || std::abs(t) < std::abs(partner_t)) {
         partner = j;
         partner_t = t;
       }
+    }
+    if (options.wall_thickness_m > 0) {
+      const double side = behind_minus > behind_plus ? -1.0 : 1.0;
+      pairs.push_back({q, n, q + side * options.wall_thickness_m * n, n, true});
+      ++plan.wall_pinches;
     }
     if (partner < 0) {
       ++plan.no_opposite_contact;
@@ -366,18 +397,21 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   for (double depth : options.contact_depths_m) {
     contact_depth = depth;
     ++plan.contact_depths_tried;
-    for (const ContactPair& pair : pairs) add_candidates(pair.q, pair.n, pair.q2, pair.n2);
+    for (const ContactPair& pair : pairs) {
+      add_candidates(pair.q, pair.n, pair.q2, pair.n2, pair.wall_pinch);
+    }
     first_pass = false;
     if (!feasible.empty()) break;
   }
   if (feasible.empty()) {
     return absl::NotFoundError(absl::StrFormat(
         "no feasible grasp near the target (%.3f, %.3f, %.3f): %d seeds (%d without an "
-        "antipodal partner, %d wider than %.0f mm, %d not antipodal within %.0f deg), %d "
-        "gripper poses over %d contact depths (%d hit the table, %d hit the cloud)",
+        "antipodal partner, %d wider than %.0f mm, %d not antipodal within %.0f deg) and %d "
+        "wall pinches, %d gripper poses over %d contact depths (%d hit the table, %d hit the "
+        "cloud)",
         target_W.x(), target_W.y(), target_W.z(), plan.seeds, plan.no_opposite_contact,
         plan.too_wide, (g.max_opening_m - 2 * options.contact_margin_m) * 1e3, plan.not_antipodal,
-        options.max_antipodal_deg, plan.candidates, plan.contact_depths_tried,
+        options.max_antipodal_deg, plan.wall_pinches, plan.candidates, plan.contact_depths_tried,
         plan.table_collisions, plan.cloud_collisions));
   }
   std::stable_sort(

@@ -31,6 +31,18 @@
 //     (closing fingers touch the outermost surface first); pairs then go through 2-5 like seeds.
 //     They give pinches whose segment passes right under a target on a top face, where point
 //     seeds rarely find a partner.
+//  2c. Wall pinches (wall_thickness_m > 0): every point seed also makes the pinch of a thin wall
+//     of wall_thickness_m through it, the second contact q + w s n on the side s of the normal
+//     line with more cloud points within a few mm (the wall's other face, when a view saw it).
+//     A shoe's collar, a cup's rim or a box's flap is a wall whose far face is often hidden or
+//     closer than min_width_m, so its seeds find no partner. The fingers then straddle the wall
+//     with one of them in the space behind it; steps 3-4 keep the pinch only when that space is
+//     free in the cloud (behind the side of a solid there are its other faces, or the table), and
+//     the cost adds wall_pinch_cost, since the far face's angle is not measured. A measured
+//     pair narrower than min_width_m, or whose segment q -> q' is more than max_antipodal_deg
+//     off the closing axis (two points side by side on one face, from a target line along a
+//     wall), is a wall pinch too: the fingers straddle the face between them. With wall pinches
+//     off, such pairs are dropped as not antipodal.
 //  3. Approaches: approach_samples directions z perpendicular to y, keeping those within
 //     max_approach_from_vertical_deg of straight down (-z_W); x = y x z.
 //     G's origin is the contacts' midpoint c moved contact_depths_m[0] along z, so the contacts
@@ -41,8 +53,8 @@
 //     below table + table_clearance_m; any cloud point in a swept box (inflated by
 //     collision_margin_m) or in the closing sweep outside the contacts (+ contact_margin_m).
 //  5. Cost (lower is better): d / target_distance_scale_m + antipodal / antipodal_scale_deg
-//     + approach_weight * (angle from vertical / 90 degrees), where d is the distance from the
-//     target to the contact segment [q, q'].
+//     + approach_weight * (angle from vertical / 90 degrees) (+ wall_pinch_cost for a wall
+//     pinch), where d is the distance from the target to the contact segment [q, q'].
 // Limits: normals are unoriented, so a "grasp" across a gap between two objects whose facing
 // walls are parallel is possible when the closing sweep sees nothing else; the arm behind the
 // palm is not modelled.
@@ -87,6 +99,10 @@ struct GraspPlannerOptions {
   /// axis_depths_m under the target. 0 or empty: point seeds only.
   int axis_directions = 12;
   std::vector<double> axis_depths_m = {0.004, 0.008, 0.012};
+  /// Wall pinches (step 2c): the assumed wall thickness; 0 turns them off. Behind the seed, cloud
+  /// points up to wall_thickness_m + contact_margin_m away count as the wall's far face.
+  double wall_thickness_m = 0.004;
+  double wall_pinch_cost = 0.5;  ///< added to a wall pinch's cost (>= 0)
   double approach_distance_m = 0.10;  ///< pre-grasp back-off along -z_G
   /// How far the fingertips (G's origin) go beyond the contacts along z_G, tried in order: the
   /// first puts the contacts at the finger pads' centres (the simulated pads are 20 mm long
@@ -106,6 +122,8 @@ struct GraspCandidate {
   double antipodal_deg = 0;
   double target_distance_m = 0;  ///< from the target to the contact segment
   double approach_from_vertical_deg = 0;
+  /// A wall pinch (step 2c): contact_b_W is assumed, wall_thickness_m behind the seed.
+  bool wall_pinch = false;
   double cost = 0;
 };
 
@@ -120,6 +138,7 @@ struct GraspPlan {
   // Bookkeeping: seeds tried, and why candidates fell out.
   int seeds = 0;
   int no_opposite_contact = 0;  ///< seeds without an antipodal partner on their normal line
+  int wall_pinches = 0;         ///< wall-pinch contact pairs tried (step 2c)
   int too_wide = 0;
   int not_antipodal = 0;
   /// (seed, approach, contact depth) poses checked for collision: each contact depth tried

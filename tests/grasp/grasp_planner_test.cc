@@ -54,6 +54,13 @@ class Scene {
       }
     }
   }
+  // A vertical wall in the plane x = x0 standing on the table, its face toward -x sampled (the
+  // far face unseen, as a shoe's collar seen from outside), plus its top edge.
+  void AddWallFace(double x0, double half_length, double height) {
+    for (double y = -half_length; y <= half_length + 1e-9; y += kSpacing) {
+      for (double z = kSpacing; z <= height; z += kSpacing) Add({x0, y, z});
+    }
+  }
   const std::vector<Eigen::Vector3f>& cloud() const { return cloud_; }
 
  private:
@@ -184,7 +191,7 @@ TEST(GraspPlannerTest, TargetLineSeedsPinchUnderATargetOnAWideTop) {
   ASSERT_TRUE(plan.ok()) << plan.status();
   EXPECT_LT(AngleDeg(plan->X_WG.linear().col(1), Eigen::Vector3d::UnitX()), 4);
   EXPECT_NEAR(plan->best.width_m, 0.075, 0.004);
-  EXPECT_LT(plan->best.target_distance_m, 0.013);
+  EXPECT_LT(plan->best.target_distance_m, 0.015);  // the deepest line is 12 mm under the top
   ExpectCollisionFree(*plan, scene.cloud(), options.gripper);
 
   GraspPlannerOptions bad;
@@ -225,6 +232,57 @@ TEST(GraspPlannerTest, FallsBackToAShallowerContactDepthNearTheTable) {
   bad.contact_depths_m = {0.05};  // beyond the 45 mm fingers
   EXPECT_EQ(PlanGrasp(scene.cloud(), target_W, bad).status().code(),
             absl::StatusCode::kInvalidArgument);
+}
+
+// A thin wall seen from one side: no seed has a partner on its normal line, so only a wall
+// pinch straddles it, the fingers on both sides of the wall at the target, closing across it.
+TEST(GraspPlannerTest, WallPinchStraddlesAThinWallSeenFromOneSide) {
+  Scene scene;
+  scene.AddWallFace(0.6, 0.06, 0.08);
+  const Eigen::Vector3d target_W(0.6, 0.0, 0.07);
+  GraspPlannerOptions no_walls;
+  no_walls.wall_thickness_m = 0;
+  auto without = PlanGrasp(scene.cloud(), target_W, no_walls);
+  EXPECT_EQ(without.status().code(), absl::StatusCode::kNotFound) << without.status();
+  EXPECT_NE(without.status().message().find(" and 0 wall pinches"), std::string::npos)
+      << without.status();
+  GraspPlannerOptions options;
+  auto plan = PlanGrasp(scene.cloud(), target_W, options);
+  ASSERT_TRUE(plan.ok()) << plan.status();
+  EXPECT_GT(plan->wall_pinches, 0);
+  EXPECT_TRUE(plan->best.wall_pinch);
+  EXPECT_LT(AngleDeg(plan->X_WG.linear().col(1), Eigen::Vector3d::UnitX()), 10);
+  EXPECT_NEAR(plan->best.width_m, options.wall_thickness_m, 1e-6);
+  EXPECT_LT(plan->best.target_distance_m, 0.01);
+  EXPECT_NEAR(plan->best.cost,
+              plan->best.target_distance_m / options.target_distance_scale_m +
+                  plan->best.antipodal_deg / options.antipodal_scale_deg +
+                  options.approach_weight * plan->best.approach_from_vertical_deg / 90 +
+                  options.wall_pinch_cost,
+              1e-9);
+  ExpectCollisionFree(*plan, scene.cloud(), options.gripper);
+  GraspPlannerOptions bad;
+  bad.wall_thickness_m = -0.001;
+  EXPECT_EQ(PlanGrasp(scene.cloud(), target_W, bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+// Behind the side of a solid there are its other faces: a wall pinch there would put a finger
+// through the box's top, so the planner keeps the real pair across the box.
+TEST(GraspPlannerTest, WallPinchIsRejectedOnTheSideOfASolid) {
+  Scene scene;
+  scene.AddBox({0.6, 0.0}, {0.05, 0.05, 0.08});
+  const Eigen::Vector3d target_W(0.575, 0.0, 0.06);  // on the -x face
+  GraspPlannerOptions options;
+  options.sample_radius_m = 0.01;  // seeds on the -x face only
+  auto plan = PlanGrasp(scene.cloud(), target_W, options);
+  ASSERT_TRUE(plan.ok()) << plan.status();
+  EXPECT_GT(plan->wall_pinches, 0);
+  for (const GraspCandidate& candidate : plan->feasible) {
+    EXPECT_FALSE(candidate.wall_pinch) << candidate.X_WG.translation().transpose();
+  }
+  EXPECT_NEAR(plan->best.width_m, 0.05, 0.004);
+  ExpectCollisionFree(*plan, scene.cloud(), options.gripper);
 }
 
 TEST(GraspPlannerTest, NoFeasibleGraspIsAClearError) {
