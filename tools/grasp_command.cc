@@ -15,7 +15,8 @@
 // core/sim/keypoints.h) in the reference frame, and --trial-objects A[,B...] places a DIFFERENT
 // instance of the class in each trial (A, B, A, ...); the target is then that instance's
 // same-named keypoint (held, and the keypoint within 2 cm of the segment between the finger
-// contacts).
+// contacts). The RESULT line counts the trials where a point was located (grasped or not) and
+// gives their median 3D error.
 
 #include <algorithm>
 #include <chrono>
@@ -393,8 +394,11 @@ absl::Status Grasp(const Flags& flags) {
       (void)robot->Reset();
       continue;
     }
+    // The located point's error counts wherever a point was located: grasped or not.
+    const bool located = outcome.result == grasp::GraspPointResult::kMatchFound ||
+                         outcome.result == grasp::GraspPointResult::kNoGrasp;
+    if (located) errors_mm.push_back((outcome.p_W - p_WTarget).norm() * 1000.0);
     if (outcome.result == grasp::GraspPointResult::kMatchFound) {
-      errors_mm.push_back((outcome.p_W - p_WTarget).norm() * 1000.0);
       if (outcome.executed && outcome.grasp.contact) {
         const Eigen::Vector3d y_G = outcome.X_WG.linear().col(1);
         const Eigen::Vector3d mid = outcome.grasp.contact_midpoint_W;
@@ -412,8 +416,7 @@ absl::Status Grasp(const Flags& flags) {
                 "finger %.1f mm); %s; %s%s\n",
                 trial, trial_objects.empty() ? "" : (" (" + object_model->name + ")").c_str(),
                 grasp::GraspPointResultName(outcome.result),
-                errors_mm.empty() || outcome.result != grasp::GraspPointResult::kMatchFound
-                    ? NAN : errors_mm.back(),
+                located ? errors_mm.back() : NAN,
                 contact_mm, finger_mm,
                 !outcome.executed        ? "not executed"
                 : !outcome.grasp.contact ? "no contact"
@@ -433,9 +436,10 @@ absl::Status Grasp(const Flags& flags) {
   std::sort(errors_mm.begin(), errors_mm.end());
   const double median = errors_mm.empty() ? NAN : errors_mm[errors_mm.size() / 2];
   std::printf(
-      "RESULT trials=%d successes=%d success_rate=%.3f median_point_error_mm=%.1f "
+      "RESULT trials=%d successes=%d success_rate=%.3f located=%d median_point_error_mm=%.1f "
       "wrong_object_grasps=%d absent_trials=%d no_match_correct=%d no_match_rate=%.3f\n",
-      trials, successes, static_cast<double>(successes) / trials, median, wrong_object,
+      trials, successes, static_cast<double>(successes) / trials,
+      static_cast<int>(errors_mm.size()), median, wrong_object,
       absent_trials, no_match_correct,
       absent_trials > 0 ? static_cast<double>(no_match_correct) / absent_trials : NAN);
   return absl::OkStatus();
