@@ -424,6 +424,17 @@ absl::Status Grasp(const Flags& flags) {
                                          : ("held " + outcome.grasp.object_name).c_str(),
                 success ? "SUCCESS" : "failed",
                 outcome.detail.empty() ? "" : (" (" + outcome.detail + ")").c_str());
+    if (outcome.plan) {
+      // The planned grasp, for reading failures: where it closes relative to the located point.
+      const grasp::GraspCandidate& best = outcome.plan->best;
+      std::printf("  plan: %s, width %.1f mm, antipodal %.0f deg, %.1f mm from the located point, "
+                  "approach %.0f deg from vertical, cost %.2f; %d feasible of %d poses (%d seeds, "
+                  "%d wall pinches)\n",
+                  best.wall_pinch ? "wall pinch" : "pair", 1e3 * best.width_m, best.antipodal_deg,
+                  1e3 * best.target_distance_m, best.approach_from_vertical_deg, best.cost,
+                  static_cast<int>(outcome.plan->feasible.size()), outcome.plan->candidates,
+                  outcome.plan->seeds, outcome.plan->wall_pinches);
+    }
     const grasp::GraspPointLatency& latency = outcome.latency;
     std::printf("  latency ms: capture %.0f, inference %.0f, matching %.0f, triangulation %.0f, "
                 "planning %.0f (matching + triangulation + planning %.0f)\n",
