@@ -222,12 +222,13 @@ absl::Status RemoteRobot::SetGripper(bool closed) {
 }
 
 absl::StatusOr<robot::GraspOutcome> RemoteRobot::ExecuteGrasp(
-    const geometry::RigidTransform& X_WG, double approach_m) {
+    const geometry::RigidTransform& X_WG, double approach_m, double opening_m) {
   DON_RETURN_IF_ERROR(CheckNotStopped());
   DON_RETURN_IF_ERROR(CheckRigid(X_WG, "X_WG"));
   v1::BridgeExecuteGraspRequest request;
   PoseToProto(X_WG, request.mutable_x_wg());
   request.set_approach_m(approach_m);
+  request.set_opening_m(opening_m);
   auto context = ContextWithin(options_.grasp_timeout);
   v1::BridgeGraspOutcome response;
   DON_RETURN_IF_ERROR(FromBridge(stub_->ExecuteGrasp(context.get(), request, &response),

@@ -63,7 +63,8 @@ class RemoteRobot : public robot::Robot {
   absl::StatusOr<robot::RgbdFrame> Capture() override;
   absl::Status SetGripper(bool closed) override;
   absl::StatusOr<robot::GraspOutcome> ExecuteGrasp(const geometry::RigidTransform& X_WG,
-                                                   double approach_m) override;
+                                                   double approach_m,
+                                                   double opening_m) override;
   absl::Status SetHandEyeExtrinsics(const geometry::RigidTransform& X_EC) override;
   void EStop() override;
   absl::Status Reset() override;

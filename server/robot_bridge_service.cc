@@ -95,8 +95,12 @@ grpc::Status RobotBridgeServiceImpl::ExecuteGrasp(grpc::ServerContext*,
         absl::StrFormat("approach_m is %g; it must be a distance >= 0 (metres)",
                         request->approach_m())));
   }
+  if (!std::isfinite(request->opening_m())) {
+    return ToGrpcStatus(absl::InvalidArgumentError(
+        "opening_m is not finite; it must be the finger opening in metres (0: fully open)"));
+  }
   absl::StatusOr<robot::GraspOutcome> outcome =
-      robot_->ExecuteGrasp(*X_WG, request->approach_m());
+      robot_->ExecuteGrasp(*X_WG, request->approach_m(), request->opening_m());
   if (!outcome.ok()) return ToGrpcStatus(outcome.status());
   response->set_contact(outcome->contact);
   response->set_held(outcome->held);

@@ -268,6 +268,9 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const double wall_pinch_cost,
                        flags.Double("wall-pinch-cost", planner_defaults.wall_pinch_cost, 0.0,
                                     100.0));
+  DON_ASSIGN_OR_RETURN(const double pre_grasp_clearance_mm,
+                       flags.Double("pre-grasp-clearance-mm",
+                                    planner_defaults.pre_grasp_clearance_m * 1e3, 0.0, 100.0));
   DON_ASSIGN_OR_RETURN(const double max_antipodal_deg,
                        flags.Double("max-antipodal-deg", planner_defaults.max_antipodal_deg, 1.0, 89.0));
   DON_ASSIGN_OR_RETURN(const double antipodal_scale_deg,
@@ -348,6 +351,7 @@ absl::Status Grasp(const Flags& flags) {
     options.planner.min_width_m = min_width_mm * 1e-3;
     options.planner.wall_thickness_m = wall_thickness_mm * 1e-3;
     options.planner.wall_pinch_cost = wall_pinch_cost;
+    options.planner.pre_grasp_clearance_m = pre_grasp_clearance_mm * 1e-3;
     options.planner.antipodal_scale_deg = antipodal_scale_deg;
     options.planner.axis_directions = axis_directions;
     if (!contact_depths_m.empty()) options.planner.contact_depths_m = contact_depths_m;
@@ -427,10 +431,11 @@ absl::Status Grasp(const Flags& flags) {
     if (outcome.plan) {
       // The planned grasp, for reading failures: where it closes relative to the located point.
       const grasp::GraspCandidate& best = outcome.plan->best;
-      std::printf("  plan: %s, width %.1f mm, antipodal %.0f deg, %.1f mm from the located point, "
+      std::printf("  plan: %s, width %.1f mm (opening %.0f mm), antipodal %.0f deg, %.1f mm from the located point, "
                   "approach %.0f deg from vertical, cost %.2f; %d feasible of %d poses (%d seeds, "
                   "%d wall pinches)\n",
-                  best.wall_pinch ? "wall pinch" : "pair", 1e3 * best.width_m, best.antipodal_deg,
+                  best.wall_pinch ? "wall pinch" : "pair", 1e3 * best.width_m,
+                  1e3 * best.opening_m, best.antipodal_deg,
                   1e3 * best.target_distance_m, best.approach_from_vertical_deg, best.cost,
                   static_cast<int>(outcome.plan->feasible.size()), outcome.plan->candidates,
                   outcome.plan->seeds, outcome.plan->wall_pinches);
@@ -467,7 +472,7 @@ int RunGrasp(int argc, char** argv) {
                              "finger-pad-mm", "axis-directions", "contact-depths-mm",
                              "max-reprojection-px", "search-min-height-mm", "sample-radius-mm",
                              "normal-radius-mm", "min-width-mm", "wall-thickness-mm",
-                             "wall-pinch-cost"});
+                             "wall-pinch-cost", "pre-grasp-clearance-mm"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");
   return ExitCodeFor(Grasp(*flags), "grasp");
 }

@@ -194,7 +194,8 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
   if (options_.execute) {
     start = Clock::now();
     DON_ASSIGN_OR_RETURN(outcome.grasp,
-                         robot.ExecuteGrasp(outcome.X_WG, outcome.plan->approach_distance_m));
+                         robot.ExecuteGrasp(outcome.X_WG, outcome.plan->approach_distance_m,
+                                            outcome.plan->best.opening_m));
     outcome.latency.execution_s = SecondsSince(start);
     outcome.executed = true;
   }

@@ -25,9 +25,10 @@ struct BoxG {
   }
 };
 
-// The gripper's boxes in G; sweep_m extends them toward -z (the approach sweep).
-std::vector<BoxG> GripperBoxes(const GripperGeometry& g, double sweep_m) {
-  const double h = g.max_opening_m / 2, fw = g.finger_width_m / 2, pw = g.palm_width_m / 2;
+// The gripper's boxes in G with the fingers opening_m apart; sweep_m extends them toward -z (the
+// approach sweep).
+std::vector<BoxG> GripperBoxes(const GripperGeometry& g, double opening_m, double sweep_m) {
+  const double h = opening_m / 2, fw = g.finger_width_m / 2, pw = g.palm_width_m / 2;
   const double th = g.finger_thickness_m, fl = g.finger_length_m, pd = g.palm_depth_m;
   return {
       {{-fw, h, -fl - sweep_m}, {fw, h + th, 0}},               // finger at +y
@@ -69,6 +70,9 @@ absl::Status CheckOptions(const GraspPlannerOptions& o) {
         o.sample_radius_m, o.normal_radius_m, o.line_radius_m, o.max_samples, o.approach_samples,
         o.approach_distance_m, o.max_antipodal_deg, static_cast<int>(o.contact_depths_m.size())));
   }
+  if (!std::isfinite(o.pre_grasp_clearance_m)) {
+    return absl::InvalidArgumentError("pre_grasp_clearance_m is not finite");
+  }
   if (!(o.wall_thickness_m >= 0 && o.wall_thickness_m <= 0.02 && o.wall_pinch_cost >= 0)) {
     return absl::InvalidArgumentError(
         absl::StrFormat("wall_thickness_m %g outside [0, 0.02] or wall_pinch_cost %g < 0",
@@ -97,9 +101,11 @@ absl::Status CheckOptions(const GraspPlannerOptions& o) {
 }  // namespace
 
 bool GripperContains(const geometry::RigidTransform& X_WG, const GripperGeometry& gripper,
-                     const Eigen::Vector3d& p_W, double margin_m) {
+                     const Eigen::Vector3d& p_W, double margin_m, double opening_m) {
   const Eigen::Vector3d p_G = X_WG.inverse() * p_W;
-  for (const BoxG& box : GripperBoxes(gripper, 0.0)) {
+  const double opening =
+      opening_m > 0 ? std::min(opening_m, gripper.max_opening_m) : gripper.max_opening_m;
+  for (const BoxG& box : GripperBoxes(gripper, opening, 0.0)) {
     if (box.Contains(p_G, margin_m)) return true;
   }
   return false;
@@ -179,7 +185,6 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   GraspPlan plan;
   plan.approach_distance_m = options.approach_distance_m;
   const double cos_antipodal = std::cos(options.max_antipodal_deg / kDegPerRad);
-  const std::vector<BoxG> swept = GripperBoxes(g, options.approach_distance_m);
   std::vector<GraspCandidate> feasible;
   std::vector<int> neighbours;
   // Evaluates the contact pair (q, n) / (q2, n2) with G's origin contact_depth beyond the
@@ -221,6 +226,13 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
     }
     const Eigen::Vector3d c = 0.5 * (q + q2);
     const double target_distance = DistanceToSegment(target_W, q, q2);
+    // The pre-shape: open just wide enough for the part and the clearance on each side.
+    const double opening =
+        options.pre_grasp_clearance_m > 0
+            ? std::min(g.max_opening_m, width + 2 * options.pre_grasp_clearance_m)
+            : g.max_opening_m;
+    const double half_opening = opening / 2;
+    const std::vector<BoxG> swept = GripperBoxes(g, opening, options.approach_distance_m);
     // 3. Approaches perpendicular to y; theta = 0 is the most downward one.
     Eigen::Vector3d e1 = -Eigen::Vector3d::UnitZ() + y * y.z();  // -z_W minus its y component
     if (e1.norm() < 1e-3) e1 = y.unitOrthogonal();
@@ -264,7 +276,7 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
           }
         }
         if (!cloud_hit && std::abs(p_G.x()) <= g.finger_width_m / 2 + m &&
-            std::abs(p_G.y()) > closing_free && std::abs(p_G.y()) < h &&
+            std::abs(p_G.y()) > closing_free && std::abs(p_G.y()) < half_opening &&
             p_G.z() >= -g.finger_length_m - m) {
           cloud_hit = true;  // in the closing sweep, outside the contacts
         }
@@ -281,6 +293,7 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       candidate.contact_a_W = q;
       candidate.contact_b_W = q2;
       candidate.width_m = width;
+      candidate.opening_m = opening;
       candidate.antipodal_deg = antipodal_deg;
       candidate.target_distance_m = target_distance;
       candidate.approach_from_vertical_deg = from_vertical_deg;

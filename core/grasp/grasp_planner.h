@@ -9,7 +9,8 @@
 // z = table_height_m. G the gripper: origin between the fingertips, z_G the approach direction,
 // y_G the closing direction, x_G = y_G x z_G. Metres and degrees as named.
 //
-// Gripper model in G (a box per part; the open fingers' inner faces at y = +-h, h = opening/2):
+// Gripper model in G (a box per part; the open fingers' inner faces at y = +-h, h = opening/2,
+// the opening being the candidate's pre-shape, see pre_grasp_clearance_m):
 //   fingers  |x| <= finger_width/2, h <= |y| <= h + finger_thickness, -finger_length <= z <= 0
 //   palm     |x| <= palm_width/2,  |y| <= h + finger_thickness,
 //            -finger_length - palm_depth <= z <= -finger_length
@@ -104,6 +105,10 @@ struct GraspPlannerOptions {
   double wall_thickness_m = 0.004;
   double wall_pinch_cost = 0.5;  ///< added to a wall pinch's cost (>= 0)
   double approach_distance_m = 0.10;  ///< pre-grasp back-off along -z_G
+  /// The pre-shape: the fingers open to the pair's width plus this on each side (at most the
+  /// gripper's stroke) before the approach, so that around a thin part (a wall, a flap) they
+  /// need only that much free space. <= 0: always fully open.
+  double pre_grasp_clearance_m = 0.015;
   /// How far the fingertips (G's origin) go beyond the contacts along z_G, tried in order: the
   /// first puts the contacts at the finger pads' centres (the simulated pads are 20 mm long
   /// from the tip); the next is tried only when no candidate is feasible at the one before.
@@ -119,6 +124,7 @@ struct GraspCandidate {
   Eigen::Vector3d contact_a_W = Eigen::Vector3d::Zero();  ///< the seed contact q
   Eigen::Vector3d contact_b_W = Eigen::Vector3d::Zero();  ///< the opposite contact q'
   double width_m = 0;
+  double opening_m = 0;  ///< the pre-shape: the finger opening before the approach
   double antipodal_deg = 0;
   double target_distance_m = 0;  ///< from the target to the contact segment
   double approach_from_vertical_deg = 0;
@@ -157,8 +163,9 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
                                     const GraspPlannerOptions& options = {});
 
 /// Whether point p_W lies in the gripper's volume (fingers and palm, inflated by margin_m) at
-/// pose X_WG, without the approach sweep. For tests and visualisation.
+/// pose X_WG with the fingers opening_m apart (<= 0: fully open), without the approach sweep.
+/// For tests and visualisation.
 bool GripperContains(const geometry::RigidTransform& X_WG, const GripperGeometry& gripper,
-                     const Eigen::Vector3d& p_W, double margin_m = 0.0);
+                     const Eigen::Vector3d& p_W, double margin_m = 0.0, double opening_m = 0.0);
 
 }  // namespace don::grasp

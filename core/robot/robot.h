@@ -78,10 +78,11 @@ class Robot {
   /// Captures an RGBD frame at the current pose.
   virtual absl::StatusOr<RgbdFrame> Capture() = 0;
   virtual absl::Status SetGripper(bool closed) = 0;
-  /// Executes a grasp with the gripper frame G at X_WG: open, go to the pre-grasp pose
+  /// Executes a grasp with the gripper frame G at X_WG: open the fingers `opening_m` apart (a
+  /// pre-shape; <= 0 or beyond the gripper's stroke: fully open), go to the pre-grasp pose
   /// `approach_m` back along G's z axis, approach, close, lift.
   virtual absl::StatusOr<GraspOutcome> ExecuteGrasp(const geometry::RigidTransform& X_WG,
-                                                    double approach_m) = 0;
+                                                    double approach_m, double opening_m) = 0;
   /// Sets the hand-eye extrinsics X_EC used from now on by MoveCamera() and for the X_WC that
   /// Capture() reports (e.g. the result of a calibration). Allowed while e-stopped.
   /// INVALID_ARGUMENT if X_EC is not a finite rigid transform.

@@ -141,7 +141,7 @@ absl::Status SimRobot::SetGripper(bool closed) {
 }
 
 absl::StatusOr<GraspOutcome> SimRobot::ExecuteGrasp(const geometry::RigidTransform& X_WG,
-                                                    double approach_m) {
+                                                    double approach_m, double opening_m) {
   DON_RETURN_IF_ERROR(CheckNotStopped());
   if (approach_m < 0 || approach_m > 0.5) {
     return absl::InvalidArgumentError(
@@ -150,7 +150,12 @@ absl::StatusOr<GraspOutcome> SimRobot::ExecuteGrasp(const geometry::RigidTransfo
   const Eigen::Vector3d z_G = X_WG.linear().col(2);  // approach
   const Eigen::Vector3d y_G = X_WG.linear().col(1);  // closing axis
   const Eigen::Vector3d p_WG = X_WG.translation();
-  const double half_open = options_.gripper_max_opening_m / 2;
+  if (!std::isfinite(opening_m)) {
+    return absl::InvalidArgumentError("gripper opening is not finite");
+  }
+  const double half_open =
+      (opening_m > 0 ? std::min(opening_m, options_.gripper_max_opening_m)
+                     : options_.gripper_max_opening_m) / 2;
   // The flange sits finger_length behind the fingertips; it must be reachable.
   geometry::RigidTransform X_WFlange = X_WG;
   X_WFlange.translation() = p_WG - z_G * options_.finger_length_m;

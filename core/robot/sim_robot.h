@@ -59,7 +59,7 @@ class SimRobot : public Robot {
   absl::StatusOr<RgbdFrame> Capture() override;
   absl::Status SetGripper(bool closed) override;
   absl::StatusOr<GraspOutcome> ExecuteGrasp(const geometry::RigidTransform& X_WG,
-                                            double approach_m) override;
+                                            double approach_m, double opening_m) override;
   absl::Status SetHandEyeExtrinsics(const geometry::RigidTransform& X_EC) override;
   void EStop() override { estopped_.store(true); }
   absl::Status Reset() override;

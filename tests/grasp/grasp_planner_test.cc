@@ -83,7 +83,7 @@ void ExpectCollisionFree(const GraspPlan& plan, const std::vector<Eigen::Vector3
                          const GripperGeometry& gripper) {
   int inside = 0;
   for (const Eigen::Vector3f& p : cloud) {
-    if (GripperContains(plan.X_WG, gripper, p.cast<double>())) ++inside;
+    if (GripperContains(plan.X_WG, gripper, p.cast<double>(), 0.0, plan.best.opening_m)) ++inside;
   }
   EXPECT_EQ(inside, 0);
   const double h = gripper.max_opening_m / 2 + gripper.finger_thickness_m;
@@ -265,6 +265,36 @@ TEST(GraspPlannerTest, WallPinchStraddlesAThinWallSeenFromOneSide) {
   bad.wall_thickness_m = -0.001;
   EXPECT_EQ(PlanGrasp(scene.cloud(), target_W, bad).status().code(),
             absl::StatusCode::kInvalidArgument);
+}
+
+// A box stands 35 mm behind a thin wall. Fully open (42.5 mm each side), the finger behind the
+// wall would land in the box; pre-shaped to the wall's width plus 15 mm a side, it fits between.
+TEST(GraspPlannerTest, PreShapedFingersFitBetweenAWallAndItsNeighbour) {
+  Scene scene;
+  scene.AddWallFace(0.6, 0.06, 0.08);
+  scene.AddBox({0.655, 0.0}, {0.04, 0.12, 0.08});  // its -x face at x = 0.635
+  const Eigen::Vector3d target_W(0.6, 0.0, 0.07);
+  GraspPlannerOptions fully_open;
+  fully_open.pre_grasp_clearance_m = 0;
+  auto open = PlanGrasp(scene.cloud(), target_W, fully_open);
+  if (open.ok()) {
+    EXPECT_FALSE(open->best.wall_pinch);
+    EXPECT_GT(open->best.target_distance_m, 0.03);
+    EXPECT_DOUBLE_EQ(open->best.opening_m, fully_open.gripper.max_opening_m);
+  }
+  GraspPlannerOptions options;
+  auto plan = PlanGrasp(scene.cloud(), target_W, options);
+  ASSERT_TRUE(plan.ok()) << plan.status();
+  EXPECT_TRUE(plan->best.wall_pinch);
+  EXPECT_LT(plan->best.target_distance_m, 0.01);
+  EXPECT_NEAR(plan->best.opening_m, plan->best.width_m + 2 * options.pre_grasp_clearance_m, 1e-9);
+  ExpectCollisionFree(*plan, scene.cloud(), options.gripper);
+  // The fully open gripper at the same pose would be inside the box.
+  int inside = 0;
+  for (const Eigen::Vector3f& p : scene.cloud()) {
+    inside += GripperContains(plan->X_WG, options.gripper, p.cast<double>());
+  }
+  EXPECT_GT(inside, 0);
 }
 
 // Behind the side of a solid there are its other faces: a wall pinch there would put a finger

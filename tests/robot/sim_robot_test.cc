@@ -103,7 +103,7 @@ TEST(SimRobotTest, MiscalibratedMountIsSeenInImagesAndFixedBySettingTheExtrinsic
 TEST(SimRobotTest, AntipodalGraspAroundCylinderHolds) {
   Eigen::Vector3d object_W;
   auto robot = MakeRobot(&object_W);
-  auto outcome = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0, 0, 0.06)), 0.1);
+  auto outcome = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0, 0, 0.06)), 0.1, 0.0);
   ASSERT_TRUE(outcome.ok()) << outcome.status();
   EXPECT_TRUE(outcome->held) << outcome->detail;
   EXPECT_EQ(outcome->object_instance_id, 1);
@@ -113,31 +113,45 @@ TEST(SimRobotTest, AntipodalGraspAroundCylinderHolds) {
   // over their whole 2 cm length: 1 cm above the fingertips at 6 cm, so 7 cm up the axis in O.
   EXPECT_LT((outcome->contact_midpoint_W - (object_W + Eigen::Vector3d(0, 0, 0.07))).norm(), 0.002);
   EXPECT_LT((outcome->contact_midpoint_O - Eigen::Vector3d(0, 0, 0.07)).norm(), 0.002);
+  // Pre-shaped to 7 cm the fingers still clear the 5 cm cylinder and hold it; pre-shaped to
+  // 4 cm they come down on its top.
+  auto pre_shaped = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0, 0, 0.06)), 0.1,
+                                        0.07);
+  ASSERT_TRUE(pre_shaped.ok()) << pre_shaped.status();
+  EXPECT_TRUE(pre_shaped->held) << pre_shaped->detail;
+  EXPECT_NEAR(pre_shaped->width_m, 0.05, 0.003);
+  auto too_narrow = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0, 0, 0.06)), 0.1,
+                                        0.04);
+  ASSERT_TRUE(too_narrow.ok()) << too_narrow.status();
+  EXPECT_FALSE(too_narrow->held);
+  EXPECT_NE(too_narrow->detail.find("collision"), std::string::npos) << too_narrow->detail;
+  EXPECT_EQ(robot->ExecuteGrasp(TopDownGrasp(object_W), 0.1, NAN).status().code(),
+            absl::StatusCode::kInvalidArgument);
 }
 
 TEST(SimRobotTest, GraspsThatCannotHoldAreReported) {
   Eigen::Vector3d object_W;
   auto robot = MakeRobot(&object_W);
   // Beside the object: the fingers close on nothing.
-  auto miss = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0.15, 0, 0.03)), 0.1);
+  auto miss = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0.15, 0, 0.03)), 0.1, 0.0);
   ASSERT_TRUE(miss.ok());
   EXPECT_FALSE(miss->held);
   EXPECT_FALSE(miss->contact);
   // Too low: the fingertips would go through the table.
-  auto low = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0.15, 0, -0.01)), 0.1);
+  auto low = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0.15, 0, -0.01)), 0.1, 0.0);
   ASSERT_TRUE(low.ok());
   EXPECT_FALSE(low->held);
   EXPECT_NE(low->detail.find("table"), std::string::npos) << low->detail;
   // Off-centre by 3.2 cm: only the pads' inner edges (2.2 cm from the axis) touch the
   // cylinder's flank, 62 degrees off the closing axis, outside the friction cone.
-  auto off = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0.032, 0, 0.05)), 0.1);
+  auto off = robot->ExecuteGrasp(TopDownGrasp(object_W + Eigen::Vector3d(0.032, 0, 0.05)), 0.1, 0.0);
   ASSERT_TRUE(off.ok());
   EXPECT_TRUE(off->contact);
   EXPECT_FALSE(off->held) << off->detail;
   EXPECT_NE(off->detail.find("not antipodal"), std::string::npos) << off->detail;
   // From the top, straight into the object: the palm collides during the approach.
   geometry::RigidTransform deep = TopDownGrasp(object_W + Eigen::Vector3d(0, 0, 0.01));
-  auto collide = robot->ExecuteGrasp(deep, 0.1);
+  auto collide = robot->ExecuteGrasp(deep, 0.1, 0.0);
   ASSERT_TRUE(collide.ok());
   EXPECT_FALSE(collide->held);
   EXPECT_NE(collide->detail.find("collision"), std::string::npos) << collide->detail;
@@ -150,7 +164,7 @@ TEST(SimRobotTest, FingerPadHoldsWhereASingleFingertipRaySlips) {
   Eigen::Vector3d object_W;
   auto pad_robot = MakeRobot(&object_W);
   const geometry::RigidTransform X_WG = TopDownGrasp(object_W + Eigen::Vector3d(0.021, 0, 0.05));
-  auto pad = pad_robot->ExecuteGrasp(X_WG, 0.1);
+  auto pad = pad_robot->ExecuteGrasp(X_WG, 0.1, 0.0);
   ASSERT_TRUE(pad.ok()) << pad.status();
   EXPECT_TRUE(pad->held) << pad->detail;
   // The contact patches' centres are the pads' edges at x = 1.1 cm.
@@ -161,7 +175,7 @@ TEST(SimRobotTest, FingerPadHoldsWhereASingleFingertipRaySlips) {
   options.finger_pad_width_m = 0;
   options.finger_pad_length_m = 0;
   auto tip_robot = CreateRobot(&object_W, options).value();
-  auto tip = tip_robot->ExecuteGrasp(X_WG, 0.1);
+  auto tip = tip_robot->ExecuteGrasp(X_WG, 0.1, 0.0);
   ASSERT_TRUE(tip.ok()) << tip.status();
   EXPECT_TRUE(tip->contact);
   EXPECT_FALSE(tip->held);

@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <thread>
 
 #include "core/geometry/rigid_transform.h"
@@ -162,7 +163,7 @@ TEST_F(RemoteRobotTest, GraspOutcomeAndGripperComeBackFromTheSimulator) {
   EXPECT_TRUE(remote->Status()->gripper_closed);
   ASSERT_TRUE(remote->SetGripper(false).ok());
   EXPECT_FALSE(remote->Status()->gripper_closed);
-  auto outcome = remote->ExecuteGrasp(TopDownGrasp(object_W_ + Eigen::Vector3d(0, 0, 0.06)), 0.1);
+  auto outcome = remote->ExecuteGrasp(TopDownGrasp(object_W_ + Eigen::Vector3d(0, 0, 0.06)), 0.1, 0.0);
   ASSERT_TRUE(outcome.ok()) << outcome.status();
   EXPECT_TRUE(outcome->contact);
   EXPECT_TRUE(outcome->held) << outcome->detail;
@@ -173,11 +174,19 @@ TEST_F(RemoteRobotTest, GraspOutcomeAndGripperComeBackFromTheSimulator) {
   EXPECT_LT((outcome->contact_midpoint_W - (object_W_ + Eigen::Vector3d(0, 0, 0.07))).norm(),
             0.002);
   EXPECT_LT((outcome->contact_midpoint_O - Eigen::Vector3d(0, 0, 0.07)).norm(), 0.002);
-  auto miss = remote->ExecuteGrasp(TopDownGrasp(object_W_ + Eigen::Vector3d(0.15, 0, 0.03)), 0.1);
+  auto miss = remote->ExecuteGrasp(TopDownGrasp(object_W_ + Eigen::Vector3d(0.15, 0, 0.03)), 0.1, 0.0);
   ASSERT_TRUE(miss.ok()) << miss.status();
   EXPECT_FALSE(miss->held);
   EXPECT_FALSE(miss->detail.empty());
-  EXPECT_EQ(remote->ExecuteGrasp(TopDownGrasp(object_W_), -1.0).status().code(),
+  EXPECT_EQ(remote->ExecuteGrasp(TopDownGrasp(object_W_), -1.0, 0.0).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  // The pre-shape reaches the robot: opened only 4 cm, the fingers land on the 5 cm cylinder.
+  auto narrow =
+      remote->ExecuteGrasp(TopDownGrasp(object_W_ + Eigen::Vector3d(0, 0, 0.06)), 0.1, 0.04);
+  ASSERT_TRUE(narrow.ok()) << narrow.status();
+  EXPECT_FALSE(narrow->held);
+  EXPECT_NE(narrow->detail.find("collision"), std::string::npos) << narrow->detail;
+  EXPECT_EQ(remote->ExecuteGrasp(TopDownGrasp(object_W_), 0.1, NAN).status().code(),
             absl::StatusCode::kInvalidArgument);
 }
 
@@ -212,7 +221,7 @@ TEST_F(RemoteRobotTest, EStopLatchesOnBothSidesUntilReset) {
   EXPECT_EQ(remote->MoveCamera(ViewOfTheObject()).code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_EQ(remote->Capture().status().code(), absl::StatusCode::kFailedPrecondition);
   EXPECT_EQ(remote->SetGripper(false).code(), absl::StatusCode::kFailedPrecondition);
-  EXPECT_EQ(remote->ExecuteGrasp(TopDownGrasp(object_W_), 0.1).status().code(),
+  EXPECT_EQ(remote->ExecuteGrasp(TopDownGrasp(object_W_), 0.1, 0.0).status().code(),
             absl::StatusCode::kFailedPrecondition);
   ASSERT_TRUE(remote->Reset().ok());
   EXPECT_FALSE(sim_->Status()->estopped);
