@@ -192,9 +192,8 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   // rejections (once per pair, not once per depth).
   double contact_depth = 0;
   bool first_pass = true;
-  auto add_candidates = [&](const Eigen::Vector3d& q, const Eigen::Vector3d& n,
-                            const Eigen::Vector3d& q2, const Eigen::Vector3d& n2,
-                            bool wall_pinch) {
+  auto add_candidates = [&](Eigen::Vector3d q, const Eigen::Vector3d& n, Eigen::Vector3d q2,
+                            const Eigen::Vector3d& n2, bool wall_pinch) {
     // The closing axis: the two normals averaged (each turned to point from q to q'), which is
     // less noisy than the direction q -> q' between two noisy points.
     const Eigen::Vector3d q_to_q2 = q2 - q;
@@ -223,6 +222,11 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
         return;
       }
       wall_pinch = true;
+      // The fingers meet the face at the pair's midpoint, not along the segment between the two
+      // points: the contacts (and the target distance) are there.
+      const Eigen::Vector3d mid = 0.5 * (q + q2);
+      q = mid - 0.5 * width * y;
+      q2 = mid + 0.5 * width * y;
     }
     const Eigen::Vector3d c = 0.5 * (q + q2);
     const double target_distance = DistanceToSegment(target_W, q, q2);

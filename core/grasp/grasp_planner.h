@@ -42,8 +42,9 @@
 //     the cost adds wall_pinch_cost, since the far face's angle is not measured. A measured
 //     pair narrower than min_width_m, or whose segment q -> q' is more than max_antipodal_deg
 //     off the closing axis (two points side by side on one face, from a target line along a
-//     wall), is a wall pinch too: the fingers straddle the face between them. With wall pinches
-//     off, such pairs are dropped as not antipodal.
+//     wall), is a wall pinch too: the fingers straddle the face at the pair's midpoint, and the
+//     contacts (and the target distance) are taken there. With wall pinches off, such pairs are
+//     dropped as not antipodal.
 //  3. Approaches: approach_samples directions z perpendicular to y, keeping those within
 //     max_approach_from_vertical_deg of straight down (-z_W); x = y x z.
 //     G's origin is the contacts' midpoint c moved contact_depths_m[0] along z, so the contacts

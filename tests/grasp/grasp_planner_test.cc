@@ -261,6 +261,13 @@ TEST(GraspPlannerTest, WallPinchStraddlesAThinWallSeenFromOneSide) {
                   options.wall_pinch_cost,
               1e-9);
   ExpectCollisionFree(*plan, scene.cloud(), options.gripper);
+  // Every candidate's contacts lie across its closing axis, where the fingers meet the wall,
+  // also for target-line pairs of two points side by side on the face.
+  for (const GraspCandidate& candidate : plan->feasible) {
+    const Eigen::Vector3d across = candidate.contact_b_W - candidate.contact_a_W;
+    EXPECT_LT(AngleDeg(across, candidate.X_WG.linear().col(1)), 1.0) << across.transpose();
+    EXPECT_NEAR(across.norm(), candidate.width_m, 1e-6);
+  }
   GraspPlannerOptions bad;
   bad.wall_thickness_m = -0.001;
   EXPECT_EQ(PlanGrasp(scene.cloud(), target_W, bad).status().code(),
