@@ -431,14 +431,15 @@ absl::Status Grasp(const Flags& flags) {
     if (outcome.plan) {
       // The planned grasp, for reading failures: where it closes relative to the located point.
       const grasp::GraspCandidate& best = outcome.plan->best;
-      std::printf("  plan: %s, width %.1f mm (opening %.0f mm), antipodal %.0f deg, %.1f mm from the located point, "
-                  "approach %.0f deg from vertical, cost %.2f; %d feasible of %d poses (%d seeds, "
-                  "%d wall pinches)\n",
+      // GraspPlan::feasible keeps the best 20 at most.
+      const int feasible = static_cast<int>(outcome.plan->feasible.size());
+      std::printf("  plan: %s, width %.1f mm (opening %.0f mm), antipodal %.0f deg, %.1f mm "
+                  "from the located point, approach %.0f deg from vertical, cost %.2f; %d%s "
+                  "feasible of %d poses (%d seeds, %d wall pinches)\n",
                   best.wall_pinch ? "wall pinch" : "pair", 1e3 * best.width_m,
-                  1e3 * best.opening_m, best.antipodal_deg,
-                  1e3 * best.target_distance_m, best.approach_from_vertical_deg, best.cost,
-                  static_cast<int>(outcome.plan->feasible.size()), outcome.plan->candidates,
-                  outcome.plan->seeds, outcome.plan->wall_pinches);
+                  1e3 * best.opening_m, best.antipodal_deg, 1e3 * best.target_distance_m,
+                  best.approach_from_vertical_deg, best.cost, feasible, feasible >= 20 ? "+" : "",
+                  outcome.plan->candidates, outcome.plan->seeds, outcome.plan->wall_pinches);
     }
     const grasp::GraspPointLatency& latency = outcome.latency;
     std::printf("  latency ms: capture %.0f, inference %.0f, matching %.0f, triangulation %.0f, "
