@@ -316,6 +316,8 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
     bool wall_pinch = false;
   };
   std::vector<ContactPair> pairs;
+  // 2c: cloud points on a seed's normal line this close behind it are the wall's far face.
+  const double wall_reach = options.wall_thickness_m + options.contact_margin_m;
   for (int seed : seeds) {
     ++plan.seeds;
     const Eigen::Vector3d q = point(seed);
@@ -328,8 +330,7 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
     tree.radiusSearch((*local)[seed], g.max_opening_m, neighbours, squared_distances);
     int partner = -1;
     double partner_t = 0;
-    // 2c: points on the normal line just behind q, on either side (the wall's far face).
-    const double wall_reach = options.wall_thickness_m + options.contact_margin_m;
+    // 2c: far-face points on either side of q.
     int behind_plus = 0, behind_minus = 0;
     for (int j : neighbours) {
       const Eigen::Vector3d d = point(j) - q;

@@ -129,7 +129,9 @@ struct GraspCandidate {
   double antipodal_deg = 0;
   double target_distance_m = 0;  ///< from the target to the contact segment
   double approach_from_vertical_deg = 0;
-  /// A wall pinch (step 2c): contact_b_W is assumed, wall_thickness_m behind the seed.
+  /// A wall pinch (step 2c): the far contact is not measured. For a seed's pinch contact_b_W is
+  /// assumed wall_thickness_m behind the seed; for a side-by-side pair both contacts are at the
+  /// pair's midpoint, width_m apart along the closing axis.
   bool wall_pinch = false;
   double cost = 0;
 };
