@@ -178,8 +178,12 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
   start = Clock::now();
   DON_ASSIGN_OR_RETURN(std::vector<Eigen::Vector3f> cloud_W,
                        FusePointCloud(frames, camera, options_.cloud));
-  auto plan = PlanGrasp(cloud_W, outcome.p_W, options_.planner);
+  DepthViews views;
+  views.camera = camera;
+  views.frames = std::move(frames);
+  auto plan = PlanGrasp(cloud_W, outcome.p_W, options_.planner, &views);
   outcome.latency.planning_s = SecondsSince(start);
+  outcome.cloud_W = std::move(cloud_W);
   if (!plan.ok()) {
     if (plan.status().code() != absl::StatusCode::kNotFound) return plan.status();
     outcome.result = GraspPointResult::kNoGrasp;

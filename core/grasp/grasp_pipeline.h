@@ -117,6 +117,9 @@ struct GraspPointOutcome {
   std::vector<ViewMatch> views;
   std::optional<TriangulatedPoint> point;
   Eigen::Vector3d p_W = Eigen::Vector3d::Zero();  ///< the located point (point->p_W)
+  /// The fused cloud of all views (W, metres) the grasp was planned on; empty when no point was
+  /// located. For display and debugging.
+  std::vector<Eigen::Vector3f> cloud_W;
   std::optional<GraspPlan> plan;
   geometry::RigidTransform X_WG = geometry::RigidTransform::Identity();  ///< planned grasp
   bool executed = false;

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <exception>
 #include <numeric>
+#include <queue>
 #include <random>
 
 #include "absl/strings/str_format.h"
@@ -70,6 +71,13 @@ absl::Status CheckOptions(const GraspPlannerOptions& o) {
         o.sample_radius_m, o.normal_radius_m, o.line_radius_m, o.max_samples, o.approach_samples,
         o.approach_distance_m, o.max_antipodal_deg, static_cast<int>(o.contact_depths_m.size())));
   }
+  if (!(o.max_unobserved_fraction >= 0 && o.max_unobserved_fraction <= 1 &&
+        o.free_space_margin_m >= 0 && o.free_space_step_m >= 0.001)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "bad free-space options: max_unobserved_fraction %g (in [0, 1]), free_space_margin_m %g "
+        "(>= 0), free_space_step_m %g (>= 0.001)",
+        o.max_unobserved_fraction, o.free_space_margin_m, o.free_space_step_m));
+  }
   if (!std::isfinite(o.pre_grasp_clearance_m)) {
     return absl::InvalidArgumentError("pre_grasp_clearance_m is not finite");
   }
@@ -113,9 +121,40 @@ bool GripperContains(const geometry::RigidTransform& X_WG, const GripperGeometry
 
 absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
                                     const Eigen::Vector3d& target_W,
-                                    const GraspPlannerOptions& options) {
+                                    const GraspPlannerOptions& options, const DepthViews* views) {
   if (!target_W.allFinite()) return absl::InvalidArgumentError("target point is not finite");
   if (absl::Status status = CheckOptions(options); !status.ok()) return status;
+  // 4c's views: X_CW and depth of each.
+  struct FreeSpaceView {
+    geometry::RigidTransform X_CW;
+    cv::Mat depth_mm;
+  };
+  std::vector<FreeSpaceView> free_space_views;
+  if (views != nullptr && options.max_unobserved_fraction < 1) {
+    for (const robot::RgbdFrame& frame : views->frames) {
+      if (frame.depth_mm.type() != CV_16UC1 || frame.depth_mm.cols != views->camera.width() ||
+          frame.depth_mm.rows != views->camera.height()) {
+        return absl::InvalidArgumentError(absl::StrFormat(
+            "a view's depth image is not CV_16UC1 of the camera's %dx%d",
+            views->camera.width(), views->camera.height()));
+      }
+      free_space_views.push_back({frame.X_WC.inverse(), frame.depth_mm});
+    }
+  }
+  // Whether some view's depth ray passed p_W: it saw beyond p_W, so p_W is free.
+  auto seen_free = [&](const Eigen::Vector3d& p_W) {
+    for (const FreeSpaceView& view : free_space_views) {
+      const Eigen::Vector3d p_C = view.X_CW * p_W;
+      if (p_C.z() < 0.05) continue;
+      const Eigen::Vector2d uv = views->camera.Project(p_C);
+      if (!uv.allFinite() || !views->camera.Contains(uv)) continue;
+      const uint16_t d = view.depth_mm.at<uint16_t>(
+          std::clamp(static_cast<int>(std::lround(uv.y())), 0, view.depth_mm.rows - 1),
+          std::clamp(static_cast<int>(std::lround(uv.x())), 0, view.depth_mm.cols - 1));
+      if (d > 0 && p_C.z() < d * 1e-3 - options.free_space_margin_m) return true;
+    }
+    return false;
+  };
   const GripperGeometry& g = options.gripper;
   const double h = g.max_opening_m / 2;
   const double m = options.collision_margin_m;
@@ -156,10 +195,10 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrFormat("PCL normal estimation failed: %s", e.what()));
   }
-  auto point = [&](int i) {
-    const pcl::PointXYZ& p = (*local)[i];
-    return Eigen::Vector3d(p.x, p.y, p.z);
-  };
+  std::vector<Eigen::Vector3d> local_points;
+  local_points.reserve(local->size());
+  for (const pcl::PointXYZ& p : *local) local_points.emplace_back(p.x, p.y, p.z);
+  auto point = [&](int i) -> const Eigen::Vector3d& { return local_points[i]; };
   auto normal = [&](int i) {
     const pcl::Normal& n = normals[i];
     return Eigen::Vector3d(n.normal_x, n.normal_y, n.normal_z);
@@ -175,12 +214,26 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
         absl::StrFormat("no grasp: no cloud points within %.3f m of the target (%.3f, %.3f, %.3f)",
                         options.sample_radius_m, target_W.x(), target_W.y(), target_W.z()));
   }
-  std::sort(seeds.begin(), seeds.end());
   if (static_cast<int>(seeds.size()) > options.max_samples) {
+    // Weighted sampling without replacement (Efraimidis-Spirakis: the largest u^(1/w)), with
+    // weight 1 / max(r, 5 mm) at distance r from the target: about as many seeds per mm of
+    // radius near the target as far from it, where uniform sampling of a surface would put
+    // them in proportion to r (few within a centimetre of the target, where the grasp should
+    // be).
+    std::vector<std::pair<double, int>> keys;
+    keys.reserve(seeds.size());
     std::mt19937 rng(options.seed);
-    std::shuffle(seeds.begin(), seeds.end(), rng);
+    std::uniform_real_distribution<double> uniform(1e-12, 1.0);
+    for (size_t i = 0; i < seeds.size(); ++i) {
+      const double weight = 1.0 / std::max(std::sqrt(squared_distances[i]), 0.005f);
+      keys.emplace_back(std::log(uniform(rng)) / weight, seeds[i]);
+    }
+    std::partial_sort(keys.begin(), keys.begin() + options.max_samples, keys.end(),
+                      [](const auto& a, const auto& b) { return a.first > b.first; });
     seeds.resize(options.max_samples);
+    for (int i = 0; i < options.max_samples; ++i) seeds[i] = keys[i].second;
   }
+  std::sort(seeds.begin(), seeds.end());
 
   GraspPlan plan;
   plan.approach_distance_m = options.approach_distance_m;
@@ -192,6 +245,9 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   // rejections (once per pair, not once per depth).
   double contact_depth = 0;
   bool first_pass = true;
+  // The kKept lowest costs so far (a max-heap): GraspPlan::feasible keeps that many.
+  constexpr int kKept = 20;
+  std::priority_queue<double> kept_costs;
   auto add_candidates = [&](Eigen::Vector3d q, const Eigen::Vector3d& n, Eigen::Vector3d q2,
                             const Eigen::Vector3d& n2, bool wall_pinch) {
     // The closing axis: the two normals averaged (each turned to point from q to q'), which is
@@ -230,6 +286,17 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
     }
     const Eigen::Vector3d c = 0.5 * (q + q2);
     const double target_distance = DistanceToSegment(target_W, q, q2);
+    // Bound: no pose of this pair costs less than this (the most downward approach
+    // perpendicular to y is asin(|y_z|) from vertical); once kKept candidates cost less, skip.
+    const double lower_bound =
+        target_distance / options.target_distance_scale_m +
+        antipodal_deg / options.antipodal_scale_deg +
+        options.approach_weight * std::asin(std::min(std::abs(y.z()), 1.0)) * kDegPerRad / 90.0 +
+        (wall_pinch ? options.wall_pinch_cost : 0.0);
+    if (static_cast<int>(kept_costs.size()) >= kKept && lower_bound >= kept_costs.top()) {
+      ++plan.bounded;
+      return;
+    }
     // The pre-shape: open just wide enough for the part and the clearance on each side.
     const double opening =
         options.pre_grasp_clearance_m > 0
@@ -247,13 +314,21 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       const Eigen::Vector3d z = std::cos(theta) * e1 + std::sin(theta) * e2;
       const double from_vertical_deg = std::acos(std::clamp(-z.z(), -1.0, 1.0)) * kDegPerRad;
       if (from_vertical_deg > options.max_approach_from_vertical_deg + 1e-9) continue;
+      const double cost = target_distance / options.target_distance_scale_m +
+                          antipodal_deg / options.antipodal_scale_deg +
+                          options.approach_weight * from_vertical_deg / 90.0 +
+                          (wall_pinch ? options.wall_pinch_cost : 0.0);
+      if (static_cast<int>(kept_costs.size()) >= kKept && cost >= kept_costs.top()) {
+        ++plan.bounded;
+        continue;
+      }
       ++plan.candidates;
       Eigen::Matrix3d R_WG;
       R_WG.col(0) = y.cross(z);
       R_WG.col(1) = y;
       R_WG.col(2) = z;
       // G's origin (the fingertips) goes contact_depth beyond the contacts, so that they meet
-      // the pads' centres.
+      // the pads.
       const Eigen::Vector3d origin = c + contact_depth * z;
       // 4. Table, then the cloud.
       bool table_hit = false;
@@ -290,6 +365,24 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
         ++plan.cloud_collisions;
         continue;
       }
+      // 4c. The fingers' final volumes (their centre planes) and closing paths, seen free?
+      if (!free_space_views.empty()) {
+        const double step = options.free_space_step_m;
+        int samples = 0, unobserved = 0;
+        for (double side : {-1.0, 1.0}) {
+          for (double yy = closing_free + step; yy <= half_opening + g.finger_thickness_m + 1e-9;
+               yy += step) {
+            for (double zz = -g.finger_length_m; zz < 0; zz += step) {
+              ++samples;
+              unobserved += !seen_free(origin + R_WG * Eigen::Vector3d(0, side * yy, zz));
+            }
+          }
+        }
+        if (unobserved > options.max_unobserved_fraction * samples) {
+          ++plan.unobserved;
+          continue;
+        }
+      }
       // 5. Score.
       GraspCandidate candidate;
       candidate.X_WG.linear() = R_WG;
@@ -302,11 +395,10 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       candidate.target_distance_m = target_distance;
       candidate.approach_from_vertical_deg = from_vertical_deg;
       candidate.wall_pinch = wall_pinch;
-      candidate.cost = target_distance / options.target_distance_scale_m +
-                       antipodal_deg / options.antipodal_scale_deg +
-                       options.approach_weight * from_vertical_deg / 90.0 +
-                       (wall_pinch ? options.wall_pinch_cost : 0.0);
+      candidate.cost = cost;
       feasible.push_back(candidate);
+      kept_costs.push(candidate.cost);
+      if (static_cast<int>(kept_costs.size()) > kKept) kept_costs.pop();
     }
   };
 
@@ -326,17 +418,31 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       ++plan.no_opposite_contact;
       continue;
     }
-    // The opposite contact: nearest point on the normal line with a parallel normal.
-    tree.radiusSearch((*local)[seed], g.max_opening_m, neighbours, squared_distances);
+    // The opposite contact: nearest point on the normal line with a parallel normal. A scan of
+    // the local points is faster here than a k-d tree search of this radius (most of them).
+    neighbours.clear();
+    const double max_squared = g.max_opening_m * g.max_opening_m;
+    for (int j = 0; j < static_cast<int>(local_points.size()); ++j) {
+      if ((local_points[j] - q).squaredNorm() <= max_squared) neighbours.push_back(j);
+    }
     int partner = -1;
     double partner_t = 0;
     // 2c: far-face points on either side of q.
     int behind_plus = 0, behind_minus = 0;
+    // Their normals (turned to one sign of n), where seen: the far face's own orientation.
+    Eigen::Vector3d behind_normal_plus = Eigen::Vector3d::Zero();
+    Eigen::Vector3d behind_normal_minus = Eigen::Vector3d::Zero();
     for (int j : neighbours) {
       const Eigen::Vector3d d = point(j) - q;
       const double t = d.dot(n);
       if ((d - t * n).norm() > options.line_radius_m) continue;
-      if (std::abs(t) > 0.001 && std::abs(t) <= wall_reach) ++(t > 0 ? behind_plus : behind_minus);
+      if (std::abs(t) > 0.001 && std::abs(t) <= wall_reach) {
+        ++(t > 0 ? behind_plus : behind_minus);
+        const Eigen::Vector3d nj = normal(j);
+        if (nj.allFinite() && nj.norm() > 0.5) {
+          (t > 0 ? behind_normal_plus : behind_normal_minus) += nj.dot(n) >= 0 ? nj : -nj;
+        }
+      }
       if (std::abs(t) < options.min_width_m) continue;
       const Eigen::Vector3d nj = normal(j);
       if (!nj.allFinite() || std::abs(nj.dot(n)) < cos_antipodal) continue;
@@ -347,7 +453,11 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
     }
     if (options.wall_thickness_m > 0) {
       const double side = behind_minus > behind_plus ? -1.0 : 1.0;
-      pairs.push_back({q, n, q + side * options.wall_thickness_m * n, n, true});
+      // The far face's normal where a view saw it (so that a wall whose faces are not parallel,
+      // such as a tapering tongue, is checked for antipodality), else assumed parallel.
+      const Eigen::Vector3d behind_normal = side > 0 ? behind_normal_plus : behind_normal_minus;
+      const Eigen::Vector3d n2 = behind_normal.norm() > 0.5 ? behind_normal.normalized() : n;
+      pairs.push_back({q, n, q + side * options.wall_thickness_m * n, n2, true});
       ++plan.wall_pinches;
     }
     if (partner < 0) {
@@ -411,6 +521,10 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       }
     }
   }
+  // Pairs nearest the target first, so that the bound in add_candidates skips most of the rest.
+  std::stable_sort(pairs.begin(), pairs.end(), [&](const ContactPair& a, const ContactPair& b) {
+    return DistanceToSegment(target_W, a.q, a.q2) < DistanceToSegment(target_W, b.q, b.q2);
+  });
   // The contact depths in order; a shallower one only when nothing is feasible at the deeper.
   for (double depth : options.contact_depths_m) {
     contact_depth = depth;
@@ -426,16 +540,16 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
         "no feasible grasp near the target (%.3f, %.3f, %.3f): %d seeds (%d without an "
         "antipodal partner, %d wider than %.0f mm, %d not antipodal within %.0f deg) and %d "
         "wall pinches, %d gripper poses over %d contact depths (%d hit the table, %d hit the "
-        "cloud)",
+        "cloud, %d would go where no view saw)",
         target_W.x(), target_W.y(), target_W.z(), plan.seeds, plan.no_opposite_contact,
         plan.too_wide, (g.max_opening_m - 2 * options.contact_margin_m) * 1e3, plan.not_antipodal,
         options.max_antipodal_deg, plan.wall_pinches, plan.candidates, plan.contact_depths_tried,
-        plan.table_collisions, plan.cloud_collisions));
+        plan.table_collisions, plan.cloud_collisions, plan.unobserved));
   }
   std::stable_sort(
       feasible.begin(), feasible.end(),
       [](const GraspCandidate& a, const GraspCandidate& b) { return a.cost < b.cost; });
-  if (feasible.size() > 20) feasible.resize(20);
+  if (static_cast<int>(feasible.size()) > kKept) feasible.resize(kKept);
   plan.best = feasible.front();
   plan.X_WG = plan.best.X_WG;
   plan.X_WG_pregrasp = plan.X_WG;

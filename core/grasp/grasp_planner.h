@@ -21,7 +21,9 @@
 // Method (after antipodal samplers such as GPD / Dex-Net, simplified):
 //  1. The cloud minus the table (points below table + table_crop_m); normals by PCL
 //     (NormalEstimation, radius normal_radius_m, unoriented).
-//  2. Seeds: up to max_samples cloud points within sample_radius_m of the target. For seed q
+//  2. Seeds: up to max_samples cloud points within sample_radius_m of the target, drawn with
+//     weight 1 / max(r, 5 mm) at distance r when there are more (about as many per mm of radius
+//     near the target as far from it; uniform draws from a surface favour the rim). For seed q
 //     with normal n, the opposite contact q' is the nearest point within line_radius_m of the
 //     line q + t n (|t| >= min_width_m) whose normal is within max_antipodal_deg of n. The
 //     closing axis y is the mean of the two normals (each turned to point from q to q'), the
@@ -34,7 +36,8 @@
 //     seeds rarely find a partner.
 //  2c. Wall pinches (wall_thickness_m > 0): every point seed also makes the pinch of a thin wall
 //     of wall_thickness_m through it, the second contact q + w s n on the side s of the normal
-//     line with more cloud points within a few mm (the wall's other face, when a view saw it).
+//     line with more cloud points within a few mm (the wall's other face, when a view saw it;
+//     their mean normal is then the far contact's normal, else it is taken parallel).
 //     A shoe's collar, a cup's rim or a box's flap is a wall whose far face is often hidden or
 //     closer than min_width_m, so its seeds find no partner. The fingers then straddle the wall
 //     with one of them in the space behind it; steps 3-4 keep the pinch only when that space is
@@ -48,15 +51,23 @@
 //  3. Approaches: approach_samples directions z perpendicular to y, keeping those within
 //     max_approach_from_vertical_deg of straight down (-z_W); x = y x z.
 //     G's origin is the contacts' midpoint c moved contact_depths_m[0] along z, so the contacts
-//     meet the pads' centres rather than the fingertips' edges; when nothing is feasible, the
-//     next (shallower) depth.
+//     meet the pads rather than the fingertips' edges; when nothing is feasible, the next
+//     (shallower) depth.
 //  4. Pruning: width > opening - 2 contact_margin_m; antipodal angle
 //     max(angle(n_q, y), angle(n_q', y)) (normals unsigned) > max_antipodal_deg; any swept box
 //     below table + table_clearance_m; any cloud point in a swept box (inflated by
 //     collision_margin_m) or in the closing sweep outside the contacts (+ contact_margin_m).
+//  4c. Free space (when given the depth images): a cloud is only what the views saw, and
+//     space no view saw into (under a shoe's tongue, behind a wall seen from one side) is not
+//     known to be free. Points every free_space_step_m over the fingers' final volumes and their
+//     closing paths count as seen free when some view's depth ray passed them (the view's depth
+//     at their projection is beyond them by free_space_margin_m); a pose where more than
+//     max_unobserved_fraction of them are unseen is dropped.
 //  5. Cost (lower is better): d / target_distance_scale_m + antipodal / antipodal_scale_deg
 //     + approach_weight * (angle from vertical / 90 degrees) (+ wall_pinch_cost for a wall
-//     pinch), where d is the distance from the target to the contact segment [q, q'].
+//     pinch), where d is the distance from the target to the contact segment [q, q']. It is
+//     known before step 4: pairs go nearest the target first, and a pair or pose whose cost
+//     cannot beat the 20 best feasible so far is not checked (the result is the same).
 // Limits: normals are unoriented, so a "grasp" across a gap between two objects whose facing
 // walls are parallel is possible when the closing sweep sees nothing else; the arm behind the
 // palm is not modelled.
@@ -67,7 +78,9 @@
 
 #include "Eigen/Core"
 #include "absl/status/statusor.h"
+#include "core/geometry/camera.h"
 #include "core/geometry/rigid_transform.h"
+#include "core/robot/robot.h"
 
 namespace don::grasp {
 
@@ -88,7 +101,8 @@ struct GraspPlannerOptions {
   double table_crop_m = 0.008;       ///< cloud points below table + this are the table
   double table_clearance_m = 0.004;  ///< the gripper stays this far above the table
   double sample_radius_m = 0.035;
-  int max_samples = 96;
+  /// Seeds (step 2), drawn nearer the target more densely when there are more points.
+  int max_samples = 400;
   int approach_samples = 16;
   double max_approach_from_vertical_deg = 90.0;
   double normal_radius_m = 0.012;
@@ -110,10 +124,18 @@ struct GraspPlannerOptions {
   /// gripper's stroke) before the approach, so that around a thin part (a wall, a flap) they
   /// need only that much free space. <= 0: always fully open.
   double pre_grasp_clearance_m = 0.015;
-  /// How far the fingertips (G's origin) go beyond the contacts along z_G, tried in order: the
-  /// first puts the contacts at the finger pads' centres (the simulated pads are 20 mm long
-  /// from the tip); the next is tried only when no candidate is feasible at the one before.
-  std::vector<double> contact_depths_m = {0.01, 0.0};
+  /// How far the fingertips (G's origin) go beyond the contacts along z_G, tried in order; the
+  /// next is tried only when no candidate is feasible at the one before. 5 mm: the contacts on
+  /// the pads' outer quarter (the simulated pads are 20 mm long from the tip). Measured on the
+  /// shoe scenarios (docs/results.md, session 8), 5 mm did better than the pads' centre (10 mm)
+  /// and than 0-2.5 mm: deeper fingertips meet more of the part's surroundings.
+  std::vector<double> contact_depths_m = {0.005, 0.0};
+  /// Free space (step 4c, when PlanGrasp is given the views): at most this fraction of the
+  /// samples of the fingers' final volumes and closing paths may be unobserved (no view saw
+  /// past them); 1 turns the check off.
+  double max_unobserved_fraction = 0.2;
+  double free_space_margin_m = 0.003;  ///< seen free: at least this in front of the depth
+  double free_space_step_m = 0.005;    ///< sample spacing in the fingers' volumes
   double target_distance_scale_m = 0.01;
   double antipodal_scale_deg = 10.0;
   double approach_weight = 0.5;
@@ -155,15 +177,27 @@ struct GraspPlan {
   int candidates = 0;
   int table_collisions = 0;
   int cloud_collisions = 0;
+  int unobserved = 0;  ///< poses whose fingers would go where no view saw (step 4c)
   int contact_depths_tried = 0;  ///< how many of contact_depths_m were tried
+  /// Pairs and poses not checked for collision: their (lowest possible) cost was no better
+  /// than 20 feasible candidates' already found. Pairs are tried nearest the target first.
+  int bounded = 0;
 };
 
-/// Plans a grasp of the target. INVALID_ARGUMENT: non-finite target or bad options.
-/// NOT_FOUND: no cloud points near the target, or no feasible grasp (the message counts the
-/// reasons).
+/// The depth images the cloud came from, for the free-space check (step 4c).
+struct DepthViews {
+  geometry::PinholeCamera camera = geometry::PinholeCamera::Carmine();
+  std::vector<robot::RgbdFrame> frames;  ///< depth_mm (CV_16UC1, camera's size) and X_WC used
+};
+
+/// Plans a grasp of the target. `views` (optional): the depth images behind the cloud, so that
+/// the fingers go only where a view saw free space. INVALID_ARGUMENT: non-finite target, bad
+/// options, or a view's depth image not CV_16UC1 of the camera's size. NOT_FOUND: no cloud
+/// points near the target, or no feasible grasp (the message counts the reasons).
 absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
                                     const Eigen::Vector3d& target_W,
-                                    const GraspPlannerOptions& options = {});
+                                    const GraspPlannerOptions& options = {},
+                                    const DepthViews* views = nullptr);
 
 /// Whether point p_W lies in the gripper's volume (fingers and palm, inflated by margin_m) at
 /// pose X_WG with the fingers opening_m apart (<= 0: fully open), without the approach sweep.

@@ -1,5 +1,6 @@
 #include "core/grasp/grasp_planner.h"
 
+#include <limits>
 #include <random>
 
 #include "core/grasp/point_cloud.h"
@@ -208,7 +209,8 @@ TEST(GraspPlannerTest, FallsBackToAShallowerContactDepthNearTheTable) {
   const Eigen::Vector3d target_W(0.6, 0.0, 0.012);
   // The box's sides are short: keep them in the cloud (a thin table crop) and estimate their
   // normals at a radius below their height.
-  GraspPlannerOptions options;  // contact depths {0.01, 0.0}
+  GraspPlannerOptions options;
+  options.contact_depths_m = {0.01, 0.0};
   options.table_crop_m = 0.002;
   options.normal_radius_m = 0.006;
   GraspPlannerOptions pad_centre_only = options;
@@ -286,7 +288,7 @@ TEST(GraspPlannerTest, PreShapedFingersFitBetweenAWallAndItsNeighbour) {
   auto open = PlanGrasp(scene.cloud(), target_W, fully_open);
   if (open.ok()) {
     EXPECT_FALSE(open->best.wall_pinch);
-    EXPECT_GT(open->best.target_distance_m, 0.03);
+    EXPECT_GT(open->best.target_distance_m, 0.02);
     EXPECT_DOUBLE_EQ(open->best.opening_m, fully_open.gripper.max_opening_m);
   }
   GraspPlannerOptions options;
@@ -320,6 +322,129 @@ TEST(GraspPlannerTest, WallPinchIsRejectedOnTheSideOfASolid) {
   }
   EXPECT_NEAR(plan->best.width_m, 0.05, 0.004);
   ExpectCollisionFree(*plan, scene.cloud(), options.gripper);
+}
+
+// The far face of a thin wall, where a view saw a sliver of it (0.75 mm either side of y = 0,
+// 6 mm behind the seen face, narrow enough to stay out of the fingers' closing path), at
+// `tilt_deg` to it, finer sampled than the scene.
+void AddFarFaceSliver(Scene* scene, double x0, double height, double tilt_deg,
+                      std::vector<Eigen::Vector3f>* cloud) {
+  *cloud = scene->cloud();
+  const double t = std::tan(tilt_deg * M_PI / 180);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0.0, 0.0002);
+  for (double y = -0.00075; y <= 0.00075 + 1e-9; y += 0.00025) {
+    for (double z = 0.001; z <= height; z += 0.001) {
+      cloud->emplace_back(static_cast<float>(x0 + 0.006 - t * y + noise(rng)),
+                          static_cast<float>(y), static_cast<float>(z));
+    }
+  }
+}
+
+// Where a view saw the wall's far face, a wall pinch is checked against that face's normal: a
+// face 50 degrees off the seen one is no antipodal pinch (the closing axis would be 25 degrees
+// off both), a parallel one is.
+TEST(GraspPlannerTest, WallPinchUsesTheSeenFarFacesNormal) {
+  GraspPlannerOptions options;
+  options.axis_directions = 0;     // point seeds only
+  options.normal_radius_m = 0.004;  // the faces' normals kept apart
+  options.min_width_m = 0.007;      // the sliver, 6 mm behind, is no partner: wall pinches only
+  options.wall_thickness_m = 0.006;  // as thick as the sliver says
+  // 6 mm in front of the seen face: seeds within 11 mm are on it, none on the sliver.
+  const Eigen::Vector3d target_W(0.594, 0.0, 0.07);
+  options.sample_radius_m = 0.011;
+  // Wall pinches seeded on the seen face right in front of the sliver.
+  auto pinches_at_sliver = [](const GraspPlan& plan) {
+    int n = 0;
+    for (const GraspCandidate& candidate : plan.feasible) {
+      n += candidate.wall_pinch && std::abs(candidate.contact_a_W.y()) < 0.002 &&
+           candidate.contact_a_W.x() < 0.602;
+    }
+    return n;
+  };
+  for (double tilt_deg : {0.0, 50.0}) {
+    Scene scene;
+    scene.AddWallFace(0.6, 0.06, 0.08);
+    std::vector<Eigen::Vector3f> cloud;
+    AddFarFaceSliver(&scene, 0.6, 0.08, tilt_deg, &cloud);
+    auto plan = PlanGrasp(cloud, target_W, options);
+    ASSERT_TRUE(plan.ok()) << plan.status();
+    if (tilt_deg == 0) {
+      EXPECT_GT(pinches_at_sliver(*plan), 0) << "parallel far face";
+    } else {
+      EXPECT_EQ(pinches_at_sliver(*plan), 0) << "far face " << tilt_deg << " degrees off";
+    }
+  }
+}
+
+// Depth images of a thin wall (x in [0.600, 0.604], |y| <= 6 cm, z <= 8 cm) on the table,
+// rendered from each eye by ray casting (the fused cloud is then only its -x face).
+DepthViews RenderWallViews(const std::vector<Eigen::Vector3d>& eyes) {
+  DepthViews views;
+  views.camera = geometry::PinholeCamera::Carmine().Scaled(0.25);  // 160x120 suffices
+  for (const Eigen::Vector3d& eye : eyes) {
+    robot::RgbdFrame frame;
+    frame.X_WC = geometry::LookAt(eye, {0.6, 0.0, 0.04});
+    frame.depth_mm = cv::Mat(views.camera.height(), views.camera.width(), CV_16UC1,
+                             cv::Scalar(0));
+    for (int v = 0; v < frame.depth_mm.rows; ++v) {
+      for (int u = 0; u < frame.depth_mm.cols; ++u) {
+        const Eigen::Vector3d ray_C = views.camera.Ray(Eigen::Vector2d(u, v));  // z = 1
+        const Eigen::Vector3d d_W = frame.X_WC.linear() * ray_C;
+        double best = std::numeric_limits<double>::infinity();
+        if (d_W.z() < 0) best = -eye.z() / d_W.z();  // the table
+        for (double x : {0.600, 0.604}) {
+          const double t = (x - eye.x()) / d_W.x();
+          const Eigen::Vector3d p = eye + t * d_W;
+          if (t > 0 && std::abs(p.y()) <= 0.06 && p.z() >= 0 && p.z() <= 0.08) {
+            best = std::min(best, t);
+          }
+        }
+        if (std::isfinite(best)) {
+          frame.depth_mm.at<uint16_t>(v, u) = static_cast<uint16_t>(std::lround(best * 1000));
+        }
+      }
+    }
+    views.frames.push_back(frame);
+  }
+  return views;
+}
+
+// A cloud holds only what the views saw. With one low view from the wall's -x side the space
+// behind the wall (below the wall's shadow line) was never seen, so the pinch's finger there
+// could land in anything: no grasp. A second view from the +x side saw that space empty, and
+// the pinch is planned.
+TEST(GraspPlannerTest, FingersGoOnlyWhereAViewSawFreeSpace) {
+  Scene scene;
+  scene.AddWallFace(0.6, 0.06, 0.08);
+  const Eigen::Vector3d target_W(0.6, 0.0, 0.04);
+  GraspPlannerOptions options;
+  options.sample_radius_m = 0.015;  // seeds well below the wall's top
+  const DepthViews front = RenderWallViews({{0.3, 0.0, 0.09}});
+  auto unseen = PlanGrasp(scene.cloud(), target_W, options, &front);
+  ASSERT_EQ(unseen.status().code(), absl::StatusCode::kNotFound) << unseen.status();
+  EXPECT_NE(unseen.status().message().find("would go where no view saw"), std::string::npos)
+      << unseen.status();
+  EXPECT_EQ(unseen.status().message().find(" 0 would go where no view saw"), std::string::npos)
+      << unseen.status();
+  const DepthViews both = RenderWallViews({{0.3, 0.0, 0.09}, {0.9, 0.0, 0.09}});
+  auto plan = PlanGrasp(scene.cloud(), target_W, options, &both);
+  ASSERT_TRUE(plan.ok()) << plan.status();
+  EXPECT_TRUE(plan->best.wall_pinch);
+  EXPECT_LT(plan->best.target_distance_m, 0.01);
+  ExpectCollisionFree(*plan, scene.cloud(), options.gripper);
+  // The check off: the cloud alone allows the pinch.
+  GraspPlannerOptions off = options;
+  off.max_unobserved_fraction = 1;
+  EXPECT_TRUE(PlanGrasp(scene.cloud(), target_W, off, &front).ok());
+  GraspPlannerOptions bad = options;
+  bad.max_unobserved_fraction = 1.5;
+  EXPECT_EQ(PlanGrasp(scene.cloud(), target_W, bad, &front).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  DepthViews wrong_size = front;
+  wrong_size.frames[0].depth_mm = cv::Mat(10, 10, CV_16UC1, cv::Scalar(500));
+  EXPECT_EQ(PlanGrasp(scene.cloud(), target_W, options, &wrong_size).status().code(),
+            absl::StatusCode::kInvalidArgument);
 }
 
 TEST(GraspPlannerTest, NoFeasibleGraspIsAClearError) {
