@@ -17,6 +17,8 @@
 // same-named keypoint (held, and the keypoint within 2 cm of the segment between the finger
 // contacts). The RESULT line counts the trials where a point was located (grasped or not) and
 // gives their median 3D error.
+// --out DIR writes the reference and every view with its match marked (PNG), and each trial's
+// fused cloud with the true target, the located point and the planned contacts marked (PLY).
 
 #include <algorithm>
 #include <chrono>
@@ -34,6 +36,7 @@
 #include "core/model/best_match.h"
 #include "core/model/descriptor_model.h"
 #include "core/robot/sim_robot.h"
+#include "core/scene/ply_io.h"
 #include "core/scene/scene_log.h"
 #include "core/sim/ground_truth.h"
 #include "core/sim/keypoint_projection.h"
@@ -256,6 +259,11 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const double sample_radius_mm,
                        flags.Double("sample-radius-mm", planner_defaults.sample_radius_m * 1e3,
                                     1.0, 200.0));
+  DON_ASSIGN_OR_RETURN(const int max_samples,
+                       flags.Int("max-samples", planner_defaults.max_samples, 1, 100000));
+  DON_ASSIGN_OR_RETURN(const double max_unobserved_fraction,
+                       flags.Double("max-unobserved-fraction",
+                                    planner_defaults.max_unobserved_fraction, 0.0, 1.0));
   DON_ASSIGN_OR_RETURN(const double normal_radius_mm,
                        flags.Double("normal-radius-mm", planner_defaults.normal_radius_m * 1e3,
                                     1.0, 100.0));
@@ -347,6 +355,8 @@ absl::Status Grasp(const Flags& flags) {
     options.search_min_height_m = search_min_height_mm * 1e-3;
     options.planner.max_antipodal_deg = max_antipodal_deg;
     options.planner.sample_radius_m = sample_radius_mm * 1e-3;
+    options.planner.max_samples = max_samples;
+    options.planner.max_unobserved_fraction = max_unobserved_fraction;
     options.planner.normal_radius_m = normal_radius_mm * 1e-3;
     options.planner.min_width_m = min_width_mm * 1e-3;
     options.planner.wall_thickness_m = wall_thickness_mm * 1e-3;
@@ -441,6 +451,29 @@ absl::Status Grasp(const Flags& flags) {
                   best.approach_from_vertical_deg, best.cost, feasible, feasible >= 20 ? "+" : "",
                   outcome.plan->candidates, outcome.plan->seeds, outcome.plan->wall_pinches);
     }
+    if (!out.empty() && !outcome.cloud_W.empty()) {
+      // The fused cloud (grey) with the ground-truth target (red), the located point (green)
+      // and the planned contacts (blue), for reading a failure in a PLY viewer.
+      scene::PlyData ply;
+      ply.vertices = outcome.cloud_W;
+      ply.colours.assign(ply.vertices.size(), {160, 160, 160});
+      const auto mark = [&ply](const Eigen::Vector3d& p, std::array<unsigned char, 3> colour) {
+        // A 2 mm cube of points, so that the mark shows among the cloud's.
+        for (int i = 0; i < 27; ++i) {
+          const Eigen::Vector3d offset(i % 3 - 1, i / 3 % 3 - 1, i / 9 - 1);
+          ply.vertices.push_back((p + 0.001 * offset).cast<float>());
+          ply.colours.push_back(colour);
+        }
+      };
+      mark(p_WTarget, {255, 0, 0});
+      mark(outcome.p_W, {0, 255, 0});
+      if (outcome.plan) {
+        mark(outcome.plan->best.contact_a_W, {0, 0, 255});
+        mark(outcome.plan->best.contact_b_W, {0, 0, 255});
+      }
+      DON_RETURN_IF_ERROR(
+          scene::WritePly(ply, out / absl::StrFormat("trial_%02d_cloud.ply", trial)));
+    }
     const grasp::GraspPointLatency& latency = outcome.latency;
     std::printf("  latency ms: capture %.0f, inference %.0f, matching %.0f, triangulation %.0f, "
                 "planning %.0f (matching + triangulation + planning %.0f)\n",
@@ -468,8 +501,8 @@ int RunGrasp(int argc, char** argv) {
   auto flags = Flags::Parse(argc, argv, 2,
                             {"model", "reference-scene", "reference-frame", "pixel", "trials",
                              "deformation", "seed", "out", "threshold", "distractors",
-                             "absent-trials", "min-views", "max-antipodal-deg",
-                             "antipodal-scale-deg", "reference-keypoint", "trial-objects",
+                             "max-samples", "max-unobserved-fraction", "absent-trials",
+                             "min-views", "max-antipodal-deg", "antipodal-scale-deg", "reference-keypoint", "trial-objects",
                              "finger-pad-mm", "axis-directions", "contact-depths-mm",
                              "max-reprojection-px", "search-min-height-mm", "sample-radius-mm",
                              "normal-radius-mm", "min-width-mm", "wall-thickness-mm",
