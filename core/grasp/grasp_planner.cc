@@ -78,6 +78,13 @@ absl::Status CheckOptions(const GraspPlannerOptions& o) {
         "(>= 0), free_space_step_m %g (>= 0.001)",
         o.max_unobserved_fraction, o.free_space_margin_m, o.free_space_step_m));
   }
+  if (!(g.pad_length_m > 0 && g.pad_length_m <= g.finger_length_m &&
+        o.min_pad_support_m >= 0 && o.min_pad_support_m <= g.pad_length_m)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "pad_length_m %g must be in (0, the finger length %g] and min_pad_support_m %g in [0, "
+        "pad_length_m]",
+        g.pad_length_m, g.finger_length_m, o.min_pad_support_m));
+  }
   if (!std::isfinite(o.pre_grasp_clearance_m)) {
     return absl::InvalidArgumentError("pre_grasp_clearance_m is not finite");
   }
@@ -344,10 +351,19 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       const Eigen::Matrix3d R_GW = R_WG.transpose();
       const double closing_free = width / 2 + options.contact_margin_m;
       bool cloud_hit = false;
+      // 4b. Pad support: how far along z_G the seen face at the seed contact (y = -width/2)
+      // spans inside the pad, within the pad's width.
+      double support_lo = 0, support_hi = -g.pad_length_m;
       for (const Eigen::Vector3d& p_W : obstacles) {
         const Eigen::Vector3d p_G = R_GW * (p_W - origin);
         // Cheap reject: beyond the fingertips or outside the gripper's extent.
         if (p_G.z() > m) continue;
+        if (p_G.z() <= 0 && p_G.z() >= -g.pad_length_m &&
+            std::abs(p_G.x()) <= g.finger_width_m / 2 &&
+            std::abs(p_G.y() + width / 2) <= options.contact_margin_m) {
+          support_lo = std::min(support_lo, p_G.z());
+          support_hi = std::max(support_hi, p_G.z());
+        }
         for (const BoxG& box : swept) {
           if (box.Contains(p_G, m)) {
             cloud_hit = true;
@@ -363,6 +379,10 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       }
       if (cloud_hit) {
         ++plan.cloud_collisions;
+        continue;
+      }
+      if (support_hi - support_lo < options.min_pad_support_m) {
+        ++plan.unsupported;
         continue;
       }
       // 4c. The fingers' final volumes (their centre planes) and closing paths, seen free?
@@ -540,11 +560,13 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
         "no feasible grasp near the target (%.3f, %.3f, %.3f): %d seeds (%d without an "
         "antipodal partner, %d wider than %.0f mm, %d not antipodal within %.0f deg) and %d "
         "wall pinches, %d gripper poses over %d contact depths (%d hit the table, %d hit the "
-        "cloud, %d would go where no view saw)",
+        "cloud, %d would go where no view saw, %d had the part under less than %.0f mm of a "
+        "pad)",
         target_W.x(), target_W.y(), target_W.z(), plan.seeds, plan.no_opposite_contact,
         plan.too_wide, (g.max_opening_m - 2 * options.contact_margin_m) * 1e3, plan.not_antipodal,
         options.max_antipodal_deg, plan.wall_pinches, plan.candidates, plan.contact_depths_tried,
-        plan.table_collisions, plan.cloud_collisions, plan.unobserved));
+        plan.table_collisions, plan.cloud_collisions, plan.unobserved, plan.unsupported,
+        options.min_pad_support_m * 1e3));
   }
   std::stable_sort(
       feasible.begin(), feasible.end(),

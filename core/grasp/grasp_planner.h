@@ -57,6 +57,10 @@
 //     max(angle(n_q, y), angle(n_q', y)) (normals unsigned) > max_antipodal_deg; any swept box
 //     below table + table_clearance_m; any cloud point in a swept box (inflated by
 //     collision_margin_m) or in the closing sweep outside the contacts (+ contact_margin_m).
+//  4b. Pad support: cloud points of the seed contact's face (within contact_margin_m of it
+//     along y, within the finger's width along x) inside the pad (pad_length_m from the tips)
+//     must span at least min_pad_support_m along z. A contact on a rim's last millimetres,
+//     where the pad would meet the edge with its tip row only, is dropped.
 //  4c. Free space (when given the depth images): a cloud is only what the views saw, and
 //     space no view saw into (under a shoe's tongue, behind a wall seen from one side) is not
 //     known to be free. Points every free_space_step_m over the fingers' final volumes and their
@@ -93,6 +97,7 @@ struct GripperGeometry {
   double finger_thickness_m = 0.01;  ///< along y_G
   double palm_width_m = 0.04;        ///< along x_G
   double palm_depth_m = 0.03;        ///< along z_G
+  double pad_length_m = 0.02;        ///< the fingers' contact pads, from the tips along -z_G
 };
 
 struct GraspPlannerOptions {
@@ -130,6 +135,9 @@ struct GraspPlannerOptions {
   /// shoe scenarios (docs/results.md, session 8), 5 mm did better than the pads' centre (10 mm)
   /// and than 0-2.5 mm: deeper fingertips meet more of the part's surroundings.
   std::vector<double> contact_depths_m = {0.005, 0.0};
+  /// Pad support (step 4b): the seen face at the seed contact must span at least this along
+  /// the approach axis inside the pad; 0 turns the check off.
+  double min_pad_support_m = 0.005;
   /// Free space (step 4c, when PlanGrasp is given the views): at most this fraction of the
   /// samples of the fingers' final volumes and closing paths may be unobserved (no view saw
   /// past them); 1 turns the check off.
@@ -177,7 +185,8 @@ struct GraspPlan {
   int candidates = 0;
   int table_collisions = 0;
   int cloud_collisions = 0;
-  int unobserved = 0;  ///< poses whose fingers would go where no view saw (step 4c)
+  int unsupported = 0;  ///< poses whose pad would hold too little of the part (step 4b)
+  int unobserved = 0;   ///< poses whose fingers would go where no view saw (step 4c)
   int contact_depths_tried = 0;  ///< how many of contact_depths_m were tried
   /// Pairs and poses not checked for collision: their (lowest possible) cost was no better
   /// than 20 feasible candidates' already found. Pairs are tried nearest the target first.

@@ -377,6 +377,40 @@ TEST(GraspPlannerTest, WallPinchUsesTheSeenFarFacesNormal) {
   }
 }
 
+// A wall's rim grasped from above: a contact on the rim's last millimetres would meet the pad
+// with its tip only. With the pad-support check on, every contact is far enough below the rim
+// for the wall to fill 5 mm of the pad; off, the planner takes contacts on the rim itself.
+TEST(GraspPlannerTest, PadsHoldAtLeastMinPadSupportOfTheWall) {
+  Scene scene;
+  scene.AddWallFace(0.6, 0.06, 0.08);
+  double rim = 0;
+  for (const Eigen::Vector3f& p : scene.cloud()) rim = std::max(rim, static_cast<double>(p.z()));
+  const Eigen::Vector3d target_W(0.6, 0.0, rim);
+  GraspPlannerOptions options;
+  options.contact_depths_m = {0.002};  // fingertips 2 mm past the contacts
+  options.max_approach_from_vertical_deg = 10;  // from above
+  options.axis_directions = 0;
+  double highest_on = -1, highest_off = -1;
+  for (double support : {0.0, 0.005}) {
+    options.min_pad_support_m = support;
+    auto plan = PlanGrasp(scene.cloud(), target_W, options);
+    ASSERT_TRUE(plan.ok()) << plan.status();
+    for (const GraspCandidate& candidate : plan->feasible) {
+      (support > 0 ? highest_on : highest_off) =
+          std::max(support > 0 ? highest_on : highest_off, candidate.contact_a_W.z());
+    }
+    if (support > 0) EXPECT_GT(plan->unsupported, 0);
+  }
+  // The wall fills the pad from 2 mm below the contact up to the rim: 5 mm needs the contact
+  // 3 mm below the rim (less the cloud's 0.5 mm noise and the points' spacing).
+  EXPECT_LT(highest_on, rim - 0.0015);
+  EXPECT_GT(highest_off, rim - 0.0015);
+  GraspPlannerOptions bad;
+  bad.min_pad_support_m = 0.03;  // longer than the pad
+  EXPECT_EQ(PlanGrasp(scene.cloud(), target_W, bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 // Depth images of a thin wall (x in [0.600, 0.604], |y| <= 6 cm, z <= 8 cm) on the table,
 // rendered from each eye by ray casting (the fused cloud is then only its -x face).
 DepthViews RenderWallViews(const std::vector<Eigen::Vector3d>& eyes) {
