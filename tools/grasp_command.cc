@@ -264,6 +264,9 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const double max_unobserved_fraction,
                        flags.Double("max-unobserved-fraction",
                                     planner_defaults.max_unobserved_fraction, 0.0, 1.0));
+  DON_ASSIGN_OR_RETURN(const double min_pad_support_mm,
+                       flags.Double("min-pad-support-mm",
+                                    planner_defaults.min_pad_support_m * 1e3, 0.0, 20.0));
   DON_ASSIGN_OR_RETURN(const double normal_radius_mm,
                        flags.Double("normal-radius-mm", planner_defaults.normal_radius_m * 1e3,
                                     1.0, 100.0));
@@ -357,6 +360,7 @@ absl::Status Grasp(const Flags& flags) {
     options.planner.sample_radius_m = sample_radius_mm * 1e-3;
     options.planner.max_samples = max_samples;
     options.planner.max_unobserved_fraction = max_unobserved_fraction;
+    options.planner.min_pad_support_m = min_pad_support_mm * 1e-3;
     options.planner.normal_radius_m = normal_radius_mm * 1e-3;
     options.planner.min_width_m = min_width_mm * 1e-3;
     options.planner.wall_thickness_m = wall_thickness_mm * 1e-3;
@@ -433,7 +437,7 @@ absl::Status Grasp(const Flags& flags) {
                 located ? errors_mm.back() : NAN,
                 contact_mm, finger_mm,
                 !outcome.executed        ? "not executed"
-                : !outcome.grasp.contact ? "no contact"
+                : !outcome.grasp.contact ? ("no contact: " + outcome.grasp.detail).c_str()
                 : !outcome.grasp.held    ? ("not held: " + outcome.grasp.detail).c_str()
                                          : ("held " + outcome.grasp.object_name).c_str(),
                 success ? "SUCCESS" : "failed",
@@ -501,7 +505,8 @@ int RunGrasp(int argc, char** argv) {
   auto flags = Flags::Parse(argc, argv, 2,
                             {"model", "reference-scene", "reference-frame", "pixel", "trials",
                              "deformation", "seed", "out", "threshold", "distractors",
-                             "max-samples", "max-unobserved-fraction", "absent-trials",
+                             "max-samples", "max-unobserved-fraction", "min-pad-support-mm",
+                             "absent-trials",
                              "min-views", "max-antipodal-deg", "antipodal-scale-deg", "reference-keypoint", "trial-objects",
                              "finger-pad-mm", "axis-directions", "contact-depths-mm",
                              "max-reprojection-px", "search-min-height-mm", "sample-radius-mm",
