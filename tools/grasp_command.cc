@@ -259,6 +259,7 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const double sample_radius_mm,
                        flags.Double("sample-radius-mm", planner_defaults.sample_radius_m * 1e3,
                                     1.0, 200.0));
+  DON_ASSIGN_OR_RETURN(const int views, flags.Int("views", 4, 1, 16));
   DON_ASSIGN_OR_RETURN(const int max_samples,
                        flags.Int("max-samples", planner_defaults.max_samples, 1, 100000));
   DON_ASSIGN_OR_RETURN(const double max_unobserved_fraction,
@@ -370,7 +371,13 @@ absl::Status Grasp(const Flags& flags) {
     options.planner.axis_directions = axis_directions;
     if (!contact_depths_m.empty()) options.planner.contact_depths_m = contact_depths_m;
     const Eigen::Vector3d centre = w.workspace_centre_W() + Eigen::Vector3d(0, 0, 0.05);
-    for (double azimuth : {0.0, 1.6, 3.14, 4.7}) {
+    // The search views: 4 by default at these azimuths (as before --views), else evenly spaced.
+    std::vector<double> azimuths = {0.0, 1.6, 3.14, 4.7};
+    if (views != 4) {
+      azimuths.clear();
+      for (int k = 0; k < views; ++k) azimuths.push_back(2 * M_PI * k / views);
+    }
+    for (double azimuth : azimuths) {
       const Eigen::Vector3d eye =
           centre + 0.55 * Eigen::Vector3d(std::cos(0.9) * std::cos(azimuth + M_PI),
                                           std::cos(0.9) * std::sin(azimuth + M_PI), std::sin(0.9));
@@ -506,7 +513,7 @@ int RunGrasp(int argc, char** argv) {
                             {"model", "reference-scene", "reference-frame", "pixel", "trials",
                              "deformation", "seed", "out", "threshold", "distractors",
                              "max-samples", "max-unobserved-fraction", "min-pad-support-mm",
-                             "absent-trials",
+                             "views", "absent-trials",
                              "min-views", "max-antipodal-deg", "antipodal-scale-deg", "reference-keypoint", "trial-objects",
                              "finger-pad-mm", "axis-directions", "contact-depths-mm",
                              "max-reprojection-px", "search-min-height-mm", "sample-radius-mm",
