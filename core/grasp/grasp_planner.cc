@@ -293,13 +293,16 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
     }
     const Eigen::Vector3d c = 0.5 * (q + q2);
     const double target_distance = DistanceToSegment(target_W, q, q2);
-    // Bound: no pose of this pair costs less than this (the most downward approach
-    // perpendicular to y is asin(|y_z|) from vertical); once kKept candidates cost less, skip.
-    const double lower_bound =
-        target_distance / options.target_distance_scale_m +
-        antipodal_deg / options.antipodal_scale_deg +
-        options.approach_weight * std::asin(std::min(std::abs(y.z()), 1.0)) * kDegPerRad / 90.0 +
-        (wall_pinch ? options.wall_pinch_cost : 0.0);
+    // 5's cost of a pose of this pair, known before the collision checks.
+    auto cost_at = [&](double from_vertical_deg) {
+      return target_distance / options.target_distance_scale_m +
+             antipodal_deg / options.antipodal_scale_deg +
+             options.approach_weight * from_vertical_deg / 90.0 +
+             (wall_pinch ? options.wall_pinch_cost : 0.0);
+    };
+    // Bound: no pose of this pair costs less than its most downward approach perpendicular to
+    // y (asin(|y_z|) from vertical); once kKept candidates cost less, skip the pair.
+    const double lower_bound = cost_at(std::asin(std::min(std::abs(y.z()), 1.0)) * kDegPerRad);
     if (static_cast<int>(kept_costs.size()) >= kKept && lower_bound >= kept_costs.top()) {
       ++plan.bounded;
       return;
@@ -321,10 +324,7 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       const Eigen::Vector3d z = std::cos(theta) * e1 + std::sin(theta) * e2;
       const double from_vertical_deg = std::acos(std::clamp(-z.z(), -1.0, 1.0)) * kDegPerRad;
       if (from_vertical_deg > options.max_approach_from_vertical_deg + 1e-9) continue;
-      const double cost = target_distance / options.target_distance_scale_m +
-                          antipodal_deg / options.antipodal_scale_deg +
-                          options.approach_weight * from_vertical_deg / 90.0 +
-                          (wall_pinch ? options.wall_pinch_cost : 0.0);
+      const double cost = cost_at(from_vertical_deg);
       if (static_cast<int>(kept_costs.size()) >= kKept && cost >= kept_costs.top()) {
         ++plan.bounded;
         continue;
