@@ -260,6 +260,9 @@ absl::Status Grasp(const Flags& flags) {
                        flags.Double("sample-radius-mm", planner_defaults.sample_radius_m * 1e3,
                                     1.0, 200.0));
   DON_ASSIGN_OR_RETURN(const int views, flags.Int("views", 4, 1, 16));
+  DON_ASSIGN_OR_RETURN(const double collision_margin_mm,
+                       flags.Double("collision-margin-mm",
+                                    planner_defaults.collision_margin_m * 1e3, 0.0, 20.0));
   DON_ASSIGN_OR_RETURN(const int max_samples,
                        flags.Int("max-samples", planner_defaults.max_samples, 1, 100000));
   DON_ASSIGN_OR_RETURN(const double max_unobserved_fraction,
@@ -362,6 +365,7 @@ absl::Status Grasp(const Flags& flags) {
     options.planner.max_samples = max_samples;
     options.planner.max_unobserved_fraction = max_unobserved_fraction;
     options.planner.min_pad_support_m = min_pad_support_mm * 1e-3;
+    options.planner.collision_margin_m = collision_margin_mm * 1e-3;
     options.planner.normal_radius_m = normal_radius_mm * 1e-3;
     options.planner.min_width_m = min_width_mm * 1e-3;
     options.planner.wall_thickness_m = wall_thickness_mm * 1e-3;
@@ -513,7 +517,7 @@ int RunGrasp(int argc, char** argv) {
                             {"model", "reference-scene", "reference-frame", "pixel", "trials",
                              "deformation", "seed", "out", "threshold", "distractors",
                              "max-samples", "max-unobserved-fraction", "min-pad-support-mm",
-                             "views", "absent-trials",
+                             "views", "collision-margin-mm", "absent-trials",
                              "min-views", "max-antipodal-deg", "antipodal-scale-deg", "reference-keypoint", "trial-objects",
                              "finger-pad-mm", "axis-directions", "contact-depths-mm",
                              "max-reprojection-px", "search-min-height-mm", "sample-radius-mm",
