@@ -542,9 +542,18 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
     }
   }
   // Pairs nearest the target first, so that the bound in add_candidates skips most of the rest.
-  std::stable_sort(pairs.begin(), pairs.end(), [&](const ContactPair& a, const ContactPair& b) {
-    return DistanceToSegment(target_W, a.q, a.q2) < DistanceToSegment(target_W, b.q, b.q2);
-  });
+  {
+    std::vector<std::pair<double, size_t>> order(pairs.size());
+    for (size_t i = 0; i < pairs.size(); ++i) {
+      order[i] = {DistanceToSegment(target_W, pairs[i].q, pairs[i].q2), i};
+    }
+    std::stable_sort(order.begin(), order.end(),
+                     [](const auto& a, const auto& b) { return a.first < b.first; });
+    std::vector<ContactPair> sorted;
+    sorted.reserve(pairs.size());
+    for (const auto& [distance, i] : order) sorted.push_back(pairs[i]);
+    pairs = std::move(sorted);
+  }
   // The contact depths in order; a shallower one only when nothing is feasible at the deeper.
   for (double depth : options.contact_depths_m) {
     contact_depth = depth;
