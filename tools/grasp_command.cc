@@ -271,6 +271,12 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const double min_pad_support_mm,
                        flags.Double("min-pad-support-mm",
                                     planner_defaults.min_pad_support_m * 1e3, 0.0, 20.0));
+  DON_ASSIGN_OR_RETURN(const double max_pad_normal_deg,
+                       flags.Double("max-pad-normal-deg", planner_defaults.max_pad_normal_deg,
+                                    1.0, 90.0));
+  DON_ASSIGN_OR_RETURN(const double pad_compliance_mm,
+                       flags.Double("pad-compliance-mm", planner_defaults.pad_compliance_m * 1e3,
+                                    0.0, 20.0));
   DON_ASSIGN_OR_RETURN(const double normal_radius_mm,
                        flags.Double("normal-radius-mm", planner_defaults.normal_radius_m * 1e3,
                                     1.0, 100.0));
@@ -365,6 +371,8 @@ absl::Status Grasp(const Flags& flags) {
     options.planner.max_samples = max_samples;
     options.planner.max_unobserved_fraction = max_unobserved_fraction;
     options.planner.min_pad_support_m = min_pad_support_mm * 1e-3;
+    options.planner.max_pad_normal_deg = max_pad_normal_deg;
+    options.planner.pad_compliance_m = pad_compliance_mm * 1e-3;
     options.planner.collision_margin_m = collision_margin_mm * 1e-3;
     options.planner.normal_radius_m = normal_radius_mm * 1e-3;
     options.planner.min_width_m = min_width_mm * 1e-3;
@@ -458,11 +466,12 @@ absl::Status Grasp(const Flags& flags) {
       const grasp::GraspCandidate& best = outcome.plan->best;
       // GraspPlan::feasible keeps the best 20 at most.
       const int feasible = static_cast<int>(outcome.plan->feasible.size());
-      std::printf("  plan: %s, width %.1f mm (opening %.0f mm), antipodal %.0f deg, %.1f mm "
-                  "from the located point, approach %.0f deg from vertical, cost %.2f; %d%s "
+      std::printf("  plan: %s, width %.1f mm (opening %.0f mm), antipodal %.0f deg, pads %.0f deg "
+                  "(%d+ rays), %.1f mm from the located point, approach %.0f deg from vertical, cost %.2f; %d%s "
                   "feasible of %d poses (%d seeds, %d wall pinches)\n",
                   best.wall_pinch ? "wall pinch" : "pair", 1e3 * best.width_m,
-                  1e3 * best.opening_m, best.antipodal_deg, 1e3 * best.target_distance_m,
+                  1e3 * best.opening_m, best.antipodal_deg, best.pad_normal_deg, best.pad_rays,
+                  1e3 * best.target_distance_m,
                   best.approach_from_vertical_deg, best.cost, feasible, feasible >= 20 ? "+" : "",
                   outcome.plan->candidates, outcome.plan->seeds, outcome.plan->wall_pinches);
     }
@@ -517,6 +526,7 @@ int RunGrasp(int argc, char** argv) {
                             {"model", "reference-scene", "reference-frame", "pixel", "trials",
                              "deformation", "seed", "out", "threshold", "distractors",
                              "max-samples", "max-unobserved-fraction", "min-pad-support-mm",
+                             "max-pad-normal-deg", "pad-compliance-mm",
                              "views", "collision-margin-mm", "absent-trials",
                              "min-views", "max-antipodal-deg", "antipodal-scale-deg",
                              "reference-keypoint", "trial-objects",

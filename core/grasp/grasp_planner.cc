@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <exception>
+#include <limits>
 #include <numeric>
 #include <queue>
 #include <random>
@@ -54,6 +55,66 @@ double DistanceToSegment(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
   return (p - (a + t * ab)).norm();
 }
 
+// Step 4d: one pad closing on the cloud. side +1: the finger at +y_G, moving along -y_G.
+struct PadContact {
+  bool touched = false;
+  int rays = 0;
+  double normal_deg = 0;  // the patch's mean normal off the closing axis
+};
+PadContact ClosePad(const std::vector<Eigen::Vector3d>& points,
+                    const std::vector<Eigen::Vector3d>& unit_normals,
+                    const Eigen::Matrix3d& R_GW, const Eigen::Vector3d& origin_W, double side,
+                    double half_opening, const GripperGeometry& g,
+                    const GraspPlannerOptions& o) {
+  const double spacing = o.pad_ray_spacing_m, r = o.pad_ray_radius_m;
+  const int nx = 1 + static_cast<int>(std::ceil(g.finger_width_m / spacing - 1e-9));
+  const int nz = 1 + static_cast<int>(std::ceil(g.pad_length_m / spacing - 1e-9));
+  const double dx = g.finger_width_m / (nx - 1), dz = g.pad_length_m / (nz - 1);
+  const double max_travel = 2 * half_opening;
+  // Per ray: the travel to its first touch and the normal there.
+  std::vector<double> travel(nx * nz, std::numeric_limits<double>::infinity());
+  std::vector<Eigen::Vector3d> touched(nx * nz, Eigen::Vector3d::Zero());
+  for (size_t j = 0; j < points.size(); ++j) {
+    const Eigen::Vector3d p_G = R_GW * (points[j] - origin_W);
+    const double x = p_G.x() + g.finger_width_m / 2, z = -p_G.z();
+    if (x < -r || x > g.finger_width_m + r || z < -r || z > g.pad_length_m + r) continue;
+    const double t = half_opening - side * p_G.y();
+    if (t < 0 || t > max_travel) continue;
+    const int i_lo = std::max(0, static_cast<int>(std::ceil((x - r) / dx))),
+              i_hi = std::min(nx - 1, static_cast<int>(std::floor((x + r) / dx)));
+    const int k_lo = std::max(0, static_cast<int>(std::ceil((z - r) / dz))),
+              k_hi = std::min(nz - 1, static_cast<int>(std::floor((z + r) / dz)));
+    for (int i = i_lo; i <= i_hi; ++i) {
+      for (int k = k_lo; k <= k_hi; ++k) {
+        if (std::hypot(x - i * dx, z - k * dz) > r) continue;
+        const int ray = i * nz + k;
+        if (t < travel[ray]) {
+          travel[ray] = t;
+          touched[ray] = unit_normals[j];
+        }
+      }
+    }
+  }
+  PadContact contact;
+  const double first = *std::min_element(travel.begin(), travel.end());
+  if (!std::isfinite(first)) return contact;
+  contact.touched = true;
+  const Eigen::Vector3d toward_pad = side * R_GW.row(1).transpose();  // y_G in W, times side
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  for (size_t ray = 0; ray < travel.size(); ++ray) {
+    if (!std::isfinite(travel[ray]) || travel[ray] > first + o.pad_compliance_m) continue;
+    const Eigen::Vector3d& n = touched[ray];
+    if (!n.allFinite()) continue;
+    sum += n.dot(toward_pad) >= 0 ? n : Eigen::Vector3d(-n);
+    ++contact.rays;
+  }
+  contact.normal_deg =
+      sum.norm() > 1e-9
+          ? std::acos(std::clamp(sum.normalized().dot(toward_pad), -1.0, 1.0)) * kDegPerRad
+          : 90.0;
+  return contact;
+}
+
 absl::Status CheckOptions(const GraspPlannerOptions& o) {
   const GripperGeometry& g = o.gripper;
   if (!(g.max_opening_m > 0 && g.finger_length_m > 0 && g.finger_width_m > 0 &&
@@ -84,6 +145,13 @@ absl::Status CheckOptions(const GraspPlannerOptions& o) {
         "pad_length_m %g must be in (0, the finger length %g] and min_pad_support_m %g in [0, "
         "pad_length_m]",
         g.pad_length_m, g.finger_length_m, o.min_pad_support_m));
+  }
+  if (!(o.max_pad_normal_deg > 0 && o.pad_ray_spacing_m >= 0.001 && o.pad_ray_radius_m > 0 &&
+        o.pad_compliance_m >= 0)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "bad pad-contact options: max_pad_normal_deg %g (> 0), pad_ray_spacing_m %g (>= 0.001), "
+        "pad_ray_radius_m %g (> 0), pad_compliance_m %g (>= 0)",
+        o.max_pad_normal_deg, o.pad_ray_spacing_m, o.pad_ray_radius_m, o.pad_compliance_m));
   }
   if (!std::isfinite(o.pre_grasp_clearance_m)) {
     return absl::InvalidArgumentError("pre_grasp_clearance_m is not finite");
@@ -205,6 +273,15 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   std::vector<Eigen::Vector3d> local_points;
   local_points.reserve(local->size());
   for (const pcl::PointXYZ& p : *local) local_points.emplace_back(p.x, p.y, p.z);
+  // Unit normals (NaN where PCL had too few neighbours), for step 4d.
+  std::vector<Eigen::Vector3d> local_normals;
+  local_normals.reserve(local->size());
+  for (const pcl::Normal& n : normals) {
+    const Eigen::Vector3d v(n.normal_x, n.normal_y, n.normal_z);
+    local_normals.push_back(v.allFinite() && v.norm() > 0.5
+                                ? Eigen::Vector3d(v.normalized())
+                                : Eigen::Vector3d::Constant(std::nan("")));
+  }
   auto point = [&](int i) -> const Eigen::Vector3d& { return local_points[i]; };
   auto normal = [&](int i) {
     const pcl::Normal& n = normals[i];
@@ -403,6 +480,24 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
           continue;
         }
       }
+      // 4d. The pads' contact patches on the cloud.
+      double pad_normal_deg = 0;
+      int pad_rays = 0;
+      if (options.max_pad_normal_deg < 90) {
+        pad_rays = std::numeric_limits<int>::max();
+        bool slips = false;
+        for (double side : {1.0, -1.0}) {
+          const PadContact pad = ClosePad(local_points, local_normals, R_GW, origin, side,
+                                          half_opening, g, options);
+          if (!pad.touched || pad.normal_deg > options.max_pad_normal_deg) slips = true;
+          pad_normal_deg = std::max(pad_normal_deg, pad.normal_deg);
+          pad_rays = std::min(pad_rays, pad.rays);
+        }
+        if (slips) {
+          ++plan.pad_slips;
+          continue;
+        }
+      }
       // 5. Score.
       GraspCandidate candidate;
       candidate.X_WG.linear() = R_WG;
@@ -415,6 +510,8 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       candidate.target_distance_m = target_distance;
       candidate.approach_from_vertical_deg = from_vertical_deg;
       candidate.wall_pinch = wall_pinch;
+      candidate.pad_normal_deg = pad_normal_deg;
+      candidate.pad_rays = pad_rays;
       candidate.cost = cost;
       feasible.push_back(candidate);
       kept_costs.push(candidate.cost);
@@ -570,12 +667,12 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
         "antipodal partner, %d wider than %.0f mm, %d not antipodal within %.0f deg) and %d "
         "wall pinches, %d gripper poses over %d contact depths (%d hit the table, %d hit the "
         "cloud, %d would go where no view saw, %d had the part under less than %.0f mm of a "
-        "pad)",
+        "pad, %d would slip or close on nothing)",
         target_W.x(), target_W.y(), target_W.z(), plan.seeds, plan.no_opposite_contact,
         plan.too_wide, (g.max_opening_m - 2 * options.contact_margin_m) * 1e3, plan.not_antipodal,
         options.max_antipodal_deg, plan.wall_pinches, plan.candidates, plan.contact_depths_tried,
         plan.table_collisions, plan.cloud_collisions, plan.unobserved, plan.unsupported,
-        options.min_pad_support_m * 1e3));
+        options.min_pad_support_m * 1e3, plan.pad_slips));
   }
   std::stable_sort(
       feasible.begin(), feasible.end(),

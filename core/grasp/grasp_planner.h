@@ -67,6 +67,15 @@
 //     closing paths count as seen free when some view's depth ray passed them (the view's depth
 //     at their projection is beyond them by free_space_margin_m); a pose where more than
 //     max_unobserved_fraction of them are unseen is dropped.
+//  4d. Pad contacts (max_pad_normal_deg < 90): each finger's pad closes on the cloud as the
+//     simulated pad does. Rays every pad_ray_spacing_m over the pad (finger_width_m across,
+//     pad_length_m from the tip) move along the closing axis; a ray touches the first cloud
+//     point within pad_ray_radius_m of it; the patch is every ray within pad_compliance_m of
+//     the pad's first touch. The patch's mean normal (turned to face the pad) is the direction of
+//     the pad's contact force; a pose where it is more than max_pad_normal_deg off the closing
+//     axis for either pad would slip, and one where a pad touches nothing would close on
+//     nothing. The normals at two points (step 4) miss a pad that meets a curved rim or a
+//     sloping face beside the contact.
 //  5. Cost (lower is better): d / target_distance_scale_m + antipodal / antipodal_scale_deg
 //     + approach_weight * (angle from vertical / 90 degrees) (+ wall_pinch_cost for a wall
 //     pinch), where d is the distance from the target to the contact segment [q, q']. It is
@@ -144,6 +153,15 @@ struct GraspPlannerOptions {
   double max_unobserved_fraction = 0.2;
   double free_space_margin_m = 0.003;  ///< seen free: at least this in front of the depth
   double free_space_step_m = 0.005;    ///< sample spacing in the fingers' volumes
+  /// Pad contacts (step 4d): the most either pad's predicted contact force may lean off the
+  /// closing axis; >= 90 turns the check off. Below the simulated friction cone (34 degrees)
+  /// by the cloud's normal noise.
+  double max_pad_normal_deg = 30.0;
+  double pad_ray_spacing_m = 0.005;  ///< the pad's rays (the simulated pad's spacing)
+  double pad_ray_radius_m = 0.0025;  ///< cloud points this near a ray stop it
+  /// Rays within this of the pad's first touch are in the patch: the pad's give plus the
+  /// cloud's noise.
+  double pad_compliance_m = 0.003;
   double target_distance_scale_m = 0.01;
   double antipodal_scale_deg = 10.0;
   double approach_weight = 0.5;
@@ -163,6 +181,10 @@ struct GraspCandidate {
   /// assumed wall_thickness_m behind the seed; for a side-by-side pair both contacts are at the
   /// pair's midpoint, width_m apart along the closing axis.
   bool wall_pinch = false;
+  /// Step 4d: the larger angle of the two pads' predicted contact forces off the closing axis
+  /// (0 when the check is off).
+  double pad_normal_deg = 0;
+  int pad_rays = 0;  ///< step 4d: the rays in the smaller of the two predicted patches
   double cost = 0;
 };
 
@@ -187,6 +209,8 @@ struct GraspPlan {
   int cloud_collisions = 0;
   int unsupported = 0;  ///< poses whose pad would hold too little of the part (step 4b)
   int unobserved = 0;   ///< poses whose fingers would go where no view saw (step 4c)
+  /// Poses whose pads would close on nothing or slip (step 4d).
+  int pad_slips = 0;
   int contact_depths_tried = 0;  ///< how many of contact_depths_m were tried
   /// Pairs and poses not checked for collision: their (lowest possible) cost was no better
   /// than 20 feasible candidates' already found. Pairs are tried nearest the target first.

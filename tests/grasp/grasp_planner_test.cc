@@ -62,6 +62,16 @@ class Scene {
       for (double z = kSpacing; z <= height; z += kSpacing) Add({x0, y, z});
     }
   }
+  // A ramp on the face y = y0 of a box (x0 <= x <= x1): from z_lo to z_hi the surface leans out
+  // to y0 + protrusion at z_hi, then steps back to the face.
+  void AddRamp(double x0, double x1, double y0, double z_lo, double z_hi, double protrusion) {
+    for (double x = x0; x <= x1 + 1e-9; x += kSpacing) {
+      for (double z = z_lo; z <= z_hi + 1e-9; z += kSpacing / 2) {
+        Add({x, y0 + protrusion * (z - z_lo) / (z_hi - z_lo), z});
+      }
+      for (double dy = 0; dy < protrusion; dy += kSpacing / 2) Add({x, y0 + dy, z_hi});
+    }
+  }
   const std::vector<Eigen::Vector3f>& cloud() const { return cloud_; }
 
  private:
@@ -350,6 +360,7 @@ TEST(GraspPlannerTest, WallPinchUsesTheSeenFarFacesNormal) {
   options.normal_radius_m = 0.004;  // the faces' normals kept apart
   options.min_width_m = 0.007;      // the sliver, 6 mm behind, is no partner: wall pinches only
   options.wall_thickness_m = 0.006;  // as thick as the sliver says
+  options.max_pad_normal_deg = 90;   // step 2c alone (4d's pads, 20 mm wide, meet the sliver)
   // 6 mm in front of the seen face: seeds within 11 mm are on it, none on the sliver.
   const Eigen::Vector3d target_W(0.594, 0.0, 0.07);
   options.sample_radius_m = 0.011;
@@ -368,7 +379,7 @@ TEST(GraspPlannerTest, WallPinchUsesTheSeenFarFacesNormal) {
     std::vector<Eigen::Vector3f> cloud;
     AddFarFaceSliver(&scene, 0.6, 0.08, tilt_deg, &cloud);
     auto plan = PlanGrasp(cloud, target_W, options);
-    ASSERT_TRUE(plan.ok()) << plan.status();
+    ASSERT_TRUE(plan.ok()) << "tilt " << tilt_deg << ": " << plan.status();
     if (tilt_deg == 0) {
       EXPECT_GT(pinches_at_sliver(*plan), 0) << "parallel far face";
     } else {
@@ -478,6 +489,54 @@ TEST(GraspPlannerTest, FingersGoOnlyWhereAViewSawFreeSpace) {
   DepthViews wrong_size = front;
   wrong_size.frames[0].depth_mm = cv::Mat(10, 10, CV_16UC1, cv::Scalar(500));
   EXPECT_EQ(PlanGrasp(scene.cloud(), target_W, options, &wrong_size).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+// A thin box with a ramp on one face, just above the target: the two points' normals (step 4)
+// are antipodal, but a pad reaching up over the ramp would first touch its edge, whose surface
+// leans off the closing axis (40 degrees; about 20 in the cloud's normals at the edge), and
+// slip. With the pad-contact check (step 4d, here at 15 degrees) no feasible grasp's pad reaches
+// the ramp's edge on that side; without it, the best one does.
+TEST(GraspPlannerTest, PadsThatWouldMeetASlopeFirstAreDropped) {
+  Scene scene;
+  scene.AddBox({0.6, 0.0}, {0.06, 0.02, 0.06});
+  const double ramp_lo = 0.028, ramp_hi = 0.034, protrusion = 0.005;
+  scene.AddRamp(0.57, 0.63, 0.01, ramp_lo, ramp_hi, protrusion);
+  const Eigen::Vector3d target_W(0.6, 0.01, 0.025);
+  GraspPlannerOptions options;
+  options.max_approach_from_vertical_deg = 5;  // from above: the pads span a height range
+  options.normal_radius_m = 0.005;             // the ramp's own normals
+  options.contact_margin_m = 0.006;            // the ramp is within the closing sweep's margin
+  options.wall_thickness_m = 0;
+  options.axis_directions = 0;
+  // Whether a candidate closes across the ramp's face (the box's thin way) with a pad reaching
+  // over the ramp's edge.
+  auto pad_meets_ramp = [&](const GraspCandidate& candidate) {
+    const double tip_z = candidate.X_WG.translation().z();
+    return AngleDeg(candidate.X_WG.linear().col(1), Eigen::Vector3d::UnitY()) < 30 &&
+           tip_z <= ramp_hi &&
+           ramp_hi <= tip_z + options.gripper.pad_length_m + options.pad_ray_radius_m;
+  };
+  options.max_pad_normal_deg = 90;
+  auto without = PlanGrasp(scene.cloud(), target_W, options);
+  ASSERT_TRUE(without.ok()) << without.status();
+  EXPECT_TRUE(pad_meets_ramp(without->best)) << without->X_WG.translation().transpose();
+  EXPECT_EQ(without->pad_slips, 0);
+  options.max_pad_normal_deg = 15;
+  auto with = PlanGrasp(scene.cloud(), target_W, options);
+  ASSERT_TRUE(with.ok()) << with.status();
+  EXPECT_GT(with->pad_slips, 0);
+  for (const GraspCandidate& candidate : with->feasible) {
+    EXPECT_FALSE(pad_meets_ramp(candidate))
+        << candidate.X_WG.translation().transpose() << ", closing "
+        << candidate.X_WG.linear().col(1).transpose() << ", pads " << candidate.pad_normal_deg;
+    EXPECT_LE(candidate.pad_normal_deg, 15);
+    EXPECT_GT(candidate.pad_rays, 0);
+  }
+  ExpectCollisionFree(*with, scene.cloud(), options.gripper);
+  GraspPlannerOptions bad;
+  bad.pad_ray_spacing_m = 0;
+  EXPECT_EQ(PlanGrasp(scene.cloud(), target_W, bad).status().code(),
             absl::StatusCode::kInvalidArgument);
 }
 
