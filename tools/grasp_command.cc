@@ -461,6 +461,27 @@ absl::Status Grasp(const Flags& flags) {
                                          : ("held " + outcome.grasp.object_name).c_str(),
                 success ? "SUCCESS" : "failed",
                 outcome.detail.empty() ? "" : (" (" + outcome.detail + ")").c_str());
+    {
+      // Each view's match and, where a point was triangulated, its errors there: which views
+      // agreed, for reading a failure.
+      std::string line = "  views:";
+      for (size_t i = 0; i < outcome.views.size(); ++i) {
+        const grasp::ViewMatch& view = outcome.views[i];
+        absl::StrAppendFormat(&line, " %d: d %.3f%s", static_cast<int>(i), view.match.distance,
+                              view.accepted ? "" : " (over the threshold)");
+        if (!view.p_W_depth) absl::StrAppend(&line, ", no depth");
+        if (outcome.point && i < outcome.point->reprojection_error_px.size()) {
+          const bool in = std::find(outcome.point->inlier_views.begin(),
+                                    outcome.point->inlier_views.end(),
+                                    static_cast<int>(i)) != outcome.point->inlier_views.end();
+          absl::StrAppendFormat(&line, ", %s %.0f px / %.0f mm", in ? "in" : "out",
+                                outcome.point->reprojection_error_px[i],
+                                1e3 * outcome.point->depth_error_m[i]);
+        }
+        absl::StrAppend(&line, i + 1 < outcome.views.size() ? ";" : "");
+      }
+      std::printf("%s\n", line.c_str());
+    }
     if (outcome.plan) {
       // The planned grasp, for reading failures: where it closes relative to the located point.
       const grasp::GraspCandidate& best = outcome.plan->best;
