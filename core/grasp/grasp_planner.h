@@ -67,15 +67,15 @@
 //     closing paths count as seen free when some view's depth ray passed them (the view's depth
 //     at their projection is beyond them by free_space_margin_m); a pose where more than
 //     max_unobserved_fraction of them are unseen is dropped.
-//  4d. Pad contacts (max_pad_normal_deg < 90): each finger's pad closes on the cloud as the
-//     simulated pad does. Rays every pad_ray_spacing_m over the pad (finger_width_m across,
-//     pad_length_m from the tip) move along the closing axis; a ray touches the first cloud
-//     point within pad_ray_radius_m of it; the patch is every ray within pad_compliance_m of
-//     the pad's first touch. The patch's mean normal (turned to face the pad) is the direction of
-//     the pad's contact force; a pose where it is more than max_pad_normal_deg off the closing
-//     axis for either pad would slip, and one where a pad touches nothing would close on
-//     nothing. The normals at two points (step 4) miss a pad that meets a curved rim or a
-//     sloping face beside the contact.
+//  4d. Pad contacts (max_pad_normal_deg < 90; off by default): each finger's pad closes on the
+//     cloud as the simulated pad does. Rays every pad_ray_spacing_m over the pad
+//     (finger_width_m across, pad_length_m from the tip) move along the closing axis; a ray
+//     touches the first cloud point within pad_ray_radius_m of it; the patch is every ray within
+//     pad_compliance_m of the pad's first touch. The patch's mean normal (turned to face the
+//     pad) is the direction of the pad's contact force; a pose where it is more than
+//     max_pad_normal_deg off the closing axis for either pad would slip, and one where a pad
+//     touches nothing would close on nothing. The normals at two points (step 4) miss a pad
+//     that meets a curved rim or a sloping face beside the contact.
 //  5. Cost (lower is better): d / target_distance_scale_m + antipodal / antipodal_scale_deg
 //     + approach_weight * (angle from vertical / 90 degrees) (+ wall_pinch_cost for a wall
 //     pinch), where d is the distance from the target to the contact segment [q, q']. It is
@@ -154,9 +154,10 @@ struct GraspPlannerOptions {
   double free_space_margin_m = 0.003;  ///< seen free: at least this in front of the depth
   double free_space_step_m = 0.005;    ///< sample spacing in the fingers' volumes
   /// Pad contacts (step 4d): the most either pad's predicted contact force may lean off the
-  /// closing axis; >= 90 turns the check off. Below the simulated friction cone (34 degrees)
-  /// by the cloud's normal noise.
-  double max_pad_normal_deg = 30.0;
+  /// closing axis; >= 90 (the default) turns the check off. 30 is the simulated friction cone
+  /// (34 degrees) less the cloud's normal noise. Off by default: on the shoe and toy scenarios
+  /// it changed single trials both ways and no total (docs/results.md, session 9).
+  double max_pad_normal_deg = 90.0;
   double pad_ray_spacing_m = 0.005;  ///< the pad's rays (the simulated pad's spacing)
   double pad_ray_radius_m = 0.0025;  ///< cloud points this near a ray stop it
   /// Rays within this of the pad's first touch are in the patch: the pad's give plus the
