@@ -273,14 +273,16 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   std::vector<Eigen::Vector3d> local_points;
   local_points.reserve(local->size());
   for (const pcl::PointXYZ& p : *local) local_points.emplace_back(p.x, p.y, p.z);
-  // Unit normals (NaN where PCL had too few neighbours), for step 4d.
+  // Unit normals (NaN where PCL had too few neighbours), for step 4d when it is on.
   std::vector<Eigen::Vector3d> local_normals;
-  local_normals.reserve(local->size());
-  for (const pcl::Normal& n : normals) {
-    const Eigen::Vector3d v(n.normal_x, n.normal_y, n.normal_z);
-    local_normals.push_back(v.allFinite() && v.norm() > 0.5
-                                ? Eigen::Vector3d(v.normalized())
-                                : Eigen::Vector3d::Constant(std::nan("")));
+  if (options.max_pad_normal_deg < 90) {
+    local_normals.reserve(local->size());
+    for (const pcl::Normal& n : normals) {
+      const Eigen::Vector3d v(n.normal_x, n.normal_y, n.normal_z);
+      local_normals.push_back(v.allFinite() && v.norm() > 0.5
+                                  ? Eigen::Vector3d(v.normalized())
+                                  : Eigen::Vector3d::Constant(std::nan("")));
+    }
   }
   auto point = [&](int i) -> const Eigen::Vector3d& { return local_points[i]; };
   auto normal = [&](int i) {
