@@ -446,6 +446,8 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
     match.inference_s = inference_s;
     match.uv = Eigen::Vector2d(best.uv.x, best.uv.y);
     match.distance = best.distance;
+    match.cost_map = best.distance_map;  // for multi-view voting
+    match.cost_map_scale = described.scale;
     return match;
   };
   DON_ASSIGN_OR_RETURN(const grasp::GraspPointOutcome outcome,

@@ -255,6 +255,12 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const double search_min_height_mm,
                        flags.Double("search-min-height-mm", defaults.search_min_height_m * 1e3,
                                     0.0, 1000.0));
+  // Multi-view voting (core/grasp/multi_view_vote.h): 1 turns it on.
+  DON_ASSIGN_OR_RETURN(const int vote, flags.Int("vote", defaults.vote.enabled ? 1 : 0, 0, 1));
+  DON_ASSIGN_OR_RETURN(const int vote_candidates,
+                       flags.Int("vote-candidates", defaults.vote.candidates_per_view, 1, 100));
+  DON_ASSIGN_OR_RETURN(const double vote_radius_px,
+                       flags.Double("vote-radius-px", defaults.vote.search_radius_px, 0.0, 200.0));
   const grasp::GraspPlannerOptions planner_defaults;
   DON_ASSIGN_OR_RETURN(const double sample_radius_mm,
                        flags.Double("sample-radius-mm", planner_defaults.sample_radius_m * 1e3,
@@ -366,6 +372,9 @@ absl::Status Grasp(const Flags& flags) {
     options.min_agreeing_views = min_views;
     options.triangulation.max_reprojection_px = max_reprojection_px;
     options.search_min_height_m = search_min_height_mm * 1e-3;
+    options.vote.enabled = vote == 1;
+    options.vote.candidates_per_view = vote_candidates;
+    options.vote.search_radius_px = vote_radius_px;
     options.planner.max_antipodal_deg = max_antipodal_deg;
     options.planner.sample_radius_m = sample_radius_mm * 1e-3;
     options.planner.max_samples = max_samples;
@@ -410,6 +419,8 @@ absl::Status Grasp(const Flags& flags) {
       match.inference_s = inference_s;
       match.uv = Eigen::Vector2d(best.uv.x, best.uv.y);
       match.distance = best.distance;
+      match.cost_map = best.distance_map;
+      match.cost_map_scale = scale;
       if (!out.empty()) {
         cv::Mat picture = rgb.clone();
         cv::circle(picture, cv::Point(static_cast<int>(match.uv.x()), static_cast<int>(match.uv.y())),
@@ -469,14 +480,19 @@ absl::Status Grasp(const Flags& flags) {
         const grasp::ViewMatch& view = outcome.views[i];
         absl::StrAppendFormat(&line, " %d: d %.3f%s", static_cast<int>(i), view.match.distance,
                               view.accepted ? "" : " (over the threshold)");
-        if (!view.p_W_depth) absl::StrAppend(&line, ", no depth");
-        if (outcome.point && i < outcome.point->reprojection_error_px.size()) {
+        if (view.voted_uv) {
+          absl::StrAppendFormat(&line, ", voted %.0f px from its match",
+                                (*view.voted_uv - view.match.uv).norm());
+        }
+        if (view.observation >= 0 && !view.p_W_depth) absl::StrAppend(&line, ", no depth");
+        const int k = view.observation;
+        if (outcome.point && k >= 0) {
           const bool in = std::find(outcome.point->inlier_views.begin(),
                                     outcome.point->inlier_views.end(),
-                                    static_cast<int>(i)) != outcome.point->inlier_views.end();
+                                    k) != outcome.point->inlier_views.end();
           absl::StrAppendFormat(&line, ", %s %.0f px / %.0f mm", in ? "in" : "out",
-                                outcome.point->reprojection_error_px[i],
-                                1e3 * outcome.point->depth_error_m[i]);
+                                outcome.point->reprojection_error_px[k],
+                                1e3 * outcome.point->depth_error_m[k]);
         }
         absl::StrAppend(&line, i + 1 < outcome.views.size() ? ";" : "");
       }
@@ -554,7 +570,8 @@ int RunGrasp(int argc, char** argv) {
                              "finger-pad-mm", "axis-directions", "contact-depths-mm",
                              "max-reprojection-px", "search-min-height-mm", "sample-radius-mm",
                              "normal-radius-mm", "min-width-mm", "wall-thickness-mm",
-                             "wall-pinch-cost", "pre-grasp-clearance-mm"});
+                             "wall-pinch-cost", "pre-grasp-clearance-mm", "vote",
+                             "vote-candidates", "vote-radius-px"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");
   return ExitCodeFor(Grasp(*flags), "grasp");
 }

@@ -76,6 +76,29 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
 
   // 1. Search: visit, capture, match.
   std::vector<robot::RgbdFrame> frames;
+  // A view's observation of the target at pixel uv, with its depth there, appended to `into`.
+  auto observe = [&](const robot::RgbdFrame& frame, const Eigen::Vector2d& uv, double distance,
+                     ViewMatch& view, std::vector<TriangulationView>& into) -> absl::Status {
+    view.p_W_depth.reset();
+    view.depth_detail.clear();
+    auto depth = DepthAtMatch(frame.depth_mm, camera, frame.X_WC, uv, options_.depth);
+    if (depth.ok()) {
+      view.p_W_depth = depth->p_W;
+    } else if (depth.status().code() == absl::StatusCode::kFailedPrecondition) {
+      view.depth_detail = std::string(depth.status().message());
+    } else {
+      return depth.status();
+    }
+    TriangulationView observation;
+    observation.camera = camera;
+    observation.X_WC = frame.X_WC;
+    observation.uv = uv;
+    observation.p_W_depth = view.p_W_depth;
+    observation.match_distance = distance;
+    view.observation = static_cast<int>(into.size());
+    into.push_back(observation);
+    return absl::OkStatus();
+  };
   std::vector<TriangulationView> observations;
   for (const geometry::RigidTransform& X_WC : options_.viewpoints_X_WC) {
     auto start = Clock::now();
@@ -110,21 +133,7 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
     view.match = match;
     view.accepted = match.distance <= options_.match_threshold;
     if (view.accepted) {
-      auto depth = DepthAtMatch(frame.depth_mm, camera, frame.X_WC, match.uv, options_.depth);
-      if (depth.ok()) {
-        view.p_W_depth = depth->p_W;
-      } else if (depth.status().code() == absl::StatusCode::kFailedPrecondition) {
-        view.depth_detail = std::string(depth.status().message());
-      } else {
-        return depth.status();
-      }
-      TriangulationView observation;
-      observation.camera = camera;
-      observation.X_WC = frame.X_WC;
-      observation.uv = match.uv;
-      observation.p_W_depth = view.p_W_depth;
-      observation.match_distance = match.distance;
-      observations.push_back(observation);
+      DON_RETURN_IF_ERROR(observe(frame, match.uv, match.distance, view, observations));
     }
     const double inference_s = std::clamp(match.inference_s, 0.0, SecondsSince(start));
     outcome.latency.inference_s += inference_s;
@@ -150,25 +159,79 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
     return outcome;
   }
 
-  // 2. 3D point.
+  // 2. 3D point: the target counts as there when enough views agree on one point, either their
+  // own best matches (triangulation inliers) or, with voting, the views supporting the vote's
+  // winner; with voting the point is then where the views' costs agree.
   auto start = Clock::now();
   auto point = Triangulate(observations, options_.triangulation);
   outcome.latency.triangulation_s = SecondsSince(start);
-  if (!point.ok()) {
-    if (point.status().code() != absl::StatusCode::kFailedPrecondition) return point.status();
-    outcome.result = GraspPointResult::kDepthInvalid;
-    outcome.detail = absl::StrFormat("%d matched view(s), no 3D point: %s", observations.size(),
-                                     point.status().message());
-    return outcome;
+  if (!point.ok() && point.status().code() != absl::StatusCode::kFailedPrecondition) {
+    return point.status();
   }
   const int needed = std::min<int>(std::max(1, options_.min_agreeing_views),
                                    static_cast<int>(options_.viewpoints_X_WC.size()));
-  if (static_cast<int>(point->inlier_views.size()) < needed) {
+  const bool own_matches_agree =
+      point.ok() && static_cast<int>(point->inlier_views.size()) >= needed;
+  bool vote_supported = false;
+  if (options_.vote.enabled) {
+    start = Clock::now();
+    std::vector<VoteView> vote_views(frames.size());
+    for (size_t i = 0; i < frames.size(); ++i) {
+      vote_views[i].X_WC = frames[i].X_WC;
+      vote_views[i].depth_mm = frames[i].depth_mm;
+      if (outcome.views[i].search_pixels == 0) continue;
+      vote_views[i].cost_map = outcome.views[i].match.cost_map;
+      vote_views[i].cost_map_scale = outcome.views[i].match.cost_map_scale;
+      vote_views[i].best_uv = outcome.views[i].match.uv;
+    }
+    auto vote = VoteForPoint(vote_views, camera, options_.match_threshold, options_.depth,
+                             options_.vote);
+    outcome.latency.matching_s += SecondsSince(start);
+    if (!vote.ok() && vote.status().code() != absl::StatusCode::kNotFound) return vote.status();
+    if (vote.ok()) {
+      vote_supported = vote->best.supporting_views >= needed;
+      std::vector<ViewMatch> voted_views = outcome.views;
+      std::vector<TriangulationView> voted;
+      for (size_t i = 0; i < frames.size(); ++i) {
+        voted_views[i].observation = -1;
+        if (!vote->uv[i]) continue;
+        voted_views[i].voted_uv = vote->uv[i];
+        DON_RETURN_IF_ERROR(
+            observe(frames[i], *vote->uv[i], vote->cost[i], voted_views[i], voted));
+      }
+      start = Clock::now();
+      auto voted_point = Triangulate(voted, options_.triangulation);
+      outcome.latency.triangulation_s += SecondsSince(start);
+      if (!voted_point.ok() &&
+          voted_point.status().code() != absl::StatusCode::kFailedPrecondition) {
+        return voted_point.status();
+      }
+      if ((own_matches_agree || vote_supported) && voted_point.ok() &&
+          static_cast<int>(voted_point->inlier_views.size()) >= needed) {
+        point = std::move(voted_point);
+        outcome.views = std::move(voted_views);
+      }
+      outcome.vote = *std::move(vote);
+    }
+  }
+  if (!own_matches_agree && !vote_supported) {
+    if (!point.ok()) {
+      outcome.result = GraspPointResult::kDepthInvalid;
+      outcome.detail = absl::StrFormat("%d matched view(s), no 3D point: %s",
+                                       observations.size(), point.status().message());
+      return outcome;
+    }
     outcome.result = GraspPointResult::kNoMatch;
     outcome.detail = absl::StrFormat(
         "no match: %d view(s) matched under the threshold but only %d agree on one 3D point "
         "(need %d); the target is probably not in view",
         observations.size(), point->inlier_views.size(), needed);
+    return outcome;
+  }
+  if (!point.ok() || static_cast<int>(point->inlier_views.size()) < needed) {
+    // Supported by the vote, but its pixels do not triangulate to one point either.
+    outcome.result = GraspPointResult::kDepthInvalid;
+    outcome.detail = "the vote's pixels do not triangulate to one point";
     return outcome;
   }
   outcome.p_W = point->p_W;

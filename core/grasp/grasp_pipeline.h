@@ -32,6 +32,7 @@
 #include "core/geometry/rigid_transform.h"
 #include "core/grasp/depth_at_match.h"
 #include "core/grasp/grasp_planner.h"
+#include "core/grasp/multi_view_vote.h"
 #include "core/grasp/point_cloud.h"
 #include "core/grasp/triangulation.h"
 #include "core/robot/robot.h"
@@ -46,6 +47,12 @@ struct PixelMatch {
   /// Seconds the matcher spent computing the image's descriptors (the network's forward pass),
   /// reported as the inference stage; the rest of the matcher's time counts as matching.
   double inference_s = 0;
+  /// Optional, for multi-view voting (multi_view_vote.h): the matcher's cost (descriptor
+  /// distance) on its own grid, CV_32FC1, +infinity where not searched; cell centres map to
+  /// full-resolution pixels as u = (x + 0.5) / cost_map_scale - 0.5. Empty: the view does not
+  /// take part in voting.
+  cv::Mat cost_map;
+  double cost_map_scale = 1.0;
 };
 
 /// Maps an RGB image (CV_8UC3, RGB order) to its best match among the pixels where
@@ -74,6 +81,9 @@ struct GraspPipelineOptions {
   double search_min_height_m = 0.0;
   int min_search_pixels = 50;
   DepthAtMatchOptions depth;
+  /// enabled: the pixels triangulated are the ones the views' cost maps agree on
+  /// (VoteForPoint) instead of each view's own best match; needs the matcher's cost maps.
+  MultiViewVoteOptions vote;
   TriangulationOptions triangulation;
   PointCloudOptions cloud;
   GraspPlannerOptions planner;
@@ -99,6 +109,12 @@ struct ViewMatch {
   int search_pixels = 0;
   std::optional<Eigen::Vector3d> p_W_depth;  ///< from DepthAtMatch, when accepted and valid
   std::string depth_detail;                  ///< why depth was invalid, if it was
+  /// With voting: the pixel triangulated for this view (absent: the view did not vote for the
+  /// winning point); p_W_depth and depth_detail are then that pixel's.
+  std::optional<Eigen::Vector2d> voted_uv;
+  /// Index of this view's observation in the triangulation input (TriangulatedPoint's per-view
+  /// vectors), -1 when it had none.
+  int observation = -1;
 };
 
 /// Seconds per stage.
@@ -116,6 +132,7 @@ struct GraspPointOutcome {
   std::string detail;  ///< human-readable reason for anything but kMatchFound
   std::vector<ViewMatch> views;
   std::optional<TriangulatedPoint> point;
+  std::optional<MultiViewVote> vote;  ///< with voting, when any view had a candidate
   Eigen::Vector3d p_W = Eigen::Vector3d::Zero();  ///< the located point (point->p_W)
   /// The fused cloud of all views (W, metres) the grasp was planned on; empty when no point was
   /// located. For display and debugging.

@@ -199,7 +199,8 @@ absl::StatusOr<SubpixelMatch> FindSubpixelMatch(const cv::Mat& descriptors,
   DON_ASSIGN_OR_RETURN(const BestMatch best, FindBestMatch(descriptors, reference, options));
   const cv::Point2d found = RefineSubpixel(best.distance_map, best.u, best.v);
   return SubpixelMatch{
-      cv::Point2d((found.x + 0.5) / scale - 0.5, (found.y + 0.5) / scale - 0.5), best.distance};
+      cv::Point2d((found.x + 0.5) / scale - 0.5, (found.y + 0.5) / scale - 0.5), best.distance,
+      best.distance_map};
 }
 
 }  // namespace don::model

@@ -63,6 +63,9 @@ absl::StatusOr<std::vector<float>> DescriptorAtFullResolutionPixel(const cv::Mat
 struct SubpixelMatch {
   cv::Point2d uv;      ///< full-resolution pixel (u right, v down)
   float distance = 0;  ///< L2 descriptor distance at the best descriptor pixel
+  /// CV_32FC1, the descriptor image's size: the distance at every descriptor pixel, +infinity
+  /// outside the mask (BestMatch::distance_map).
+  cv::Mat distance_map;
 };
 /// `full_resolution_mask` (optional, CV_8UC1, the full-resolution image's size): only
 /// descriptor pixels whose cell is at least half inside the mask are candidates (any overlap,

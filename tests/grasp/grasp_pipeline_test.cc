@@ -266,6 +266,70 @@ TEST_F(GraspPipelineTest, SearchesOnlyAboveTheTable) {
   }
 }
 
+TEST_F(GraspPipelineTest, VotingFindsTheTargetThatTwoViewsMatchElsewhere) {
+  // Views 0 and 1 see a decoy 4 cm below the target that they match better than the target
+  // itself (as an unseen shoe's toe can look more like the reference heel than its heel does);
+  // view 2 matches the target; view 3, from behind, sees neither. The cost is the ground-truth
+  // distance to the target, plus 4 mm in views 0 and 1, where near the decoy it is half the
+  // distance to the decoy; the threshold is 2 cm. The two decoy matches agree, so without voting the point is the
+  // decoy; voting sums every view's cost at each candidate and finds the target.
+  const Eigen::Vector3d target_O(-0.025, 0.0, 0.06), decoy_O(-0.025, 0.0, 0.02);
+  const Eigen::Vector3d target_W = X_WO_ * target_O, decoy_W = X_WO_ * decoy_O;
+  GraspPipelineOptions options;
+  options.viewpoints_X_WC = Viewpoints({-50, 0, 50, 180});
+  options.match_threshold = 0.02;
+  options.execute = false;
+  int view = 0;
+  Matcher decoyed = [&](const cv::Mat&, const cv::Mat&) -> absl::StatusOr<PixelMatch> {
+    const sim::RenderOutput& truth = robot_->last_ground_truth();
+    PixelMatch best;
+    best.distance = std::numeric_limits<double>::infinity();
+    best.cost_map = cv::Mat(truth.instance.size(), CV_32FC1,
+                            cv::Scalar(std::numeric_limits<float>::infinity()));
+    for (int v = 0; v < truth.instance.rows; ++v) {
+      for (int u = 0; u < truth.instance.cols; ++u) {
+        if (truth.instance.at<uint16_t>(v, u) != 1) continue;
+        const cv::Vec3f s = truth.surface_O.at<cv::Vec3f>(v, u);
+        const Eigen::Vector3d p_O(s[0], s[1], s[2]);
+        double d = (p_O - target_O).norm();
+        if (view < 2) d = std::min(d + 0.004, 0.5 * (p_O - decoy_O).norm());
+        best.cost_map.at<float>(v, u) = static_cast<float>(d);
+        if (d < best.distance) {
+          best.distance = d;
+          best.uv = Eigen::Vector2d(u, v);
+        }
+      }
+    }
+    ++view;
+    return best;
+  };
+  auto own = GraspPipeline::Create(options)->Run(*robot_, decoyed);
+  ASSERT_TRUE(own.ok()) << own.status();
+  ASSERT_EQ(own->result, GraspPointResult::kMatchFound) << own->detail;
+  EXPECT_LT((own->p_W - decoy_W).norm(), 0.006) << own->p_W.transpose();
+  EXPECT_FALSE(own->vote.has_value());
+
+  options.vote.enabled = true;
+  // The radii are for 640 x 480 images; these are 320 x 240.
+  options.vote.candidate_separation_px = 12;
+  options.vote.search_radius_px = 6;
+  options.vote.support_radius_px = 12;
+  view = 0;
+  auto voted = GraspPipeline::Create(options)->Run(*robot_, decoyed);
+  ASSERT_TRUE(voted.ok()) << voted.status();
+  ASSERT_EQ(voted->result, GraspPointResult::kMatchFound) << voted->detail;
+  EXPECT_LT((voted->p_W - target_W).norm(), 0.006) << voted->p_W.transpose();
+  ASSERT_TRUE(voted->vote.has_value());
+  // Views 0 and 1 now triangulate a pixel at the target, far from their own (decoy) match.
+  for (int i = 0; i < 2; ++i) {
+    ASSERT_TRUE(voted->views[i].voted_uv.has_value()) << i;
+    EXPECT_GT((*voted->views[i].voted_uv - voted->views[i].match.uv).norm(), 10.0) << i;
+  }
+  EXPECT_GE(voted->point->inlier_views.size(), 3u);
+  // From behind the target is hidden: that view does not vote.
+  EXPECT_FALSE(voted->views[3].voted_uv.has_value());
+}
+
 TEST(GraspPipelineCreateTest, ValidatesOptions) {
   GraspPipelineOptions options;
   options.match_threshold = 1;
