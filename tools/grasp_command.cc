@@ -255,7 +255,7 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const double search_min_height_mm,
                        flags.Double("search-min-height-mm", defaults.search_min_height_m * 1e3,
                                     0.0, 1000.0));
-  // Multi-view voting (core/grasp/multi_view_vote.h): 1 turns it on.
+  // Multi-view voting (core/grasp/multi_view_vote.h): 1 on (the default), 0 off.
   DON_ASSIGN_OR_RETURN(const int vote, flags.Int("vote", defaults.vote.enabled ? 1 : 0, 0, 1));
   DON_ASSIGN_OR_RETURN(const int vote_candidates,
                        flags.Int("vote-candidates", defaults.vote.candidates_per_view, 1, 100));

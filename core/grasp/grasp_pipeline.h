@@ -81,8 +81,9 @@ struct GraspPipelineOptions {
   double search_min_height_m = 0.0;
   int min_search_pixels = 50;
   DepthAtMatchOptions depth;
-  /// enabled: the pixels triangulated are the ones the views' cost maps agree on
-  /// (VoteForPoint) instead of each view's own best match; needs the matcher's cost maps.
+  /// enabled (default): the pixels triangulated are the ones the views' cost maps agree on
+  /// (VoteForPoint) instead of each view's own best match; needs the matcher's cost maps (a
+  /// matcher without them gets each view's own best match).
   MultiViewVoteOptions vote;
   TriangulationOptions triangulation;
   PointCloudOptions cloud;

@@ -37,8 +37,12 @@
 namespace don::grasp {
 
 struct MultiViewVoteOptions {
-  /// false (default): each view's own best match, as the paper (and measured best before voting).
-  bool enabled = false;
+  /// true (default): vote where the matcher gives cost maps. false: each view's own best match.
+  /// Measured on three sets of 30 trials per scenario (docs/results.md, "Multi-view voting"):
+  /// unseen shoes' heel collar 48 -> 55 of 90 successes, the sneaker's tongue in clutter
+  /// 49 -> 50, the toy train unchanged (60/60, and 60/60 no match with it absent), beside the
+  /// toy car 54 -> 52 of 60.
+  bool enabled = true;
   int candidates_per_view = 5;             ///< > 0
   double candidate_separation_px = 24.0;   ///< full-resolution pixels, >= 0
   double search_radius_px = 12.0;          ///< full-resolution pixels, >= 0

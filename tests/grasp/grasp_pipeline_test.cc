@@ -279,6 +279,7 @@ TEST_F(GraspPipelineTest, VotingFindsTheTargetThatTwoViewsMatchElsewhere) {
   options.viewpoints_X_WC = Viewpoints({-50, 0, 50, 180});
   options.match_threshold = 0.02;
   options.execute = false;
+  options.vote.enabled = false;
   int view = 0;
   Matcher decoyed = [&](const cv::Mat&, const cv::Mat&) -> absl::StatusOr<PixelMatch> {
     const sim::RenderOutput& truth = robot_->last_ground_truth();
