@@ -392,6 +392,10 @@ absl::Status SaveGraspPictures(Context& context, const fs::path& dir,
 
     cv::Mat marked = bgr->clone();
     MarkPixel(marked, at, colour, view.accepted() ? "match" : "rejected");
+    if (view.voted() && cv::norm(cv::Point2d(view.voted_u(), view.voted_v()) - at) > 2) {
+      MarkPixel(marked, cv::Point2d(view.voted_u(), view.voted_v()), cv::Scalar(255, 128, 0),
+                "voted");
+    }
     Caption(marked, match_text);
     const fs::path view_path = dir / absl::StrFormat("view_%02d.png", i);
     if (absl::Status s = WritePicture(view_path, marked); !s.ok()) return s;
@@ -499,11 +503,13 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
     o << OutcomeName(response.outcome()) << "  " << response.reference() << " under "
       << response.model() << absl::StrFormat(", threshold %.4f\n", response.match_threshold());
     if (!response.detail().empty()) o << "  " << response.detail() << "\n";
-    Table table({"VIEW", "U", "V", "DISTANCE", "ACCEPTED", "DEPTH", "INLIER", "REPROJ_PX"});
+    Table table(
+        {"VIEW", "U", "V", "DISTANCE", "ACCEPTED", "VOTED", "DEPTH", "INLIER", "REPROJ_PX"});
     for (int i = 0; i < response.views_size(); ++i) {
       const v1::ViewMatch& v = response.views(i);
       table.Add({absl::StrCat(i), absl::StrFormat("%.1f", v.u()), absl::StrFormat("%.1f", v.v()),
                  absl::StrFormat("%.4f", v.distance()), v.accepted() ? "yes" : "no",
+                 v.voted() ? absl::StrFormat("(%.1f, %.1f)", v.voted_u(), v.voted_v()) : "-",
                  v.has_depth() ? FormatPoint(v.p_w_depth())
                                : (v.depth_detail().empty() ? "-" : v.depth_detail()),
                  v.inlier() ? "yes" : "no",

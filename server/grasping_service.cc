@@ -110,8 +110,6 @@ v1::GraspPointResponse::Outcome OutcomeToProto(grasp::GraspPointResult result) {
 void OutcomeToProto(const grasp::GraspPointOutcome& outcome, v1::GraspPointResponse* response) {
   response->set_outcome(OutcomeToProto(outcome.result));
   response->set_detail(outcome.detail);
-  // Triangulation numbers its observations over the accepted views only.
-  int observation = 0;
   for (const grasp::ViewMatch& view : outcome.views) {
     v1::ViewMatch* proto = response->add_views();
     PoseToProto(view.X_WC, proto->mutable_x_wc());
@@ -119,20 +117,24 @@ void OutcomeToProto(const grasp::GraspPointOutcome& outcome, v1::GraspPointRespo
     proto->set_v(view.match.uv.y());
     proto->set_distance(static_cast<float>(view.match.distance));
     proto->set_accepted(view.accepted);
+    if (view.voted_uv) {
+      proto->set_voted(true);
+      proto->set_voted_u(view.voted_uv->x());
+      proto->set_voted_v(view.voted_uv->y());
+    }
     if (view.p_W_depth) {
       proto->set_has_depth(true);
       VectorToProto(*view.p_W_depth, proto->mutable_p_w_depth());
     }
     proto->set_depth_detail(view.depth_detail);
-    if (view.accepted) {
-      if (outcome.point) {
-        const auto& inliers = outcome.point->inlier_views;
-        proto->set_inlier(std::binary_search(inliers.begin(), inliers.end(), observation));
-        if (observation < static_cast<int>(outcome.point->reprojection_error_px.size())) {
-          proto->set_reprojection_error_px(outcome.point->reprojection_error_px[observation]);
-        }
+    // The view's observation in the triangulation input, if it had one.
+    const int observation = view.observation;
+    if (outcome.point && observation >= 0) {
+      const auto& inliers = outcome.point->inlier_views;
+      proto->set_inlier(std::binary_search(inliers.begin(), inliers.end(), observation));
+      if (observation < static_cast<int>(outcome.point->reprojection_error_px.size())) {
+        proto->set_reprojection_error_px(outcome.point->reprojection_error_px[observation]);
       }
-      ++observation;
     }
   }
   if (outcome.point) {

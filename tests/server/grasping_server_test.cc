@@ -387,6 +387,13 @@ TEST_F(GraspingServerTest, GraspPointRunsThePipelineOnTheSimulatedRobot) {
     // The cameras look down at the workspace from 0.55 m.
     EXPECT_NEAR(view.x_wc().translation_m().z(), 0.05 + 0.55 * std::sin(0.9), 1e-6);
     if (view.has_depth()) EXPECT_TRUE(view.depth_detail().empty());
+    // Multi-view voting (on by default) may triangulate another pixel than the best match.
+    if (view.voted()) {
+      EXPECT_GE(view.voted_u(), -0.5);
+      EXPECT_LT(view.voted_u(), 160);
+      EXPECT_GE(view.voted_v(), -0.5);
+      EXPECT_LT(view.voted_v(), 120);
+    }
   }
   const bool located = response.outcome() == v1::GraspPointResponse::OUTCOME_MATCH_FOUND ||
                        response.outcome() == v1::GraspPointResponse::OUTCOME_NO_GRASP;
