@@ -261,6 +261,11 @@ absl::Status Grasp(const Flags& flags) {
                        flags.Int("vote-candidates", defaults.vote.candidates_per_view, 1, 100));
   DON_ASSIGN_OR_RETURN(const double vote_radius_px,
                        flags.Double("vote-radius-px", defaults.vote.search_radius_px, 0.0, 200.0));
+  DON_ASSIGN_OR_RETURN(const int vote_back_faces,
+                       flags.Int("vote-skip-back-faces", defaults.vote.skip_back_faces ? 1 : 0,
+                                 0, 1));
+  DON_ASSIGN_OR_RETURN(const int vote_mean,
+                       flags.Int("vote-mean-score", defaults.vote.mean_score ? 1 : 0, 0, 1));
   const grasp::GraspPlannerOptions planner_defaults;
   DON_ASSIGN_OR_RETURN(const double sample_radius_mm,
                        flags.Double("sample-radius-mm", planner_defaults.sample_radius_m * 1e3,
@@ -375,6 +380,8 @@ absl::Status Grasp(const Flags& flags) {
     options.vote.enabled = vote == 1;
     options.vote.candidates_per_view = vote_candidates;
     options.vote.search_radius_px = vote_radius_px;
+    options.vote.skip_back_faces = vote_back_faces == 1;
+    options.vote.mean_score = vote_mean == 1;
     options.planner.max_antipodal_deg = max_antipodal_deg;
     options.planner.sample_radius_m = sample_radius_mm * 1e-3;
     options.planner.max_samples = max_samples;
@@ -571,7 +578,8 @@ int RunGrasp(int argc, char** argv) {
                              "max-reprojection-px", "search-min-height-mm", "sample-radius-mm",
                              "normal-radius-mm", "min-width-mm", "wall-thickness-mm",
                              "wall-pinch-cost", "pre-grasp-clearance-mm", "vote",
-                             "vote-candidates", "vote-radius-px"});
+                             "vote-candidates", "vote-radius-px", "vote-skip-back-faces",
+                             "vote-mean-score"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");
   return ExitCodeFor(Grasp(*flags), "grasp");
 }

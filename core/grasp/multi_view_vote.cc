@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <optional>
 
 #include "absl/strings/str_format.h"
 #include "opencv2/imgproc.hpp"
@@ -69,18 +70,43 @@ Cell LowestNear(const cv::Mat& cost, const Eigen::Vector2d& centre, double radiu
   return best;
 }
 
+// The surface normal at pixel uv of the view, from the depth `offset` pixels to each side,
+// turned towards the camera; none where any of the four has no depth.
+std::optional<Eigen::Vector3d> SurfaceNormal(const VoteView& view,
+                                             const geometry::PinholeCamera& camera,
+                                             const DepthAtMatchOptions& depth_options,
+                                             const Eigen::Vector2d& uv, double offset) {
+  auto at = [&](double du, double dv) -> std::optional<Eigen::Vector3d> {
+    const Eigen::Vector2d q = uv + Eigen::Vector2d(du, dv);
+    if (!camera.Contains(q)) return std::nullopt;
+    auto point = DepthAtMatch(view.depth_mm, camera, view.X_WC, q, depth_options);
+    if (!point.ok()) return std::nullopt;
+    return point->p_W;
+  };
+  const auto right = at(offset, 0), left = at(-offset, 0), down = at(0, offset),
+             up = at(0, -offset);
+  if (!right || !left || !down || !up) return std::nullopt;
+  Eigen::Vector3d n = (*right - *left).cross(*down - *up);
+  if (!(n.norm() > 1e-12)) return std::nullopt;
+  n.normalize();
+  const Eigen::Vector3d centre = 0.25 * (*right + *left + *down + *up);
+  if (n.dot(view.X_WC.translation() - centre) < 0) n = -n;
+  return n;
+}
+
 struct ViewVote {
   double vote = 0;
   Cell cell;  // the lowest-cost cell near the projection
   Eigen::Vector2d projection = Eigen::Vector2d::Zero();
   bool supports = false;  // the view's own best match lies near the projection
+  bool sees = false;
 };
 
 // View j's vote for p_W (vote 0 when it does not see the point).
 ViewVote Vote(const VoteView& view, const std::vector<Cell>& minima,
               const geometry::PinholeCamera& camera, double threshold,
               const DepthAtMatchOptions& depth_options, const MultiViewVoteOptions& options,
-              const Eigen::Vector3d& p_W) {
+              const Eigen::Vector3d& p_W, const std::optional<Eigen::Vector3d>& normal_W = {}) {
   ViewVote out;
   if (view.cost_map.empty()) return out;
   const Eigen::Vector3d p_C = view.X_WC.inverse() * p_W;
@@ -89,6 +115,11 @@ ViewVote Vote(const VoteView& view, const std::vector<Cell>& minima,
   if (!camera.Contains(out.projection)) return out;
   auto seen = DepthAtMatch(view.depth_mm, camera, view.X_WC, out.projection, depth_options);
   if (seen.ok() && seen->depth_m < p_C.z() - options.occlusion_margin_m) return out;  // hidden
+  if (options.skip_back_faces && normal_W &&
+      normal_W->dot(view.X_WC.translation() - p_W) < 0) {
+    return out;  // sees the other side of the surface (the inside of a thin wall)
+  }
+  out.sees = true;
   out.cell = LowestNear(view.cost_map, ToCell(out.projection, view.cost_map_scale),
                         options.search_radius_px * view.cost_map_scale);
   if (std::isfinite(out.cell.cost)) out.vote = std::max(0.0, threshold - out.cell.cost);
@@ -114,9 +145,10 @@ absl::StatusOr<MultiViewVote> VoteForPoint(const std::vector<VoteView>& views,
   }
   if (options.candidates_per_view <= 0 || !(options.candidate_separation_px >= 0) ||
       !(options.search_radius_px >= 0) || !(options.support_radius_px >= 0) ||
-      !(options.occlusion_margin_m >= 0)) {
+      !(options.occlusion_margin_m >= 0) || !(options.normal_offset_px > 0)) {
     return absl::InvalidArgumentError(
-        "vote options: candidates_per_view must be > 0 and the radii and margin >= 0");
+        "vote options: candidates_per_view and normal_offset_px must be > 0, the radii and "
+        "margin >= 0");
   }
   for (size_t j = 0; j < views.size(); ++j) {
     const VoteView& view = views[j];
@@ -134,6 +166,7 @@ absl::StatusOr<MultiViewVote> VoteForPoint(const std::vector<VoteView>& views,
 
   // Candidates: each view's cost minima, lifted to 3D.
   std::vector<VoteCandidate> candidates;
+  std::vector<std::optional<Eigen::Vector3d>> candidate_normals;
   std::vector<std::vector<Cell>> minima(views.size());
   for (size_t j = 0; j < views.size(); ++j) {
     const VoteView& view = views[j];
@@ -148,6 +181,8 @@ absl::StatusOr<MultiViewVote> VoteForPoint(const std::vector<VoteView>& views,
       if (!point.ok()) continue;  // no depth there: the other views' candidates may cover it
       VoteCandidate candidate;
       candidate.p_W = point->p_W;
+      candidate_normals.push_back(
+          SurfaceNormal(view, camera, depth_options, uv, options.normal_offset_px));
       candidate.source_view = static_cast<int>(j);
       candidates.push_back(candidate);
     }
@@ -160,17 +195,23 @@ absl::StatusOr<MultiViewVote> VoteForPoint(const std::vector<VoteView>& views,
   MultiViewVote result;
   result.candidates = static_cast<int>(candidates.size());
   double best_score = -1;
-  for (VoteCandidate& candidate : candidates) {
+  size_t best_c = 0;
+  for (size_t c = 0; c < candidates.size(); ++c) {
+    VoteCandidate& candidate = candidates[c];
+    int seeing = 0;
     for (size_t j = 0; j < views.size(); ++j) {
-      const ViewVote vote =
-          Vote(views[j], minima[j], camera, threshold, depth_options, options, candidate.p_W);
+      const ViewVote vote = Vote(views[j], minima[j], camera, threshold, depth_options, options,
+                                 candidate.p_W, candidate_normals[c]);
       candidate.score += vote.vote;
       candidate.voting_views += vote.vote > 0;
       candidate.supporting_views += vote.supports;
+      seeing += vote.sees;
     }
+    if (options.mean_score) candidate.score /= std::max(2, seeing);
     if (candidate.score > best_score) {
       best_score = candidate.score;
       result.best = candidate;
+      best_c = c;
     }
   }
 
@@ -179,7 +220,7 @@ absl::StatusOr<MultiViewVote> VoteForPoint(const std::vector<VoteView>& views,
   result.cost.assign(views.size(), kInf);
   for (size_t j = 0; j < views.size(); ++j) {
     const ViewVote vote = Vote(views[j], minima[j], camera, threshold, depth_options, options,
-                               result.best.p_W);
+                               result.best.p_W, candidate_normals[best_c]);
     if (!(vote.vote > 0)) continue;
     result.cost[j] = vote.cell.cost;
     const auto& best_uv = views[j].best_uv;

@@ -13,8 +13,10 @@
 //     when p_W is outside its image, behind it, or hidden (j's depth there, DepthAtMatch, is more
 //     than `occlusion_margin_m` nearer than p_W); otherwise j's cost c_j is the lowest cost
 //     within `search_radius_px` of the projection, and j's vote is max(0, threshold - c_j);
-//   score = the sum of votes. A point several views find fairly good outscores one that two
-//     views find very good and the others find bad.
+//   a view also does not vote when the candidate's surface faces away from it (skip_back_faces);
+//   score = the mean vote over the views that see it (at least 2; mean_score), or their sum. A
+//     point several views find fairly good outscores one that two views find very good and the
+//     others find bad.
 // The result is the best-scoring candidate, how many views support it (their own best match
 // lies near its projection), and for each view that votes for it the pixel to triangulate: the
 // view's own best match if it lies within search_radius_px of the projection (it is sub-pixel),
@@ -38,10 +40,10 @@ namespace don::grasp {
 
 struct MultiViewVoteOptions {
   /// true (default): vote where the matcher gives cost maps. false: each view's own best match.
-  /// Measured on three sets of 30 trials per scenario (docs/results.md, "Multi-view voting"):
-  /// unseen shoes' heel collar 48 -> 55 of 90 successes, the sneaker's tongue in clutter
-  /// 49 -> 50, the toy train unchanged (60/60, and 60/60 no match with it absent), beside the
-  /// toy car 54 -> 52 of 60.
+  /// Measured on five sets of 30 trials per scenario (docs/results.md, "sixth attempt"):
+  /// unseen shoes' heel collar 76 -> 96 of 150 successes, the sneaker's tongue in clutter
+  /// 81 -> 76; on two sets: the toy train unchanged (60/60, and 60/60 no match with it
+  /// absent), beside the toy car 54 -> 53 of 60.
   bool enabled = true;
   int candidates_per_view = 5;             ///< > 0
   double candidate_separation_px = 24.0;   ///< full-resolution pixels, >= 0
@@ -53,6 +55,16 @@ struct MultiViewVoteOptions {
   /// candidate's projection is usually under the threshold); support is, as the views' own
   /// agreement is in GraspPipeline.
   double support_radius_px = 24.0;  ///< >= 0
+  /// A view does not vote for a candidate whose surface faces away from it: it sees the other
+  /// side of a thin wall (a shoe's heel collar from the front, its inside), which is not what
+  /// the reference showed. The normal is the source view's depth, normal_offset_px to each
+  /// side of the candidate; a candidate without one is judged by every view.
+  bool skip_back_faces = true;
+  double normal_offset_px = 4.0;  ///< > 0
+  /// true: the score is the sum of votes over max(2, the views that see the candidate), so a
+  /// part that some views see badly is not outvoted by one that every view sees fairly well.
+  /// false: the sum of votes.
+  bool mean_score = true;
 };
 
 /// One view as the vote sees it.

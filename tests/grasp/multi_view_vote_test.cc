@@ -14,14 +14,14 @@ using geometry::RigidTransform;
 constexpr double kThreshold = 0.5;
 constexpr double kScale = 0.25;  // cost-map cells per image pixel
 
-// Cameras 0.5 m from the origin, 50 degrees up, looking at it from the given azimuths; the
-// world is the table plane z = 0.
+// Cameras 0.5 m from the origin, 50 degrees up (by default), looking at it from the given
+// azimuths; the world is the plane z = 0, seen from above or, from below, its underside.
 class MultiViewVoteTest : public ::testing::Test {
  protected:
   PinholeCamera camera_ = PinholeCamera::Carmine().Scaled(0.5);  // 320 x 240
 
-  VoteView View(double azimuth_deg) const {
-    const double a = azimuth_deg * M_PI / 180, e = 50 * M_PI / 180;
+  VoteView View(double azimuth_deg, double elevation_deg = 50) const {
+    const double a = azimuth_deg * M_PI / 180, e = elevation_deg * M_PI / 180;
     VoteView view;
     view.X_WC = geometry::LookAt(
         0.5 * Eigen::Vector3d(std::cos(a) * std::cos(e), std::sin(a) * std::cos(e), std::sin(e)),
@@ -75,8 +75,9 @@ TEST_F(MultiViewVoteTest, PicksThePointEveryViewFindsGoodOverOneTwoViewsFindBest
   ASSERT_TRUE(vote.ok()) << vote.status();
   EXPECT_LT((vote->best.p_W - target_W_).norm(), 0.01) << vote->best.p_W.transpose();
   EXPECT_EQ(vote->best.voting_views, 4);
-  EXPECT_GT(vote->best.score, 0.85);  // 1.0 at the dips' centres, less between cells
-  EXPECT_LT(vote->best.score, 1.0 + 1e-6);
+  // The mean over the 4 views that see it: 1.0 / 4 at the dips' centres, less between cells.
+  EXPECT_GT(vote->best.score, 0.85 / 4);
+  EXPECT_LT(vote->best.score, 1.0 / 4 + 1e-6);
   EXPECT_EQ(vote->best.supporting_views, 2);  // views 2 and 3: their own best is the target
   EXPECT_EQ(vote->candidates, 6);             // two minima in views 0, 1; one in 2, 3
   for (size_t i = 0; i < views.size(); ++i) {
@@ -85,6 +86,41 @@ TEST_F(MultiViewVoteTest, PicksThePointEveryViewFindsGoodOverOneTwoViewsFindBest
     EXPECT_LT((*vote->uv[i] - Pixel(views[i], target_W_)).norm(), 4.0) << i;
     EXPECT_LT(vote->cost[i], 0.35) << i;
   }
+}
+
+TEST_F(MultiViewVoteTest, TheSumOfVotesPicksTheSamePoint) {
+  std::vector<VoteView> views = {View(0), View(90), View(180), View(270)};
+  for (int i = 0; i < 2; ++i) {
+    Dip(views[i], decoy_W_, 0.1);
+    Dip(views[i], target_W_, 0.3);
+  }
+  for (int i = 2; i < 4; ++i) Dip(views[i], target_W_, 0.2);
+  MultiViewVoteOptions options;
+  options.mean_score = false;
+  auto vote = VoteForPoint(views, camera_, kThreshold, {}, options);
+  ASSERT_TRUE(vote.ok()) << vote.status();
+  EXPECT_LT((vote->best.p_W - target_W_).norm(), 0.01);
+  EXPECT_GT(vote->best.score, 0.85);
+  EXPECT_LT(vote->best.score, 1.0 + 1e-6);
+}
+
+TEST_F(MultiViewVoteTest, AViewOfTheSurfacesBackDoesNotVote) {
+  // Two views from above and one from below the table plane, which sees its underside at the
+  // target's place and matches there best of all (as a view of a shoe's heel collar from the
+  // front sees its inside).
+  std::vector<VoteView> views = {View(0), View(90), View(180, -50)};
+  for (VoteView& view : views) Dip(view, target_W_, 0.2);
+  auto vote = VoteForPoint(views, camera_, kThreshold, {}, {});
+  ASSERT_TRUE(vote.ok()) << vote.status();
+  EXPECT_LT((vote->best.p_W - target_W_).norm(), 0.01);
+  EXPECT_EQ(vote->best.voting_views, 2);
+  EXPECT_FALSE(vote->uv[2].has_value());
+  MultiViewVoteOptions all_faces;
+  all_faces.skip_back_faces = false;
+  vote = VoteForPoint(views, camera_, kThreshold, {}, all_faces);
+  ASSERT_TRUE(vote.ok()) << vote.status();
+  EXPECT_EQ(vote->best.voting_views, 3);
+  EXPECT_TRUE(vote->uv[2].has_value());
 }
 
 TEST_F(MultiViewVoteTest, TakesTheViewsOwnSubpixelMatchWhenItIsNearTheWinner) {
@@ -136,6 +172,10 @@ TEST_F(MultiViewVoteTest, RejectsBadInput) {
             absl::StatusCode::kInvalidArgument);
   MultiViewVoteOptions bad;
   bad.candidates_per_view = 0;
+  EXPECT_EQ(VoteForPoint(views, camera_, kThreshold, {}, bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  bad = MultiViewVoteOptions();
+  bad.normal_offset_px = 0;
   EXPECT_EQ(VoteForPoint(views, camera_, kThreshold, {}, bad).status().code(),
             absl::StatusCode::kInvalidArgument);
   std::vector<VoteView> wrong_depth = views;
