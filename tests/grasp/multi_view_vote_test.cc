@@ -56,21 +56,25 @@ class MultiViewVoteTest : public ::testing::Test {
     }
   }
 
+  // Four views: 0 and 1 match the decoy best (0.1) and the target less well (0.3); 2 and 3 see
+  // the decoy as unlike (no dip) and the target at 0.2. Votes: target 0.2 + 0.2 + 0.3 + 0.3,
+  // decoy 0.4 + 0.4 (and 0 from views 2 and 3, which see it).
+  std::vector<VoteView> DecoyedViews() const {
+    std::vector<VoteView> views = {View(0), View(90), View(180), View(270)};
+    for (int i = 0; i < 2; ++i) {
+      Dip(views[i], decoy_W_, 0.1);
+      Dip(views[i], target_W_, 0.3);
+    }
+    for (int i = 2; i < 4; ++i) Dip(views[i], target_W_, 0.2);
+    return views;
+  }
+
   const Eigen::Vector3d target_W_{0.03, 0.02, 0.0};
   const Eigen::Vector3d decoy_W_{-0.05, -0.04, 0.0};
 };
 
 TEST_F(MultiViewVoteTest, PicksThePointEveryViewFindsGoodOverOneTwoViewsFindBest) {
-  std::vector<VoteView> views = {View(0), View(90), View(180), View(270)};
-  // Views 0 and 1 match the decoy best (0.1) and the target less well (0.3); views 2 and 3 see
-  // the decoy as unlike (no dip) and the target at 0.2. Votes: target 0.2 + 0.2 + 0.3 + 0.3,
-  // decoy 0.4 + 0.4.
-  for (int i = 0; i < 2; ++i) {
-    Dip(views[i], decoy_W_, 0.1);
-    Dip(views[i], target_W_, 0.3);
-  }
-  for (int i = 2; i < 4; ++i) Dip(views[i], target_W_, 0.2);
-  for (VoteView& view : views) view.best_uv = std::nullopt;
+  std::vector<VoteView> views = DecoyedViews();
   auto vote = VoteForPoint(views, camera_, kThreshold, {}, {});
   ASSERT_TRUE(vote.ok()) << vote.status();
   EXPECT_LT((vote->best.p_W - target_W_).norm(), 0.01) << vote->best.p_W.transpose();
@@ -89,12 +93,7 @@ TEST_F(MultiViewVoteTest, PicksThePointEveryViewFindsGoodOverOneTwoViewsFindBest
 }
 
 TEST_F(MultiViewVoteTest, TheSumOfVotesPicksTheSamePoint) {
-  std::vector<VoteView> views = {View(0), View(90), View(180), View(270)};
-  for (int i = 0; i < 2; ++i) {
-    Dip(views[i], decoy_W_, 0.1);
-    Dip(views[i], target_W_, 0.3);
-  }
-  for (int i = 2; i < 4; ++i) Dip(views[i], target_W_, 0.2);
+  const std::vector<VoteView> views = DecoyedViews();
   MultiViewVoteOptions options;
   options.mean_score = false;
   auto vote = VoteForPoint(views, camera_, kThreshold, {}, options);

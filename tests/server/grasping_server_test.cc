@@ -401,7 +401,12 @@ TEST_F(GraspingServerTest, GraspPointRunsThePipelineOnTheSimulatedRobot) {
   if (located) {
     EXPECT_EQ(response.point().covariance_w_size(), 9);
     EXPECT_GE(response.point().std_dev_m(), 0.0);
-    EXPECT_EQ(response.point().inlier_views() + response.point().outlier_views(), 3);
+    // Triangulated: the views that voted for the point when voting chose it, else the
+    // accepted views (all 3 here).
+    int voted = 0;
+    for (const v1::ViewMatch& view : response.views()) voted += view.voted();
+    EXPECT_EQ(response.point().inlier_views() + response.point().outlier_views(),
+              voted > 0 ? voted : 3);
     int inliers = 0;
     for (const v1::ViewMatch& view : response.views()) inliers += view.inlier();
     EXPECT_EQ(inliers, response.point().inlier_views());
