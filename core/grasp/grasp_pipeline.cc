@@ -199,17 +199,19 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
         DON_RETURN_IF_ERROR(
             observe(frames[i], *vote->uv[i], vote->cost[i], voted_views[i], voted));
       }
-      start = Clock::now();
-      auto voted_point = Triangulate(voted, options_.triangulation);
-      outcome.latency.triangulation_s += SecondsSince(start);
-      if (!voted_point.ok() &&
-          voted_point.status().code() != absl::StatusCode::kFailedPrecondition) {
-        return voted_point.status();
-      }
-      if ((own_matches_agree || vote_supported) && voted_point.ok() &&
-          static_cast<int>(voted_point->inlier_views.size()) >= needed) {
-        point = std::move(voted_point);
-        outcome.views = std::move(voted_views);
+      if (!voted.empty()) {  // (the winner's own view votes for it, so never empty in practice)
+        start = Clock::now();
+        auto voted_point = Triangulate(voted, options_.triangulation);
+        outcome.latency.triangulation_s += SecondsSince(start);
+        if (!voted_point.ok() &&
+            voted_point.status().code() != absl::StatusCode::kFailedPrecondition) {
+          return voted_point.status();
+        }
+        if ((own_matches_agree || vote_supported) && voted_point.ok() &&
+            static_cast<int>(voted_point->inlier_views.size()) >= needed) {
+          point = std::move(voted_point);
+          outcome.views = std::move(voted_views);
+        }
       }
       outcome.vote = *std::move(vote);
     }
