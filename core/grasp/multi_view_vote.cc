@@ -106,7 +106,7 @@ struct ViewVote {
 ViewVote Vote(const VoteView& view, const std::vector<Cell>& minima,
               const geometry::PinholeCamera& camera, double threshold,
               const DepthAtMatchOptions& depth_options, const MultiViewVoteOptions& options,
-              const Eigen::Vector3d& p_W, const std::optional<Eigen::Vector3d>& normal_W = {}) {
+              const Eigen::Vector3d& p_W, const std::optional<Eigen::Vector3d>& normal_W) {
   ViewVote out;
   if (view.cost_map.empty()) return out;
   const Eigen::Vector3d p_C = view.X_WC.inverse() * p_W;
@@ -166,7 +166,6 @@ absl::StatusOr<MultiViewVote> VoteForPoint(const std::vector<VoteView>& views,
 
   // Candidates: each view's cost minima, lifted to 3D.
   std::vector<VoteCandidate> candidates;
-  std::vector<std::optional<Eigen::Vector3d>> candidate_normals;
   std::vector<std::vector<Cell>> minima(views.size());
   for (size_t j = 0; j < views.size(); ++j) {
     const VoteView& view = views[j];
@@ -181,8 +180,7 @@ absl::StatusOr<MultiViewVote> VoteForPoint(const std::vector<VoteView>& views,
       if (!point.ok()) continue;  // no depth there: the other views' candidates may cover it
       VoteCandidate candidate;
       candidate.p_W = point->p_W;
-      candidate_normals.push_back(
-          SurfaceNormal(view, camera, depth_options, uv, options.normal_offset_px));
+      candidate.normal_W = SurfaceNormal(view, camera, depth_options, uv, options.normal_offset_px);
       candidate.source_view = static_cast<int>(j);
       candidates.push_back(candidate);
     }
@@ -195,23 +193,23 @@ absl::StatusOr<MultiViewVote> VoteForPoint(const std::vector<VoteView>& views,
   MultiViewVote result;
   result.candidates = static_cast<int>(candidates.size());
   double best_score = -1;
-  size_t best_c = 0;
-  for (size_t c = 0; c < candidates.size(); ++c) {
-    VoteCandidate& candidate = candidates[c];
+  std::vector<ViewVote> best_votes;  // the winner's, per view
+  std::vector<ViewVote> votes(views.size());
+  for (VoteCandidate& candidate : candidates) {
     int seeing = 0;
     for (size_t j = 0; j < views.size(); ++j) {
-      const ViewVote vote = Vote(views[j], minima[j], camera, threshold, depth_options, options,
-                                 candidate.p_W, candidate_normals[c]);
-      candidate.score += vote.vote;
-      candidate.voting_views += vote.vote > 0;
-      candidate.supporting_views += vote.supports;
-      seeing += vote.sees;
+      votes[j] = Vote(views[j], minima[j], camera, threshold, depth_options, options,
+                      candidate.p_W, candidate.normal_W);
+      candidate.score += votes[j].vote;
+      candidate.voting_views += votes[j].vote > 0;
+      candidate.supporting_views += votes[j].supports;
+      seeing += votes[j].sees;
     }
     if (options.mean_score) candidate.score /= std::max(2, seeing);
     if (candidate.score > best_score) {
       best_score = candidate.score;
       result.best = candidate;
-      best_c = c;
+      best_votes = votes;
     }
   }
 
@@ -219,8 +217,7 @@ absl::StatusOr<MultiViewVote> VoteForPoint(const std::vector<VoteView>& views,
   result.uv.assign(views.size(), std::nullopt);
   result.cost.assign(views.size(), kInf);
   for (size_t j = 0; j < views.size(); ++j) {
-    const ViewVote vote = Vote(views[j], minima[j], camera, threshold, depth_options, options,
-                               result.best.p_W, candidate_normals[best_c]);
+    const ViewVote& vote = best_votes[j];
     if (!(vote.vote > 0)) continue;
     result.cost[j] = vote.cell.cost;
     const auto& best_uv = views[j].best_uv;

@@ -78,6 +78,9 @@ struct VoteView {
 
 struct VoteCandidate {
   Eigen::Vector3d p_W = Eigen::Vector3d::Zero();
+  /// Its surface normal from the source view's depth, towards that camera (absent: no depth
+  /// around it); skip_back_faces judges the other views by it.
+  std::optional<Eigen::Vector3d> normal_W;
   int source_view = -1;  ///< the view whose cost minimum it is
   double score = 0;
   int voting_views = 0;
