@@ -19,6 +19,10 @@
 // gives their median 3D error.
 // --out DIR writes the reference and every view with its match marked (PNG), and each trial's
 // fused cloud with the true target, the located point and the planned contacts marked (PLY).
+// --look-closer 1 takes a second, closer view of the located point before planning
+// (grasp::LookCloserOptions; its line "closer:" gives the close view's point and its error).
+// Each trial's sensor noise is seeded by --seed and the trial's number alone, so settings that
+// capture different numbers of frames are compared on the same noise, trial for trial.
 
 #include <algorithm>
 #include <chrono>
@@ -270,7 +274,35 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const double sample_radius_mm,
                        flags.Double("sample-radius-mm", planner_defaults.sample_radius_m * 1e3,
                                     1.0, 200.0));
+  DON_ASSIGN_OR_RETURN(const double target_distance_scale_mm,
+                       flags.Double("target-distance-scale-mm",
+                                    planner_defaults.target_distance_scale_m * 1e3, 0.1, 1000.0));
+  DON_ASSIGN_OR_RETURN(const double approach_weight,
+                       flags.Double("approach-weight", planner_defaults.approach_weight, 0.0, 100.0));
   DON_ASSIGN_OR_RETURN(const int views, flags.Int("views", 4, 1, 16));
+  const grasp::LookCloserOptions closer_defaults;
+  DON_ASSIGN_OR_RETURN(const int look_closer,
+                       flags.Int("look-closer", closer_defaults.enabled ? 1 : 0, 0, 1));
+  DON_ASSIGN_OR_RETURN(const double look_closer_distance_mm,
+                       flags.Double("look-closer-distance-mm", closer_defaults.distance_m * 1e3,
+                                    150.0, 1000.0));
+  DON_ASSIGN_OR_RETURN(const double look_closer_radius_mm,
+                       flags.Double("look-closer-radius-mm",
+                                    closer_defaults.search_radius_m * 1e3, 1.0, 300.0));
+  DON_ASSIGN_OR_RETURN(const double look_closer_elevation_deg,
+                       flags.Double("look-closer-min-elevation-deg",
+                                    closer_defaults.min_elevation_deg, 0.0, 90.0));
+  DON_ASSIGN_OR_RETURN(const int look_closer_fuse,
+                       flags.Int("look-closer-fuse", closer_defaults.fuse ? 1 : 0, 0, 1));
+  DON_ASSIGN_OR_RETURN(const double look_closer_move_mm,
+                       flags.Double("look-closer-max-move-mm", closer_defaults.max_move_m * 1e3,
+                                    0.0, 1000.0));
+  const std::string look_closer_mode = flags.String("look-closer-mode", "replace");
+  if (look_closer_mode != "replace" && look_closer_mode != "mean" &&
+      look_closer_mode != "locate") {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "--look-closer-mode '%s': expected replace, mean or locate", look_closer_mode));
+  }
   DON_ASSIGN_OR_RETURN(const double collision_margin_mm,
                        flags.Double("collision-margin-mm",
                                     planner_defaults.collision_margin_m * 1e3, 0.0, 20.0));
@@ -364,6 +396,9 @@ absl::Status Grasp(const Flags& flags) {
       DON_RETURN_IF_ERROR(placed);
     }
     w.set_lighting(sim::SimWorld::RandomLighting(&rng));
+    // Each trial's sensor noise depends on the seed and the trial only, so that two settings
+    // that capture different numbers of frames see the same noise in the same trial.
+    robot->ReseedNoise(static_cast<uint32_t>(seed) * 7919u + static_cast<uint32_t>(trial));
     DON_RETURN_IF_ERROR(w.Commit());
     Eigen::Vector3d p_WTarget = Eigen::Vector3d::Constant(NAN);
     for (const sim::PlacedObject& placed : w.objects()) {
@@ -398,6 +433,18 @@ absl::Status Grasp(const Flags& flags) {
     options.planner.antipodal_scale_deg = antipodal_scale_deg;
     options.planner.axis_directions = axis_directions;
     if (!contact_depths_m.empty()) options.planner.contact_depths_m = contact_depths_m;
+    options.planner.target_distance_scale_m = target_distance_scale_mm * 1e-3;
+    options.planner.approach_weight = approach_weight;
+    options.look_closer.enabled = look_closer == 1;
+    options.look_closer.distance_m = look_closer_distance_mm * 1e-3;
+    options.look_closer.search_radius_m = look_closer_radius_mm * 1e-3;
+    options.look_closer.min_elevation_deg = look_closer_elevation_deg;
+    options.look_closer.fuse = look_closer_fuse == 1;
+    options.look_closer.max_move_m = look_closer_move_mm * 1e-3;
+    options.look_closer.mode = look_closer_mode == "replace"
+                                   ? grasp::LookCloserOptions::Mode::kReplace
+                               : look_closer_mode == "mean" ? grasp::LookCloserOptions::Mode::kMean
+                                                            : grasp::LookCloserOptions::Mode::kLocateOnly;
     const Eigen::Vector3d centre = w.workspace_centre_W() + Eigen::Vector3d(0, 0, 0.05);
     // The search views: 4 by default at these azimuths (as before --views), else evenly spaced.
     std::vector<double> azimuths = {0.0, 1.6, 3.14, 4.7};
@@ -505,6 +552,20 @@ absl::Status Grasp(const Flags& flags) {
       }
       std::printf("%s\n", line.c_str());
     }
+    if (outcome.closer) {
+      const grasp::LookCloserView& closer = *outcome.closer;
+      std::printf("  closer: d %.3f at (%.0f, %.0f)%s%s; point before %.1f mm from the target%s\n",
+                  closer.match.distance, closer.match.uv.x(), closer.match.uv.y(),
+                  closer.p_W_depth
+                      ? absl::StrFormat(", its depth point %.1f mm from the target and %.1f mm "
+                                        "from the point before",
+                                        1e3 * (*closer.p_W_depth - p_WTarget).norm(),
+                                        1e3 * (*closer.p_W_depth - closer.p_W_before).norm())
+                            .c_str()
+                      : "",
+                  closer.used ? ", used" : "", 1e3 * (closer.p_W_before - p_WTarget).norm(),
+                  closer.detail.empty() ? "" : (" (" + closer.detail + ")").c_str());
+    }
     if (outcome.plan) {
       // The planned grasp, for reading failures: where it closes relative to the located point.
       const grasp::GraspCandidate& best = outcome.plan->best;
@@ -577,7 +638,11 @@ int RunGrasp(int argc, char** argv) {
                              "finger-pad-mm", "axis-directions", "contact-depths-mm",
                              "max-reprojection-px", "search-min-height-mm", "sample-radius-mm",
                              "normal-radius-mm", "min-width-mm", "wall-thickness-mm",
-                             "wall-pinch-cost", "pre-grasp-clearance-mm", "vote",
+                             "wall-pinch-cost", "pre-grasp-clearance-mm", "vote", "look-closer",
+                             "look-closer-distance-mm", "look-closer-radius-mm",
+                             "look-closer-min-elevation-deg", "look-closer-fuse",
+                             "look-closer-mode",
+                             "look-closer-max-move-mm", "target-distance-scale-mm", "approach-weight",
                              "vote-candidates", "vote-radius-px", "vote-skip-back-faces",
                              "vote-mean-score"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <limits>
 
 #include "absl/strings/str_format.h"
@@ -43,6 +44,14 @@ absl::StatusOr<GraspPipeline> GraspPipeline::Create(const GraspPipelineOptions& 
   if (!(options.match_threshold > 0)) {
     return absl::InvalidArgumentError(
         absl::StrFormat("match_threshold %g must be > 0", options.match_threshold));
+  }
+  const LookCloserOptions& lc = options.look_closer;
+  if (lc.enabled && !(lc.distance_m > 0 && lc.search_radius_m > 0 && lc.max_move_m >= 0 &&
+                      lc.min_elevation_deg >= 0 && lc.min_elevation_deg <= 90)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "bad look-closer options: distance_m %g (> 0), search_radius_m %g (> 0), max_move_m %g "
+        "(>= 0), min_elevation_deg %g (in [0, 90])",
+        lc.distance_m, lc.search_radius_m, lc.max_move_m, lc.min_elevation_deg));
   }
   return GraspPipeline(options);
 }
@@ -238,6 +247,90 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
   }
   outcome.p_W = point->p_W;
   outcome.point = *std::move(point);
+
+  // 2b. A second, closer look at the located point.
+  if (options_.look_closer.enabled) {
+    const LookCloserOptions& lc = options_.look_closer;
+    LookCloserView closer;
+    closer.p_W_before = outcome.p_W;
+    Eigen::Vector3d direction = Eigen::Vector3d::Zero();
+    for (const ViewMatch& view : outcome.views) {
+      if (view.observation < 0) continue;
+      if (std::find(outcome.point->inlier_views.begin(), outcome.point->inlier_views.end(),
+                    view.observation) == outcome.point->inlier_views.end()) {
+        continue;
+      }
+      direction += (view.X_WC.translation() - outcome.p_W).normalized();
+    }
+    if (direction.norm() < 1e-6) direction = Eigen::Vector3d::UnitZ();
+    direction.normalize();
+    const double min_sin = std::sin(lc.min_elevation_deg * M_PI / 180.0);
+    if (direction.z() < min_sin) {
+      Eigen::Vector3d horizontal(direction.x(), direction.y(), 0);
+      if (horizontal.norm() < 1e-6) horizontal = Eigen::Vector3d::UnitX();
+      direction = std::sqrt(1 - min_sin * min_sin) * horizontal.normalized() +
+                  min_sin * Eigen::Vector3d::UnitZ();
+    }
+    const geometry::RigidTransform X_WC =
+        geometry::LookAt(outcome.p_W + lc.distance_m * direction, outcome.p_W);
+    start = Clock::now();
+    const absl::Status moved = robot.MoveCamera(X_WC);
+    if (!moved.ok() && moved.code() != absl::StatusCode::kInvalidArgument) return moved;
+    if (!moved.ok()) {
+      closer.detail = std::string(moved.message());
+      outcome.latency.capture_s += SecondsSince(start);
+    } else {
+      DON_ASSIGN_OR_RETURN(robot::RgbdFrame frame, robot.Capture());
+      outcome.latency.capture_s += SecondsSince(start);
+      start = Clock::now();
+      closer.X_WC = frame.X_WC;
+      const Eigen::Vector3d p_C = frame.X_WC.inverse() * outcome.p_W;
+      const Eigen::Vector2d centre = camera.Project(p_C);
+      const double radius_px = camera.fx() * lc.search_radius_m / std::max(p_C.z(), 0.05);
+      cv::Mat mask(frame.rgb.size(), CV_8UC1, cv::Scalar(0));
+      cv::circle(mask, cv::Point(static_cast<int>(std::lround(centre.x())),
+                                 static_cast<int>(std::lround(centre.y()))),
+                 static_cast<int>(std::lround(radius_px)), cv::Scalar(255), cv::FILLED);
+      if (options_.search_min_height_m > 0) {
+        cv::Mat above = AboveTableMask(frame.depth_mm, camera, frame.X_WC,
+                                       options_.planner.table_height_m +
+                                           options_.search_min_height_m);
+        cv::bitwise_and(mask, above, mask);
+      }
+      if (cv::countNonZero(mask) == 0) {
+        closer.detail = "nothing above the table around the point";
+      } else {
+        DON_ASSIGN_OR_RETURN(PixelMatch match, matcher(frame.rgb, mask));
+        if (!match.uv.allFinite() || !camera.Contains(match.uv)) {
+          return absl::InvalidArgumentError(
+              absl::StrFormat("matcher returned pixel (%.1f, %.1f) outside the %dx%d image",
+                              match.uv.x(), match.uv.y(), camera.width(), camera.height()));
+        }
+        const double inference_s = std::clamp(match.inference_s, 0.0, SecondsSince(start));
+        outcome.latency.inference_s += inference_s;
+        closer.match = match;
+        auto depth = DepthAtMatch(frame.depth_mm, camera, frame.X_WC, match.uv, options_.depth);
+        if (depth.ok()) {
+          closer.p_W_depth = depth->p_W;
+        } else if (depth.status().code() != absl::StatusCode::kFailedPrecondition) {
+          return depth.status();
+        }
+        if (!closer.p_W_depth) {
+          closer.detail = "no depth at the close view's match";
+        } else if ((*closer.p_W_depth - outcome.p_W).norm() > lc.max_move_m) {
+          closer.detail = "the close view's point is too far from the located point";
+        } else if (lc.mode != LookCloserOptions::Mode::kLocateOnly) {
+          closer.used = true;
+          outcome.p_W = lc.mode == LookCloserOptions::Mode::kReplace
+                            ? *closer.p_W_depth
+                            : 0.5 * (outcome.p_W + *closer.p_W_depth);
+        }
+        outcome.latency.matching_s += SecondsSince(start) - inference_s;
+      }
+      if (lc.fuse) frames.push_back(std::move(frame));
+    }
+    outcome.closer = std::move(closer);
+  }
 
   // 3. Grasp on the fused cloud of all views.
   start = Clock::now();

@@ -61,6 +61,31 @@ struct PixelMatch {
 using Matcher =
     std::function<absl::StatusOr<PixelMatch>(const cv::Mat& rgb, const cv::Mat& search_mask)>;
 
+/// A second look (off by default): once the point is located, the camera moves to distance_m
+/// from it, looking straight at it from the side the agreeing views saw it from (raised to at
+/// least min_elevation_deg above the table), and the match is searched again within
+/// search_radius_m of the point. The close view sees the point larger and centred; its match's
+/// depth point lies on the surface, where a triangulated point may float beside it.
+/// Measured (docs/results.md, session 11): on a class-general point on unseen shoes it cut the
+/// median error from 12 to 10 mm and added 7 of 150 grasps; on a specific instance in clutter
+/// it changed nothing; on a point the search views already locate within 3 mm it doubled the
+/// error. The views' own matches still decide whether the target is there: this only moves a
+/// located point.
+struct LookCloserOptions {
+  bool enabled = false;
+  double distance_m = 0.40;  ///< the sensor's depth starts at about 0.35 m
+  double search_radius_m = 0.02;
+  double min_elevation_deg = 35.0;
+  /// kReplace: the close view's depth point becomes the located point; kMean: the mean of the
+  /// two; kLocateOnly: report it (LookCloserView) without moving the point.
+  enum class Mode { kReplace, kMean, kLocateOnly } mode = Mode::kReplace;
+  /// The close view's point is used only when it lies within this of the located point: a
+  /// farther one is usually a ray past an edge (a collar's rim, into the shoe).
+  double max_move_m = 0.012;
+  /// Fuse the close view into the grasp planner's cloud (measured worse: off).
+  bool fuse = false;
+};
+
 struct GraspPipelineOptions {
   /// Camera poses to visit, in order (at least one).
   std::vector<geometry::RigidTransform> viewpoints_X_WC;
@@ -86,6 +111,7 @@ struct GraspPipelineOptions {
   /// matcher without them gets each view's own best match).
   MultiViewVoteOptions vote;
   TriangulationOptions triangulation;
+  LookCloserOptions look_closer;
   PointCloudOptions cloud;
   GraspPlannerOptions planner;
   /// false: plan only (no ExecuteGrasp).
@@ -128,12 +154,24 @@ struct GraspPointLatency {
   double execution_s = 0;
 };
 
+/// What the second look saw (LookCloserOptions).
+struct LookCloserView {
+  geometry::RigidTransform X_WC = geometry::RigidTransform::Identity();  ///< as captured
+  PixelMatch match;  ///< in the close view, within its search disk
+  std::optional<Eigen::Vector3d> p_W_depth;  ///< DepthAtMatch at the match, when valid
+  bool used = false;                         ///< it moved the located point
+  Eigen::Vector3d p_W_before = Eigen::Vector3d::Zero();  ///< the located point before it
+  /// Why it was not used, if it was not (out of reach, no depth, too far from the point).
+  std::string detail;
+};
+
 struct GraspPointOutcome {
   GraspPointResult result = GraspPointResult::kNoMatch;
   std::string detail;  ///< human-readable reason for anything but kMatchFound
   std::vector<ViewMatch> views;
   std::optional<TriangulatedPoint> point;
   std::optional<MultiViewVote> vote;  ///< with voting, when any view had a candidate
+  std::optional<LookCloserView> closer;  ///< with look_closer, once a point was located
   Eigen::Vector3d p_W = Eigen::Vector3d::Zero();  ///< the located point (point->p_W)
   /// The fused cloud of all views (W, metres) the grasp was planned on; empty when no point was
   /// located. For display and debugging.

@@ -67,6 +67,13 @@ class SimRobot : public Robot {
   /// Simulation only: the world (to rearrange objects between scenes) and the last capture's
   /// ground truth. Callers must not mutate the world while another thread captures.
   sim::SimWorld& world() { return *world_; }
+  /// Simulation only: restarts the sensor noise from `seed`, so that an evaluation can give
+  /// each trial its own noise whatever the trials before it captured (paired comparisons of
+  /// methods that capture different numbers of frames).
+  void ReseedNoise(uint32_t seed) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    rng_.seed(seed);
+  }
   /// Ground truth of the last Capture(): noiseless depth, instance ids and surface points.
   const sim::RenderOutput& last_ground_truth() const { return last_render_; }
 

@@ -23,6 +23,27 @@ std::string FormatVector(const Eigen::Vector3d& v) {
 
 constexpr double kThreshold = 0.004;  // ground-truth "descriptor distance": metres on the surface
 
+// The pixel of object 1 (among `mask`'s nonzero pixels; empty: all) whose undeformed surface
+// point is nearest target_O; its "distance" is that 3D distance in metres.
+PixelMatch NearestSurfacePixel(const sim::RenderOutput& truth, const Eigen::Vector3d& target_O,
+                               const cv::Mat& mask) {
+  PixelMatch best;
+  best.distance = std::numeric_limits<double>::infinity();
+  for (int v = 0; v < truth.instance.rows; ++v) {
+    for (int u = 0; u < truth.instance.cols; ++u) {
+      if (truth.instance.at<uint16_t>(v, u) != 1) continue;
+      if (!mask.empty() && mask.at<uint8_t>(v, u) == 0) continue;
+      const cv::Vec3f s = truth.surface_O.at<cv::Vec3f>(v, u);
+      const double d = (Eigen::Vector3d(s[0], s[1], s[2]) - target_O).norm();
+      if (d < best.distance) {
+        best.distance = d;
+        best.uv = Eigen::Vector2d(u, v);
+      }
+    }
+  }
+  return best;
+}
+
 class GraspPipelineTest : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -49,25 +70,10 @@ class GraspPipelineTest : public ::testing::Test {
     return views;
   }
 
-  // Test-only matcher from simulator ground truth: the pixel whose undeformed surface point is
-  // nearest the target (in O); its "distance" is that 3D distance in metres.
+  // Test-only matcher from simulator ground truth (NearestSurfacePixel).
   Matcher GroundTruthMatcher(const Eigen::Vector3d& target_O) {
     return [this, target_O](const cv::Mat&, const cv::Mat&) -> absl::StatusOr<PixelMatch> {
-      const sim::RenderOutput& truth = robot_->last_ground_truth();
-      PixelMatch best;
-      best.distance = std::numeric_limits<double>::infinity();
-      for (int v = 0; v < truth.instance.rows; ++v) {
-        for (int u = 0; u < truth.instance.cols; ++u) {
-          if (truth.instance.at<uint16_t>(v, u) != 1) continue;
-          const cv::Vec3f s = truth.surface_O.at<cv::Vec3f>(v, u);
-          const double d = (Eigen::Vector3d(s[0], s[1], s[2]) - target_O).norm();
-          if (d < best.distance) {
-            best.distance = d;
-            best.uv = Eigen::Vector2d(u, v);
-          }
-        }
-      }
-      return best;
+      return NearestSurfacePixel(robot_->last_ground_truth(), target_O, cv::Mat());
     };
   }
 
@@ -331,6 +337,103 @@ TEST_F(GraspPipelineTest, VotingFindsTheTargetThatTwoViewsMatchElsewhere) {
   EXPECT_FALSE(voted->views[3].voted_uv.has_value());
 }
 
+// The look-closer tests' matcher: in the call-th image, the pixel among the search mask's whose
+// surface point is nearest targets_O[min(call, last)].
+Matcher SequenceMatcher(const robot::SimRobot& robot, std::vector<Eigen::Vector3d> targets_O,
+                        int* call, std::vector<cv::Mat>* masks) {
+  return [&robot, targets_O, call, masks](const cv::Mat&,
+                                          const cv::Mat& mask) -> absl::StatusOr<PixelMatch> {
+    const Eigen::Vector3d& target_O =
+        targets_O[std::min<size_t>(static_cast<size_t>(*call), targets_O.size() - 1)];
+    ++*call;
+    masks->push_back(mask.clone());
+    return NearestSurfacePixel(robot.last_ground_truth(), target_O, mask);
+  };
+}
+
+TEST_F(GraspPipelineTest, LookingCloserFindsTheTargetTheSearchViewsMatchedBeside) {
+  // The search views all match a point 9 mm above the target (as a class-general model's
+  // matches scatter around the keypoint); the close view, searching within 2 cm of the located
+  // point, matches the target itself.
+  const Eigen::Vector3d target_O(-0.025, 0.0, 0.05), beside_O(-0.025, 0.0, 0.059);
+  const Eigen::Vector3d target_W = X_WO_ * target_O;
+  GraspPipelineOptions options;
+  options.viewpoints_X_WC = Viewpoints({-50, 0, 50, 180});
+  options.match_threshold = kThreshold;
+  options.execute = false;
+  options.vote.enabled = false;
+  int call = 0;
+  std::vector<cv::Mat> masks;
+  robot_->ReseedNoise(7);  // both runs see the same sensor noise in the search views
+  auto before = GraspPipeline::Create(options)->Run(
+      *robot_, SequenceMatcher(*robot_, {beside_O}, &call, &masks));
+  ASSERT_TRUE(before.ok()) << before.status();
+  ASSERT_EQ(before->result, GraspPointResult::kMatchFound) << before->detail;
+  EXPECT_GT((before->p_W - target_W).norm(), 0.007) << before->p_W.transpose();
+  EXPECT_FALSE(before->closer.has_value());
+  EXPECT_EQ(call, 4);
+
+  options.look_closer.enabled = true;
+  call = 0;
+  masks.clear();
+  robot_->ReseedNoise(7);
+  auto closer = GraspPipeline::Create(options)->Run(
+      *robot_, SequenceMatcher(*robot_, {beside_O, beside_O, beside_O, beside_O, target_O},
+                               &call, &masks));
+  ASSERT_TRUE(closer.ok()) << closer.status();
+  ASSERT_EQ(closer->result, GraspPointResult::kMatchFound) << closer->detail;
+  ASSERT_EQ(call, 5);
+  ASSERT_TRUE(closer->closer.has_value());
+  const LookCloserView& view = *closer->closer;
+  EXPECT_TRUE(view.used) << view.detail;
+  ASSERT_TRUE(view.p_W_depth.has_value());
+  EXPECT_LT((closer->p_W - target_W).norm(), 0.005) << closer->p_W.transpose();
+  EXPECT_LT((closer->p_W - target_W).norm(), (before->p_W - target_W).norm() - 0.003);
+  EXPECT_LT((view.p_W_before - before->p_W).norm(), 1e-9);
+  // The close view looks at the located point from distance_m, and searches a disk around it.
+  EXPECT_NEAR((view.X_WC.translation() - view.p_W_before).norm(), options.look_closer.distance_m,
+              1e-6);
+  const Eigen::Vector2d centre =
+      robot_->camera().Project(view.X_WC.inverse() * view.p_W_before);
+  ASSERT_EQ(masks.size(), 5u);
+  const cv::Mat& mask = masks.back();
+  ASSERT_FALSE(mask.empty());
+  EXPECT_GT(mask.at<uint8_t>(static_cast<int>(centre.y()), static_cast<int>(centre.x())), 0);
+  const double radius_px = robot_->camera().fx() * options.look_closer.search_radius_m /
+                           options.look_closer.distance_m;
+  EXPECT_EQ(mask.at<uint8_t>(static_cast<int>(centre.y()),
+                             static_cast<int>(centre.x() + radius_px + 3)),
+            0);
+  // Not fused by default: the cloud is the search views'.
+  EXPECT_EQ(closer->cloud_W.size(), before->cloud_W.size());
+}
+
+TEST_F(GraspPipelineTest, LookingCloserKeepsThePointWhenTheCloseMatchIsFarFromIt) {
+  // The close view's matcher ignores its search disk and matches 4 cm below the located point:
+  // farther than max_move_m, so the located point stays.
+  const Eigen::Vector3d target_O(-0.025, 0.0, 0.06), below_O(-0.025, 0.0, 0.02);
+  GraspPipelineOptions options;
+  options.viewpoints_X_WC = Viewpoints({-50, 0, 50, 180});
+  options.match_threshold = kThreshold;
+  options.execute = false;
+  options.vote.enabled = false;
+  options.look_closer.enabled = true;
+  int call = 0;
+  std::vector<cv::Mat> masks;
+  const Matcher unmasked = [&](const cv::Mat& rgb, const cv::Mat&) {
+    return SequenceMatcher(*robot_, {target_O, target_O, target_O, target_O, below_O}, &call,
+                           &masks)(rgb, cv::Mat());
+  };
+  auto outcome = GraspPipeline::Create(options)->Run(*robot_, unmasked);
+  ASSERT_TRUE(outcome.ok()) << outcome.status();
+  ASSERT_EQ(outcome->result, GraspPointResult::kMatchFound) << outcome->detail;
+  ASSERT_TRUE(outcome->closer.has_value());
+  EXPECT_FALSE(outcome->closer->used);
+  EXPECT_NE(outcome->closer->detail.find("too far"), std::string::npos) << outcome->closer->detail;
+  EXPECT_LT((outcome->p_W - outcome->closer->p_W_before).norm(), 1e-9);
+  EXPECT_LT((outcome->p_W - X_WO_ * target_O).norm(), 0.006);
+}
+
 TEST(GraspPipelineCreateTest, ValidatesOptions) {
   GraspPipelineOptions options;
   options.match_threshold = 1;
@@ -338,6 +441,13 @@ TEST(GraspPipelineCreateTest, ValidatesOptions) {
   options.viewpoints_X_WC = {RigidTransform::Identity()};
   options.match_threshold = 0;
   EXPECT_EQ(GraspPipeline::Create(options).status().code(), absl::StatusCode::kInvalidArgument);
+  options.match_threshold = 1;
+  options.look_closer.enabled = true;
+  EXPECT_TRUE(GraspPipeline::Create(options).ok());
+  options.look_closer.search_radius_m = 0;
+  const auto bad = GraspPipeline::Create(options);
+  EXPECT_EQ(bad.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(bad.status().message().find("search_radius_m"), std::string::npos) << bad.status();
 }
 
 }  // namespace

@@ -59,6 +59,29 @@ TEST(SimRobotTest, CaptureSeesTheObjectAtTheReportedPose) {
   EXPECT_GT(frame->timestamp_ns, 0);
 }
 
+TEST(SimRobotTest, ReseedingTheNoiseRepeatsACapturesNoise) {
+  Eigen::Vector3d object_W;
+  auto robot = MakeRobot(&object_W);
+  const Eigen::Vector3d top_W = object_W + Eigen::Vector3d(0, 0, 0.08);
+  ASSERT_TRUE(robot->MoveCamera(geometry::LookAt(top_W + Eigen::Vector3d(-0.3, 0.0, 0.4), top_W))
+                  .ok());
+  robot->ReseedNoise(5);
+  auto first = robot->Capture();
+  auto second = robot->Capture();  // the noise stream goes on: different noise
+  robot->ReseedNoise(5);
+  auto again = robot->Capture();
+  ASSERT_TRUE(first.ok() && second.ok() && again.ok());
+  auto differing = [](const cv::Mat& a, const cv::Mat& b) {
+    cv::Mat diff;
+    cv::compare(a, b, diff, cv::CMP_NE);
+    return cv::countNonZero(diff.reshape(1));
+  };
+  EXPECT_GT(differing(first->depth_mm, second->depth_mm), 0);
+  EXPECT_GT(differing(first->rgb, second->rgb), 0);
+  EXPECT_EQ(differing(first->depth_mm, again->depth_mm), 0);
+  EXPECT_EQ(differing(first->rgb, again->rgb), 0);
+}
+
 TEST(SimRobotTest, MiscalibratedMountIsSeenInImagesAndFixedBySettingTheExtrinsics) {
   auto world = sim::SimWorld::Create().value();
   geometry::RigidTransform X_WO = geometry::RigidTransform::Identity();
