@@ -21,6 +21,9 @@
 // fused cloud with the true target, the located point and the planned contacts marked (PLY).
 // --look-closer 1 takes a second, closer view of the located point before planning
 // (grasp::LookCloserOptions; its line "closer:" gives the close view's point and its error).
+// --oracle-matches 1 (a diagnostic, simulator ground truth) replaces the model's match in every
+// view by the target's true pixel: what triangulation, planning and the grasp make of perfect
+// matches.
 // Each trial's sensor noise is seeded by --seed and the trial's number alone, so settings that
 // capture different numbers of frames are compared on the same noise, trial for trial.
 
@@ -297,6 +300,8 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const double look_closer_move_mm,
                        flags.Double("look-closer-max-move-mm", closer_defaults.max_move_m * 1e3,
                                     0.0, 1000.0));
+  // Diagnostic (evaluation only): matches from simulator ground truth instead of the model.
+  DON_ASSIGN_OR_RETURN(const int oracle_matches, flags.Int("oracle-matches", 0, 0, 1));
   const std::string look_closer_mode = flags.String("look-closer-mode", "replace");
   if (look_closer_mode != "replace" && look_closer_mode != "mean" &&
       look_closer_mode != "locate") {
@@ -401,8 +406,10 @@ absl::Status Grasp(const Flags& flags) {
     robot->ReseedNoise(static_cast<uint32_t>(seed) * 7919u + static_cast<uint32_t>(trial));
     DON_RETURN_IF_ERROR(w.Commit());
     Eigen::Vector3d p_WTarget = Eigen::Vector3d::Constant(NAN);
+    int target_instance = -1;
     for (const sim::PlacedObject& placed : w.objects()) {
       if (!present || placed.model != object_model) continue;
+      target_instance = placed.instance_id;
       p_WTarget = (placed.X_WO.cast<float>() *
                    sim::Deform({target.p_O}, object_model->mesh.Bounds(), placed.deformation)[0])
                       .cast<double>();
@@ -460,8 +467,32 @@ absl::Status Grasp(const Flags& flags) {
     }
     DON_ASSIGN_OR_RETURN(grasp::GraspPipeline pipeline, grasp::GraspPipeline::Create(options));
     int view = 0;
+    // --oracle-matches: in each image the pixel of the target object whose rest-surface point is
+    // nearest the target's, at "distance" 0 (the located point then shows what triangulation
+    // and planning make of perfect matches); no pixel of it in view: +infinity.
+    auto oracle = [&](const cv::Mat&, const cv::Mat& search_mask) {
+      const sim::RenderOutput& truth = robot->last_ground_truth();
+      grasp::PixelMatch best;
+      best.distance = std::numeric_limits<double>::infinity();
+      double nearest = std::numeric_limits<double>::infinity();
+      for (int v = 0; v < truth.instance.rows; ++v) {
+        for (int u = 0; u < truth.instance.cols; ++u) {
+          if (truth.instance.at<uint16_t>(v, u) != target_instance) continue;
+          if (!search_mask.empty() && search_mask.at<uint8_t>(v, u) == 0) continue;
+          const cv::Vec3f s = truth.surface_O.at<cv::Vec3f>(v, u);
+          const double d = (Eigen::Vector3d(s[0], s[1], s[2]) - target.p_O.cast<double>()).norm();
+          if (d < nearest) {
+            nearest = d;
+            best.uv = Eigen::Vector2d(u, v);
+            best.distance = 0;
+          }
+        }
+      }
+      return best;
+    };
     auto matcher = [&](const cv::Mat& rgb,
                        const cv::Mat& search_mask) -> absl::StatusOr<grasp::PixelMatch> {
+      if (oracle_matches == 1) return oracle(rgb, search_mask);
       const auto inference_start = std::chrono::steady_clock::now();
       DON_ASSIGN_OR_RETURN(cv::Mat descriptors, Describe(*model, rgb, info.image_width));
       const double inference_s = std::chrono::duration<double>(
@@ -642,7 +673,7 @@ int RunGrasp(int argc, char** argv) {
                              "look-closer-distance-mm", "look-closer-radius-mm",
                              "look-closer-min-elevation-deg", "look-closer-fuse",
                              "look-closer-mode",
-                             "look-closer-max-move-mm", "target-distance-scale-mm", "approach-weight",
+                             "look-closer-max-move-mm", "target-distance-scale-mm", "approach-weight", "oracle-matches",
                              "vote-candidates", "vote-radius-px", "vote-skip-back-faces",
                              "vote-mean-score"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");
