@@ -273,10 +273,12 @@ absl::StatusOr<GraspOutcome> SimRobot::ExecuteGrasp(const geometry::RigidTransfo
   if (left_alignment < cos_cone || right_alignment < cos_cone) {
     outcome.detail = absl::StrFormat(
         "contact not antipodal: normals %.0f and %.0f degrees off the closing axis (cone %.0f; "
-        "patches of %d and %d rays)",
+        "patches of %d and %d rays, %.0f and %.0f mm from the fingertips)",
         std::acos(std::clamp(left_alignment, -1.0, 1.0)) * 180 / M_PI,
         std::acos(std::clamp(right_alignment, -1.0, 1.0)) * 180 / M_PI,
-        options_.friction_cone_rad * 180 / M_PI, left.rays, right.rays);
+        options_.friction_cone_rad * 180 / M_PI, left.rays, right.rays,
+        std::max(0.0, 1e3 * (p_WG - left.p_W).dot(z_G)),
+        std::max(0.0, 1e3 * (p_WG - right.p_W).dot(z_G)));
     return outcome;
   }
   outcome.held = true;

@@ -203,6 +203,10 @@ TEST(SimRobotTest, FingerPadHoldsWhereASingleFingertipRaySlips) {
   EXPECT_TRUE(tip->contact);
   EXPECT_FALSE(tip->held);
   EXPECT_NE(tip->detail.find("not antipodal"), std::string::npos) << tip->detail;
+  // The single ray is the fingertip's.
+  EXPECT_NE(tip->detail.find("patches of 1 and 1 rays, 0 and 0 mm from the fingertips"),
+            std::string::npos)
+      << tip->detail;
 
   options.finger_pad_length_m = 0.2;  // longer than the finger
   auto bad = CreateRobot(&object_W, options);
