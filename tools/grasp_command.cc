@@ -49,6 +49,7 @@
 #include "core/sim/keypoint_projection.h"
 #include "core/sim/keypoints.h"
 #include "core/sim/object_library.h"
+#include "core/sim/surface_lookup.h"
 #include "opencv2/imgproc.hpp"
 #include "tools/commands.h"
 #include "tools/flags.h"
@@ -471,22 +472,12 @@ absl::Status Grasp(const Flags& flags) {
     // nearest the target's, at "distance" 0 (the located point then shows what triangulation
     // and planning make of perfect matches); no pixel of it in view: +infinity.
     auto oracle = [&](const cv::Mat&, const cv::Mat& search_mask) {
-      const sim::RenderOutput& truth = robot->last_ground_truth();
       grasp::PixelMatch best;
       best.distance = std::numeric_limits<double>::infinity();
-      double nearest = std::numeric_limits<double>::infinity();
-      for (int v = 0; v < truth.instance.rows; ++v) {
-        for (int u = 0; u < truth.instance.cols; ++u) {
-          if (truth.instance.at<uint16_t>(v, u) != target_instance) continue;
-          if (!search_mask.empty() && search_mask.at<uint8_t>(v, u) == 0) continue;
-          const cv::Vec3f s = truth.surface_O.at<cv::Vec3f>(v, u);
-          const double d = (Eigen::Vector3d(s[0], s[1], s[2]) - target.p_O.cast<double>()).norm();
-          if (d < nearest) {
-            nearest = d;
-            best.uv = Eigen::Vector2d(u, v);
-            best.distance = 0;
-          }
-        }
+      if (const auto pixel = sim::NearestSurfacePixel(robot->last_ground_truth(), target_instance,
+                                                      target.p_O.cast<double>(), search_mask)) {
+        best.uv = pixel->uv;
+        best.distance = 0;
       }
       return best;
     };

@@ -16,6 +16,14 @@ double SecondsSince(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
+// The matcher's pixel must lie in the image: INVALID_ARGUMENT otherwise.
+absl::Status CheckMatchInImage(const PixelMatch& match, const geometry::PinholeCamera& camera) {
+  if (match.uv.allFinite() && camera.Contains(match.uv)) return absl::OkStatus();
+  return absl::InvalidArgumentError(
+      absl::StrFormat("matcher returned pixel (%.1f, %.1f) outside the %dx%d image",
+                      match.uv.x(), match.uv.y(), camera.width(), camera.height()));
+}
+
 }  // namespace
 
 const char* GraspPointResultName(GraspPointResult result) {
@@ -134,11 +142,7 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
       continue;
     }
     DON_ASSIGN_OR_RETURN(PixelMatch match, matcher(frame.rgb, search_mask));
-    if (!match.uv.allFinite() || !camera.Contains(match.uv)) {
-      return absl::InvalidArgumentError(
-          absl::StrFormat("matcher returned pixel (%.1f, %.1f) outside the %dx%d image",
-                          match.uv.x(), match.uv.y(), camera.width(), camera.height()));
-    }
+    DON_RETURN_IF_ERROR(CheckMatchInImage(match, camera));
     view.match = match;
     view.accepted = match.distance <= options_.match_threshold;
     if (view.accepted) {
@@ -301,11 +305,7 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
         closer.detail = "nothing above the table around the point";
       } else {
         DON_ASSIGN_OR_RETURN(PixelMatch match, matcher(frame.rgb, mask));
-        if (!match.uv.allFinite() || !camera.Contains(match.uv)) {
-          return absl::InvalidArgumentError(
-              absl::StrFormat("matcher returned pixel (%.1f, %.1f) outside the %dx%d image",
-                              match.uv.x(), match.uv.y(), camera.width(), camera.height()));
-        }
+        DON_RETURN_IF_ERROR(CheckMatchInImage(match, camera));
         const double inference_s = std::clamp(match.inference_s, 0.0, SecondsSince(start));
         outcome.latency.inference_s += inference_s;
         closer.match = match;

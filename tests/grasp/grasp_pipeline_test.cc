@@ -5,6 +5,7 @@
 #include <string>
 
 #include "core/robot/sim_robot.h"
+#include "core/sim/surface_lookup.h"
 #include "gtest/gtest.h"
 #include "tests/common/test_meshes.h"
 
@@ -24,22 +25,14 @@ std::string FormatVector(const Eigen::Vector3d& v) {
 constexpr double kThreshold = 0.004;  // ground-truth "descriptor distance": metres on the surface
 
 // The pixel of object 1 (among `mask`'s nonzero pixels; empty: all) whose undeformed surface
-// point is nearest target_O; its "distance" is that 3D distance in metres.
+// point is nearest target_O; its "distance" is that 3D distance in metres (+infinity: none).
 PixelMatch NearestSurfacePixel(const sim::RenderOutput& truth, const Eigen::Vector3d& target_O,
                                const cv::Mat& mask) {
   PixelMatch best;
   best.distance = std::numeric_limits<double>::infinity();
-  for (int v = 0; v < truth.instance.rows; ++v) {
-    for (int u = 0; u < truth.instance.cols; ++u) {
-      if (truth.instance.at<uint16_t>(v, u) != 1) continue;
-      if (!mask.empty() && mask.at<uint8_t>(v, u) == 0) continue;
-      const cv::Vec3f s = truth.surface_O.at<cv::Vec3f>(v, u);
-      const double d = (Eigen::Vector3d(s[0], s[1], s[2]) - target_O).norm();
-      if (d < best.distance) {
-        best.distance = d;
-        best.uv = Eigen::Vector2d(u, v);
-      }
-    }
+  if (const auto pixel = sim::NearestSurfacePixel(truth, 1, target_O, mask)) {
+    best.uv = pixel->uv;
+    best.distance = pixel->distance_m;
   }
   return best;
 }
