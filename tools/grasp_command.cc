@@ -312,6 +312,9 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const double collision_margin_mm,
                        flags.Double("collision-margin-mm",
                                     planner_defaults.collision_margin_m * 1e3, 0.0, 20.0));
+  DON_ASSIGN_OR_RETURN(const double contact_margin_mm,
+                       flags.Double("contact-margin-mm",
+                                    planner_defaults.contact_margin_m * 1e3, 0.0, 20.0));
   DON_ASSIGN_OR_RETURN(const int max_samples,
                        flags.Int("max-samples", planner_defaults.max_samples, 1, 100000));
   DON_ASSIGN_OR_RETURN(const double max_unobserved_fraction,
@@ -433,6 +436,7 @@ absl::Status Grasp(const Flags& flags) {
     options.planner.max_pad_normal_deg = max_pad_normal_deg;
     options.planner.pad_compliance_m = pad_compliance_mm * 1e-3;
     options.planner.collision_margin_m = collision_margin_mm * 1e-3;
+    options.planner.contact_margin_m = contact_margin_mm * 1e-3;
     options.planner.normal_radius_m = normal_radius_mm * 1e-3;
     options.planner.min_width_m = min_width_mm * 1e-3;
     options.planner.wall_thickness_m = wall_thickness_mm * 1e-3;
@@ -654,7 +658,7 @@ int RunGrasp(int argc, char** argv) {
                              "deformation", "seed", "out", "threshold", "distractors",
                              "max-samples", "max-unobserved-fraction", "min-pad-support-mm",
                              "max-pad-normal-deg", "pad-compliance-mm",
-                             "views", "collision-margin-mm", "absent-trials",
+                             "views", "collision-margin-mm", "contact-margin-mm", "absent-trials",
                              "min-views", "max-antipodal-deg", "antipodal-scale-deg",
                              "reference-keypoint", "trial-objects",
                              "finger-pad-mm", "axis-directions", "contact-depths-mm",
