@@ -458,6 +458,7 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
   request.set_reference(ResourceName("references", args.positionals()[0]));
   request.set_viewpoint_count(static_cast<int>(args.Int("views", 0)));
   request.set_match_threshold(args.Double("threshold", 0));
+  request.set_min_agreeing_views(static_cast<int>(args.Int("min-agreeing-views", 0)));
   request.set_execute(args.Bool("execute"));
   request.set_return_images(args.Has("images") || args.Has("save-dir"));
   if (args.Bool("sim-trial") || args.Has("sim-seed") || args.Has("sim-deformation")) {
@@ -468,6 +469,21 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
     }
     trial->set_seed(static_cast<uint32_t>(seed));
     trial->set_deformation(args.Double("sim-deformation", 0.6));
+  }
+  if (args.Bool("look-closer") || args.Has("look-closer-mode")) {
+    v1::LookCloser* closer = request.mutable_look_closer();
+    closer->set_enabled(true);
+    const std::string mode = args.String("look-closer-mode", "replace");
+    if (mode == "replace") {
+      closer->set_mode(v1::LookCloser::MODE_REPLACE);
+    } else if (mode == "mean") {
+      closer->set_mode(v1::LookCloser::MODE_MEAN);
+    } else if (mode == "locate") {
+      closer->set_mode(v1::LookCloser::MODE_LOCATE_ONLY);
+    } else {
+      return context.Fail(kExitUsage, absl::StrCat("--look-closer-mode is '", mode,
+                                                   "'; it must be replace, mean or locate"));
+    }
   }
   if (args.Has("reference-image") && !args.Has("save-dir")) {
     return context.Fail(kExitUsage, "--reference-image colours the pictures of --save-dir; give "
@@ -521,6 +537,15 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
         << absl::StrFormat(" (std %.4f m, %d inlier / %d outlier views)\n",
                            response.point().std_dev_m(), response.point().inlier_views(),
                            response.point().outlier_views());
+    }
+    if (response.has_closer()) {
+      const v1::CloserView& c = response.closer();
+      o << "  closer look: match " << absl::StrFormat("(%.1f, %.1f), distance %.4f", c.u(), c.v(),
+                                                       c.distance())
+        << (c.has_depth() ? ", depth point " + FormatPoint(c.p_w_depth()) : "")
+        << (c.used() ? "; moved the point from " + FormatPoint(c.p_w_before())
+                     : "; point not moved" + (c.detail().empty() ? "" : " (" + c.detail() + ")"))
+        << "\n";
     }
     if (response.has_grasp()) {
       const v1::PlannedGrasp& g = response.grasp();
@@ -620,6 +645,9 @@ std::vector<Command> GraspCommands() {
   point.flags = {
       {"views", Kind::kInt, "N", "viewpoints to visit, 1..16 (default 4)"},
       {"threshold", Kind::kDouble, "X", "match acceptance distance (default: the model's)"},
+      {"min-agreeing-views", Kind::kInt, "N",
+       "the point counts as found only when this many views' matches agree (default 2; 1 "
+       "accepts a lone match)"},
       {"execute", Kind::kBool, "", "execute the planned grasp"},
       {"images", Kind::kString, "DIR", "write each view with its match marked to DIR"},
       {"save-dir", Kind::kString, "DIR",
@@ -633,9 +661,17 @@ std::vector<Command> GraspCommands() {
        "and score the result with ground truth"},
       {"sim-seed", Kind::kInt, "N", "with --sim-trial: its seed (default: the server chooses)"},
       {"sim-deformation", Kind::kDouble, "X", "with --sim-trial: deformation 0..1 (default 0.6)"},
+      {"look-closer", Kind::kBool, "",
+       "once located, look again from 0.40 m and move the point to the close view's match "
+       "(off by default: measured, it helps only a point the views locate poorly)"},
+      {"look-closer-mode", Kind::kString, "MODE",
+       "with --look-closer: replace (default), mean (of the two points) or locate (report the "
+       "close view only)"},
       {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
   };
   point.field_flags = {{"viewpoint_count", "--views"}, {"match_threshold", "--threshold"},
+                       {"min_agreeing_views", "--min-agreeing-views"},
+                       {"look_closer", "--look-closer"},
                        {"reference", "REFERENCE"},
                        {"simulated_trial.deformation", "--sim-deformation"},
                        {"simulated_trial", "--sim-trial"}};

@@ -139,7 +139,8 @@ void OutcomeToProto(const grasp::GraspPointOutcome& outcome, v1::GraspPointRespo
   }
   if (outcome.point) {
     v1::LocatedPoint* point = response->mutable_point();
-    VectorToProto(outcome.point->p_W, point->mutable_p_w());
+    // The point the grasp was planned at: the triangulated one, unless the closer look moved it.
+    VectorToProto(outcome.p_W, point->mutable_p_w());
     point->set_std_dev_m(outcome.point->std_dev_m);
     for (int r = 0; r < 3; ++r) {
       for (int c = 0; c < 3; ++c) point->add_covariance_w(outcome.point->covariance_W(r, c));
@@ -169,6 +170,20 @@ void OutcomeToProto(const grasp::GraspPointOutcome& outcome, v1::GraspPointRespo
     execution->set_object_name(outcome.grasp.object_name);
     execution->set_detail(outcome.grasp.detail);
   }
+  if (outcome.closer) {
+    v1::CloserView* closer = response->mutable_closer();
+    PoseToProto(outcome.closer->X_WC, closer->mutable_x_wc());
+    closer->set_u(outcome.closer->match.uv.x());
+    closer->set_v(outcome.closer->match.uv.y());
+    closer->set_distance(static_cast<float>(outcome.closer->match.distance));
+    if (outcome.closer->p_W_depth) {
+      closer->set_has_depth(true);
+      VectorToProto(*outcome.closer->p_W_depth, closer->mutable_p_w_depth());
+    }
+    closer->set_used(outcome.closer->used);
+    VectorToProto(outcome.closer->p_W_before, closer->mutable_p_w_before());
+    closer->set_detail(outcome.closer->detail);
+  }
   v1::GraspPointLatency* latency = response->mutable_latency();
   latency->set_capture_s(outcome.latency.capture_s);
   latency->set_inference_s(outcome.latency.inference_s);
@@ -186,6 +201,48 @@ absl::Status MaybeReturnImage(const v1::SetReferenceRequest& request, const cv::
 }
 
 constexpr double kSimulatedTrialSuccessRadiusM = 0.02;
+
+// GraspPointRequest.look_closer as pipeline options: zero fields take the defaults, and every
+// field is range-checked here so that the message names the request's field.
+absl::StatusOr<grasp::LookCloserOptions> LookCloserFromProto(const v1::LookCloser& proto) {
+  grasp::LookCloserOptions options;
+  options.enabled = proto.enabled();
+  auto take = [](const char* field, double value, double lo, double hi,
+                 double* out) -> absl::Status {
+    if (value == 0) return absl::OkStatus();  // the default
+    if (!(std::isfinite(value) && value >= lo && value <= hi)) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "look_closer.%s is %g; it must be in [%g, %g] (0: the default %g)", field, value, lo,
+          hi, *out));
+    }
+    *out = value;
+    return absl::OkStatus();
+  };
+  DON_RETURN_IF_ERROR(take("distance_m", proto.distance_m(), 0.2, 2.0, &options.distance_m));
+  DON_RETURN_IF_ERROR(
+      take("search_radius_m", proto.search_radius_m(), 0.001, 0.2, &options.search_radius_m));
+  DON_RETURN_IF_ERROR(take("min_elevation_deg", proto.min_elevation_deg(), 0.0, 90.0,
+                           &options.min_elevation_deg));
+  DON_RETURN_IF_ERROR(take("max_move_m", proto.max_move_m(), 0.0, 0.2, &options.max_move_m));
+  switch (proto.mode()) {
+    case v1::LookCloser::MODE_UNSPECIFIED:
+    case v1::LookCloser::MODE_REPLACE:
+      options.mode = grasp::LookCloserOptions::Mode::kReplace;
+      break;
+    case v1::LookCloser::MODE_MEAN:
+      options.mode = grasp::LookCloserOptions::Mode::kMean;
+      break;
+    case v1::LookCloser::MODE_LOCATE_ONLY:
+      options.mode = grasp::LookCloserOptions::Mode::kLocateOnly;
+      break;
+    default:
+      return absl::InvalidArgumentError(
+          absl::StrFormat("look_closer.mode is %d; it must be one of LookCloser.Mode",
+                          static_cast<int>(proto.mode())));
+  }
+  options.fuse = proto.fuse();
+  return options;
+}
 
 absl::Status CheckSimulatedTrial(const v1::GraspPointRequest& request) {
   if (!request.has_simulated_trial()) return absl::OkStatus();
@@ -394,6 +451,17 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
         reference->name(), descriptor.size(), reference->model(), model.record.descriptor_dim));
   }
 
+  grasp::GraspPipelineOptions pipeline_options;
+  pipeline_options.viewpoints_X_WC = GraspViewpoints(options_, viewpoint_count);
+  pipeline_options.match_threshold = threshold;
+  if (request.min_agreeing_views() > 0) {
+    pipeline_options.min_agreeing_views = request.min_agreeing_views();
+  }
+  pipeline_options.execute = request.execute();
+  DON_ASSIGN_OR_RETURN(pipeline_options.look_closer, LookCloserFromProto(request.look_closer()));
+  DON_ASSIGN_OR_RETURN(const grasp::GraspPipeline pipeline,
+                       grasp::GraspPipeline::Create(pipeline_options));
+
   DON_RETURN_IF_ERROR(CheckSimulatedTrial(request));
   std::optional<ClickedPoint> clicked;
   if (request.has_simulated_trial()) {
@@ -423,15 +491,6 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
                                                    request.simulated_trial().deformation()));
   }
 
-  grasp::GraspPipelineOptions pipeline_options;
-  pipeline_options.viewpoints_X_WC = GraspViewpoints(options_, viewpoint_count);
-  pipeline_options.match_threshold = threshold;
-  if (request.min_agreeing_views() > 0) {
-    pipeline_options.min_agreeing_views = request.min_agreeing_views();
-  }
-  pipeline_options.execute = request.execute();
-  DON_ASSIGN_OR_RETURN(const grasp::GraspPipeline pipeline,
-                       grasp::GraspPipeline::Create(pipeline_options));
   std::vector<cv::Mat> images;
   const grasp::Matcher matcher = [&](const cv::Mat& rgb,
                                      const cv::Mat& search_mask) -> absl::StatusOr<grasp::PixelMatch> {
@@ -463,7 +522,7 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
   if (arrangement) {
     const SimulatedTrialScore score = ScoreSimulatedTrial(
         arrangement->p_W_true,
-        outcome.point ? std::optional<Eigen::Vector3d>(outcome.point->p_W) : std::nullopt,
+        outcome.point ? std::optional<Eigen::Vector3d>(outcome.p_W) : std::nullopt,
         outcome.executed, outcome.X_WG, outcome.grasp, kSimulatedTrialSuccessRadiusM);
     v1::SimulatedTrialResult* trial = response->mutable_simulated_trial();
     trial->set_seed(trial_seed);

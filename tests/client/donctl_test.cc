@@ -498,6 +498,15 @@ TEST_F(DonctlTest, GraspReferenceAndPoint) {
   google::protobuf::Struct point;
   ASSERT_TRUE(google::protobuf::util::JsonStringToMessage(r.out, &point).ok()) << r.out;
   EXPECT_NE(point.fields().at("outcome").string_value(), "OUTCOME_UNSPECIFIED");
+  // A second, closer look: reported once a point is located.
+  r = Donctl({"--json", "grasp", "point", reference.name(), "--views=2", "--threshold=1000",
+              "--min-agreeing-views=1", "--look-closer", "--look-closer-mode=locate"});
+  ASSERT_TRUE(r.code == 0 || r.code == 5) << Describe(r);
+  ASSERT_TRUE(google::protobuf::util::JsonStringToMessage(r.out, &point).ok()) << r.out;
+  EXPECT_EQ(point.fields().contains("closer"), point.fields().contains("point")) << r.out;
+  r = Donctl({"grasp", "point", reference.name(), "--look-closer-mode=sideways"});
+  EXPECT_EQ(r.code, 2) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("--look-closer-mode is 'sideways'"));
   EXPECT_EQ(Donctl({"grasp", "delete", reference.name()}).code, 0);
 }
 

@@ -14,8 +14,10 @@
 #include <cstring>
 #include <filesystem>
 #include <functional>
+#include <limits>
 #include <thread>
 
+#include "Eigen/Core"
 #include "core/scene/scene_log.h"
 #include "core/sim/ground_truth.h"
 #include "grpcpp/grpcpp.h"
@@ -450,6 +452,58 @@ TEST_F(GraspingServerTest, GraspPointRunsThePipelineOnTheSimulatedRobot) {
   EXPECT_FALSE(no_match.executed());
 }
 
+TEST_F(GraspingServerTest, GraspPointLooksCloserWhenAsked) {
+  const v1::Reference reference = MakeReference("ref-closer");
+  v1::GraspPointRequest request;
+  request.set_reference(reference.name());
+  request.set_viewpoint_count(3);
+  request.set_match_threshold(1e9);
+  request.set_min_agreeing_views(1);
+  request.set_execute(false);
+  // Without look_closer: no close view.
+  v1::GraspPointResponse plain;
+  ASSERT_TRUE(GraspPoint(request, &plain).ok());
+  ASSERT_TRUE(plain.has_point()) << plain.detail();
+  EXPECT_FALSE(plain.has_closer());
+
+  // Locate only: the close view is reported, the point stays where the views put it.
+  v1::LookCloser* closer = request.mutable_look_closer();
+  closer->set_enabled(true);
+  closer->set_mode(v1::LookCloser::MODE_LOCATE_ONLY);
+  v1::GraspPointResponse located;
+  ASSERT_TRUE(GraspPoint(request, &located).ok());
+  ASSERT_TRUE(located.has_point()) << located.detail();
+  ASSERT_TRUE(located.has_closer());
+  const v1::CloserView& view = located.closer();
+  EXPECT_FALSE(view.used());
+  EXPECT_EQ(located.point().p_w().SerializeAsString(), view.p_w_before().SerializeAsString());
+  ASSERT_TRUE(view.has_depth()) << view.detail();
+  // It says why the point would not have moved, if it would not (the tiny model's match may
+  // lie beyond the 12 mm cap).
+  EXPECT_TRUE(view.detail().empty() || view.detail().find("too far") != std::string::npos)
+      << view.detail();
+  // The camera went 0.40 m (the default) from the point, and matched near the image centre,
+  // within the search disk of 2 cm around the point.
+  const Eigen::Vector3d p(view.p_w_before().x(), view.p_w_before().y(), view.p_w_before().z());
+  const Eigen::Vector3d camera(view.x_wc().translation_m().x(), view.x_wc().translation_m().y(),
+                               view.x_wc().translation_m().z());
+  EXPECT_NEAR((camera - p).norm(), 0.40, 1e-3);
+  EXPECT_GE(view.distance(), 0.0f);
+  EXPECT_NEAR(view.u(), 80, 20);
+  EXPECT_NEAR(view.v(), 60, 20);
+
+  // Replace, with a generous cap: the close view's depth point becomes the located point.
+  closer->set_mode(v1::LookCloser::MODE_REPLACE);
+  closer->set_max_move_m(0.2);
+  v1::GraspPointResponse replaced;
+  ASSERT_TRUE(GraspPoint(request, &replaced).ok());
+  ASSERT_TRUE(replaced.has_closer());
+  ASSERT_TRUE(replaced.closer().has_depth()) << replaced.closer().detail();
+  EXPECT_TRUE(replaced.closer().used()) << replaced.closer().detail();
+  EXPECT_EQ(replaced.point().p_w().SerializeAsString(),
+            replaced.closer().p_w_depth().SerializeAsString());
+}
+
 TEST_F(GraspingServerTest, GraspPointErrors) {
   const v1::Reference reference = MakeReference("ref-errors");
   v1::GraspPointRequest request;
@@ -472,6 +526,29 @@ TEST_F(GraspingServerTest, GraspPointErrors) {
   ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
               "min_agreeing_views");
   request.set_min_agreeing_views(0);
+  // look_closer: each field is range-checked, and the message names it.
+  v1::LookCloser* closer = request.mutable_look_closer();
+  closer->set_enabled(true);
+  closer->set_distance_m(5);
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+              "look_closer.distance_m is 5");
+  closer->set_distance_m(0);
+  closer->set_search_radius_m(std::nan(""));
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+              "look_closer.search_radius_m");
+  closer->set_search_radius_m(0);
+  closer->set_min_elevation_deg(-5);
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+              "look_closer.min_elevation_deg");
+  closer->set_min_elevation_deg(0);
+  closer->set_max_move_m(std::numeric_limits<double>::infinity());
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+              "look_closer.max_move_m");
+  closer->set_max_move_m(0);
+  closer->set_mode(static_cast<v1::LookCloser::Mode>(9));
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+              "look_closer.mode is 9");
+  request.clear_look_closer();
 
   // E-stopped: refused before anything moves, until Reset.
   v1::RobotStatus robot_status;
