@@ -29,7 +29,7 @@ find_package(GTest REQUIRED)
 # Heavy libraries: linked PRIVATE into the one module that needs each (slow to compile).
 find_package(Torch REQUIRED)          # core/model, core/training
 find_package(Open3D REQUIRED)         # core/fusion
-find_package(PCL 1.13 REQUIRED COMPONENTS common sample_consensus segmentation kdtree features filters)
+find_package(PCL 1.13 REQUIRED COMPONENTS common sample_consensus segmentation kdtree features filters surface)
 find_package(Ceres REQUIRED)          # core/calib, core/grasp
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d)
 find_package(benchmark REQUIRED)

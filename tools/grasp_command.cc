@@ -332,6 +332,9 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const double normal_radius_mm,
                        flags.Double("normal-radius-mm", planner_defaults.normal_radius_m * 1e3,
                                     1.0, 100.0));
+  DON_ASSIGN_OR_RETURN(const double smooth_radius_mm,
+                       flags.Double("smooth-radius-mm", planner_defaults.smooth_radius_m * 1e3,
+                                    0.0, 50.0));
   DON_ASSIGN_OR_RETURN(const double min_width_mm,
                        flags.Double("min-width-mm", planner_defaults.min_width_m * 1e3, 0.0,
                                     80.0));
@@ -438,6 +441,7 @@ absl::Status Grasp(const Flags& flags) {
     options.planner.collision_margin_m = collision_margin_mm * 1e-3;
     options.planner.contact_margin_m = contact_margin_mm * 1e-3;
     options.planner.normal_radius_m = normal_radius_mm * 1e-3;
+    options.planner.smooth_radius_m = smooth_radius_mm * 1e-3;
     options.planner.min_width_m = min_width_mm * 1e-3;
     options.planner.wall_thickness_m = wall_thickness_mm * 1e-3;
     options.planner.wall_pinch_cost = wall_pinch_cost;
@@ -663,7 +667,7 @@ int RunGrasp(int argc, char** argv) {
                              "reference-keypoint", "trial-objects",
                              "finger-pad-mm", "axis-directions", "contact-depths-mm",
                              "max-reprojection-px", "search-min-height-mm", "sample-radius-mm",
-                             "normal-radius-mm", "min-width-mm", "wall-thickness-mm",
+                             "normal-radius-mm", "smooth-radius-mm", "min-width-mm", "wall-thickness-mm",
                              "wall-pinch-cost", "pre-grasp-clearance-mm", "vote", "look-closer",
                              "look-closer-distance-mm", "look-closer-radius-mm",
                              "look-closer-min-elevation-deg", "look-closer-fuse",

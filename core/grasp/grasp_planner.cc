@@ -9,8 +9,10 @@
 #include <random>
 
 #include "absl/strings/str_format.h"
+#include "core/common/status_macros.h"
 #include "pcl/features/normal_3d.h"
 #include "pcl/kdtree/kdtree_flann.h"
+#include "pcl/surface/mls.h"
 #include "pcl/point_cloud.h"
 #include "pcl/point_types.h"
 
@@ -115,6 +117,29 @@ PadContact ClosePad(const std::vector<Eigen::Vector3d>& points,
   return contact;
 }
 
+// Step 1a: moving least squares (order 2) over radius_m.
+absl::StatusOr<pcl::PointCloud<pcl::PointXYZ>::Ptr> Smooth(
+    const pcl::PointCloud<pcl::PointXYZ>::Ptr& points, double radius_m) {
+  pcl::PointCloud<pcl::PointXYZ>::Ptr smoothed(new pcl::PointCloud<pcl::PointXYZ>);
+  if (points->size() < 3) {
+    *smoothed = *points;
+    return smoothed;
+  }
+  try {
+    pcl::MovingLeastSquares<pcl::PointXYZ, pcl::PointXYZ> mls;
+    mls.setInputCloud(points);
+    mls.setSearchMethod(
+        pcl::search::KdTree<pcl::PointXYZ>::Ptr(new pcl::search::KdTree<pcl::PointXYZ>));
+    mls.setSearchRadius(radius_m);
+    mls.setPolynomialOrder(2);
+    mls.setComputeNormals(false);
+    mls.process(*smoothed);
+  } catch (const std::exception& e) {
+    return absl::InternalError(absl::StrFormat("PCL moving least squares failed: %s", e.what()));
+  }
+  return smoothed;
+}
+
 absl::Status CheckOptions(const GraspPlannerOptions& o) {
   const GripperGeometry& g = o.gripper;
   if (!(g.max_opening_m > 0 && g.finger_length_m > 0 && g.finger_width_m > 0 &&
@@ -153,6 +178,10 @@ absl::Status CheckOptions(const GraspPlannerOptions& o) {
         "pad_ray_radius_m %g (> 0), pad_compliance_m %g (>= 0)",
         o.max_pad_normal_deg, o.pad_ray_spacing_m, o.pad_ray_radius_m, o.pad_compliance_m));
   }
+  if (!(o.smooth_radius_m >= 0 && o.smooth_radius_m <= 0.05)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("smooth_radius_m %g outside [0, 0.05]", o.smooth_radius_m));
+  }
   if (!std::isfinite(o.pre_grasp_clearance_m)) {
     return absl::InvalidArgumentError("pre_grasp_clearance_m is not finite");
   }
@@ -182,6 +211,23 @@ absl::Status CheckOptions(const GraspPlannerOptions& o) {
 }
 
 }  // namespace
+
+absl::StatusOr<std::vector<Eigen::Vector3f>> SmoothPoints(
+    const std::vector<Eigen::Vector3f>& points_W, double radius_m) {
+  if (!(radius_m > 0 && radius_m <= 0.05)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("smoothing radius %g m outside (0, 0.05]", radius_m));
+  }
+  pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
+  for (const Eigen::Vector3f& p : points_W) {
+    if (p.allFinite()) cloud->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
+  }
+  DON_ASSIGN_OR_RETURN(const pcl::PointCloud<pcl::PointXYZ>::Ptr smoothed, Smooth(cloud, radius_m));
+  std::vector<Eigen::Vector3f> out;
+  out.reserve(smoothed->size());
+  for (const pcl::PointXYZ& p : *smoothed) out.emplace_back(p.x, p.y, p.z);
+  return out;
+}
 
 bool GripperContains(const geometry::RigidTransform& X_WG, const GripperGeometry& gripper,
                      const Eigen::Vector3d& p_W, double margin_m, double opening_m) {
@@ -248,8 +294,18 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   for (const Eigen::Vector3f& p : cloud_W) {
     if (!p.allFinite() || p.z() < options.table_height_m + options.table_crop_m) continue;
     const double distance = (p.cast<double>() - target_W).norm();
+    if (distance <= local_radius) {
+      local->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
+      if (options.smooth_radius_m > 0) continue;  // the smoothed point is the obstacle
+    }
     if (distance <= obstacle_radius) obstacles.push_back(p.cast<double>());
-    if (distance <= local_radius) local->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
+  }
+  // 1a. Smoothing (smooth_radius_m > 0): moving least squares moves each local point onto a
+  // quadratic fitted to its neighbours, so that the sensor's noise (a surface a few mm thick
+  // in the fused cloud) neither blocks the closing fingers nor decides where a pad touches.
+  if (options.smooth_radius_m > 0) {
+    DON_ASSIGN_OR_RETURN(local, Smooth(local, options.smooth_radius_m));
+    for (const pcl::PointXYZ& p : *local) obstacles.emplace_back(p.x, p.y, p.z);
   }
   if (local->empty()) {
     return absl::NotFoundError(absl::StrFormat(

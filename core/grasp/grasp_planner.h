@@ -21,6 +21,13 @@
 // Method (after antipodal samplers such as GPD / Dex-Net, simplified):
 //  1. The cloud minus the table (points below table + table_crop_m); normals by PCL
 //     (NormalEstimation, radius normal_radius_m, unoriented).
+//  1a. Smoothing (smooth_radius_m > 0): the points near the target are moved onto the local
+//     quadratic surface of their neighbours (PCL MovingLeastSquares, order 2) before anything
+//     else uses them, the collision checks included. The fused cloud of a few views is a
+//     surface 2-4 mm thick (the sensor's axial noise, about 1.3 mm per view at 0.5 m, and 4 mm
+//     voxels); its outermost points block closing fingers that have room (most poses within
+//     5 mm of a shoe's collar were rejected for points in the closing sweep or the fingers), and
+//     decide where step 4d's pads touch first. Measured (docs/results.md, session 12).
 //  2. Seeds: up to max_samples cloud points within sample_radius_m of the target, drawn with
 //     weight 1 / max(r, 5 mm) at distance r when there are more (about as many per mm of radius
 //     near the target as far from it; uniform draws from a surface favour the rim). For seed q
@@ -67,7 +74,7 @@
 //     closing paths count as seen free when some view's depth ray passed them (the view's depth
 //     at their projection is beyond them by free_space_margin_m); a pose where more than
 //     max_unobserved_fraction of them are unseen is dropped.
-//  4d. Pad contacts (max_pad_normal_deg < 90; off by default): each finger's pad closes on the
+//  4d. Pad contacts (max_pad_normal_deg < 90): each finger's pad closes on the
 //     cloud as the simulated pad does. Rays every pad_ray_spacing_m over the pad
 //     (finger_width_m across, pad_length_m from the tip) move along the closing axis; a ray
 //     touches the first cloud point within pad_ray_radius_m of it; the patch is every ray within
@@ -120,6 +127,9 @@ struct GraspPlannerOptions {
   int approach_samples = 16;
   double max_approach_from_vertical_deg = 90.0;
   double normal_radius_m = 0.012;
+  /// Step 1a: moving-least-squares smoothing radius of the points near the target (0: off).
+  /// 6 mm: on the shoe scenarios 5, 8 and 12 mm did worse (docs/results.md, session 12).
+  double smooth_radius_m = 0.006;
   double line_radius_m = 0.004;
   double min_width_m = 0.006;
   double contact_margin_m = 0.004;
@@ -154,15 +164,16 @@ struct GraspPlannerOptions {
   double free_space_margin_m = 0.003;  ///< seen free: at least this in front of the depth
   double free_space_step_m = 0.005;    ///< sample spacing in the fingers' volumes
   /// Pad contacts (step 4d): the most either pad's predicted contact force may lean off the
-  /// closing axis; >= 90 (the default) turns the check off. 30 is the simulated friction cone
-  /// (34 degrees) less the cloud's normal noise. Off by default: on the shoe and toy scenarios
-  /// it changed single trials both ways and no total (docs/results.md, session 9).
-  double max_pad_normal_deg = 90.0;
+  /// closing axis; >= 90 turns the check off. 30 is the simulated friction cone (34 degrees)
+  /// less the cloud's normal noise. On the raw cloud it changed single trials both ways and no
+  /// total (docs/results.md, session 9); on the smoothed cloud (step 1a) it adds to it.
+  double max_pad_normal_deg = 30.0;
   double pad_ray_spacing_m = 0.005;  ///< the pad's rays (the simulated pad's spacing)
   double pad_ray_radius_m = 0.0025;  ///< cloud points this near a ray stop it
-  /// Rays within this of the pad's first touch are in the patch: the pad's give plus the
-  /// cloud's noise.
-  double pad_compliance_m = 0.003;
+  /// Rays within this of the pad's first touch are in the patch: the pad's give (the simulated
+  /// pad's is 1.5 mm). 3 mm, which also covered the raw cloud's noise, let a pad whose corner
+  /// alone touches a sloping rim pass.
+  double pad_compliance_m = 0.0015;
   double target_distance_scale_m = 0.01;
   double antipodal_scale_deg = 10.0;
   double approach_weight = 0.5;
@@ -232,6 +243,12 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
                                     const Eigen::Vector3d& target_W,
                                     const GraspPlannerOptions& options = {},
                                     const DepthViews* views = nullptr);
+
+/// Step 1a on its own: each point moved onto the quadratic surface fitted (moving least squares)
+/// to its neighbours within radius_m. Points with too few neighbours may be dropped; non-finite
+/// points are. INVALID_ARGUMENT: radius_m outside (0, 0.05].
+absl::StatusOr<std::vector<Eigen::Vector3f>> SmoothPoints(
+    const std::vector<Eigen::Vector3f>& points_W, double radius_m);
 
 /// Whether point p_W lies in the gripper's volume (fingers and palm, inflated by margin_m) at
 /// pose X_WG with the fingers opening_m apart (<= 0: fully open), without the approach sweep.

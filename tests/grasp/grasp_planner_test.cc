@@ -1,5 +1,6 @@
 #include "core/grasp/grasp_planner.h"
 
+#include <algorithm>
 #include <limits>
 #include <random>
 
@@ -14,10 +15,10 @@ using geometry::RigidTransform;
 constexpr double kSpacing = 0.003;  // synthetic sampling, about a fused cloud's voxel size
 
 // Synthetic scenes: the table top (z = 0) around the workspace centre plus objects' visible
-// surfaces, with 0.5 mm Gaussian noise (seeded).
+// surfaces, with 0.5 mm Gaussian noise (seeded) unless told otherwise.
 class Scene {
  public:
-  explicit Scene(uint32_t seed = 3) : rng_(seed), noise_(0.0, 0.0005) {
+  explicit Scene(uint32_t seed = 3, double noise_m = 0.0005) : rng_(seed), noise_(0.0, noise_m) {
     for (double x = 0.45; x <= 0.75; x += 0.004) {
       for (double y = -0.15; y <= 0.15; y += 0.004) Add({x, y, 0});
     }
@@ -506,6 +507,7 @@ TEST(GraspPlannerTest, PadsThatWouldMeetASlopeFirstAreDropped) {
   GraspPlannerOptions options;
   options.max_approach_from_vertical_deg = 5;  // from above: the pads span a height range
   options.normal_radius_m = 0.005;             // the ramp's own normals
+  options.smooth_radius_m = 0;                 // step 1a would round the 6 mm ramp away
   options.contact_margin_m = 0.006;            // the ramp is within the closing sweep's margin
   options.wall_thickness_m = 0;
   options.axis_directions = 0;
@@ -537,6 +539,75 @@ TEST(GraspPlannerTest, PadsThatWouldMeetASlopeFirstAreDropped) {
   GraspPlannerOptions bad;
   bad.pad_ray_spacing_m = 0;
   EXPECT_EQ(PlanGrasp(scene.cloud(), target_W, bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+// Step 1a: a table-top plate seen from above with the sensor's axial noise (1.5 mm along z) at
+// the fused cloud's 4 mm spacing comes out flatter, its worst points most, and a cylinder keeps
+// its radius (the quadratic fit follows the curvature rather than flattening it). With about
+// seven neighbours in 6 mm, a quadratic removes only part of the noise.
+TEST(GraspPlannerTest, SmoothingMovesNoisyPointsOntoTheSurface) {
+  constexpr double kVoxel = 0.004;
+  std::mt19937 rng(7);
+  std::normal_distribution<double> axial(0.0, 0.0015);
+  std::vector<Eigen::Vector3f> plate, cylinder;
+  for (double x = -0.05; x <= 0.05; x += kVoxel) {
+    for (double y = -0.05; y <= 0.05; y += kVoxel) plate.emplace_back(x, y, axial(rng));
+  }
+  const double radius = 0.025;
+  for (double z = 0; z <= 0.08; z += kVoxel) {
+    for (double a = 0; a < 2 * M_PI; a += kVoxel / radius) {
+      const double r = radius + axial(rng);
+      cylinder.emplace_back(r * std::cos(a), r * std::sin(a), z);
+    }
+  }
+  // The error's quantile q (0.5: median, 1: the worst) over the points away from the edges,
+  // where the fit sees a one-sided neighbourhood.
+  auto quantile = [](const std::vector<Eigen::Vector3f>& points, auto&& keep, auto&& error,
+                     double q) {
+    std::vector<double> errors;
+    for (const Eigen::Vector3f& p : points) {
+      if (keep(p)) errors.push_back(std::abs(error(p)));
+    }
+    if (errors.empty()) return std::numeric_limits<double>::infinity();
+    std::sort(errors.begin(), errors.end());
+    return errors[static_cast<size_t>(q * (errors.size() - 1))];
+  };
+  auto plate_interior = [](const Eigen::Vector3f& p) {
+    return std::abs(p.x()) < 0.04 && std::abs(p.y()) < 0.04;
+  };
+  auto cylinder_interior = [](const Eigen::Vector3f& p) { return p.z() > 0.01 && p.z() < 0.07; };
+  auto height = [](const Eigen::Vector3f& p) { return static_cast<double>(p.z()); };
+  auto radial = [&](const Eigen::Vector3f& p) { return std::hypot(p.x(), p.y()) - radius; };
+
+  auto smooth_plate = SmoothPoints(plate, 0.006);
+  ASSERT_TRUE(smooth_plate.ok()) << smooth_plate.status();
+  EXPECT_GE(smooth_plate->size(), plate.size() * 98 / 100);
+  for (double q : {0.5, 0.95, 0.99}) {
+    const double before = quantile(plate, plate_interior, height, q);
+    const double after = quantile(*smooth_plate, plate_interior, height, q);
+    EXPECT_LT(after, 0.85 * before) << "quantile " << q;
+  }
+  auto smooth_cylinder = SmoothPoints(cylinder, 0.006);
+  ASSERT_TRUE(smooth_cylinder.ok()) << smooth_cylinder.status();
+  EXPECT_GE(smooth_cylinder->size(), cylinder.size() * 98 / 100);
+  double mean_radial = 0;
+  int kept = 0;
+  for (const Eigen::Vector3f& p : *smooth_cylinder) {
+    if (!cylinder_interior(p)) continue;
+    mean_radial += radial(p);
+    ++kept;
+  }
+  ASSERT_GT(kept, 0);
+  EXPECT_LT(std::abs(mean_radial / kept), 0.0003);  // not shrunk
+  EXPECT_LT(quantile(*smooth_cylinder, cylinder_interior, radial, 0.95),
+            0.85 * quantile(cylinder, cylinder_interior, radial, 0.95));
+
+  EXPECT_EQ(SmoothPoints(plate, 0).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(SmoothPoints(plate, 0.2).status().code(), absl::StatusCode::kInvalidArgument);
+  GraspPlannerOptions bad;
+  bad.smooth_radius_m = -0.001;
+  EXPECT_EQ(PlanGrasp(plate, Eigen::Vector3d(0, 0, 0.01), bad).status().code(),
             absl::StatusCode::kInvalidArgument);
 }
 
