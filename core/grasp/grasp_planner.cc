@@ -63,8 +63,9 @@ struct PadContact {
   int rays = 0;
   double normal_deg = 0;  // the patch's mean normal off the closing axis
 };
+// `near` indexes the points that can reach the pad (the rest are skipped), in increasing order.
 PadContact ClosePad(const std::vector<Eigen::Vector3d>& points,
-                    const std::vector<Eigen::Vector3d>& unit_normals,
+                    const std::vector<Eigen::Vector3d>& unit_normals, const std::vector<int>& near,
                     const Eigen::Matrix3d& R_GW, const Eigen::Vector3d& origin_W, double side,
                     double half_opening, const GripperGeometry& g,
                     const GraspPlannerOptions& o) {
@@ -76,7 +77,7 @@ PadContact ClosePad(const std::vector<Eigen::Vector3d>& points,
   // Per ray: the travel to its first touch and the normal there.
   std::vector<double> travel(nx * nz, std::numeric_limits<double>::infinity());
   std::vector<Eigen::Vector3d> touched(nx * nz, Eigen::Vector3d::Zero());
-  for (size_t j = 0; j < points.size(); ++j) {
+  for (const int j : near) {
     const Eigen::Vector3d p_G = R_GW * (points[j] - origin_W);
     const double x = p_G.x() + g.finger_width_m / 2, z = -p_G.z();
     if (x < -r || x > g.finger_width_m + r || z < -r || z > g.pad_length_m + r) continue;
@@ -390,6 +391,8 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   // The kKept lowest costs so far (a max-heap): GraspPlan::feasible keeps that many.
   constexpr int kKept = 20;
   std::priority_queue<double> kept_costs;
+  std::vector<int> pad_points;  // step 4d's search, reused
+  std::vector<float> pad_squared_distances;
   auto add_candidates = [&](Eigen::Vector3d q, const Eigen::Vector3d& n, Eigen::Vector3d q2,
                             const Eigen::Vector3d& n2, bool wall_pinch) {
     // The closing axis: the two normals averaged (each turned to point from q to q'), which is
@@ -544,9 +547,20 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       if (options.max_pad_normal_deg < 90) {
         pad_rays = std::numeric_limits<int>::max();
         bool slips = false;
+        // The points that can reach either pad: within the ball around the pads' region
+        // (|x| <= w/2 + r, -pad_length - r <= z <= r, |y| <= half the opening, in G).
+        const Eigen::Vector3d pads_centre = origin - 0.5 * g.pad_length_m * z;
+        const double pads_radius =
+            std::sqrt(std::pow(g.finger_width_m / 2 + options.pad_ray_radius_m, 2) +
+                      std::pow(g.pad_length_m / 2 + options.pad_ray_radius_m, 2) +
+                      half_opening * half_opening) +
+            1e-4;
+        tree.radiusSearch(pcl::PointXYZ(pads_centre.x(), pads_centre.y(), pads_centre.z()),
+                          pads_radius, pad_points, pad_squared_distances);
+        std::sort(pad_points.begin(), pad_points.end());
         for (double side : {1.0, -1.0}) {
-          const PadContact pad = ClosePad(local_points, local_normals, R_GW, origin, side,
-                                          half_opening, g, options);
+          const PadContact pad = ClosePad(local_points, local_normals, pad_points, R_GW, origin,
+                                          side, half_opening, g, options);
           if (!pad.touched || pad.normal_deg > options.max_pad_normal_deg) slips = true;
           pad_normal_deg = std::max(pad_normal_deg, pad.normal_deg);
           pad_rays = std::min(pad_rays, pad.rays);
