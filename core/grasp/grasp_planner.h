@@ -27,7 +27,9 @@
 //     surface 2-4 mm thick (the sensor's axial noise, about 1.3 mm per view at 0.5 m, and 4 mm
 //     voxels); its outermost points block closing fingers that have room (most poses within
 //     5 mm of a shoe's collar were rejected for points in the closing sweep or the fingers), and
-//     decide where step 4d's pads touch first. Measured (docs/results.md, session 12).
+//     decide where step 4d's pads touch first. The few points the fit drops (too few
+//     neighbours: isolated noise) are no obstacles either. Measured (docs/results.md,
+//     session 12).
 //  2. Seeds: up to max_samples cloud points within sample_radius_m of the target, drawn with
 //     weight 1 / max(r, 5 mm) at distance r when there are more (about as many per mm of radius
 //     near the target as far from it; uniform draws from a surface favour the rim). For seed q
