@@ -21,6 +21,8 @@
 // fused cloud with the true target, the located point and the planned contacts marked (PLY).
 // --look-closer 1 takes a second, closer view of the located point before planning
 // (grasp::LookCloserOptions; its line "closer:" gives the close view's point and its error).
+// --crop-cloud 0 fuses the whole scene for the planner instead of only the part it uses (the
+// same plans, slower; --out's clouds then show the whole scene).
 // --oracle-matches 1 (a diagnostic, simulator ground truth) replaces the model's match in every
 // view by the target's true pixel: what triangulation, planning and the grasp make of perfect
 // matches.
@@ -303,6 +305,8 @@ absl::Status Grasp(const Flags& flags) {
                                     0.0, 1000.0));
   // Diagnostic (evaluation only): matches from simulator ground truth instead of the model.
   DON_ASSIGN_OR_RETURN(const int oracle_matches, flags.Int("oracle-matches", 0, 0, 1));
+  // 0: fuse the whole scene for the planner (the baseline of bench/grasp_latency.sh).
+  DON_ASSIGN_OR_RETURN(const int crop_cloud, flags.Int("crop-cloud", 1, 0, 1));
   const std::string look_closer_mode = flags.String("look-closer-mode", "replace");
   if (look_closer_mode != "replace" && look_closer_mode != "mean" &&
       look_closer_mode != "locate") {
@@ -431,6 +435,7 @@ absl::Status Grasp(const Flags& flags) {
     options.vote.search_radius_px = vote_radius_px;
     options.vote.skip_back_faces = vote_back_faces == 1;
     options.vote.mean_score = vote_mean == 1;
+    options.crop_cloud_to_planner = crop_cloud == 1;
     options.planner.max_antipodal_deg = max_antipodal_deg;
     options.planner.sample_radius_m = sample_radius_mm * 1e-3;
     options.planner.max_samples = max_samples;
@@ -672,7 +677,7 @@ int RunGrasp(int argc, char** argv) {
                              "look-closer-distance-mm", "look-closer-radius-mm",
                              "look-closer-min-elevation-deg", "look-closer-fuse",
                              "look-closer-mode",
-                             "look-closer-max-move-mm", "target-distance-scale-mm", "approach-weight", "oracle-matches",
+                             "look-closer-max-move-mm", "target-distance-scale-mm", "approach-weight", "oracle-matches", "crop-cloud",
                              "vote-candidates", "vote-radius-px", "vote-skip-back-faces",
                              "vote-mean-score"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");

@@ -332,10 +332,28 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
     outcome.closer = std::move(closer);
   }
 
-  // 3. Grasp on the fused cloud of all views.
+  // 3. Grasp on the fused cloud of all views: only the part the planner uses (crop_to_planner),
+  // whole voxels within its radius of the point and above the table.
   start = Clock::now();
+  PointCloudOptions cloud_options = options_.cloud;
+  if (options_.crop_cloud_to_planner) {
+    const double voxel_diagonal = std::sqrt(3.0) * cloud_options.voxel_size_m;
+    const double radius = PlannerCloudRadius(options_.planner) + voxel_diagonal;
+    if (cloud_options.crop_radius_m <= 0 || cloud_options.crop_radius_m > radius) {
+      cloud_options.crop_centre_W = outcome.p_W;
+      cloud_options.crop_radius_m = radius;
+    }
+    constexpr double kInf = std::numeric_limits<double>::infinity();
+    const Eigen::AlignedBox3d above_table(
+        Eigen::Vector3d(-kInf, -kInf,
+                        options_.planner.table_height_m + options_.planner.table_crop_m -
+                            cloud_options.voxel_size_m),
+        Eigen::Vector3d::Constant(kInf));
+    cloud_options.crop_W =
+        cloud_options.crop_W ? cloud_options.crop_W->intersection(above_table) : above_table;
+  }
   DON_ASSIGN_OR_RETURN(std::vector<Eigen::Vector3f> cloud_W,
-                       FusePointCloud(frames, camera, options_.cloud));
+                       FusePointCloud(frames, camera, cloud_options));
   DepthViews views;
   views.camera = camera;
   views.frames = std::move(frames);

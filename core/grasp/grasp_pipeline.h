@@ -113,6 +113,11 @@ struct GraspPipelineOptions {
   TriangulationOptions triangulation;
   LookCloserOptions look_closer;
   PointCloudOptions cloud;
+  /// true (default): the cloud fused for the planner keeps only the points it can use, within
+  /// PlannerCloudRadius of the located point (plus a voxel's diagonal) and above the table
+  /// crop (less a voxel), so that every voxel it uses is whole. The plan is that of the full
+  /// cloud (up to the order of each voxel's float sum); fusion is several times faster.
+  bool crop_cloud_to_planner = true;
   GraspPlannerOptions planner;
   /// false: plan only (no ExecuteGrasp).
   bool execute = true;
@@ -173,8 +178,9 @@ struct GraspPointOutcome {
   std::optional<MultiViewVote> vote;  ///< with voting, when any view had a candidate
   std::optional<LookCloserView> closer;  ///< with look_closer, once a point was located
   Eigen::Vector3d p_W = Eigen::Vector3d::Zero();  ///< the located point (point->p_W)
-  /// The fused cloud of all views (W, metres) the grasp was planned on; empty when no point was
-  /// located. For display and debugging.
+  /// The fused cloud of all views (W, metres) the grasp was planned on (with
+  /// crop_cloud_to_planner, only its part near the point); empty when no point was located.
+  /// For display and debugging.
   std::vector<Eigen::Vector3f> cloud_W;
   std::optional<GraspPlan> plan;
   geometry::RigidTransform X_WG = geometry::RigidTransform::Identity();  ///< planned grasp

@@ -7,6 +7,7 @@
 #include <numeric>
 #include <queue>
 #include <random>
+#include <utility>
 
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
@@ -48,6 +49,20 @@ double MinWorldZ(const BoxG& box, const Eigen::Matrix3d& R_WG, const Eigen::Vect
     z += std::min(R_WG(2, i) * box.lo[i], R_WG(2, i) * box.hi[i]);
   }
   return z;
+}
+
+// Step 1's radii around the target: `local` (seeds, partners, normals) and `obstacles` (what
+// the swept gripper could reach from any pose with contacts within sample_radius_m).
+std::pair<double, double> CloudRadii(const GraspPlannerOptions& options) {
+  const GripperGeometry& g = options.gripper;
+  const double m = options.collision_margin_m;
+  const double local_radius =
+      options.sample_radius_m + g.max_opening_m + options.normal_radius_m + 0.01;
+  const double reach =
+      std::sqrt(std::pow(g.finger_length_m + g.palm_depth_m + options.approach_distance_m + m, 2) +
+                std::pow(g.max_opening_m / 2 + g.finger_thickness_m + m, 2) +
+                std::pow(std::max(g.palm_width_m, g.finger_width_m) / 2 + m, 2));
+  return {local_radius, options.sample_radius_m + g.max_opening_m / 2 + reach + 0.01};
 }
 
 double DistanceToSegment(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
@@ -241,6 +256,11 @@ bool GripperContains(const geometry::RigidTransform& X_WG, const GripperGeometry
   return false;
 }
 
+double PlannerCloudRadius(const GraspPlannerOptions& options) {
+  const auto [local_radius, obstacle_radius] = CloudRadii(options);
+  return std::max(local_radius, obstacle_radius);
+}
+
 absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
                                     const Eigen::Vector3d& target_W,
                                     const GraspPlannerOptions& options, const DepthViews* views) {
@@ -283,13 +303,7 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
 
   // 1. Object points (table removed) near the target: `local` for seeds, partners and normals,
   // `obstacles` for collisions (everything the swept gripper could reach).
-  const double local_radius =
-      options.sample_radius_m + g.max_opening_m + options.normal_radius_m + 0.01;
-  const double reach =
-      std::sqrt(std::pow(g.finger_length_m + g.palm_depth_m + options.approach_distance_m + m, 2) +
-                std::pow(h + g.finger_thickness_m + m, 2) +
-                std::pow(std::max(g.palm_width_m, g.finger_width_m) / 2 + m, 2));
-  const double obstacle_radius = options.sample_radius_m + g.max_opening_m / 2 + reach + 0.01;
+  const auto [local_radius, obstacle_radius] = CloudRadii(options);
   pcl::PointCloud<pcl::PointXYZ>::Ptr local(new pcl::PointCloud<pcl::PointXYZ>);
   std::vector<Eigen::Vector3d> obstacles;
   for (const Eigen::Vector3f& p : cloud_W) {

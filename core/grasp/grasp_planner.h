@@ -246,6 +246,11 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
                                     const GraspPlannerOptions& options = {},
                                     const DepthViews* views = nullptr);
 
+/// How far from the target PlanGrasp uses cloud points: points farther away, or lower than
+/// table_height_m + table_crop_m (the table), cannot change its plan. For cropping the cloud
+/// before planning (GraspPipeline does).
+double PlannerCloudRadius(const GraspPlannerOptions& options);
+
 /// Step 1a on its own: each point moved onto the quadratic surface fitted (moving least squares)
 /// to its neighbours within radius_m. Points with too few neighbours may be dropped; non-finite
 /// points are. INVALID_ARGUMENT: radius_m outside (0, 0.05].

@@ -1,5 +1,6 @@
 #include "core/grasp/point_cloud.h"
 
+#include <cmath>
 #include <exception>
 
 #include "absl/strings/str_format.h"
@@ -18,6 +19,16 @@ absl::StatusOr<std::vector<Eigen::Vector3f>> FusePointCloud(
         absl::StrFormat("voxel_size_m %g must be > 0 and pixel_stride %d >= 1",
                         options.voxel_size_m, options.pixel_stride));
   }
+  if (!std::isfinite(options.crop_radius_m) ||
+      (options.crop_radius_m > 0 && !options.crop_centre_W.allFinite())) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "crop_radius_m %g must be finite, and the crop centre (%g, %g, %g) finite when it is > 0",
+        options.crop_radius_m, options.crop_centre_W.x(), options.crop_centre_W.y(),
+        options.crop_centre_W.z()));
+  }
+  const bool ball_crop = options.crop_radius_m > 0;
+  const Eigen::Vector3f crop_centre = options.crop_centre_W.cast<float>();
+  const float crop_squared = static_cast<float>(options.crop_radius_m * options.crop_radius_m);
   // Back-project every valid pixel; rays are per pixel and shared by all frames.
   std::vector<Eigen::Vector3f> rays_C(static_cast<size_t>(camera.width()) * camera.height());
   for (int v = 0; v < camera.height(); v += options.pixel_stride) {
@@ -46,6 +57,7 @@ absl::StatusOr<std::vector<Eigen::Vector3f>> FusePointCloud(
             R_WC * (rays_C[static_cast<size_t>(v) * depth.cols + u] * static_cast<float>(depth_m)) +
             p_WC;
         if (options.crop_W && !options.crop_W->contains(p_W.cast<double>())) continue;
+        if (ball_crop && (p_W - crop_centre).squaredNorm() > crop_squared) continue;
         raw->push_back(pcl::PointXYZ(p_W.x(), p_W.y(), p_W.z()));
       }
     }

@@ -26,11 +26,16 @@ struct PointCloudOptions {
   double max_depth_m = 2.0;
   /// Keep only points inside this box in W (e.g. the workspace above the table); none = all.
   std::optional<Eigen::AlignedBox3d> crop_W;
+  /// Keep only points within crop_radius_m of crop_centre_W (e.g. what the grasp planner can
+  /// reach); <= 0 = all. Cropping happens before the voxel grid, whose voxels are aligned to
+  /// multiples of voxel_size_m in W, so a voxel that lies inside the crop gets the same points.
+  Eigen::Vector3d crop_centre_W = Eigen::Vector3d::Zero();
+  double crop_radius_m = 0;
 };
 
 /// Fuses the frames (all seen by `camera`) into one downsampled cloud in W.
 /// INVALID_ARGUMENT: no frames, a depth image that is not CV_16UC1 of the camera's size, or
-/// bad options. The result may be empty (nothing valid in range).
+/// bad options (a non-finite crop centre, a non-finite crop radius). The result may be empty (nothing valid in range).
 absl::StatusOr<std::vector<Eigen::Vector3f>> FusePointCloud(
     const std::vector<robot::RgbdFrame>& frames, const geometry::PinholeCamera& camera,
     const PointCloudOptions& options = {});

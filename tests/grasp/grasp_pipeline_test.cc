@@ -136,6 +136,44 @@ INSTANTIATE_TEST_SUITE_P(SidePoints, GraspPipelineTargetTest,
                                            Eigen::Vector3d(0.99 * 0.025 * std::cos(3.4),
                                                            0.99 * 0.025 * std::sin(3.4), 0.07)));
 
+// The planner's cloud cropped to what it uses (the default) gives the plan of the whole scene's
+// cloud, on the same frames (same sensor noise).
+TEST_F(GraspPipelineTest, CroppedCloudGivesTheWholeCloudsPlan) {
+  const Eigen::Vector3d target_O(-0.025, 0.0, 0.05);
+  GraspPipelineOptions options;
+  options.viewpoints_X_WC = Viewpoints({-50, 0, 50, 180});
+  options.match_threshold = kThreshold;
+  options.execute = false;
+  std::vector<GraspPointOutcome> outcomes;
+  for (bool crop : {false, true}) {
+    options.crop_cloud_to_planner = crop;
+    robot_->ReseedNoise(5);
+    auto pipeline = GraspPipeline::Create(options);
+    ASSERT_TRUE(pipeline.ok()) << pipeline.status();
+    auto outcome = pipeline->Run(*robot_, GroundTruthMatcher(target_O));
+    ASSERT_TRUE(outcome.ok()) << outcome.status();
+    ASSERT_EQ(outcome->result, GraspPointResult::kMatchFound) << outcome->detail;
+    outcomes.push_back(*std::move(outcome));
+  }
+  const GraspPointOutcome &whole = outcomes[0], &cropped = outcomes[1];
+  EXPECT_LT(cropped.cloud_W.size(), whole.cloud_W.size() / 2);
+  EXPECT_LT((cropped.X_WG.matrix() - whole.X_WG.matrix()).norm(), 1e-4);
+  EXPECT_NEAR(cropped.plan->best.cost, whole.plan->best.cost, 1e-4);
+  EXPECT_EQ(cropped.plan->feasible.size(), whole.plan->feasible.size());
+  // Every point of the cropped cloud is one of the whole cloud's (up to float rounding).
+  const double radius = PlannerCloudRadius(options.planner);
+  int near_whole = 0, near_cropped = 0;
+  for (const Eigen::Vector3f& p : whole.cloud_W) {
+    near_whole += (p.cast<double>() - whole.p_W).norm() <= radius &&
+                  p.z() >= options.planner.table_height_m + options.planner.table_crop_m;
+  }
+  for (const Eigen::Vector3f& p : cropped.cloud_W) {
+    near_cropped += (p.cast<double>() - cropped.p_W).norm() <= radius &&
+                    p.z() >= options.planner.table_height_m + options.planner.table_crop_m;
+  }
+  EXPECT_EQ(near_cropped, near_whole);
+}
+
 TEST_F(GraspPipelineTest, ReportsNoMatchWithoutMovingTheGripper) {
   GraspPipelineOptions options;
   options.viewpoints_X_WC = Viewpoints({-20, 20});

@@ -652,5 +652,54 @@ TEST(PointCloudTest, FusesDepthIntoTheWorldAndDownsamples) {
   EXPECT_EQ(FusePointCloud({}, camera).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
+// The ball crop (what GraspPipeline keeps for the planner) drops the points beyond the radius
+// before the voxel grid: every voxel whose points all lie inside keeps its centroid.
+TEST(PointCloudTest, BallCropKeepsWholeVoxelsInside) {
+  const geometry::PinholeCamera camera = geometry::PinholeCamera::Carmine().Scaled(0.5);
+  robot::RgbdFrame frame;
+  frame.X_WC = geometry::LookAt({0.6, 0.05, 0.5}, {0.6, 0.0, 0.0}, Eigen::Vector3d::UnitX());
+  frame.depth_mm = cv::Mat(camera.height(), camera.width(), CV_16UC1);
+  std::mt19937 rng(4);
+  std::uniform_int_distribution<int> depth(480, 520);  // a rough surface
+  for (int v = 0; v < camera.height(); ++v) {
+    for (int u = 0; u < camera.width(); ++u) frame.depth_mm.at<uint16_t>(v, u) = depth(rng);
+  }
+  PointCloudOptions options;
+  auto full = FusePointCloud({frame}, camera, options);
+  ASSERT_TRUE(full.ok()) << full.status();
+  options.crop_centre_W = Eigen::Vector3d(0.62, 0.01, 0.0);
+  options.crop_radius_m = 0.08;
+  auto cropped = FusePointCloud({frame}, camera, options);
+  ASSERT_TRUE(cropped.ok()) << cropped.status();
+  EXPECT_GT(cropped->size(), 100u);
+  EXPECT_LT(cropped->size(), full->size() / 2);
+  for (const Eigen::Vector3f& p : *cropped) {
+    EXPECT_LE((p.cast<double>() - options.crop_centre_W).norm(), options.crop_radius_m + 1e-6);
+  }
+  // Voxels well inside (their points within 4 mm * sqrt(3) of the centroid): the same
+  // centroids, in the same order.
+  std::vector<Eigen::Vector3f> inside_full, inside_cropped;
+  const double inner = options.crop_radius_m - std::sqrt(3.0) * options.voxel_size_m - 1e-4;
+  for (const auto* cloud : {&*full, &*cropped}) {
+    for (const Eigen::Vector3f& p : *cloud) {
+      if ((p.cast<double>() - options.crop_centre_W).norm() <= inner) {
+        (cloud == &*full ? inside_full : inside_cropped).push_back(p);
+      }
+    }
+  }
+  ASSERT_EQ(inside_cropped.size(), inside_full.size());
+  ASSERT_GT(inside_full.size(), 50u);
+  for (size_t i = 0; i < inside_full.size(); ++i) {
+    EXPECT_LT((inside_full[i] - inside_cropped[i]).norm(), 1e-6) << i;
+  }
+  options.crop_radius_m = NAN;
+  EXPECT_EQ(FusePointCloud({frame}, camera, options).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  options.crop_radius_m = 0.1;
+  options.crop_centre_W.x() = INFINITY;
+  EXPECT_EQ(FusePointCloud({frame}, camera, options).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 }  // namespace
 }  // namespace don::grasp
