@@ -22,7 +22,8 @@
 // --look-closer 1 takes a second, closer view of the located point before planning
 // (grasp::LookCloserOptions; its line "closer:" gives the close view's point and its error).
 // --crop-cloud 0 fuses the whole scene for the planner instead of only the part it uses (the
-// same plans, slower; --out's clouds then show the whole scene).
+// same plans, slower; --out's clouds then show the whole scene). --planner-threads N (default 2)
+// runs the planner's smoothing and normals on N threads (the same plans).
 // --oracle-matches 1 (a diagnostic, simulator ground truth) replaces the model's match in every
 // view by the target's true pixel: what triangulation, planning and the grasp make of perfect
 // matches.
@@ -307,6 +308,8 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const int oracle_matches, flags.Int("oracle-matches", 0, 0, 1));
   // 0: fuse the whole scene for the planner (the baseline of bench/grasp_latency.sh).
   DON_ASSIGN_OR_RETURN(const int crop_cloud, flags.Int("crop-cloud", 1, 0, 1));
+  DON_ASSIGN_OR_RETURN(const int planner_threads,
+                       flags.Int("planner-threads", planner_defaults.threads, 1, 64));
   const std::string look_closer_mode = flags.String("look-closer-mode", "replace");
   if (look_closer_mode != "replace" && look_closer_mode != "mean" &&
       look_closer_mode != "locate") {
@@ -436,6 +439,7 @@ absl::Status Grasp(const Flags& flags) {
     options.vote.skip_back_faces = vote_back_faces == 1;
     options.vote.mean_score = vote_mean == 1;
     options.crop_cloud_to_planner = crop_cloud == 1;
+    options.planner.threads = planner_threads;
     options.planner.max_antipodal_deg = max_antipodal_deg;
     options.planner.sample_radius_m = sample_radius_mm * 1e-3;
     options.planner.max_samples = max_samples;
@@ -678,6 +682,7 @@ int RunGrasp(int argc, char** argv) {
                              "look-closer-min-elevation-deg", "look-closer-fuse",
                              "look-closer-mode",
                              "look-closer-max-move-mm", "target-distance-scale-mm", "approach-weight", "oracle-matches", "crop-cloud",
+                             "planner-threads",
                              "vote-candidates", "vote-radius-px", "vote-skip-back-faces",
                              "vote-mean-score"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");

@@ -11,7 +11,7 @@
 
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
-#include "pcl/features/normal_3d.h"
+#include "pcl/features/normal_3d_omp.h"
 #include "pcl/kdtree/kdtree_flann.h"
 #include "pcl/surface/mls.h"
 #include "pcl/point_cloud.h"
@@ -134,8 +134,11 @@ PadContact ClosePad(const std::vector<Eigen::Vector3d>& points,
 }
 
 // Step 1a: moving least squares (order 2) over radius_m.
+// With threads > 1, PCL's threads append their chunks in the order they finish; the output is
+// put back in the input's order (each input point gives at most one output point), so that the
+// result does not depend on the number of threads.
 absl::StatusOr<pcl::PointCloud<pcl::PointXYZ>::Ptr> Smooth(
-    const pcl::PointCloud<pcl::PointXYZ>::Ptr& points, double radius_m) {
+    const pcl::PointCloud<pcl::PointXYZ>::Ptr& points, double radius_m, int threads) {
   pcl::PointCloud<pcl::PointXYZ>::Ptr smoothed(new pcl::PointCloud<pcl::PointXYZ>);
   if (points->size() < 3) {
     *smoothed = *points;
@@ -149,7 +152,23 @@ absl::StatusOr<pcl::PointCloud<pcl::PointXYZ>::Ptr> Smooth(
     mls.setSearchRadius(radius_m);
     mls.setPolynomialOrder(2);
     mls.setComputeNormals(false);
+    mls.setNumberOfThreads(threads);
     mls.process(*smoothed);
+    if (threads > 1) {
+      const std::vector<int>& input = mls.getCorrespondingIndices()->indices;
+      if (input.size() != smoothed->size()) {
+        return absl::InternalError(absl::StrFormat(
+            "PCL moving least squares gave %d points for %d input indices", smoothed->size(),
+            input.size()));
+      }
+      std::vector<int> order(input.size());
+      std::iota(order.begin(), order.end(), 0);
+      std::sort(order.begin(), order.end(), [&](int a, int b) { return input[a] < input[b]; });
+      pcl::PointCloud<pcl::PointXYZ>::Ptr ordered(new pcl::PointCloud<pcl::PointXYZ>);
+      ordered->reserve(order.size());
+      for (int i : order) ordered->push_back((*smoothed)[i]);
+      smoothed = ordered;
+    }
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrFormat("PCL moving least squares failed: %s", e.what()));
   }
@@ -194,6 +213,9 @@ absl::Status CheckOptions(const GraspPlannerOptions& o) {
         "pad_ray_radius_m %g (> 0), pad_compliance_m %g (>= 0)",
         o.max_pad_normal_deg, o.pad_ray_spacing_m, o.pad_ray_radius_m, o.pad_compliance_m));
   }
+  if (!(o.threads >= 1 && o.threads <= 64)) {
+    return absl::InvalidArgumentError(absl::StrFormat("threads %d outside [1, 64]", o.threads));
+  }
   if (!(o.smooth_radius_m >= 0 && o.smooth_radius_m <= 0.05)) {
     return absl::InvalidArgumentError(
         absl::StrFormat("smooth_radius_m %g outside [0, 0.05]", o.smooth_radius_m));
@@ -229,16 +251,19 @@ absl::Status CheckOptions(const GraspPlannerOptions& o) {
 }  // namespace
 
 absl::StatusOr<std::vector<Eigen::Vector3f>> SmoothPoints(
-    const std::vector<Eigen::Vector3f>& points_W, double radius_m) {
+    const std::vector<Eigen::Vector3f>& points_W, double radius_m, int threads) {
   if (!(radius_m > 0 && radius_m <= 0.05)) {
     return absl::InvalidArgumentError(
         absl::StrFormat("smoothing radius %g m outside (0, 0.05]", radius_m));
+  }
+  if (!(threads >= 1 && threads <= 64)) {
+    return absl::InvalidArgumentError(absl::StrFormat("threads %d outside [1, 64]", threads));
   }
   pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
   for (const Eigen::Vector3f& p : points_W) {
     if (p.allFinite()) cloud->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
   }
-  DON_ASSIGN_OR_RETURN(const pcl::PointCloud<pcl::PointXYZ>::Ptr smoothed, Smooth(cloud, radius_m));
+  DON_ASSIGN_OR_RETURN(const pcl::PointCloud<pcl::PointXYZ>::Ptr smoothed, Smooth(cloud, radius_m, threads));
   std::vector<Eigen::Vector3f> out;
   out.reserve(smoothed->size());
   for (const pcl::PointXYZ& p : *smoothed) out.emplace_back(p.x, p.y, p.z);
@@ -319,7 +344,7 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   // quadratic fitted to its neighbours, so that the sensor's noise (a surface a few mm thick
   // in the fused cloud) neither blocks the closing fingers nor decides where a pad touches.
   if (options.smooth_radius_m > 0) {
-    DON_ASSIGN_OR_RETURN(local, Smooth(local, options.smooth_radius_m));
+    DON_ASSIGN_OR_RETURN(local, Smooth(local, options.smooth_radius_m, options.threads));
     for (const pcl::PointXYZ& p : *local) obstacles.emplace_back(p.x, p.y, p.z);
   }
   if (local->empty()) {
@@ -332,7 +357,7 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   pcl::KdTreeFLANN<pcl::PointXYZ> tree;
   try {
     tree.setInputCloud(local);
-    pcl::NormalEstimation<pcl::PointXYZ, pcl::Normal> estimation;
+    pcl::NormalEstimationOMP<pcl::PointXYZ, pcl::Normal> estimation(options.threads);
     estimation.setInputCloud(local);
     estimation.setSearchMethod(
         pcl::search::KdTree<pcl::PointXYZ>::Ptr(new pcl::search::KdTree<pcl::PointXYZ>));

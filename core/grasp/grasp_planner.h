@@ -180,6 +180,8 @@ struct GraspPlannerOptions {
   double antipodal_scale_deg = 10.0;
   double approach_weight = 0.5;
   uint32_t seed = 1;  ///< seed subsampling when more than max_samples seeds
+  /// Threads for step 1a's smoothing and the normals (1-64); the plan does not depend on it.
+  int threads = 2;
 };
 
 struct GraspCandidate {
@@ -253,9 +255,10 @@ double PlannerCloudRadius(const GraspPlannerOptions& options);
 
 /// Step 1a on its own: each point moved onto the quadratic surface fitted (moving least squares)
 /// to its neighbours within radius_m. Points with too few neighbours may be dropped; non-finite
-/// points are. INVALID_ARGUMENT: radius_m outside (0, 0.05].
+/// points are. The result does not depend on `threads`. INVALID_ARGUMENT: radius_m outside
+/// (0, 0.05], threads outside [1, 64].
 absl::StatusOr<std::vector<Eigen::Vector3f>> SmoothPoints(
-    const std::vector<Eigen::Vector3f>& points_W, double radius_m);
+    const std::vector<Eigen::Vector3f>& points_W, double radius_m, int threads = 1);
 
 /// Whether point p_W lies in the gripper's volume (fingers and palm, inflated by margin_m) at
 /// pose X_WG with the fingers opening_m apart (<= 0: fully open), without the approach sweep.

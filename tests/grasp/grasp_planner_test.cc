@@ -603,11 +603,55 @@ TEST(GraspPlannerTest, SmoothingMovesNoisyPointsOntoTheSurface) {
   EXPECT_LT(quantile(*smooth_cylinder, cylinder_interior, radial, 0.95),
             0.85 * quantile(cylinder, cylinder_interior, radial, 0.95));
 
+  // Two threads: the same points in the same order (PCL hands out chunks of 1,000 points, so
+  // a larger plate is split between them).
+  std::vector<Eigen::Vector3f> big_plate;
+  for (double x = -0.1; x <= 0.1; x += kVoxel) {
+    for (double y = -0.1; y <= 0.1; y += kVoxel) big_plate.emplace_back(x, y, axial(rng));
+  }
+  ASSERT_GT(big_plate.size(), 2000u);
+  auto one_thread = SmoothPoints(big_plate, 0.006, 1);
+  auto two_threads = SmoothPoints(big_plate, 0.006, 2);
+  ASSERT_TRUE(one_thread.ok() && two_threads.ok()) << two_threads.status();
+  ASSERT_EQ(two_threads->size(), one_thread->size());
+  for (size_t i = 0; i < two_threads->size(); ++i) {
+    ASSERT_EQ((*two_threads)[i], (*one_thread)[i]) << i;
+  }
+  EXPECT_EQ(SmoothPoints(plate, 0.006, 0).status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(SmoothPoints(plate, 0).status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(SmoothPoints(plate, 0.2).status().code(), absl::StatusCode::kInvalidArgument);
   GraspPlannerOptions bad;
   bad.smooth_radius_m = -0.001;
   EXPECT_EQ(PlanGrasp(plate, Eigen::Vector3d(0, 0, 0.01), bad).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+// Step 1a and the normals run on options.threads threads; the plan must not depend on it.
+TEST(GraspPlannerTest, ThreadsDoNotChangeThePlan) {
+  Scene clutter(7, 0.0015);
+  clutter.AddBox({0.6, 0.0}, {0.04, 0.04, 0.06});
+  clutter.AddBox({0.6, 0.06}, {0.04, 0.04, 0.06});
+  clutter.AddCylinder({0.66, 0.0}, 0.015, 0.09);
+  const Eigen::Vector3d target_W(0.6, -0.02, 0.04);
+  GraspPlannerOptions options;
+  options.threads = 1;
+  auto one = PlanGrasp(clutter.cloud(), target_W, options);
+  ASSERT_TRUE(one.ok()) << one.status();
+  options.threads = 2;
+  auto two = PlanGrasp(clutter.cloud(), target_W, options);
+  ASSERT_TRUE(two.ok()) << two.status();
+  EXPECT_EQ(two->candidates, one->candidates);
+  EXPECT_EQ(two->cloud_collisions, one->cloud_collisions);
+  EXPECT_EQ(two->pad_slips, one->pad_slips);
+  ASSERT_EQ(two->feasible.size(), one->feasible.size());
+  for (size_t i = 0; i < one->feasible.size(); ++i) {
+    EXPECT_EQ(two->feasible[i].cost, one->feasible[i].cost) << i;
+    EXPECT_TRUE((two->feasible[i].X_WG.matrix().array() == one->feasible[i].X_WG.matrix().array())
+                    .all())
+        << i;
+  }
+  options.threads = 0;
+  EXPECT_EQ(PlanGrasp(clutter.cloud(), target_W, options).status().code(),
             absl::StatusCode::kInvalidArgument);
 }
 
