@@ -8,7 +8,9 @@
 #   bench/grasp_latency.sh [BASELINE_FLAGS] -- DON_GRASP_ARGS...
 #
 # BASELINE_FLAGS default to `--crop-cloud 0` (fuse the whole scene for the planner, as before
-# the planner's cloud was cropped). Example, scenario (iii) of docs/results.md:
+# the planner's cloud was cropped). BASELINE_DON=PATH runs the baseline with another `don`
+# binary, e.g. an earlier commit's build (then without flags unless given). Example, scenario
+# (iii) of docs/results.md:
 #
 #   cd /tmp/mo6 && /work/main/bench/grasp_latency.sh -- --model m_specific320/model.pt \
 #     --reference-scene sneakers_single/scene_002 --reference-frame 240 --trials 30 \
@@ -19,16 +21,18 @@
 #   same_outcomes=K (trials whose whole outcome line is the same both ways).
 set -euo pipefail
 DON="${DON:-$(cd "$(dirname "$0")/.." && pwd)/build/don}"
+BASELINE_DON="${BASELINE_DON:-$DON}"  # e.g. an earlier commit's build
 baseline=()
 while [ $# -gt 0 ] && [ "$1" != "--" ]; do baseline+=("$1"); shift; done
 [ $# -gt 0 ] || { echo "usage: bench/grasp_latency.sh [BASELINE_FLAGS] -- DON_GRASP_ARGS..." >&2; exit 2; }
 shift
 [ $# -gt 0 ] || { echo "no don grasp arguments after --" >&2; exit 2; }
-[ ${#baseline[@]} -gt 0 ] || baseline=(--crop-cloud 0)
+if [ ${#baseline[@]} -eq 0 ] && [ "$BASELINE_DON" = "$DON" ]; then baseline=(--crop-cloud 0); fi
+[ -x "$BASELINE_DON" ] || { echo "no baseline don binary at $BASELINE_DON" >&2; exit 2; }
 [ -x "$DON" ] || { echo "no don binary at $DON (build first, or set DON)" >&2; exit 2; }
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
-"$DON" grasp "$@" "${baseline[@]}" > "$tmp/baseline.log"
+"$BASELINE_DON" grasp "$@" "${baseline[@]}" > "$tmp/baseline.log"
 "$DON" grasp "$@" > "$tmp/setting.log"
 python3 - "$tmp/baseline.log" "$tmp/setting.log" "${baseline[*]}" <<'EOF'
 import re, sys
@@ -52,7 +56,7 @@ b_plan, b_mtp, b_out = read(sys.argv[1])
 s_plan, s_mtp, s_out = read(sys.argv[2])
 if not b_mtp or len(b_mtp) != len(s_mtp):
     sys.exit(f"latency lines: baseline {len(b_mtp)}, setting {len(s_mtp)} (need the same, > 0)")
-print(f"baseline ({sys.argv[3]}) against the setting, {len(s_mtp)} trials, ms:")
+print(f"baseline ({sys.argv[3] or 'BASELINE_DON'}) against the setting, {len(s_mtp)} trials, ms:")
 for name, b, s in (("planning", b_plan, s_plan), ("matching+triangulation+planning", b_mtp, s_mtp)):
     print(f"  {name:32s} median {q(b, .5):5d} -> {q(s, .5):5d}   p90 {q(b, .9):5d} -> {q(s, .9):5d}"
           f"   max {max(b):5d} -> {max(s):5d}")

@@ -347,6 +347,12 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
     DON_ASSIGN_OR_RETURN(local, Smooth(local, options.smooth_radius_m, options.threads));
     for (const pcl::PointXYZ& p : *local) obstacles.emplace_back(p.x, p.y, p.z);
   }
+  // Nearest the target first: a colliding pose meets its first obstacle sooner. (Whether a pose
+  // collides, and its pad support, do not depend on the order.)
+  std::stable_sort(obstacles.begin(), obstacles.end(),
+                   [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+                     return (a - target_W).squaredNorm() < (b - target_W).squaredNorm();
+                   });
   if (local->empty()) {
     return absl::NotFoundError(absl::StrFormat(
         "no grasp: no cloud points above the table within %.3f m of the target (%.3f, %.3f, "
