@@ -44,7 +44,7 @@ def read(path):
         if m:
             planning.append(int(m.group(1)))
             mtp.append(int(m.group(2)))
-        if re.match(r"trial \d+: ", line):
+        if re.match(r"trial \d+( \([^)]*\))?: ", line):
             outcomes.append(line.rstrip())
     return planning, mtp, outcomes
 
@@ -60,6 +60,8 @@ print(f"baseline ({sys.argv[3] or 'BASELINE_DON'}) against the setting, {len(s_m
 for name, b, s in (("planning", b_plan, s_plan), ("matching+triangulation+planning", b_mtp, s_mtp)):
     print(f"  {name:32s} median {q(b, .5):5d} -> {q(s, .5):5d}   p90 {q(b, .9):5d} -> {q(s, .9):5d}"
           f"   max {max(b):5d} -> {max(s):5d}")
+if len(b_out) != len(s_mtp) or len(s_out) != len(s_mtp):
+    sys.exit(f"outcome lines: baseline {len(b_out)}, setting {len(s_out)}, trials {len(s_mtp)}")
 same = sum(1 for a, b in zip(b_out, s_out) if a == b)
 print(f"RESULT trials={len(s_mtp)} baseline_mtp_median_ms={q(b_mtp, .5)} mtp_median_ms={q(s_mtp, .5)} "
       f"baseline_mtp_p90_ms={q(b_mtp, .9)} mtp_p90_ms={q(s_mtp, .9)} "
