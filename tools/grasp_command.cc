@@ -681,8 +681,8 @@ int RunGrasp(int argc, char** argv) {
                              "look-closer-distance-mm", "look-closer-radius-mm",
                              "look-closer-min-elevation-deg", "look-closer-fuse",
                              "look-closer-mode",
-                             "look-closer-max-move-mm", "target-distance-scale-mm", "approach-weight", "oracle-matches", "crop-cloud",
-                             "planner-threads",
+                             "look-closer-max-move-mm", "target-distance-scale-mm", "approach-weight", "oracle-matches",
+                             "crop-cloud", "planner-threads",
                              "vote-candidates", "vote-radius-px", "vote-skip-back-faces",
                              "vote-mean-score"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");

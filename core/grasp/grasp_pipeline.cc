@@ -332,8 +332,8 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
     outcome.closer = std::move(closer);
   }
 
-  // 3. Grasp on the fused cloud of all views: only the part the planner uses (crop_to_planner),
-  // whole voxels within its radius of the point and above the table.
+  // 3. Grasp on the fused cloud of all views: only the part the planner uses
+  // (crop_cloud_to_planner): whole voxels within its radius of the point and above the table.
   start = Clock::now();
   PointCloudOptions cloud_options = options_.cloud;
   if (options_.crop_cloud_to_planner) {

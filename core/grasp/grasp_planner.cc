@@ -263,7 +263,8 @@ absl::StatusOr<std::vector<Eigen::Vector3f>> SmoothPoints(
   for (const Eigen::Vector3f& p : points_W) {
     if (p.allFinite()) cloud->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
   }
-  DON_ASSIGN_OR_RETURN(const pcl::PointCloud<pcl::PointXYZ>::Ptr smoothed, Smooth(cloud, radius_m, threads));
+  DON_ASSIGN_OR_RETURN(const pcl::PointCloud<pcl::PointXYZ>::Ptr smoothed,
+                       Smooth(cloud, radius_m, threads));
   std::vector<Eigen::Vector3f> out;
   out.reserve(smoothed->size());
   for (const pcl::PointXYZ& p : *smoothed) out.emplace_back(p.x, p.y, p.z);

@@ -35,7 +35,8 @@ struct PointCloudOptions {
 
 /// Fuses the frames (all seen by `camera`) into one downsampled cloud in W.
 /// INVALID_ARGUMENT: no frames, a depth image that is not CV_16UC1 of the camera's size, or
-/// bad options (a non-finite crop centre, a non-finite crop radius). The result may be empty (nothing valid in range).
+/// bad options (among them a non-finite crop radius, or a non-finite centre of a ball crop).
+/// The result may be empty (nothing valid in range).
 absl::StatusOr<std::vector<Eigen::Vector3f>> FusePointCloud(
     const std::vector<robot::RgbdFrame>& frames, const geometry::PinholeCamera& camera,
     const PointCloudOptions& options = {});
