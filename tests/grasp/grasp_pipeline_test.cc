@@ -160,7 +160,8 @@ TEST_F(GraspPipelineTest, CroppedCloudGivesTheWholeCloudsPlan) {
   EXPECT_LT((cropped.X_WG.matrix() - whole.X_WG.matrix()).norm(), 1e-4);
   EXPECT_NEAR(cropped.plan->best.cost, whole.plan->best.cost, 1e-4);
   EXPECT_EQ(cropped.plan->feasible.size(), whole.plan->feasible.size());
-  // Every point of the cropped cloud is one of the whole cloud's (up to float rounding).
+  // Within the planner's radius of the point and above the table, both clouds have as many
+  // points.
   const double radius = PlannerCloudRadius(options.planner);
   int near_whole = 0, near_cropped = 0;
   for (const Eigen::Vector3f& p : whole.cloud_W) {
