@@ -16,9 +16,10 @@
 #     --reference-scene sneakers_single/scene_002 --reference-frame 240 --trials 30 \
 #     --pixel 222,128 --distractors bootie_single,mocassin_single --seed 100
 #
-# Ends with: RESULT trials=N baseline_mtp_median_ms=... mtp_median_ms=... baseline_mtp_max_ms=...
-#   mtp_max_ms=... planning_median_ratio=... mtp_median_ratio=... (baseline / setting) and
-#   same_outcomes=K (trials whose whole outcome line is the same both ways).
+# Ends with: RESULT trials=N baseline_mtp_median_ms=... mtp_median_ms=... baseline_mtp_p90_ms=...
+#   mtp_p90_ms=... baseline_mtp_max_ms=... mtp_max_ms=... planning_median_ratio=...
+#   mtp_median_ratio=... (baseline / setting) and same_outcomes=K (trials whose whole outcome
+#   line is the same both ways).
 set -euo pipefail
 DON="${DON:-$(cd "$(dirname "$0")/.." && pwd)/build/don}"
 BASELINE_DON="${BASELINE_DON:-$DON}"  # e.g. an earlier commit's build
