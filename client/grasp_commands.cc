@@ -460,6 +460,12 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
   request.set_match_threshold(args.Double("threshold", 0));
   request.set_min_agreeing_views(static_cast<int>(args.Int("min-agreeing-views", 0)));
   request.set_execute(args.Bool("execute"));
+  const int64_t max_attempts = args.Int("max-attempts", 0);
+  if (max_attempts < 0 || max_attempts > 20) {
+    return context.Fail(kExitUsage,
+                        absl::StrCat("--max-attempts is ", max_attempts, "; it must be 1..20"));
+  }
+  request.set_max_attempts(static_cast<int>(max_attempts));
   request.set_return_images(args.Has("images") || args.Has("save-dir"));
   if (args.Bool("sim-trial") || args.Has("sim-seed") || args.Has("sim-deformation")) {
     v1::SimulatedTrial* trial = request.mutable_simulated_trial();
@@ -558,6 +564,15 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
       o << "  executed: " << (e.held() ? "held" : e.contact() ? "contact, not held" : "missed")
         << (e.object_name().empty() ? "" : " " + e.object_name())
         << (e.detail().empty() ? "" : " (" + e.detail() + ")") << "\n";
+    }
+    if (response.attempts_size() > 1) {
+      o << "  attempts: " << response.attempts_size() << "\n";
+      for (const v1::GraspAttempt& a : response.attempts()) {
+        const v1::GraspExecution& e = a.execution();
+        o << "    candidate " << a.candidate() << " at " << FormatPoint(a.x_wg().translation_m())
+          << ": " << (e.held() ? "held" : e.contact() ? "contact, not held" : "missed")
+          << (e.detail().empty() ? "" : " (" + e.detail() + ")") << "\n";
+      }
     }
     if (response.has_simulated_trial()) {
       const v1::SimulatedTrialResult& t = response.simulated_trial();
@@ -667,9 +682,13 @@ std::vector<Command> GraspCommands() {
       {"look-closer-mode", Kind::kString, "MODE",
        "with --look-closer: replace (default), mean (of the two points) or locate (report the "
        "close view only)"},
+      {"max-attempts", Kind::kInt, "N",
+       "with --execute: when a grasp does not hold, try the plan's next distinct grasp, up to "
+       "N grasps in all (default 1: no retry; 1..20)"},
       {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
   };
   point.field_flags = {{"viewpoint_count", "--views"}, {"match_threshold", "--threshold"},
+                       {"max_attempts", "--max-attempts"},
                        {"min_agreeing_views", "--min-agreeing-views"},
                        {"look_closer", "--look-closer"},
                        {"reference", "REFERENCE"},

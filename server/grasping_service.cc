@@ -161,14 +161,21 @@ void OutcomeToProto(const grasp::GraspPointOutcome& outcome, v1::GraspPointRespo
     grasp->set_feasible_candidates(static_cast<int>(outcome.plan->feasible.size()));
   }
   response->set_executed(outcome.executed);
-  if (outcome.executed) {
-    v1::GraspExecution* execution = response->mutable_execution();
-    execution->set_contact(outcome.grasp.contact);
-    execution->set_held(outcome.grasp.held);
-    execution->set_width_m(outcome.grasp.width_m);
-    VectorToProto(outcome.grasp.contact_midpoint_W, execution->mutable_contact_midpoint_w());
-    execution->set_object_name(outcome.grasp.object_name);
-    execution->set_detail(outcome.grasp.detail);
+  const auto execution_to_proto = [](const robot::GraspOutcome& grasp,
+                                      v1::GraspExecution* execution) {
+    execution->set_contact(grasp.contact);
+    execution->set_held(grasp.held);
+    execution->set_width_m(grasp.width_m);
+    VectorToProto(grasp.contact_midpoint_W, execution->mutable_contact_midpoint_w());
+    execution->set_object_name(grasp.object_name);
+    execution->set_detail(grasp.detail);
+  };
+  if (outcome.executed) execution_to_proto(outcome.grasp, response->mutable_execution());
+  for (const grasp::GraspAttempt& attempt : outcome.attempts) {
+    v1::GraspAttempt* proto = response->add_attempts();
+    proto->set_candidate(attempt.candidate);
+    PoseToProto(attempt.X_WG, proto->mutable_x_wg());
+    execution_to_proto(attempt.grasp, proto->mutable_execution());
   }
   if (outcome.closer) {
     v1::CloserView* closer = response->mutable_closer();
@@ -427,6 +434,10 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
         absl::StrFormat("min_agreeing_views is %d; it must be 0..%d (0 = 2)",
                         request.min_agreeing_views(), options_.max_viewpoints));
   }
+  if (request.max_attempts() < 0 || request.max_attempts() > 20) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "max_attempts is %d; it must be 0..20 (0 = 1, no retry)", request.max_attempts()));
+  }
   if (!(std::isfinite(request.match_threshold()) && request.match_threshold() >= 0)) {
     return absl::InvalidArgumentError(
         absl::StrFormat("match_threshold is %g; it must be > 0 (0 = the model's)",
@@ -458,6 +469,7 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
     pipeline_options.min_agreeing_views = request.min_agreeing_views();
   }
   pipeline_options.execute = request.execute();
+  if (request.max_attempts() > 0) pipeline_options.max_attempts = request.max_attempts();
   DON_ASSIGN_OR_RETURN(pipeline_options.look_closer, LookCloserFromProto(request.look_closer()));
   DON_ASSIGN_OR_RETURN(const grasp::GraspPipeline pipeline,
                        grasp::GraspPipeline::Create(pipeline_options));
@@ -545,6 +557,7 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
             {"views", absl::StrCat(response->views_size())},
             {"executed", outcome.executed ? "true" : "false"},
             {"held", outcome.executed && outcome.grasp.held ? "true" : "false"},
+            {"attempts", absl::StrCat(outcome.attempts.size())},
             {"simulated_trial",
              arrangement ? (response->simulated_trial().success() ? "success" : "failed") : ""},
             {"seconds", absl::StrFormat("%.2f", response->latency().total_s())}});

@@ -24,6 +24,9 @@
 // --crop-cloud 0 fuses the whole scene for the planner instead of only the part it uses (the
 // same plans, slower; --out's clouds then show the whole scene). --planner-threads N (default 2)
 // runs the planner's smoothing and normals on N threads (the same plans).
+// --max-attempts N retries other candidates of the plan when a grasp does not hold
+// (GraspPipelineOptions::max_attempts): "successes" then counts the trials' last attempts,
+// "first_attempt_successes" their first, as without retries.
 // --oracle-matches 1 (a diagnostic, simulator ground truth) replaces the model's match in every
 // view by the target's true pixel: what triangulation, planning and the grasp make of perfect
 // matches.
@@ -304,6 +307,15 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const double look_closer_move_mm,
                        flags.Double("look-closer-max-move-mm", closer_defaults.max_move_m * 1e3,
                                     0.0, 1000.0));
+  // Retry on a failed hold (GraspPipelineOptions::max_attempts).
+  DON_ASSIGN_OR_RETURN(const int max_attempts,
+                       flags.Int("max-attempts", defaults.max_attempts, 1, 20));
+  DON_ASSIGN_OR_RETURN(const double retry_min_distance_mm,
+                       flags.Double("retry-min-distance-mm", defaults.retry_min_distance_m * 1e3,
+                                    0.0, 1000.0));
+  DON_ASSIGN_OR_RETURN(const double retry_min_angle_deg,
+                       flags.Double("retry-min-angle-deg", defaults.retry_min_angle_deg, 0.0,
+                                    180.0));
   // Diagnostic (evaluation only): matches from simulator ground truth instead of the model.
   DON_ASSIGN_OR_RETURN(const int oracle_matches, flags.Int("oracle-matches", 0, 0, 1));
   // 0: fuse the whole scene for the planner (the baseline of bench/grasp_latency.sh).
@@ -394,7 +406,8 @@ absl::Status Grasp(const Flags& flags) {
   }
   DON_ASSIGN_OR_RETURN(auto robot, robot::SimRobot::Create(std::move(world), robot_options));
   std::mt19937 rng(static_cast<uint32_t>(seed));
-  int successes = 0, no_match_correct = 0, wrong_object = 0;
+  int successes = 0, first_attempt_successes = 0, no_match_correct = 0, wrong_object = 0;
+  int executions = 0, retried_trials = 0;
   std::vector<double> errors_mm;
   for (int trial = 0; trial < trials + absent_trials; ++trial) {
     const bool present = trial < trials;
@@ -439,6 +452,9 @@ absl::Status Grasp(const Flags& flags) {
     options.vote.skip_back_faces = vote_back_faces == 1;
     options.vote.mean_score = vote_mean == 1;
     options.crop_cloud_to_planner = crop_cloud == 1;
+    options.max_attempts = max_attempts;
+    options.retry_min_distance_m = retry_min_distance_mm * 1e-3;
+    options.retry_min_angle_deg = retry_min_angle_deg;
     options.planner.threads = planner_threads;
     options.planner.max_antipodal_deg = max_antipodal_deg;
     options.planner.sample_radius_m = sample_radius_mm * 1e-3;
@@ -539,18 +555,36 @@ absl::Status Grasp(const Flags& flags) {
     const bool located = outcome.result == grasp::GraspPointResult::kMatchFound ||
                          outcome.result == grasp::GraspPointResult::kNoGrasp;
     if (located) errors_mm.push_back((outcome.p_W - p_WTarget).norm() * 1000.0);
-    if (outcome.result == grasp::GraspPointResult::kMatchFound) {
-      if (outcome.executed && outcome.grasp.contact) {
-        const Eigen::Vector3d y_G = outcome.X_WG.linear().col(1);
-        const Eigen::Vector3d mid = outcome.grasp.contact_midpoint_W;
-        const double half = outcome.grasp.width_m / 2;
-        finger_mm = 1000.0 * std::min((mid + half * y_G - p_WTarget).norm(),
-                                      (mid - half * y_G - p_WTarget).norm());
-        contact_mm = 1000.0 * robot::DistanceToGraspedSegment(outcome.grasp, y_G, p_WTarget);
-        const bool right_object = outcome.grasp.object_name == object_model->name;
-        wrong_object += outcome.grasp.held && !right_object;
-        success = outcome.grasp.held && right_object && contact_mm <= 20.0;
-      }
+    // One executed grasp's score: held, on the target object, closing within 2 cm of the target.
+    struct Score {
+      bool success = false, wrong_object = false;
+      double contact_mm = NAN, finger_mm = NAN;
+    };
+    const auto score = [&](const geometry::RigidTransform& X_WG,
+                           const robot::GraspOutcome& grasp) {
+      Score result;
+      if (!grasp.contact) return result;
+      const Eigen::Vector3d y_G = X_WG.linear().col(1);
+      const Eigen::Vector3d mid = grasp.contact_midpoint_W;
+      const double half = grasp.width_m / 2;
+      result.finger_mm = 1000.0 * std::min((mid + half * y_G - p_WTarget).norm(),
+                                           (mid - half * y_G - p_WTarget).norm());
+      result.contact_mm = 1000.0 * robot::DistanceToGraspedSegment(grasp, y_G, p_WTarget);
+      const bool right_object = grasp.object_name == object_model->name;
+      result.wrong_object = grasp.held && !right_object;
+      result.success = grasp.held && right_object && result.contact_mm <= 20.0;
+      return result;
+    };
+    if (outcome.result == grasp::GraspPointResult::kMatchFound && outcome.executed) {
+      const Score final_score = score(outcome.X_WG, outcome.grasp);
+      success = final_score.success;
+      contact_mm = final_score.contact_mm;
+      finger_mm = final_score.finger_mm;
+      wrong_object += final_score.wrong_object;
+      first_attempt_successes +=
+          score(outcome.attempts.front().X_WG, outcome.attempts.front().grasp).success;
+      executions += static_cast<int>(outcome.attempts.size());
+      retried_trials += outcome.attempts.size() > 1;
     }
     successes += success;
     std::printf("trial %d%s: %s; located point error %.1f mm; grasp %.1f mm from target (nearest "
@@ -565,6 +599,21 @@ absl::Status Grasp(const Flags& flags) {
                                          : ("held " + outcome.grasp.object_name).c_str(),
                 success ? "SUCCESS" : "failed",
                 outcome.detail.empty() ? "" : (" (" + outcome.detail + ")").c_str());
+    if (outcome.attempts.size() > 1) {
+      // The retries (--max-attempts): each executed candidate and what the robot reported.
+      std::string line = absl::StrFormat("  attempts: %d;", outcome.attempts.size());
+      for (const grasp::GraspAttempt& attempt : outcome.attempts) {
+        const Score attempt_score = score(attempt.X_WG, attempt.grasp);
+        absl::StrAppendFormat(&line, " candidate %d: %s, %.1f mm from target%s;",
+                              attempt.candidate,
+                              attempt.grasp.held ? "held"
+                              : attempt.grasp.contact ? "not held"
+                                                      : "no contact",
+                              attempt_score.contact_mm, attempt_score.success ? ", SUCCESS" : "");
+      }
+      line.pop_back();
+      std::printf("%s\n", line.c_str());
+    }
     {
       // Each view's match and, where a point was triangulated, its errors there: which views
       // agreed, for reading a failure.
@@ -654,9 +703,12 @@ absl::Status Grasp(const Flags& flags) {
   std::sort(errors_mm.begin(), errors_mm.end());
   const double median = errors_mm.empty() ? NAN : errors_mm[errors_mm.size() / 2];
   std::printf(
-      "RESULT trials=%d successes=%d success_rate=%.3f located=%d median_point_error_mm=%.1f "
+      "RESULT trials=%d successes=%d success_rate=%.3f first_attempt_successes=%d "
+      "first_attempt_success_rate=%.3f executions=%d retried_trials=%d located=%d "
+      "median_point_error_mm=%.1f "
       "wrong_object_grasps=%d absent_trials=%d no_match_correct=%d no_match_rate=%.3f\n",
-      trials, successes, static_cast<double>(successes) / trials,
+      trials, successes, static_cast<double>(successes) / trials, first_attempt_successes,
+      static_cast<double>(first_attempt_successes) / trials, executions, retried_trials,
       static_cast<int>(errors_mm.size()), median, wrong_object,
       absent_trials, no_match_correct,
       absent_trials > 0 ? static_cast<double>(no_match_correct) / absent_trials : NAN);
@@ -682,7 +734,8 @@ int RunGrasp(int argc, char** argv) {
                              "look-closer-min-elevation-deg", "look-closer-fuse",
                              "look-closer-mode",
                              "look-closer-max-move-mm", "target-distance-scale-mm", "approach-weight", "oracle-matches",
-                             "crop-cloud", "planner-threads",
+                             "crop-cloud", "planner-threads", "max-attempts",
+                             "retry-min-distance-mm", "retry-min-angle-deg",
                              "vote-candidates", "vote-radius-px", "vote-skip-back-faces",
                              "vote-mean-score"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");

@@ -61,7 +61,39 @@ absl::StatusOr<GraspPipeline> GraspPipeline::Create(const GraspPipelineOptions& 
         "(>= 0), min_elevation_deg %g (in [0, 90])",
         lc.distance_m, lc.search_radius_m, lc.max_move_m, lc.min_elevation_deg));
   }
+  if (options.max_attempts < 1 || options.max_attempts > 20 ||
+      !(options.retry_min_distance_m >= 0) || !std::isfinite(options.retry_min_distance_m) ||
+      !(options.retry_min_angle_deg >= 0) || !(options.retry_min_angle_deg <= 180)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "bad retry options: max_attempts %d (in [1, 20]), retry_min_distance_m %g (>= 0), "
+        "retry_min_angle_deg %g (in [0, 180])",
+        options.max_attempts, options.retry_min_distance_m, options.retry_min_angle_deg));
+  }
   return GraspPipeline(options);
+}
+
+int NextRetryCandidate(const GraspPlan& plan, const std::vector<GraspAttempt>& attempts,
+                       double min_distance_m, double min_angle_deg) {
+  const double min_angle_rad = min_angle_deg * M_PI / 180.0;
+  for (size_t i = 0; i < plan.feasible.size(); ++i) {
+    const geometry::RigidTransform& X = plan.feasible[i].X_WG;
+    bool distinct = true;
+    for (const GraspAttempt& attempt : attempts) {
+      if (attempt.candidate == static_cast<int>(i)) {
+        distinct = false;
+        break;
+      }
+      const double distance = (X.translation() - attempt.X_WG.translation()).norm();
+      const double angle =
+          Eigen::AngleAxisd(X.linear().transpose() * attempt.X_WG.linear()).angle();
+      if (distance < min_distance_m && angle < min_angle_rad) {
+        distinct = false;
+        break;
+      }
+    }
+    if (distinct) return static_cast<int>(i);
+  }
+  return -1;
 }
 
 cv::Mat AboveTableMask(const cv::Mat& depth_mm, const geometry::PinholeCamera& camera,
@@ -370,14 +402,34 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
   outcome.plan = *std::move(plan);
   outcome.result = GraspPointResult::kMatchFound;
 
-  // 4. Execute.
+  // 4. Execute; on a failed hold, the next distinct feasible candidate (max_attempts).
   if (options_.execute) {
-    start = Clock::now();
-    DON_ASSIGN_OR_RETURN(outcome.grasp,
-                         robot.ExecuteGrasp(outcome.X_WG, outcome.plan->approach_distance_m,
-                                            outcome.plan->best.opening_m));
-    outcome.latency.execution_s = SecondsSince(start);
-    outcome.executed = true;
+    const GraspPlan& plan_ref = *outcome.plan;
+    for (int n = 0; n < options_.max_attempts; ++n) {
+      GraspAttempt attempt;
+      if (n == 0) {
+        attempt.X_WG = plan_ref.X_WG;
+      } else {
+        attempt.candidate = NextRetryCandidate(plan_ref, outcome.attempts,
+                                               options_.retry_min_distance_m,
+                                               options_.retry_min_angle_deg);
+        if (attempt.candidate < 0) break;  // no other candidate far enough from those tried
+        attempt.X_WG = plan_ref.feasible[attempt.candidate].X_WG;
+      }
+      const double opening_m = n == 0 ? plan_ref.best.opening_m
+                                      : plan_ref.feasible[attempt.candidate].opening_m;
+      start = Clock::now();
+      DON_ASSIGN_OR_RETURN(attempt.grasp, robot.ExecuteGrasp(attempt.X_WG,
+                                                             plan_ref.approach_distance_m,
+                                                             opening_m));
+      attempt.execution_s = SecondsSince(start);
+      outcome.latency.execution_s += attempt.execution_s;
+      outcome.X_WG = attempt.X_WG;
+      outcome.grasp = attempt.grasp;
+      outcome.executed = true;
+      outcome.attempts.push_back(std::move(attempt));
+      if (outcome.grasp.held) break;
+    }
   }
   return outcome;
 }

@@ -8,7 +8,8 @@
 //     read by DepthAtMatch;
 //   triangulate the accepted matches (Triangulate) -> p_W;
 //   fuse all captured frames into a cloud (FusePointCloud) and plan a grasp at p_W (PlanGrasp);
-//   execute it (Robot::ExecuteGrasp) and report.
+//   execute it (Robot::ExecuteGrasp) and report; optionally retry other candidates of the plan
+//   when the robot reports that the grasp did not hold (max_attempts).
 // The matcher is any function from an RGB image to its best match, so this file knows nothing
 // of descriptor networks: production passes DescriptorModel + FindBestMatch, tests may pass a
 // simulator ground-truth lookup.
@@ -121,6 +122,19 @@ struct GraspPipelineOptions {
   GraspPlannerOptions planner;
   /// false: plan only (no ExecuteGrasp).
   bool execute = true;
+  /// Retry on a failed hold (off by default: 1). When the robot reports that an executed grasp
+  /// did not hold (GraspOutcome::held false: a slip, nothing between the fingers, a collision
+  /// on the approach), the next feasible candidate of the same plan, best first, is executed,
+  /// up to this many executions in all. A candidate is skipped when its gripper pose is within
+  /// both retry_min_distance_m (translation) and retry_min_angle_deg (rotation) of a pose
+  /// already tried: a pose that close usually fails the same way. A grasp that holds is never
+  /// retried, even when it holds the wrong point or object: the robot cannot tell.
+  /// The retry assumes the failed attempt left the object where the views saw it (true of the
+  /// simulator, which does not push objects); on a real robot, set it only where a failed
+  /// grasp does not disturb the object, or re-run GraspPoint instead. In [1, 20].
+  int max_attempts = 1;
+  double retry_min_distance_m = 0.005;
+  double retry_min_angle_deg = 20.0;
 };
 
 enum class GraspPointResult {
@@ -156,6 +170,14 @@ struct GraspPointLatency {
   double matching_s = 0;   ///< the rest of the matcher (best match) and depth lookup
   double triangulation_s = 0;
   double planning_s = 0;  ///< cloud fusion + grasp planning
+  double execution_s = 0;  ///< all attempts
+};
+
+/// One executed grasp (GraspPipelineOptions::max_attempts).
+struct GraspAttempt {
+  int candidate = 0;  ///< index into GraspPlan::feasible (0: the plan's best)
+  geometry::RigidTransform X_WG = geometry::RigidTransform::Identity();
+  robot::GraspOutcome grasp;
   double execution_s = 0;
 };
 
@@ -183,9 +205,13 @@ struct GraspPointOutcome {
   /// For display and debugging.
   std::vector<Eigen::Vector3f> cloud_W;
   std::optional<GraspPlan> plan;
-  geometry::RigidTransform X_WG = geometry::RigidTransform::Identity();  ///< planned grasp
+  /// The grasp: the plan's best, or when executed, the last attempt's pose (the one that held,
+  /// if any did).
+  geometry::RigidTransform X_WG = geometry::RigidTransform::Identity();
   bool executed = false;
-  robot::GraspOutcome grasp;  ///< what the robot reported (when executed)
+  robot::GraspOutcome grasp;  ///< what the robot reported for X_WG (when executed)
+  /// Every executed grasp in order (one unless max_attempts > 1 and the first failed to hold).
+  std::vector<GraspAttempt> attempts;
   GraspPointLatency latency;
 };
 
@@ -194,9 +220,16 @@ struct GraspPointOutcome {
 cv::Mat AboveTableMask(const cv::Mat& depth_mm, const geometry::PinholeCamera& camera,
                        const geometry::RigidTransform& X_WC, double min_z_W);
 
+/// The retry's choice (GraspPipelineOptions::max_attempts): the index of the first of
+/// plan.feasible that was not tried and whose pose is, from every tried pose, at least
+/// min_distance_m away or at least min_angle_deg rotated; -1 when there is none.
+int NextRetryCandidate(const GraspPlan& plan, const std::vector<GraspAttempt>& attempts,
+                       double min_distance_m, double min_angle_deg);
+
 class GraspPipeline {
  public:
-  /// INVALID_ARGUMENT: no viewpoints, a non-finite viewpoint, or match_threshold <= 0.
+  /// INVALID_ARGUMENT: no viewpoints, a non-finite viewpoint, match_threshold <= 0, bad
+  /// look-closer options, or max_attempts / the retry separations out of range.
   static absl::StatusOr<GraspPipeline> Create(const GraspPipelineOptions& options);
 
   /// Runs one GraspPoint. Robot, matcher and internal errors are returned as a status; the

@@ -466,6 +466,146 @@ TEST_F(GraspPipelineTest, LookingCloserKeepsThePointWhenTheCloseMatchIsFarFromIt
   EXPECT_LT((outcome->p_W - X_WO_ * target_O).norm(), 0.006);
 }
 
+// The simulated robot, except that its first `failures` grasps are reported as slipped (not
+// held), as a gripper that closes on nothing would report them; it records every grasp pose.
+class SlippingRobot : public robot::Robot {
+ public:
+  SlippingRobot(robot::SimRobot& robot, int failures) : robot_(robot), failures_(failures) {}
+  absl::StatusOr<robot::RobotStatus> Status() const override { return robot_.Status(); }
+  geometry::PinholeCamera camera() const override { return robot_.camera(); }
+  absl::Status MoveEndEffector(const RigidTransform& X_WE) override {
+    return robot_.MoveEndEffector(X_WE);
+  }
+  absl::Status MoveCamera(const RigidTransform& X_WC) override { return robot_.MoveCamera(X_WC); }
+  absl::StatusOr<robot::RgbdFrame> Capture() override { return robot_.Capture(); }
+  absl::Status SetGripper(bool closed) override { return robot_.SetGripper(closed); }
+  absl::StatusOr<robot::GraspOutcome> ExecuteGrasp(const RigidTransform& X_WG, double approach_m,
+                                                   double opening_m) override {
+    grasps.push_back(X_WG);
+    auto outcome = robot_.ExecuteGrasp(X_WG, approach_m, opening_m);
+    if (outcome.ok() && static_cast<int>(grasps.size()) <= failures_) {
+      outcome->held = false;
+      outcome->detail = "slipped (test)";
+    }
+    return outcome;
+  }
+  absl::Status SetHandEyeExtrinsics(const RigidTransform& X_EC) override {
+    return robot_.SetHandEyeExtrinsics(X_EC);
+  }
+  void EStop() override { robot_.EStop(); }
+  absl::Status Reset() override { return robot_.Reset(); }
+
+  std::vector<RigidTransform> grasps;
+
+ private:
+  robot::SimRobot& robot_;
+  int failures_;
+};
+
+double RotationDeg(const RigidTransform& a, const RigidTransform& b) {
+  return Eigen::AngleAxisd(a.linear().transpose() * b.linear()).angle() * 180 / M_PI;
+}
+
+TEST_F(GraspPipelineTest, RetriesADistinctCandidateAfterAFailedHold) {
+  const Eigen::Vector3d target_O(-0.025, 0.0, 0.05);
+  GraspPipelineOptions options;
+  options.viewpoints_X_WC = Viewpoints({-50, 0, 50, 180});
+  options.match_threshold = kThreshold;
+  options.max_attempts = 4;
+  auto pipeline = GraspPipeline::Create(options);
+  ASSERT_TRUE(pipeline.ok()) << pipeline.status();
+  SlippingRobot robot(*robot_, /*failures=*/2);
+  auto outcome = pipeline->Run(robot, GroundTruthMatcher(target_O));
+  ASSERT_TRUE(outcome.ok()) << outcome.status();
+  ASSERT_EQ(outcome->result, GraspPointResult::kMatchFound) << outcome->detail;
+  ASSERT_GE(outcome->plan->feasible.size(), 3u);
+  // Two reported slips, then the third grasp holds: no fourth.
+  ASSERT_EQ(outcome->attempts.size(), 3u);
+  ASSERT_EQ(robot.grasps.size(), 3u);
+  EXPECT_EQ(outcome->attempts[0].candidate, 0);
+  EXPECT_LT((outcome->attempts[0].X_WG.matrix() - outcome->plan->X_WG.matrix()).norm(), 1e-12);
+  EXPECT_FALSE(outcome->attempts[0].grasp.held);
+  EXPECT_FALSE(outcome->attempts[1].grasp.held);
+  EXPECT_TRUE(outcome->attempts[2].grasp.held) << outcome->attempts[2].grasp.detail;
+  for (int i = 0; i < 3; ++i) {
+    const GraspAttempt& attempt = outcome->attempts[i];
+    EXPECT_LT((attempt.X_WG.matrix() - robot.grasps[i].matrix()).norm(), 1e-12) << i;
+    EXPECT_LT((attempt.X_WG.matrix() -
+               outcome->plan->feasible[attempt.candidate].X_WG.matrix()).norm(), 1e-12)
+        << i;
+    // Each retry is the first candidate that differs enough from every pose tried before it.
+    for (int j = 0; j < i; ++j) {
+      const GraspAttempt& before = outcome->attempts[j];
+      EXPECT_GT(attempt.candidate, before.candidate);
+      EXPECT_TRUE((attempt.X_WG.translation() - before.X_WG.translation()).norm() >=
+                      options.retry_min_distance_m ||
+                  RotationDeg(attempt.X_WG, before.X_WG) >= options.retry_min_angle_deg)
+          << i << " against " << j;
+    }
+  }
+  for (int c = outcome->attempts[0].candidate + 1; c < outcome->attempts[1].candidate; ++c) {
+    const RigidTransform& skipped = outcome->plan->feasible[c].X_WG;
+    EXPECT_LT((skipped.translation() - outcome->attempts[0].X_WG.translation()).norm(),
+              options.retry_min_distance_m)
+        << c;
+    EXPECT_LT(RotationDeg(skipped, outcome->attempts[0].X_WG), options.retry_min_angle_deg) << c;
+  }
+  // The outcome reports the grasp that held.
+  EXPECT_TRUE(outcome->grasp.held);
+  EXPECT_LT((outcome->X_WG.matrix() - outcome->attempts[2].X_WG.matrix()).norm(), 1e-12);
+  EXPECT_NEAR(outcome->latency.execution_s,
+              outcome->attempts[0].execution_s + outcome->attempts[1].execution_s +
+                  outcome->attempts[2].execution_s,
+              1e-9);
+}
+
+TEST_F(GraspPipelineTest, DoesNotRetryByDefaultAndStopsAtMaxAttempts) {
+  const Eigen::Vector3d target_O(-0.025, 0.0, 0.05);
+  GraspPipelineOptions options;
+  options.viewpoints_X_WC = Viewpoints({-50, 0, 50, 180});
+  options.match_threshold = kThreshold;
+  for (int max_attempts : {1, 2}) {
+    options.max_attempts = max_attempts;
+    auto pipeline = GraspPipeline::Create(options);
+    ASSERT_TRUE(pipeline.ok()) << pipeline.status();
+    SlippingRobot robot(*robot_, /*failures=*/100);
+    auto outcome = pipeline->Run(robot, GroundTruthMatcher(target_O));
+    ASSERT_TRUE(outcome.ok()) << outcome.status();
+    ASSERT_EQ(outcome->result, GraspPointResult::kMatchFound) << outcome->detail;
+    EXPECT_EQ(outcome->attempts.size(), static_cast<size_t>(max_attempts));
+    EXPECT_EQ(robot.grasps.size(), static_cast<size_t>(max_attempts));
+    EXPECT_TRUE(outcome->executed);
+    EXPECT_FALSE(outcome->grasp.held);
+    EXPECT_EQ(outcome->grasp.detail, "slipped (test)");
+  }
+}
+
+TEST(NextRetryCandidateTest, SkipsTriedAndNearbyPoses) {
+  GraspPlan plan;
+  const auto pose = [](double x_m, double yaw_deg) {
+    RigidTransform X = RigidTransform::Identity();
+    X.translation() = Eigen::Vector3d(x_m, 0, 0);
+    X.linear() = Eigen::AngleAxisd(yaw_deg * M_PI / 180, Eigen::Vector3d::UnitZ()).matrix();
+    return X;
+  };
+  // 0 tried; 1 is 3 mm and 10 deg from it (too close); 2 is 3 mm and 30 deg (rotated enough);
+  // 3 is 8 mm and 0 deg (moved enough).
+  for (const RigidTransform& X : {pose(0, 0), pose(0.003, 10), pose(0.003, 30), pose(0.008, 0)}) {
+    plan.feasible.emplace_back();
+    plan.feasible.back().X_WG = X;
+  }
+  std::vector<GraspAttempt> attempts(1);
+  attempts[0].candidate = 0;
+  attempts[0].X_WG = plan.feasible[0].X_WG;
+  EXPECT_EQ(NextRetryCandidate(plan, attempts, 0.005, 20), 2);
+  attempts.push_back({2, plan.feasible[2].X_WG, {}, 0});
+  EXPECT_EQ(NextRetryCandidate(plan, attempts, 0.005, 20), 3);
+  // With no separation required, the next untried candidate.
+  EXPECT_EQ(NextRetryCandidate(plan, attempts, 0, 0), 1);
+  attempts.push_back({3, plan.feasible[3].X_WG, {}, 0});
+  EXPECT_EQ(NextRetryCandidate(plan, attempts, 0.005, 20), -1);
+}
+
 TEST(GraspPipelineCreateTest, ValidatesOptions) {
   GraspPipelineOptions options;
   options.match_threshold = 1;
@@ -480,6 +620,21 @@ TEST(GraspPipelineCreateTest, ValidatesOptions) {
   const auto bad = GraspPipeline::Create(options);
   EXPECT_EQ(bad.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_NE(bad.status().message().find("search_radius_m"), std::string::npos) << bad.status();
+  options.look_closer = LookCloserOptions();
+  for (int max_attempts : {0, 21}) {
+    options.max_attempts = max_attempts;
+    const auto bad_attempts = GraspPipeline::Create(options);
+    EXPECT_EQ(bad_attempts.status().code(), absl::StatusCode::kInvalidArgument) << max_attempts;
+    EXPECT_NE(bad_attempts.status().message().find("max_attempts"), std::string::npos);
+  }
+  options.max_attempts = 3;
+  options.retry_min_distance_m = -0.001;
+  EXPECT_EQ(GraspPipeline::Create(options).status().code(), absl::StatusCode::kInvalidArgument);
+  options.retry_min_distance_m = 0.005;
+  options.retry_min_angle_deg = std::nan("");
+  EXPECT_EQ(GraspPipeline::Create(options).status().code(), absl::StatusCode::kInvalidArgument);
+  options.retry_min_angle_deg = 20;
+  EXPECT_TRUE(GraspPipeline::Create(options).ok());
 }
 
 }  // namespace

@@ -365,6 +365,7 @@ TEST_F(GraspingServerTest, GraspPointRunsThePipelineOnTheSimulatedRobot) {
   request.set_match_threshold(1e9);  // every view's best match counts
   request.set_min_agreeing_views(1);  // even when the tiny model's matches disagree
   request.set_execute(true);
+  request.set_max_attempts(3);  // retry up to twice if a grasp does not hold
   request.set_return_images(true);
   v1::GraspPointResponse response;
   const grpc::Status status = GraspPoint(request, &response);
@@ -421,6 +422,21 @@ TEST_F(GraspingServerTest, GraspPointRunsThePipelineOnTheSimulatedRobot) {
     EXPECT_GT(response.grasp().approach_distance_m(), 0.0);
     EXPECT_GT(response.grasp().feasible_candidates(), 0);
     EXPECT_TRUE(response.has_execution());
+    // Every executed grasp is listed: the plan's best first, retries only after failed holds,
+    // and `execution` is the last one's.
+    ASSERT_GE(response.attempts_size(), 1);
+    ASSERT_LE(response.attempts_size(), 3);
+    EXPECT_EQ(response.attempts(0).candidate(), 0);
+    EXPECT_EQ(response.attempts(0).x_wg().SerializeAsString(),
+              response.grasp().x_wg().SerializeAsString());
+    for (int i = 0; i + 1 < response.attempts_size(); ++i) {
+      EXPECT_FALSE(response.attempts(i).execution().held()) << i;
+      EXPECT_LT(response.attempts(i).candidate(), response.attempts(i + 1).candidate());
+    }
+    EXPECT_EQ(response.attempts(response.attempts_size() - 1).execution().SerializeAsString(),
+              response.execution().SerializeAsString());
+  } else {
+    EXPECT_EQ(response.attempts_size(), 0);
   }
   EXPECT_GT(response.latency().total_s(), 0.0);
   EXPECT_GT(response.latency().inference_s(), 0.0);  // the network ran on every view
@@ -526,6 +542,12 @@ TEST_F(GraspingServerTest, GraspPointErrors) {
   ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
               "min_agreeing_views");
   request.set_min_agreeing_views(0);
+  for (int max_attempts : {-1, 21}) {
+    request.set_max_attempts(max_attempts);
+    ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+                "max_attempts is " + std::to_string(max_attempts));
+  }
+  request.set_max_attempts(0);
   // look_closer: each field is range-checked, and the message names it.
   v1::LookCloser* closer = request.mutable_look_closer();
   closer->set_enabled(true);
