@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 
+#include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
 #include "opencv2/imgproc.hpp"
@@ -419,9 +420,16 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
       const double opening_m = n == 0 ? plan_ref.best.opening_m
                                       : plan_ref.feasible[attempt.candidate].opening_m;
       start = Clock::now();
-      DON_ASSIGN_OR_RETURN(attempt.grasp, robot.ExecuteGrasp(attempt.X_WG,
-                                                             plan_ref.approach_distance_m,
-                                                             opening_m));
+      auto executed = robot.ExecuteGrasp(attempt.X_WG, plan_ref.approach_distance_m, opening_m);
+      if (!executed.ok() &&
+          (n == 0 || executed.status().code() != absl::StatusCode::kInvalidArgument)) {
+        return executed.status();
+      }
+      if (executed.ok()) {
+        attempt.grasp = *std::move(executed);
+      } else {  // a retry's pose the robot refuses (out of reach): not held, try the next
+        attempt.grasp.detail = absl::StrCat("not executed: ", executed.status().message());
+      }
       attempt.execution_s = SecondsSince(start);
       outcome.latency.execution_s += attempt.execution_s;
       outcome.X_WG = attempt.X_WG;

@@ -131,7 +131,9 @@ struct GraspPipelineOptions {
   /// retried, even when it holds the wrong point or object: the robot cannot tell.
   /// The retry assumes the failed attempt left the object where the views saw it (true of the
   /// simulator, which does not push objects); on a real robot, set it only where a failed
-  /// grasp does not disturb the object, or re-run GraspPoint instead. In [1, 20].
+  /// grasp does not disturb the object, or re-run GraspPoint instead. A retry's pose that the
+  /// robot refuses (INVALID_ARGUMENT, e.g. out of reach) counts as an attempt that did not hold.
+  /// In [1, 20].
   int max_attempts = 1;
   double retry_min_distance_m = 0.005;
   double retry_min_angle_deg = 20.0;

@@ -467,10 +467,12 @@ TEST_F(GraspPipelineTest, LookingCloserKeepsThePointWhenTheCloseMatchIsFarFromIt
 }
 
 // The simulated robot, except that its first `failures` grasps are reported as slipped (not
-// held), as a gripper that closes on nothing would report them; it records every grasp pose.
+// held), as a gripper that closes on nothing would report them, and its grasp number `refused`
+// (1-based; 0: none) is refused as out of reach; it records every grasp pose.
 class SlippingRobot : public robot::Robot {
  public:
-  SlippingRobot(robot::SimRobot& robot, int failures) : robot_(robot), failures_(failures) {}
+  SlippingRobot(robot::SimRobot& robot, int failures, int refused = 0)
+      : robot_(robot), failures_(failures), refused_(refused) {}
   absl::StatusOr<robot::RobotStatus> Status() const override { return robot_.Status(); }
   geometry::PinholeCamera camera() const override { return robot_.camera(); }
   absl::Status MoveEndEffector(const RigidTransform& X_WE) override {
@@ -482,6 +484,9 @@ class SlippingRobot : public robot::Robot {
   absl::StatusOr<robot::GraspOutcome> ExecuteGrasp(const RigidTransform& X_WG, double approach_m,
                                                    double opening_m) override {
     grasps.push_back(X_WG);
+    if (static_cast<int>(grasps.size()) == refused_) {
+      return absl::InvalidArgumentError("out of reach (test)");
+    }
     auto outcome = robot_.ExecuteGrasp(X_WG, approach_m, opening_m);
     if (outcome.ok() && static_cast<int>(grasps.size()) <= failures_) {
       outcome->held = false;
@@ -500,6 +505,7 @@ class SlippingRobot : public robot::Robot {
  private:
   robot::SimRobot& robot_;
   int failures_;
+  int refused_;
 };
 
 double RotationDeg(const RigidTransform& a, const RigidTransform& b) {
@@ -577,6 +583,33 @@ TEST_F(GraspPipelineTest, DoesNotRetryByDefaultAndStopsAtMaxAttempts) {
     EXPECT_TRUE(outcome->executed);
     EXPECT_FALSE(outcome->grasp.held);
     EXPECT_EQ(outcome->grasp.detail, "slipped (test)");
+  }
+}
+
+TEST_F(GraspPipelineTest, ARetryTheRobotRefusesCountsAsFailedButTheFirstGraspsErrorIsReturned) {
+  const Eigen::Vector3d target_O(-0.025, 0.0, 0.05);
+  GraspPipelineOptions options;
+  options.viewpoints_X_WC = Viewpoints({-50, 0, 50, 180});
+  options.match_threshold = kThreshold;
+  options.max_attempts = 3;
+  auto pipeline = GraspPipeline::Create(options);
+  ASSERT_TRUE(pipeline.ok()) << pipeline.status();
+  {
+    SlippingRobot robot(*robot_, /*failures=*/1, /*refused=*/2);
+    auto outcome = pipeline->Run(robot, GroundTruthMatcher(target_O));
+    ASSERT_TRUE(outcome.ok()) << outcome.status();
+    ASSERT_EQ(outcome->result, GraspPointResult::kMatchFound) << outcome->detail;
+    ASSERT_EQ(outcome->attempts.size(), 3u);
+    EXPECT_FALSE(outcome->attempts[1].grasp.held);
+    EXPECT_EQ(outcome->attempts[1].grasp.detail, "not executed: out of reach (test)");
+    EXPECT_TRUE(outcome->attempts[2].grasp.held) << outcome->attempts[2].grasp.detail;
+    EXPECT_TRUE(outcome->grasp.held);
+  }
+  {
+    SlippingRobot robot(*robot_, /*failures=*/0, /*refused=*/1);
+    auto outcome = pipeline->Run(robot, GroundTruthMatcher(target_O));
+    EXPECT_EQ(outcome.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_EQ(robot.grasps.size(), 1u);
   }
 }
 
