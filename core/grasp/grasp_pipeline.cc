@@ -408,19 +408,18 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
     const GraspPlan& plan_ref = *outcome.plan;
     for (int n = 0; n < options_.max_attempts; ++n) {
       GraspAttempt attempt;
-      if (n == 0) {
-        attempt.X_WG = plan_ref.X_WG;
-      } else {
+      if (n > 0) {
         attempt.candidate = NextRetryCandidate(plan_ref, outcome.attempts,
                                                options_.retry_min_distance_m,
                                                options_.retry_min_angle_deg);
         if (attempt.candidate < 0) break;  // no other candidate far enough from those tried
-        attempt.X_WG = plan_ref.feasible[attempt.candidate].X_WG;
       }
-      const double opening_m = n == 0 ? plan_ref.best.opening_m
-                                      : plan_ref.feasible[attempt.candidate].opening_m;
+      const GraspCandidate& candidate =
+          n == 0 ? plan_ref.best : plan_ref.feasible[attempt.candidate];
+      attempt.X_WG = candidate.X_WG;
       start = Clock::now();
-      auto executed = robot.ExecuteGrasp(attempt.X_WG, plan_ref.approach_distance_m, opening_m);
+      auto executed =
+          robot.ExecuteGrasp(attempt.X_WG, plan_ref.approach_distance_m, candidate.opening_m);
       if (!executed.ok() &&
           (n == 0 || executed.status().code() != absl::StatusCode::kInvalidArgument)) {
         return executed.status();
