@@ -63,6 +63,15 @@ class GraspPipelineTest : public ::testing::Test {
     return views;
   }
 
+  // Three views of the target's side and one from behind, ground-truth threshold.
+  GraspPipelineOptions RetryOptions(int max_attempts) const {
+    GraspPipelineOptions options;
+    options.viewpoints_X_WC = Viewpoints({-50, 0, 50, 180});
+    options.match_threshold = kThreshold;
+    options.max_attempts = max_attempts;
+    return options;
+  }
+
   // Test-only matcher from simulator ground truth (NearestSurfacePixel).
   Matcher GroundTruthMatcher(const Eigen::Vector3d& target_O) {
     return [this, target_O](const cv::Mat&, const cv::Mat&) -> absl::StatusOr<PixelMatch> {
@@ -508,16 +517,16 @@ class SlippingRobot : public robot::Robot {
   int refused_;
 };
 
+// The retry tests' target, on the side the three front views see.
+const Eigen::Vector3d kRetryTarget_O(-0.025, 0.0, 0.05);
+
 double RotationDeg(const RigidTransform& a, const RigidTransform& b) {
   return Eigen::AngleAxisd(a.linear().transpose() * b.linear()).angle() * 180 / M_PI;
 }
 
 TEST_F(GraspPipelineTest, RetriesADistinctCandidateAfterAFailedHold) {
-  const Eigen::Vector3d target_O(-0.025, 0.0, 0.05);
-  GraspPipelineOptions options;
-  options.viewpoints_X_WC = Viewpoints({-50, 0, 50, 180});
-  options.match_threshold = kThreshold;
-  options.max_attempts = 4;
+  const Eigen::Vector3d target_O = kRetryTarget_O;
+  const GraspPipelineOptions options = RetryOptions(4);
   auto pipeline = GraspPipeline::Create(options);
   ASSERT_TRUE(pipeline.ok()) << pipeline.status();
   SlippingRobot robot(*robot_, /*failures=*/2);
@@ -566,12 +575,9 @@ TEST_F(GraspPipelineTest, RetriesADistinctCandidateAfterAFailedHold) {
 }
 
 TEST_F(GraspPipelineTest, DoesNotRetryByDefaultAndStopsAtMaxAttempts) {
-  const Eigen::Vector3d target_O(-0.025, 0.0, 0.05);
-  GraspPipelineOptions options;
-  options.viewpoints_X_WC = Viewpoints({-50, 0, 50, 180});
-  options.match_threshold = kThreshold;
+  const Eigen::Vector3d target_O = kRetryTarget_O;
   for (int max_attempts : {1, 2}) {
-    options.max_attempts = max_attempts;
+    const GraspPipelineOptions options = RetryOptions(max_attempts);
     auto pipeline = GraspPipeline::Create(options);
     ASSERT_TRUE(pipeline.ok()) << pipeline.status();
     SlippingRobot robot(*robot_, /*failures=*/100);
@@ -587,11 +593,8 @@ TEST_F(GraspPipelineTest, DoesNotRetryByDefaultAndStopsAtMaxAttempts) {
 }
 
 TEST_F(GraspPipelineTest, ARetryTheRobotRefusesCountsAsFailedButTheFirstGraspsErrorIsReturned) {
-  const Eigen::Vector3d target_O(-0.025, 0.0, 0.05);
-  GraspPipelineOptions options;
-  options.viewpoints_X_WC = Viewpoints({-50, 0, 50, 180});
-  options.match_threshold = kThreshold;
-  options.max_attempts = 3;
+  const Eigen::Vector3d target_O = kRetryTarget_O;
+  const GraspPipelineOptions options = RetryOptions(3);
   auto pipeline = GraspPipeline::Create(options);
   ASSERT_TRUE(pipeline.ok()) << pipeline.status();
   {
