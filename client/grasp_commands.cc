@@ -466,6 +466,7 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
                         absl::StrCat("--max-attempts is ", max_attempts, "; it must be 1..20"));
   }
   request.set_max_attempts(static_cast<int>(max_attempts));
+  request.set_retry_rescan(args.Bool("retry-rescan"));
   request.set_return_images(args.Has("images") || args.Has("save-dir"));
   if (args.Bool("sim-trial") || args.Has("sim-seed") || args.Has("sim-deformation")) {
     v1::SimulatedTrial* trial = request.mutable_simulated_trial();
@@ -565,13 +566,22 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
         << (e.object_name().empty() ? "" : " " + e.object_name())
         << (e.detail().empty() ? "" : " (" + e.detail() + ")") << "\n";
     }
-    if (response.attempts_size() > 1) {
-      o << "  attempts: " << response.attempts_size() << "\n";
+    if (response.attempts_size() > 1 || !response.retry_detail().empty()) {
+      o << "  attempts: " << response.attempts_size();
+      if (response.rescans() > 0) {
+        o << absl::StrFormat(" (%d rescans, %.2f s)", response.rescans(),
+                             response.latency().rescan_s());
+      }
+      o << "\n";
       for (const v1::GraspAttempt& a : response.attempts()) {
         const v1::GraspExecution& e = a.execution();
-        o << "    candidate " << a.candidate() << " at " << FormatPoint(a.x_wg().translation_m())
+        o << "    " << (a.scan() > 0 ? absl::StrCat("rescan ", a.scan(), " ") : "")
+          << "candidate " << a.candidate() << " at " << FormatPoint(a.x_wg().translation_m())
           << ": " << (e.held() ? "held" : e.contact() ? "contact, not held" : "missed")
           << (e.detail().empty() ? "" : " (" + e.detail() + ")") << "\n";
+      }
+      if (!response.retry_detail().empty()) {
+        o << "    stopped: " << response.retry_detail() << "\n";
       }
     }
     if (response.has_simulated_trial()) {
@@ -685,10 +695,14 @@ std::vector<Command> GraspCommands() {
       {"max-attempts", Kind::kInt, "N",
        "with --execute: when a grasp does not hold, try the plan's next distinct grasp, up to "
        "N grasps in all (default 1: no retry; 1..20)"},
+      {"retry-rescan", Kind::kBool, "",
+       "with --max-attempts: search and plan again before each retry, so a retry follows an "
+       "object the failed grasp pushed (use it on a real robot)"},
       {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
   };
   point.field_flags = {{"viewpoint_count", "--views"}, {"match_threshold", "--threshold"},
                        {"max_attempts", "--max-attempts"},
+                       {"retry_rescan", "--retry-rescan"},
                        {"min_agreeing_views", "--min-agreeing-views"},
                        {"look_closer", "--look-closer"},
                        {"reference", "REFERENCE"},

@@ -176,7 +176,11 @@ void OutcomeToProto(const grasp::GraspPointOutcome& outcome, v1::GraspPointRespo
     proto->set_candidate(attempt.candidate);
     PoseToProto(attempt.X_WG, proto->mutable_x_wg());
     execution_to_proto(attempt.grasp, proto->mutable_execution());
+    proto->set_scan(attempt.scan);
+    VectorToProto(attempt.p_W, proto->mutable_p_w());
   }
+  response->set_rescans(outcome.rescans);
+  response->set_retry_detail(outcome.retry_detail);
   if (outcome.closer) {
     v1::CloserView* closer = response->mutable_closer();
     PoseToProto(outcome.closer->X_WC, closer->mutable_x_wc());
@@ -198,6 +202,7 @@ void OutcomeToProto(const grasp::GraspPointOutcome& outcome, v1::GraspPointRespo
   latency->set_triangulation_s(outcome.latency.triangulation_s);
   latency->set_planning_s(outcome.latency.planning_s);
   latency->set_execution_s(outcome.latency.execution_s);
+  latency->set_rescan_s(outcome.latency.rescan_s);
 }
 
 // The reference image in the response (not in the store) when the request asks for it.
@@ -470,6 +475,7 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
   }
   pipeline_options.execute = request.execute();
   if (request.max_attempts() > 0) pipeline_options.max_attempts = request.max_attempts();
+  pipeline_options.retry_rescan = request.retry_rescan();
   DON_ASSIGN_OR_RETURN(pipeline_options.look_closer, LookCloserFromProto(request.look_closer()));
   DON_ASSIGN_OR_RETURN(const grasp::GraspPipeline pipeline,
                        grasp::GraspPipeline::Create(pipeline_options));
@@ -558,6 +564,7 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
             {"executed", outcome.executed ? "true" : "false"},
             {"held", outcome.executed && outcome.grasp.held ? "true" : "false"},
             {"attempts", absl::StrCat(outcome.attempts.size())},
+            {"rescans", absl::StrCat(outcome.rescans)},
             {"simulated_trial",
              arrangement ? (response->simulated_trial().success() ? "success" : "failed") : ""},
             {"seconds", absl::StrFormat("%.2f", response->latency().total_s())}});

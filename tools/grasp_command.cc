@@ -26,7 +26,8 @@
 // runs the planner's smoothing and normals on N threads (the same plans).
 // --max-attempts N retries other candidates of the plan when a grasp does not hold
 // (GraspPipelineOptions::max_attempts): "successes" then counts the trials' last attempts,
-// "first_attempt_successes" their first, as without retries.
+// "first_attempt_successes" their first, as without retries. --retry-rescan 1 searches and
+// plans again before each retry (GraspPipelineOptions::retry_rescan); "rescans" counts them.
 // --oracle-matches 1 (a diagnostic, simulator ground truth) replaces the model's match in every
 // view by the target's true pixel: what triangulation, planning and the grasp make of perfect
 // matches.
@@ -316,6 +317,8 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(const double retry_min_angle_deg,
                        flags.Double("retry-min-angle-deg", defaults.retry_min_angle_deg, 0.0,
                                     180.0));
+  DON_ASSIGN_OR_RETURN(const int retry_rescan,
+                       flags.Int("retry-rescan", defaults.retry_rescan ? 1 : 0, 0, 1));
   // Diagnostic (evaluation only): matches from simulator ground truth instead of the model.
   DON_ASSIGN_OR_RETURN(const int oracle_matches, flags.Int("oracle-matches", 0, 0, 1));
   // 0: fuse the whole scene for the planner (the baseline of bench/grasp_latency.sh).
@@ -407,7 +410,7 @@ absl::Status Grasp(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(auto robot, robot::SimRobot::Create(std::move(world), robot_options));
   std::mt19937 rng(static_cast<uint32_t>(seed));
   int successes = 0, first_attempt_successes = 0, no_match_correct = 0, wrong_object = 0;
-  int executions = 0, retried_trials = 0;
+  int executions = 0, retried_trials = 0, rescans = 0;
   std::vector<double> errors_mm;
   for (int trial = 0; trial < trials + absent_trials; ++trial) {
     const bool present = trial < trials;
@@ -455,6 +458,7 @@ absl::Status Grasp(const Flags& flags) {
     options.max_attempts = max_attempts;
     options.retry_min_distance_m = retry_min_distance_mm * 1e-3;
     options.retry_min_angle_deg = retry_min_angle_deg;
+    options.retry_rescan = retry_rescan == 1;
     options.planner.threads = planner_threads;
     options.planner.max_antipodal_deg = max_antipodal_deg;
     options.planner.sample_radius_m = sample_radius_mm * 1e-3;
@@ -585,6 +589,7 @@ absl::Status Grasp(const Flags& flags) {
           score(outcome.attempts.front().X_WG, outcome.attempts.front().grasp).success;
       executions += static_cast<int>(outcome.attempts.size());
       retried_trials += outcome.attempts.size() > 1;
+      rescans += outcome.rescans;
     }
     successes += success;
     std::printf("trial %d%s: %s; located point error %.1f mm; grasp %.1f mm from target (nearest "
@@ -599,12 +604,13 @@ absl::Status Grasp(const Flags& flags) {
                                          : ("held " + outcome.grasp.object_name).c_str(),
                 success ? "SUCCESS" : "failed",
                 outcome.detail.empty() ? "" : (" (" + outcome.detail + ")").c_str());
-    if (outcome.attempts.size() > 1) {
+    if (outcome.attempts.size() > 1 || !outcome.retry_detail.empty()) {
       // The retries (--max-attempts): each executed candidate and what the robot reported.
       std::string line = absl::StrFormat("  attempts: %d;", outcome.attempts.size());
       for (const grasp::GraspAttempt& attempt : outcome.attempts) {
         const Score attempt_score = score(attempt.X_WG, attempt.grasp);
-        absl::StrAppendFormat(&line, " candidate %d: %s, %.1f mm from target%s;",
+        absl::StrAppendFormat(&line, " %scandidate %d: %s, %.1f mm from target%s;",
+                              attempt.scan > 0 ? absl::StrCat("rescan ", attempt.scan, " ") : "",
                               attempt.candidate,
                               attempt.grasp.held ? "held"
                               : attempt.grasp.contact ? "not held"
@@ -612,6 +618,7 @@ absl::Status Grasp(const Flags& flags) {
                               attempt_score.contact_mm, attempt_score.success ? ", SUCCESS" : "");
       }
       line.pop_back();
+      if (!outcome.retry_detail.empty()) absl::StrAppend(&line, "; stopped: ", outcome.retry_detail);
       std::printf("%s\n", line.c_str());
     }
     {
@@ -704,11 +711,11 @@ absl::Status Grasp(const Flags& flags) {
   const double median = errors_mm.empty() ? NAN : errors_mm[errors_mm.size() / 2];
   std::printf(
       "RESULT trials=%d successes=%d success_rate=%.3f first_attempt_successes=%d "
-      "first_attempt_success_rate=%.3f executions=%d retried_trials=%d located=%d "
+      "first_attempt_success_rate=%.3f executions=%d retried_trials=%d rescans=%d located=%d "
       "median_point_error_mm=%.1f "
       "wrong_object_grasps=%d absent_trials=%d no_match_correct=%d no_match_rate=%.3f\n",
       trials, successes, static_cast<double>(successes) / trials, first_attempt_successes,
-      static_cast<double>(first_attempt_successes) / trials, executions, retried_trials,
+      static_cast<double>(first_attempt_successes) / trials, executions, retried_trials, rescans,
       static_cast<int>(errors_mm.size()), median, wrong_object,
       absent_trials, no_match_correct,
       absent_trials > 0 ? static_cast<double>(no_match_correct) / absent_trials : NAN);
@@ -735,7 +742,7 @@ int RunGrasp(int argc, char** argv) {
                              "look-closer-mode",
                              "look-closer-max-move-mm", "target-distance-scale-mm", "approach-weight", "oracle-matches",
                              "crop-cloud", "planner-threads", "max-attempts",
-                             "retry-min-distance-mm", "retry-min-angle-deg",
+                             "retry-min-distance-mm", "retry-min-angle-deg", "retry-rescan",
                              "vote-candidates", "vote-radius-px", "vote-skip-back-faces",
                              "vote-mean-score"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");

@@ -74,13 +74,13 @@ absl::StatusOr<GraspPipeline> GraspPipeline::Create(const GraspPipelineOptions& 
 }
 
 int NextRetryCandidate(const GraspPlan& plan, const std::vector<GraspAttempt>& attempts,
-                       double min_distance_m, double min_angle_deg) {
+                       double min_distance_m, double min_angle_deg, int scan) {
   const double min_angle_rad = min_angle_deg * M_PI / 180.0;
   for (size_t i = 0; i < plan.feasible.size(); ++i) {
     const geometry::RigidTransform& X = plan.feasible[i].X_WG;
     bool distinct = true;
     for (const GraspAttempt& attempt : attempts) {
-      if (attempt.candidate == static_cast<int>(i)) {
+      if (attempt.scan == scan && attempt.candidate == static_cast<int>(i)) {
         distinct = false;
         break;
       }
@@ -117,11 +117,9 @@ cv::Mat AboveTableMask(const cv::Mat& depth_mm, const geometry::PinholeCamera& c
   return mask;
 }
 
-absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
-                                                     const Matcher& matcher) const {
-  if (!matcher) return absl::InvalidArgumentError("GraspPipeline::Run needs a matcher");
+absl::Status GraspPipeline::Locate(robot::Robot& robot, const Matcher& matcher,
+                                   GraspPointOutcome& outcome) const {
   using Clock = std::chrono::steady_clock;
-  GraspPointOutcome outcome;
   const geometry::PinholeCamera camera = robot.camera();
 
   // 1. Search: visit, capture, match.
@@ -202,7 +200,7 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
             : absl::StrFormat(
                   "no match: best distance %.4g over %d searched views > threshold %.4g", best,
                   searched, options_.match_threshold);
-    return outcome;
+    return absl::OkStatus();
   }
 
   // 2. 3D point: the target counts as there when enough views agree on one point, either their
@@ -267,20 +265,20 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
       outcome.result = GraspPointResult::kDepthInvalid;
       outcome.detail = absl::StrFormat("%d matched view(s), no 3D point: %s",
                                        observations.size(), point.status().message());
-      return outcome;
+      return absl::OkStatus();
     }
     outcome.result = GraspPointResult::kNoMatch;
     outcome.detail = absl::StrFormat(
         "no match: %d view(s) matched under the threshold but only %d agree on one 3D point "
         "(need %d); the target is probably not in view",
         observations.size(), point->inlier_views.size(), needed);
-    return outcome;
+    return absl::OkStatus();
   }
   if (!point.ok() || static_cast<int>(point->inlier_views.size()) < needed) {
     // Supported by the vote, but its pixels do not triangulate to one point either.
     outcome.result = GraspPointResult::kDepthInvalid;
     outcome.detail = "the vote's pixels do not triangulate to one point";
-    return outcome;
+    return absl::OkStatus();
   }
   outcome.p_W = point->p_W;
   outcome.point = *std::move(point);
@@ -397,46 +395,81 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
     if (plan.status().code() != absl::StatusCode::kNotFound) return plan.status();
     outcome.result = GraspPointResult::kNoGrasp;
     outcome.detail = std::string(plan.status().message());
-    return outcome;
+    return absl::OkStatus();
   }
   outcome.X_WG = plan->X_WG;
   outcome.plan = *std::move(plan);
   outcome.result = GraspPointResult::kMatchFound;
 
-  // 4. Execute; on a failed hold, the next distinct feasible candidate (max_attempts).
-  if (options_.execute) {
-    const GraspPlan& plan_ref = *outcome.plan;
-    for (int n = 0; n < options_.max_attempts; ++n) {
-      GraspAttempt attempt;
-      if (n > 0) {
-        attempt.candidate = NextRetryCandidate(plan_ref, outcome.attempts,
-                                               options_.retry_min_distance_m,
-                                               options_.retry_min_angle_deg);
-        if (attempt.candidate < 0) break;  // no other candidate far enough from those tried
+  return absl::OkStatus();
+}
+
+absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
+                                                     const Matcher& matcher) const {
+  if (!matcher) return absl::InvalidArgumentError("GraspPipeline::Run needs a matcher");
+  using Clock = std::chrono::steady_clock;
+  GraspPointOutcome outcome;
+  DON_RETURN_IF_ERROR(Locate(robot, matcher, outcome));
+  if (outcome.result != GraspPointResult::kMatchFound || !options_.execute) return outcome;
+
+  // 4. Execute; on a failed hold, the next distinct feasible candidate (max_attempts), of the
+  // same plan or, with retry_rescan, of a new search's plan.
+  std::optional<GraspPlan> rescanned;  // the latest rescan's plan
+  const GraspPlan* plan = &*outcome.plan;
+  int scan = 0;
+  for (int n = 0; n < options_.max_attempts; ++n) {
+    GraspAttempt attempt;
+    attempt.p_W = outcome.p_W;
+    if (n > 0) {
+      if (options_.retry_rescan) {
+        const auto start = Clock::now();
+        GraspPointOutcome again;
+        DON_RETURN_IF_ERROR(Locate(robot, matcher, again));
+        outcome.latency.rescan_s += SecondsSince(start);
+        ++scan;
+        ++outcome.rescans;
+        if (again.result != GraspPointResult::kMatchFound) {
+          outcome.retry_detail =
+              absl::StrFormat("rescan %d: %s: %s", scan, GraspPointResultName(again.result),
+                              again.detail);
+          break;
+        }
+        rescanned = std::move(again.plan);
+        plan = &*rescanned;
+        attempt.p_W = again.p_W;
       }
-      const GraspCandidate& candidate =
-          n == 0 ? plan_ref.best : plan_ref.feasible[attempt.candidate];
-      attempt.X_WG = candidate.X_WG;
-      start = Clock::now();
-      auto executed =
-          robot.ExecuteGrasp(attempt.X_WG, plan_ref.approach_distance_m, candidate.opening_m);
-      if (!executed.ok() &&
-          (n == 0 || executed.status().code() != absl::StatusCode::kInvalidArgument)) {
-        return executed.status();
+      attempt.scan = scan;
+      attempt.candidate = NextRetryCandidate(*plan, outcome.attempts,
+                                             options_.retry_min_distance_m,
+                                             options_.retry_min_angle_deg, scan);
+      if (attempt.candidate < 0) {
+        outcome.retry_detail = absl::StrFormat(
+            "no feasible candidate of %s is at least %g mm or %g degrees from every pose tried",
+            scan == 0 ? "the plan" : absl::StrFormat("rescan %d's plan", scan),
+            options_.retry_min_distance_m * 1000, options_.retry_min_angle_deg);
+        break;
       }
-      if (executed.ok()) {
-        attempt.grasp = *std::move(executed);
-      } else {  // a retry's pose the robot refuses (out of reach): not held, try the next
-        attempt.grasp.detail = absl::StrCat("not executed: ", executed.status().message());
-      }
-      attempt.execution_s = SecondsSince(start);
-      outcome.latency.execution_s += attempt.execution_s;
-      outcome.X_WG = attempt.X_WG;
-      outcome.grasp = attempt.grasp;
-      outcome.executed = true;
-      outcome.attempts.push_back(std::move(attempt));
-      if (outcome.grasp.held) break;
     }
+    const GraspCandidate& candidate = n == 0 ? plan->best : plan->feasible[attempt.candidate];
+    attempt.X_WG = candidate.X_WG;
+    const auto start = Clock::now();
+    auto executed = robot.ExecuteGrasp(attempt.X_WG, plan->approach_distance_m, candidate.opening_m);
+    if (!executed.ok() &&
+        (n == 0 || executed.status().code() != absl::StatusCode::kInvalidArgument)) {
+      return executed.status();
+    }
+    if (executed.ok()) {
+      attempt.grasp = *std::move(executed);
+    } else {  // a retry's pose the robot refuses (out of reach): not held, try the next
+      attempt.grasp.detail = absl::StrCat("not executed: ", executed.status().message());
+    }
+    attempt.execution_s = SecondsSince(start);
+    outcome.latency.execution_s += attempt.execution_s;
+    outcome.X_WG = attempt.X_WG;
+    outcome.grasp = attempt.grasp;
+    outcome.executed = true;
+    outcome.attempts.push_back(std::move(attempt));
+    if (outcome.grasp.held) break;
   }
   return outcome;
 }

@@ -8,8 +8,9 @@
 //     read by DepthAtMatch;
 //   triangulate the accepted matches (Triangulate) -> p_W;
 //   fuse all captured frames into a cloud (FusePointCloud) and plan a grasp at p_W (PlanGrasp);
-//   execute it (Robot::ExecuteGrasp) and report; optionally retry other candidates of the plan
-//   when the robot reports that the grasp did not hold (max_attempts).
+//   execute it (Robot::ExecuteGrasp) and report; optionally retry other candidates of the plan,
+//   or of a new search's plan (retry_rescan), when the robot reports that the grasp did not
+//   hold (max_attempts).
 // The matcher is any function from an RGB image to its best match, so this file knows nothing
 // of descriptor networks: production passes DescriptorModel + FindBestMatch, tests may pass a
 // simulator ground-truth lookup.
@@ -129,14 +130,20 @@ struct GraspPipelineOptions {
   /// both retry_min_distance_m (translation) and retry_min_angle_deg (rotation) of a pose
   /// already tried: a pose that close usually fails the same way. A grasp that holds is never
   /// retried, even when it holds the wrong point or object: the robot cannot tell.
-  /// The retry assumes the failed attempt left the object where the views saw it (true of the
-  /// simulator, which does not push objects); on a real robot, set it only where a failed
-  /// grasp does not disturb the object, or re-run GraspPoint instead. A retry's pose that the
+  /// Without retry_rescan, the retry assumes the failed attempt left the object where the
+  /// views saw it (true of the simulator, which does not push objects); on a real robot, where
+  /// a slipping finger can push or tip the object, set retry_rescan. A retry's pose that the
   /// robot refuses (INVALID_ARGUMENT, e.g. out of reach) counts as an attempt that did not hold.
   /// In [1, 20].
   int max_attempts = 1;
   double retry_min_distance_m = 0.005;
   double retry_min_angle_deg = 20.0;
+  /// true: before each retry the robot searches again (the viewpoints, the match, the 3D point
+  /// and a new plan, as for the first attempt), and the retry executes the new plan's best
+  /// candidate that is distinct (as above) from the poses tried. It follows an object the
+  /// failed grasp moved, at the cost of a search per retry (GraspPointLatency::rescan_s).
+  /// Retrying stops when the rescan finds no match or no grasp (GraspPointOutcome::retry_detail).
+  bool retry_rescan = false;
 };
 
 enum class GraspPointResult {
@@ -173,11 +180,16 @@ struct GraspPointLatency {
   double triangulation_s = 0;
   double planning_s = 0;  ///< cloud fusion + grasp planning
   double execution_s = 0;  ///< all attempts
+  double rescan_s = 0;  ///< the retries' searches, in all (retry_rescan); not in the above
 };
 
 /// One executed grasp (GraspPipelineOptions::max_attempts).
 struct GraspAttempt {
-  int candidate = 0;  ///< index into GraspPlan::feasible (0: the plan's best)
+  /// The plan the candidate came from: 0 the first search's (GraspPointOutcome::plan), n the
+  /// n-th rescan's (retry_rescan).
+  int scan = 0;
+  int candidate = 0;  ///< index into that plan's feasible candidates (0: its best)
+  Eigen::Vector3d p_W = Eigen::Vector3d::Zero();  ///< the located point that plan was made for
   geometry::RigidTransform X_WG = geometry::RigidTransform::Identity();
   robot::GraspOutcome grasp;
   double execution_s = 0;
@@ -214,6 +226,9 @@ struct GraspPointOutcome {
   robot::GraspOutcome grasp;  ///< what the robot reported for X_WG (when executed)
   /// Every executed grasp in order (one unless max_attempts > 1 and the first failed to hold).
   std::vector<GraspAttempt> attempts;
+  int rescans = 0;  ///< the searches the retries made (retry_rescan)
+  /// Why retrying stopped before a grasp held and before max_attempts (empty otherwise).
+  std::string retry_detail;
   GraspPointLatency latency;
 };
 
@@ -223,10 +238,11 @@ cv::Mat AboveTableMask(const cv::Mat& depth_mm, const geometry::PinholeCamera& c
                        const geometry::RigidTransform& X_WC, double min_z_W);
 
 /// The retry's choice (GraspPipelineOptions::max_attempts): the index of the first of
-/// plan.feasible that was not tried and whose pose is, from every tried pose, at least
-/// min_distance_m away or at least min_angle_deg rotated; -1 when there is none.
+/// plan.feasible that was not tried (an attempt of the same `scan` with that index) and whose
+/// pose is, from every tried pose, at least min_distance_m away or at least min_angle_deg
+/// rotated; -1 when there is none. `plan` is the plan of search `scan` (GraspAttempt::scan).
 int NextRetryCandidate(const GraspPlan& plan, const std::vector<GraspAttempt>& attempts,
-                       double min_distance_m, double min_angle_deg);
+                       double min_distance_m, double min_angle_deg, int scan = 0);
 
 class GraspPipeline {
  public:
@@ -242,6 +258,10 @@ class GraspPipeline {
 
  private:
   explicit GraspPipeline(const GraspPipelineOptions& options) : options_(options) {}
+  /// Steps 1-3 (search, 3D point, plan) into `outcome`, whose result says how far they got;
+  /// adds to its latency.
+  absl::Status Locate(robot::Robot& robot, const Matcher& matcher,
+                      GraspPointOutcome& outcome) const;
   GraspPipelineOptions options_;
 };
 

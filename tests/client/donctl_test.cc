@@ -504,6 +504,19 @@ TEST_F(DonctlTest, GraspReferenceAndPoint) {
   ASSERT_TRUE(r.code == 0 || r.code == 5) << Describe(r);
   ASSERT_TRUE(google::protobuf::util::JsonStringToMessage(r.out, &point).ok()) << r.out;
   EXPECT_EQ(point.fields().contains("closer"), point.fields().contains("point")) << r.out;
+  // Retries that search again: the flag reaches the server (an attempt from a rescan, if any,
+  // is listed with its scan).
+  r = Donctl({"--json", "grasp", "point", reference.name(), "--views=2", "--threshold=1000",
+              "--min-agreeing-views=1", "--execute", "--max-attempts=2", "--retry-rescan"});
+  ASSERT_TRUE(r.code == 0 || r.code == 5) << Describe(r);
+  ASSERT_TRUE(google::protobuf::util::JsonStringToMessage(r.out, &point).ok()) << r.out;
+  if (point.fields().contains("attempts")) {
+    const auto& attempts = point.fields().at("attempts").list_value();
+    EXPECT_LE(attempts.values_size(), 2) << r.out;
+    if (attempts.values_size() == 2) {
+      EXPECT_EQ(attempts.values(1).struct_value().fields().at("scan").number_value(), 1) << r.out;
+    }
+  }
   r = Donctl({"grasp", "point", reference.name(), "--look-closer-mode=sideways"});
   EXPECT_EQ(r.code, 2) << Describe(r);
   EXPECT_THAT(r.err, HasSubstr("--look-closer-mode is 'sideways'"));

@@ -4,8 +4,11 @@
 #include <limits>
 #include <string>
 
+#include "core/common/status_macros.h"
 #include "core/robot/sim_robot.h"
 #include "core/sim/surface_lookup.h"
+#include "core/sim/world.h"
+#include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "tests/common/test_meshes.h"
 
@@ -488,7 +491,10 @@ class SlippingRobot : public robot::Robot {
     return robot_.MoveEndEffector(X_WE);
   }
   absl::Status MoveCamera(const RigidTransform& X_WC) override { return robot_.MoveCamera(X_WC); }
-  absl::StatusOr<robot::RgbdFrame> Capture() override { return robot_.Capture(); }
+  absl::StatusOr<robot::RgbdFrame> Capture() override {
+    ++captures;
+    return robot_.Capture();
+  }
   absl::Status SetGripper(bool closed) override { return robot_.SetGripper(closed); }
   absl::StatusOr<robot::GraspOutcome> ExecuteGrasp(const RigidTransform& X_WG, double approach_m,
                                                    double opening_m) override {
@@ -500,6 +506,17 @@ class SlippingRobot : public robot::Robot {
     if (outcome.ok() && static_cast<int>(grasps.size()) <= failures_) {
       outcome->held = false;
       outcome->detail = "slipped (test)";
+      if (push_on_slip_W.norm() > 0) {  // the slipping finger pushed the objects
+        sim::SimWorld& world = robot_.world();
+        const std::vector<sim::PlacedObject> placed = world.objects();
+        world.ClearObjects();
+        for (const sim::PlacedObject& object : placed) {
+          RigidTransform X_WO = object.X_WO;
+          X_WO.translation() += push_on_slip_W;
+          DON_RETURN_IF_ERROR(world.AddObject(object.model, X_WO, object.deformation).status());
+        }
+        DON_RETURN_IF_ERROR(world.Commit());
+      }
     }
     return outcome;
   }
@@ -510,6 +527,9 @@ class SlippingRobot : public robot::Robot {
   absl::Status Reset() override { return robot_.Reset(); }
 
   std::vector<RigidTransform> grasps;
+  int captures = 0;
+  /// Nonzero: each reported slip also moves every object by this much.
+  Eigen::Vector3d push_on_slip_W = Eigen::Vector3d::Zero();
 
  private:
   robot::SimRobot& robot_;
@@ -616,6 +636,71 @@ TEST_F(GraspPipelineTest, ARetryTheRobotRefusesCountsAsFailedButTheFirstGraspsEr
   }
 }
 
+// A slip that pushes the object 6 cm (more than its 2.5 cm radius): the retry on the first plan
+// closes on the empty place the object left; with retry_rescan, the robot searches again and
+// grasps the target where the object now is.
+TEST_F(GraspPipelineTest, ARescanRetryFollowsAnObjectTheFailedGraspMoved) {
+  const Eigen::Vector3d target_O = kRetryTarget_O;
+  const Eigen::Vector3d push_W(0, 0.06, 0);
+  for (const bool rescan : {false, true}) {
+    SCOPED_TRACE(rescan ? "retry_rescan" : "the first plan");
+    SetUp();  // the object back where it started
+    GraspPipelineOptions options = RetryOptions(2);
+    options.retry_rescan = rescan;
+    auto pipeline = GraspPipeline::Create(options);
+    ASSERT_TRUE(pipeline.ok()) << pipeline.status();
+    SlippingRobot robot(*robot_, /*failures=*/1);
+    robot.push_on_slip_W = push_W;
+    auto outcome = pipeline->Run(robot, GroundTruthMatcher(target_O));
+    ASSERT_TRUE(outcome.ok()) << outcome.status();
+    ASSERT_EQ(outcome->result, GraspPointResult::kMatchFound) << outcome->detail;
+    ASSERT_EQ(outcome->attempts.size(), 2u) << outcome->retry_detail;
+    const size_t views = options.viewpoints_X_WC.size();
+    const Eigen::Vector3d first_target_W = X_WO_ * target_O;
+    const Eigen::Vector3d pushed_target_W = first_target_W + push_W;
+    // The outcome's point and plan are the first search's.
+    EXPECT_LT((outcome->p_W - first_target_W).norm(), 0.006);
+    EXPECT_EQ(outcome->attempts[0].scan, 0);
+    EXPECT_LT((outcome->attempts[0].p_W - first_target_W).norm(), 0.006);
+    const GraspAttempt& retry = outcome->attempts[1];
+    if (!rescan) {
+      EXPECT_EQ(robot.captures, static_cast<int>(views));
+      EXPECT_EQ(outcome->rescans, 0);
+      EXPECT_EQ(retry.scan, 0);
+      EXPECT_GT(retry.candidate, 0);
+      EXPECT_FALSE(retry.grasp.held) << "the first plan's retry grasps where the object was";
+      EXPECT_DOUBLE_EQ(outcome->latency.rescan_s, 0);
+    } else {
+      EXPECT_EQ(robot.captures, static_cast<int>(2 * views));
+      EXPECT_EQ(outcome->rescans, 1);
+      EXPECT_EQ(retry.scan, 1);
+      EXPECT_LT((retry.p_W - pushed_target_W).norm(), 0.006) << FormatVector(retry.p_W);
+      EXPECT_TRUE(retry.grasp.held) << retry.grasp.detail;
+      EXPECT_LT((retry.X_WG.translation() - pushed_target_W).norm(), 0.03);
+      EXPECT_GT(outcome->latency.rescan_s, 0);
+      EXPECT_TRUE(outcome->grasp.held);
+    }
+  }
+}
+
+// A rescan that no longer finds the target (it was pushed out of every view) stops retrying
+// and says why.
+TEST_F(GraspPipelineTest, ARescanThatFindsNoMatchStopsRetrying) {
+  GraspPipelineOptions options = RetryOptions(3);
+  options.retry_rescan = true;
+  auto pipeline = GraspPipeline::Create(options);
+  ASSERT_TRUE(pipeline.ok()) << pipeline.status();
+  SlippingRobot robot(*robot_, /*failures=*/100);
+  robot.push_on_slip_W = Eigen::Vector3d(0, 0.6, 0);
+  auto outcome = pipeline->Run(robot, GroundTruthMatcher(kRetryTarget_O));
+  ASSERT_TRUE(outcome.ok()) << outcome.status();
+  ASSERT_EQ(outcome->result, GraspPointResult::kMatchFound) << outcome->detail;
+  EXPECT_EQ(outcome->attempts.size(), 1u);
+  EXPECT_EQ(outcome->rescans, 1);
+  EXPECT_FALSE(outcome->grasp.held);
+  EXPECT_THAT(outcome->retry_detail, ::testing::HasSubstr("rescan 1: NO_MATCH"));
+}
+
 TEST(NextRetryCandidateTest, SkipsTriedAndNearbyPoses) {
   GraspPlan plan;
   const auto pose = [](double x_m, double yaw_deg) {
@@ -634,12 +719,20 @@ TEST(NextRetryCandidateTest, SkipsTriedAndNearbyPoses) {
   attempts[0].candidate = 0;
   attempts[0].X_WG = plan.feasible[0].X_WG;
   EXPECT_EQ(NextRetryCandidate(plan, attempts, 0.005, 20), 2);
-  attempts.push_back({2, plan.feasible[2].X_WG, {}, 0});
+  attempts.emplace_back();
+  attempts.back().candidate = 2;
+  attempts.back().X_WG = plan.feasible[2].X_WG;
   EXPECT_EQ(NextRetryCandidate(plan, attempts, 0.005, 20), 3);
   // With no separation required, the next untried candidate.
   EXPECT_EQ(NextRetryCandidate(plan, attempts, 0, 0), 1);
-  attempts.push_back({3, plan.feasible[3].X_WG, {}, 0});
+  attempts.emplace_back();
+  attempts.back().candidate = 3;
+  attempts.back().X_WG = plan.feasible[3].X_WG;
   EXPECT_EQ(NextRetryCandidate(plan, attempts, 0.005, 20), -1);
+  // For another search's plan (retry_rescan), indices of this one's attempts do not count as
+  // tried, only their poses: with no separation, candidate 0 of the new plan.
+  EXPECT_EQ(NextRetryCandidate(plan, attempts, 0, 0, /*scan=*/1), 0);
+  EXPECT_EQ(NextRetryCandidate(plan, attempts, 0.005, 20, /*scan=*/1), -1);
 }
 
 TEST(GraspPipelineCreateTest, ValidatesOptions) {

@@ -18,6 +18,7 @@
 #include <thread>
 
 #include "Eigen/Core"
+#include "absl/strings/match.h"
 #include "core/scene/scene_log.h"
 #include "core/sim/ground_truth.h"
 #include "grpcpp/grpcpp.h"
@@ -433,6 +434,8 @@ TEST_F(GraspingServerTest, GraspPointRunsThePipelineOnTheSimulatedRobot) {
       EXPECT_FALSE(response.attempts(i).execution().held()) << i;
       EXPECT_LT(response.attempts(i).candidate(), response.attempts(i + 1).candidate());
     }
+    for (const v1::GraspAttempt& attempt : response.attempts()) EXPECT_EQ(attempt.scan(), 0);
+    EXPECT_EQ(response.rescans(), 0);  // retry_rescan is off
     EXPECT_EQ(response.attempts(response.attempts_size() - 1).execution().SerializeAsString(),
               response.execution().SerializeAsString());
   } else {
@@ -466,6 +469,22 @@ TEST_F(GraspingServerTest, GraspPointRunsThePipelineOnTheSimulatedRobot) {
   }
   EXPECT_FALSE(no_match.has_point());
   EXPECT_FALSE(no_match.executed());
+
+  // With retry_rescan, each retry comes from a new search: attempt i from rescan i.
+  request.set_match_threshold(1e9);
+  request.set_retry_rescan(true);
+  v1::GraspPointResponse rescanned;
+  ASSERT_TRUE(GraspPoint(request, &rescanned).ok());
+  if (rescanned.outcome() == v1::GraspPointResponse::OUTCOME_MATCH_FOUND) {
+    ASSERT_GE(rescanned.attempts_size(), 1);
+    for (int i = 0; i < rescanned.attempts_size(); ++i) {
+      EXPECT_EQ(rescanned.attempts(i).scan(), i);
+    }
+    const bool stopped_by_rescan = absl::StartsWith(rescanned.retry_detail(), "rescan");
+    EXPECT_EQ(rescanned.rescans(), rescanned.attempts_size() - 1 + (stopped_by_rescan ? 1 : 0))
+        << rescanned.retry_detail();
+    EXPECT_EQ(rescanned.latency().rescan_s() > 0, rescanned.rescans() > 0);
+  }
 }
 
 TEST_F(GraspingServerTest, GraspPointLooksCloserWhenAsked) {
