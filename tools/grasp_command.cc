@@ -618,7 +618,9 @@ absl::Status Grasp(const Flags& flags) {
                               attempt_score.contact_mm, attempt_score.success ? ", SUCCESS" : "");
       }
       line.pop_back();
-      if (!outcome.retry_detail.empty()) absl::StrAppend(&line, "; stopped: ", outcome.retry_detail);
+      if (!outcome.retry_detail.empty()) {
+        absl::StrAppend(&line, "; stopped: ", outcome.retry_detail);
+      }
       std::printf("%s\n", line.c_str());
     }
     {

@@ -453,7 +453,8 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
     const GraspCandidate& candidate = n == 0 ? plan->best : plan->feasible[attempt.candidate];
     attempt.X_WG = candidate.X_WG;
     const auto start = Clock::now();
-    auto executed = robot.ExecuteGrasp(attempt.X_WG, plan->approach_distance_m, candidate.opening_m);
+    auto executed =
+        robot.ExecuteGrasp(attempt.X_WG, plan->approach_distance_m, candidate.opening_m);
     if (!executed.ok() &&
         (n == 0 || executed.status().code() != absl::StatusCode::kInvalidArgument)) {
       return executed.status();
