@@ -644,7 +644,7 @@ TEST_F(GraspPipelineTest, ARescanRetryFollowsAnObjectTheFailedGraspMoved) {
   const Eigen::Vector3d push_W(0, 0.06, 0);
   for (const bool rescan : {false, true}) {
     SCOPED_TRACE(rescan ? "retry_rescan" : "the first plan");
-    SetUp();  // the object back where it started
+    if (rescan) SetUp();  // the object back where it started
     GraspPipelineOptions options = RetryOptions(2);
     options.retry_rescan = rescan;
     auto pipeline = GraspPipeline::Create(options);
