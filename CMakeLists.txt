@@ -133,6 +133,9 @@ foreach(src ${DON_BENCH_SOURCES})
   get_filename_component(bench_name ${src} NAME_WE)
   add_executable(${bench_name} ${src})
   target_link_libraries(${bench_name} PRIVATE don_robot don_sim benchmark::benchmark)
+  # Absolute, so benches find their reference scripts from any build (ccache's CCACHE_BASEDIR
+  # makes __FILE__ relative).
+  target_compile_definitions(${bench_name} PRIVATE DON_BENCH_DIR="${CMAKE_SOURCE_DIR}/bench")
 endforeach()
 # Benchmarks of the heavier modules.
 if(TARGET model_bench AND TARGET don_model)

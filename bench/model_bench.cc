@@ -63,12 +63,7 @@ struct Options {
   std::string script;
 };
 
-std::string DefaultScript() {
-  std::string here = __FILE__;  // absolute in CMake builds
-  const size_t slash = here.find_last_of('/');
-  return (slash == std::string::npos ? std::string(".") : here.substr(0, slash)) +
-         "/pytorch_step_reference.py";
-}
+std::string DefaultScript() { return std::string(DON_BENCH_DIR) + "/pytorch_step_reference.py"; }
 
 bool ParseFlag(const std::string& arg, const std::string& name, std::string* value) {
   const std::string prefix = "--" + name + "=";

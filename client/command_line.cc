@@ -5,6 +5,7 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
 
 namespace don::client {
 namespace {
@@ -137,6 +138,16 @@ std::string FlagHelp(const std::vector<FlagSpec>& specs) {
                     "\n");
   }
   return help;
+}
+
+bool ParseNumbers(const std::string& text, size_t count, std::vector<double>* values) {
+  values->clear();
+  for (absl::string_view part : absl::StrSplit(text, ',')) {
+    double value = 0;
+    if (!absl::SimpleAtod(part, &value)) return false;
+    values->push_back(value);
+  }
+  return values->size() == count;
 }
 
 }  // namespace don::client

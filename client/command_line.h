@@ -60,4 +60,7 @@ absl::StatusOr<ParsedArgs> ParseFlags(const std::vector<std::string>& args,
 /// Help lines for `specs`, one per flag: "  --name=VALUE  help".
 std::string FlagHelp(const std::vector<FlagSpec>& specs);
 
+/// "a,b,c" into exactly `count` numbers; false when the text is not that.
+bool ParseNumbers(const std::string& text, size_t count, std::vector<double>* values);
+
 }  // namespace don::client

@@ -97,17 +97,6 @@ int Gripper(Context& context, const ParsedArgs& args) {
       state == "close" ? "gripper closed" : "gripper opened");
 }
 
-/// "a,b,c" into `count` numbers.
-bool ParseNumbers(const std::string& text, size_t count, std::vector<double>* values) {
-  values->clear();
-  for (absl::string_view part : absl::StrSplit(text, ',')) {
-    double value = 0;
-    if (!absl::SimpleAtod(part, &value)) return false;
-    values->push_back(value);
-  }
-  return values->size() == count;
-}
-
 int Move(Context& context, const ParsedArgs& args) {
   const std::string frame = args.String("frame", "camera");
   if (frame != "camera" && frame != "end-effector") {

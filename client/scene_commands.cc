@@ -217,6 +217,22 @@ int Process(Context& context, const ParsedArgs& args) {
   request.set_scene(ResourceName("scenes", args.positionals()[0]));
   request.set_voxel_size_mm(args.Double("voxel-size-mm", 0));
   request.set_force(args.Bool("force"));
+  for (const auto& [flag, field] :
+       {std::pair{"workspace-centre", request.mutable_workspace_centre_w()},
+        std::pair{"up", request.mutable_up_w()}}) {
+    if (!args.Has(flag)) continue;
+    std::vector<double> xyz;
+    if (!ParseNumbers(args.String(flag), 3, &xyz)) {
+      return context.Fail(kExitUsage, absl::StrCat("--", flag, " \"", args.String(flag),
+                                                   "\" must be X,Y,Z in metres (scene frame)"));
+    }
+    field->set_x(xyz[0]);
+    field->set_y(xyz[1]);
+    field->set_z(xyz[2]);
+  }
+  if (!args.Has("workspace-centre")) request.clear_workspace_centre_w();
+  if (!args.Has("up")) request.clear_up_w();
+  request.set_workspace_radius_m(args.Double("workspace-radius-m", 0));
   auto stub = v1::SceneService::NewStub(context.channel());
   auto call = context.NewCall();
   v1::Job job;
@@ -225,9 +241,12 @@ int Process(Context& context, const ParsedArgs& args) {
   return FinishJob(context, args, "processing", job, [&](const v1::Job& done) {
     const v1::ProcessSceneResult& r = done.process_scene();
     context.out() << absl::StrFormat(
-        "%s: %d frames, %d fused, %d objects, %d frames without the object, mesh %d vertices\n",
+        "%s: %d frames, %d fused, %d objects, %d frames without the object, mesh %d vertices; "
+        "workspace centre (%.3f, %.3f, %.3f) m (%s)\n",
         r.scene(), r.frames(), r.frames_fused(), r.objects(), r.frames_with_empty_mask(),
-        static_cast<int64_t>(r.mesh_vertices()));
+        static_cast<int64_t>(r.mesh_vertices()), r.workspace_centre_w().x(),
+        r.workspace_centre_w().y(), r.workspace_centre_w().z(),
+        r.workspace_estimated() ? "the scan's gaze point" : "given");
   });
 }
 
@@ -366,10 +385,18 @@ std::vector<Command> SceneCommands() {
   process.flags = {
       {"voxel-size-mm", Kind::kDouble, "MM", "TSDF voxel, 0.5..50 (default 3)"},
       {"force", Kind::kBool, "", "rerun every step even when its outputs are up to date"},
+      {"workspace-centre", Kind::kString, "X,Y,Z",
+       "where the object is, metres, the scene's world frame (default: the scan's gaze point)"},
+      {"up", Kind::kString, "X,Y,Z",
+       "the table's up direction in the scene's world frame (default: found from the data)"},
+      {"workspace-radius-m", Kind::kDouble, "M",
+       "fusion and the object search stay within this of the centre, 0.05..5 (default 0.55)"},
       {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
       {"detach", Kind::kBool, "", "print the job and return without waiting"},
   };
   process.field_flags = {{"voxel_size_mm", "--voxel-size-mm"}, {"scene", "SCENE"},
+                         {"workspace_centre_w", "--workspace-centre"}, {"up_w", "--up"},
+                         {"workspace_radius_m", "--workspace-radius-m"},
                          {"request_id", "--request-id"}};
   process.run = Process;
 

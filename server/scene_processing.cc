@@ -18,6 +18,21 @@ namespace {
 
 constexpr double kDefaultVoxelMm = 3.0;
 
+// The request's workspace overrides (unset fields: estimated from the scan).
+fusion::WorkspaceOptions WorkspaceFromRequest(const v1::ProcessSceneRequest& request) {
+  fusion::WorkspaceOptions workspace;
+  if (request.has_workspace_centre_w()) {
+    const v1::Vector3& c = request.workspace_centre_w();
+    workspace.centre_W = Eigen::Vector3d(c.x(), c.y(), c.z());
+  }
+  if (request.has_up_w()) {
+    const v1::Vector3& up = request.up_w();
+    workspace.up_W = Eigen::Vector3d(up.x(), up.y(), up.z());
+  }
+  if (request.workspace_radius_m() != 0) workspace.radius_m = request.workspace_radius_m();
+  return workspace;
+}
+
 }  // namespace
 
 absl::Status ValidateProcessSceneRequest(const v1::ProcessSceneRequest& request,
@@ -31,6 +46,12 @@ absl::Status ValidateProcessSceneRequest(const v1::ProcessSceneRequest& request,
     return absl::InvalidArgumentError(absl::StrFormat(
         "voxel_size_mm is %g; it must be in [0.5, 50] (0 = %g)", request.voxel_size_mm(),
         kDefaultVoxelMm));
+  }
+  const absl::Status workspace = fusion::ValidateWorkspaceOptions(WorkspaceFromRequest(request));
+  if (!workspace.ok()) {
+    // Name the request's fields.
+    return absl::InvalidArgumentError(absl::StrCat(
+        "workspace_centre_w / up_w / workspace_radius_m: ", workspace.message()));
   }
   absl::StatusOr<SceneRecord> record = scenes.Get(id);
   if (!record.ok()) {
@@ -56,6 +77,7 @@ absl::Status SceneProcessingRunner::Run(JobContext& context) {
   fusion::ProcessOptions options;
   options.fusion.voxel_size_m =
       1e-3 * (request.voxel_size_mm() == 0 ? kDefaultVoxelMm : request.voxel_size_mm());
+  options.workspace = WorkspaceFromRequest(request);
   options.num_threads = num_threads_;
   options.force = request.force();
   // Fusion is about half of the work and rendering the other half; report both as one bar.
@@ -83,6 +105,17 @@ absl::Status SceneProcessingRunner::Run(JobContext& context) {
   result.set_total_s(report.total_seconds);
   result.set_fusion_skipped(report.fusion_skipped);
   result.set_render_skipped(report.render_skipped);
+  auto* centre = result.mutable_workspace_centre_w();
+  centre->set_x(report.workspace.centre_W.x());
+  centre->set_y(report.workspace.centre_W.y());
+  centre->set_z(report.workspace.centre_W.z());
+  result.set_workspace_estimated(report.workspace.centre_estimated);
+  if (!report.render_skipped) {
+    auto* normal = result.mutable_table_normal_w();
+    normal->set_x(report.table_normal_W.x());
+    normal->set_y(report.table_normal_W.y());
+    normal->set_z(report.table_normal_W.z());
+  }
   std::string result_json;
   if (!google::protobuf::util::MessageToJsonString(result, &result_json).ok()) {
     return absl::InternalError("cannot serialise the job result");

@@ -2,11 +2,19 @@
 //
 //   don process --scene DIR [--voxel-mm 3] [--truncation-voxels T] [--force] [--no-overview]
 //   don process --scenes-root DIR ...     every scene folder (one holding processed/) below DIR
+//   don process ... [--workspace-centre X,Y,Z] [--up X,Y,Z] [--workspace-radius-m 0.55]
+// Without --workspace-centre the workspace is the scan's gaze point; without --up the table's
+// up comes from the data (core/fusion/workspace.h), so scenes in any world frame process.
 
 #include <algorithm>
 #include <cstdio>
 #include <filesystem>
+#include <optional>
+#include <string>
 #include <vector>
+
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
 
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
@@ -47,6 +55,23 @@ absl::StatusOr<std::vector<fs::path>> FindScenes(const fs::path& root) {
   return scenes;
 }
 
+// "X,Y,Z" of --name into `out`; unset when the flag is absent.
+absl::Status Vector3Flag(const Flags& flags, const std::string& name,
+                         std::optional<Eigen::Vector3d>* out) {
+  if (!flags.Has(name)) return absl::OkStatus();
+  const std::vector<std::string> parts = flags.List(name);
+  Eigen::Vector3d value;
+  bool ok = parts.size() == 3;
+  for (int i = 0; ok && i < 3; ++i) ok = absl::SimpleAtod(parts[i], &value[i]);
+  if (!ok) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "--%s \"%s\" must be X,Y,Z in metres (the scene's world frame)", name,
+        flags.String(name)));
+  }
+  *out = value;
+  return absl::OkStatus();
+}
+
 absl::Status Process(const Flags& flags) {
   const std::string scene = flags.String("scene"), root = flags.String("scenes-root");
   if (scene.empty() == root.empty()) {
@@ -62,6 +87,17 @@ absl::Status Process(const Flags& flags) {
   options.num_threads = threads;
   options.force = flags.Has("force");
   options.write_overview = !flags.Has("no-overview");
+  DON_RETURN_IF_ERROR(Vector3Flag(flags, "workspace-centre", &options.workspace.centre_W));
+  DON_RETURN_IF_ERROR(Vector3Flag(flags, "up", &options.workspace.up_W));
+  DON_ASSIGN_OR_RETURN(options.workspace.radius_m,
+                       flags.Double("workspace-radius-m", options.workspace.radius_m, 0.05, 5.0));
+  {
+    const absl::Status valid = fusion::ValidateWorkspaceOptions(options.workspace);
+    if (!valid.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--workspace-centre / --up / --workspace-radius-m: ", valid.message()));
+    }
+  }
   std::vector<fs::path> scenes;
   if (!scene.empty()) {
     scenes.push_back(scene);
@@ -105,6 +141,7 @@ absl::Status Process(const Flags& flags) {
         report->render_seconds, report->render_skipped ? " (up to date, skipped)" : "",
         report->overview_seconds, report->overview_skipped ? " (skipped)" : "",
         report->total_seconds);
+    std::printf("  workspace: %s\n", report->workspace.Describe().c_str());
     std::printf(
         "RESULT scene=%s frames=%d objects=%d fusion_s=%.2f change_detection_s=%.2f "
         "render_s=%.2f overview_s=%.2f total_s=%.2f fusion_skipped=%d render_skipped=%d\n",
@@ -124,7 +161,9 @@ absl::Status Process(const Flags& flags) {
 }  // namespace
 
 int RunProcess(int argc, char** argv) {
-  auto flags = Flags::Parse(argc, argv, 2, {"scene", "scenes-root", "voxel-mm", "truncation-voxels", "threads"},
+  auto flags = Flags::Parse(argc, argv, 2,
+                            {"scene", "scenes-root", "voxel-mm", "truncation-voxels", "threads",
+                             "workspace-centre", "up", "workspace-radius-m"},
                             {"force", "no-overview"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "process");
   return ExitCodeFor(Process(*flags), "process");

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <exception>
 #include <numeric>
+#include <optional>
+#include <string>
 
 #include <pcl/ModelCoefficients.h>
 #include <pcl/kdtree/kdtree_flann.h>
@@ -16,6 +18,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "Eigen/Dense"
 
 namespace don::fusion {
 namespace {
@@ -27,65 +30,186 @@ struct Plane {
   double rms_m = 0;
 };
 
-absl::StatusOr<Plane> FindTable(const scene::PlyData& mesh, const ChangeDetectionOptions& options) {
+pcl::PointCloud<pcl::PointXYZ>::Ptr Subsample(const scene::PlyData& mesh, int max_points,
+                                              size_t* step_out) {
   const size_t n = mesh.vertices.size();
-  const size_t step = std::max<size_t>(1, n / std::max(1, options.ransac_max_points));
+  const size_t step = std::max<size_t>(1, n / std::max(1, max_points));
   pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
   for (size_t i = 0; i < n; i += step) {
     const Eigen::Vector3f& p = mesh.vertices[i];
     cloud->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
   }
+  *step_out = step;
+  return cloud;
+}
+
+// RANSAC on `cloud`: a plane (perpendicular to `axis` within `eps_angle` when given), unit
+// normal; nullopt when none is found.
+std::optional<Plane> FitPlane(const pcl::PointCloud<pcl::PointXYZ>::Ptr& cloud,
+                              const ChangeDetectionOptions& options,
+                              const std::optional<Eigen::Vector3d>& axis,
+                              pcl::PointIndices* inliers) {
   pcl::ModelCoefficients coefficients;
-  pcl::PointIndices inliers;
   pcl::SACSegmentation<pcl::PointXYZ> segmentation;
   segmentation.setOptimizeCoefficients(true);
-  segmentation.setModelType(pcl::SACMODEL_PERPENDICULAR_PLANE);
+  if (axis) {
+    segmentation.setModelType(pcl::SACMODEL_PERPENDICULAR_PLANE);
+    segmentation.setAxis(axis->cast<float>());
+    segmentation.setEpsAngle(options.max_tilt_rad);
+  } else {
+    segmentation.setModelType(pcl::SACMODEL_PLANE);
+  }
   segmentation.setMethodType(pcl::SAC_RANSAC);
-  segmentation.setAxis(Eigen::Vector3f::UnitZ());
-  segmentation.setEpsAngle(options.max_tilt_rad);
   segmentation.setDistanceThreshold(options.plane_distance_m);
   segmentation.setMaxIterations(options.ransac_iterations);
   segmentation.setInputCloud(cloud);
-  segmentation.segment(inliers, coefficients);
-  if (inliers.indices.size() < 3 || coefficients.values.size() != 4) {
-    return absl::FailedPreconditionError(absl::StrFormat(
-        "no table in view: RANSAC found no plane within %.0f degrees of horizontal among %d "
-        "mesh vertices",
-        options.max_tilt_rad * 180 / M_PI, cloud->size()));
-  }
+  segmentation.segment(*inliers, coefficients);
+  if (inliers->indices.size() < 3 || coefficients.values.size() != 4) return std::nullopt;
   Plane plane;
   plane.normal_W = Eigen::Vector3d(coefficients.values[0], coefficients.values[1],
                                    coefficients.values[2]);
-  plane.offset = coefficients.values[3];
   const double norm = plane.normal_W.norm();
+  if (!(norm > 0)) return std::nullopt;
   plane.normal_W /= norm;
-  plane.offset /= norm;
-  if (plane.normal_W.z() < 0) {
-    plane.normal_W = -plane.normal_W;
-    plane.offset = -plane.offset;
+  plane.offset = coefficients.values[3] / norm;
+  return plane;
+}
+
+void Flip(Plane* plane) {
+  plane->normal_W = -plane->normal_W;
+  plane->offset = -plane->offset;
+}
+
+// Orients the normal toward the cameras (or, without them, toward the side most points are on).
+void OrientUp(const pcl::PointCloud<pcl::PointXYZ>& cloud, const ChangeDetectionOptions& options,
+              Plane* plane) {
+  if (options.up_W) {
+    if (plane->normal_W.dot(*options.up_W) < 0) Flip(plane);
+    return;
   }
-  const double tilt = std::acos(std::clamp(plane.normal_W.z(), -1.0, 1.0));
-  Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e9), hi = Eigen::Vector3d::Constant(-1e9);
+  int above = 0, below = 0;
+  if (!options.camera_positions_W.empty()) {
+    for (const Eigen::Vector3d& c : options.camera_positions_W) {
+      (plane->normal_W.dot(c) + plane->offset > 0 ? above : below)++;
+    }
+  } else {
+    for (const pcl::PointXYZ& point : cloud.points) {
+      const double h = plane->normal_W.dot(point.getVector3fMap().cast<double>()) + plane->offset;
+      if (std::abs(h) > options.plane_distance_m) (h > 0 ? above : below)++;
+    }
+  }
+  if (below > above) Flip(plane);
+}
+
+// Inlier extents along the two in-plane principal axes, and the RMS distance to the plane.
+void InPlaneExtent(const pcl::PointCloud<pcl::PointXYZ>& cloud, const pcl::PointIndices& inliers,
+                   Plane* plane, Eigen::Vector2d* extent) {
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (int i : inliers.indices) mean += cloud.points[i].getVector3fMap().cast<double>();
+  mean /= inliers.indices.size();
+  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
   double sum_sq = 0;
   for (int i : inliers.indices) {
-    const Eigen::Vector3d p = cloud->points[i].getVector3fMap().cast<double>();
-    lo = lo.cwiseMin(p);
-    hi = hi.cwiseMax(p);
-    const double distance = plane.normal_W.dot(p) + plane.offset;
+    const Eigen::Vector3d p = cloud.points[i].getVector3fMap().cast<double>();
+    covariance += (p - mean) * (p - mean).transpose();
+    const double distance = plane->normal_W.dot(p) + plane->offset;
     sum_sq += distance * distance;
   }
-  plane.inliers = static_cast<int>(inliers.indices.size() * step);
-  plane.rms_m = std::sqrt(sum_sq / inliers.indices.size());
-  const Eigen::Vector3d extent = hi - lo;
-  if (tilt > options.max_tilt_rad || extent.x() < options.min_table_extent_m ||
-      extent.y() < options.min_table_extent_m) {
-    return absl::FailedPreconditionError(absl::StrFormat(
-        "no table in view: the largest horizontal plane (height %.3f m, tilt %.1f degrees, %d "
-        "inliers) spans only %.3f x %.3f m; a table needs at least %.2f m in x and y",
-        -plane.offset / plane.normal_W.z(), tilt * 180 / M_PI, plane.inliers, extent.x(),
-        extent.y(), options.min_table_extent_m));
+  plane->rms_m = std::sqrt(sum_sq / inliers.indices.size());
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver(covariance);
+  // Eigenvalues ascending: columns 2 and 1 span the plane.
+  const Eigen::Vector3d axis_a = solver.eigenvectors().col(2), axis_b = solver.eigenvectors().col(1);
+  Eigen::Vector2d lo = Eigen::Vector2d::Constant(1e9), hi = Eigen::Vector2d::Constant(-1e9);
+  for (int i : inliers.indices) {
+    const Eigen::Vector3d p = cloud.points[i].getVector3fMap().cast<double>() - mean;
+    const Eigen::Vector2d q(axis_a.dot(p), axis_b.dot(p));
+    lo = lo.cwiseMin(q);
+    hi = hi.cwiseMax(q);
   }
-  return plane;
+  *extent = hi - lo;
+}
+
+std::string Height(const Plane& plane) {
+  return absl::StrFormat("normal (%.2f, %.2f, %.2f), offset %.3f m", plane.normal_W.x(),
+                         plane.normal_W.y(), plane.normal_W.z(), plane.offset);
+}
+
+// Why `plane` cannot be the table, or "" when it can.
+// `inliers` index `fitted`, the points the plane was fitted to; `all` is the whole subsample.
+std::string RejectTable(const pcl::PointCloud<pcl::PointXYZ>& all,
+                        const pcl::PointCloud<pcl::PointXYZ>& fitted,
+                        const pcl::PointIndices& inliers, const ChangeDetectionOptions& options,
+                        Plane* plane) {
+  OrientUp(all, options, plane);
+  Eigen::Vector2d extent;
+  InPlaneExtent(fitted, inliers, plane, &extent);
+  if (options.up_W) {
+    const double tilt = std::acos(std::clamp(plane->normal_W.dot(*options.up_W), -1.0, 1.0));
+    if (tilt > options.max_tilt_rad) {
+      return absl::StrFormat("the plane (%s) is tilted %.1f degrees from the given up",
+                             Height(*plane), tilt * 180 / M_PI);
+    }
+  } else {
+    int below = 0;
+    for (const pcl::PointXYZ& point : all.points) {
+      below += plane->normal_W.dot(point.getVector3fMap().cast<double>()) + plane->offset <
+               -options.below_tolerance_m;
+    }
+    const double fraction = static_cast<double>(below) / std::max<size_t>(1, all.size());
+    if (fraction > options.max_below_fraction) {
+      return absl::StrFormat(
+          "the plane (%s, %d inliers) has %.0f%% of the reconstruction more than %.0f mm below "
+          "it (a table has at most %.0f%%)",
+          Height(*plane), plane->inliers, 100 * fraction, options.below_tolerance_m * 1e3,
+          100 * options.max_below_fraction);
+    }
+  }
+  if (extent.x() < options.min_table_extent_m || extent.y() < options.min_table_extent_m) {
+    return absl::StrFormat(
+        "the plane (%s, %d inliers) spans only %.3f x %.3f m; a table needs at least %.2f m "
+        "along both axes",
+        Height(*plane), plane->inliers, extent.x(), extent.y(), options.min_table_extent_m);
+  }
+  return "";
+}
+
+absl::StatusOr<Plane> FindTable(const scene::PlyData& mesh, const ChangeDetectionOptions& options) {
+  size_t step = 1;
+  const pcl::PointCloud<pcl::PointXYZ>::Ptr cloud =
+      Subsample(mesh, options.ransac_max_points, &step);
+  // Candidates: with a known up, one perpendicular fit; otherwise the largest planes in turn.
+  pcl::PointCloud<pcl::PointXYZ>::Ptr remaining = cloud;
+  const int candidates = options.up_W ? 1 : std::max(1, options.max_plane_candidates);
+  std::string reasons;
+  for (int k = 0; k < candidates && remaining->size() >= 3; ++k) {
+    pcl::PointIndices inliers;
+    std::optional<Plane> plane = FitPlane(remaining, options, options.up_W, &inliers);
+    if (!plane) break;
+    plane->inliers = static_cast<int>(inliers.indices.size() * step);
+    const std::string reason = RejectTable(*cloud, *remaining, inliers, options, &*plane);
+    if (reason.empty()) return *plane;
+    absl::StrAppend(&reasons, reasons.empty() ? "" : "; ", reason);
+    // Drop this plane's inliers and look for the next largest one.
+    pcl::PointCloud<pcl::PointXYZ>::Ptr rest(new pcl::PointCloud<pcl::PointXYZ>);
+    std::vector<char> is_inlier(remaining->size(), 0);
+    for (int i : inliers.indices) is_inlier[i] = 1;
+    for (size_t i = 0; i < remaining->size(); ++i) {
+      if (!is_inlier[i]) rest->push_back(remaining->points[i]);
+    }
+    remaining = rest;
+  }
+  if (reasons.empty()) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "no table in view: RANSAC found no plane%s among %d mesh vertices",
+        options.up_W ? absl::StrFormat(" within %.0f degrees of the given up",
+                                       options.max_tilt_rad * 180 / M_PI)
+                     : "",
+        cloud->size()));
+  }
+  return absl::FailedPreconditionError(absl::StrCat(
+      "no table in view: ", reasons,
+      options.up_W ? "; check the up vector given (--up)"
+                   : "; if the world's up is known, give it (don process --up X,Y,Z)"));
 }
 
 }  // namespace
@@ -107,11 +231,14 @@ absl::StatusOr<ChangeDetectionResult> DetectObjects(const scene::PlyData& mesh,
     const int n = static_cast<int>(mesh.vertices.size());
     std::vector<double> height(n);
     std::vector<int> seeds, near_table;
-    const Eigen::Vector2d centre = options.workspace_centre_W.head<2>();
+    const Eigen::Vector3d& centre = options.workspace_centre_W;
+    const Eigen::Vector3d& up = plane->normal_W;
+    const double radius_sq = options.workspace_radius_m * options.workspace_radius_m;
     for (int i = 0; i < n; ++i) {
       const Eigen::Vector3d p = mesh.vertices[i].cast<double>();
-      height[i] = plane->normal_W.dot(p) + plane->offset;
-      if ((p.head<2>() - centre).cwiseAbs().maxCoeff() > options.workspace_half_size_m) continue;
+      height[i] = up.dot(p) + plane->offset;
+      const Eigen::Vector3d from_centre = p - centre;
+      if ((from_centre - up * up.dot(from_centre)).squaredNorm() > radius_sq) continue;
       if (height[i] > options.min_height_m && height[i] < options.max_height_m) {
         seeds.push_back(i);
       } else if (height[i] > options.grow_min_height_m && height[i] <= options.min_height_m) {
@@ -120,11 +247,12 @@ absl::StatusOr<ChangeDetectionResult> DetectObjects(const scene::PlyData& mesh,
     }
     if (seeds.empty()) {
       return absl::FailedPreconditionError(absl::StrFormat(
-          "no object found: no reconstructed point lies %.0f-%.0f mm above the table (plane "
-          "height %.3f m) inside the %.2f m workspace square around (%.2f, %.2f)",
-          options.min_height_m * 1e3, options.max_height_m * 1e3,
-          -plane->offset / plane->normal_W.z(), 2 * options.workspace_half_size_m, centre.x(),
-          centre.y()));
+          "no object found: no reconstructed point lies %.0f-%.0f mm above the table (plane %s) "
+          "within %.2f m of the workspace centre (%.3f, %.3f, %.3f) along the table; to search "
+          "elsewhere give --workspace-centre X,Y,Z and --workspace-radius-m (don process, donctl "
+          "scenes process; ProcessSceneRequest.workspace_centre_w)",
+          options.min_height_m * 1e3, options.max_height_m * 1e3, Height(*plane),
+          options.workspace_radius_m, centre.x(), centre.y(), centre.z()));
     }
     pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
     cloud->reserve(seeds.size());
@@ -145,7 +273,8 @@ absl::StatusOr<ChangeDetectionResult> DetectObjects(const scene::PlyData& mesh,
     if (clusters.empty()) {
       return absl::FailedPreconditionError(absl::StrFormat(
           "no object found: %d reconstructed points lie above the table in the workspace, but no "
-          "cluster (tolerance %.0f mm) has the %d points an object needs",
+          "cluster (tolerance %.0f mm) has the %d points an object needs (a smaller or another "
+          "workspace: --workspace-centre X,Y,Z, --workspace-radius-m)",
           seeds.size(), options.cluster_tolerance_m * 1e3, options.min_cluster_vertices));
     }
     std::stable_sort(clusters.begin(), clusters.end(),

@@ -46,10 +46,14 @@ fs::path InstanceMaskPath(const scene::SceneLog& log, int index) {
   return log.masks_dir() / (scene::FrameStem(index) + "_instance_mask.png");
 }
 
-absl::Status WriteSummary(const scene::SceneLog& log, const ChangeDetectionResult& detection) {
+absl::Status WriteSummary(const scene::SceneLog& log, const Workspace& workspace,
+                          const ChangeDetectionResult& detection) {
   std::ostringstream out;
   out.precision(9);
   out << "# change detection on fusion_mesh.ply (written by don process)\n";
+  out << "workspace: {centre_W: [" << workspace.centre_W.x() << ", " << workspace.centre_W.y()
+      << ", " << workspace.centre_W.z() << "], radius_m: " << workspace.radius_m
+      << ", source: " << (workspace.centre_estimated ? "gaze_point" : "given") << "}\n";
   out << "table_plane: {normal_W: [" << detection.table_normal_W.x() << ", "
       << detection.table_normal_W.y() << ", " << detection.table_normal_W.z()
       << "], offset: " << detection.table_offset << ", inliers: " << detection.table_inliers
@@ -161,6 +165,19 @@ absl::StatusOr<ProcessReport> ProcessScene(const fs::path& scene_dir,
   }
   report.frames = static_cast<int>(indices.size());
 
+  // 0. The workspace: the scan's gaze point unless given.
+  absl::StatusOr<Workspace> workspace = ResolveWorkspace(log, options.workspace);
+  if (!workspace.ok() && static_cast<int>(indices.size()) < options.fusion.min_frames) {
+    // Too few frames to fuse at all: fusion's own error says so more plainly.
+    absl::Status fusion_error = FuseScene(log, options.fusion, nullptr).status();
+    if (!fusion_error.ok()) return fusion_error;
+  }
+  if (!workspace.ok()) return workspace.status();
+  report.workspace = *std::move(workspace);
+  FusionOptions fusion_options = options.fusion;
+  fusion_options.workspace_W.centre_W = report.workspace.centre_W;
+  fusion_options.workspace_W.radius_m = report.workspace.radius_m;
+
   // 1. Fusion.
   auto start = Clock::now();
   scene::PlyData mesh;
@@ -172,7 +189,7 @@ absl::StatusOr<ProcessReport> ProcessScene(const fs::path& scene_dir,
   } else {
     FusionSummary summary;
     DON_ASSIGN_OR_RETURN(
-        mesh, FuseScene(log, options.fusion, &summary, [&](int done, int total) {
+        mesh, FuseScene(log, fusion_options, &summary, [&](int done, int total) {
           if (progress) progress("fusion", done, total);
         }));
     report.frames_fused = summary.frames_used;
@@ -198,8 +215,19 @@ absl::StatusOr<ProcessReport> ProcessScene(const fs::path& scene_dir,
   } else {
     start = Clock::now();
     ChangeDetectionOptions detection_options = options.change_detection;
-    DON_ASSIGN_OR_RETURN(const ChangeDetectionResult detection,
-                         DetectObjects(mesh, detection_options));
+    detection_options.workspace_centre_W = report.workspace.centre_W;
+    detection_options.workspace_radius_m = report.workspace.radius_m;
+    detection_options.up_W = report.workspace.up_W;
+    detection_options.camera_positions_W = report.workspace.camera_positions_W;
+    absl::StatusOr<ChangeDetectionResult> detected = DetectObjects(mesh, detection_options);
+    if (!detected.ok()) {
+      return absl::Status(detected.status().code(),
+                          absl::StrCat(detected.status().message(), " [workspace: ",
+                                       report.workspace.Describe(), "]"));
+    }
+    const ChangeDetectionResult& detection = *detected;
+    report.table_normal_W = detection.table_normal_W;
+    report.table_offset = detection.table_offset;
     report.change_detection_seconds = SecondsSince(start);
     report.objects = static_cast<int>(detection.objects.size());
     if (report.objects > 255) {
@@ -253,7 +281,7 @@ absl::StatusOr<ProcessReport> ProcessScene(const fs::path& scene_dir,
           "change detection found %d object(s), but none projects into any of the %d frames",
           report.objects, indices.size()));
     }
-    DON_RETURN_IF_ERROR(WriteSummary(log, detection));
+    DON_RETURN_IF_ERROR(WriteSummary(log, report.workspace, detection));
     report.render_seconds = SecondsSince(start);
   }
 

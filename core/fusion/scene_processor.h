@@ -1,6 +1,9 @@
 #pragma once
-// Processing a scene log end to end: TSDF fusion -> change detection -> rendered depth and object
-// masks for every frame -> an overview image. What `don process` runs.
+// Processing a scene log end to end: the workspace from the scan -> TSDF fusion -> change
+// detection -> rendered depth and object masks for every frame -> an overview image. What
+// `don process` and the server's ProcessScene run. Nothing depends on how the lab chose the
+// world frame W: the workspace is the scan's gaze point and the table's up comes from the data
+// (workspace.h, change_detection.h), unless the caller overrides them.
 //
 // Outputs (DON layout, see scene/scene_log.h):
 //   processed/fusion_mesh.ply                        reconstruction (W, metres)
@@ -24,10 +27,14 @@
 #include "absl/status/statusor.h"
 #include "core/fusion/change_detection.h"
 #include "core/fusion/tsdf_fusion.h"
+#include "core/fusion/workspace.h"
 
 namespace don::fusion {
 
 struct ProcessOptions {
+  /// Where the object is: estimated from the scan unless overridden (see workspace.h). It sets
+  /// `fusion.workspace_W` and the change detection's centre, radius, up and cameras.
+  WorkspaceOptions workspace;
   FusionOptions fusion;
   ChangeDetectionOptions change_detection;
   int num_threads = 2;  ///< ray-casting threads
@@ -46,6 +53,9 @@ struct ProcessReport {
   double fusion_seconds = 0, change_detection_seconds = 0, render_seconds = 0,
          overview_seconds = 0, total_seconds = 0;
   bool fusion_skipped = false, render_skipped = false, overview_skipped = false;
+  Workspace workspace;                              ///< what was searched
+  Eigen::Vector3d table_normal_W = Eigen::Vector3d::Zero();  ///< zero when not rerun
+  double table_offset = 0;
 };
 
 /// Called with a step name ("fusion", "render"), the units done and the total.

@@ -63,13 +63,6 @@ void SetOpenMpThreads(int threads) {
 
 }  // namespace
 
-BoxW DefaultBoundsW() {
-  BoxW box;
-  box.min_W = Eigen::Vector3d(0.6 - 0.45, -0.45, -0.05);
-  box.max_W = Eigen::Vector3d(0.6 + 0.45, 0.45, 0.5);
-  return box;
-}
-
 struct TsdfVolume::Impl {
   FusionOptions options;
   std::unique_ptr<o3d::pipelines::integration::ScalableTSDFVolume> volume;
@@ -138,7 +131,7 @@ absl::StatusOr<int> TsdfVolume::Integrate(const cv::Mat& depth_mm_in, const cv::
 
   o3d::geometry::Image& depth = impl_->rgbd.depth_;
   if (depth.width_ != width || depth.height_ != height) depth.Prepare(width, height, 1, 4);
-  const bool crop = !options.bounds_W.IsEmpty();
+  const bool crop = options.Crops();
   const Eigen::Matrix3d R_WC = X_WC.linear();
   const Eigen::Vector3d p_WC = X_WC.translation();
   const double fx = camera.fx(), fy = camera.fy(), cx = camera.cx(), cy = camera.cy();
@@ -159,7 +152,7 @@ absl::StatusOr<int> TsdfVolume::Integrate(const cv::Mat& depth_mm_in, const cv::
         z_m = z_mm * 1e-3f;
         if (crop) {
           const Eigen::Vector3d ray_C((u - cx) / fx, y, 1.0);
-          if (!options.bounds_W.Contains(p_WC + R_WC * (ray_C * z_m))) z_m = 0.f;
+          if (!options.Keeps(p_WC + R_WC * (ray_C * z_m))) z_m = 0.f;
         }
       }
       out[u] = z_m;
@@ -264,7 +257,7 @@ absl::StatusOr<scene::PlyData> FuseScene(const scene::SceneLog& log, const Fusio
         if (z_mm == 0 || z_mm > options.max_depth_m * 1000.0) continue;
         const Eigen::Vector3d p_W =
             X_WC * camera.BackProject(Eigen::Vector2d(u, v), z_mm * 1e-3);
-        if (!options.bounds_W.IsEmpty() && !options.bounds_W.Contains(p_W)) continue;
+        if (!options.Keeps(p_W)) continue;
         cells.insert((p_W / kCell_m).array().floor().cast<int>());
       }
     }

@@ -17,7 +17,8 @@
 // - The mesh is in W, metres, like the DON dataset's fusion_mesh.ply.
 //
 // The project's path differs from plain Open3D in two ways, both before integration: depth
-// pixels whose 3D point falls outside `bounds_W` (the workspace box around the table centre) are
+// pixels whose 3D point falls outside the workspace (`workspace_W`, a ball around the scan's
+// gaze point that ProcessScene sets, see workspace.h; and/or an explicit box `bounds_W`) are
 // dropped, so the far table and the room are never integrated (faster, see
 // bench/fusion_bench.cc); and pixels on depth discontinuities are dropped (more accurate
 // silhouettes and thin parts, see `depth_edge_relative` and docs/results.md).
@@ -49,9 +50,15 @@ struct BoxW {
   bool IsEmpty() const { return !(max_W.array() > min_W.array()).all(); }
 };
 
-/// The default fusion bounds: a box around the workspace centre (0.6, 0, 0) on the table z = 0,
-/// +-0.45 m in x and y, from 5 cm below to 50 cm above the table.
-BoxW DefaultBoundsW();
+/// A ball in W, metres (radius <= 0: empty, i.e. no crop).
+struct SphereW {
+  Eigen::Vector3d centre_W = Eigen::Vector3d::Zero();
+  double radius_m = 0;
+  bool Contains(const Eigen::Vector3d& p_W) const {
+    return (p_W - centre_W).squaredNorm() <= radius_m * radius_m;
+  }
+  bool IsEmpty() const { return !(radius_m > 0); }
+};
 
 struct FusionOptions {
   double voxel_size_m = 0.003;
@@ -67,9 +74,16 @@ struct FusionOptions {
   /// distances are least accurate. Other views see the same surface away from its edges.
   double depth_edge_relative = 0.02;
   int depth_edge_radius_px = 1;
-  /// Depth whose 3D point falls outside this box is not integrated. An empty box (the default
-  /// constructed BoxW) integrates everything, like plain Open3D.
-  BoxW bounds_W = DefaultBoundsW();
+  /// Depth whose 3D point falls outside this box, or outside `workspace_W`, is not integrated.
+  /// Both empty (the default) integrates everything, like plain Open3D; ProcessScene sets
+  /// `workspace_W` from the scan (see workspace.h).
+  BoxW bounds_W;
+  SphereW workspace_W;
+  bool Keeps(const Eigen::Vector3d& p_W) const {
+    return (bounds_W.IsEmpty() || bounds_W.Contains(p_W)) &&
+           (workspace_W.IsEmpty() || workspace_W.Contains(p_W));
+  }
+  bool Crops() const { return !bounds_W.IsEmpty() || !workspace_W.IsEmpty(); }
   /// Integrate the RGB images into per-vertex mesh colours (~1.3x slower).
   bool integrate_colour = false;
   /// OpenMP threads inside Open3D's integration (0 = Open3D's default: all cores).

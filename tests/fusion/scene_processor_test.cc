@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <random>
 
+#include "Eigen/Geometry"
 #include "absl/strings/str_split.h"
 #include "core/robot/scan.h"
 #include "core/robot/sim_robot.h"
@@ -85,6 +86,64 @@ TEST_F(SimSceneTest, RenderedDepthAndMasksMatchGroundTruth) {
   scene::SceneLog log = scene::SceneLog::Open(*dir_).value();
   const int first = log.FrameIndices().front();
   EXPECT_TRUE(fs::exists(log.masks_dir() / (scene::FrameStem(first) + "_instance_mask.png")));
+}
+
+// The same scan with the world frame moved and rotated (poses only, as another lab's robot would
+// report them): the workspace comes from the data, so the masks and the objects are the same.
+TEST_F(SimSceneTest, MovingAndRotatingTheWorldFrameGivesTheSameMasks) {
+  auto original = ProcessScene(*dir_, ProcessOptions());
+  ASSERT_TRUE(original.ok()) << original.status();
+  const fs::path moved = fs::temp_directory_path() / "don_fusion_sim_scene_moved";
+  fs::remove_all(moved);
+  fs::create_directories(moved / "processed");
+  fs::copy(*dir_ / "processed" / "images", moved / "processed" / "images",
+           fs::copy_options::recursive);
+  // Per-pixel ground truth (object ids, true depth) is image-space: valid in any world frame.
+  fs::copy(*dir_ / "ground_truth", moved / "ground_truth", fs::copy_options::recursive);
+  // X_VW: W as seen from the lab's frame V, far from the old workspace and tilted.
+  geometry::RigidTransform X_VW = geometry::RigidTransform::Identity();
+  X_VW.linear() = (Eigen::AngleAxisd(2.1, Eigen::Vector3d(0.3, -0.8, 0.5).normalized()))
+                      .toRotationMatrix();
+  X_VW.translation() = Eigen::Vector3d(-1.7, 2.4, 0.9);
+  const fs::path pose_path = moved / "processed" / "images" / "pose_data.yaml";
+  auto records = scene::ReadPoseData(pose_path);
+  ASSERT_TRUE(records.ok()) << records.status();
+  for (scene::FrameRecord& record : *records) record.X_WC = X_VW * record.X_WC;
+  ASSERT_TRUE(scene::WritePoseData(*records, pose_path).ok());
+
+  auto report = ProcessScene(moved, ProcessOptions());
+  ASSERT_TRUE(report.ok()) << report.status();
+  EXPECT_EQ(report->objects, original->objects);
+  EXPECT_LT((report->workspace.centre_W - X_VW * original->workspace.centre_W).norm(), 1e-6);
+  scene::SceneLog a = scene::SceneLog::Open(*dir_).value();
+  scene::SceneLog b = scene::SceneLog::Open(moved).value();
+  double worst = 1, sum = 0;
+  int frames = 0;
+  for (int index : a.FrameIndices()) {
+    if (!a.HasImages(index)) continue;
+    const cv::Mat mask_a = a.ReadMask(index).value(), mask_b = b.ReadMask(index).value();
+    const int both = cv::countNonZero(mask_a & mask_b), any = cv::countNonZero(mask_a | mask_b);
+    const double iou = any == 0 ? 1.0 : static_cast<double>(both) / any;
+    worst = std::min(worst, iou);
+    sum += iou;
+    ++frames;
+  }
+  ASSERT_GT(frames, 0);
+  // Against the simulator's true masks, both are as good (the TSDF grid is axis-aligned in W,
+  // so the moved scene's voxels cut the surfaces differently: the masks are not identical).
+  auto truth_original = testing::EvaluateScene(*dir_);
+  auto truth_moved = testing::EvaluateScene(moved);
+  ASSERT_TRUE(truth_original.ok()) << truth_original.status();
+  ASSERT_TRUE(truth_moved.ok()) << truth_moved.status();
+  std::printf("moved world frame: %d frames; mask IoU to the original's masks mean %.4f min %.4f; "
+              "to the true masks median %.4f (original %.4f), min %.4f (original %.4f)\n",
+              frames, sum / frames, worst, truth_moved->mask_median_iou,
+              truth_original->mask_median_iou, truth_moved->mask_min_iou,
+              truth_original->mask_min_iou);
+  EXPECT_NEAR(truth_moved->mask_median_iou, truth_original->mask_median_iou, 0.01);
+  EXPECT_NEAR(truth_moved->depth_median_abs_mm, truth_original->depth_median_abs_mm, 0.5);
+  EXPECT_GE(sum / frames, 0.95);
+  fs::remove_all(moved);
 }
 
 // Evaluation of already collected scenes (full-size acceptance figures); runs only when
@@ -175,7 +234,11 @@ class DegenerateSceneTest : public ::testing::Test {
     }
     WriteScene(eyes, targets, Eigen::Vector3d::UnitZ(), 0.0, zero_depth);
   }
-  absl::Status Process() { return ProcessScene(dir_, ProcessOptions()).status(); }
+  absl::Status Process(const WorkspaceOptions& workspace = {}) {
+    ProcessOptions options;
+    options.workspace = workspace;
+    return ProcessScene(dir_, options).status();
+  }
   static void ExpectError(const absl::Status& status, const std::string& words) {
     EXPECT_EQ(status.code(), absl::StatusCode::kFailedPrecondition) << status;
     EXPECT_NE(status.message().find(words), std::string::npos) << status;
@@ -216,7 +279,26 @@ TEST_F(DegenerateSceneTest, NoTableInView) {
     targets.emplace_back(0.9, 0.0, 0.2);
   }
   WriteScene(eyes, targets, Eigen::Vector3d::UnitX(), 0.9);
-  ExpectError(Process(), "no table in view");
+  // With the world's up known, a wall is no table.
+  WorkspaceOptions up;
+  up.up_W = Eigen::Vector3d::UnitZ();
+  ExpectError(Process(up), "no table in view");
+  // Without it, the data alone cannot tell a wall from a table seen from above: it is taken as
+  // the table, with nothing on it.
+  ExpectError(Process(), "no object found");
+}
+
+TEST_F(DegenerateSceneTest, ParallelViewsNeedAWorkspaceCentre) {
+  std::vector<Eigen::Vector3d> eyes, targets;
+  for (int i = 0; i < 6; ++i) {
+    eyes.emplace_back(0.55 + 0.03 * i, 0.0, 0.5);
+    targets.emplace_back(0.55 + 0.03 * i, 0.0, 0.0);
+  }
+  WriteScene(eyes, targets, Eigen::Vector3d::UnitZ(), 0.0);
+  ExpectError(Process(), "--workspace-centre");
+  WorkspaceOptions given;
+  given.centre_W = Eigen::Vector3d(0.6, 0.0, 0.0);
+  ExpectError(Process(given), "no object found");
 }
 
 TEST_F(DegenerateSceneTest, PosesThatNeverOverlap) {
@@ -228,7 +310,9 @@ TEST_F(DegenerateSceneTest, PosesThatNeverOverlap) {
     targets.emplace_back(xy.x(), xy.y(), 0.0);
   }
   WriteScene(eyes, targets, Eigen::Vector3d::UnitZ(), 0.0);
-  ExpectError(Process(), "never overlap");
+  WorkspaceOptions given;  // parallel views have no gaze point
+  given.centre_W = Eigen::Vector3d(0.6, 0.0, 0.0);
+  ExpectError(Process(given), "never overlap");
 }
 
 // ---- The depth-discontinuity filter ------------------------------------------------------------

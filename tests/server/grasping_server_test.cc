@@ -907,6 +907,9 @@ TEST_F(GraspingServerTest, ImportedSceneIsStoredInTheDonLayoutAndProcessed) {
   EXPECT_EQ(job.process_scene().frames(), static_cast<int>(indices.size()));
   EXPECT_GE(job.process_scene().objects(), 1);
   EXPECT_GT(job.process_scene().mesh_triangles(), 0);
+  // The workspace came from the scan (its gaze point), and the table's up from the data.
+  EXPECT_TRUE(job.process_scene().workspace_estimated());
+  EXPECT_GT(job.process_scene().table_normal_w().z(), 0.95);
   v1::GetSceneRequest get;
   get.set_name(scene.name());
   ASSERT_TRUE(Call([&](auto* c) { return scenes_->GetScene(c, get, &scene); }).ok());
@@ -975,6 +978,14 @@ TEST_F(GraspingServerTest, ProcessSceneValidatesItsRequest) {
   request.set_voxel_size_mm(0.1);
   ExpectError(Call([&](auto* c) { return scenes_->ProcessScene(c, request, &job); }),
               grpc::StatusCode::INVALID_ARGUMENT, "voxel_size_mm");
+  request.set_voxel_size_mm(0);
+  request.mutable_up_w();  // set, but (0, 0, 0)
+  ExpectError(Call([&](auto* c) { return scenes_->ProcessScene(c, request, &job); }),
+              grpc::StatusCode::INVALID_ARGUMENT, "up_w");
+  request.clear_up_w();
+  request.set_workspace_radius_m(9);
+  ExpectError(Call([&](auto* c) { return scenes_->ProcessScene(c, request, &job); }),
+              grpc::StatusCode::INVALID_ARGUMENT, "workspace_radius_m");
 }
 
 }  // namespace
