@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "core/fusion/tsdf_fusion.h"
+#include "core/fusion/workspace.h"
 #include "core/scene/scene_log.h"
 
 namespace {
@@ -86,8 +87,17 @@ int main(int argc, char** argv) {
   }
   don::fusion::FusionOptions ours;
   ours.voxel_size_m = voxel_mm * 1e-3;
+  // The project's path crops to the workspace that `don process` estimates from the scan.
+  auto workspace = don::fusion::ResolveWorkspace(*log, don::fusion::WorkspaceOptions());
+  if (!workspace.ok()) {
+    std::fprintf(stderr, "%s\n", std::string(workspace.status().message()).c_str());
+    return 1;
+  }
+  ours.workspace_W.centre_W = workspace->centre_W;
+  ours.workspace_W.radius_m = workspace->radius_m;
   don::fusion::FusionOptions open3d = ours;
-  open3d.bounds_W = don::fusion::BoxW();  // empty box: integrate everything, like plain Open3D
+  open3d.bounds_W = don::fusion::BoxW();         // no crop: integrate everything, like plain
+  open3d.workspace_W = don::fusion::SphereW();   // Open3D
   open3d.depth_edge_relative = 0;         // ... and no depth-discontinuity filter
   // Plain Open3D with its default OpenMP threads (all cores) and with one thread; the ratio is
   // taken against the faster of the two.
