@@ -16,7 +16,8 @@ RUN apt-get update && \
 COPY . /src
 WORKDIR /src
 RUN cmake -S . -B build -DCMAKE_BUILD_TYPE=Release && cmake --build build -j2
-EXPOSE 50051
+EXPOSE 50051 9464
 VOLUME /data
 # Listen on all interfaces inside the container; publish the port to loopback on the host.
-CMD ["build/server/don_server", "--address", "0.0.0.0:50051", "--data_dir", "/data", "--robot", "sim"]
+CMD ["build/server/don_server", "--address", "0.0.0.0:50051", "--data_dir", "/data", "--robot", "sim", \
+     "--metrics_address", "0.0.0.0:9464"]

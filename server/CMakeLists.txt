@@ -6,6 +6,7 @@
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 find_package(SQLite3 REQUIRED)
+find_package(prometheus-cpp CONFIG REQUIRED)  # Debian prometheus-cpp-dev: server/metrics.cc
 
 # don_training and don_model (LibTorch) serve the training, model and descriptor services;
 # don_grasp the grasping service; don_fusion the scene processing job; don_calib calibration.
@@ -67,7 +68,7 @@ target_link_libraries(don_server
          don_calib
          ${DON_ABSL} gRPC::grpc++
          gRPC::grpc++_reflection
-  PRIVATE SQLite::SQLite3 Threads::Threads yaml-cpp)
+  PRIVATE SQLite::SQLite3 Threads::Threads yaml-cpp prometheus-cpp::core)
 
 # The executable is `don_server` on disk; its target is don_server_main (the library already
 # has the name don_server).

@@ -95,6 +95,9 @@ class JobQueue {
   /// See the file comment. FAILED_PRECONDITION for a job that already ended otherwise.
   absl::StatusOr<JobRecord> Cancel(const std::string& id);
 
+  /// Jobs by type and state (JobStore::CountByTypeAndState).
+  absl::StatusOr<std::vector<JobCount>> Counts() { return store_->CountByTypeAndState(); }
+
   /// A counter that increases whenever any job changes.
   uint64_t version() const;
   /// Waits until version() exceeds `seen` or `timeout_ms` passes; returns version().

@@ -182,4 +182,19 @@ absl::StatusOr<std::vector<JobRecord>> JobStore::WithState(JobState state) {
   return FromRows(rows);
 }
 
+absl::StatusOr<std::vector<JobCount>> JobStore::CountByTypeAndState() {
+  DON_ASSIGN_OR_RETURN(
+      auto rows,
+      db_->Query("SELECT type, state, COUNT(*) FROM jobs GROUP BY type, state ORDER BY type, state"));
+  std::vector<JobCount> counts;
+  for (const SqlRow& row : rows) {
+    JobCount count;
+    count.type = SqlText(row[0]);
+    DON_ASSIGN_OR_RETURN(count.state, ParseJobState(SqlText(row[1])));
+    count.count = SqlInt(row[2]);
+    counts.push_back(std::move(count));
+  }
+  return counts;
+}
+
 }  // namespace don::server

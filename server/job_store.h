@@ -41,6 +41,13 @@ struct JobRecord {
   int64_t sequence = 0;  ///< insertion order (assigned by the store)
 };
 
+/// How many jobs of one type are in one state.
+struct JobCount {
+  std::string type;
+  JobState state = JobState::kQueued;
+  int64_t count = 0;
+};
+
 class JobStore {
  public:
   /// Uses (and creates if needed) the jobs table in `db`, which must outlive the store.
@@ -62,6 +69,8 @@ class JobStore {
   absl::StatusOr<std::optional<JobRecord>> OldestQueued(const std::set<std::string>& types);
   /// All jobs in `state` (oldest first).
   absl::StatusOr<std::vector<JobRecord>> WithState(JobState state);
+  /// The number of jobs of each (type, state) pair that has any (one query; for metrics).
+  absl::StatusOr<std::vector<JobCount>> CountByTypeAndState();
 
  private:
   explicit JobStore(SqliteDb* db) : db_(db) {}

@@ -6,6 +6,7 @@
 //              [--training_jobs=1] [--model_cache_mb=2048] [--torch_threads=2]
 //              [--sim_mount_error_mm=0] [--sim_mount_error_deg=0] [--sim_mount_seed=1]
 //              [--tls_cert_file=PEM --tls_key_file=PEM] [--token_file=PATH] [--training_nice=10]
+//              [--metrics_address=127.0.0.1:0] [--metrics_port_file=PATH]
 //
 // --robot: the simulated robot in this process (sim, the default; --camera_scale applies to it)
 // or a remote robot behind a RobotBridge gRPC server (bridge:HOST:PORT; see
@@ -21,6 +22,8 @@
 // calls in flight get up to --shutdown_grace_s (the exit takes that long while idle clients keep
 // connections open). Logs are one line per event
 // (logfmt) on stderr. --port_file writes the bound port (useful with --address=127.0.0.1:0).
+// --metrics_address serves Prometheus metrics at http://HOST:PORT/metrics (server/metrics.h;
+// loopback and a free port by default, empty: none); --metrics_port_file writes its bound port.
 // Exit codes: 0 after a clean shutdown, 2 for bad flags, 1 when the server cannot start.
 
 #include <signal.h>
@@ -33,6 +36,7 @@
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "core/common/allocator_policy.h"
 #include "core/model/model_config.h"
 #include "server/log.h"
 #include "server/server.h"
@@ -47,7 +51,8 @@ constexpr char kUsage[] =
     "                  [--sim_mount_error_mm=MM]\n"
     "                  [--sim_mount_error_deg=DEG] [--sim_mount_seed=N]\n"
     "                  [--tls_cert_file=PEM --tls_key_file=PEM] [--token_file=PATH]\n"
-    "                  [--training_nice=N]\n";
+    "                  [--training_nice=N]\n"
+    "                  [--metrics_address=HOST:PORT|''] [--metrics_port_file=PATH]\n";
 
 int Fail(const std::string& message, int code) {
   std::fprintf(stderr, "don_server: %s\n%s", message.c_str(), code == 2 ? kUsage : "");
@@ -57,6 +62,8 @@ int Fail(const std::string& message, int code) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // Descriptor inference and training jobs reuse freed memory (core/common/allocator_policy.h).
+  don::common::UseCachingMallocPolicy();
   // Flags: --name=value or --name value.
   const std::map<std::string, std::string> defaults = {
       {"address", "127.0.0.1:50051"}, {"data_dir", ""},         {"robot", "sim"},
@@ -64,7 +71,8 @@ int main(int argc, char** argv) {
       {"shutdown_grace_s", "2"},      {"training_jobs", "1"},   {"model_cache_mb", "2048"},
       {"torch_threads", "2"},         {"torch_device", "cpu"},         {"tls_cert_file", ""},    {"tls_key_file", ""},
       {"token_file", ""},             {"training_nice", "10"},  {"sim_mount_error_mm", "0"},
-      {"sim_mount_error_deg", "0"},   {"sim_mount_seed", "1"}};
+      {"sim_mount_error_deg", "0"},   {"sim_mount_seed", "1"},
+      {"metrics_address", "127.0.0.1:0"}, {"metrics_port_file", ""}};
   std::map<std::string, std::string> flags = defaults;
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];
@@ -92,6 +100,7 @@ int main(int argc, char** argv) {
   options.address = flags["address"];
   options.data_dir = flags["data_dir"];
   options.robot = flags["robot"];
+  options.metrics_address = flags["metrics_address"];
   int max_message_mb = 0;
   if (!absl::SimpleAtod(flags["camera_scale"], &options.camera_scale)) {
     return Fail("--camera_scale must be a number in (0, 1]", 2);
@@ -167,14 +176,19 @@ int main(int argc, char** argv) {
     return Fail(server.status().ToString(),
                 server.status().code() == absl::StatusCode::kInvalidArgument ? 2 : 1);
   }
-  if (!flags["port_file"].empty()) {
-    const std::string path = flags["port_file"], temp = path + ".tmp";
+  // Each port file appears complete or not at all (written, then renamed).
+  const auto write_port_file = [](const std::string& path, int port) {
+    if (path.empty()) return;
+    const std::string temp = path + ".tmp";
     {
       std::ofstream out(temp);
-      out << (*server)->port() << "\n";
+      out << port << "\n";
     }
     std::rename(temp.c_str(), path.c_str());
-  }
+  };
+  // The metrics port first: a test that waits for --port_file then finds both.
+  write_port_file(flags["metrics_port_file"], (*server)->metrics_port());
+  write_port_file(flags["port_file"], (*server)->port());
   int signal_number = 0;
   sigwait(&signals, &signal_number);
   don::server::LogEvent("signal", {{"signal", signal_number == SIGTERM ? "SIGTERM" : "SIGINT"}});

@@ -111,4 +111,11 @@ ModelRegistryStats ModelRegistry::stats() const {
   return stats;
 }
 
+std::vector<std::pair<std::string, int64_t>> ModelRegistry::ResidentModels() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::vector<std::pair<std::string, int64_t>> resident;
+  for (const auto& [id, model] : models_) resident.emplace_back(id, model->bytes());
+  return resident;
+}
+
 }  // namespace don::server

@@ -23,6 +23,8 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "absl/status/statusor.h"
 #include "core/model/descriptor_model.h"
@@ -78,6 +80,8 @@ class ModelRegistry {
   void Evict(const std::string& id);
 
   ModelRegistryStats stats() const;
+  /// The ids of the models in memory and the estimated bytes of each.
+  std::vector<std::pair<std::string, int64_t>> ResidentModels() const;
 
  private:
   void EvictForBudget(const std::string& keep);  // with mutex_ held

@@ -26,11 +26,13 @@
 #include "server/job_service.h"
 #include "server/job_store.h"
 #include "server/log.h"
+#include "server/metrics.h"
 #include "server/model_registry.h"
 #include "server/model_service.h"
 #include "server/model_store.h"
 #include "server/reference_store.h"
 #include "server/remote_robot.h"
+#include "server/resource_names.h"
 #include "server/robot_backend.h"
 #include "server/robot_owner.h"
 #include "server/robot_service.h"
@@ -72,6 +74,8 @@ struct DonServer::State {
   std::unique_ptr<DescriptorServiceImpl> descriptor_service;
   std::unique_ptr<GraspingServiceImpl> grasping_service;
   std::unique_ptr<CalibrationServiceImpl> calibration_service;
+  // Last, so destroyed first: its scrapes read the queue and the registry.
+  std::unique_ptr<ServerMetrics> metrics;
 
   ~State() {
     if (queue) queue->Shutdown();
@@ -130,6 +134,10 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   std::unique_ptr<DonServer> server(new DonServer());
   server->state_ = std::make_unique<State>();
   State& state = *server->state_;
+  if (!options.metrics_address.empty()) {
+    DON_ASSIGN_OR_RETURN(state.metrics, ServerMetrics::Create(options.metrics_address));
+    server->metrics_port_ = state.metrics->port();
+  }
   DON_ASSIGN_OR_RETURN(state.lock_fd, LockDataDir(options.data_dir));
   DON_ASSIGN_OR_RETURN(state.db, SqliteDb::Open(options.data_dir / "don.db"));
   DON_ASSIGN_OR_RETURN(state.jobs, JobStore::Create(state.db.get()));
@@ -188,6 +196,14 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
 
   state.trainer = std::make_unique<TrainingRunner>(state.scenes.get(), state.models.get(),
                                                    options.torch_threads, options.torch_device);
+  if (state.metrics) {
+    ServerMetrics* metrics = state.metrics.get();
+    state.trainer->set_progress_observer(
+        [metrics](const std::string& job_id, const training::TrainingProgress& progress) {
+          metrics->RecordTrainingProgress(MakeName("jobs", job_id), progress.step,
+                                          progress.steps_per_second, progress.loss);
+        });
+  }
 
   state.processor =
       std::make_unique<SceneProcessingRunner>(state.scenes.get(), options.torch_threads);
@@ -245,6 +261,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
         DON_ASSIGN_OR_RETURN(const fs::path dir, models->ModelDir(id));
         return dir / "model.pt";
       });
+  if (state.metrics) state.metrics->SetSources(state.queue.get(), state.registry.get());
 
   state.robot_service = std::make_unique<RobotServiceImpl>(state.owner.get());
   state.scene_service = std::make_unique<SceneServiceImpl>(state.queue.get(), state.scenes.get(),
@@ -271,6 +288,11 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   builder.AddListeningPort(options.address, credentials, &server->port_);
   builder.SetMaxReceiveMessageSize(options.max_message_bytes);
   builder.SetMaxSendMessageSize(options.max_message_bytes);
+  if (state.metrics) {
+    std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> creators;
+    creators.push_back(state.metrics->MakeInterceptorFactory());
+    builder.experimental().SetInterceptorCreators(std::move(creators));
+  }
   builder.RegisterService(state.robot_service.get());
   builder.RegisterService(state.scene_service.get());
   builder.RegisterService(state.job_service.get());
@@ -305,6 +327,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
                               {"torch_threads", absl::StrCat(options.torch_threads)},
                               {"torch_device", options.torch_device},
                               {"training_nice", absl::StrCat(options.training_nice)},
+                              {"metrics_port", absl::StrCat(server->metrics_port_)},
                               {"tls", options.security.tls_cert_file.empty() ? "off" : "on"},
                               {"token", options.security.token.empty() ? "off" : "required"}});
   return server;

@@ -68,6 +68,9 @@ struct ServerOptions {
   int training_nice = 10;
   /// TLS and the bearer token (server/auth.h); default: plaintext, no token.
   SecurityOptions security;
+  /// host:port of the Prometheus metrics endpoint (server/metrics.h), http://HOST:PORT/metrics;
+  /// port 0 picks a free port (see DonServer::metrics_port()); empty: no metrics endpoint.
+  std::string metrics_address = "127.0.0.1:0";
 };
 
 class DonServer {
@@ -80,6 +83,8 @@ class DonServer {
 
   /// The bound port.
   int port() const { return port_; }
+  /// The bound port of the metrics endpoint; 0 without one.
+  int metrics_port() const { return metrics_port_; }
   /// Stops running jobs (they end INTERRUPTED), stops accepting calls, lets calls in flight
   /// finish within `grace` (with gRPC 1.51 this takes the whole `grace` while idle clients stay
   /// connected) and releases the data directory.
@@ -93,6 +98,7 @@ class DonServer {
   std::unique_ptr<grpc::Server> server_;
   std::atomic<bool> stopping_{false};
   int port_ = 0;
+  int metrics_port_ = 0;
 };
 
 }  // namespace don::server

@@ -8,6 +8,8 @@
 // rather than being cast blindly. Messages pass through unchanged: they already name the field
 // or value at fault.
 
+#include <string>
+
 #include "absl/status/status.h"
 #include "grpcpp/support/status.h"
 
@@ -17,5 +19,9 @@ grpc::Status ToGrpcStatus(const absl::Status& status);
 
 /// The inverse, for clients and tests that hold a grpc::Status.
 absl::Status FromGrpcStatus(const grpc::Status& status);
+
+/// The canonical name of a gRPC code ("OK", "NOT_FOUND", ...; "UNKNOWN" for a value outside
+/// the 17 codes), as metrics label it.
+std::string GrpcCodeName(grpc::StatusCode code);
 
 }  // namespace don::server

@@ -186,6 +186,7 @@ absl::Status TrainingRunner::Run(JobContext& context) {
           result.set_resumed_from_step(p.step - 1);
           first_report = false;
         }
+        if (observer_) observer_(id, p);
         ProgressToProto(p, result.mutable_progress());
         record_error = SetResult(context, result);
         if (!record_error.ok()) return false;

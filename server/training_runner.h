@@ -13,6 +13,7 @@
 // Thread-safe (one instance serves every training worker).
 
 #include <filesystem>
+#include <functional>
 #include <string>
 
 #include "absl/status/status.h"
@@ -51,7 +52,14 @@ class TrainingRunner {
   /// The job handler (params: SubmitTrainingRequest as JSON, without request_id).
   absl::Status Run(JobContext& context);
 
+  /// Called on the training thread with each step's progress and the job's id (e.g. for
+  /// metrics). Set before jobs run; it must be thread-safe when several jobs train at once.
+  using ProgressObserver =
+      std::function<void(const std::string& job_id, const training::TrainingProgress& progress)>;
+  void set_progress_observer(ProgressObserver observer) { observer_ = std::move(observer); }
+
  private:
+  ProgressObserver observer_;
   SceneStore* scenes_;
   ModelStore* models_;
   int torch_threads_;

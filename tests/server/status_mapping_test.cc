@@ -47,5 +47,13 @@ TEST(StatusMappingTest, NonCanonicalCodeBecomesUnknown) {
   EXPECT_EQ(ToGrpcStatus(odd).error_message(), "odd");
 }
 
+TEST(StatusMappingTest, CodeNamesAreTheCanonicalOnes) {
+  EXPECT_EQ(GrpcCodeName(grpc::StatusCode::OK), "OK");
+  EXPECT_EQ(GrpcCodeName(grpc::StatusCode::NOT_FOUND), "NOT_FOUND");
+  EXPECT_EQ(GrpcCodeName(grpc::StatusCode::RESOURCE_EXHAUSTED), "RESOURCE_EXHAUSTED");
+  EXPECT_EQ(GrpcCodeName(grpc::StatusCode::UNAUTHENTICATED), "UNAUTHENTICATED");
+  EXPECT_EQ(GrpcCodeName(static_cast<grpc::StatusCode>(42)), "UNKNOWN");
+}
+
 }  // namespace
 }  // namespace don::server
