@@ -11,7 +11,6 @@
 #include "client/npy_writer.h"
 #include "client/output.h"
 #include "proto/don/v1/descriptors.grpc.pb.h"
-#include "proto/don/v1/models.grpc.pb.h"
 
 namespace don::client {
 namespace {
@@ -27,6 +26,27 @@ absl::Status MakeParent(const fs::path& path) {
                                             error.message()));
   }
   return absl::OkStatus();
+}
+
+v1::Resolution ResolutionFlag(const ParsedArgs& args) {
+  return args.Bool("full-resolution") ? v1::RESOLUTION_INPUT : v1::RESOLUTION_MODEL;
+}
+
+// "160x120 descriptors of a 640x480 image (scale 0.25)".
+std::string DescribeGeometry(const v1::DescriptorGeometry& g) {
+  return absl::StrFormat("%dx%d descriptors of a %dx%d image (scale %.4g)", g.descriptor_width(),
+                         g.descriptor_height(), g.image_width(), g.image_height(), g.scale());
+}
+
+google::protobuf::Value GeometryValue(const v1::DescriptorGeometry& g) {
+  google::protobuf::Value value;
+  auto& fields = *value.mutable_struct_value()->mutable_fields();
+  fields["image_width"] = NumberValue(g.image_width());
+  fields["image_height"] = NumberValue(g.image_height());
+  fields["descriptor_width"] = NumberValue(g.descriptor_width());
+  fields["descriptor_height"] = NumberValue(g.descriptor_height());
+  fields["scale"] = NumberValue(g.scale());
+  return value;
 }
 
 int Compute(Context& context, const ParsedArgs& args) {
@@ -45,6 +65,7 @@ int Compute(Context& context, const ParsedArgs& args) {
   v1::ComputeDescriptorsRequest request;
   request.set_model(ResourceName("models", args.String("model")));
   *request.mutable_image() = *source;
+  request.set_resolution(ResolutionFlag(args));
 
   auto stub = v1::DescriptorService::NewStub(context.channel());
   auto call = context.NewCall();
@@ -80,10 +101,14 @@ int Compute(Context& context, const ParsedArgs& args) {
   fields["png"] = StringValue(png.string());
   fields["npy"] = StringValue(npy.string());
   fields["visualisation"] = StringValue(visualisation);
+  fields["resolution"] = StringValue(v1::Resolution_Name(response.resolution()));
+  fields["geometry"] = GeometryValue(response.geometry());
   context.Emit(out, [&] {
-    context.out() << absl::StrFormat("%s: %dx%d descriptors, D = %d, of %s\n", response.model(),
-                                     width, height, dim,
-                                     DescribeSource(*source, args.String("image")));
+    context.out() << absl::StrFormat(
+        "%s: %s, D = %d, of %s (%s)\n", response.model(), DescribeGeometry(response.geometry()),
+        dim, DescribeSource(*source, args.String("image")),
+        response.resolution() == v1::RESOLUTION_INPUT ? "the image's resolution"
+                                                      : "the model's resolution");
     context.out() << "  wrote " << png.string() << " ("
                   << (method == DescriptorVisualisation::kPca ? "PCA" : "channels 0-2")
                   << " as RGB)\n";
@@ -107,6 +132,12 @@ int Match(Context& context, const ParsedArgs& args) {
   *pixel->mutable_image() = *reference;
   pixel->set_u(static_cast<int>(args.Int("u")));
   pixel->set_v(static_cast<int>(args.Int("v")));
+  request.set_resolution(ResolutionFlag(args));
+  if (args.Has("threshold")) {
+    const double threshold = args.Double("threshold");
+    if (!(threshold > 0)) return context.Fail(kExitUsage, "--threshold must be > 0");
+    request.set_match_threshold(threshold);
+  }
   std::vector<std::string> target_names;
   for (const std::string& frame : args.All("target-frame")) {
     absl::StatusOr<v1::ImageSource> target = MakeImageSource(frame, "", "target-frame", "");
@@ -132,20 +163,10 @@ int Match(Context& context, const ParsedArgs& args) {
   grpc::Status status = stub->FindBestMatch(call.get(), request, &response);
   if (!status.ok()) return context.Fail(status);
 
-  // The acceptance threshold: the flag, else the model's own (if it has metrics).
-  double threshold = args.Double("threshold", 0);
-  std::string threshold_source = "--threshold";
-  if (!args.Has("threshold")) {
-    auto models = v1::ModelService::NewStub(context.channel());
-    auto model_call = context.NewCall();
-    v1::GetModelRequest get;
-    get.set_name(request.model());
-    v1::Model model;
-    if (models->GetModel(model_call.get(), get, &model).ok() && model.has_metrics()) {
-      threshold = model.metrics().match_threshold();
-      threshold_source = "the model's match_threshold";
-    }
-  }
+  // The server decides acceptance: the request's threshold, else the model's calibrated one.
+  const double threshold = response.match_threshold();
+  const std::string threshold_source =
+      args.Has("threshold") ? "--threshold" : "the model's match_threshold";
 
   google::protobuf::Value out;
   auto& fields = *out.mutable_struct_value()->mutable_fields();
@@ -157,7 +178,11 @@ int Match(Context& context, const ParsedArgs& args) {
   ref_fields["v"] = NumberValue(pixel->v());
   auto* descriptor = ref_fields["descriptor"].mutable_list_value();
   for (float x : response.reference_descriptor()) *descriptor->add_values() = NumberValue(x);
+  if (response.has_reference_geometry()) {
+    ref_fields["geometry"] = GeometryValue(response.reference_geometry());
+  }
   fields["reference"] = ref;
+  fields["resolution"] = StringValue(v1::Resolution_Name(response.resolution()));
   if (threshold > 0) fields["threshold"] = NumberValue(threshold);
   auto* matches = fields["matches"].mutable_list_value();
   for (int i = 0; i < response.matches_size(); ++i) {
@@ -168,8 +193,11 @@ int Match(Context& context, const ParsedArgs& args) {
                                              ? target_names[i] : "");
     match_fields["u"] = NumberValue(m.u());
     match_fields["v"] = NumberValue(m.v());
+    match_fields["u_subpixel"] = NumberValue(m.u_subpixel());
+    match_fields["v_subpixel"] = NumberValue(m.v_subpixel());
     match_fields["distance"] = NumberValue(m.distance());
-    if (threshold > 0) match_fields["accepted"] = BoolValue(m.distance() <= threshold);
+    match_fields["geometry"] = GeometryValue(m.geometry());
+    if (threshold > 0) match_fields["accepted"] = BoolValue(m.accepted());
     *matches->add_values() = match;
   }
   context.Emit(out, [&] {
@@ -179,6 +207,10 @@ int Match(Context& context, const ParsedArgs& args) {
       context.out() << absl::StrFormat(", threshold %.4f (%s)", threshold, threshold_source);
     }
     context.out() << "\n";
+    if (response.has_reference_geometry()) {
+      context.out() << "  described at " << DescribeGeometry(response.reference_geometry())
+                    << "; pixels are the images' own\n";
+    }
     Table table(threshold > 0
                     ? std::vector<std::string>{"TARGET", "U", "V", "DISTANCE", "ACCEPTED"}
                     : std::vector<std::string>{"TARGET", "U", "V", "DISTANCE"});
@@ -186,7 +218,7 @@ int Match(Context& context, const ParsedArgs& args) {
       const v1::Match& m = response.matches(i);
       std::vector<std::string> row = {target_names[i], absl::StrCat(m.u()), absl::StrCat(m.v()),
                                       absl::StrFormat("%.4f", m.distance())};
-      if (threshold > 0) row.push_back(m.distance() <= threshold ? "yes" : "no");
+      if (threshold > 0) row.push_back(m.accepted() ? "yes" : "no");
       table.Add(row);
     }
     table.Print(context.out());
@@ -210,30 +242,40 @@ std::vector<Command> DescriptorCommands() {
       {"out", Kind::kString, "PREFIX", "output path without extension (default descriptors)"},
       {"visualisation", Kind::kString, "pca|first3",
        "PCA of the descriptors (default) or their first 3 channels, as RGB"},
+      {"full-resolution", Kind::kBool, "",
+       "run the network on the image as it is (default: resized to the model's training "
+       "width, as it was trained; OUT is then at the model's resolution)"},
   };
   compute.field_flags = {{"model", "--model"}, {"image.frame", "--frame"},
-                         {"image.image", "--image"}, {"image", "--frame or --image"}};
+                         {"image.image", "--image"}, {"image", "--frame or --image"},
+                         {"resolution", "--full-resolution"}};
   compute.run = Compute;
 
   Command match;
   match.group = "match";
   match.summary =
-      "best match of a reference pixel in target images: pixel and descriptor distance each";
+      "best match of a reference pixel in target images: pixel (in the target's own pixels), "
+      "descriptor distance and whether the model's threshold accepts it";
   match.flags = {
       {"model", Kind::kString, "MODEL", "models/ID (required)"},
       {"frame", Kind::kString, "FRAME", "reference image: a stored frame, scenes/ID/frames/N"},
       {"image", Kind::kString, "FILE", "or a reference image file"},
-      {"u", Kind::kInt, "U", "reference pixel column (required)"},
+      {"u", Kind::kInt, "U", "reference pixel column, in the reference image's pixels (required)"},
       {"v", Kind::kInt, "V", "reference pixel row (required)"},
       {"target-frame", Kind::kString, "FRAME", "target frame", true},
       {"target-image", Kind::kString, "FILE", "target image file (after the frames)", true},
       {"threshold", Kind::kDouble, "X",
        "accept matches at or below this distance (default: the model's match_threshold)"},
+      {"full-resolution", Kind::kBool, "",
+       "run the network on the images as they are (default: the model's training width); "
+       "matches are in each target image's own pixels either way"},
   };
   match.field_flags = {{"model", "--model"},
                        {"reference_pixel.image", "--frame or --image"},
                        {"reference_pixel", "--u/--v"},
-                       {"targets", "--target-frame / --target-image"}};
+                       {"targets", "--target-frame / --target-image"},
+                       {"match_threshold", "--threshold"},
+                       {"resolution", "--full-resolution"}};
   match.run = Match;
   return {compute, match};
 }

@@ -1,6 +1,8 @@
 #include "server/descriptor_service.h"
 
 #include <algorithm>
+#include <cmath>
+#include <filesystem>
 
 #include "absl/strings/escaping.h"
 #include "absl/strings/numbers.h"
@@ -8,7 +10,10 @@
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
 #include "core/model/best_match.h"
+#include "core/model/model_resolution.h"
 #include "core/scene/scene_log.h"
+#include "opencv2/core.hpp"
+#include "server/model_service.h"
 #include "server/proto_convert.h"
 #include "server/resource_names.h"
 #include "server/status_mapping.h"
@@ -40,10 +45,32 @@ absl::StatusOr<std::pair<std::string, int>> ParseFrameName(const std::string& na
   return std::make_pair(id, index);
 }
 
-absl::StatusOr<std::shared_ptr<const LoadedModel>> DescriptorServiceImpl::Model(
+absl::StatusOr<v1::Resolution> ParseResolution(int value) {
+  switch (value) {
+    case v1::RESOLUTION_UNSPECIFIED:
+    case v1::RESOLUTION_MODEL:
+      return v1::RESOLUTION_MODEL;
+    case v1::RESOLUTION_INPUT:
+      return v1::RESOLUTION_INPUT;
+    default:
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "resolution: %d is not a Resolution (RESOLUTION_MODEL = 1, RESOLUTION_INPUT = 2)",
+          value));
+  }
+}
+
+absl::StatusOr<DescriptorServiceImpl::ServedModel> DescriptorServiceImpl::Model(
     const std::string& name) const {
   DON_ASSIGN_OR_RETURN(const std::string id, ParseName(name, "models", "model"));
-  return registry_->Get(id);
+  ServedModel served;
+  DON_ASSIGN_OR_RETURN(served.model, registry_->Get(id));  // only servable models load
+  absl::StatusOr<ModelRecord> record = models_->Get(id);
+  DON_RETURN_IF_ERROR(WithField(record.status(), "model"));
+  served.image_width = record->image_width;
+  DON_ASSIGN_OR_RETURN(const std::filesystem::path dir, models_->ModelDir(id));
+  const v1::Model proto = ModelToProto(*record, dir);
+  served.match_threshold = proto.has_metrics() ? proto.metrics().match_threshold() : 0.0;
+  return served;
 }
 
 absl::StatusOr<cv::Mat> ResolveImageSource(SceneStore& scenes, const v1::ImageSource& source,
@@ -76,33 +103,55 @@ absl::StatusOr<cv::Mat> ResolveImageSource(SceneStore& scenes, const v1::ImageSo
       absl::StrCat(field, " is required: set image (RGB8) or frame (\"scenes/{id}/frames/{n}\")"));
 }
 
-absl::Status DescriptorServiceImpl::CheckFits(const cv::Mat& rgb, int descriptor_dim,
+absl::Status DescriptorServiceImpl::CheckFits(const cv::Size& size, int descriptor_dim,
                                               const std::string& field) const {
-  const int64_t bytes = int64_t{rgb.rows} * rgb.cols * descriptor_dim * 4;
+  const int64_t bytes = int64_t{size.height} * size.width * descriptor_dim * 4;
   constexpr int64_t kOverheadBytes = 4096;  // the tensor's shape, dtype and framing
   if (bytes + kOverheadBytes > max_message_bytes_) {
     return absl::ResourceExhaustedError(absl::StrFormat(
-        "%s: the descriptor image of a %dx%d image with D = %d is %d bytes, above the server's "
-        "message limit of %d bytes (--max_message_mb); send a smaller image",
-        field, rgb.cols, rgb.rows, descriptor_dim, bytes, max_message_bytes_));
+        "%s: a %dx%d descriptor image with D = %d is %d bytes, above the server's message "
+        "limit of %d bytes (--max_message_mb); send a smaller image or use RESOLUTION_MODEL",
+        field, size.width, size.height, descriptor_dim, bytes, max_message_bytes_));
   }
   return absl::OkStatus();
 }
+
+namespace {
+
+void GeometryToProto(const cv::Size& image, const model::ScaledDescriptors& described,
+                     v1::DescriptorGeometry* proto) {
+  proto->set_image_width(image.width);
+  proto->set_image_height(image.height);
+  proto->set_descriptor_width(described.descriptors.cols);
+  proto->set_descriptor_height(described.descriptors.rows);
+  proto->set_scale(described.scale);
+}
+
+}  // namespace
 
 grpc::Status DescriptorServiceImpl::ComputeDescriptors(grpc::ServerContext*,
                                                        const v1::ComputeDescriptorsRequest* request,
                                                        v1::ComputeDescriptorsResponse* response) {
   auto model = Model(request->model());
   if (!model.ok()) return ToGrpcStatus(model.status());
+  absl::StatusOr<v1::Resolution> resolution = ParseResolution(request->resolution());
+  if (!resolution.ok()) return ToGrpcStatus(resolution.status());
   absl::StatusOr<cv::Mat> rgb = ResolveImage(request->image(), "image");
   if (!rgb.ok()) return ToGrpcStatus(rgb.status());
-  if (absl::Status fits = CheckFits(*rgb, (*model)->config().descriptor_dim, "image"); !fits.ok()) {
+  const int width = DescribeWidth(*model, *resolution);
+  if (absl::Status fits = CheckFits(model::DescriptorImageSize(rgb->size(), width),
+                                    model->model->config().descriptor_dim, "image");
+      !fits.ok()) {
     return ToGrpcStatus(fits);
   }
-  absl::StatusOr<cv::Mat> descriptors = (*model)->Compute(*rgb);
-  if (!descriptors.ok()) return ToGrpcStatus(descriptors.status());
+  const LoadedModel& network = *model->model;
+  absl::StatusOr<model::ScaledDescriptors> described = model::DescribeAtModelWidth(
+      [&network](const cv::Mat& image) { return network.Compute(image); }, *rgb, width);
+  if (!described.ok()) return ToGrpcStatus(described.status());
   response->set_model(request->model());
-  DescriptorsToTensor(*descriptors, response->mutable_descriptors());
+  DescriptorsToTensor(described->descriptors, response->mutable_descriptors());
+  GeometryToProto(rgb->size(), *described, response->mutable_geometry());
+  response->set_resolution(*resolution);
   return grpc::Status::OK;
 }
 
@@ -111,7 +160,14 @@ grpc::Status DescriptorServiceImpl::FindBestMatch(grpc::ServerContext*,
                                                   v1::FindBestMatchResponse* response) {
   auto model = Model(request->model());
   if (!model.ok()) return ToGrpcStatus(model.status());
-  const int dim = (*model)->config().descriptor_dim;
+  const int dim = model->model->config().descriptor_dim;
+  absl::StatusOr<v1::Resolution> resolution = ParseResolution(request->resolution());
+  if (!resolution.ok()) return ToGrpcStatus(resolution.status());
+  if (!(std::isfinite(request->match_threshold()) && request->match_threshold() >= 0)) {
+    return ToGrpcStatus(absl::InvalidArgumentError(absl::StrFormat(
+        "match_threshold is %g; it must be finite and >= 0 (0 = the model's)",
+        request->match_threshold())));
+  }
   if (request->targets().empty() || request->targets_size() > kMaxTargets) {
     return ToGrpcStatus(absl::InvalidArgumentError(
         absl::StrFormat("targets: %d given; 1..%d target images are required",
@@ -125,6 +181,11 @@ grpc::Status DescriptorServiceImpl::FindBestMatch(grpc::ServerContext*,
     if (!rgb.ok()) return ToGrpcStatus(rgb.status());
     targets.push_back(std::move(*rgb));
   }
+  const LoadedModel& network = *model->model;
+  const model::DescribeFunction describe = [&network](const cv::Mat& image) {
+    return network.Compute(image);
+  };
+  const int width = DescribeWidth(*model, *resolution);
 
   std::vector<float> reference;
   switch (request->reference_case()) {
@@ -138,12 +199,15 @@ grpc::Status DescriptorServiceImpl::FindBestMatch(grpc::ServerContext*,
             "v in [0, %d))",
             pixel.u(), pixel.v(), rgb->cols, rgb->rows, rgb->cols, rgb->rows)));
       }
-      absl::StatusOr<cv::Mat> descriptors = (*model)->Compute(*rgb);
-      if (!descriptors.ok()) return ToGrpcStatus(descriptors.status());
-      absl::StatusOr<std::vector<float>> at =
-          model::DescriptorAt(*descriptors, pixel.u(), pixel.v());
+      absl::StatusOr<model::ScaledDescriptors> described =
+          model::DescribeAtModelWidth(describe, *rgb, width);
+      if (!described.ok()) return ToGrpcStatus(described.status());
+      // The input pixel's position on the descriptor grid (exactly the pixel at scale 1).
+      absl::StatusOr<std::vector<float>> at = model::DescriptorAtFullResolutionPixel(
+          described->descriptors, pixel.u(), pixel.v(), described->scale);
       if (!at.ok()) return ToGrpcStatus(at.status());
       reference = std::move(*at);
+      GeometryToProto(rgb->size(), *described, response->mutable_reference_geometry());
       break;
     }
     case v1::FindBestMatchRequest::kReferenceDescriptor: {
@@ -163,22 +227,31 @@ grpc::Status DescriptorServiceImpl::FindBestMatch(grpc::ServerContext*,
           "reference is required: set reference_pixel or reference_descriptor"));
   }
 
-  model::MatchOptions options;
-  options.with_distance_map = false;
+  const double threshold =
+      request->match_threshold() > 0 ? request->match_threshold() : model->match_threshold;
   for (size_t i = 0; i < targets.size(); ++i) {
-    absl::StatusOr<cv::Mat> descriptors = (*model)->Compute(targets[i]);
-    if (!descriptors.ok()) return ToGrpcStatus(descriptors.status());
-    absl::StatusOr<model::BestMatch> best = model::FindBestMatch(*descriptors, reference, options);
-    if (!best.ok()) {
-      return ToGrpcStatus(WithField(best.status(), absl::StrCat("targets[", i, "]")));
-    }
+    const std::string field = absl::StrCat("targets[", i, "]");
+    absl::StatusOr<model::ScaledDescriptors> described =
+        model::DescribeAtModelWidth(describe, targets[i], width);
+    if (!described.ok()) return ToGrpcStatus(WithField(described.status(), field));
+    absl::StatusOr<model::SubpixelMatch> best =
+        model::FindSubpixelMatch(described->descriptors, reference, described->scale);
+    if (!best.ok()) return ToGrpcStatus(WithField(best.status(), field));
+    const cv::Point input = model::InputPixelOfDescriptorPixel(
+        best->descriptor_pixel.x, best->descriptor_pixel.y, described->scale, targets[i].size());
     v1::Match* match = response->add_matches();
-    match->set_u(best->u);
-    match->set_v(best->v);
+    match->set_u(input.x);
+    match->set_v(input.y);
     match->set_distance(best->distance);
+    match->set_u_subpixel(static_cast<float>(best->uv.x));
+    match->set_v_subpixel(static_cast<float>(best->uv.y));
+    match->set_accepted(threshold > 0 && best->distance <= threshold);
+    GeometryToProto(targets[i].size(), *described, match->mutable_geometry());
   }
   response->set_model(request->model());
   for (float value : reference) response->add_reference_descriptor(value);
+  response->set_match_threshold(threshold);
+  response->set_resolution(*resolution);
   return grpc::Status::OK;
 }
 

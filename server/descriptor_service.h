@@ -4,13 +4,20 @@
 // Interactive: runs on gRPC's request threads, with models from the ModelRegistry; it shares no
 // lock with training jobs (those run on the job queue's training workers), so these calls never
 // wait behind training. Input checks name the request field at fault.
+//
+// Images are described at the model's training width by default (core/model/model_resolution.h,
+// the one function every front end uses); pixels in requests and responses are the input
+// image's. Matches are accepted against the model's calibrated match_threshold (ModelToProto's
+// metrics, as GraspingService) unless the request gives one.
 
 #include <string>
 
 #include "absl/status/statusor.h"
 #include "opencv2/core.hpp"
 #include "proto/don/v1/descriptors.grpc.pb.h"
+#include "core/model/model_resolution.h"
 #include "server/model_registry.h"
+#include "server/model_store.h"
 #include "server/scene_store.h"
 
 namespace don::server {
@@ -29,8 +36,12 @@ class DescriptorServiceImpl final : public v1::DescriptorService::Service {
  public:
   /// All pointers must outlive the service. `max_message_bytes`: the server's send limit, which
   /// a descriptor image must fit (RESOURCE_EXHAUSTED otherwise).
-  DescriptorServiceImpl(ModelRegistry* registry, SceneStore* scenes, int64_t max_message_bytes)
-      : registry_(registry), scenes_(scenes), max_message_bytes_(max_message_bytes) {}
+  DescriptorServiceImpl(ModelRegistry* registry, ModelStore* models, SceneStore* scenes,
+                        int64_t max_message_bytes)
+      : registry_(registry),
+        models_(models),
+        scenes_(scenes),
+        max_message_bytes_(max_message_bytes) {}
 
   grpc::Status ComputeDescriptors(grpc::ServerContext*,
                                   const v1::ComputeDescriptorsRequest* request,
@@ -39,18 +50,33 @@ class DescriptorServiceImpl final : public v1::DescriptorService::Service {
                              v1::FindBestMatchResponse* response) override;
 
  private:
-  /// The model of request field `field` ("model": "models/{id}").
-  absl::StatusOr<std::shared_ptr<const LoadedModel>> Model(const std::string& name) const;
+  /// A servable model with what describing and matching need of its folder.
+  struct ServedModel {
+    std::shared_ptr<const LoadedModel> model;
+    int image_width = 0;         ///< training width, pixels (0: unknown; images stay as they are)
+    double match_threshold = 0;  ///< calibrated (descriptor_stats.yaml); 0 when absent
+  };
+  /// The model of request field "model" ("models/{id}").
+  absl::StatusOr<ServedModel> Model(const std::string& name) const;
+  /// The width the network runs at for `resolution`: the model's, or the image's own for
+  /// RESOLUTION_INPUT (0 = the image's own).
+  static int DescribeWidth(const ServedModel& model, v1::Resolution resolution) {
+    return resolution == v1::RESOLUTION_INPUT ? 0 : model.image_width;
+  }
   absl::StatusOr<cv::Mat> ResolveImage(const v1::ImageSource& source,
                                        const std::string& field) const {
     return ResolveImageSource(*scenes_, source, field);
   }
-  absl::Status CheckFits(const cv::Mat& rgb, int descriptor_dim, const std::string& field) const;
+  absl::Status CheckFits(const cv::Size& size, int descriptor_dim, const std::string& field) const;
 
   ModelRegistry* registry_;
+  ModelStore* models_;
   SceneStore* scenes_;
   int64_t max_message_bytes_;
 };
 
+/// The resolution a request asks for: RESOLUTION_MODEL for UNSPECIFIED; INVALID_ARGUMENT naming
+/// the field "resolution" for a value the API does not define.
+absl::StatusOr<v1::Resolution> ParseResolution(int value);
 
 }  // namespace don::server

@@ -272,7 +272,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   state.model_service = std::make_unique<ModelServiceImpl>(state.models.get(), state.queue.get(),
                                                            state.registry.get());
   state.descriptor_service = std::make_unique<DescriptorServiceImpl>(
-      state.registry.get(), state.scenes.get(), options.max_message_bytes);
+      state.registry.get(), state.models.get(), state.scenes.get(), options.max_message_bytes);
   GraspingOptions grasping_options;
   grasping_options.target_W = workspace_centre_W;
   state.grasping_service = std::make_unique<GraspingServiceImpl>(

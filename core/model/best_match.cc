@@ -200,7 +200,7 @@ absl::StatusOr<SubpixelMatch> FindSubpixelMatch(const cv::Mat& descriptors,
   const cv::Point2d found = RefineSubpixel(best.distance_map, best.u, best.v);
   return SubpixelMatch{
       cv::Point2d((found.x + 0.5) / scale - 0.5, (found.y + 0.5) / scale - 0.5), best.distance,
-      best.distance_map};
+      best.distance_map, cv::Point(best.u, best.v)};
 }
 
 }  // namespace don::model

@@ -66,6 +66,8 @@ struct SubpixelMatch {
   /// CV_32FC1, the descriptor image's size: the distance at every descriptor pixel, +infinity
   /// outside the mask (BestMatch::distance_map).
   cv::Mat distance_map;
+  /// The best descriptor pixel (u column, v row of the descriptor image), before refinement.
+  cv::Point descriptor_pixel{-1, -1};
 };
 /// `full_resolution_mask` (optional, CV_8UC1, the full-resolution image's size): only
 /// descriptor pixels whose cell is at least half inside the mask are candidates (any overlap,

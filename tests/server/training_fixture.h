@@ -16,13 +16,15 @@
 namespace don::server::testing {
 
 /// Writes `count` processed scenes and indexes them in <data_dir>/don.db; returns their names
-/// ("scenes/{id}"). Call while no server uses `data_dir`. Empty on failure.
+/// ("scenes/{id}"). Call while no server uses `data_dir`. Empty on failure. `camera_scale` of
+/// the 640x480 camera: 0.1 gives 64x48 frames.
 inline std::vector<std::string> ImportProcessedScenes(const std::filesystem::path& data_dir,
-                                                      int count) {
+                                                      int count, double camera_scale = 0.1) {
   namespace fs = std::filesystem;
   fs::create_directories(data_dir);
   const fs::path work = data_dir / "import-work";
-  const std::vector<fs::path> made = training::testing::MakeProcessedScenes(work, count, 0.1);
+  const std::vector<fs::path> made =
+      training::testing::MakeProcessedScenes(work, count, camera_scale);
   if (static_cast<int>(made.size()) != count) return {};
   auto db = SqliteDb::Open(data_dir / "don.db");
   if (!db.ok()) return {};

@@ -249,10 +249,25 @@ TEST_F(TrainingServerTest, DescriptorsAndBestMatchesWithErrorsNamingTheField) {
   EXPECT_EQ(tensor.shape(2), 3);
   EXPECT_EQ(tensor.dtype(), v1::DTYPE_FLOAT32);
   ASSERT_EQ(tensor.data().size(), 48u * 64u * 3u * 4u);
-  // An uploaded image of another size.
+  EXPECT_EQ(response.resolution(), v1::RESOLUTION_MODEL);
+  EXPECT_DOUBLE_EQ(response.geometry().scale(), 1.0);
+  // An uploaded image of another size: described at the model's 64x48 by default, at its own
+  // size only when asked.
   ASSERT_TRUE(Compute(model, Uploaded(80, 60, 128), &response).ok());
+  EXPECT_EQ(response.descriptors().shape(0), 48);
+  EXPECT_EQ(response.descriptors().shape(1), 64);
+  EXPECT_EQ(response.geometry().image_width(), 80);
+  EXPECT_EQ(response.geometry().descriptor_width(), 64);
+  EXPECT_DOUBLE_EQ(response.geometry().scale(), 0.8);
+  v1::ComputeDescriptorsRequest full;
+  full.set_model(model);
+  *full.mutable_image() = Uploaded(80, 60, 128);
+  full.set_resolution(v1::RESOLUTION_INPUT);
+  ASSERT_TRUE(
+      Simple([&](auto* c) { return descriptors_->ComputeDescriptors(c, full, &response); }).ok());
   EXPECT_EQ(response.descriptors().shape(0), 60);
   EXPECT_EQ(response.descriptors().shape(1), 80);
+  EXPECT_EQ(response.resolution(), v1::RESOLUTION_INPUT);
 
   // Best match of a pixel of a frame, in that same frame and in another scene's frame: in the
   // same frame it is the pixel itself at distance 0.
