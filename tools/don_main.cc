@@ -8,6 +8,7 @@
 #include <cstring>
 #include <iostream>
 
+#include "core/common/allocator_policy.h"
 #include "tools/commands.h"
 
 namespace {
@@ -24,7 +25,7 @@ void PrintUsage() {
                "                                          fusion, rendered depth, object masks\n"
                "  train    --scenes A,B | --scenes-root DIR --out DIR [--preset P] [--steps N]\n"
                "           [--width W] [--dim D] [--backbone resnet18|resnet34] [--loss L]\n"
-               "           [--device cpu|cuda|cuda:N]\n"
+               "           [--device cpu|cuda|cuda:N] [--precision bf16|fp32]\n"
                "                                          self-supervised training\n"
                "  evaluate --scenes A,B | --scenes-root DIR --models M1,M2 [--untrained]\n"
                "           [--object NAME] [--pairs N] [--json FILE]\n"
@@ -43,6 +44,8 @@ void PrintUsage() {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // Every command that runs the network (train, evaluate, scatter, grasp) reuses freed memory.
+  don::common::UseCachingMallocPolicy();
   if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h")) {
     PrintUsage();
     return argc < 2 ? 2 : 0;

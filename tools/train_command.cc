@@ -85,6 +85,10 @@ absl::Status TrainFromFlags(const Flags& flags) {
   }
   o.initial_weights = flags.String("init", "");
   o.model.device = flags.String("device", "cpu");
+  if (flags.Has("precision")) {
+    DON_ASSIGN_OR_RETURN(o.model.precision, model::ParsePrecision(flags.String("precision")));
+  }
+  // (bf16 on a CPU without bf16 support trains in fp32, with a log line: EffectivePrecision.)
   ProgressBar bar("train");
   DON_ASSIGN_OR_RETURN(
       training::TrainingResult result,
@@ -119,7 +123,7 @@ int RunTrain(int argc, char** argv) {
                              "masked-nonmatches", "background-nonmatches", "lr-decay-every",
                              "lr-decay", "synthetic-pairs", "cross-object",
                              "synthetic-multi-object", "cross-object-margin", "scene-labels",
-                             "cross-instance", "cross-instance-distance", "device"});
+                             "cross-instance", "cross-instance-distance", "device", "precision"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "train");
   return ExitCodeFor(TrainFromFlags(*flags), "train");
 }

@@ -59,7 +59,8 @@ absl::StatusOr<std::unique_ptr<DescriptorModel>> DescriptorModel::Create(
 
 absl::StatusOr<std::unique_ptr<DescriptorModel>> DescriptorModel::Load(const std::string& path,
                                                                        int num_threads,
-                                                                       const std::string& device) {
+                                                                       const std::string& device,
+                                                                       Precision precision) {
   if (num_threads < 0) {
     return absl::InvalidArgumentError(absl::StrCat("num_threads ", num_threads, " is negative"));
   }
@@ -70,6 +71,7 @@ absl::StatusOr<std::unique_ptr<DescriptorModel>> DescriptorModel::Load(const std
   if (!net.ok()) return net.status();
   (*net)->eval();
   try {
+    (*net)->SetPrecision(precision);
     (*net)->to(*on);
   } catch (const c10::Error& e) {
     return absl::InternalError(absl::StrCat("moving ", path, " to ", device, " failed: ",
@@ -78,6 +80,7 @@ absl::StatusOr<std::unique_ptr<DescriptorModel>> DescriptorModel::Load(const std
   auto impl = std::make_unique<Impl>(*net, *on);
   impl->config.num_threads = num_threads;
   impl->config.device = device;
+  impl->config.precision = (*net)->config().precision;
   return std::unique_ptr<DescriptorModel>(new DescriptorModel(std::move(impl)));
 }
 
@@ -98,7 +101,7 @@ absl::StatusOr<cv::Mat> DescriptorModel::Compute(const cv::Mat& rgb) const {
   const int dim = impl_->config.descriptor_dim;
   cv::Mat descriptors(height, width, CV_32FC(dim));
   try {
-    torch::NoGradGuard no_grad;
+    c10::InferenceMode inference;
     const torch::Tensor pixels = torch::from_blob(const_cast<uint8_t*>(input.ptr<uint8_t>()),
                                                   {1, height, width, 3}, torch::kUInt8)
                                      .to(impl_->device);

@@ -35,11 +35,12 @@ class DescriptorModel {
 
   /// A network from a weight file (core/model/descriptor_net.h documents the format; write one
   /// from torchvision or original-implementation weights with scripts/import_weights.py).
-  /// `num_threads` and `device` as in ModelConfig (FAILED_PRECONDITION for a device that is
-  /// not there).
-  static absl::StatusOr<std::unique_ptr<DescriptorModel>> Load(const std::string& path,
-                                                               int num_threads = 0,
-                                                               const std::string& device = "cpu");
+  /// `num_threads`, `device` and `precision` as in ModelConfig (FAILED_PRECONDITION for a
+  /// device that is not there; bf16 on a CPU without bf16 support runs in fp32, see
+  /// EffectivePrecision). The default precision is ModelConfig's.
+  static absl::StatusOr<std::unique_ptr<DescriptorModel>> Load(
+      const std::string& path, int num_threads = 0, const std::string& device = "cpu",
+      Precision precision = ModelConfig().precision);
 
   ~DescriptorModel();
   DescriptorModel(const DescriptorModel&) = delete;
@@ -49,7 +50,8 @@ class DescriptorModel {
   absl::Status Save(const std::string& path) const;
 
   /// The descriptor image of `rgb` (CV_8UC3, RGB order, non-empty): CV_32FC(D), same size.
-  /// Runs in eval mode (BatchNorm running statistics) without autograd.
+  /// Runs in eval mode (BatchNorm running statistics) without autograd, in config().precision
+  /// (the descriptors are float32 either way).
   /// INVALID_ARGUMENT for an empty image or another type than CV_8UC3.
   absl::StatusOr<cv::Mat> Compute(const cv::Mat& rgb) const;
 

@@ -1,5 +1,7 @@
 #include "core/model/descriptor_net.h"
 
+#include <ATen/autocast_mode.h>
+
 #include <fstream>
 #include <iterator>
 #include <set>
@@ -23,6 +25,45 @@ torch::nn::Conv2d Conv3x3(int64_t in_planes, int64_t planes, int64_t stride, int
                                .dilation(dilation)
                                .bias(false));
 }
+
+// CPU (or CUDA) autocast to bfloat16 for the scope, like Python's torch.autocast: convolutions
+// and matrix products take bfloat16 copies of their float32 inputs and weights (cached for the
+// scope; the cache is cleared when the outermost scope ends, so each step re-casts the updated
+// weights). Autograd records the casts, so gradients reach the float32 master weights.
+class AutocastBf16Scope {
+ public:
+  explicit AutocastBf16Scope(bool cuda)
+      : cuda_(cuda),
+        was_enabled_(cuda ? at::autocast::is_enabled() : at::autocast::is_cpu_enabled()),
+        previous_dtype_(cuda ? at::autocast::get_autocast_gpu_dtype()
+                             : at::autocast::get_autocast_cpu_dtype()) {
+    if (cuda_) {
+      at::autocast::set_autocast_gpu_dtype(at::kBFloat16);
+      at::autocast::set_enabled(true);
+    } else {
+      at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
+      at::autocast::set_cpu_enabled(true);
+    }
+    at::autocast::increment_nesting();
+  }
+  ~AutocastBf16Scope() {
+    if (at::autocast::decrement_nesting() == 0) at::autocast::clear_cache();
+    if (cuda_) {
+      at::autocast::set_enabled(was_enabled_);
+      at::autocast::set_autocast_gpu_dtype(previous_dtype_);
+    } else {
+      at::autocast::set_cpu_enabled(was_enabled_);
+      at::autocast::set_autocast_cpu_dtype(previous_dtype_);
+    }
+  }
+  AutocastBf16Scope(const AutocastBf16Scope&) = delete;
+  AutocastBf16Scope& operator=(const AutocastBf16Scope&) = delete;
+
+ private:
+  const bool cuda_;
+  const bool was_enabled_;
+  const at::ScalarType previous_dtype_;
+};
 
 std::string ShapeString(const torch::Tensor& t) {
   return absl::StrCat("[", absl::StrJoin(t.sizes().vec(), ", "), "]");
@@ -208,6 +249,21 @@ DescriptorNetImpl::DescriptorNetImpl(const ModelConfig& config) : config_(config
               .view({1, 3, 1, 1});
   std_ = torch::tensor(std::vector<float>(config.image_std.begin(), config.image_std.end()))
              .view({1, 3, 1, 1});
+  SetPrecision(config.precision);
+}
+
+void DescriptorNetImpl::SetPrecision(Precision precision) {
+  config_.precision = EffectivePrecision(precision, config_.device);
+  bf16_ = config_.precision == Precision::kBf16;
+  // Channels-last in both precisions: oneDNN's convolutions then run without reordering
+  // activations (measured, issue 28: fp32 NCHW -> channels-last ~1.4x on the cpu-default
+  // training step; the image batch from NormalizeImages is already NHWC in memory).
+  torch::NoGradGuard no_grad;
+  for (torch::Tensor& parameter : parameters(/*recurse=*/true)) {
+    if (parameter.dim() == 4 && !parameter.is_contiguous(at::MemoryFormat::ChannelsLast)) {
+      parameter.set_data(parameter.data().contiguous(at::MemoryFormat::ChannelsLast));
+    }
+  }
 }
 
 torch::nn::Sequential DescriptorNetImpl::MakeLayer(int64_t in_planes, int64_t planes, int blocks,
@@ -253,8 +309,16 @@ torch::Tensor DescriptorNetImpl::ForwardCoarse(torch::Tensor images) {
 torch::Tensor DescriptorNetImpl::forward(torch::Tensor images) {
   const int64_t height = images.size(2);
   const int64_t width = images.size(3);
+  const torch::Tensor input = images.contiguous(at::MemoryFormat::ChannelsLast);
+  torch::Tensor coarse;
+  if (bf16_) {
+    AutocastBf16Scope autocast(images.is_cuda());
+    coarse = ForwardCoarse(input);
+  } else {
+    coarse = ForwardCoarse(input);
+  }
   torch::Tensor descriptors =
-      F::interpolate(ForwardCoarse(images), F::InterpolateFuncOptions()
+      F::interpolate(coarse.to(torch::kFloat), F::InterpolateFuncOptions()
                                                 .size(std::vector<int64_t>{height, width})
                                                 .mode(torch::kBilinear)
                                                 .align_corners(true));

@@ -54,8 +54,17 @@ class DescriptorNetImpl : public torch::nn::Module {
   /// Torch's global RNG.
   explicit DescriptorNetImpl(const ModelConfig& config);
 
-  /// images: N x 3 x H x W float, already normalised (NormalizeImages). Returns N x D x H x W.
+  /// images: N x 3 x H x W float, already normalised (NormalizeImages). Returns N x D x H x W
+  /// float32 whatever the precision (under kBf16 the trunk, decoder and head run in bfloat16
+  /// autocast; the upsampling and unit-length scaling run in float32).
   torch::Tensor forward(torch::Tensor images);
+
+  /// Switches the arithmetic (see model::Precision): EffectivePrecision(precision,
+  /// config().device) becomes config().precision. Also converts every 4-D parameter to
+  /// channels-last memory, which both precisions use (in place: the parameter objects, and an
+  /// optimizer holding them, stay valid). Call before training starts or between steps, not
+  /// during a forward pass. The constructor calls it with config.precision.
+  void SetPrecision(Precision precision);
 
   /// The stride-8 head output before upsampling: N x D x ceil(H/8) x ceil(W/8) (for the
   /// usual sizes). forward() = Upsample(ForwardCoarse(x)) (+ unit-length scaling).
@@ -71,6 +80,7 @@ class DescriptorNetImpl : public torch::nn::Module {
                                   int64_t dilation, int64_t first_block_dilation);
 
   ModelConfig config_;
+  bool bf16_ = false;  // config_.precision == kBf16, cached for forward()
   torch::nn::Conv2d conv1_{nullptr};
   torch::nn::BatchNorm2d bn1_{nullptr};
   torch::nn::Sequential layer1_{nullptr}, layer2_{nullptr}, layer3_{nullptr}, layer4_{nullptr};

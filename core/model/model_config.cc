@@ -1,6 +1,10 @@
 #include "core/model/model_config.h"
 
 #include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <mutex>
+#include <sstream>
 
 #include "absl/strings/match.h"
 #include "absl/strings/numbers.h"
@@ -51,6 +55,46 @@ absl::StatusOr<DilationScheme> ParseDilationScheme(const std::string& name) {
   if (name == "torchvision") return DilationScheme::kTorchvision;
   return absl::InvalidArgumentError(
       absl::StrCat("unknown dilation scheme \"", name, "\" (expected every_block or torchvision)"));
+}
+
+std::string PrecisionName(Precision precision) {
+  return precision == Precision::kBf16 ? "bf16" : "fp32";
+}
+
+absl::StatusOr<Precision> ParsePrecision(const std::string& name) {
+  if (name == "fp32") return Precision::kFp32;
+  if (name == "bf16") return Precision::kBf16;
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown precision \"", name, "\" (expected fp32 or bf16)"));
+}
+
+bool CpuSupportsBf16() {
+  static const bool supported = [] {
+    std::ifstream cpuinfo("/proc/cpuinfo");
+    std::string line;
+    while (std::getline(cpuinfo, line)) {
+      if (line.rfind("flags", 0) != 0) continue;
+      std::istringstream words(line);
+      std::string word;
+      while (words >> word) {
+        if (word == "avx512_bf16" || word == "amx_bf16") return true;
+      }
+      return false;  // the first processor's flags speak for all
+    }
+    return false;
+  }();
+  return supported;
+}
+
+Precision EffectivePrecision(Precision requested, const std::string& device) {
+  if (requested != Precision::kBf16 || device != "cpu" || CpuSupportsBf16()) return requested;
+  static std::once_flag logged;
+  std::call_once(logged, [] {
+    std::fprintf(stderr,
+                 "precision bf16 requested, but this CPU has neither avx512_bf16 nor amx_bf16 "
+                 "(/proc/cpuinfo): running in fp32\n");
+  });
+  return Precision::kFp32;
 }
 
 absl::Status ValidateDeviceName(const std::string& device) {

@@ -45,6 +45,26 @@ enum class Decoder { kDilated8, kFpn };
 std::string DecoderName(Decoder decoder);
 absl::StatusOr<Decoder> ParseDecoder(const std::string& name);
 
+/// Arithmetic of the network's convolutions and matrix products (a runtime choice, like the
+/// device; weight files always hold float32).
+/// - kFp32: float32 everywhere.
+/// - kBf16: mixed precision. Convolutions and matrix products run in bfloat16 (LibTorch CPU
+///   autocast; oneDNN's AVX512_BF16 / AMX kernels), with channels-last weights and activations;
+///   master weights, optimizer state, BatchNorm statistics, the loss and the returned descriptors
+///   stay float32. Needs a CPU with avx512_bf16 or amx_bf16 (EffectivePrecision falls back to
+///   kFp32 with a log line otherwise); on CUDA devices it is the same autocast on the GPU.
+enum class Precision { kFp32, kBf16 };
+std::string PrecisionName(Precision precision);  ///< "fp32" / "bf16"
+absl::StatusOr<Precision> ParsePrecision(const std::string& name);
+
+/// True when this CPU has native bfloat16 dot products (the avx512_bf16 or amx_bf16 flag in
+/// /proc/cpuinfo). Read once and cached; thread-safe.
+bool CpuSupportsBf16();
+
+/// `requested`, or kFp32 when it is kBf16 on a "cpu" device whose CPU lacks bf16 support (then
+/// it writes one line to stderr saying so, once per process).
+Precision EffectivePrecision(Precision requested, const std::string& device);
+
 std::string BackboneName(Backbone backbone);
 absl::StatusOr<Backbone> ParseBackbone(const std::string& name);
 std::string DilationSchemeName(DilationScheme scheme);
@@ -70,6 +90,10 @@ struct ModelConfig {
   /// "cuda:N". CUDA needs a CUDA build of LibTorch and a visible GPU (README, "GPU builds");
   /// weight files are written from CPU copies, so they load on any device.
   std::string device = "cpu";
+  /// Arithmetic of the forward and backward pass (see Precision; a runtime choice, not stored
+  /// in weight files). Default measured in docs/results.md (issue 28): bf16 runs the
+  /// cpu-default training step ~2x faster here.
+  Precision precision = Precision::kBf16;
 };
 
 /// OK, or INVALID_ARGUMENT naming the bad field and value.

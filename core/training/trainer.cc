@@ -1,6 +1,5 @@
 #include "core/training/trainer.h"
 
-#include <malloc.h>
 #include <torch/torch.h>
 
 #include <algorithm>
@@ -13,6 +12,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include "core/common/allocator_policy.h"
 #include "core/common/status_macros.h"
 #include "core/model/descriptor_net.h"
 #include "core/training/canonical_frame.h"
@@ -490,7 +490,7 @@ std::string ConfigYaml(const TrainerOptions& o, int steps_done) {
   for (const auto& s : o.scenes) absl::StrAppend(&scenes, "  - ", s.string(), "\n");
   return absl::StrFormat(
       "backbone: %s\ndecoder: %s\ndescriptor_dim: %d\nnormalize_descriptors: %s\nimage_width: %d\n"
-      "image_height: %d\nloss: %s\nhard_negative_scaling: %s\nmasked_margin: %g\n"
+      "image_height: %d\nprecision: %s\nloss: %s\nhard_negative_scaling: %s\nmasked_margin: %g\n"
       "background_margin: %g\ntemperature: %g\nsteps: %d\npairs_per_step: %d\n"
       "learning_rate: %g\nmatches_per_pair: %d\nmasked_nonmatches: %d\n"
       "background_nonmatches: %d\nsample_matches_on_mask: %s\ncross_object_probability: %g\n"
@@ -500,7 +500,9 @@ std::string ConfigYaml(const TrainerOptions& o, int steps_done) {
       model::BackboneName(o.model.backbone), model::DecoderName(o.model.decoder),
       o.model.descriptor_dim,
       o.model.normalize_descriptors ? "true" : "false", o.dataset.image_width,
-      o.dataset.image_height, o.loss.type, o.loss.hard_negative_scaling ? "true" : "false",
+      o.dataset.image_height,
+      model::PrecisionName(model::EffectivePrecision(o.model.precision, o.model.device)),
+      o.loss.type, o.loss.hard_negative_scaling ? "true" : "false",
       o.loss.masked_margin, o.loss.background_margin, o.loss.temperature, steps_done,
       o.pairs_per_step, o.learning_rate, o.matches_per_pair, o.masked_nonmatches,
       o.background_nonmatches, o.sample_matches_on_mask ? "true" : "false",
@@ -588,8 +590,7 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
   DON_RETURN_IF_ERROR(ValidateTrainerOptions(o));
   DON_ASSIGN_OR_RETURN(const torch::Device device, model::ResolveDevice(o.model.device));
   // Fresh memory is expensive on this VM (first touch ~11 us per page): keep freed memory.
-  mallopt(M_MMAP_MAX, 0);
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  common::UseCachingMallocPolicy();
   torch::set_num_threads(std::max(1, o.num_threads));
   DON_ASSIGN_OR_RETURN(std::unique_ptr<TrainingDataset> dataset,
                        TrainingDataset::Open(o.scenes, o.dataset));
@@ -644,6 +645,10 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
     } else {
       net = model::DescriptorNet(o.model);
     }
+    // The run's precision (not stored in weight files): bf16 autocast + channels-last weights,
+    // or fp32; float32 master weights and optimizer state either way. Before the optimiser, so
+    // that it holds the converted parameters.
+    net->SetPrecision(o.model.precision);
     net->train();
     net->to(device);  // before the optimiser, so that its state lives on the device too
     torch::optim::Adam optimizer(

@@ -173,6 +173,56 @@ TEST(DescriptorModelTest, DeviceOptionIsCheckedAndCudaNeedsAGpu) {
             absl::StatusCode::kInvalidArgument);
 }
 
+TEST(ModelConfigTest, PrecisionNamesAndFallback) {
+  EXPECT_EQ(ParsePrecision("bf16").value(), Precision::kBf16);
+  EXPECT_EQ(ParsePrecision(PrecisionName(Precision::kFp32)).value(), Precision::kFp32);
+  EXPECT_EQ(ParsePrecision("fp16").status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(EffectivePrecision(Precision::kFp32, "cpu"), Precision::kFp32);
+  EXPECT_EQ(EffectivePrecision(Precision::kBf16, "cpu"),
+            CpuSupportsBf16() ? Precision::kBf16 : Precision::kFp32);
+}
+
+// bf16 runs the network in bfloat16 (8 significant bits) but returns float32 descriptors close
+// to fp32's; both load the same float32 weight file.
+TEST(DescriptorModelTest, Bf16DescriptorsAreFloatAndCloseToFp32) {
+  for (Decoder decoder : {Decoder::kDilated8, Decoder::kFpn}) {
+    ModelConfig config = TinyConfig();
+    config.decoder = decoder;
+    config.fpn_channels = 16;
+    config.descriptor_dim = 8;
+    config.normalize_descriptors = true;
+    config.precision = Precision::kFp32;
+    auto fp32 = DescriptorModel::Create(config);
+    ASSERT_TRUE(fp32.ok()) << fp32.status();
+    EXPECT_EQ((*fp32)->config().precision, Precision::kFp32);
+    const std::string path = TempPath("descriptor_model_test_bf16.pt");
+    ASSERT_TRUE((*fp32)->Save(path).ok());
+    auto bf16 = DescriptorModel::Load(path, 2, "cpu", Precision::kBf16);
+    ASSERT_TRUE(bf16.ok()) << bf16.status();
+    EXPECT_EQ((*bf16)->config().precision, EffectivePrecision(Precision::kBf16, "cpu"));
+    const cv::Mat image = RandomImage(64, 48, 11);
+    const cv::Mat a = (*fp32)->Compute(image).value();
+    const cv::Mat b = (*bf16)->Compute(image).value();
+    ASSERT_EQ(b.type(), CV_32FC(8));
+    // Unit descriptors: the mean cosine between the two precisions' descriptors.
+    double cosine = 0;
+    for (int v = 0; v < a.rows; ++v) {
+      for (int u = 0; u < a.cols; ++u) {
+        const std::vector<float> x = DescriptorAt(a, u, v).value(), y = DescriptorAt(b, u, v).value();
+        for (int d = 0; d < 8; ++d) cosine += x[d] * y[d];
+      }
+    }
+    cosine /= a.rows * a.cols;
+    EXPECT_GT(cosine, 0.98) << DecoderName(decoder);
+    // Saving a bf16 model writes the same float32 weights.
+    ASSERT_TRUE((*bf16)->Save(path).ok());
+    auto reloaded = DescriptorModel::Load(path, 2, "cpu", Precision::kFp32);
+    ASSERT_TRUE(reloaded.ok()) << reloaded.status();
+    EXPECT_EQ(MaxAbsDifference(a, (*reloaded)->Compute(image).value()), 0.0);
+    std::remove(path.c_str());
+  }
+}
+
 TEST(ModelConfigTest, NamesRoundTrip) {
   EXPECT_EQ(ParseBackbone(BackboneName(Backbone::kResNet34)).value(), Backbone::kResNet34);
   EXPECT_EQ(ParseBackbone("resnet18").value(), Backbone::kResNet18);

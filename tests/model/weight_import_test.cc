@@ -110,7 +110,8 @@ class WeightImportTest : public ::testing::Test {
 
   // Loads `name`.pt in C++, runs it on the shared image and compares with `name`.f32.
   void ExpectCppMatchesPython(const std::string& name, int expected_dim) {
-    auto model = DescriptorModel::Load(*dir_ + "/" + name + ".pt", 2);
+    // fp32: the comparison with PyTorch's float32 forward pass is to 1e-4.
+    auto model = DescriptorModel::Load(*dir_ + "/" + name + ".pt", 2, "cpu", Precision::kFp32);
     ASSERT_TRUE(model.ok()) << model.status();
     ASSERT_EQ((*model)->descriptor_dim(), expected_dim);
     const std::vector<char> pixels = ReadBytes(*dir_ + "/image.u8");

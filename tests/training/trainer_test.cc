@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 
 #include "core/model/descriptor_model.h"
 #include "core/training/loss.h"
@@ -159,6 +160,49 @@ TEST_F(TrainerTest, TrainsWritesModelAndResumesFromCheckpoint) {
   ASSERT_TRUE(resumed.ok()) << resumed.status();
   EXPECT_EQ(resumed->resumed_from_step, 6);
   EXPECT_EQ(resumed->steps, 8);
+}
+
+// Quality of mixed precision (issue 28, done-when 3, the fast version): the same short
+// fixed-seed run of the cpu-default network and loss in fp32 and in bf16 reaches a similar loss.
+TEST_F(TrainerTest, Bf16TrainsToTheLossOfFp32) {
+  if (!model::CpuSupportsBf16()) GTEST_SKIP() << "this CPU has no bf16 (it would run fp32)";
+  std::vector<double> final_losses;
+  for (model::Precision precision : {model::Precision::kFp32, model::Precision::kBf16}) {
+    TrainerOptions o = TinyOptions(std::string("precision_") + model::PrecisionName(precision));
+    o.model.decoder = model::Decoder::kFpn;
+    o.model.fpn_channels = 16;
+    o.model.descriptor_dim = 8;
+    o.model.normalize_descriptors = true;
+    o.model.precision = precision;
+    o.loss.type = "ntxent";
+    o.loss.temperature = 0.07;
+    o.loss.local_negatives = 0;
+    o.loss.exclusion_radius_px = 3.0;
+    o.masked_nonmatches = 128;
+    o.background_nonmatches = 64;
+    o.learning_rate = 1e-3;
+    o.steps = 16;
+    o.checkpoint_every = 100;
+    std::vector<double> losses;
+    auto result = Train(o, [&](const TrainingProgress& p) {
+      losses.push_back(p.loss);
+      return true;
+    });
+    ASSERT_TRUE(result.ok()) << result.status();
+    ASSERT_EQ(losses.size(), 16u);
+    // The mean of the last 4 steps (one step's loss is noisy), and it learned something.
+    double last = 0;
+    for (size_t i = losses.size() - 4; i < losses.size(); ++i) last += losses[i] / 4;
+    EXPECT_LT(last, losses[0]) << model::PrecisionName(precision);
+    final_losses.push_back(last);
+    std::ifstream config(o.output_dir / "config.yaml");
+    std::stringstream text;
+    text << config.rdbuf();
+    EXPECT_NE(text.str().find(std::string("precision: ") + model::PrecisionName(precision)),
+              std::string::npos);
+  }
+  EXPECT_NEAR(final_losses[1], final_losses[0], 0.1 * final_losses[0])
+      << "fp32 " << final_losses[0] << ", bf16 " << final_losses[1];
 }
 
 TEST_F(TrainerTest, SyntheticWarpedPairsAndColourJitterTrain) {
