@@ -105,9 +105,16 @@ absl::Status TrainFromFlags(const Flags& flags) {
   bar.Finish();
   std::printf("model: %s (%d steps, resumed from %d, %.1f s)\n", result.model_path.c_str(),
               result.steps, result.resumed_from_step, result.seconds);
-  std::printf("RESULT steps=%d seconds=%.1f final_loss=%.5f seconds_per_step=%.3f\n",
+  const double stepped = result.data_seconds + result.network_seconds + result.loss_seconds;
+  std::printf("RESULT steps=%d seconds=%.1f final_loss=%.5f seconds_per_step=%.3f "
+              "precision=%s data_fraction=%.3f loss_fraction=%.3f network_fraction=%.3f\n",
               result.steps, result.seconds, result.final_loss,
-              result.seconds / std::max(1, result.steps - result.resumed_from_step));
+              result.seconds / std::max(1, result.steps - result.resumed_from_step),
+              model::PrecisionName(model::EffectivePrecision(o.model.precision, o.model.device))
+                  .c_str(),
+              result.data_seconds / std::max(1e-9, stepped),
+              result.loss_seconds / std::max(1e-9, stepped),
+              result.network_seconds / std::max(1e-9, stepped));
   return absl::OkStatus();
 }
 

@@ -1,5 +1,9 @@
 #include "core/training/loss.h"
 
+#include <cmath>
+#include <utility>
+#include <vector>
+
 #include "absl/strings/str_cat.h"
 
 namespace don::training {
@@ -17,9 +21,14 @@ absl::StatusOr<LossType> ParseLossType(const std::string& name) {
 
 namespace {
 
-// Rows of a (D x H x W) descriptor image at flat pixel indices -> N x D.
+// Rows of a (D x H x W) descriptor image at flat pixel indices -> N x D. Reads the image in its
+// own memory layout without a copy: pixel-major (channels-last network output, stride 1 along D)
+// or channel-major (contiguous D x H x W).
 torch::Tensor Gather(const torch::Tensor& descriptors, const torch::Tensor& flat) {
   const int64_t dim = descriptors.size(0);
+  if (descriptors.stride(0) == 1 && dim > 1) {
+    return descriptors.permute({1, 2, 0}).reshape({-1, dim}).index_select(0, flat);
+  }
   return descriptors.reshape({dim, -1}).index_select(1, flat).t();
 }
 
@@ -90,6 +99,62 @@ LossTerms ContrastiveLoss(const torch::Tensor& da, const torch::Tensor& db,
   return terms;
 }
 
+// Flat pixel indices (int64) -> pixel coordinates (u, v) as float vectors.
+std::pair<torch::Tensor, torch::Tensor> PixelCoordinates(const torch::Tensor& flat, int64_t width) {
+  const torch::Tensor as_float = flat.to(torch::kFloat);
+  const torch::Tensor v = (as_float / static_cast<float>(width)).floor_();
+  return {as_float - v * static_cast<float>(width), v};
+}
+
+// Row-wise unit length (N x D), as F::normalize(p=2, eps=1e-12).
+torch::Tensor UnitRows(const torch::Tensor& x) {
+  return x / x.norm(2, 1, true).clamp_min(1e-12);
+}
+
+// The (match, pool pixel) pairs closer than the exclusion radius: with a pool of P pixels
+// spread over the image, each match has only a few pool pixels within a few pixels of its
+// true match, so they are found by looking up each match's neighbourhood in a pixel -> pool
+// entries map (O(N r^2 + P + H W)) instead of comparing all N x P pairs. Returns the flat
+// indices i * P + j. Indices must be CPU int64 tensors.
+std::vector<int64_t> ExcludedPairs(const torch::Tensor& matches_b, const torch::Tensor& pool,
+                                   int64_t width, int64_t height, double radius_px) {
+  std::vector<int64_t> excluded;
+  if (radius_px < 0) return excluded;
+  const int64_t pixels = width * height, p_count = pool.size(0), n = matches_b.size(0);
+  const int64_t* pool_data = pool.data_ptr<int64_t>();
+  const int64_t* match_data = matches_b.data_ptr<int64_t>();
+  std::vector<int32_t> head(static_cast<size_t>(pixels), -1), next(static_cast<size_t>(p_count));
+  for (int64_t j = 0; j < p_count; ++j) {  // pool entries of each pixel (the pool may repeat)
+    next[j] = head[pool_data[j]];
+    head[pool_data[j]] = static_cast<int32_t>(j);
+  }
+  const int64_t reach = static_cast<int64_t>(std::floor(radius_px));
+  const double radius_squared = radius_px * radius_px;
+  for (int64_t i = 0; i < n; ++i) {
+    const int64_t u = match_data[i] % width, v = match_data[i] / width;
+    for (int64_t dv = -reach; dv <= reach; ++dv) {
+      if (v + dv < 0 || v + dv >= height) continue;
+      for (int64_t du = -reach; du <= reach; ++du) {
+        if (u + du < 0 || u + du >= width) continue;
+        if (static_cast<double>(du * du + dv * dv) > radius_squared) continue;
+        for (int32_t j = head[(v + dv) * width + u + du]; j >= 0; j = next[j]) {
+          excluded.push_back(i * p_count + j);
+        }
+      }
+    }
+  }
+  return excluded;
+}
+
+// Pixelwise NT-Xent: loss_i = -s_i0 + log(exp(s_i0) + sum_j exp(s_ij)) over the valid
+// negatives j, s = a.b / T (= cross entropy with the true match as the target class).
+// Cost notes (the cpu-default preset's loss was 23-30% of a training step, issue 28): the N x P
+// pool logits are the only large tensor, and they are touched by few passes: 1/T is folded
+// into the N x D queries, excluded (match, pool pixel) pairs are found sparsely and set to
+// -1e9 in place, the true match joins through logaddexp (no N x (1 + P) concatenation), and
+// the logged statistics are computed without autograd and read back in one copy. Only the
+// gathered rows are normalised, not whole images (for unit descriptors a no-op up to
+// rounding; it keeps the loss correct for networks without unit scaling).
 LossTerms NtXentLoss(const torch::Tensor& da, const torch::Tensor& db, const PairSupervision& s,
                      const LossOptions& o) {
   LossTerms terms;
@@ -100,64 +165,88 @@ LossTerms NtXentLoss(const torch::Tensor& da, const torch::Tensor& db, const Pai
     matches_a = matches_a.index_select(0, keep);
     matches_b = matches_b.index_select(0, keep);
   }
-  terms.matches = matches_a.size(0);
-  if (terms.matches == 0) {
+  const int64_t n = matches_a.size(0);
+  terms.matches = n;
+  if (n == 0) {
     terms.total = (da.sum() + db.sum()) * 0.0;
     return terms;
   }
   const int64_t dim = da.size(0), height = db.size(1), width = db.size(2);
-  namespace F = torch::nn::functional;
-  const torch::Tensor fa = F::normalize(da.reshape({dim, -1}), F::NormalizeFuncOptions().dim(0));
-  const torch::Tensor fb = F::normalize(db.reshape({dim, -1}), F::NormalizeFuncOptions().dim(0));
-  const torch::Tensor qa = fa.index_select(1, matches_a).t();  // N x D
-  const torch::Tensor positive = (qa * fb.index_select(1, matches_b).t()).sum(1, true);  // N x 1
-  const torch::Tensor b_u = matches_b.remainder(width), b_v = matches_b.div(width, "floor");
-  std::vector<torch::Tensor> logits = {positive};
-  std::vector<torch::Tensor> valid = {torch::ones_like(positive, torch::kBool)};
-  // Local negatives: random pixels at 2..radius px from the true match.
-  if (o.local_negatives > 0) {
-    const int64_t n = matches_b.size(0), k = o.local_negatives;
+  const float exclusion_squared =
+      static_cast<float>(o.exclusion_radius_px * o.exclusion_radius_px);
+
+  // Everything gathered from B in one index_select: true matches, local negatives, the pool.
+  std::vector<torch::Tensor> b_indices = {matches_b};
+  torch::Tensor local_valid;
+  const int64_t k = o.local_negatives;
+  if (k > 0) {
+    // Local negatives: random pixels at 2..radius px from the true match.
+    const auto [b_u, b_v] = PixelCoordinates(matches_b, width);
     const torch::Tensor radius =
-        torch::rand({n, k}).to(fb.device()) * (o.local_radius_px - 2.0) + 2.0;
-    const torch::Tensor angle = torch::rand({n, k}).to(fb.device()) * (2.0 * M_PI);
-    const torch::Tensor u = (b_u.unsqueeze(1).to(torch::kFloat) + radius * angle.cos())
-                                .round().clamp(0, width - 1).to(torch::kInt64);
-    const torch::Tensor v = (b_v.unsqueeze(1).to(torch::kFloat) + radius * angle.sin())
-                                .round().clamp(0, height - 1).to(torch::kInt64);
-    const torch::Tensor flat = (v * width + u).reshape({-1});
-    const torch::Tensor local = fb.index_select(1, flat).t().reshape({n, k, dim});
-    logits.push_back((local * qa.unsqueeze(1)).sum(2));  // N x K
-    const torch::Tensor gap = ((u - b_u.unsqueeze(1)).pow(2) + (v - b_v.unsqueeze(1)).pow(2))
-                                  .to(torch::kFloat);
-    valid.push_back(gap > o.exclusion_radius_px * o.exclusion_radius_px);
+        torch::rand({n, k}, b_u.options()) * (o.local_radius_px - 2.0) + 2.0;
+    const torch::Tensor angle = torch::rand({n, k}, b_u.options()) * (2.0 * M_PI);
+    const torch::Tensor u = (b_u.unsqueeze(1) + radius * angle.cos()).round().clamp(0, width - 1);
+    const torch::Tensor v = (b_v.unsqueeze(1) + radius * angle.sin()).round().clamp(0, height - 1);
+    b_indices.push_back((v * width + u).to(torch::kInt64).reshape({-1}));
+    local_valid =
+        ((u - b_u.unsqueeze(1)).square() + (v - b_v.unsqueeze(1)).square()).gt(exclusion_squared);
   }
-  // Pool negatives (masked and background pixels of B), by one matrix product.
   std::vector<torch::Tensor> pools;
   for (const torch::Tensor& p : {s.masked_pool_b, s.background_pool_b}) {
     if (p.defined() && p.numel() > 0) pools.push_back(p);
   }
-  if (!pools.empty()) {
-    const torch::Tensor pool = torch::cat(pools);
-    logits.push_back(torch::mm(qa, fb.index_select(1, pool)));  // N x P
-    const torch::Tensor pool_u = pool.remainder(width), pool_v = pool.div(width, "floor");
-    const torch::Tensor gap = ((pool_u.unsqueeze(0) - b_u.unsqueeze(1)).pow(2) +
-                               (pool_v.unsqueeze(0) - b_v.unsqueeze(1)).pow(2))
-                                  .to(torch::kFloat);
-    valid.push_back(gap > o.exclusion_radius_px * o.exclusion_radius_px);
+  const torch::Tensor pool = pools.empty() ? torch::Tensor() : torch::cat(pools);
+  if (pool.defined()) b_indices.push_back(pool);
+
+  // Queries scaled by 1/T, so that every logit below is already divided by the temperature.
+  const torch::Tensor qa = UnitRows(Gather(da, matches_a)) * (1.0 / o.temperature);  // N x D
+  const torch::Tensor gathered_b = UnitRows(Gather(db, torch::cat(b_indices)));  // (N+NK+P) x D
+  const torch::Tensor positive = (qa * gathered_b.slice(0, 0, n)).sum(1);         // N
+  std::vector<torch::Tensor> negatives;
+  int64_t valid_count = 0;
+  if (k > 0) {
+    const torch::Tensor local = gathered_b.slice(0, n, n + n * k).reshape({n, k, dim});
+    negatives.push_back((local * qa.unsqueeze(1)).sum(2).masked_fill(local_valid.logical_not(),
+                                                                      -1e9));  // N x K
+    valid_count += local_valid.sum().item<int64_t>();
   }
-  const torch::Tensor all_valid = torch::cat(valid, 1);
-  const torch::Tensor scores = torch::cat(logits, 1);
-  const torch::Tensor masked =
-      (scores / o.temperature).masked_fill(all_valid.logical_not(), -1e9);
-  const torch::Tensor target = torch::zeros({terms.matches}, matches_a.options());
-  terms.total = F::cross_entropy(masked, target);
-  terms.match = terms.total.item<double>();
-  // "Hard negatives" here: negatives scoring above the true match.
-  const torch::Tensor negatives = scores.slice(1, 1);
-  const torch::Tensor negatives_valid = all_valid.slice(1, 1);
-  const int64_t count = negatives_valid.sum().item<int64_t>();
-  terms.hard_negative_rate =
-      count > 0 ? ((negatives > positive) & negatives_valid).sum().item<double>() / count : 0.0;
+  if (pool.defined()) {
+    torch::Tensor pool_logits = torch::mm(qa, gathered_b.slice(0, n + n * k).t());  // N x P
+    const std::vector<int64_t> excluded =
+        ExcludedPairs(matches_b.to(torch::kCPU), pool.to(torch::kCPU), width, height,
+                      o.exclusion_radius_px);
+    if (!excluded.empty()) {
+      const torch::Tensor flat =
+          torch::from_blob(const_cast<int64_t*>(excluded.data()),
+                           {static_cast<int64_t>(excluded.size())}, torch::kInt64)
+              .to(pool_logits.device(), /*non_blocking=*/false, /*copy=*/true);  // owned: the
+                                                 // backward of index_fill_ keeps the indices
+      // In place on the product's output (its backward needs only its inputs); the gradient
+      // of the overwritten entries is zero.
+      pool_logits.view({-1}).index_fill_(0, flat, -1e9);
+    }
+    valid_count += n * pool.size(0) - static_cast<int64_t>(excluded.size());
+    negatives.push_back(pool_logits);
+  }
+  if (negatives.empty()) {
+    terms.total = positive.sum() * 0.0;
+    return terms;
+  }
+  const torch::Tensor all_negatives =
+      negatives.size() == 1 ? negatives[0] : torch::cat(negatives, 1);  // N x (K + P)
+  terms.total =
+      (torch::logaddexp(positive, torch::logsumexp(all_negatives, 1)) - positive).mean();
+  // Logged statistics, without autograd, read back in one copy: the loss and the fraction of
+  // valid negatives that score above the true match ("hard negatives" here; excluded ones are
+  // at -1e9 and never count).
+  torch::NoGradGuard no_grad;
+  const torch::Tensor hard =
+      all_negatives.detach().gt(positive.detach().unsqueeze(1)).sum().to(torch::kFloat);
+  const torch::Tensor stats =
+      torch::stack({terms.total.detach().to(torch::kFloat), hard}).to(torch::kCPU);
+  const float* values = stats.data_ptr<float>();
+  terms.match = values[0];
+  terms.hard_negative_rate = valid_count > 0 ? values[1] / valid_count : 0.0;
   return terms;
 }
 

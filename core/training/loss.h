@@ -20,7 +20,12 @@
 //    around b_i, which teach the peak to be sharp where the best-match search needs it. It
 //    optimises the best-match search used at test time, with no margins. (A softmax over all
 //    H x W pixels is the exact version; at 320x240 it costs ~6 s per step here, mostly fresh
-//    memory for the N x H x W logits, so negatives are sampled.)
+//    memory for the N x H x W logits, so negatives are sampled.) The exclusion radius is applied
+//    sparsely (the few pool pixels near each true match), and the N x P pool logits pass through
+//    few elementwise kernels (loss.cc; bench/loss_bench measures it in the cpu-default preset).
+//
+// Descriptor images may be in either memory layout (contiguous D x H x W, or the network's
+// channels-last output, a D x H x W view of H x W x D memory); rows are gathered without copies.
 
 #include <torch/torch.h>
 

@@ -671,14 +671,18 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
       for (auto& group : optimizer.param_groups())
         static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
 
+      const auto data_start = std::chrono::steady_clock::now();
       std::vector<PreparedPair> pairs;
       for (int p = 0; p < o.pairs_per_step; ++p) {
         DON_ASSIGN_OR_RETURN(PreparedPair pair, PreparePair(*dataset, o, canonical.frames, &rng));
         pairs.push_back(std::move(pair));
       }
-      const torch::Tensor images = net->NormalizeImages(BatchImages(pairs).to(device));
+      const torch::Tensor batch = BatchImages(pairs).to(device);
+      const auto network_start = std::chrono::steady_clock::now();
+      const torch::Tensor images = net->NormalizeImages(batch);
       // (The 180-degree rotations were applied to the images and indices in PreparePair.)
       const torch::Tensor descriptors = net->forward(images);
+      const auto loss_start = std::chrono::steady_clock::now();
       torch::Tensor total = torch::zeros({}, descriptors.options());
       TrainingProgress report;
       for (size_t p = 0; p < pairs.size(); ++p) {
@@ -710,11 +714,18 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
         report.matches_per_pair += static_cast<double>(terms.matches) / pairs.size();
       }
       total = total / static_cast<double>(pairs.size());
+      const auto backward_start = std::chrono::steady_clock::now();
       optimizer.zero_grad();
       total.backward();
       optimizer.step();
       ++step;
       last_loss = total.item<double>();
+      const auto step_end = std::chrono::steady_clock::now();
+      using Seconds = std::chrono::duration<double>;
+      result.data_seconds += Seconds(network_start - data_start).count();
+      result.network_seconds +=
+          Seconds(loss_start - network_start).count() + Seconds(step_end - backward_start).count();
+      result.loss_seconds += Seconds(backward_start - loss_start).count();
 
       const double seconds =
           std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

@@ -110,6 +110,10 @@ struct TrainingResult {
   int resumed_from_step = 0;  ///< 0 when it started fresh
   double seconds = 0;
   double final_loss = 0;
+  /// Where the steps' wall-clock time went (this run's steps, checkpoints excluded): preparing
+  /// pairs (sampling, correspondences, augmentation, batching), the network (forward, backward
+  /// through it, optimizer step) and the loss (forward; its backward is inside the network's).
+  double data_seconds = 0, network_seconds = 0, loss_seconds = 0;
 };
 
 /// Called every step; return false to cancel (the run checkpoints and returns CANCELLED).

@@ -70,6 +70,64 @@ TEST(LossTest, NtXentPrefersTheTrueMatchAndHasGradients) {
   EXPECT_GT(da.grad().abs().sum().item<double>(), 0.0);
 }
 
+// The dense definition of the pixelwise NT-Xent (cross entropy over [true match, pool pixels] /
+// T, pool pixels within the exclusion radius of the true match masked out), for comparison.
+torch::Tensor DenseNtXent(const torch::Tensor& da, const torch::Tensor& db,
+                          const PairSupervision& s, const LossOptions& o, double* hard_rate) {
+  namespace F = torch::nn::functional;
+  const int64_t dim = da.size(0), width = db.size(2);
+  const torch::Tensor fa = F::normalize(da.reshape({dim, -1}), F::NormalizeFuncOptions().dim(0));
+  const torch::Tensor fb = F::normalize(db.reshape({dim, -1}), F::NormalizeFuncOptions().dim(0));
+  const torch::Tensor qa = fa.index_select(1, s.matches_a).t();
+  const torch::Tensor positive = (qa * fb.index_select(1, s.matches_b).t()).sum(1, true);
+  const torch::Tensor pool = torch::cat({s.masked_pool_b, s.background_pool_b});
+  const torch::Tensor negatives = torch::mm(qa, fb.index_select(1, pool));
+  const torch::Tensor du = pool.remainder(width).unsqueeze(0) - s.matches_b.remainder(width).unsqueeze(1);
+  const torch::Tensor dv = pool.div(width, "floor").unsqueeze(0) -
+                           s.matches_b.div(width, "floor").unsqueeze(1);
+  const torch::Tensor valid =
+      (du * du + dv * dv).to(torch::kFloat) > o.exclusion_radius_px * o.exclusion_radius_px;
+  const torch::Tensor logits = torch::cat(
+      {positive, negatives.masked_fill(valid.logical_not(), -1e9 * o.temperature)}, 1);
+  *hard_rate = ((negatives > positive) & valid).sum().item<double>() / valid.sum().item<double>();
+  return F::cross_entropy(logits / o.temperature,
+                          torch::zeros({s.matches_a.size(0)}, torch::kInt64));
+}
+
+TEST(LossTest, NtXentEqualsTheDenseDefinitionWithExclusionsInBothLayouts) {
+  torch::manual_seed(3);
+  const int64_t dim = 6, height = 12, width = 10, pixels = height * width;
+  PairSupervision s;
+  s.matches_a = torch::randint(pixels, {40}, torch::kInt64);
+  s.matches_b = torch::randint(pixels, {40}, torch::kInt64);
+  // Pools with repeated pixels and pixels next to true matches, so that exclusions occur.
+  s.masked_pool_b = torch::cat({torch::randint(pixels, {30}, torch::kInt64),
+                                s.matches_b.slice(0, 0, 5), (s.matches_b.slice(0, 5, 10) + 1) % pixels});
+  s.background_pool_b = torch::cat({torch::randint(pixels, {20}, torch::kInt64),
+                                    s.masked_pool_b.slice(0, 0, 4)});
+  LossOptions o;
+  o.type = LossType::kPixelwiseNtXent;
+  o.temperature = 0.07;
+  o.local_negatives = 0;
+  o.exclusion_radius_px = 2.0;
+  for (bool channels_last : {false, true}) {
+    const torch::Tensor base = torch::randn({2, dim, height, width});
+    const torch::Tensor batch =
+        channels_last ? base.contiguous(at::MemoryFormat::ChannelsLast) : base;
+    torch::Tensor fast_input = batch.clone().requires_grad_(true);
+    torch::Tensor dense_input = base.clone().requires_grad_(true);
+    const LossTerms terms = PairLoss(fast_input[0], fast_input[1], s, o);
+    double dense_hard = 0;
+    const torch::Tensor dense = DenseNtXent(dense_input[0], dense_input[1], s, o, &dense_hard);
+    EXPECT_NEAR(terms.total.item<double>(), dense.item<double>(), 1e-5) << channels_last;
+    EXPECT_NEAR(terms.match, dense.item<double>(), 1e-5);
+    EXPECT_NEAR(terms.hard_negative_rate, dense_hard, 1e-6);
+    terms.total.backward();
+    dense.backward();
+    EXPECT_LT((fast_input.grad() - dense_input.grad()).abs().max().item<double>(), 1e-5);
+  }
+}
+
 TEST(LossTest, CrossObjectMatchesHandComputedValuesAndPushesObjectsApart) {
   // D = 1: object pixels of A at 0 and 0.4, of B at 0.2 and 2.0; margin 0.5.
   const torch::Tensor da = torch::tensor({0.f, 0.4f, 9.f}).reshape({1, 1, 3});
