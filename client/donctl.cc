@@ -169,20 +169,23 @@ int RunDonctl(const std::vector<std::string>& args, std::ostream& out, std::ostr
     return kExitUsage;
   }
 
-  // The command: GROUP VERB, or GROUP alone for verb-less commands (`train`).
+  // The command: GROUP VERB, or GROUP alone for verb-less commands (`train`; a group may have
+  // both: `train presets`).
   const Command* command = nullptr;
+  const Command* verbless = nullptr;
   std::set<std::string> verbs;
   bool group_known = false;
   for (const Command& candidate : commands) {
     if (candidate.group != words[0]) continue;
     group_known = true;
     if (candidate.verb.empty()) {
-      command = &candidate;
-      break;
+      verbless = &candidate;
+      continue;
     }
     verbs.insert(candidate.verb);
     if (words.size() > 1 && candidate.verb == words[1]) command = &candidate;
   }
+  if (command == nullptr) command = verbless;
   if (command == nullptr) {
     if (!group_known) {
       err << "donctl: unknown command \"" << words[0] << "\"\n\n" << Usage(commands);

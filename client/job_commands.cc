@@ -105,6 +105,7 @@ int Train(Context& context, const ParsedArgs& args) {
                         "repeat --scene for several scenes; `donctl scenes list` shows them");
   }
   request.set_preset(args.String("preset"));
+  for (const std::string& label : args.All("scene-label")) request.add_scene_labels(label);
   v1::TrainingOverrides* o = request.mutable_overrides();
   o->set_steps(static_cast<int>(args.Int("steps", 0)));
   o->set_image_width(static_cast<int>(args.Int("image-width", 0)));
@@ -139,6 +140,57 @@ int Train(Context& context, const ParsedArgs& args) {
     }
   });
   return args.Bool("detach") ? kExitOk : JobExitCode(context, job);
+}
+
+int ListPresets(Context& context, const ParsedArgs&) {
+  auto stub = v1::TrainingService::NewStub(context.channel());
+  auto call = context.NewCall();
+  v1::ListTrainingPresetsResponse response;
+  grpc::Status status = stub->ListTrainingPresets(call.get(), {}, &response);
+  if (!status.ok()) return context.Fail(status);
+  google::protobuf::Value out;
+  auto& fields = *out.mutable_struct_value()->mutable_fields();
+  fields["default_preset"] = StringValue(response.default_preset());
+  auto* presets = fields["presets"].mutable_list_value();
+  for (const v1::TrainingPreset& p : response.presets()) {
+    google::protobuf::Value preset;
+    auto& f = *preset.mutable_struct_value()->mutable_fields();
+    f["name"] = StringValue(p.name());
+    f["description"] = StringValue(p.description());
+    f["backbone"] = StringValue(p.backbone());
+    f["decoder"] = StringValue(p.decoder());
+    f["descriptor_dim"] = NumberValue(p.descriptor_dim());
+    f["normalize_descriptors"] = BoolValue(p.normalize_descriptors());
+    f["image_width"] = NumberValue(p.image_width());
+    f["image_height"] = NumberValue(p.image_height());
+    f["loss"] = StringValue(p.loss());
+    f["steps"] = NumberValue(p.steps());
+    f["pairs_per_step"] = NumberValue(p.pairs_per_step());
+    f["learning_rate"] = NumberValue(p.learning_rate());
+    f["cross_object_probability"] = NumberValue(p.cross_object_probability());
+    f["synthetic_multi_object_probability"] =
+        NumberValue(p.synthetic_multi_object_probability());
+    f["cross_instance_probability"] = NumberValue(p.cross_instance_probability());
+    f["needs_scene_labels"] = BoolValue(p.needs_scene_labels());
+    *presets->add_values() = preset;
+  }
+  context.Emit(out, [&] {
+    Table table({"PRESET", "NETWORK", "SIZE", "D", "LOSS", "STEPS", "PAIRS", "LR", "LABELS"});
+    for (const v1::TrainingPreset& p : response.presets()) {
+      table.Add({p.name() == response.default_preset() ? p.name() + " (default)" : p.name(),
+                 absl::StrCat(p.backbone(), "+", p.decoder()),
+                 absl::StrCat(p.image_width(), "x", p.image_height()),
+                 absl::StrCat(p.descriptor_dim(), p.normalize_descriptors() ? " unit" : ""),
+                 p.loss(), absl::StrCat(p.steps()), absl::StrCat(p.pairs_per_step()),
+                 absl::StrFormat("%g", p.learning_rate()),
+                 p.needs_scene_labels() ? "needed" : "-"});
+    }
+    table.Print(context.out());
+    for (const v1::TrainingPreset& p : response.presets()) {
+      context.out() << "  " << p.name() << ": " << p.description() << "\n";
+    }
+  });
+  return kExitOk;
 }
 
 }  // namespace
@@ -184,7 +236,12 @@ std::vector<Command> JobCommands() {
       "rate and ETA; prints the model unless --detach";
   train.flags = {
       {"scene", Kind::kString, "SCENE", "processed scene (scenes/ID), at least one", true},
-      {"preset", Kind::kString, "NAME", "cpu-default (default) or standard-so"},
+      {"preset", Kind::kString, "NAME",
+       "a training preset; `donctl train presets` lists them (default cpu-default)"},
+      {"scene-label", Kind::kString, "LABEL",
+       "the object in each --scene, one per scene in order (multi-object presets; default: "
+       "each scene's scene_info.yaml)",
+       true},
       {"steps", Kind::kInt, "N", "training steps"},
       {"image-width", Kind::kInt, "PX", "training image width (height = width * 3 / 4)"},
       {"descriptor-dim", Kind::kInt, "D", "descriptor dimension"},
@@ -200,6 +257,7 @@ std::vector<Command> JobCommands() {
   };
   train.field_flags = {{"scenes", "--scene"},
                        {"preset", "--preset"},
+                       {"scene_labels", "--scene-label"},
                        {"overrides.steps", "--steps"},
                        {"steps", "--steps"},
                        {"image_width", "--image-width"},
@@ -212,7 +270,14 @@ std::vector<Command> JobCommands() {
                        {"min_pair_distance_m", "--min-pair-distance-m"},
                        {"request_id", "--request-id"}};
   train.run = Train;
-  return {list, get, watch, cancel, train};
+
+  Command presets;
+  presets.group = "train";
+  presets.verb = "presets";
+  presets.summary =
+      "list the training presets the server accepts (--preset), with the settings each chooses";
+  presets.run = ListPresets;
+  return {list, get, watch, cancel, train, presets};
 }
 
 }  // namespace don::client

@@ -25,6 +25,7 @@ const std::set<std::string, std::less<>>& OpenMethods() {
       "/don.v1.TrainingService/GetTraining",
       "/don.v1.TrainingService/ListTrainings",
       "/don.v1.TrainingService/WatchTraining",
+      "/don.v1.TrainingService/ListTrainingPresets",
       "/don.v1.ModelService/ListModels",
       "/don.v1.ModelService/GetModel",
       "/don.v1.GraspingService/GetReference",

@@ -13,7 +13,7 @@
 //   grpc.reflection.v1alpha.ServerReflection/*     server reflection (and v1)
 //   don.v1.SceneService     ListScenes, GetScene
 //   don.v1.JobService       GetJob, ListJobs, WatchJob
-//   don.v1.TrainingService  GetTraining, ListTrainings, WatchTraining
+//   don.v1.TrainingService  GetTraining, ListTrainings, WatchTraining, ListTrainingPresets
 //   don.v1.ModelService     ListModels, GetModel
 //   don.v1.GraspingService  GetReference, ListReferences
 //   don.v1.DescriptorService ComputeDescriptors, FindBestMatch   (read models, change nothing)

@@ -142,6 +142,19 @@ absl::StatusOr<training::TrainerOptions> TrainerOptionsFor(const v1::SubmitTrain
     }
     options.scenes.push_back(dir);
   }
+  if (!request.scene_labels().empty()) {
+    if (request.scene_labels_size() != request.scenes_size()) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "scene_labels: %d labels for %d scenes; give one per scene, in the order of scenes",
+          request.scene_labels_size(), request.scenes_size()));
+    }
+    for (int i = 0; i < request.scene_labels_size(); ++i) {
+      if (request.scene_labels(i).empty()) {
+        return absl::InvalidArgumentError(absl::StrCat("scene_labels[", i, "] is empty"));
+      }
+      options.dataset.scene_labels.push_back(request.scene_labels(i));
+    }
+  }
   options.output_dir = output_dir;
   options.num_threads = std::max(1, torch_threads);
   options.model.num_threads = options.num_threads;

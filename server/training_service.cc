@@ -2,6 +2,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/common/status_macros.h"
+#include "core/training/presets.h"
 #include "google/protobuf/util/json_util.h"
 #include "server/job_service.h"
 #include "server/pagination.h"
@@ -9,6 +10,42 @@
 #include "server/status_mapping.h"
 
 namespace don::server {
+
+absl::StatusOr<v1::TrainingPreset> TrainingPresetToProto(
+    const training::TrainingPresetInfo& info) {
+  training::TrainerOptions o;
+  DON_RETURN_IF_ERROR(training::ApplyTrainingPreset(info.name, &o));
+  v1::TrainingPreset preset;
+  preset.set_name(info.name);
+  preset.set_description(info.description);
+  preset.set_backbone(model::BackboneName(o.model.backbone));
+  preset.set_decoder(model::DecoderName(o.model.decoder));
+  preset.set_descriptor_dim(o.model.descriptor_dim);
+  preset.set_normalize_descriptors(o.model.normalize_descriptors);
+  preset.set_image_width(o.dataset.image_width);
+  preset.set_image_height(o.dataset.image_height);
+  preset.set_loss(o.loss.type);
+  preset.set_steps(o.steps);
+  preset.set_pairs_per_step(o.pairs_per_step);
+  preset.set_learning_rate(o.learning_rate);
+  preset.set_cross_object_probability(o.cross_object_probability);
+  preset.set_synthetic_multi_object_probability(o.synthetic_multi_object_probability);
+  preset.set_cross_instance_probability(o.cross_instance_probability);
+  preset.set_needs_scene_labels(info.needs_scene_labels);
+  return preset;
+}
+
+grpc::Status TrainingServiceImpl::ListTrainingPresets(grpc::ServerContext*,
+                                                      const v1::ListTrainingPresetsRequest*,
+                                                      v1::ListTrainingPresetsResponse* response) {
+  for (const training::TrainingPresetInfo& info : training::TrainingPresets()) {
+    absl::StatusOr<v1::TrainingPreset> preset = TrainingPresetToProto(info);
+    if (!preset.ok()) return ToGrpcStatus(preset.status());
+    *response->add_presets() = std::move(*preset);
+  }
+  response->set_default_preset(training::kDefaultTrainingPreset);
+  return grpc::Status::OK;
+}
 
 absl::StatusOr<std::string> TrainingServiceImpl::TrainingJobId(const std::string& name) const {
   DON_ASSIGN_OR_RETURN(std::string id, ParseName(name, "jobs", "name"));

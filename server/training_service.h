@@ -4,11 +4,16 @@
 
 #include <atomic>
 
+#include "core/training/presets.h"
 #include "proto/don/v1/training.grpc.pb.h"
 #include "server/job_queue.h"
 #include "server/training_runner.h"
 
 namespace don::server {
+
+/// The API view of a preset of core's table: its description and the settings
+/// ApplyTrainingPreset chooses.
+absl::StatusOr<v1::TrainingPreset> TrainingPresetToProto(const training::TrainingPresetInfo& info);
 
 class TrainingServiceImpl final : public v1::TrainingService::Service {
  public:
@@ -27,6 +32,8 @@ class TrainingServiceImpl final : public v1::TrainingService::Service {
                               v1::Job* response) override;
   grpc::Status WatchTraining(grpc::ServerContext* context, const v1::WatchTrainingRequest* request,
                              grpc::ServerWriter<v1::Job>* writer) override;
+  grpc::Status ListTrainingPresets(grpc::ServerContext*, const v1::ListTrainingPresetsRequest*,
+                                   v1::ListTrainingPresetsResponse* response) override;
 
  private:
   /// The id of training job `name`: INVALID_ARGUMENT for a malformed name, NOT_FOUND for an

@@ -6,9 +6,51 @@
 
 namespace don::training {
 
+const std::vector<TrainingPresetInfo>& TrainingPresets() {
+  static const auto* presets = new std::vector<TrainingPresetInfo>{
+      {"cpu-default",
+       "for 2 CPU cores (~16 min): ResNet-18 + FPN decoder, 160x120, D=16 unit descriptors, "
+       "pixelwise NT-Xent, 2 pairs per step, 5000 steps",
+       false},
+      {"standard-so",
+       "the paper's recipe (standard-SO): ResNet-34 dilated stride 8, 640x480, D=3, "
+       "contrastive loss with hard-negative scaling, masked sampling, background "
+       "randomisation, 3500 steps",
+       false},
+      {"no-hard-neg", "paper ablation (Fig. 4): standard-so without hard-negative scaling",
+       false},
+      {"no-masking",
+       "paper ablation (Fig. 4): standard-so without mask-based sampling or background "
+       "randomisation",
+       false},
+      {"schmidt",
+       "paper ablation (Fig. 4, Schmidt et al. 2017): no masking, no hard-negative scaling, "
+       "no background randomisation",
+       false},
+      {"consistent",
+       "class-general mode: cpu-default on single-object within-scene pairs; train on scenes "
+       "of several instances of a class",
+       false},
+      {"consistent-aligned",
+       "consistent with half the pairs across instances, matched through each scene's "
+       "canonical object frame",
+       true},
+      {"specific",
+       "instance-specific mode: cpu-default with half the pairs cross-object (other objects' "
+       "pixels are non-matches)",
+       true},
+      {"specific-clutter",
+       "a third within-scene, a third cross-object and a third synthetic multi-object pairs "
+       "(masked objects pasted in)",
+       true},
+  };
+  return *presets;
+}
+
 std::vector<std::string> TrainingPresetNames() {
-  return {"cpu-default", "standard-so", "no-hard-neg", "no-masking", "schmidt",
-          "consistent", "consistent-aligned", "specific", "specific-clutter"};
+  std::vector<std::string> names;
+  for (const TrainingPresetInfo& preset : TrainingPresets()) names.push_back(preset.name);
+  return names;
 }
 
 absl::Status ApplyTrainingPreset(const std::string& name, TrainerOptions* o) {

@@ -12,11 +12,26 @@
 
 namespace don::training {
 
-std::vector<std::string> TrainingPresetNames();
+/// One preset of the table: its name and what it is for. Its settings are what
+/// ApplyTrainingPreset(name) sets.
+struct TrainingPresetInfo {
+  std::string name;
+  std::string description;  ///< one sentence
+  /// Multi-object pairs: needs scenes of at least two labelled objects (each scene's
+  /// scene_info.yaml, or DatasetOptions::scene_labels).
+  bool needs_scene_labels = false;
+};
 
-/// Replaces *options with the preset's values (an empty name is cpu-default). INVALID_ARGUMENT
-/// naming the known presets for an unknown name; UNIMPLEMENTED for the multi-object modes
-/// (specific, consistent), which need samplers not built yet.
+/// Every preset, the default (cpu-default) first. The one table `don train`, the server's
+/// TrainingService and donctl list and accept.
+const std::vector<TrainingPresetInfo>& TrainingPresets();
+/// The names of TrainingPresets(), in order.
+std::vector<std::string> TrainingPresetNames();
+/// The preset an empty name means.
+inline constexpr const char* kDefaultTrainingPreset = "cpu-default";
+
+/// Replaces *options with the preset's values (an empty name is cpu-default; "paper" is an
+/// alias of standard-so). INVALID_ARGUMENT naming the known presets for an unknown name.
 absl::Status ApplyTrainingPreset(const std::string& name, TrainerOptions* options);
 
 }  // namespace don::training

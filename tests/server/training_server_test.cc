@@ -15,6 +15,7 @@
 #include "gtest/gtest.h"
 #include "proto/don/v1/descriptors.grpc.pb.h"
 #include "proto/don/v1/jobs.grpc.pb.h"
+#include "core/training/presets.h"
 #include "proto/don/v1/models.grpc.pb.h"
 #include "proto/don/v1/training.grpc.pb.h"
 #include "server/log.h"
@@ -393,6 +394,79 @@ TEST_F(TrainingServerTest, SubmitValidatesScenesPresetAndOverrides) {
   v1::ListJobsResponse all;
   ASSERT_TRUE(Simple([&](auto* c) { return jobs_->ListJobs(c, {}, &all); }).ok());
   EXPECT_EQ(all.jobs_size(), 0);  // nothing was queued
+}
+
+TEST_F(TrainingServerTest, ListsCoresPresetTableAndTrainsEveryPreset) {
+  v1::ListTrainingPresetsResponse listed;
+  ASSERT_TRUE(Simple([&](auto* c) {
+                return training_->ListTrainingPresets(c, {}, &listed);
+              }).ok());
+  const std::vector<training::TrainingPresetInfo>& table = training::TrainingPresets();
+  ASSERT_EQ(listed.presets_size(), static_cast<int>(table.size()));
+  EXPECT_EQ(listed.default_preset(), "cpu-default");
+  for (int i = 0; i < listed.presets_size(); ++i) {
+    const v1::TrainingPreset& preset = listed.presets(i);
+    EXPECT_EQ(preset.name(), table[i].name);
+    EXPECT_EQ(preset.description(), table[i].description);
+    EXPECT_EQ(preset.needs_scene_labels(), table[i].needs_scene_labels);
+    training::TrainerOptions o;
+    ASSERT_TRUE(training::ApplyTrainingPreset(table[i].name, &o).ok());
+    EXPECT_EQ(preset.backbone(), model::BackboneName(o.model.backbone)) << preset.name();
+    EXPECT_EQ(preset.decoder(), model::DecoderName(o.model.decoder)) << preset.name();
+    EXPECT_EQ(preset.descriptor_dim(), o.model.descriptor_dim) << preset.name();
+    EXPECT_EQ(preset.image_width(), o.dataset.image_width) << preset.name();
+    EXPECT_EQ(preset.image_height(), o.dataset.image_height) << preset.name();
+    EXPECT_EQ(preset.loss(), o.loss.type) << preset.name();
+    EXPECT_EQ(preset.steps(), o.steps) << preset.name();
+    EXPECT_EQ(preset.pairs_per_step(), o.pairs_per_step) << preset.name();
+    EXPECT_DOUBLE_EQ(preset.learning_rate(), o.learning_rate) << preset.name();
+    EXPECT_DOUBLE_EQ(preset.cross_object_probability(), o.cross_object_probability);
+    EXPECT_DOUBLE_EQ(preset.cross_instance_probability(), o.cross_instance_probability);
+  }
+
+  // Every preset is accepted (validated, queued). The multi-object ones, which need the
+  // request's scene labels, also train (1 step at 64x48); the others are cancelled (training
+  // each for real would take minutes).
+  std::vector<std::string> jobs;
+  for (const v1::TrainingPreset& preset : listed.presets()) {
+    v1::SubmitTrainingRequest request = testing::TinyTraining(scenes_, 1, 1000);
+    request.set_preset(preset.name());
+    request.mutable_overrides()->set_descriptor_dim(0);  // the preset's
+    request.mutable_overrides()->set_backbone("");
+    request.add_scene_labels("box");
+    request.add_scene_labels("other_box");
+    const v1::Job job = Submit(request);
+    EXPECT_EQ(job.type(), v1::JOB_TYPE_TRAIN_MODEL) << preset.name();
+    jobs.push_back(job.name());
+    if (!preset.needs_scene_labels()) {
+      v1::CancelTrainingRequest cancel;
+      cancel.set_name(job.name());
+      v1::Job cancelled;
+      EXPECT_TRUE(
+          Simple([&](auto* c) { return training_->CancelTraining(c, cancel, &cancelled); }).ok());
+    }
+  }
+  for (size_t i = 0; i < jobs.size(); ++i) {
+    const v1::Job done = WaitFor(jobs[i], Terminal);
+    EXPECT_EQ(done.state(), listed.presets(i).needs_scene_labels() ? v1::JOB_STATE_SUCCEEDED
+                                                                   : v1::JOB_STATE_CANCELLED)
+        << listed.presets(i).name() << ": " << done.DebugString();
+  }
+
+  // Labels: one per scene, none empty.
+  v1::SubmitTrainingRequest request = testing::TinyTraining(scenes_, 2);
+  request.set_preset("specific");
+  request.add_scene_labels("box");
+  v1::Job job;
+  grpc::Status status =
+      Simple([&](auto* c) { return training_->SubmitTraining(c, request, &job); });
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(status.error_message().find("scene_labels: 1 labels for 2 scenes"), std::string::npos)
+      << status.error_message();
+  request.add_scene_labels("");
+  status = Simple([&](auto* c) { return training_->SubmitTraining(c, request, &job); });
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(status.error_message().find("scene_labels[1]"), std::string::npos);
 }
 
 TEST_F(TrainingServerTest, RunningModelIsNotServedInteractiveCallsDoNotWaitAndCancelCleansUp) {

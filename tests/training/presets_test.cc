@@ -75,6 +75,22 @@ TEST(TrainingPresetsTest, MultiObjectModesSetTheirPairMixes) {
   }
 }
 
+TEST(TrainingPresetsTest, TheTableDescribesEveryPresetAndFlagsTheLabelledOnes) {
+  const std::vector<TrainingPresetInfo>& presets = TrainingPresets();
+  ASSERT_EQ(presets.size(), TrainingPresetNames().size());
+  EXPECT_EQ(presets.front().name, kDefaultTrainingPreset);
+  for (const TrainingPresetInfo& preset : presets) {
+    EXPECT_FALSE(preset.description.empty()) << preset.name;
+    TrainerOptions o;
+    ASSERT_TRUE(ApplyTrainingPreset(preset.name, &o).ok()) << preset.name;
+    // Labels are needed exactly where pairs across scenes of different objects are drawn.
+    EXPECT_EQ(preset.needs_scene_labels,
+              o.cross_object_probability + o.synthetic_multi_object_probability +
+                      o.cross_instance_probability > 0)
+        << preset.name;
+  }
+}
+
 TEST(TrainingPresetsTest, UnknownPresetsAreClearErrors) {
   TrainerOptions o;
   const absl::Status status = ApplyTrainingPreset("schmidt-ish", &o);
