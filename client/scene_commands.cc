@@ -305,7 +305,8 @@ int Get(Context& context, const ParsedArgs& args) {
         << "  reconstruction: " << (scene.has_reconstruction() ? "yes" : "no") << "\n";
     if (!scene.job().empty()) out << "  collected by: " << scene.job() << "\n";
     out << "  created: " << FormatTime(scene.create_time()) << "\n";
-    out << "  frame names: " << scene.name() << "/frames/N\n";
+    out << "  frame names: " << scene.name()
+        << "/frames/N (N as `donctl scenes frames` lists; not consecutive)\n";
   });
   return kExitOk;
 }
@@ -321,6 +322,42 @@ int Delete(Context& context, const ParsedArgs& args) {
   google::protobuf::Value deleted;
   (*deleted.mutable_struct_value()->mutable_fields())["deleted"] = StringValue(request.name());
   context.Emit(deleted, [&] { context.out() << "deleted " << request.name() << "\n"; });
+  return kExitOk;
+}
+
+int Frames(Context& context, const ParsedArgs& args) {
+  auto stub = v1::SceneService::NewStub(context.channel());
+  v1::ListSceneFramesRequest request;
+  request.set_scene(ResourceName("scenes", args.positionals()[0]));
+  v1::ListSceneFramesResponse response;
+  auto call = context.NewCall();
+  grpc::Status status = stub->ListSceneFrames(call.get(), request, &response);
+  if (!status.ok()) return context.Fail(status);
+  google::protobuf::Value out;
+  auto& fields = *out.mutable_struct_value()->mutable_fields();
+  fields["scene"] = StringValue(response.scene());
+  auto* frames = fields["frames"].mutable_list_value();
+  for (const v1::SceneFrame& frame : response.frames()) {
+    google::protobuf::Value value;
+    auto& f = *value.mutable_struct_value()->mutable_fields();
+    f["index"] = NumberValue(frame.index());
+    f["name"] = StringValue(frame.name());
+    f["has_rgb"] = BoolValue(frame.has_rgb());
+    f["has_depth"] = BoolValue(frame.has_depth());
+    f["has_mask"] = BoolValue(frame.has_mask());
+    f["has_rendered_depth"] = BoolValue(frame.has_rendered_depth());
+    *frames->add_values() = value;
+  }
+  context.Emit(out, [&] {
+    auto yes = [](bool b) { return std::string(b ? "yes" : "no"); };
+    Table table({"INDEX", "FRAME", "RGB", "DEPTH", "MASK", "RENDERED"});
+    for (const v1::SceneFrame& frame : response.frames()) {
+      table.Add({absl::StrCat(frame.index()), frame.name(), yes(frame.has_rgb()),
+                 yes(frame.has_depth()), yes(frame.has_mask()), yes(frame.has_rendered_depth())});
+    }
+    table.Print(context.out());
+    context.out() << response.frames_size() << " frames\n";
+  });
   return kExitOk;
 }
 
@@ -415,6 +452,17 @@ std::vector<Command> SceneCommands() {
   get.summary = "show one scene (frames, camera, masks, reconstruction)";
   get.run = Get;
 
+  Command frames;
+  frames.group = "scenes";
+  frames.verb = "frames";
+  frames.arguments = "SCENE";
+  frames.min_positionals = frames.max_positionals = 1;
+  frames.summary =
+      "list a scene's frames: the index each frame name takes (scenes/ID/frames/INDEX; not "
+      "consecutive) and whether it has RGB, depth, a mask and rendered depth";
+  frames.field_flags = {{"scene", "SCENE"}};
+  frames.run = Frames;
+
   Command remove;
   remove.group = "scenes";
   remove.verb = "delete";
@@ -422,7 +470,7 @@ std::vector<Command> SceneCommands() {
   remove.min_positionals = remove.max_positionals = 1;
   remove.summary = "delete a scene and its files";
   remove.run = Delete;
-  return {collect, import, process, list, get, remove};
+  return {collect, import, process, list, get, frames, remove};
 }
 
 }  // namespace don::client

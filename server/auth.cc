@@ -19,6 +19,7 @@ const std::set<std::string, std::less<>>& OpenMethods() {
   static const auto* methods = new std::set<std::string, std::less<>>{
       "/don.v1.SceneService/ListScenes",
       "/don.v1.SceneService/GetScene",
+      "/don.v1.SceneService/ListSceneFrames",
       "/don.v1.JobService/GetJob",
       "/don.v1.JobService/ListJobs",
       "/don.v1.JobService/WatchJob",

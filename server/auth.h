@@ -11,7 +11,7 @@
 // added later are protected until someone opens them here deliberately):
 //   grpc.health.v1.Health/*                       health (overall and per service)
 //   grpc.reflection.v1alpha.ServerReflection/*     server reflection (and v1)
-//   don.v1.SceneService     ListScenes, GetScene
+//   don.v1.SceneService     ListScenes, GetScene, ListSceneFrames
 //   don.v1.JobService       GetJob, ListJobs, WatchJob
 //   don.v1.TrainingService  GetTraining, ListTrainings, WatchTraining, ListTrainingPresets
 //   don.v1.ModelService     ListModels, GetModel

@@ -1,5 +1,6 @@
 #include "server/scene_service.h"
 
+#include <algorithm>
 #include <filesystem>
 
 #include "absl/strings/str_cat.h"
@@ -147,6 +148,40 @@ grpc::Status SceneServiceImpl::GetScene(grpc::ServerContext*, const v1::GetScene
   absl::StatusOr<SceneRecord> record = scenes_->Get(*id);
   if (!record.ok()) return ToGrpcStatus(record.status());
   return ToGrpcStatus(FillScene(*record, /*read_log=*/true, response));
+}
+
+grpc::Status SceneServiceImpl::ListSceneFrames(grpc::ServerContext*,
+                                               const v1::ListSceneFramesRequest* request,
+                                               v1::ListSceneFramesResponse* response) {
+  return ToGrpcStatus(ListFrames(*request, response));
+}
+
+absl::Status SceneServiceImpl::ListFrames(const v1::ListSceneFramesRequest& request,
+                                          v1::ListSceneFramesResponse* response) const {
+  DON_ASSIGN_OR_RETURN(const std::string id, ParseName(request.scene(), "scenes", "scene"));
+  absl::StatusOr<SceneRecord> record = scenes_->Get(id);
+  if (!record.ok()) {
+    return absl::Status(record.status().code(),
+                        absl::StrCat("scene: ", record.status().message()));
+  }
+  DON_ASSIGN_OR_RETURN(const std::filesystem::path dir, scenes_->SceneDir(id));
+  DON_ASSIGN_OR_RETURN(const scene::SceneLog log, scene::SceneLog::Open(dir));
+  std::vector<scene::FrameRecord> frames = log.frames();
+  std::sort(frames.begin(), frames.end(),
+            [](const auto& a, const auto& b) { return a.index < b.index; });
+  response->set_scene(MakeName("scenes", id));
+  std::error_code error;
+  for (const scene::FrameRecord& frame : frames) {
+    v1::SceneFrame* out = response->add_frames();
+    out->set_index(frame.index);
+    out->set_name(absl::StrCat(MakeName("scenes", id), "/frames/", frame.index));
+    out->set_has_rgb(std::filesystem::exists(log.images_dir() / frame.rgb_filename, error));
+    out->set_has_depth(std::filesystem::exists(log.images_dir() / frame.depth_filename, error));
+    out->set_has_mask(log.HasMask(frame.index));
+    out->set_has_rendered_depth(log.HasRenderedDepth(frame.index));
+    out->set_timestamp_ns(frame.timestamp_ns);
+  }
+  return absl::OkStatus();
 }
 
 grpc::Status SceneServiceImpl::DeleteScene(grpc::ServerContext*,

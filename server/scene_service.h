@@ -29,10 +29,14 @@ class SceneServiceImpl final : public v1::SceneService::Service {
                         v1::Scene* response) override;
   grpc::Status DeleteScene(grpc::ServerContext*, const v1::DeleteSceneRequest* request,
                            v1::DeleteSceneResponse* response) override;
+  grpc::Status ListSceneFrames(grpc::ServerContext*, const v1::ListSceneFramesRequest* request,
+                               v1::ListSceneFramesResponse* response) override;
 
  private:
   absl::Status Import(grpc::ServerContext* context,
                       grpc::ServerReader<v1::ImportSceneRequest>* reader, v1::Scene* response);
+  absl::Status ListFrames(const v1::ListSceneFramesRequest& request,
+                          v1::ListSceneFramesResponse* response) const;
   absl::Status FillScene(const SceneRecord& record, bool read_log, v1::Scene* scene) const;
 
   JobQueue* queue_;

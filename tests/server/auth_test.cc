@@ -60,7 +60,7 @@ TEST(AuthTest, ReadOnlyMethodsAreOpenAndEverythingElseNeedsTheToken) {
         "/don.v1.SceneService/ListScenes", "/don.v1.SceneService/GetScene",
         "/don.v1.JobService/GetJob", "/don.v1.JobService/WatchJob",
         "/don.v1.TrainingService/ListTrainings", "/don.v1.ModelService/GetModel",
-        "/don.v1.TrainingService/ListTrainingPresets",
+        "/don.v1.TrainingService/ListTrainingPresets", "/don.v1.SceneService/ListSceneFrames",
         "/don.v1.GraspingService/ListReferences", "/don.v1.DescriptorService/ComputeDescriptors",
         "/don.v1.DescriptorService/FindBestMatch"}) {
     EXPECT_TRUE(IsOpenMethod(open)) << open;

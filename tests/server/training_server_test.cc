@@ -17,6 +17,7 @@
 #include "proto/don/v1/jobs.grpc.pb.h"
 #include "core/training/presets.h"
 #include "proto/don/v1/models.grpc.pb.h"
+#include "proto/don/v1/scenes.grpc.pb.h"
 #include "proto/don/v1/training.grpc.pb.h"
 #include "server/log.h"
 #include "server/server.h"
@@ -61,6 +62,7 @@ class TrainingServerTest : public ::testing::Test {
     models_ = v1::ModelService::NewStub(channel);
     descriptors_ = v1::DescriptorService::NewStub(channel);
     jobs_ = v1::JobService::NewStub(channel);
+    scene_service_ = v1::SceneService::NewStub(channel);
   }
 
   grpc::Status Simple(const std::function<grpc::Status(grpc::ClientContext*)>& call) {
@@ -145,6 +147,7 @@ class TrainingServerTest : public ::testing::Test {
   std::unique_ptr<v1::ModelService::Stub> models_;
   std::unique_ptr<v1::DescriptorService::Stub> descriptors_;
   std::unique_ptr<v1::JobService::Stub> jobs_;
+  std::unique_ptr<v1::SceneService::Stub> scene_service_;
 };
 
 TEST_F(TrainingServerTest, TrainsWatchesAndRegistersTheModelWithItsLineage) {
@@ -467,6 +470,43 @@ TEST_F(TrainingServerTest, ListsCoresPresetTableAndTrainsEveryPreset) {
   status = Simple([&](auto* c) { return training_->SubmitTraining(c, request, &job); });
   EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_NE(status.error_message().find("scene_labels[1]"), std::string::npos);
+}
+
+TEST_F(TrainingServerTest, ListSceneFramesGivesTheSparseIndicesAndWhatEachFrameHas) {
+  auto log = scene::SceneLog::Open(data_dir_ / scenes_[0]);
+  ASSERT_TRUE(log.ok());
+  const std::vector<int> indices = log->FrameIndices();
+  ASSERT_GE(indices.size(), 3u);
+  fs::remove(log->masks_dir() / (scene::FrameStem(indices[1]) + "_mask.png"));
+
+  v1::ListSceneFramesRequest request;
+  request.set_scene(scenes_[0]);
+  v1::ListSceneFramesResponse response;
+  grpc::Status status =
+      Simple([&](auto* c) { return scene_service_->ListSceneFrames(c, request, &response); });
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  EXPECT_EQ(response.scene(), scenes_[0]);
+  ASSERT_EQ(response.frames_size(), static_cast<int>(indices.size()));
+  for (int i = 0; i < response.frames_size(); ++i) {
+    const v1::SceneFrame& frame = response.frames(i);
+    EXPECT_EQ(frame.index(), indices[i]);
+    EXPECT_EQ(frame.name(), scenes_[0] + "/frames/" + std::to_string(indices[i]));
+    EXPECT_TRUE(frame.has_rgb());
+    EXPECT_TRUE(frame.has_depth());
+    EXPECT_TRUE(frame.has_rendered_depth());
+    EXPECT_EQ(frame.has_mask(), i != 1) << i;
+  }
+  // Scans keep keyframes: the numbers are not 0, 1, 2, ...
+  EXPECT_GT(response.frames(response.frames_size() - 1).index(), response.frames_size() - 1);
+
+  request.set_scene("scenes/nosuchscene");
+  status = Simple([&](auto* c) { return scene_service_->ListSceneFrames(c, request, &response); });
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::NOT_FOUND);
+  EXPECT_NE(status.error_message().find("scene"), std::string::npos);
+  request.set_scene("scenes/../x");
+  status = Simple([&](auto* c) { return scene_service_->ListSceneFrames(c, request, &response); });
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(status.error_message().find("scene"), std::string::npos);
 }
 
 TEST_F(TrainingServerTest, RunningModelIsNotServedInteractiveCallsDoNotWaitAndCancelCleansUp) {
