@@ -18,6 +18,8 @@ WORKDIR /src
 RUN cmake -S . -B build -DCMAKE_BUILD_TYPE=Release && cmake --build build -j2
 EXPOSE 50051 9464
 VOLUME /data
-# Listen on all interfaces inside the container; publish the port to loopback on the host.
+# Listen on all interfaces inside the container; publish the ports to loopback on the host
+# (docker run -p 127.0.0.1:50051:50051 -p 127.0.0.1:9464:9464). Plaintext without a token is
+# allowed explicitly for that reason; give --token_file (and TLS) before publishing further.
 CMD ["build/server/don_server", "--address", "0.0.0.0:50051", "--data_dir", "/data", "--robot", "sim", \
-     "--metrics_address", "0.0.0.0:9464"]
+     "--metrics_address", "0.0.0.0:9464", "--allow_insecure_remote", "true"]

@@ -7,6 +7,7 @@
 //              [--sim_mount_error_mm=0] [--sim_mount_error_deg=0] [--sim_mount_seed=1]
 //              [--tls_cert_file=PEM --tls_key_file=PEM] [--token_file=PATH] [--training_nice=10]
 //              [--metrics_address=127.0.0.1:0] [--metrics_port_file=PATH]
+//              [--allow_insecure_remote=false] [--max_watch_streams_per_client=16]
 //
 // --robot: the simulated robot in this process (sim, the default; --camera_scale applies to it)
 // or a remote robot behind a RobotBridge gRPC server (bridge:HOST:PORT; see
@@ -24,6 +25,10 @@
 // (logfmt) on stderr. --port_file writes the bound port (useful with --address=127.0.0.1:0).
 // --metrics_address serves Prometheus metrics at http://HOST:PORT/metrics (server/metrics.h;
 // loopback and a free port by default, empty: none); --metrics_port_file writes its bound port.
+// --address is parsed strictly (server/listen_address.h); a non-loopback address without a token
+// or TLS is refused unless --allow_insecure_remote=true. A port another server listens on makes
+// the start fail (SO_REUSEPORT off). --max_watch_streams_per_client caps the WatchJob streams one
+// client host holds open (RESOURCE_EXHAUSTED past it).
 // Exit codes: 0 after a clean shutdown, 2 for bad flags, 1 when the server cannot start.
 
 #include <signal.h>
@@ -52,7 +57,8 @@ constexpr char kUsage[] =
     "                  [--sim_mount_error_deg=DEG] [--sim_mount_seed=N]\n"
     "                  [--tls_cert_file=PEM --tls_key_file=PEM] [--token_file=PATH]\n"
     "                  [--training_nice=N]\n"
-    "                  [--metrics_address=HOST:PORT|''] [--metrics_port_file=PATH]\n";
+    "                  [--metrics_address=HOST:PORT|''] [--metrics_port_file=PATH]\n"
+    "                  [--allow_insecure_remote=true|false] [--max_watch_streams_per_client=N]\n";
 
 int Fail(const std::string& message, int code) {
   std::fprintf(stderr, "don_server: %s\n%s", message.c_str(), code == 2 ? kUsage : "");
@@ -72,7 +78,8 @@ int main(int argc, char** argv) {
       {"torch_threads", "2"},         {"torch_device", "cpu"},         {"tls_cert_file", ""},    {"tls_key_file", ""},
       {"token_file", ""},             {"training_nice", "10"},  {"sim_mount_error_mm", "0"},
       {"sim_mount_error_deg", "0"},   {"sim_mount_seed", "1"},
-      {"metrics_address", "127.0.0.1:0"}, {"metrics_port_file", ""}};
+      {"metrics_address", "127.0.0.1:0"}, {"metrics_port_file", ""},
+      {"allow_insecure_remote", "false"}, {"max_watch_streams_per_client", "16"}};
   std::map<std::string, std::string> flags = defaults;
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];
@@ -101,6 +108,15 @@ int main(int argc, char** argv) {
   options.data_dir = flags["data_dir"];
   options.robot = flags["robot"];
   options.metrics_address = flags["metrics_address"];
+  if (flags["allow_insecure_remote"] != "true" && flags["allow_insecure_remote"] != "false") {
+    return Fail("--allow_insecure_remote must be true or false", 2);
+  }
+  options.allow_insecure_remote = flags["allow_insecure_remote"] == "true";
+  if (!absl::SimpleAtoi(flags["max_watch_streams_per_client"],
+                        &options.max_watch_streams_per_client) ||
+      options.max_watch_streams_per_client < 1 || options.max_watch_streams_per_client > 10000) {
+    return Fail("--max_watch_streams_per_client must be an integer in [1, 10000]", 2);
+  }
   int max_message_mb = 0;
   if (!absl::SimpleAtod(flags["camera_scale"], &options.camera_scale)) {
     return Fail("--camera_scale must be a number in (0, 1]", 2);

@@ -32,6 +32,7 @@
 #include "prometheus/metric_family.h"
 #include "prometheus/registry.h"
 #include "server/job_queue.h"
+#include "server/listen_address.h"
 #include "server/model_registry.h"
 #include "server/resource_names.h"
 #include "server/status_mapping.h"
@@ -165,19 +166,10 @@ class MetricsHttpServer {
  public:
   static absl::StatusOr<std::unique_ptr<MetricsHttpServer>> Start(
       const std::string& address, std::function<std::string()> render) {
-    const size_t colon = address.rfind(':');
-    const std::string port_text = colon == std::string::npos ? "" : address.substr(colon + 1);
-    int port = -1;
-    if (port_text.empty() || port_text.size() > 5 ||
-        port_text.find_first_not_of("0123456789") != std::string::npos ||
-        (port = std::stoi(port_text)) > 65535) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "metrics address \"", address, "\": give HOST:PORT with PORT in [0, 65535]"));
-    }
-    std::string host = address.substr(0, colon);
-    if (host.size() >= 2 && host.front() == '[' && host.back() == ']') {
-      host = host.substr(1, host.size() - 2);
-    }
+    DON_ASSIGN_OR_RETURN(const ListenAddress parsed,
+                         ParseListenAddress(address, "--metrics_address"));
+    const std::string host = parsed.host;
+    const std::string port_text = std::to_string(parsed.port);
     addrinfo hints{};
     hints.ai_family = AF_UNSPEC;
     hints.ai_socktype = SOCK_STREAM;

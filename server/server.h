@@ -71,13 +71,21 @@ struct ServerOptions {
   /// host:port of the Prometheus metrics endpoint (server/metrics.h), http://HOST:PORT/metrics;
   /// port 0 picks a free port (see DonServer::metrics_port()); empty: no metrics endpoint.
   std::string metrics_address = "127.0.0.1:0";
+  /// Serve a non-loopback `address` without a token and without TLS (anyone who can reach it
+  /// could then move the robot); without this, Start refuses such an address.
+  bool allow_insecure_remote = false;
+  /// Open JobService.WatchJob streams per client host (each holds a server thread); the next
+  /// one is RESOURCE_EXHAUSTED. >= 1.
+  int max_watch_streams_per_client = 16;
 };
 
 class DonServer {
  public:
   /// Opens the data directory (recovering jobs of a previous process), builds the robot and
-  /// starts serving. FAILED_PRECONDITION if another server holds the data directory,
-  /// UNAVAILABLE if the address cannot be bound.
+  /// starts serving. INVALID_ARGUMENT for a malformed address (server/listen_address.h) or a
+  /// non-loopback one without token or TLS (unless `allow_insecure_remote`),
+  /// FAILED_PRECONDITION if another server holds the data directory, UNAVAILABLE if the
+  /// address cannot be bound (SO_REUSEPORT is off, so a port another server listens on cannot).
   static absl::StatusOr<std::unique_ptr<DonServer>> Start(const ServerOptions& options);
   ~DonServer();
 
