@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <fstream>
+#include <future>
 #include <optional>
 #include <sstream>
 
@@ -665,18 +666,29 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
     const auto start = std::chrono::steady_clock::now();
     int step = checkpoint.step;
     double last_loss = 0;
-    while (step < o.steps) {
-      std::mt19937 rng(static_cast<uint32_t>(o.seed * 1000003u + step));
-      const double lr = o.learning_rate * std::pow(o.lr_decay, step / o.lr_decay_every);
-      for (auto& group : optimizer.param_groups())
-        static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
-
-      const auto data_start = std::chrono::steady_clock::now();
+    // A step's pairs depend only on (seed, step), so the next step's are prepared on a thread
+    // while this step's network runs (the data is off the critical path; only one thread uses
+    // the dataset at a time). A pending preparation finishes before Train returns (the
+    // future's destructor waits), so the dataset outlives it.
+    const auto prepare = [&](int for_step) -> absl::StatusOr<std::vector<PreparedPair>> {
+      std::mt19937 rng(static_cast<uint32_t>(o.seed * 1000003u + for_step));
       std::vector<PreparedPair> pairs;
       for (int p = 0; p < o.pairs_per_step; ++p) {
         DON_ASSIGN_OR_RETURN(PreparedPair pair, PreparePair(*dataset, o, canonical.frames, &rng));
         pairs.push_back(std::move(pair));
       }
+      return pairs;
+    };
+    std::future<absl::StatusOr<std::vector<PreparedPair>>> next_pairs;
+    if (step < o.steps) next_pairs = std::async(std::launch::async, prepare, step);
+    while (step < o.steps) {
+      const double lr = o.learning_rate * std::pow(o.lr_decay, step / o.lr_decay_every);
+      for (auto& group : optimizer.param_groups())
+        static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
+
+      const auto data_start = std::chrono::steady_clock::now();
+      DON_ASSIGN_OR_RETURN(std::vector<PreparedPair> pairs, next_pairs.get());
+      if (step + 1 < o.steps) next_pairs = std::async(std::launch::async, prepare, step + 1);
       const torch::Tensor batch = BatchImages(pairs).to(device);
       const auto network_start = std::chrono::steady_clock::now();
       const torch::Tensor images = net->NormalizeImages(batch);
