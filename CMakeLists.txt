@@ -70,12 +70,12 @@ if(TARGET don_fusion)
   target_include_directories(don_fusion SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
   target_compile_definitions(don_fusion PRIVATE ${PCL_DEFINITIONS})
 endif()
-don_module(model PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS ${TORCH_LIBRARIES})
+don_module(model PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS ${TORCH_LIBRARIES} yaml-cpp)
 don_module(training PUBLIC_DEPS don_scene don_geometry don_model ${OpenCV_LIBS}
            PRIVATE_DEPS ${TORCH_LIBRARIES})
 don_module(eval PUBLIC_DEPS don_model don_scene ${OpenCV_LIBS} PRIVATE_DEPS don_sim yaml-cpp)
-don_module(grasp PUBLIC_DEPS don_geometry don_robot ${OpenCV_LIBS}
-           PRIVATE_DEPS Ceres::ceres ${PCL_LIBRARIES})
+don_module(grasp PUBLIC_DEPS don_geometry don_robot don_model ${OpenCV_LIBS}
+           PRIVATE_DEPS Ceres::ceres ${PCL_LIBRARIES} yaml-cpp)
 if(TARGET don_grasp)
   target_include_directories(don_grasp SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
   target_compile_definitions(don_grasp PRIVATE ${PCL_DEFINITIONS})

@@ -1,8 +1,10 @@
 // donctl grasp reference | references | show | delete | point (proto/don/v1/grasping.proto).
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
+#include <limits>
 #include <optional>
 
 #include "absl/strings/str_cat.h"
@@ -42,11 +44,11 @@ void PrintReference(std::ostream& out, const v1::Reference& r) {
       << (r.frame().empty() ? "an uploaded image" : r.frame()) << " (" << r.image_width() << "x"
       << r.image_height() << ")\n";
   out << "  model: " << r.model() << ", descriptor D = "
-      << (r.reference_descriptor().shape_size() > 0 ? r.reference_descriptor().shape(r.reference_descriptor().shape_size() - 1)
-                                          : 0)
+      << (r.reference_descriptor().shape_size() > 0
+              ? r.reference_descriptor().shape(r.reference_descriptor().shape_size() - 1)
+              : 0)
       << "\n  created: " << FormatTime(r.create_time()) << "\n";
 }
-
 
 absl::Status FromGrpc(const grpc::Status& status) {
   // grpc::StatusCode and absl::StatusCode share their numbering (google.rpc.Code).
@@ -120,10 +122,10 @@ absl::StatusOr<std::vector<float>> FloatsOf(const v1::Tensor& tensor, const std:
 
 /// The descriptor picture of `described` coloured with `colouring`, scaled to `size`.
 absl::StatusOr<cv::Mat> ColouredDescriptors(const DescriptorColouring& colouring,
-                                            const DescriptorImage& described, const cv::Size& size) {
-  absl::StatusOr<cv::Mat> rgb = ApplyDescriptorColouring(colouring, described.data,
-                                                         described.height, described.width,
-                                                         described.dim);
+                                            const DescriptorImage& described,
+                                            const cv::Size& size) {
+  absl::StatusOr<cv::Mat> rgb = ApplyDescriptorColouring(
+      colouring, described.data, described.height, described.width, described.dim);
   if (!rgb.ok()) return rgb.status();
   return DescriptorPicture(*rgb, size);
 }
@@ -138,18 +140,17 @@ absl::Status SaveReferencePictures(Context& context, const fs::path& dir,
   absl::StatusOr<cv::Mat> bgr = ImageToMat(reference.image());
   if (!bgr.ok()) return bgr.status();
   const cv::Point2d at(reference.u(), reference.v());
-  const std::string label =
-      reference.display_name().empty() ? absl::StrFormat("(%d, %d)", reference.u(), reference.v())
-                                       : reference.display_name();
+  const std::string label = reference.display_name().empty()
+                                ? absl::StrFormat("(%d, %d)", reference.u(), reference.v())
+                                : reference.display_name();
   const fs::path raw = dir / "reference_rgb.png", marked_path = dir / "reference.png",
                  descriptors_path = dir / "reference_descriptors.png";
   if (absl::Status s = WritePicture(raw, *bgr); !s.ok()) return s;
   cv::Mat marked = bgr->clone();
   MarkPixel(marked, at, cv::Scalar(0, 255, 0), label);
-  Caption(marked, absl::StrFormat("%s: pixel (%d, %d) of %s", reference.name(), reference.u(),
-                                  reference.v(),
-                                  reference.frame().empty() ? "an uploaded image"
-                                                            : reference.frame()));
+  Caption(marked, absl::StrFormat(
+                      "%s: pixel (%d, %d) of %s", reference.name(), reference.u(), reference.v(),
+                      reference.frame().empty() ? "an uploaded image" : reference.frame()));
   if (absl::Status s = WritePicture(marked_path, marked); !s.ok()) return s;
   absl::StatusOr<int> width = ModelImageWidth(context, reference.model());
   if (!width.ok()) return width.status();
@@ -157,15 +158,15 @@ absl::Status SaveReferencePictures(Context& context, const fs::path& dir,
       DescribeAtModelWidth(context, reference.model(), *width, *bgr);
   if (!described.ok()) return described.status();
   absl::StatusOr<DescriptorColouring> colouring =
-      FitDescriptorColouring(described->data, described->height, described->width,
-                             described->dim, DescriptorVisualisation::kPca);
+      FitDescriptorColouring(described->data, described->height, described->width, described->dim,
+                             DescriptorVisualisation::kPca);
   if (!colouring.ok()) return colouring.status();
   absl::StatusOr<cv::Mat> picture = ColouredDescriptors(*colouring, *described, bgr->size());
   if (!picture.ok()) return picture.status();
   MarkPixel(*picture, at, cv::Scalar(255, 255, 255), label);
-  Caption(*picture, absl::StrFormat("descriptors of the reference under %s (%dx%d, D = %d, PCA)",
-                                    reference.model(), described->width, described->height,
-                                    described->dim));
+  Caption(*picture,
+          absl::StrFormat("descriptors of the reference under %s (%dx%d, D = %d, PCA)",
+                          reference.model(), described->width, described->height, described->dim));
   if (absl::Status s = WritePicture(descriptors_path, *picture); !s.ok()) return s;
   *written = {raw.string(), marked_path.string(), descriptors_path.string()};
   return absl::OkStatus();
@@ -194,8 +195,8 @@ int SetReference(Context& context, const ParsedArgs& args) {
   if (!status.ok()) return context.Fail(status);
   std::vector<std::string> pictures;
   if (args.Has("save-dir")) {
-    if (absl::Status saved = SaveReferencePictures(context, args.String("save-dir"), reference,
-                                                   &pictures);
+    if (absl::Status saved =
+            SaveReferencePictures(context, args.String("save-dir"), reference, &pictures);
         !saved.ok()) {
       return context.Fail(saved);
     }
@@ -299,7 +300,6 @@ absl::Status WriteViews(const fs::path& dir, const v1::GraspPointResponse& respo
   return absl::OkStatus();
 }
 
-
 /// The view whose match the grasp relies on most: the accepted inlier with the smallest
 /// descriptor distance, else the view with the smallest distance.
 int ChosenView(const v1::GraspPointResponse& response) {
@@ -323,10 +323,12 @@ std::string TrialSummary(const v1::GraspPointResponse& response) {
   if (response.has_simulated_trial()) {
     const v1::SimulatedTrialResult& t = response.simulated_trial();
     if (t.has_grasp_error_m()) {
-      absl::StrAppend(&text, absl::StrFormat(", grasp %.1f mm from the true point",
-                                             1000 * t.grasp_error_m()));
+      absl::StrAppend(
+          &text, absl::StrFormat(", grasp %.1f mm from the true point", 1000 * t.grasp_error_m()));
     }
-    absl::StrAppend(&text, t.success() ? ": SUCCESS" : ": failed");
+    absl::StrAppend(&text, t.success() ? ": SUCCESS" : ": failed",
+                    t.tight_success() ? " (within 10 mm)" : "",
+                    t.wrong_object() ? " (held another object)" : "");
   }
   return text;
 }
@@ -354,8 +356,8 @@ absl::Status SaveGraspPictures(Context& context, const fs::path& dir,
   auto robot = v1::RobotService::NewStub(context.channel());
   v1::RobotStatus robot_status;
   auto robot_call = context.NewCall();
-  if (grpc::Status s = robot->GetStatus(robot_call.get(), v1::GetRobotStatusRequest(),
-                                        &robot_status);
+  if (grpc::Status s =
+          robot->GetStatus(robot_call.get(), v1::GetRobotStatusRequest(), &robot_status);
       !s.ok()) {
     return FromGrpc(s);
   }
@@ -372,8 +374,8 @@ absl::Status SaveGraspPictures(Context& context, const fs::path& dir,
         DescribeAtModelWidth(context, response.model(), *width, bgr);
     if (!described.ok()) return described.status();
     absl::StatusOr<DescriptorColouring> fitted =
-        FitDescriptorColouring(described->data, described->height, described->width,
-                               described->dim, DescriptorVisualisation::kPca);
+        FitDescriptorColouring(described->data, described->height, described->width, described->dim,
+                               DescriptorVisualisation::kPca);
     if (!fitted.ok()) return fitted.status();
     colouring = *fitted;
   }
@@ -408,10 +410,10 @@ absl::Status SaveGraspPictures(Context& context, const fs::path& dir,
         MatchHeatmap(*bgr, described->data, described->height, described->width, described->dim,
                      *descriptor, response.match_threshold());
     if (!heatmap.ok()) return heatmap.status();
-    cv::drawMarker(*heatmap, cv::Point(static_cast<int>(std::lround(at.x)),
-                                       static_cast<int>(std::lround(at.y))),
-                   colour, cv::MARKER_TILTED_CROSS, std::max(6, heatmap->cols / 40), 1,
-                   cv::LINE_AA);
+    cv::drawMarker(
+        *heatmap,
+        cv::Point(static_cast<int>(std::lround(at.x)), static_cast<int>(std::lround(at.y))), colour,
+        cv::MARKER_TILTED_CROSS, std::max(6, heatmap->cols / 40), 1, cv::LINE_AA);
     Caption(*heatmap, absl::StrFormat("view %d: match heatmap exp(-(d - best)^2 / 2s^2), s = "
                                       "threshold/6 = %.3f\nbest distance %.3f (x)",
                                       i, response.match_threshold() / 6, view.distance()));
@@ -429,10 +431,10 @@ absl::Status SaveGraspPictures(Context& context, const fs::path& dir,
     absl::StatusOr<cv::Mat> picture = ColouredDescriptors(*colouring, *described, bgr->size());
     if (!picture.ok()) return picture.status();
     MarkPixel(*picture, at, cv::Scalar(255, 255, 255));
-    Caption(*picture, absl::StrFormat("view %d: descriptors (%dx%d, D = %d), coloured %s", i,
-                                      described->width, described->height, described->dim,
-                                      reference_image.empty() ? "by a PCA of view 0"
-                                                              : "like the reference's"));
+    Caption(*picture, absl::StrFormat(
+                          "view %d: descriptors (%dx%d, D = %d), coloured %s", i, described->width,
+                          described->height, described->dim,
+                          reference_image.empty() ? "by a PCA of view 0" : "like the reference's"));
     const fs::path descriptors_path = dir / absl::StrFormat("view_%02d_descriptors.png", i);
     if (absl::Status s = WritePicture(descriptors_path, *picture); !s.ok()) return s;
     written->push_back(descriptors_path.string());
@@ -452,7 +454,8 @@ absl::Status SaveGraspPictures(Context& context, const fs::path& dir,
   return absl::OkStatus();
 }
 
-int GraspPoint(Context& context, const ParsedArgs& args) {
+// The request of `donctl grasp point`; INVALID_ARGUMENT for flags that cannot be sent.
+absl::StatusOr<v1::GraspPointRequest> GraspPointRequestFromArgs(const ParsedArgs& args) {
   v1::GraspPointRequest request;
   request.set_request_id(args.String("request-id", NewRequestId()));
   request.set_reference(ResourceName("references", args.positionals()[0]));
@@ -460,19 +463,18 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
   request.set_match_threshold(args.Double("threshold", 0));
   request.set_min_agreeing_views(static_cast<int>(args.Int("min-agreeing-views", 0)));
   request.set_execute(args.Bool("execute"));
-  const int64_t max_attempts = args.Int("max-attempts", 0);
-  if (max_attempts < 0 || max_attempts > 20) {
-    return context.Fail(kExitUsage,
-                        absl::StrCat("--max-attempts is ", max_attempts, "; it must be 1..20"));
-  }
-  request.set_max_attempts(static_cast<int>(max_attempts));
+  // Ranges are the server's (core's); its messages name the field, mapped to the flag.
+  request.set_max_attempts(static_cast<int>(
+      std::clamp<int64_t>(args.Int("max-attempts", 0), std::numeric_limits<int32_t>::min(),
+                          std::numeric_limits<int32_t>::max())));
   request.set_retry_rescan(args.Bool("retry-rescan"));
   request.set_return_images(args.Has("images") || args.Has("save-dir"));
   if (args.Bool("sim-trial") || args.Has("sim-seed") || args.Has("sim-deformation")) {
     v1::SimulatedTrial* trial = request.mutable_simulated_trial();
     const int64_t seed = args.Int("sim-seed", 0);
     if (seed < 0 || seed > 0xffffffffLL) {
-      return context.Fail(kExitUsage, absl::StrCat("--sim-seed is ", seed, "; it must be 0..2^32-1"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("--sim-seed is ", seed, "; it must be 0..2^32-1"));
     }
     trial->set_seed(static_cast<uint32_t>(seed));
     trial->set_deformation(args.Double("sim-deformation", 0.6));
@@ -488,18 +490,121 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
     } else if (mode == "locate") {
       closer->set_mode(v1::LookCloser::MODE_LOCATE_ONLY);
     } else {
-      return context.Fail(kExitUsage, absl::StrCat("--look-closer-mode is '", mode,
-                                                   "'; it must be replace, mean or locate"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("--look-closer-mode is '", mode, "'; it must be replace, mean or locate"));
     }
   }
   if (args.Has("reference-image") && !args.Has("save-dir")) {
-    return context.Fail(kExitUsage, "--reference-image colours the pictures of --save-dir; give "
-                                     "--save-dir too");
+    return absl::InvalidArgumentError(
+        "--reference-image colours the pictures of --save-dir; give --save-dir too");
   }
+  return request;
+}
+
+// The text form of a GraspPoint response (`images`: the files written).
+void PrintGraspPoint(std::ostream& o, const v1::GraspPointResponse& response,
+                     const std::vector<std::string>& images) {
+  o << OutcomeName(response.outcome()) << "  " << response.reference() << " under "
+    << response.model() << absl::StrFormat(", threshold %.4f\n", response.match_threshold());
+  if (!response.detail().empty()) o << "  " << response.detail() << "\n";
+  Table table({"VIEW", "U", "V", "DISTANCE", "ACCEPTED", "VOTED", "DEPTH", "INLIER", "REPROJ_PX"});
+  for (int i = 0; i < response.views_size(); ++i) {
+    const v1::ViewMatch& v = response.views(i);
+    table.Add({absl::StrCat(i), absl::StrFormat("%.1f", v.u()), absl::StrFormat("%.1f", v.v()),
+               absl::StrFormat("%.4f", v.distance()), v.accepted() ? "yes" : "no",
+               v.voted() ? absl::StrFormat("(%.1f, %.1f)", v.voted_u(), v.voted_v()) : "-",
+               v.has_depth() ? FormatPoint(v.p_w_depth())
+                             : (v.depth_detail().empty() ? "-" : v.depth_detail()),
+               v.inlier() ? "yes" : "no",
+               v.inlier() ? absl::StrFormat("%.2f", v.reprojection_error_px()) : "-"});
+  }
+  table.Print(o);
+  if (response.has_point()) {
+    o << "  point p_W " << FormatPoint(response.point().p_w())
+      << absl::StrFormat(" (std %.4f m, %d inlier / %d outlier views)\n",
+                         response.point().std_dev_m(), response.point().inlier_views(),
+                         response.point().outlier_views());
+  }
+  if (response.has_closer()) {
+    const v1::CloserView& c = response.closer();
+    o << "  closer look: match "
+      << absl::StrFormat("(%.1f, %.1f), distance %.4f", c.u(), c.v(), c.distance())
+      << (c.has_depth() ? ", depth point " + FormatPoint(c.p_w_depth()) : "")
+      << (c.used() ? "; moved the point from " + FormatPoint(c.p_w_before())
+                   : "; point not moved" + (c.detail().empty() ? "" : " (" + c.detail() + ")"))
+      << "\n";
+  }
+  if (response.has_grasp()) {
+    const v1::PlannedGrasp& g = response.grasp();
+    o << "  grasp at " << FormatPoint(g.x_wg().translation_m())
+      << absl::StrFormat(", width %.4f m, antipodal %.1f deg, %.4f m from the point\n", g.width_m(),
+                         g.antipodal_deg(), g.target_distance_m());
+  }
+  if (response.executed()) {
+    const v1::GraspExecution& e = response.execution();
+    o << "  executed: "
+      << (e.held()      ? "held"
+          : e.contact() ? "contact, not held"
+                        : "missed")
+      << (e.object_name().empty() ? "" : " " + e.object_name())
+      << (e.detail().empty() ? "" : " (" + e.detail() + ")") << "\n";
+  }
+  if (response.attempts_size() > 1 || !response.retry_detail().empty()) {
+    o << "  attempts: " << response.attempts_size();
+    if (response.rescans() > 0) {
+      o << absl::StrFormat(" (%d rescans, %.2f s)", response.rescans(),
+                           response.latency().rescan_s());
+    }
+    o << "\n";
+    for (const v1::GraspAttempt& a : response.attempts()) {
+      const v1::GraspExecution& e = a.execution();
+      o << "    " << (a.scan() > 0 ? absl::StrCat("rescan ", a.scan(), " ") : "") << "candidate "
+        << a.candidate() << " at " << FormatPoint(a.x_wg().translation_m()) << ": "
+        << (e.held()      ? "held"
+            : e.contact() ? "contact, not held"
+                          : "missed")
+        << (e.detail().empty() ? "" : " (" + e.detail() + ")") << "\n";
+    }
+    if (!response.retry_detail().empty()) {
+      o << "    stopped: " << response.retry_detail() << "\n";
+    }
+  }
+  if (response.has_simulated_trial()) {
+    const v1::SimulatedTrialResult& t = response.simulated_trial();
+    o << "  simulated trial (seed " << t.seed() << "): " << t.object() << "\n"
+      << "    clicked point now at " << FormatPoint(t.p_w_true());
+    if (t.has_point_error_m()) {
+      o << absl::StrFormat(", located %.1f mm from it", 1000 * t.point_error_m());
+    }
+    if (t.has_grasp_error_m()) {
+      o << absl::StrFormat(", grasp %.1f mm from it", 1000 * t.grasp_error_m());
+    }
+    if (t.wrong_object()) o << ", held another object";
+    o << (t.success() ? absl::StrFormat(
+                            ": SUCCESS (held, within %.0f mm%s)\n", 1000 * t.success_radius_m(),
+                            t.tight_success()
+                                ? absl::StrFormat(" and %.0f mm", 1000 * t.tight_success_radius_m())
+                                : "")
+                      : absl::StrFormat(": failed (success: held and within %.0f mm)\n",
+                                        1000 * t.success_radius_m()));
+  }
+  o << absl::StrFormat(
+      "  latency %.2f s (capture %.2f, inference %.2f, matching %.2f, "
+      "triangulation %.2f, planning %.2f, execution %.2f)\n",
+      response.latency().total_s(), response.latency().capture_s(),
+      response.latency().inference_s(), response.latency().matching_s(),
+      response.latency().triangulation_s(), response.latency().planning_s(),
+      response.latency().execution_s());
+  for (const std::string& path : images) o << "  wrote " << path << "\n";
+}
+
+int GraspPoint(Context& context, const ParsedArgs& args) {
+  absl::StatusOr<v1::GraspPointRequest> request = GraspPointRequestFromArgs(args);
+  if (!request.ok()) return context.Fail(kExitUsage, std::string(request.status().message()));
   auto stub = v1::GraspingService::NewStub(context.channel());
   auto call = context.NewCall();
   v1::GraspPointResponse response;
-  grpc::Status status = stub->GraspPoint(call.get(), request, &response);
+  grpc::Status status = stub->GraspPoint(call.get(), *request, &response);
   if (!status.ok()) return context.Fail(status);
   std::vector<std::string> images;
   if (args.Has("images")) {
@@ -521,92 +626,7 @@ int GraspPoint(Context& context, const ParsedArgs& args) {
   auto* files = (*out.mutable_struct_value()->mutable_fields())["image_files"].mutable_list_value();
   for (const std::string& path : images) *files->add_values() = StringValue(path);
 
-  context.Emit(out, [&] {
-    std::ostream& o = context.out();
-    o << OutcomeName(response.outcome()) << "  " << response.reference() << " under "
-      << response.model() << absl::StrFormat(", threshold %.4f\n", response.match_threshold());
-    if (!response.detail().empty()) o << "  " << response.detail() << "\n";
-    Table table(
-        {"VIEW", "U", "V", "DISTANCE", "ACCEPTED", "VOTED", "DEPTH", "INLIER", "REPROJ_PX"});
-    for (int i = 0; i < response.views_size(); ++i) {
-      const v1::ViewMatch& v = response.views(i);
-      table.Add({absl::StrCat(i), absl::StrFormat("%.1f", v.u()), absl::StrFormat("%.1f", v.v()),
-                 absl::StrFormat("%.4f", v.distance()), v.accepted() ? "yes" : "no",
-                 v.voted() ? absl::StrFormat("(%.1f, %.1f)", v.voted_u(), v.voted_v()) : "-",
-                 v.has_depth() ? FormatPoint(v.p_w_depth())
-                               : (v.depth_detail().empty() ? "-" : v.depth_detail()),
-                 v.inlier() ? "yes" : "no",
-                 v.inlier() ? absl::StrFormat("%.2f", v.reprojection_error_px()) : "-"});
-    }
-    table.Print(o);
-    if (response.has_point()) {
-      o << "  point p_W " << FormatPoint(response.point().p_w())
-        << absl::StrFormat(" (std %.4f m, %d inlier / %d outlier views)\n",
-                           response.point().std_dev_m(), response.point().inlier_views(),
-                           response.point().outlier_views());
-    }
-    if (response.has_closer()) {
-      const v1::CloserView& c = response.closer();
-      o << "  closer look: match " << absl::StrFormat("(%.1f, %.1f), distance %.4f", c.u(), c.v(),
-                                                       c.distance())
-        << (c.has_depth() ? ", depth point " + FormatPoint(c.p_w_depth()) : "")
-        << (c.used() ? "; moved the point from " + FormatPoint(c.p_w_before())
-                     : "; point not moved" + (c.detail().empty() ? "" : " (" + c.detail() + ")"))
-        << "\n";
-    }
-    if (response.has_grasp()) {
-      const v1::PlannedGrasp& g = response.grasp();
-      o << "  grasp at " << FormatPoint(g.x_wg().translation_m())
-        << absl::StrFormat(", width %.4f m, antipodal %.1f deg, %.4f m from the point\n",
-                           g.width_m(), g.antipodal_deg(), g.target_distance_m());
-    }
-    if (response.executed()) {
-      const v1::GraspExecution& e = response.execution();
-      o << "  executed: " << (e.held() ? "held" : e.contact() ? "contact, not held" : "missed")
-        << (e.object_name().empty() ? "" : " " + e.object_name())
-        << (e.detail().empty() ? "" : " (" + e.detail() + ")") << "\n";
-    }
-    if (response.attempts_size() > 1 || !response.retry_detail().empty()) {
-      o << "  attempts: " << response.attempts_size();
-      if (response.rescans() > 0) {
-        o << absl::StrFormat(" (%d rescans, %.2f s)", response.rescans(),
-                             response.latency().rescan_s());
-      }
-      o << "\n";
-      for (const v1::GraspAttempt& a : response.attempts()) {
-        const v1::GraspExecution& e = a.execution();
-        o << "    " << (a.scan() > 0 ? absl::StrCat("rescan ", a.scan(), " ") : "")
-          << "candidate " << a.candidate() << " at " << FormatPoint(a.x_wg().translation_m())
-          << ": " << (e.held() ? "held" : e.contact() ? "contact, not held" : "missed")
-          << (e.detail().empty() ? "" : " (" + e.detail() + ")") << "\n";
-      }
-      if (!response.retry_detail().empty()) {
-        o << "    stopped: " << response.retry_detail() << "\n";
-      }
-    }
-    if (response.has_simulated_trial()) {
-      const v1::SimulatedTrialResult& t = response.simulated_trial();
-      o << "  simulated trial (seed " << t.seed() << "): " << t.object() << "\n"
-        << "    clicked point now at " << FormatPoint(t.p_w_true());
-      if (t.has_point_error_m()) {
-        o << absl::StrFormat(", located %.1f mm from it", 1000 * t.point_error_m());
-      }
-      if (t.has_grasp_error_m()) {
-        o << absl::StrFormat(", grasp %.1f mm from it", 1000 * t.grasp_error_m());
-      }
-      o << (t.success() ? absl::StrFormat(": SUCCESS (held, within %.0f mm)\n",
-                                          1000 * t.success_radius_m())
-                        : absl::StrFormat(": failed (success: held and within %.0f mm)\n",
-                                          1000 * t.success_radius_m()));
-    }
-    o << absl::StrFormat("  latency %.2f s (capture %.2f, inference %.2f, matching %.2f, "
-                         "triangulation %.2f, planning %.2f, execution %.2f)\n",
-                         response.latency().total_s(), response.latency().capture_s(),
-                         response.latency().inference_s(), response.latency().matching_s(),
-                         response.latency().triangulation_s(),
-                         response.latency().planning_s(), response.latency().execution_s());
-    for (const std::string& path : images) o << "  wrote " << path << "\n";
-  });
+  context.Emit(out, [&] { PrintGraspPoint(context.out(), response, images); });
   if (response.outcome() != v1::GraspPointResponse::OUTCOME_MATCH_FOUND) return kExitNoResult;
   if (response.executed() && !response.execution().held()) return kExitNoResult;
   return kExitOk;
@@ -631,8 +651,11 @@ std::vector<Command> GraspCommands() {
        "reference_descriptors.png to DIR"},
       {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
   };
-  reference.field_flags = {{"model", "--model"}, {"image", "--frame or --image"},
-                           {"display_name", "--name"}, {"u", "--u"}, {"v", "--v"}};
+  reference.field_flags = {{"model", "--model"},
+                           {"image", "--frame or --image"},
+                           {"display_name", "--name"},
+                           {"u", "--u"},
+                           {"v", "--v"}};
   reference.run = SetReference;
 
   Command references;
@@ -669,7 +692,9 @@ std::vector<Command> GraspCommands() {
       "exit 5 when no grasp";
   point.flags = {
       {"views", Kind::kInt, "N", "viewpoints to visit, 1..16 (default 4)"},
-      {"threshold", Kind::kDouble, "X", "match acceptance distance (default: the model's)"},
+      {"threshold", Kind::kDouble, "X",
+       "match acceptance distance (default: 1.5x the model's calibrated threshold, as `don "
+       "grasp`)"},
       {"min-agreeing-views", Kind::kInt, "N",
        "the point counts as found only when this many views' matches agree (default 2; 1 "
        "accepts a lone match)"},
@@ -684,7 +709,9 @@ std::vector<Command> GraspCommands() {
       {"sim-trial", Kind::kBool, "",
        "simulation only: place the reference's object anew (pose, deformation, light) first, "
        "and score the result with ground truth"},
-      {"sim-seed", Kind::kInt, "N", "with --sim-trial: its seed (default: the server chooses)"},
+      {"sim-seed", Kind::kInt, "N",
+       "with --sim-trial: its seed (default: the server chooses); seed S is trial k of `don "
+       "grasp --seed S-k`"},
       {"sim-deformation", Kind::kDouble, "X", "with --sim-trial: deformation 0..1 (default 0.6)"},
       {"look-closer", Kind::kBool, "",
        "once located, look again from 0.40 m and move the point to the close view's match "
@@ -700,7 +727,8 @@ std::vector<Command> GraspCommands() {
        "object the failed grasp pushed (use it on a real robot)"},
       {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
   };
-  point.field_flags = {{"viewpoint_count", "--views"}, {"match_threshold", "--threshold"},
+  point.field_flags = {{"viewpoint_count", "--views"},
+                       {"match_threshold", "--threshold"},
                        {"max_attempts", "--max-attempts"},
                        {"retry_rescan", "--retry-rescan"},
                        {"min_agreeing_views", "--min-agreeing-views"},

@@ -9,10 +9,12 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
+#include "core/grasp/descriptor_matcher.h"
 #include "core/grasp/grasp_pipeline.h"
-#include "core/model/best_match.h"
-#include "core/robot/sim_robot.h"
-#include "opencv2/imgproc.hpp"
+#include "core/grasp/grasp_trial.h"
+#include "core/grasp/sim_trial.h"
+#include "core/grasp/viewpoint_ring.h"
+#include "core/model/model_folder.h"
 #include "server/descriptor_service.h"
 #include "server/log.h"
 #include "server/model_service.h"
@@ -37,33 +39,15 @@ void VectorToProto(const Eigen::Vector3d& p, v1::Vector3* proto) {
 struct ServableModel {
   ModelRecord record;
   std::shared_ptr<const LoadedModel> model;
-  double match_threshold = 0;  // descriptor_stats.yaml; 0 when absent
-};
+  model::ModelFolder folder;  // the training width and the calibrated threshold
 
-// The model's descriptors of `rgb` at its training width (the height keeps rgb's aspect ratio),
-// and the scale from rgb's pixels to the descriptor image's.
-struct ScaledDescriptors {
-  cv::Mat descriptors;
-  double scale = 1;
-};
-
-absl::StatusOr<ScaledDescriptors> DescribeAtModelWidth(const ServableModel& model,
-                                                       const cv::Mat& rgb) {
-  ScaledDescriptors result;
-  const int width = model.record.image_width > 0 ? model.record.image_width : rgb.cols;
-  if (width == rgb.cols) {
-    DON_ASSIGN_OR_RETURN(result.descriptors, model.model->Compute(rgb));
-    return result;
+  model::DescribeFunction Describe() const {
+    return [model = model](const cv::Mat& rgb) { return model->Compute(rgb); };
   }
-  const int height = std::max(1, static_cast<int>(std::lround(
-                                     static_cast<double>(rgb.rows) * width / rgb.cols)));
-  cv::Mat resized;
-  cv::resize(rgb, resized, cv::Size(width, height), 0, 0,
-             width < rgb.cols ? cv::INTER_AREA : cv::INTER_LINEAR);
-  result.scale = static_cast<double>(width) / rgb.cols;
-  DON_ASSIGN_OR_RETURN(result.descriptors, model.model->Compute(resized));
-  return result;
-}
+  int image_width() const {
+    return folder.image_width > 0 ? folder.image_width : record.image_width;
+  }
+};
 
 absl::StatusOr<ServableModel> ResolveModel(const std::string& name, const std::string& field,
                                            ModelStore& models, JobQueue& queue,
@@ -72,8 +56,12 @@ absl::StatusOr<ServableModel> ResolveModel(const std::string& name, const std::s
   ServableModel servable;
   DON_ASSIGN_OR_RETURN(servable.record, FindServableModel(models, queue, id, field));
   DON_ASSIGN_OR_RETURN(const std::filesystem::path dir, models.ModelDir(id));
-  const v1::Model proto = ModelToProto(servable.record, dir);
-  servable.match_threshold = proto.has_metrics() ? proto.metrics().match_threshold() : 0.0;
+  absl::StatusOr<model::ModelFolder> folder = model::ReadModelFolder(dir);
+  if (!folder.ok()) {
+    return absl::Status(folder.status().code(),
+                        absl::StrCat(field, ": ", name, ": ", folder.status().message()));
+  }
+  servable.folder = *std::move(folder);
   absl::StatusOr<std::shared_ptr<const LoadedModel>> loaded = registry.Get(id);
   if (!loaded.ok()) {
     return absl::Status(loaded.status().code(),
@@ -212,30 +200,19 @@ absl::Status MaybeReturnImage(const v1::SetReferenceRequest& request, const cv::
   return ImageToProto(rgb, response->mutable_image());
 }
 
-constexpr double kSimulatedTrialSuccessRadiusM = 0.02;
-
-// GraspPointRequest.look_closer as pipeline options: zero fields take the defaults, and every
-// field is range-checked here so that the message names the request's field.
+// GraspPointRequest.look_closer as pipeline options: zero fields take the defaults; the ranges
+// are checked in core (grasp::ValidateGraspPipelineOptions), whose messages name the fields as
+// the request does (look_closer.distance_m).
 absl::StatusOr<grasp::LookCloserOptions> LookCloserFromProto(const v1::LookCloser& proto) {
   grasp::LookCloserOptions options;
   options.enabled = proto.enabled();
-  auto take = [](const char* field, double value, double lo, double hi,
-                 double* out) -> absl::Status {
-    if (value == 0) return absl::OkStatus();  // the default
-    if (!(std::isfinite(value) && value >= lo && value <= hi)) {
-      return absl::InvalidArgumentError(absl::StrFormat(
-          "look_closer.%s is %g; it must be in [%g, %g] (0: the default %g)", field, value, lo,
-          hi, *out));
-    }
-    *out = value;
-    return absl::OkStatus();
+  const auto take = [](double value, double* out) {
+    if (value != 0) *out = value;  // 0: the default
   };
-  DON_RETURN_IF_ERROR(take("distance_m", proto.distance_m(), 0.2, 2.0, &options.distance_m));
-  DON_RETURN_IF_ERROR(
-      take("search_radius_m", proto.search_radius_m(), 0.001, 0.2, &options.search_radius_m));
-  DON_RETURN_IF_ERROR(take("min_elevation_deg", proto.min_elevation_deg(), 0.0, 90.0,
-                           &options.min_elevation_deg));
-  DON_RETURN_IF_ERROR(take("max_move_m", proto.max_move_m(), 0.0, 0.2, &options.max_move_m));
+  take(proto.distance_m(), &options.distance_m);
+  take(proto.search_radius_m(), &options.search_radius_m);
+  take(proto.min_elevation_deg(), &options.min_elevation_deg);
+  take(proto.max_move_m(), &options.max_move_m);
   switch (proto.mode()) {
     case v1::LookCloser::MODE_UNSPECIFIED:
     case v1::LookCloser::MODE_REPLACE:
@@ -256,33 +233,24 @@ absl::StatusOr<grasp::LookCloserOptions> LookCloserFromProto(const v1::LookClose
   return options;
 }
 
-absl::Status CheckSimulatedTrial(const v1::GraspPointRequest& request) {
-  if (!request.has_simulated_trial()) return absl::OkStatus();
-  const double deformation = request.simulated_trial().deformation();
-  if (!(deformation >= 0.0 && deformation <= 1.0)) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "simulated_trial.deformation is %g; it must be in [0, 1]", deformation));
+void SimulatedTrialToProto(uint32_t seed, const grasp::GraspTrialResult& trial,
+                           v1::SimulatedTrialResult* proto) {
+  proto->set_seed(seed);
+  proto->set_object(trial.arrangement.description);
+  VectorToProto(trial.arrangement.truth.p_W_true, proto->mutable_p_w_true());
+  const grasp::TrialScore& score = trial.score;
+  if (score.point_error_m) proto->set_point_error_m(*score.point_error_m);
+  if (score.final_attempt && score.final_attempt->grasp_error_m) {
+    proto->set_grasp_error_m(*score.final_attempt->grasp_error_m);
   }
-  return absl::OkStatus();
+  proto->set_success_radius_m(grasp::kTrialSuccessRadiusM);
+  proto->set_success(score.success);
+  proto->set_tight_success_radius_m(grasp::kTrialTightSuccessRadiusM);
+  proto->set_tight_success(score.tight_success);
+  proto->set_wrong_object(score.wrong_object);
 }
 
 }  // namespace
-
-std::vector<geometry::RigidTransform> GraspViewpoints(const GraspingOptions& options, int count) {
-  std::vector<geometry::RigidTransform> viewpoints;
-  const Eigen::Vector3d look_at_W = options.target_W + Eigen::Vector3d(0, 0, options.look_height_m);
-  const double horizontal = options.view_distance_m * std::cos(options.view_elevation_rad);
-  const double vertical = options.view_distance_m * std::sin(options.view_elevation_rad);
-  for (int i = 0; i < count; ++i) {
-    // The first view looks from the robot's side (-x of the workspace), the rest go around.
-    const double azimuth = M_PI + 2.0 * M_PI * i / count;
-    const Eigen::Vector3d p_WEye =
-        look_at_W +
-        Eigen::Vector3d(horizontal * std::cos(azimuth), horizontal * std::sin(azimuth), vertical);
-    viewpoints.push_back(geometry::LookAt(p_WEye, look_at_W));
-  }
-  return viewpoints;
-}
 
 // ----------------------------------------------------------------------------------------------
 // References.
@@ -320,10 +288,9 @@ absl::Status GraspingServiceImpl::DoSetReference(const v1::SetReferenceRequest& 
     *response = *earlier;
     return MaybeReturnImage(request, rgb, response);
   }
-  DON_ASSIGN_OR_RETURN(const ScaledDescriptors described, DescribeAtModelWidth(model, rgb));
   DON_ASSIGN_OR_RETURN(const std::vector<float> descriptor,
-                       model::DescriptorAtFullResolutionPixel(described.descriptors, request.u(),
-                                                              request.v(), described.scale));
+                       model::ReferenceDescriptorAt(model.Describe(), rgb, model.image_width(),
+                                                    request.u(), request.v()));
   FloatVectorToTensor(descriptor, reference.mutable_reference_descriptor());
   DON_ASSIGN_OR_RETURN(*response, references_->Add(std::move(reference)));
   DON_RETURN_IF_ERROR(MaybeReturnImage(request, rgb, response));
@@ -414,6 +381,51 @@ void GraspingServiceImpl::Remember(const v1::GraspPointRequest& request,
   }
 }
 
+absl::StatusOr<grasp::GraspPipelineOptions> GraspingServiceImpl::PipelineOptions(
+    const v1::GraspPointRequest& request, const v1::Reference& reference,
+    const model::ModelFolder& folder) const {
+  grasp::ViewpointRingOptions ring = options_.viewpoints;
+  if (request.viewpoint_count() != 0) ring.count = request.viewpoint_count();
+  grasp::GraspPipelineOptions options;
+  DON_ASSIGN_OR_RETURN(options.viewpoints_X_WC, grasp::ViewpointRing(ring));
+  options.match_threshold = request.match_threshold() != 0 ? request.match_threshold()
+                                                           : folder.DefaultMatchThreshold();
+  if (options.match_threshold == 0) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "match_threshold: ", reference.model(),
+        " has no match_threshold (descriptor_stats.yaml); give match_threshold in the request"));
+  }
+  if (request.min_agreeing_views() != 0) {
+    options.min_agreeing_views = request.min_agreeing_views();
+  }
+  options.execute = request.execute();
+  if (request.max_attempts() != 0) options.max_attempts = request.max_attempts();
+  options.retry_rescan = request.retry_rescan();
+  DON_ASSIGN_OR_RETURN(options.look_closer, LookCloserFromProto(request.look_closer()));
+  DON_RETURN_IF_ERROR(grasp::ValidateGraspPipelineOptions(options));
+  return options;
+}
+
+absl::StatusOr<std::optional<grasp::TrialSetup>> GraspingServiceImpl::SimulatedTrialSetup(
+    const v1::GraspPointRequest& request, const v1::Reference& reference,
+    uint32_t* trial_seed) {
+  if (!request.has_simulated_trial()) return std::optional<grasp::TrialSetup>();
+  DON_RETURN_IF_ERROR(CheckSimulatedTrialDeformation(request.simulated_trial().deformation()));
+  DON_ASSIGN_OR_RETURN(const grasp::ClickedPoint clicked, ClickedPointOf(reference));
+  if (simulated_trials_.robot() == nullptr) {
+    DON_ASSIGN_OR_RETURN(const robot::RobotStatus status, owner_->robot().Status());
+    return absl::FailedPreconditionError(absl::StrCat(
+        "simulated_trial: the robot backend is \"", status.backend,
+        "\"; simulated trials need the simulated robot (don_server --robot=sim)"));
+  }
+  *trial_seed = request.simulated_trial().seed() != 0 ? request.simulated_trial().seed()
+                                                      : std::random_device{}() | 1u;
+  DON_ASSIGN_OR_RETURN(grasp::TrialSetup setup,
+                       simulated_trials_.Setup(clicked, *trial_seed,
+                                               request.simulated_trial().deformation()));
+  return std::optional<grasp::TrialSetup>(std::move(setup));
+}
+
 absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& request,
                                                v1::GraspPointResponse* response) {
   const auto start = std::chrono::steady_clock::now();
@@ -426,39 +438,14 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
     return absl::Status(reference.status().code(),
                         absl::StrCat("reference: ", reference.status().message()));
   }
-  const int viewpoint_count =
-      request.viewpoint_count() == 0 ? options_.default_viewpoints : request.viewpoint_count();
-  if (viewpoint_count < 1 || viewpoint_count > options_.max_viewpoints) {
-    return absl::InvalidArgumentError(
-        absl::StrFormat("viewpoint_count is %d; it must be 1..%d (0 = %d)",
-                        request.viewpoint_count(), options_.max_viewpoints,
-                        options_.default_viewpoints));
-  }
-  if (request.min_agreeing_views() < 0 || request.min_agreeing_views() > options_.max_viewpoints) {
-    return absl::InvalidArgumentError(
-        absl::StrFormat("min_agreeing_views is %d; it must be 0..%d (0 = 2)",
-                        request.min_agreeing_views(), options_.max_viewpoints));
-  }
-  if (request.max_attempts() < 0 || request.max_attempts() > 20) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "max_attempts is %d; it must be 0..20 (0 = 1, no retry)", request.max_attempts()));
-  }
-  if (!(std::isfinite(request.match_threshold()) && request.match_threshold() >= 0)) {
-    return absl::InvalidArgumentError(
-        absl::StrFormat("match_threshold is %g; it must be > 0 (0 = the model's)",
-                        request.match_threshold()));
-  }
   DON_ASSIGN_OR_RETURN(const ServableModel model,
                        ResolveModel(reference->model(), "reference.model", *models_, *queue_,
                                     *registry_));
-  const double threshold =
-      request.match_threshold() > 0 ? request.match_threshold() : model.match_threshold;
-  if (!(threshold > 0)) {
-    return absl::FailedPreconditionError(absl::StrCat(
-        "match_threshold: ", reference->model(),
-        " has no match_threshold (descriptor_stats.yaml); give match_threshold in the request"));
-  }
-  DON_ASSIGN_OR_RETURN(const std::vector<float> descriptor,
+  DON_ASSIGN_OR_RETURN(const grasp::GraspPipelineOptions pipeline_options,
+                       PipelineOptions(request, *reference, model.folder));
+  DON_ASSIGN_OR_RETURN(const grasp::GraspPipeline pipeline,
+                       grasp::GraspPipeline::Create(pipeline_options));
+  DON_ASSIGN_OR_RETURN(std::vector<float> descriptor,
                        FloatVectorFromTensor(reference->reference_descriptor(),
                                              "reference.reference_descriptor"));
   if (static_cast<int>(descriptor.size()) != model.record.descriptor_dim) {
@@ -466,25 +453,9 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
         "reference: %s holds a %d-dimensional descriptor but %s has descriptor_dim %d",
         reference->name(), descriptor.size(), reference->model(), model.record.descriptor_dim));
   }
-
-  grasp::GraspPipelineOptions pipeline_options;
-  pipeline_options.viewpoints_X_WC = GraspViewpoints(options_, viewpoint_count);
-  pipeline_options.match_threshold = threshold;
-  if (request.min_agreeing_views() > 0) {
-    pipeline_options.min_agreeing_views = request.min_agreeing_views();
-  }
-  pipeline_options.execute = request.execute();
-  if (request.max_attempts() > 0) pipeline_options.max_attempts = request.max_attempts();
-  pipeline_options.retry_rescan = request.retry_rescan();
-  DON_ASSIGN_OR_RETURN(pipeline_options.look_closer, LookCloserFromProto(request.look_closer()));
-  DON_ASSIGN_OR_RETURN(const grasp::GraspPipeline pipeline,
-                       grasp::GraspPipeline::Create(pipeline_options));
-
-  DON_RETURN_IF_ERROR(CheckSimulatedTrial(request));
-  std::optional<ClickedPoint> clicked;
-  if (request.has_simulated_trial()) {
-    DON_ASSIGN_OR_RETURN(clicked, ClickedPointOf(*reference));
-  }
+  uint32_t trial_seed = 0;
+  DON_ASSIGN_OR_RETURN(const std::optional<grasp::TrialSetup> trial_setup,
+                       SimulatedTrialSetup(request, *reference, &trial_seed));
 
   DON_ASSIGN_OR_RETURN(const robot::RobotStatus robot_status, owner_->robot().Status());
   if (robot_status.estopped) {
@@ -492,65 +463,39 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
         "robot is e-stopped; RobotService.Reset clears the latch before GraspPoint can move it");
   }
   DON_ASSIGN_OR_RETURN(RobotOwner::Lease lease, owner_->TryAcquire("interactive"));
-  std::optional<SimulatedArrangement> arrangement;
-  uint32_t trial_seed = 0;
-  if (clicked) {
-    // The simulated backend only: the world to rearrange belongs to the SimRobot.
-    auto* sim_robot = dynamic_cast<robot::SimRobot*>(&lease.robot());
-    if (sim_robot == nullptr) {
-      return absl::FailedPreconditionError(absl::StrCat(
-          "simulated_trial: the robot backend is \"", robot_status.backend,
-          "\"; simulated trials need the simulated robot (don_server --robot=sim)"));
-    }
-    trial_seed = request.simulated_trial().seed() != 0 ? request.simulated_trial().seed()
-                                                       : std::random_device{}() | 1u;
-    DON_ASSIGN_OR_RETURN(arrangement,
-                         simulated_trials_.Arrange(*sim_robot, *clicked, trial_seed,
-                                                   request.simulated_trial().deformation()));
+  if (!trial_setup && simulated_trials_.TableIsEmpty()) {
+    return absl::FailedPreconditionError(
+        "the simulated table is empty, so there is nothing to find: ask for a simulated trial, "
+        "which places the reference's object first (GraspPointRequest.simulated_trial; donctl "
+        "grasp point REFERENCE --sim-trial), or collect a scene, whose last arrangement stays "
+        "on the table");
   }
 
   std::vector<cv::Mat> images;
-  const grasp::Matcher matcher = [&](const cv::Mat& rgb,
-                                     const cv::Mat& search_mask) -> absl::StatusOr<grasp::PixelMatch> {
+  const grasp::Matcher model_matcher =
+      grasp::MakeDescriptorMatcher(model.Describe(), model.image_width(), std::move(descriptor));
+  const grasp::Matcher matcher = [&](const cv::Mat& rgb, const cv::Mat& search_mask) {
     if (request.return_images()) images.push_back(rgb.clone());
-    const auto inference_start = std::chrono::steady_clock::now();
-    DON_ASSIGN_OR_RETURN(const ScaledDescriptors described, DescribeAtModelWidth(model, rgb));
-    const double inference_s = std::chrono::duration<double>(
-                                   std::chrono::steady_clock::now() - inference_start)
-                                   .count();
-    DON_ASSIGN_OR_RETURN(
-        const model::SubpixelMatch best,
-        model::FindSubpixelMatch(described.descriptors, descriptor, described.scale, search_mask));
-    grasp::PixelMatch match;
-    match.inference_s = inference_s;
-    match.uv = Eigen::Vector2d(best.uv.x, best.uv.y);
-    match.distance = best.distance;
-    match.cost_map = best.distance_map;  // for multi-view voting
-    match.cost_map_scale = described.scale;
-    return match;
+    return model_matcher(rgb, search_mask);
   };
-  DON_ASSIGN_OR_RETURN(const grasp::GraspPointOutcome outcome,
-                       pipeline.Run(lease.robot(), matcher));
+  std::optional<grasp::GraspTrialResult> trial;
+  if (trial_setup) {
+    robot::SimRobot* sim_robot = simulated_trials_.robot();
+    DON_CHECK(static_cast<robot::Robot*>(sim_robot) == &lease.robot());
+    DON_ASSIGN_OR_RETURN(trial, grasp::RunGraspTrial(*sim_robot, pipeline, matcher, *trial_setup));
+  }
+  grasp::GraspPointOutcome run_outcome;
+  if (!trial) {
+    DON_ASSIGN_OR_RETURN(run_outcome, pipeline.Run(lease.robot(), matcher));
+  }
+  const grasp::GraspPointOutcome& outcome = trial ? trial->outcome : run_outcome;
 
   response->set_reference(reference->name());
   response->set_model(reference->model());
-  response->set_match_threshold(threshold);
+  response->set_match_threshold(pipeline_options.match_threshold);
   response->set_request_id(request.request_id());
   OutcomeToProto(outcome, response);
-  if (arrangement) {
-    const SimulatedTrialScore score = ScoreSimulatedTrial(
-        arrangement->p_W_true,
-        outcome.point ? std::optional<Eigen::Vector3d>(outcome.p_W) : std::nullopt,
-        outcome.executed, outcome.X_WG, outcome.grasp, kSimulatedTrialSuccessRadiusM);
-    v1::SimulatedTrialResult* trial = response->mutable_simulated_trial();
-    trial->set_seed(trial_seed);
-    trial->set_object(arrangement->object);
-    VectorToProto(arrangement->p_W_true, trial->mutable_p_w_true());
-    if (score.point_error_m) trial->set_point_error_m(*score.point_error_m);
-    if (score.grasp_error_m) trial->set_grasp_error_m(*score.grasp_error_m);
-    trial->set_success_radius_m(kSimulatedTrialSuccessRadiusM);
-    trial->set_success(score.success);
-  }
+  if (trial) SimulatedTrialToProto(trial_seed, *trial, response->mutable_simulated_trial());
   for (size_t i = 0; i < images.size() && i < static_cast<size_t>(response->views_size()); ++i) {
     DON_RETURN_IF_ERROR(ImageToProto(images[i], response->mutable_views(i)->mutable_rgb()));
   }
@@ -565,13 +510,12 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
             {"held", outcome.executed && outcome.grasp.held ? "true" : "false"},
             {"attempts", absl::StrCat(outcome.attempts.size())},
             {"rescans", absl::StrCat(outcome.rescans)},
-            {"simulated_trial",
-             arrangement ? (response->simulated_trial().success() ? "success" : "failed") : ""},
+            {"simulated_trial", trial ? (trial->score.success ? "success" : "failed") : ""},
             {"seconds", absl::StrFormat("%.2f", response->latency().total_s())}});
   return absl::OkStatus();
 }
 
-absl::StatusOr<ClickedPoint> GraspingServiceImpl::ClickedPointOf(
+absl::StatusOr<grasp::ClickedPoint> GraspingServiceImpl::ClickedPointOf(
     const v1::Reference& reference) {
   if (reference.frame().empty()) {
     return absl::FailedPreconditionError(absl::StrCat(
@@ -586,8 +530,8 @@ absl::StatusOr<ClickedPoint> GraspingServiceImpl::ClickedPointOf(
         "simulated_trial: the reference's scene ", reference.frame(), " is gone: ",
         dir.status().message()));
   }
-  absl::StatusOr<ClickedPoint> point =
-      ClickedPointFromGroundTruth(*dir, frame.second, reference.u(), reference.v());
+  absl::StatusOr<grasp::ClickedPoint> point =
+      grasp::ClickedPointFromGroundTruth(*dir, frame.second, reference.u(), reference.v());
   if (!point.ok()) {
     return absl::Status(point.status().code(),
                         absl::StrCat("simulated_trial: ", reference.frame(), ": ",

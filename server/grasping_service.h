@@ -9,25 +9,35 @@
 // holds it; FAILED_PRECONDITION while it is e-stopped (checked before moving; an e-stop during
 // the call fails it with the robot's FAILED_PRECONDITION).
 //
-// Viewpoints: `viewpoint_count` cameras evenly spaced in azimuth on a circle around the
-// workspace centre (`GraspingOptions::target_W`), `view_distance_m` away at `view_elevation_rad`
-// above the table, looking at a point `look_height_m` above the centre (the views `don grasp`
-// uses). Frames: W robot base, C camera (OpenCV), G gripper; metres, radians.
+// Viewpoints: grasp::ViewpointRing (`viewpoint_count` cameras around the workspace centre,
+// the ring `don grasp` uses). Match threshold: the request's, else the model's default
+// (model::ModelFolder::DefaultMatchThreshold, 1.5x its calibrated threshold, as `don grasp`).
+// Ranges are checked in core (grasp::ValidateGraspPipelineOptions, grasp::ViewpointRing); this
+// service maps the request's fields onto core's options and core's outcome back.
 //
 // Simulation only: GraspPointRequest.simulated_trial rearranges the simulated robot's world
-// before locating and scores the result with ground truth (server/simulated_trial.h).
+// before locating and scores the result with ground truth: core's grasp::RunGraspTrial, the
+// trial `don grasp` runs (server/simulated_trial.h holds the seam to the simulated robot).
+// On the simulated robot with an empty table, a GraspPoint without simulated_trial is
+// FAILED_PRECONDITION (it could only answer NO_MATCH).
 //
 // Thread-safe.
 
 #include <deque>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "Eigen/Core"
 #include "absl/status/statusor.h"
 #include "core/geometry/rigid_transform.h"
+#include "core/grasp/grasp_pipeline.h"
+#include "core/grasp/sim_trial.h"
+#include "core/grasp/viewpoint_ring.h"
+#include "core/model/model_folder.h"
+#include "core/robot/sim_robot.h"
 #include "opencv2/core.hpp"
 #include "proto/don/v1/grasping.grpc.pb.h"
 #include "server/job_queue.h"
@@ -41,32 +51,28 @@
 namespace don::server {
 
 struct GraspingOptions {
-  Eigen::Vector3d target_W = Eigen::Vector3d(0.6, 0.0, 0.0);  ///< workspace centre, on the table
-  double view_distance_m = 0.55;
-  double view_elevation_rad = 0.9;
-  double look_height_m = 0.05;
-  int default_viewpoints = 4;
-  int max_viewpoints = 16;
+  /// The search views; its target_W is the workspace centre, `count` the default number of
+  /// views (GraspPointRequest.viewpoint_count 0).
+  grasp::ViewpointRingOptions viewpoints;
   /// GraspPoint results kept for request_id retries.
   int remembered_results = 256;
 };
 
-/// Camera poses X_WC for `count` views around `options.target_W` (see the file comment).
-std::vector<geometry::RigidTransform> GraspViewpoints(const GraspingOptions& options, int count);
-
 class GraspingServiceImpl final : public v1::GraspingService::Service {
  public:
-  /// All pointers must outlive the service.
+  /// All pointers must outlive the service. `sim_robot`: owner's robot when it is the
+  /// simulated one (simulated trials), else nullptr.
   GraspingServiceImpl(const GraspingOptions& options, ModelRegistry* registry, ModelStore* models,
                       JobQueue* queue, SceneStore* scenes, ReferenceStore* references,
-                      RobotOwner* owner)
+                      RobotOwner* owner, robot::SimRobot* sim_robot)
       : options_(options),
         registry_(registry),
         models_(models),
         queue_(queue),
         scenes_(scenes),
         references_(references),
-        owner_(owner) {}
+        owner_(owner),
+        simulated_trials_(sim_robot) {}
 
   grpc::Status SetReference(grpc::ServerContext*, const v1::SetReferenceRequest* request,
                             v1::Reference* response) override;
@@ -87,8 +93,17 @@ class GraspingServiceImpl final : public v1::GraspingService::Service {
   bool Remembered(const v1::GraspPointRequest& request, v1::GraspPointResponse* response,
                   absl::Status* status);
   void Remember(const v1::GraspPointRequest& request, const v1::GraspPointResponse& response);
-  /// Simulation only: the ground truth of the reference's pixel (GraspPointRequest.simulated_trial).
-  absl::StatusOr<ClickedPoint> ClickedPointOf(const v1::Reference& reference);
+  /// The request's options over core's defaults (the threshold from `folder` unless given).
+  absl::StatusOr<grasp::GraspPipelineOptions> PipelineOptions(
+      const v1::GraspPointRequest& request, const v1::Reference& reference,
+      const model::ModelFolder& folder) const;
+  /// Simulation only (GraspPointRequest.simulated_trial): the trial to run, none without one;
+  /// sets `trial_seed` to the seed used.
+  absl::StatusOr<std::optional<grasp::TrialSetup>> SimulatedTrialSetup(
+      const v1::GraspPointRequest& request, const v1::Reference& reference,
+      uint32_t* trial_seed);
+  /// Simulation only: the ground truth of the reference's pixel.
+  absl::StatusOr<grasp::ClickedPoint> ClickedPointOf(const v1::Reference& reference);
 
   GraspingOptions options_;
   ModelRegistry* registry_;

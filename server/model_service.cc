@@ -2,34 +2,29 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/common/status_macros.h"
+#include "core/model/model_folder.h"
 #include "server/pagination.h"
 #include "server/proto_convert.h"
 #include "server/resource_names.h"
 #include "server/status_mapping.h"
 #include "server/training_runner.h"
-#include "yaml-cpp/yaml.h"
 
 namespace don::server {
 namespace fs = std::filesystem;
 namespace {
 
-// Metrics from descriptor_stats.yaml (written by training::Train); false if absent or unreadable.
+// Metrics from descriptor_stats.yaml (model::ReadDescriptorStatistics, the one reader of what
+// training::Train writes); false if absent or unreadable.
 bool ReadMetrics(const fs::path& path, v1::ModelMetrics* metrics) {
-  std::error_code error;
-  if (!fs::exists(path, error)) return false;
-  try {
-    const YAML::Node stats = YAML::LoadFile(path.string());
-    auto number = [&](const char* key) { return stats[key] ? stats[key].as<double>() : 0.0; };
-    metrics->set_match_distance_p50(number("match_distance_p50"));
-    metrics->set_match_distance_p95(number("match_distance_p95"));
-    metrics->set_nonmatch_distance_p05(number("nonmatch_distance_p05"));
-    metrics->set_nonmatch_distance_p50(number("nonmatch_distance_p50"));
-    metrics->set_match_threshold(number("match_threshold"));
-    metrics->set_samples(stats["samples"] ? stats["samples"].as<int>() : 0);
-    return true;
-  } catch (const YAML::Exception&) {
-    return false;
-  }
+  const absl::StatusOr<model::DescriptorStatistics> stats = model::ReadDescriptorStatistics(path);
+  if (!stats.ok()) return false;
+  metrics->set_match_distance_p50(stats->match_distance_p50);
+  metrics->set_match_distance_p95(stats->match_distance_p95);
+  metrics->set_nonmatch_distance_p05(stats->nonmatch_distance_p05);
+  metrics->set_nonmatch_distance_p50(stats->nonmatch_distance_p50);
+  metrics->set_match_threshold(stats->match_threshold);
+  metrics->set_samples(stats->samples);
+  return true;
 }
 
 }  // namespace
@@ -81,9 +76,10 @@ v1::Model ModelToProto(const ModelRecord& record, const fs::path& dir) {
   model.set_image_width(record.image_width);
   model.set_image_height(record.image_height);
   v1::ModelMetrics metrics;
-  if (ReadMetrics(dir / "descriptor_stats.yaml", &metrics)) *model.mutable_metrics() = metrics;
+  if (ReadMetrics(dir / model::kDescriptorStatsFileName, &metrics))
+    *model.mutable_metrics() = metrics;
   std::error_code error;
-  const auto bytes = fs::file_size(dir / "model.pt", error);
+  const auto bytes = fs::file_size(dir / model::kWeightsFileName, error);
   if (!error) model.set_size_bytes(static_cast<int64_t>(bytes));
   return model;
 }

@@ -19,24 +19,20 @@
 #include "core/eval/correspondence_eval.h"
 #include "core/eval/keypoint_eval.h"
 #include "core/model/descriptor_model.h"
+#include "core/model/model_folder.h"
 #include "tools/commands.h"
 #include "tools/flags.h"
-#include "yaml-cpp/yaml.h"
 
 namespace don::tools {
 namespace fs = std::filesystem;
 
 namespace {
 
-int ModelWidth(const fs::path& model_path) {
-  try {
-    const YAML::Node config = YAML::LoadFile((model_path.parent_path() / "config.yaml").string());
-    if (config["image_width"]) return config["image_width"].as<int>();
-  } catch (const YAML::Exception&) {
-  }
-  return 320;
+// The model's training width (its folder's config.yaml); 320 for weights without one.
+absl::StatusOr<int> ModelWidth(const fs::path& model_path) {
+  DON_ASSIGN_OR_RETURN(const model::ModelFolder folder, model::ReadModelFolder(model_path));
+  return folder.image_width > 0 ? folder.image_width : 320;
 }
-
 absl::Status WriteJson(const std::string& json, const std::string& text) {
   if (json.empty()) return absl::OkStatus();
   FILE* out = std::fopen(json.c_str(), "w");
@@ -52,7 +48,8 @@ absl::Status EvaluateKeypointsFromFlags(const Flags& flags, const std::vector<fs
                            "sift-bin", "plots", "heatmaps", "descriptor-frames", "subpixel"}) {
     if (flags.Has(flag)) {
       return absl::InvalidArgumentError(
-          absl::StrCat("--", flag, " does not apply to --keypoints (its flags: --scenes, "
+          absl::StrCat("--", flag,
+                       " does not apply to --keypoints (its flags: --scenes, "
                        "--scenes-root, --models, --untrained, --category, --target-objects, "
                        "--pairs, --seed, --json)"));
     }
@@ -85,8 +82,8 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
   std::vector<eval::ModelUnderTest> models;
   for (const auto& path : model_paths) {
     DON_ASSIGN_OR_RETURN(auto loaded, model::DescriptorModel::Load(path));
-    models.push_back(
-        {fs::path(path).parent_path().filename().string(), loaded.get(), ModelWidth(path)});
+    DON_ASSIGN_OR_RETURN(const int width, ModelWidth(path));
+    models.push_back({fs::path(path).parent_path().filename().string(), loaded.get(), width});
     owned.push_back(std::move(loaded));
   }
   if (flags.Has("untrained")) {
@@ -147,12 +144,12 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
 }  // namespace
 
 int RunEvaluate(int argc, char** argv) {
-  auto flags = Flags::Parse(
-      argc, argv, 2,
-      {"scenes", "scenes-root", "models", "object", "pairs", "queries", "pairing", "seed", "json",
-       "baselines", "baseline-stride", "sift-bin", "plots", "heatmaps", "descriptor-frames",
-       "category", "target-objects"},
-      {"untrained", "keypoints", "subpixel"});
+  auto flags =
+      Flags::Parse(argc, argv, 2,
+                   {"scenes", "scenes-root", "models", "object", "pairs", "queries", "pairing",
+                    "seed", "json", "baselines", "baseline-stride", "sift-bin", "plots", "heatmaps",
+                    "descriptor-frames", "category", "target-objects"},
+                   {"untrained", "keypoints", "subpixel"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "evaluate");
   return ExitCodeFor(EvaluateFromFlags(*flags), "evaluate");
 }

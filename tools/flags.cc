@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 
 #include "absl/strings/numbers.h"
@@ -71,6 +72,35 @@ absl::StatusOr<double> Flags::Double(const std::string& name, double fallback, d
         "--%s=%s: expected a number in [%g, %g]", name, it->second, min, max));
   }
   return value;
+}
+
+std::set<std::string> FlagNames(const std::vector<FlagSpec>& specs) {
+  std::set<std::string> names;
+  for (const FlagSpec& spec : specs) names.insert(spec.name);
+  return names;
+}
+
+std::string FlagHelp(const std::vector<FlagSpec>& specs) {
+  size_t width = 0;
+  for (const FlagSpec& spec : specs) {
+    width = std::max(width, spec.name.size() + spec.value_name.size() + 3);
+  }
+  std::string text;
+  for (const FlagSpec& spec : specs) {
+    const std::string left = absl::StrCat("--", spec.name, " ", spec.value_name);
+    absl::StrAppendFormat(&text, "  %-*s  %s%s\n", static_cast<int>(width), left, spec.help,
+                          spec.default_text.empty()
+                              ? ""
+                              : absl::StrCat(" (default: ", spec.default_text, ")"));
+  }
+  return text;
+}
+
+bool WantsHelp(int argc, char** argv, int first) {
+  for (int i = first; i < argc; ++i) {
+    if (!std::strcmp(argv[i], "--help") || !std::strcmp(argv[i], "-h")) return true;
+  }
+  return false;
 }
 
 std::vector<std::string> Flags::List(const std::string& name) const {

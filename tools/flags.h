@@ -31,6 +31,24 @@ class Flags {
   std::map<std::string, std::string> values_;
 };
 
+/// A flag declared once: its name, the form of its value, its default as shown in help, and
+/// what it does. Commands list their specs, parse with FlagNames(specs) and print FlagHelp.
+struct FlagSpec {
+  std::string name;        ///< without the leading "--"
+  std::string value_name;  ///< for help: "N", "DIR", "U,V"
+  std::string default_text;  ///< for help; empty: no default (required or off)
+  std::string help;
+};
+
+/// The names of `specs`, for Flags::Parse.
+std::set<std::string> FlagNames(const std::vector<FlagSpec>& specs);
+
+/// Help lines for `specs`, one per flag: "  --name VALUE  help (default: D)".
+std::string FlagHelp(const std::vector<FlagSpec>& specs);
+
+/// True when argv[first..] asks for help (--help or -h).
+bool WantsHelp(int argc, char** argv, int first);
+
 /// Scene folders from --scenes A,B,... and/or --scenes-root DIR (every child with processed/).
 absl::StatusOr<std::vector<std::filesystem::path>> SceneList(const Flags& flags);
 

@@ -16,9 +16,9 @@
 #include "core/common/status_macros.h"
 #include "core/eval/descriptor_scatter.h"
 #include "core/model/descriptor_model.h"
+#include "core/model/model_folder.h"
 #include "tools/commands.h"
 #include "tools/flags.h"
-#include "yaml-cpp/yaml.h"
 
 namespace don::tools {
 namespace fs = std::filesystem;
@@ -26,16 +26,10 @@ namespace fs = std::filesystem;
 namespace {
 
 absl::StatusOr<int> ModelWidth(const fs::path& model_path) {
-  const fs::path config = model_path.parent_path() / "config.yaml";
-  try {
-    const YAML::Node node = YAML::LoadFile(config.string());
-    if (node["image_width"]) return node["image_width"].as<int>();
-  } catch (const YAML::Exception& e) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("--model: cannot read ", config.string(), ": ", e.what()));
-  }
-  return absl::InvalidArgumentError(
-      absl::StrCat("--model: ", config.string(), " has no image_width"));
+  DON_ASSIGN_OR_RETURN(const model::ModelFolder folder, model::ReadModelFolder(model_path));
+  if (folder.image_width > 0) return folder.image_width;
+  return absl::InvalidArgumentError(absl::StrCat(
+      "--model: ", (folder.dir / model::kConfigFileName).string(), " has no image_width"));
 }
 
 absl::Status ScatterFromFlags(const Flags& flags) {
@@ -61,21 +55,23 @@ absl::Status ScatterFromFlags(const Flags& flags) {
               scatter.nn_same_object, scatter.chance);
   const std::string out = flags.String("out");
   if (!out.empty()) {
-    const cv::Mat image =
-        eval::DrawDescriptorScatter(scatter, flags.String("title", absl::StrCat(name, ": descriptors of each object")));
-    if (!cv::imwrite(out, image)) return absl::PermissionDeniedError(absl::StrCat("cannot write ", out));
+    const cv::Mat image = eval::DrawDescriptorScatter(
+        scatter, flags.String("title", absl::StrCat(name, ": descriptors of each object")));
+    if (!cv::imwrite(out, image))
+      return absl::PermissionDeniedError(absl::StrCat("cannot write ", out));
     std::printf("wrote %s\n", out.c_str());
   }
-  const std::string result =
-      absl::StrFormat("RESULT model=%s dim=%d objects=%d nn_same_object=%.4f chance=%.4f", name,
-                      scatter.dim, static_cast<int>(scatter.groups.size()) -
-                                       (scatter.groups.back().background ? 1 : 0),
-                      scatter.nn_same_object, scatter.chance);
+  const std::string result = absl::StrFormat(
+      "RESULT model=%s dim=%d objects=%d nn_same_object=%.4f chance=%.4f", name, scatter.dim,
+      static_cast<int>(scatter.groups.size()) - (scatter.groups.back().background ? 1 : 0),
+      scatter.nn_same_object, scatter.chance);
   const std::string json = flags.String("json");
   if (!json.empty()) {
     FILE* file = std::fopen(json.c_str(), "w");
     if (!file) return absl::PermissionDeniedError(absl::StrCat("cannot write ", json));
-    std::fprintf(file, "{\"model\": \"%s\", \"dim\": %d, \"nn_same_object\": %.4f, \"chance\": %.4f, \"groups\": [",
+    std::fprintf(file,
+                 "{\"model\": \"%s\", \"dim\": %d, \"nn_same_object\": %.4f, \"chance\": %.4f, "
+                 "\"groups\": [",
                  name.c_str(), scatter.dim, scatter.nn_same_object, scatter.chance);
     for (size_t g = 0; g < scatter.groups.size(); ++g) {
       std::fprintf(file, "%s{\"label\": \"%s\", \"pixels\": %d, \"background\": %s}", g ? ", " : "",

@@ -8,6 +8,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
+#include "core/grasp/pipeline_option_table.h"
 #include "opencv2/imgproc.hpp"
 
 namespace don::grasp {
@@ -21,8 +22,8 @@ double SecondsSince(std::chrono::steady_clock::time_point start) {
 absl::Status CheckMatchInImage(const PixelMatch& match, const geometry::PinholeCamera& camera) {
   if (match.uv.allFinite() && camera.Contains(match.uv)) return absl::OkStatus();
   return absl::InvalidArgumentError(
-      absl::StrFormat("matcher returned pixel (%.1f, %.1f) outside the %dx%d image",
-                      match.uv.x(), match.uv.y(), camera.width(), camera.height()));
+      absl::StrFormat("matcher returned pixel (%.1f, %.1f) outside the %dx%d image", match.uv.x(),
+                      match.uv.y(), camera.width(), camera.height()));
 }
 
 }  // namespace
@@ -41,7 +42,7 @@ const char* GraspPointResultName(GraspPointResult result) {
   return "UNKNOWN";
 }
 
-absl::StatusOr<GraspPipeline> GraspPipeline::Create(const GraspPipelineOptions& options) {
+absl::Status ValidateGraspPipelineOptions(const GraspPipelineOptions& options) {
   if (options.viewpoints_X_WC.empty()) {
     return absl::InvalidArgumentError("GraspPipeline needs at least one viewpoint");
   }
@@ -50,26 +51,21 @@ absl::StatusOr<GraspPipeline> GraspPipeline::Create(const GraspPipelineOptions& 
       return absl::InvalidArgumentError(absl::StrFormat("viewpoint %d is not finite", i));
     }
   }
-  if (!(options.match_threshold > 0)) {
+  if (!(std::isfinite(options.match_threshold) && options.match_threshold > 0)) {
     return absl::InvalidArgumentError(
-        absl::StrFormat("match_threshold %g must be > 0", options.match_threshold));
+        absl::StrFormat("match_threshold is %g; it must be > 0", options.match_threshold));
   }
-  const LookCloserOptions& lc = options.look_closer;
-  if (lc.enabled && !(lc.distance_m > 0 && lc.search_radius_m > 0 && lc.max_move_m >= 0 &&
-                      lc.min_elevation_deg >= 0 && lc.min_elevation_deg <= 90)) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "bad look-closer options: distance_m %g (> 0), search_radius_m %g (> 0), max_move_m %g "
-        "(>= 0), min_elevation_deg %g (in [0, 90])",
-        lc.distance_m, lc.search_radius_m, lc.max_move_m, lc.min_elevation_deg));
+  for (const double depth_m : options.planner.contact_depths_m) {
+    if (!(depth_m >= 0 && depth_m < 0.045)) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "planner.contact_depths_m holds %g; each must be in [0, 0.045)", depth_m));
+    }
   }
-  if (options.max_attempts < 1 || options.max_attempts > 20 ||
-      !(options.retry_min_distance_m >= 0) || !std::isfinite(options.retry_min_distance_m) ||
-      !(options.retry_min_angle_deg >= 0) || !(options.retry_min_angle_deg <= 180)) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "bad retry options: max_attempts %d (in [1, 20]), retry_min_distance_m %g (>= 0), "
-        "retry_min_angle_deg %g (in [0, 180])",
-        options.max_attempts, options.retry_min_distance_m, options.retry_min_angle_deg));
-  }
+  return CheckPipelineOptionRanges(options);
+}
+
+absl::StatusOr<GraspPipeline> GraspPipeline::Create(const GraspPipelineOptions& options) {
+  DON_RETURN_IF_ERROR(ValidateGraspPipelineOptions(options));
   return GraspPipeline(options);
 }
 
@@ -117,38 +113,41 @@ cv::Mat AboveTableMask(const cv::Mat& depth_mm, const geometry::PinholeCamera& c
   return mask;
 }
 
-absl::Status GraspPipeline::Locate(robot::Robot& robot, const Matcher& matcher,
-                                   GraspPointOutcome& outcome) const {
-  using Clock = std::chrono::steady_clock;
-  const geometry::PinholeCamera camera = robot.camera();
+namespace {
 
-  // 1. Search: visit, capture, match.
-  std::vector<robot::RgbdFrame> frames;
-  // A view's observation of the target at pixel uv, with its depth there, appended to `into`.
-  auto observe = [&](const robot::RgbdFrame& frame, const Eigen::Vector2d& uv, double distance,
-                     ViewMatch& view, std::vector<TriangulationView>& into) -> absl::Status {
-    view.p_W_depth.reset();
-    view.depth_detail.clear();
-    auto depth = DepthAtMatch(frame.depth_mm, camera, frame.X_WC, uv, options_.depth);
-    if (depth.ok()) {
-      view.p_W_depth = depth->p_W;
-    } else if (depth.status().code() == absl::StatusCode::kFailedPrecondition) {
-      view.depth_detail = std::string(depth.status().message());
-    } else {
-      return depth.status();
-    }
-    TriangulationView observation;
-    observation.camera = camera;
-    observation.X_WC = frame.X_WC;
-    observation.uv = uv;
-    observation.p_W_depth = view.p_W_depth;
-    observation.match_distance = distance;
-    view.observation = static_cast<int>(into.size());
-    into.push_back(observation);
-    return absl::OkStatus();
-  };
-  std::vector<TriangulationView> observations;
-  for (const geometry::RigidTransform& X_WC : options_.viewpoints_X_WC) {
+// A view's observation of the target at pixel uv, with its depth there, appended to `into`.
+absl::Status Observe(const GraspPipelineOptions& o, const geometry::PinholeCamera& camera,
+                     const robot::RgbdFrame& frame, const Eigen::Vector2d& uv, double distance,
+                     ViewMatch& view, std::vector<TriangulationView>& into) {
+  view.p_W_depth.reset();
+  view.depth_detail.clear();
+  auto depth = DepthAtMatch(frame.depth_mm, camera, frame.X_WC, uv, o.depth);
+  if (depth.ok()) {
+    view.p_W_depth = depth->p_W;
+  } else if (depth.status().code() == absl::StatusCode::kFailedPrecondition) {
+    view.depth_detail = std::string(depth.status().message());
+  } else {
+    return depth.status();
+  }
+  TriangulationView observation;
+  observation.camera = camera;
+  observation.X_WC = frame.X_WC;
+  observation.uv = uv;
+  observation.p_W_depth = view.p_W_depth;
+  observation.match_distance = distance;
+  view.observation = static_cast<int>(into.size());
+  into.push_back(observation);
+  return absl::OkStatus();
+}
+
+// Step 1, search: visit, capture, match; every view into outcome.views and `frames`, the
+// accepted matches' observations into `observations`.
+absl::Status SearchViews(const GraspPipelineOptions& o, robot::Robot& robot, const Matcher& matcher,
+                         const geometry::PinholeCamera& camera, GraspPointOutcome& outcome,
+                         std::vector<robot::RgbdFrame>& frames,
+                         std::vector<TriangulationView>& observations) {
+  using Clock = std::chrono::steady_clock;
+  for (const geometry::RigidTransform& X_WC : o.viewpoints_X_WC) {
     auto start = Clock::now();
     DON_RETURN_IF_ERROR(robot.MoveCamera(X_WC));
     DON_ASSIGN_OR_RETURN(robot::RgbdFrame frame, robot.Capture());
@@ -159,12 +158,12 @@ absl::Status GraspPipeline::Locate(robot::Robot& robot, const Matcher& matcher,
     view.X_WC = frame.X_WC;  // the pose the robot reports for the capture
     cv::Mat search_mask;
     view.search_pixels = frame.rgb.rows * frame.rgb.cols;
-    if (options_.search_min_height_m > 0) {
+    if (o.search_min_height_m > 0) {
       search_mask = AboveTableMask(frame.depth_mm, camera, frame.X_WC,
-                                   options_.planner.table_height_m + options_.search_min_height_m);
+                                   o.planner.table_height_m + o.search_min_height_m);
       view.search_pixels = cv::countNonZero(search_mask);
     }
-    if (!search_mask.empty() && view.search_pixels < std::max(1, options_.min_search_pixels)) {
+    if (!search_mask.empty() && view.search_pixels < std::max(1, o.min_search_pixels)) {
       view.search_pixels = 0;
       view.match.distance = std::numeric_limits<double>::infinity();
       outcome.latency.matching_s += SecondsSince(start);
@@ -175,9 +174,9 @@ absl::Status GraspPipeline::Locate(robot::Robot& robot, const Matcher& matcher,
     DON_ASSIGN_OR_RETURN(PixelMatch match, matcher(frame.rgb, search_mask));
     DON_RETURN_IF_ERROR(CheckMatchInImage(match, camera));
     view.match = match;
-    view.accepted = match.distance <= options_.match_threshold;
+    view.accepted = match.distance <= o.match_threshold;
     if (view.accepted) {
-      DON_RETURN_IF_ERROR(observe(frame, match.uv, match.distance, view, observations));
+      DON_RETURN_IF_ERROR(Observe(o, camera, frame, match.uv, match.distance, view, observations));
     }
     const double inference_s = std::clamp(match.inference_s, 0.0, SecondsSince(start));
     outcome.latency.inference_s += inference_s;
@@ -185,39 +184,49 @@ absl::Status GraspPipeline::Locate(robot::Robot& robot, const Matcher& matcher,
     outcome.views.push_back(std::move(view));
     frames.push_back(std::move(frame));
   }
-  if (observations.empty()) {
-    outcome.result = GraspPointResult::kNoMatch;
-    double best = std::numeric_limits<double>::infinity();
-    int searched = 0;
-    for (const ViewMatch& view : outcome.views) {
-      best = std::min(best, view.match.distance);
-      searched += view.search_pixels > 0;
-    }
-    outcome.detail =
-        searched == 0
-            ? absl::StrFormat("no match: no view has an object above the table (%d views)",
-                              outcome.views.size())
-            : absl::StrFormat(
-                  "no match: best distance %.4g over %d searched views > threshold %.4g", best,
-                  searched, options_.match_threshold);
-    return absl::OkStatus();
-  }
+  return absl::OkStatus();
+}
 
+// No view matched: why, into outcome.
+void ReportNoMatch(const GraspPipelineOptions& o, GraspPointOutcome& outcome) {
+  outcome.result = GraspPointResult::kNoMatch;
+  double best = std::numeric_limits<double>::infinity();
+  int searched = 0;
+  for (const ViewMatch& view : outcome.views) {
+    best = std::min(best, view.match.distance);
+    searched += view.search_pixels > 0;
+  }
+  outcome.detail =
+      searched == 0
+          ? absl::StrFormat("no match: no view has an object above the table (%d views)",
+                            outcome.views.size())
+          : absl::StrFormat("no match: best distance %.4g over %d searched views > threshold %.4g",
+                            best, searched, o.match_threshold);
+}
+
+// Step 2, the 3D point: the target counts as there when enough views agree on one point (see
+// below). True with outcome.point set; false with outcome.result saying why not.
+absl::StatusOr<bool> LocatePoint(const GraspPipelineOptions& o,
+                                 const geometry::PinholeCamera& camera,
+                                 const std::vector<robot::RgbdFrame>& frames,
+                                 const std::vector<TriangulationView>& observations,
+                                 GraspPointOutcome& outcome) {
   // 2. 3D point: the target counts as there when enough views agree on one point, either their
   // own best matches (triangulation inliers) or, with voting, the views supporting the vote's
   // winner; with voting the point is then where the views' costs agree.
+  using Clock = std::chrono::steady_clock;
   auto start = Clock::now();
-  auto point = Triangulate(observations, options_.triangulation);
+  auto point = Triangulate(observations, o.triangulation);
   outcome.latency.triangulation_s = SecondsSince(start);
   if (!point.ok() && point.status().code() != absl::StatusCode::kFailedPrecondition) {
     return point.status();
   }
-  const int needed = std::min<int>(std::max(1, options_.min_agreeing_views),
-                                   static_cast<int>(options_.viewpoints_X_WC.size()));
+  const int needed =
+      std::min<int>(std::max(1, o.min_agreeing_views), static_cast<int>(o.viewpoints_X_WC.size()));
   const bool own_matches_agree =
       point.ok() && static_cast<int>(point->inlier_views.size()) >= needed;
   bool vote_supported = false;
-  if (options_.vote.enabled) {
+  if (o.vote.enabled) {
     start = Clock::now();
     std::vector<VoteView> vote_views(frames.size());
     for (size_t i = 0; i < frames.size(); ++i) {
@@ -228,8 +237,7 @@ absl::Status GraspPipeline::Locate(robot::Robot& robot, const Matcher& matcher,
       vote_views[i].cost_map_scale = outcome.views[i].match.cost_map_scale;
       vote_views[i].best_uv = outcome.views[i].match.uv;
     }
-    auto vote = VoteForPoint(vote_views, camera, options_.match_threshold, options_.depth,
-                             options_.vote);
+    auto vote = VoteForPoint(vote_views, camera, o.match_threshold, o.depth, o.vote);
     outcome.latency.matching_s += SecondsSince(start);
     if (!vote.ok() && vote.status().code() != absl::StatusCode::kNotFound) return vote.status();
     if (vote.ok()) {
@@ -241,11 +249,11 @@ absl::Status GraspPipeline::Locate(robot::Robot& robot, const Matcher& matcher,
         if (!vote->uv[i]) continue;
         voted_views[i].voted_uv = vote->uv[i];
         DON_RETURN_IF_ERROR(
-            observe(frames[i], *vote->uv[i], vote->cost[i], voted_views[i], voted));
+            Observe(o, camera, frames[i], *vote->uv[i], vote->cost[i], voted_views[i], voted));
       }
       if (!voted.empty()) {  // (the winner's own view votes for it, so never empty in practice)
         start = Clock::now();
-        auto voted_point = Triangulate(voted, options_.triangulation);
+        auto voted_point = Triangulate(voted, o.triangulation);
         outcome.latency.triangulation_s += SecondsSince(start);
         if (!voted_point.ok() &&
             voted_point.status().code() != absl::StatusCode::kFailedPrecondition) {
@@ -263,122 +271,133 @@ absl::Status GraspPipeline::Locate(robot::Robot& robot, const Matcher& matcher,
   if (!own_matches_agree && !vote_supported) {
     if (!point.ok()) {
       outcome.result = GraspPointResult::kDepthInvalid;
-      outcome.detail = absl::StrFormat("%d matched view(s), no 3D point: %s",
-                                       observations.size(), point.status().message());
-      return absl::OkStatus();
+      outcome.detail = absl::StrFormat("%d matched view(s), no 3D point: %s", observations.size(),
+                                       point.status().message());
+      return false;
     }
     outcome.result = GraspPointResult::kNoMatch;
     outcome.detail = absl::StrFormat(
         "no match: %d view(s) matched under the threshold but only %d agree on one 3D point "
         "(need %d); the target is probably not in view",
         observations.size(), point->inlier_views.size(), needed);
-    return absl::OkStatus();
+    return false;
   }
   if (!point.ok() || static_cast<int>(point->inlier_views.size()) < needed) {
     // Supported by the vote, but its pixels do not triangulate to one point either.
     outcome.result = GraspPointResult::kDepthInvalid;
     outcome.detail = "the vote's pixels do not triangulate to one point";
-    return absl::OkStatus();
+    return false;
   }
   outcome.p_W = point->p_W;
   outcome.point = *std::move(point);
+  return true;
+}
 
-  // 2b. A second, closer look at the located point.
-  if (options_.look_closer.enabled) {
-    const LookCloserOptions& lc = options_.look_closer;
-    LookCloserView closer;
-    closer.p_W_before = outcome.p_W;
-    Eigen::Vector3d direction = Eigen::Vector3d::Zero();
-    for (const ViewMatch& view : outcome.views) {
-      if (view.observation < 0) continue;
-      if (std::find(outcome.point->inlier_views.begin(), outcome.point->inlier_views.end(),
-                    view.observation) == outcome.point->inlier_views.end()) {
-        continue;
-      }
-      direction += (view.X_WC.translation() - outcome.p_W).normalized();
+// Step 2b: a second, closer look at the located point (LookCloserOptions); the close frame
+// joins `frames` when fused.
+absl::Status LookCloser(const GraspPipelineOptions& o, robot::Robot& robot, const Matcher& matcher,
+                        const geometry::PinholeCamera& camera, GraspPointOutcome& outcome,
+                        std::vector<robot::RgbdFrame>& frames) {
+  using Clock = std::chrono::steady_clock;
+  const LookCloserOptions& lc = o.look_closer;
+  LookCloserView closer;
+  closer.p_W_before = outcome.p_W;
+  Eigen::Vector3d direction = Eigen::Vector3d::Zero();
+  for (const ViewMatch& view : outcome.views) {
+    if (view.observation < 0) continue;
+    if (std::find(outcome.point->inlier_views.begin(), outcome.point->inlier_views.end(),
+                  view.observation) == outcome.point->inlier_views.end()) {
+      continue;
     }
-    if (direction.norm() < 1e-6) direction = Eigen::Vector3d::UnitZ();
-    direction.normalize();
-    const double min_sin = std::sin(lc.min_elevation_deg * M_PI / 180.0);
-    if (direction.z() < min_sin) {
-      Eigen::Vector3d horizontal(direction.x(), direction.y(), 0);
-      if (horizontal.norm() < 1e-6) horizontal = Eigen::Vector3d::UnitX();
-      direction = std::sqrt(1 - min_sin * min_sin) * horizontal.normalized() +
-                  min_sin * Eigen::Vector3d::UnitZ();
-    }
-    const geometry::RigidTransform X_WC =
-        geometry::LookAt(outcome.p_W + lc.distance_m * direction, outcome.p_W);
-    start = Clock::now();
-    const absl::Status moved = robot.MoveCamera(X_WC);
-    if (!moved.ok() && moved.code() != absl::StatusCode::kInvalidArgument) return moved;
-    if (!moved.ok()) {
-      closer.detail = std::string(moved.message());
-      outcome.latency.capture_s += SecondsSince(start);
-    } else {
-      DON_ASSIGN_OR_RETURN(robot::RgbdFrame frame, robot.Capture());
-      outcome.latency.capture_s += SecondsSince(start);
-      start = Clock::now();
-      closer.X_WC = frame.X_WC;
-      const Eigen::Vector3d p_C = frame.X_WC.inverse() * outcome.p_W;
-      const Eigen::Vector2d centre = camera.Project(p_C);
-      const double radius_px = camera.fx() * lc.search_radius_m / std::max(p_C.z(), 0.05);
-      cv::Mat mask(frame.rgb.size(), CV_8UC1, cv::Scalar(0));
-      cv::circle(mask, cv::Point(static_cast<int>(std::lround(centre.x())),
-                                 static_cast<int>(std::lround(centre.y()))),
-                 static_cast<int>(std::lround(radius_px)), cv::Scalar(255), cv::FILLED);
-      if (options_.search_min_height_m > 0) {
-        cv::Mat above = AboveTableMask(frame.depth_mm, camera, frame.X_WC,
-                                       options_.planner.table_height_m +
-                                           options_.search_min_height_m);
-        cv::bitwise_and(mask, above, mask);
-      }
-      if (cv::countNonZero(mask) == 0) {
-        closer.detail = "nothing above the table around the point";
-      } else {
-        DON_ASSIGN_OR_RETURN(PixelMatch match, matcher(frame.rgb, mask));
-        DON_RETURN_IF_ERROR(CheckMatchInImage(match, camera));
-        const double inference_s = std::clamp(match.inference_s, 0.0, SecondsSince(start));
-        outcome.latency.inference_s += inference_s;
-        closer.match = match;
-        auto depth = DepthAtMatch(frame.depth_mm, camera, frame.X_WC, match.uv, options_.depth);
-        if (depth.ok()) {
-          closer.p_W_depth = depth->p_W;
-        } else if (depth.status().code() != absl::StatusCode::kFailedPrecondition) {
-          return depth.status();
-        }
-        if (!closer.p_W_depth) {
-          closer.detail = "no depth at the close view's match";
-        } else if ((*closer.p_W_depth - outcome.p_W).norm() > lc.max_move_m) {
-          closer.detail = "the close view's point is too far from the located point";
-        } else if (lc.mode != LookCloserOptions::Mode::kLocateOnly) {
-          closer.used = true;
-          outcome.p_W = lc.mode == LookCloserOptions::Mode::kReplace
-                            ? *closer.p_W_depth
-                            : 0.5 * (outcome.p_W + *closer.p_W_depth);
-        }
-        outcome.latency.matching_s += SecondsSince(start) - inference_s;
-      }
-      if (lc.fuse) frames.push_back(std::move(frame));
-    }
-    outcome.closer = std::move(closer);
+    direction += (view.X_WC.translation() - outcome.p_W).normalized();
   }
+  if (direction.norm() < 1e-6) direction = Eigen::Vector3d::UnitZ();
+  direction.normalize();
+  const double min_sin = std::sin(lc.min_elevation_deg * M_PI / 180.0);
+  if (direction.z() < min_sin) {
+    Eigen::Vector3d horizontal(direction.x(), direction.y(), 0);
+    if (horizontal.norm() < 1e-6) horizontal = Eigen::Vector3d::UnitX();
+    direction = std::sqrt(1 - min_sin * min_sin) * horizontal.normalized() +
+                min_sin * Eigen::Vector3d::UnitZ();
+  }
+  const geometry::RigidTransform X_WC =
+      geometry::LookAt(outcome.p_W + lc.distance_m * direction, outcome.p_W);
+  auto start = Clock::now();
+  const absl::Status moved = robot.MoveCamera(X_WC);
+  if (!moved.ok() && moved.code() != absl::StatusCode::kInvalidArgument) return moved;
+  if (!moved.ok()) {
+    closer.detail = std::string(moved.message());
+    outcome.latency.capture_s += SecondsSince(start);
+  } else {
+    DON_ASSIGN_OR_RETURN(robot::RgbdFrame frame, robot.Capture());
+    outcome.latency.capture_s += SecondsSince(start);
+    start = Clock::now();
+    closer.X_WC = frame.X_WC;
+    const Eigen::Vector3d p_C = frame.X_WC.inverse() * outcome.p_W;
+    const Eigen::Vector2d centre = camera.Project(p_C);
+    const double radius_px = camera.fx() * lc.search_radius_m / std::max(p_C.z(), 0.05);
+    cv::Mat mask(frame.rgb.size(), CV_8UC1, cv::Scalar(0));
+    cv::circle(mask,
+               cv::Point(static_cast<int>(std::lround(centre.x())),
+                         static_cast<int>(std::lround(centre.y()))),
+               static_cast<int>(std::lround(radius_px)), cv::Scalar(255), cv::FILLED);
+    if (o.search_min_height_m > 0) {
+      cv::Mat above = AboveTableMask(frame.depth_mm, camera, frame.X_WC,
+                                     o.planner.table_height_m + o.search_min_height_m);
+      cv::bitwise_and(mask, above, mask);
+    }
+    if (cv::countNonZero(mask) == 0) {
+      closer.detail = "nothing above the table around the point";
+    } else {
+      DON_ASSIGN_OR_RETURN(PixelMatch match, matcher(frame.rgb, mask));
+      DON_RETURN_IF_ERROR(CheckMatchInImage(match, camera));
+      const double inference_s = std::clamp(match.inference_s, 0.0, SecondsSince(start));
+      outcome.latency.inference_s += inference_s;
+      closer.match = match;
+      auto depth = DepthAtMatch(frame.depth_mm, camera, frame.X_WC, match.uv, o.depth);
+      if (depth.ok()) {
+        closer.p_W_depth = depth->p_W;
+      } else if (depth.status().code() != absl::StatusCode::kFailedPrecondition) {
+        return depth.status();
+      }
+      if (!closer.p_W_depth) {
+        closer.detail = "no depth at the close view's match";
+      } else if ((*closer.p_W_depth - outcome.p_W).norm() > lc.max_move_m) {
+        closer.detail = "the close view's point is too far from the located point";
+      } else if (lc.mode != LookCloserOptions::Mode::kLocateOnly) {
+        closer.used = true;
+        outcome.p_W = lc.mode == LookCloserOptions::Mode::kReplace
+                          ? *closer.p_W_depth
+                          : 0.5 * (outcome.p_W + *closer.p_W_depth);
+      }
+      outcome.latency.matching_s += SecondsSince(start) - inference_s;
+    }
+    if (lc.fuse) frames.push_back(std::move(frame));
+  }
+  outcome.closer = std::move(closer);
+  return absl::OkStatus();
+}
 
+// Step 3: the grasp, planned on the fused cloud of all `frames`.
+absl::Status PlanOnFusedCloud(const GraspPipelineOptions& o, const geometry::PinholeCamera& camera,
+                              std::vector<robot::RgbdFrame> frames, GraspPointOutcome& outcome) {
   // 3. Grasp on the fused cloud of all views: only the part the planner uses
   // (crop_cloud_to_planner): whole voxels within its radius of the point and above the table.
-  start = Clock::now();
-  PointCloudOptions cloud_options = options_.cloud;
-  if (options_.crop_cloud_to_planner) {
+  using Clock = std::chrono::steady_clock;
+  const auto start = Clock::now();
+  PointCloudOptions cloud_options = o.cloud;
+  if (o.crop_cloud_to_planner) {
     const double voxel_diagonal = std::sqrt(3.0) * cloud_options.voxel_size_m;
-    const double radius = PlannerCloudRadius(options_.planner) + voxel_diagonal;
+    const double radius = PlannerCloudRadius(o.planner) + voxel_diagonal;
     if (cloud_options.crop_radius_m <= 0 || cloud_options.crop_radius_m > radius) {
       cloud_options.crop_centre_W = outcome.p_W;
       cloud_options.crop_radius_m = radius;
     }
     constexpr double kInf = std::numeric_limits<double>::infinity();
     const Eigen::AlignedBox3d above_table(
-        Eigen::Vector3d(-kInf, -kInf,
-                        options_.planner.table_height_m + options_.planner.table_crop_m -
-                            cloud_options.voxel_size_m),
+        Eigen::Vector3d(
+            -kInf, -kInf,
+            o.planner.table_height_m + o.planner.table_crop_m - cloud_options.voxel_size_m),
         Eigen::Vector3d::Constant(kInf));
     cloud_options.crop_W =
         cloud_options.crop_W ? cloud_options.crop_W->intersection(above_table) : above_table;
@@ -388,7 +407,7 @@ absl::Status GraspPipeline::Locate(robot::Robot& robot, const Matcher& matcher,
   DepthViews views;
   views.camera = camera;
   views.frames = std::move(frames);
-  auto plan = PlanGrasp(cloud_W, outcome.p_W, options_.planner, &views);
+  auto plan = PlanGrasp(cloud_W, outcome.p_W, o.planner, &views);
   outcome.latency.planning_s = SecondsSince(start);
   outcome.cloud_W = std::move(cloud_W);
   if (!plan.ok()) {
@@ -400,8 +419,32 @@ absl::Status GraspPipeline::Locate(robot::Robot& robot, const Matcher& matcher,
   outcome.X_WG = plan->X_WG;
   outcome.plan = *std::move(plan);
   outcome.result = GraspPointResult::kMatchFound;
-
   return absl::OkStatus();
+}
+
+}  // namespace
+
+absl::Status GraspPipeline::Locate(robot::Robot& robot, const Matcher& matcher,
+                                   GraspPointOutcome& outcome) const {
+  const geometry::PinholeCamera camera = robot.camera();
+  // 1. Search: visit, capture, match.
+  std::vector<robot::RgbdFrame> frames;
+  std::vector<TriangulationView> observations;
+  DON_RETURN_IF_ERROR(SearchViews(options_, robot, matcher, camera, outcome, frames, observations));
+  if (observations.empty()) {
+    ReportNoMatch(options_, outcome);
+    return absl::OkStatus();
+  }
+  // 2. The 3D point.
+  DON_ASSIGN_OR_RETURN(const bool located,
+                       LocatePoint(options_, camera, frames, observations, outcome));
+  if (!located) return absl::OkStatus();
+  // 2b. A second, closer look at the located point.
+  if (options_.look_closer.enabled) {
+    DON_RETURN_IF_ERROR(LookCloser(options_, robot, matcher, camera, outcome, frames));
+  }
+  // 3. The grasp.
+  return PlanOnFusedCloud(options_, camera, std::move(frames), outcome);
 }
 
 absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
@@ -429,9 +472,8 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
         ++scan;
         ++outcome.rescans;
         if (again.result != GraspPointResult::kMatchFound) {
-          outcome.retry_detail =
-              absl::StrFormat("rescan %d: %s: %s", scan, GraspPointResultName(again.result),
-                              again.detail);
+          outcome.retry_detail = absl::StrFormat("rescan %d: %s: %s", scan,
+                                                 GraspPointResultName(again.result), again.detail);
           break;
         }
         rescanned = std::move(again.plan);
@@ -439,8 +481,7 @@ absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,
         attempt.p_W = again.p_W;
       }
       attempt.scan = scan;
-      attempt.candidate = NextRetryCandidate(*plan, outcome.attempts,
-                                             options_.retry_min_distance_m,
+      attempt.candidate = NextRetryCandidate(*plan, outcome.attempts, options_.retry_min_distance_m,
                                              options_.retry_min_angle_deg, scan);
       if (attempt.candidate < 0) {
         outcome.retry_detail = absl::StrFormat(

@@ -244,10 +244,18 @@ cv::Mat AboveTableMask(const cv::Mat& depth_mm, const geometry::PinholeCamera& c
 int NextRetryCandidate(const GraspPlan& plan, const std::vector<GraspAttempt>& attempts,
                        double min_distance_m, double min_angle_deg, int scan = 0);
 
+/// The most views GraspPipelineOptions::min_agreeing_views may ask for.
+inline constexpr int kMaxAgreeingViews = 16;
+
+/// The one range check of the options every front end shares: OK, or INVALID_ARGUMENT naming
+/// the field as it is spelled here ("look_closer.distance_m is 5; it must be in [0.15, 2]"):
+/// no viewpoints or a non-finite one, match_threshold <= 0, a planner.contact_depths_m entry
+/// outside [0, 0.045), and every range of core/grasp/pipeline_option_table.h.
+absl::Status ValidateGraspPipelineOptions(const GraspPipelineOptions& options);
+
 class GraspPipeline {
  public:
-  /// INVALID_ARGUMENT: no viewpoints, a non-finite viewpoint, match_threshold <= 0, bad
-  /// look-closer options, or max_attempts / the retry separations out of range.
+  /// INVALID_ARGUMENT as ValidateGraspPipelineOptions.
   static absl::StatusOr<GraspPipeline> Create(const GraspPipelineOptions& options);
 
   /// Runs one GraspPoint. Robot, matcher and internal errors are returned as a status; the

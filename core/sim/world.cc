@@ -16,7 +16,11 @@ cv::Mat MakeTableTexture(int size_px, uint32_t seed) {
   // Wood grain: rings of a slowly warped coordinate, plus fine noise and a few darker knots and
   // scratches, so that the table has texture for fusion and feature baselines.
   cv::Mat low_noise(16, 16, CV_32F), noise(size_px, size_px, CV_32F);
-  cv::randu(low_noise, 0.f, 1.f);
+  // The warp's own generator in OpenCV's default state: the values a fresh thread's
+  // cv::theRNG() gave here before, when the texture depended on what the calling thread had
+  // drawn (a server test's world differed from `don grasp`'s).
+  cv::RNG warp_rng;
+  warp_rng.fill(low_noise, cv::RNG::UNIFORM, 0.f, 1.f);
   cv::Mat warp;
   cv::resize(low_noise, warp, cv::Size(size_px, size_px), 0, 0, cv::INTER_CUBIC);
   cv::theRNG().state = seed;

@@ -491,8 +491,16 @@ TEST_F(DonctlTest, GraspReferenceAndPoint) {
   EXPECT_THAT(r.out, HasSubstr("pixel (32, 24)"));
   EXPECT_EQ(Donctl({"grasp", "show", "references/nope"}).code, 3);
 
-  // The simulated table is empty, so any answer the server gives (a grasp, or none) is fine
-  // here; what is checked is that donctl reports it with the documented exit codes.
+  // The fresh server's simulated table is empty: nothing to find, and the error says how to
+  // place the object (issue 26).
+  r = Donctl({"grasp", "point", reference.name(), "--views=2", "--threshold=1000"});
+  EXPECT_EQ(r.code, 4) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("--sim-trial"));
+  // A short collection leaves a mug on the table. Any answer the server gives then (a grasp,
+  // or none) is fine here; what is checked is that donctl reports it with the documented exit
+  // codes.
+  r = Donctl({"scenes", "collect", "--object=mug", "--scan-duration-s=0.3", "--seed=5"});
+  ASSERT_EQ(r.code, 0) << Describe(r);
   r = Donctl({"--json", "grasp", "point", reference.name(), "--views=2", "--threshold=1000"});
   ASSERT_TRUE(r.code == 0 || r.code == 5) << Describe(r);
   google::protobuf::Struct point;

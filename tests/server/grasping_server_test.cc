@@ -19,8 +19,14 @@
 
 #include "Eigen/Core"
 #include "absl/strings/match.h"
+#include "core/grasp/descriptor_matcher.h"
+#include "core/grasp/sim_trial.h"
+#include "core/grasp/viewpoint_ring.h"
+#include "core/model/descriptor_model.h"
+#include "core/model/model_folder.h"
 #include "core/scene/scene_log.h"
 #include "core/sim/ground_truth.h"
+#include "core/sim/world.h"
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
 #include "opencv2/imgcodecs.hpp"
@@ -34,7 +40,6 @@
 #include "server/log.h"
 #include "server/proto_convert.h"
 #include "server/server.h"
-#include "server/simulated_trial.h"
 #include "tests/server/training_fixture.h"
 
 namespace don::server {
@@ -181,6 +186,46 @@ class GraspingServerTest : public ::testing::Test {
   static grpc::Status GraspPoint(const v1::GraspPointRequest& request,
                                  v1::GraspPointResponse* response) {
     return Call([&](auto* c) { return grasping_->GraspPoint(c, request, response); });
+  }
+
+  // A mug scene collected by the simulated robot (`seed`), its first frame, and a pixel on the
+  // mug (nearest its centroid) and one off it, by simulator ground truth.
+  struct MugClick {
+    std::string scene;
+    int index = -1;
+    cv::Point on_object{-1, -1}, off_object{-1, -1};
+  };
+  static void CollectMugScene(uint32_t seed, MugClick* click) {
+    v1::CollectScenesRequest collect;
+    collect.add_objects("mug");
+    collect.set_scan_duration_s(0.3);
+    collect.set_seed(seed);
+    v1::Job job;
+    ASSERT_TRUE(Call([&](auto* c) { return scenes_->CollectScenes(c, collect, &job); }).ok());
+    job = WaitForJob(job.name(), 6000);
+    ASSERT_EQ(job.state(), v1::JOB_STATE_SUCCEEDED) << job.DebugString();
+    click->scene = job.collect_scenes().scenes(0);
+    auto log = scene::SceneLog::Open(*data_dir_ / click->scene);
+    ASSERT_TRUE(log.ok()) << log.status();
+    click->index = log->FrameIndices().front();
+    auto truth = sim::ReadGroundTruthFrame(log->ground_truth_dir(), click->index);
+    ASSERT_TRUE(truth.ok()) << truth.status();
+    const cv::Moments moments = cv::moments(truth->instance > 0, true);
+    ASSERT_GT(moments.m00, 0) << "the mug is not in frame " << click->index;
+    const cv::Point centre(static_cast<int>(moments.m10 / moments.m00),
+                           static_cast<int>(moments.m01 / moments.m00));
+    double nearest = 1e9;
+    for (int v = 0; v < truth->instance.rows; ++v) {
+      for (int u = 0; u < truth->instance.cols; ++u) {
+        if (truth->instance.at<uint16_t>(v, u) == 0) {
+          click->off_object = cv::Point(u, v);
+        } else if (cv::norm(cv::Point(u, v) - centre) < nearest) {
+          nearest = cv::norm(cv::Point(u, v) - centre);
+          click->on_object = cv::Point(u, v);
+        }
+      }
+    }
+    ASSERT_GE(click->off_object.x, 0);
   }
 
   static fs::path* data_dir_;
@@ -627,37 +672,13 @@ TEST_F(GraspingServerTest, GraspPointErrors) {
 
 TEST_F(GraspingServerTest, GraspPointSimulatedTrialRearrangesAndScoresWithGroundTruth) {
   // A collected scene (with simulator ground truth) and a pixel on its object.
-  v1::CollectScenesRequest collect;
-  collect.add_objects("mug");
-  collect.set_scan_duration_s(0.3);
-  collect.set_seed(9);
-  v1::Job job;
-  ASSERT_TRUE(Call([&](auto* c) { return scenes_->CollectScenes(c, collect, &job); }).ok());
-  job = WaitForJob(job.name(), 6000);
-  ASSERT_EQ(job.state(), v1::JOB_STATE_SUCCEEDED) << job.DebugString();
-  const std::string scene = job.collect_scenes().scenes(0);
+  MugClick click;
+  ASSERT_NO_FATAL_FAILURE(CollectMugScene(9, &click));
+  const std::string scene = click.scene;
+  const int index = click.index;
+  const cv::Point on_object = click.on_object, off_object = click.off_object;
   auto log = scene::SceneLog::Open(*data_dir_ / scene);
   ASSERT_TRUE(log.ok()) << log.status();
-  const int index = log->FrameIndices().front();
-  auto truth = sim::ReadGroundTruthFrame(log->ground_truth_dir(), index);
-  ASSERT_TRUE(truth.ok()) << truth.status();
-  cv::Point on_object(-1, -1), off_object(-1, -1);
-  const cv::Moments moments = cv::moments(truth->instance > 0, true);
-  ASSERT_GT(moments.m00, 0) << "the mug is not in frame " << index;
-  const cv::Point centre(static_cast<int>(moments.m10 / moments.m00),
-                         static_cast<int>(moments.m01 / moments.m00));
-  double nearest = 1e9;
-  for (int v = 0; v < truth->instance.rows; ++v) {
-    for (int u = 0; u < truth->instance.cols; ++u) {
-      if (truth->instance.at<uint16_t>(v, u) == 0) {
-        off_object = cv::Point(u, v);
-      } else if (cv::norm(cv::Point(u, v) - centre) < nearest) {
-        nearest = cv::norm(cv::Point(u, v) - centre);
-        on_object = cv::Point(u, v);
-      }
-    }
-  }
-  ASSERT_GE(off_object.x, 0);
 
   v1::SetReferenceRequest set;
   set.set_model(*model_);
@@ -753,36 +774,125 @@ TEST_F(GraspingServerTest, GraspPointSimulatedTrialRearrangesAndScoresWithGround
               "uploaded image");
 }
 
-TEST(SimulatedTrialScoreTest, MeasuresTheTruePointAgainstTheFingerContactSegment) {
-  // Fingers close along y_G = W's y: contacts at y = +-0.02 around the midpoint (0.5, 0, 0.1).
-  geometry::RigidTransform X_WG = geometry::RigidTransform::Identity();
-  robot::GraspOutcome grasp;
-  grasp.contact = true;
-  grasp.held = true;
-  grasp.contact_midpoint_W = Eigen::Vector3d(0.5, 0.0, 0.1);
-  grasp.width_m = 0.04;
-  // 1.5 cm along the segment and 1 cm above it: 1 cm from the segment.
-  const Eigen::Vector3d p_W_true(0.5, 0.015, 0.11);
-  SimulatedTrialScore score = ScoreSimulatedTrial(
-      p_W_true, Eigen::Vector3d(0.5, 0.015, 0.14), true, X_WG, grasp, 0.02);
-  ASSERT_TRUE(score.point_error_m.has_value());
-  EXPECT_NEAR(*score.point_error_m, 0.03, 1e-12);
-  ASSERT_TRUE(score.grasp_error_m.has_value());
-  EXPECT_NEAR(*score.grasp_error_m, 0.01, 1e-12);
-  EXPECT_TRUE(score.success);
-  // 3 cm beyond the segment's end (y = 0.05): 3 cm from the nearer contact.
-  score = ScoreSimulatedTrial(Eigen::Vector3d(0.5, 0.05, 0.1), std::nullopt, true, X_WG, grasp,
-                              0.02);
-  EXPECT_FALSE(score.point_error_m.has_value());
-  EXPECT_NEAR(*score.grasp_error_m, 0.03, 1e-12);
-  EXPECT_FALSE(score.success);
-  // Close enough but not held; not executed.
-  grasp.held = false;
-  EXPECT_FALSE(ScoreSimulatedTrial(p_W_true, std::nullopt, true, X_WG, grasp, 0.02).success);
-  grasp.held = true;
-  score = ScoreSimulatedTrial(p_W_true, std::nullopt, false, X_WG, grasp, 0.02);
-  EXPECT_FALSE(score.grasp_error_m.has_value());
-  EXPECT_FALSE(score.success);
+// Done-when 1 of issue 27: the same trial through `don grasp`'s core entry point
+// (grasp::RunGraspTrial with the tool's matcher, options and robot) and through GraspPoint's
+// simulated_trial, same seed: the same outcome, views, located point and grasp, bit for bit.
+TEST_F(GraspingServerTest, SimulatedTrialIsTheTrialDonGraspRuns) {
+  MugClick click;
+  ASSERT_NO_FATAL_FAILURE(CollectMugScene(11, &click));
+  const fs::path scene_dir = *data_dir_ / click.scene;
+  auto log = scene::SceneLog::Open(scene_dir);
+  ASSERT_TRUE(log.ok()) << log.status();
+  const int index = click.index, u = click.on_object.x, v = click.on_object.y;
+
+  v1::SetReferenceRequest set;
+  set.set_model(*model_);
+  set.mutable_image()->set_frame(click.scene + "/frames/" + std::to_string(index));
+  set.set_u(u);
+  set.set_v(v);
+  v1::Reference reference;
+  ASSERT_TRUE(SetReference(set, &reference).ok());
+  v1::GraspPointRequest request;
+  request.set_reference(reference.name());
+  request.set_viewpoint_count(3);
+  request.set_match_threshold(1e9);
+  request.set_min_agreeing_views(1);
+  request.set_execute(true);
+  request.mutable_simulated_trial()->set_deformation(0.5);
+
+  // The tool's side: its model folder reader, reference descriptor, matcher, ring and robot.
+  const auto folder = model::ReadModelFolder(*data_dir_ / "models" / model_->substr(7));
+  ASSERT_TRUE(folder.ok()) << folder.status();
+  auto network = model::DescriptorModel::Load(folder->weights_path.string());
+  ASSERT_TRUE(network.ok()) << network.status();
+  const model::DescribeFunction describe = [&](const cv::Mat& rgb) {
+    return (*network)->Compute(rgb);
+  };
+  const cv::Mat reference_rgb = log->ReadRgb(index).value();
+  auto descriptor =
+      model::ReferenceDescriptorAt(describe, reference_rgb, folder->image_width, u, v);
+  ASSERT_TRUE(descriptor.ok()) << descriptor.status();
+  auto served_descriptor = FloatVectorFromTensor(reference.reference_descriptor(), "descriptor");
+  ASSERT_TRUE(served_descriptor.ok());
+  EXPECT_EQ(*served_descriptor, *descriptor);
+  robot::SimRobotOptions robot_options;
+  robot_options.camera = robot_options.camera.Scaled(0.25);  // as the suite's server
+  auto robot = robot::SimRobot::Create(sim::SimWorld::Create().value(), robot_options);
+  ASSERT_TRUE(robot.ok()) << robot.status();
+  grasp::ViewpointRingOptions ring;
+  ring.target_W = (*robot)->world().workspace_centre_W();
+  ring.count = 3;
+  grasp::GraspPipelineOptions options;
+  options.viewpoints_X_WC = grasp::ViewpointRing(ring).value();
+  options.match_threshold = 1e9;
+  options.min_agreeing_views = 1;
+  auto pipeline = grasp::GraspPipeline::Create(options);
+  ASSERT_TRUE(pipeline.ok()) << pipeline.status();
+  auto library = sim::ObjectLibrary::Create();
+  ASSERT_TRUE(library.ok());
+  auto clicked = grasp::ClickedPointFromGroundTruth(scene_dir, index, u, v);
+  ASSERT_TRUE(clicked.ok()) << clicked.status();
+  grasp::TrialSetup setup;
+  setup.target = grasp::TrialTargets(*library, *clicked, "", {}).value().front();
+  setup.deformation = 0.5;
+  const grasp::Matcher matcher =
+      grasp::MakeDescriptorMatcher(describe, folder->image_width, *descriptor);
+
+  // Trials 0..2 of `don grasp --seed 21` against three GraspPoints with seeds 21..23. Each must
+  // be identical: the arrangement, every view, the located point, the grasp and the score.
+  int executed = 0;
+  for (uint32_t seed : {21u, 22u, 23u}) {
+    SCOPED_TRACE(seed);
+    request.mutable_simulated_trial()->set_seed(seed);
+    v1::GraspPointResponse served;
+    const grpc::Status status = GraspPoint(request, &served);
+    ASSERT_TRUE(status.ok()) << status.error_message();
+    setup.seed = seed;
+    auto local = grasp::RunGraspTrial(**robot, *pipeline, matcher, setup);
+    (void)(*robot)->Reset();  // as `don grasp` after each trial
+    ASSERT_TRUE(local.ok()) << local.status();
+
+    const grasp::GraspPointOutcome& outcome = local->outcome;
+    const v1::SimulatedTrialResult& trial = served.simulated_trial();
+    EXPECT_EQ(trial.object(), local->arrangement.description);
+    EXPECT_EQ(trial.p_w_true().x(), local->arrangement.truth.p_W_true.x());
+    EXPECT_EQ(trial.p_w_true().y(), local->arrangement.truth.p_W_true.y());
+    EXPECT_EQ(trial.p_w_true().z(), local->arrangement.truth.p_W_true.z());
+    EXPECT_EQ(served.outcome(), static_cast<int>(outcome.result) + 1)
+        << served.detail() << " vs " << outcome.detail;
+    EXPECT_EQ(served.detail(), outcome.detail);
+    ASSERT_EQ(served.views_size(), static_cast<int>(outcome.views.size()));
+    for (int i = 0; i < served.views_size(); ++i) {
+      EXPECT_EQ(served.views(i).u(), outcome.views[i].match.uv.x()) << i;
+      EXPECT_EQ(served.views(i).v(), outcome.views[i].match.uv.y()) << i;
+      EXPECT_EQ(served.views(i).distance(), static_cast<float>(outcome.views[i].match.distance));
+      EXPECT_EQ(served.views(i).accepted(), outcome.views[i].accepted);
+    }
+    ASSERT_EQ(served.has_point(), outcome.point.has_value());
+    if (outcome.point) {
+      EXPECT_EQ(served.point().p_w().x(), outcome.p_W.x());
+      EXPECT_EQ(served.point().p_w().y(), outcome.p_W.y());
+      EXPECT_EQ(served.point().p_w().z(), outcome.p_W.z());
+      EXPECT_EQ(trial.point_error_m(), *local->score.point_error_m);
+    }
+    ASSERT_EQ(served.has_grasp(), outcome.plan.has_value());
+    if (outcome.plan) {
+      v1::Pose X_WG;
+      PoseToProto(outcome.plan->X_WG, &X_WG);
+      EXPECT_EQ(served.grasp().x_wg().SerializeAsString(), X_WG.SerializeAsString());
+      EXPECT_EQ(served.grasp().width_m(), outcome.plan->best.width_m);
+    }
+    EXPECT_EQ(served.executed(), outcome.executed);
+    EXPECT_EQ(served.execution().held(), outcome.grasp.held);
+    EXPECT_EQ(served.execution().object_name(), outcome.grasp.object_name);
+    EXPECT_EQ(trial.has_grasp_error_m(), local->score.final_attempt.has_value() &&
+                                             local->score.final_attempt->grasp_error_m.has_value());
+    EXPECT_EQ(trial.success(), local->score.success);
+    EXPECT_EQ(trial.tight_success(), local->score.tight_success);
+    EXPECT_EQ(trial.wrong_object(), local->score.wrong_object);
+    executed += served.executed();
+  }
+  RecordProperty("executed_grasps", executed);
 }
 
 TEST_F(GraspingServerTest, ReferencesSurviveARestart) {
@@ -799,6 +909,24 @@ TEST_F(GraspingServerTest, ReferencesSurviveARestart) {
   ASSERT_TRUE(SetReference(ReferenceRequest("ref-restart", 30, 20), &retried).ok());
   EXPECT_EQ(retried.name(), reference.name());
   EXPECT_TRUE(fs::exists(*data_dir_ / "references" / (reference.name().substr(11) + ".pb")));
+}
+
+// Issue 26: a fresh server's simulated table is empty; a GraspPoint without simulated_trial can
+// only fail, so it says how to put the object there instead of answering NO_MATCH.
+TEST_F(GraspingServerTest, GraspPointOnAnEmptySimulatedTableNamesSimulatedTrial) {
+  const v1::Reference reference = MakeReference("ref-empty-table");
+  StopServer();
+  StartServer();  // a new simulated robot: nothing on the table
+  v1::GraspPointRequest request;
+  request.set_reference(reference.name());
+  request.set_match_threshold(1e9);
+  request.set_execute(true);
+  v1::GraspPointResponse response;
+  const grpc::Status status = GraspPoint(request, &response);
+  ExpectError(status, grpc::StatusCode::FAILED_PRECONDITION, "simulated table is empty");
+  ExpectError(status, grpc::StatusCode::FAILED_PRECONDITION, "simulated_trial");
+  ExpectError(status, grpc::StatusCode::FAILED_PRECONDITION,
+              "donctl grasp point REFERENCE --sim-trial");
 }
 
 // ------------------------------------------------------------------------------------------

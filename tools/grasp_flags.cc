@@ -1,0 +1,117 @@
+#include "tools/grasp_flags.h"
+
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include "absl/strings/match.h"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
+#include "core/common/status_macros.h"
+#include "core/grasp/pipeline_option_table.h"
+#include "core/sim/world.h"
+
+namespace don::tools {
+namespace {
+
+constexpr double kAny = std::numeric_limits<double>::max();
+
+// The planner's default contact depths in mm, "5,0".
+std::string ContactDepthsText() {
+  std::vector<std::string> depths_mm;
+  for (const double depth_m : grasp::GraspPlannerOptions().contact_depths_m) {
+    depths_mm.push_back(absl::StrFormat("%g", 1e3 * depth_m));
+  }
+  return absl::StrJoin(depths_mm, ",");
+}
+
+}  // namespace
+
+std::vector<FlagSpec> GraspFlags() {
+  std::vector<FlagSpec> specs = {
+      {"model", "FILE", "", "model weights (model.pt of a trained model folder), required"},
+      {"reference-scene", "DIR", "", "collected scene of the reference frame, required"},
+      {"reference-frame", "N", "0", "frame index of the reference image"},
+      {"pixel", "U,V", "", "reference pixel (full resolution), or mask-centre"},
+      {"reference-keypoint", "NAME", "", "reference pixel from a keypoint's true projection"},
+      {"trial-objects", "A,B", "", "other instances to place in turn (needs --reference-keypoint)"},
+      {"distractors", "A,B", "", "objects placed with the target in every trial"},
+      {"trials", "N", "5", "trials with the target"},
+      {"absent-trials", "N", "0", "trials without the target (right answer: NO_MATCH)"},
+      {"deformation", "S", "0.6", "deformation strength, 0 (rigid) .. 1"},
+      {"seed", "N", "100", "trial k uses seed N + k (GraspPoint simulated_trial.seed)"},
+      {"threshold", "D", "1.5x the model's calibrated", "match threshold, descriptor distance"},
+      {"views", "N", "4", "search views on the viewpoint ring"},
+      {"look-closer-mode", "M", "replace", "replace, mean or locate"},
+      {"contact-depths-mm", "A,B", ContactDepthsText(),
+       "fingertip depths beyond the contacts, tried in order"},
+      {"finger-pad-mm", "W,L", "20,20", "the simulated finger pad; 0,0: one ray at the tip"},
+      {"camera-scale", "S", "1", "scale of the simulated camera's 640x480 images, (0, 1]"},
+      {"oracle-matches", "0|1", "0", "diagnostic: the target's true pixel as every match"},
+      {"out", "DIR", "", "write images of the matches and each trial's cloud"}};
+  const grasp::GraspPipelineOptions defaults;
+  for (const grasp::PipelineOption& option : grasp::PipelineOptionTable()) {
+    specs.push_back({option.flag, option.kind == grasp::PipelineOption::Kind::kBool ? "0|1" : "X",
+                     absl::StrFormat("%g", option.get(defaults) * option.flag_scale),
+                     absl::StrCat(option.help, " [", option.field, "]")});
+  }
+  return specs;
+}
+
+absl::Status ApplyPipelineFlags(const Flags& flags, grasp::GraspPipelineOptions* options) {
+  for (const grasp::PipelineOption& option : grasp::PipelineOptionTable()) {
+    if (!flags.Has(option.flag)) continue;
+    DON_ASSIGN_OR_RETURN(const double value, flags.Double(option.flag, 0, -kAny, kAny));
+    if (option.kind != grasp::PipelineOption::Kind::kNumber && value != std::round(value)) {
+      return absl::InvalidArgumentError(absl::StrCat("--", option.flag, " needs a whole number"));
+    }
+    option.set(*options, value / option.flag_scale);
+  }
+  if (flags.Has("contact-depths-mm")) options->planner.contact_depths_m.clear();
+  for (const std::string& text : flags.List("contact-depths-mm")) {
+    double depth_mm = 0;
+    if (!absl::SimpleAtod(text, &depth_mm)) {
+      return absl::InvalidArgumentError(absl::StrCat("--contact-depths-mm: '", text, "'"));
+    }
+    options->planner.contact_depths_m.push_back(depth_mm / 1000.0);
+  }
+  const std::string mode = flags.String("look-closer-mode", "replace");
+  using Mode = grasp::LookCloserOptions::Mode;
+  if (mode != "replace" && mode != "mean" && mode != "locate") {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("--look-closer-mode '%s': expected replace, mean or locate", mode));
+  }
+  options->look_closer.mode = mode == "replace" ? Mode::kReplace
+                              : mode == "mean"  ? Mode::kMean
+                                                : Mode::kLocateOnly;
+  const absl::Status valid = grasp::ValidateGraspPipelineOptions(*options);
+  for (const grasp::PipelineOption& option : grasp::PipelineOptionTable()) {
+    if (absl::StartsWith(valid.message(), option.field + " ")) {
+      return absl::InvalidArgumentError(absl::StrCat("--", option.flag, ": ", valid.message()));
+    }
+  }
+  return valid;
+}
+
+absl::StatusOr<std::unique_ptr<robot::SimRobot>> MakeGraspRobot(const Flags& flags, uint32_t seed) {
+  robot::SimRobotOptions options;
+  options.seed = seed;
+  DON_ASSIGN_OR_RETURN(const double scale, flags.Double("camera-scale", 1.0, 1e-3, 1.0));
+  if (scale != 1.0) options.camera = options.camera.Scaled(scale);
+  if (flags.Has("finger-pad-mm")) {
+    const std::vector<std::string> pad = flags.List("finger-pad-mm");
+    double width_mm = 0, length_mm = 0;
+    if (pad.size() != 2 || !absl::SimpleAtod(pad[0], &width_mm) ||
+        !absl::SimpleAtod(pad[1], &length_mm)) {
+      return absl::InvalidArgumentError("--finger-pad-mm needs WIDTH,LENGTH in mm (e.g. 20,20)");
+    }
+    options.finger_pad_width_m = width_mm / 1000.0;
+    options.finger_pad_length_m = length_mm / 1000.0;
+  }
+  DON_ASSIGN_OR_RETURN(std::unique_ptr<sim::SimWorld> world, sim::SimWorld::Create());
+  return robot::SimRobot::Create(std::move(world), options);
+}
+
+}  // namespace don::tools
