@@ -47,6 +47,14 @@ if(EXISTS ${CMAKE_SOURCE_DIR}/tests/client/donctl_test.cc AND TARGET don_server_
                        DISCOVERY_TIMEOUT 60)
 endif()
 
+# readme_examples (label `client`): every `donctl` example line of README.md run against a
+# small don_server of this build (tests/client/readme_examples_test.sh; 2-3 minutes).
+if(EXISTS ${CMAKE_SOURCE_DIR}/tests/client/readme_examples_test.sh AND TARGET don_server_main)
+  add_test(NAME readme_examples
+           COMMAND ${CMAKE_SOURCE_DIR}/tests/client/readme_examples_test.sh ${CMAKE_BINARY_DIR})
+  set_tests_properties(readme_examples PROPERTIES LABELS client TIMEOUT 600)
+endif()
+
 # demo_smoke (label `demo`): scripts/demo.sh at tiny settings against this build's don_server,
 # donctl and don (tests/demo/demo_smoke_test.sh; 2-4 minutes, more on a loaded machine).
 if(EXISTS ${CMAKE_SOURCE_DIR}/tests/demo/demo_smoke_test.sh AND TARGET don_server_main AND

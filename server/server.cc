@@ -25,6 +25,7 @@
 #include "server/job_queue.h"
 #include "server/job_service.h"
 #include "server/job_store.h"
+#include "server/listen_address.h"
 #include "server/log.h"
 #include "server/metrics.h"
 #include "server/model_registry.h"
@@ -100,6 +101,44 @@ absl::StatusOr<int> LockDataDir(const fs::path& data_dir) {
   return fd;
 }
 
+// Both addresses parse strictly; a non-loopback gRPC address needs a token or TLS (both, or a
+// warning) unless the operator allows it explicitly.
+absl::Status CheckListenAddresses(const ServerOptions& options) {
+  DON_ASSIGN_OR_RETURN(const ListenAddress address,
+                       ParseListenAddress(options.address, "--address"));
+  if (!options.metrics_address.empty()) {
+    DON_ASSIGN_OR_RETURN(const ListenAddress metrics,
+                         ParseListenAddress(options.metrics_address, "--metrics_address"));
+    if (!metrics.loopback) {
+      LogEvent("metrics_not_loopback",
+               {{"metrics_address", options.metrics_address},
+                {"note", "the metrics endpoint has no authentication"}},
+               LogLevel::kWarning);
+    }
+  }
+  if (address.loopback) return absl::OkStatus();
+  const bool token = !options.security.token.empty();
+  const bool tls = !options.security.tls_cert_file.empty();
+  if (!token && !tls && !options.allow_insecure_remote) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--address=", options.address,
+        " is not a loopback address and the server has neither a token (--token_file) nor TLS "
+        "(--tls_cert_file/--tls_key_file): anyone who can reach it could move the robot. Add "
+        "either, or pass --allow_insecure_remote=true on a trusted network"));
+  }
+  if (!token || !tls) {
+    LogEvent("insecure_remote_address",
+             {{"address", options.address},
+              {"token", token ? "required" : "off"},
+              {"tls", tls ? "on" : "off"},
+              {"note", !token && !tls ? "--allow_insecure_remote: plaintext, no token"
+                       : !token       ? "no token: any client may call every method"
+                                      : "no TLS: the token crosses the network in plaintext"}},
+             LogLevel::kWarning);
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions& options) {
@@ -122,6 +161,12 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
         absl::StrCat("torch_threads is ", options.torch_threads, "; it must be in [1, 256]"));
   }
   DON_RETURN_IF_ERROR(model::CheckDeviceAvailable(options.torch_device));
+  DON_RETURN_IF_ERROR(CheckListenAddresses(options));
+  if (options.max_watch_streams_per_client < 1 || options.max_watch_streams_per_client > 10000) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("max_watch_streams_per_client is ", options.max_watch_streams_per_client,
+                     "; it must be in [1, 10000]"));
+  }
   // TLS files and the token are checked before anything is opened.
   DON_ASSIGN_OR_RETURN(const std::shared_ptr<grpc::ServerCredentials> credentials,
                        MakeServerCredentials(options.security));
@@ -266,7 +311,8 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   state.robot_service = std::make_unique<RobotServiceImpl>(state.owner.get());
   state.scene_service = std::make_unique<SceneServiceImpl>(state.queue.get(), state.scenes.get(),
                                                            state.collector.get());
-  state.job_service = std::make_unique<JobServiceImpl>(state.queue.get(), &server->stopping_);
+  state.job_service = std::make_unique<JobServiceImpl>(state.queue.get(), &server->stopping_,
+                                                       options.max_watch_streams_per_client);
   state.training_service = std::make_unique<TrainingServiceImpl>(
       state.queue.get(), state.trainer.get(), &server->stopping_);
   state.model_service = std::make_unique<ModelServiceImpl>(state.models.get(), state.queue.get(),
@@ -286,6 +332,8 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
   builder.AddListeningPort(options.address, credentials, &server->port_);
+  // A second server on a bound port must fail to start, not share the port's connections.
+  builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
   builder.SetMaxReceiveMessageSize(options.max_message_bytes);
   builder.SetMaxSendMessageSize(options.max_message_bytes);
   if (state.metrics) {
@@ -303,7 +351,9 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   builder.RegisterService(state.calibration_service.get());
   server->server_ = builder.BuildAndStart();
   if (!server->server_ || server->port_ == 0) {
-    return absl::UnavailableError(absl::StrCat("cannot listen on ", options.address));
+    return absl::UnavailableError(absl::StrCat(
+        "cannot listen on ", options.address,
+        ": the port is in use (another don_server?) or the host is not an address of this machine"));
   }
   grpc::HealthCheckServiceInterface* health = server->server_->GetHealthCheckService();
   if (health != nullptr) {
