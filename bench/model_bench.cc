@@ -22,11 +22,12 @@
 // Both sides run under tcmalloc when /usr/lib/x86_64-linux-gnu/libtcmalloc.so.4 exists (the
 // bench re-executes itself with LD_PRELOAD; the Python child inherits it): fresh memory is
 // expensive on this VM (DESIGN.md, "Build facts measured"). --tcmalloc=0 runs both with glibc
-// (the C++ side then uses don::common::UseCachingMallocPolicy, as don and don_server do).
+// (the C++ side then uses don::common::UseCachingMallocPolicy, as don and don_server do;
+// --malloc_policy=0 leaves glibc's defaults, as every inference path had before issue 28).
 //
 //   build/model_bench [--steps=N] [--rounds=1] [--warmup=1] [--threads=2] [--matches=5000]
 //       [--non_matches=150] [--configs=cpu_default,r34_640,infer_cpu_default_160,
-//       infer_cpu_default_640] [--tcmalloc=1] [--python=/usr/bin/python3]
+//       infer_cpu_default_640] [--tcmalloc=1] [--malloc_policy=1] [--python=/usr/bin/python3]
 //       [--script=bench/pytorch_step_reference.py]
 // --steps defaults per configuration (cpu_default 10, 640x480 steps 2, inference 10, others 3).
 // Prints wall-clock and process-CPU seconds per step. Ends with one line: per configuration the
@@ -83,6 +84,7 @@ struct Options {
   int non_matches = 150;
   int dim = 3;
   bool tcmalloc = true;
+  bool malloc_policy = true;
   std::string configs = "cpu_default,r34_640,infer_cpu_default_160,infer_cpu_default_640";
   std::string python = "/usr/bin/python3";
   std::string script;
@@ -117,6 +119,8 @@ Options ParseOptions(int argc, char** argv) {
       options.non_matches = std::stoi(value);
     } else if (ParseFlag(arg, "dim", &value)) {
       options.dim = std::stoi(value);
+    } else if (ParseFlag(arg, "malloc_policy", &value)) {
+      options.malloc_policy = value != "0" && value != "false";
     } else if (ParseFlag(arg, "tcmalloc", &value)) {
       options.tcmalloc = value != "0" && value != "false";
     } else if (ParseFlag(arg, "configs", &value)) {
@@ -352,12 +356,14 @@ int main(int argc, char** argv) {
   }
   if (!options.tcmalloc && preloaded) unsetenv("LD_PRELOAD");
   const bool with_tcmalloc = options.tcmalloc && std::getenv("LD_PRELOAD") != nullptr;
-  if (!with_tcmalloc) don::common::UseCachingMallocPolicy();
+  if (!with_tcmalloc && options.malloc_policy) don::common::UseCachingMallocPolicy();
   torch::set_num_threads(options.threads);
   std::printf(
       "model_bench: %d threads, %d warm-up step(s), allocator %s (both sides), CPU bf16 %s\n",
       options.threads, options.warmup,
-      with_tcmalloc ? "tcmalloc" : "glibc + caching policy (C++), glibc (PyTorch)",
+      with_tcmalloc           ? "tcmalloc"
+      : options.malloc_policy ? "glibc + caching policy (C++), glibc (PyTorch)"
+                              : "glibc defaults",
       don::model::CpuSupportsBf16() ? "yes" : "no (bf16 runs as fp32)");
   std::fflush(stdout);
 
