@@ -163,10 +163,10 @@ int Match(Context& context, const ParsedArgs& args) {
   grpc::Status status = stub->FindBestMatch(call.get(), request, &response);
   if (!status.ok()) return context.Fail(status);
 
-  // The server decides acceptance: the request's threshold, else the model's calibrated one.
+  // The server decides acceptance: the request's threshold, else the model's default (GraspPoint's).
   const double threshold = response.match_threshold();
   const std::string threshold_source =
-      args.Has("threshold") ? "--threshold" : "the model's match_threshold";
+      args.Has("threshold") ? "--threshold" : "the model's default: 1.5 x its match_threshold";
 
   google::protobuf::Value out;
   auto& fields = *out.mutable_struct_value()->mutable_fields();
@@ -265,7 +265,8 @@ std::vector<Command> DescriptorCommands() {
       {"target-frame", Kind::kString, "FRAME", "target frame", true},
       {"target-image", Kind::kString, "FILE", "target image file (after the frames)", true},
       {"threshold", Kind::kDouble, "X",
-       "accept matches at or below this distance (default: the model's match_threshold)"},
+       "accept matches at or below this distance (default: 1.5 x the model's calibrated "
+       "match_threshold, as grasp point)"},
       {"full-resolution", Kind::kBool, "",
        "run the network on the images as they are (default: the model's training width); "
        "matches are in each target image's own pixels either way"},

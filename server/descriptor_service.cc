@@ -10,10 +10,10 @@
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
 #include "core/model/best_match.h"
+#include "core/model/model_folder.h"
 #include "core/model/model_resolution.h"
 #include "core/scene/scene_log.h"
 #include "opencv2/core.hpp"
-#include "server/model_service.h"
 #include "server/proto_convert.h"
 #include "server/resource_names.h"
 #include "server/status_mapping.h"
@@ -64,12 +64,11 @@ absl::StatusOr<DescriptorServiceImpl::ServedModel> DescriptorServiceImpl::Model(
   DON_ASSIGN_OR_RETURN(const std::string id, ParseName(name, "models", "model"));
   ServedModel served;
   DON_ASSIGN_OR_RETURN(served.model, registry_->Get(id));  // only servable models load
-  absl::StatusOr<ModelRecord> record = models_->Get(id);
-  DON_RETURN_IF_ERROR(WithField(record.status(), "model"));
-  served.image_width = record->image_width;
   DON_ASSIGN_OR_RETURN(const std::filesystem::path dir, models_->ModelDir(id));
-  const v1::Model proto = ModelToProto(*record, dir);
-  served.match_threshold = proto.has_metrics() ? proto.metrics().match_threshold() : 0.0;
+  absl::StatusOr<model::ModelFolder> folder = model::ReadModelFolder(dir);
+  DON_RETURN_IF_ERROR(WithField(folder.status(), "model"));
+  served.image_width = folder->image_width;
+  served.match_threshold = folder->DefaultMatchThreshold();  // GraspPoint's rule
   return served;
 }
 

@@ -7,8 +7,9 @@
 //
 // Images are described at the model's training width by default (core/model/model_resolution.h,
 // the one function every front end uses); pixels in requests and responses are the input
-// image's. Matches are accepted against the model's calibrated match_threshold (ModelToProto's
-// metrics, as GraspingService) unless the request gives one.
+// image's. The model folder is read with core/model/model_folder.h, and matches are accepted
+// at or below its DefaultMatchThreshold (the rule GraspPoint uses) unless the request gives a
+// threshold.
 
 #include <string>
 
@@ -54,7 +55,7 @@ class DescriptorServiceImpl final : public v1::DescriptorService::Service {
   struct ServedModel {
     std::shared_ptr<const LoadedModel> model;
     int image_width = 0;         ///< training width, pixels (0: unknown; images stay as they are)
-    double match_threshold = 0;  ///< calibrated (descriptor_stats.yaml); 0 when absent
+    double match_threshold = 0;  ///< ModelFolder::DefaultMatchThreshold; 0 without statistics
   };
   /// The model of request field "model" ("models/{id}").
   absl::StatusOr<ServedModel> Model(const std::string& name) const;

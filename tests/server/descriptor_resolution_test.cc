@@ -14,6 +14,7 @@
 #include <functional>
 #include <thread>
 
+#include "core/model/model_folder.h"
 #include "core/scene/scene_log.h"
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
@@ -332,7 +333,9 @@ void DescriptorResolutionTest::CheckAcceptance(const std::string& model,
   grpc::Status status =
       Simple([&](auto* c) { return descriptors_->FindBestMatch(c, request, &response); });
   ASSERT_TRUE(status.ok()) << status.error_message();
-  EXPECT_DOUBLE_EQ(response.match_threshold(), info.metrics().match_threshold());
+  // The model's default: 1.5 x the calibrated threshold, as GraspPoint.
+  EXPECT_NEAR(response.match_threshold(),
+              model::kDefaultMatchThresholdFactor * info.metrics().match_threshold(), 1e-5);
   ASSERT_EQ(response.matches_size(), request.targets_size());
   for (const v1::Match& m : response.matches()) {
     EXPECT_EQ(m.accepted(), m.distance() <= response.match_threshold()) << m.DebugString();
