@@ -5,6 +5,9 @@
 #include <cstdlib>
 #include <filesystem>
 #include <random>
+#include <string>
+
+#include <unistd.h>
 
 #include "Eigen/Geometry"
 #include "absl/strings/str_split.h"
@@ -24,7 +27,9 @@ namespace fs = std::filesystem;
 class SimSceneTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    dir_ = new fs::path(fs::temp_directory_path() / "don_fusion_sim_scene");
+    // One folder per process: ctest runs each test in its own process, two at a time.
+    dir_ = new fs::path(fs::temp_directory_path() /
+                        ("don_fusion_sim_scene_" + std::to_string(::getpid())));
     fs::remove_all(*dir_);
     auto library = sim::ObjectLibrary::Create().value();
     std::vector<std::shared_ptr<const sim::ObjectModel>> models = {
@@ -93,7 +98,7 @@ TEST_F(SimSceneTest, RenderedDepthAndMasksMatchGroundTruth) {
 TEST_F(SimSceneTest, MovingAndRotatingTheWorldFrameGivesTheSameMasks) {
   auto original = ProcessScene(*dir_, ProcessOptions());
   ASSERT_TRUE(original.ok()) << original.status();
-  const fs::path moved = fs::temp_directory_path() / "don_fusion_sim_scene_moved";
+  const fs::path moved = dir_->string() + "_moved";
   fs::remove_all(moved);
   fs::create_directories(moved / "processed");
   fs::copy(*dir_ / "processed" / "images", moved / "processed" / "images",
@@ -204,7 +209,7 @@ class DegenerateSceneTest : public ::testing::Test {
  protected:
   void SetUp() override {
     dir_ = fs::temp_directory_path() /
-           ("don_fusion_degenerate_" +
+           ("don_fusion_degenerate_" + std::to_string(::getpid()) + "_" +
             std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
     fs::remove_all(dir_);
   }
