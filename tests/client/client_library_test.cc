@@ -165,7 +165,7 @@ TEST(RunDonctlTest, UsageErrorsExitTwoNamingTheProblem) {
   EXPECT_THAT(run.err, HasSubstr("unknown command \"frobnicate\""));
   run = RunLocal({"scenes", "shred"});
   EXPECT_EQ(run.code, 2);
-  EXPECT_THAT(run.err, HasSubstr("one of: collect, delete, get, import, list, process"));
+  EXPECT_THAT(run.err, HasSubstr("one of: collect, delete, frames, get, import, list, process"));
   run = RunLocal({"train", "--steps=ten", "--scene=a"});
   EXPECT_EQ(run.code, 2);
   EXPECT_THAT(run.err, HasSubstr("--steps: \"ten\" is not an integer"));
