@@ -24,7 +24,7 @@ void PrintUsage() {
                "  process  --scene DIR | --scenes-root DIR [--voxel-mm V] [--force]\n"
                "                                          fusion, rendered depth, object masks\n"
                "  train    --scenes A,B | --scenes-root DIR --out DIR [--preset P] [--steps N]\n"
-               "           [--width W] [--dim D] [--backbone resnet18|resnet34] [--loss L]\n"
+               "           [--width W] [--crop W] [--dim D] [--backbone resnet18|resnet34] [--loss L]\n"
                "           [--device cpu|cuda|cuda:N] [--precision bf16|fp32]\n"
                "                                          self-supervised training\n"
                "  evaluate --scenes A,B | --scenes-root DIR --models M1,M2 [--untrained]\n"

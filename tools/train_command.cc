@@ -30,6 +30,8 @@ absl::Status TrainFromFlags(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(o.dataset.image_width,
                        flags.Int("width", o.dataset.image_width, 16, 4096));
   o.dataset.image_height = o.dataset.image_width * 3 / 4;
+  DON_ASSIGN_OR_RETURN(o.crop_width, flags.Int("crop", o.crop_width, 0, 4096));
+  o.crop_height = o.crop_width * 3 / 4;
   DON_ASSIGN_OR_RETURN(o.model.descriptor_dim, flags.Int("dim", o.model.descriptor_dim, 1, 512));
   DON_ASSIGN_OR_RETURN(o.num_threads, flags.Int("threads", 2, 1, 64));
   DON_ASSIGN_OR_RETURN(int seed, flags.Int("seed", 1, 0, 1 << 30));
@@ -130,7 +132,8 @@ int RunTrain(int argc, char** argv) {
                              "masked-nonmatches", "background-nonmatches", "lr-decay-every",
                              "lr-decay", "synthetic-pairs", "cross-object",
                              "synthetic-multi-object", "cross-object-margin", "scene-labels",
-                             "cross-instance", "cross-instance-distance", "device", "precision"});
+                             "cross-instance", "cross-instance-distance", "device", "precision",
+                             "crop"});
   if (!flags.ok()) return ExitCodeFor(flags.status(), "train");
   return ExitCodeFor(TrainFromFlags(*flags), "train");
 }

@@ -38,6 +38,14 @@ absl::Status ValidateTrainerOptions(const TrainerOptions& o) {
     return absl::InvalidArgumentError("non-match pool sizes must be >= 0");
   }
   if (o.checkpoint_every <= 0) return absl::InvalidArgumentError("checkpoint_every must be > 0");
+  if ((o.crop_width == 0) != (o.crop_height == 0) || o.crop_width < 0 || o.crop_height < 0 ||
+      o.crop_width > o.dataset.image_width || o.crop_height > o.dataset.image_height ||
+      (o.crop_width > 0 && (o.crop_width < 32 || o.crop_height < 32))) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "crop %dx%d: give both crop_width and crop_height (0x0 = no crop), each at least 32 and "
+        "at most the training resolution %dx%d",
+        o.crop_width, o.crop_height, o.dataset.image_width, o.dataset.image_height));
+  }
   for (double p : {o.cross_object_probability, o.synthetic_multi_object_probability,
                    o.cross_instance_probability}) {
     if (!(p >= 0 && p <= 1)) {
@@ -227,10 +235,68 @@ std::vector<int32_t> SampleOnMask(const cv::Mat& mask, int count, std::mt19937* 
   return picked;
 }
 
-// Augmentation shared by the pair types: background randomisation outside each image's mask,
-// colour jitter, and 180-degree rotations (the pixel indices follow).
-void Augment(const cv::Mat& mask_a, const cv::Mat& mask_b, const TrainerOptions& o,
-             std::mt19937* rng, PreparedPair* pair) {
+// The top-left corner of a `size`-long window on [0, extent) holding as much of [lo, hi) as fits,
+// drawn uniformly among such corners.
+int RandomWindowStart(int lo, int hi, int size, int extent, std::mt19937* rng) {
+  int first, last;
+  if (hi <= lo) {  // nothing to hold: anywhere
+    first = 0, last = extent - size;
+  } else if (hi - lo <= size) {
+    first = hi - size, last = lo;
+  } else {
+    first = lo, last = hi - size;
+  }
+  first = std::clamp(first, 0, extent - size);
+  last = std::clamp(last, first, extent - size);
+  return std::uniform_int_distribution<int>(first, last)(*rng);
+}
+
+// Crops A and B to o.crop_width x o.crop_height windows over their masks (TrainerOptions) and
+// keeps the supervision inside both: matches whose two pixels stay in, non-match pools and
+// object pixels drawn again inside the window. The masks are cropped alike.
+void CropPair(const TrainerOptions& o, std::mt19937* rng, cv::Mat* mask_a, cv::Mat* mask_b,
+              PreparedPair* pair) {
+  const int width = pair->rgb_a.cols, height = pair->rgb_a.rows;
+  const int cw = o.crop_width, ch = o.crop_height;
+  const auto window = [&](const cv::Mat& mask) {
+    const cv::Rect box = cv::boundingRect(mask);
+    return cv::Rect(RandomWindowStart(box.x, box.x + box.width, cw, width, rng),
+                    RandomWindowStart(box.y, box.y + box.height, ch, height, rng), cw, ch);
+  };
+  const cv::Rect ra = window(*mask_a), rb = window(*mask_b);
+  const auto to_window = [&](int32_t flat, const cv::Rect& r) -> int32_t {
+    const int u = flat % width - r.x, v = flat / width - r.y;
+    return (u < 0 || v < 0 || u >= r.width || v >= r.height) ? -1 : v * r.width + u;
+  };
+  std::vector<int32_t> kept_a, kept_b;
+  for (size_t k = 0; k < pair->matches_a.size(); ++k) {
+    const int32_t a = to_window(pair->matches_a[k], ra), b = to_window(pair->matches_b[k], rb);
+    if (a < 0 || b < 0) continue;
+    kept_a.push_back(a);
+    kept_b.push_back(b);
+  }
+  pair->matches_a = std::move(kept_a);
+  pair->matches_b = std::move(kept_b);
+  pair->rgb_a = pair->rgb_a(ra).clone();
+  pair->rgb_b = pair->rgb_b(rb).clone();
+  *mask_a = (*mask_a)(ra).clone();
+  *mask_b = (*mask_b)(rb).clone();
+  if (!pair->masked_pool.empty() || !pair->background_pool.empty()) {
+    pair->masked_pool.clear();
+    pair->background_pool.clear();
+    SamplePools(*mask_b, o.masked_nonmatches, o.background_nonmatches, rng, &pair->masked_pool,
+                &pair->background_pool);
+  }
+  if (!pair->object_a.empty()) pair->object_a = SampleOnMask(*mask_a, o.cross_object_pixels, rng);
+  if (!pair->object_b.empty()) pair->object_b = SampleOnMask(*mask_b, o.cross_object_pixels, rng);
+}
+
+// Augmentation shared by the pair types: the crop (TrainerOptions::crop_width), background
+// randomisation outside each image's mask, colour jitter, and 180-degree rotations (the pixel
+// indices follow).
+void Augment(cv::Mat mask_a, cv::Mat mask_b, const TrainerOptions& o, std::mt19937* rng,
+             PreparedPair* pair) {
+  if (o.crop_width > 0) CropPair(o, rng, &mask_a, &mask_b, pair);
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   if (unit(*rng) < o.background_randomization_probability)
     RandomizeBackground(&pair->rgb_a, mask_a, rng);
@@ -319,8 +385,13 @@ absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const T
       if (prepared.matches_a.size() < 50) continue;
       SamplePools(mask_b, o.masked_nonmatches, o.background_nonmatches, rng,
                   &prepared.masked_pool, &prepared.background_pool);
+      cv::Mat window_mask_a = mask_a;
+      if (o.crop_width > 0) {
+        CropPair(o, rng, &window_mask_a, &mask_b, &prepared);
+        if (prepared.matches_a.size() < 50) continue;
+      }
       if (chance(*rng) < o.background_randomization_probability)
-        RandomizeBackground(&prepared.rgb_a, mask_a, rng);
+        RandomizeBackground(&prepared.rgb_a, window_mask_a, rng);
       if (chance(*rng) < o.background_randomization_probability)
         RandomizeBackground(&prepared.rgb_b, mask_b, rng);
       const double jitter = std::max(o.colour_jitter, 0.2);
@@ -371,6 +442,7 @@ absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const T
       SamplePools(b->geometry.mask, o.masked_nonmatches, o.background_nonmatches, rng,
                   &prepared.masked_pool, &prepared.background_pool);
       Augment(a->geometry.mask, b->geometry.mask, o, rng, &prepared);
+      if (prepared.matches_a.size() < 50) continue;  // the crop left too few
       return prepared;
     }
     return absl::FailedPreconditionError(
@@ -414,6 +486,7 @@ absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const T
     SamplePools(mask_b, o.masked_nonmatches, o.background_nonmatches, rng,
                 &prepared.masked_pool, &prepared.background_pool);
     Augment(mask_a, mask_b, o, rng, &prepared);
+    if (prepared.matches_a.size() < 50) continue;  // the crop left too few
     return prepared;
   }
   return absl::FailedPreconditionError(
@@ -496,7 +569,8 @@ std::string ConfigYaml(const TrainerOptions& o, int steps_done) {
       "learning_rate: %g\nmatches_per_pair: %d\nmasked_nonmatches: %d\n"
       "background_nonmatches: %d\nsample_matches_on_mask: %s\ncross_object_probability: %g\n"
       "synthetic_multi_object_probability: %g\ncross_object_margin: %g\n"
-      "cross_instance_probability: %g\ncross_instance_max_distance: %g\nseed: %d\n"
+      "cross_instance_probability: %g\ncross_instance_max_distance: %g\ncrop_width: %d\n"
+      "crop_height: %d\nseed: %d\n"
       "scenes:\n%s",
       model::BackboneName(o.model.backbone), model::DecoderName(o.model.decoder),
       o.model.descriptor_dim,
@@ -508,7 +582,8 @@ std::string ConfigYaml(const TrainerOptions& o, int steps_done) {
       o.pairs_per_step, o.learning_rate, o.matches_per_pair, o.masked_nonmatches,
       o.background_nonmatches, o.sample_matches_on_mask ? "true" : "false",
       o.cross_object_probability, o.synthetic_multi_object_probability, o.cross_object_margin,
-      o.cross_instance_probability, o.cross_instance_max_distance, static_cast<int>(o.seed),
+      o.cross_instance_probability, o.cross_instance_max_distance, o.crop_width, o.crop_height,
+      static_cast<int>(o.seed),
       scenes);
 }
 
@@ -549,6 +624,7 @@ absl::Status WriteDescriptorStats(model::DescriptorNet& net, const TrainingDatas
   clean.cross_object_probability = 0;
   clean.synthetic_multi_object_probability = 0;
   clean.cross_instance_probability = 0;
+  clean.crop_width = clean.crop_height = 0;  // whole images, as the model describes them
   for (int i = 0; i < 8; ++i) {
     auto pair = PreparePair(dataset, clean, {}, &rng);
     if (!pair.ok()) continue;

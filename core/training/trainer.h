@@ -58,6 +58,12 @@ struct TrainerOptions {
   bool sample_matches_on_mask = true;  ///< false: the "no-masking" ablation
   double rotation_probability = 0.5;
   double background_randomization_probability = 0.5;
+  /// Train on crop_width x crop_height windows of the images at the training resolution (0 x 0:
+  /// the whole image). Each window holds as much of its image's object mask as fits, placed at
+  /// random among such positions, and the supervision is kept inside both windows. The network
+  /// is fully convolutional and describes whole images at the training resolution afterwards:
+  /// cropping buys a finer descriptor resolution for the cost per step of the smaller image.
+  int crop_width = 0, crop_height = 0;
   double colour_jitter = 0.0;       ///< 0 = off; else max relative brightness/contrast change
                                     ///< (also per-channel gain, gamma and a shading gradient)
   /// Probability that a pair is synthesised from one frame: B is A warped by a random similarity
