@@ -21,36 +21,19 @@
 namespace don::tools {
 namespace fs = std::filesystem;
 
-int ExitCodeFor(const absl::Status& status, const char* what) {
-  if (status.ok()) return 0;
-  std::fprintf(stderr, "don %s: %s\n", what, std::string(status.message()).c_str());
-  switch (status.code()) {
-    case absl::StatusCode::kInvalidArgument:
-    case absl::StatusCode::kNotFound:
-    case absl::StatusCode::kAlreadyExists:
-    case absl::StatusCode::kOutOfRange:
-      return 2;
-    default:
-      return 1;
-  }
-}
+namespace {
 
-int RunObjects(int argc, char** argv) {
-  auto flags = Flags::Parse(argc, argv, 2, {"category"}, {"textured"});
-  if (!flags.ok()) return ExitCodeFor(flags.status(), "objects");
-  auto library = sim::ObjectLibrary::Create();
-  if (!library.ok()) return ExitCodeFor(library.status(), "objects");
-  const std::string category = flags->String("category");
-  const auto objects = category.empty() ? library->List() : library->ListCategory(category);
+absl::Status ListObjects(const Flags& flags) {
+  DON_ASSIGN_OR_RETURN(const sim::ObjectLibrary library, sim::ObjectLibrary::Create());
+  const std::string category = flags.String("category");
+  const auto objects = category.empty() ? library.List() : library.ListCategory(category);
   for (const auto& info : objects) {
-    if (flags->Has("textured") && !info.textured) continue;
+    if (flags.Has("textured") && !info.textured) continue;
     std::printf("%-28s %-8s %-8s %s\n", info.name.c_str(), info.category.c_str(),
                 info.textured ? "textured" : "colour", info.source.c_str());
   }
-  return 0;
+  return absl::OkStatus();
 }
-
-namespace {
 
 absl::Status Collect(const Flags& flags) {
   const std::string out = flags.String("out");
@@ -127,12 +110,27 @@ absl::Status Collect(const Flags& flags) {
 
 }  // namespace
 
-int RunCollect(int argc, char** argv) {
-  auto flags = Flags::Parse(
-      argc, argv, 2,
-      {"out", "objects", "scenes", "objects-per-scene", "deformation", "duration-s", "seed"});
-  if (!flags.ok()) return ExitCodeFor(flags.status(), "collect");
-  return ExitCodeFor(Collect(*flags), "collect");
+Command ObjectsCommand() {
+  return {"objects",
+          "",
+          "list the simulator's object library",
+          {{"category", "C", "all", "only objects of this category (mug, shoe, ...)"},
+           {"textured", "", "", "only objects with a texture"}},
+          ListObjects};
+}
+
+Command CollectCommand() {
+  return {"collect",
+          "--out DIR --objects A,B",
+          "scan scenes with the simulated robot",
+          {{"out", "DIR", "", "output folder, one scene_NNN per scene (required)"},
+           {"objects", "A,B", "", "object library names, see `don objects` (required)"},
+           {"scenes", "N", "4", "scenes to scan, 1..1000"},
+           {"objects-per-scene", "K", "all given", "objects on the table per scene, 1..8"},
+           {"deformation", "S", "0.6", "deformation strength, 0 (rigid) .. 1"},
+           {"duration-s", "S", "70", "scan length, seconds, 0.1..600"},
+           {"seed", "N", "1", "seed of the robot and the arrangements"}},
+          Collect};
 }
 
 }  // namespace don::tools

@@ -57,8 +57,9 @@ absl::Status EvaluateKeypointsFromFlags(const Flags& flags, const std::vector<fs
   eval::KeypointEvalOptions options;
   options.category = flags.String("category");
   options.target_objects = flags.List("target-objects");
-  DON_ASSIGN_OR_RETURN(options.pairs, flags.Int("pairs", 50, 1, 100000));
-  DON_ASSIGN_OR_RETURN(int seed, flags.Int("seed", 1, 0, 1 << 30));
+  DON_ASSIGN_OR_RETURN(options.pairs, flags.Int("pairs", options.pairs, 1, 100000));
+  DON_ASSIGN_OR_RETURN(const int seed,
+                       flags.Int("seed", static_cast<int>(options.seed), 0, 1 << 30));
   options.seed = seed;
   DON_ASSIGN_OR_RETURN(eval::KeypointEvalReport report,
                        eval::EvaluateKeypoints(models, scenes, options));
@@ -97,14 +98,19 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
   if (flags.Has("keypoints")) return EvaluateKeypointsFromFlags(flags, scenes, models);
   eval::EvalOptions options;
   options.object = flags.String("object");
-  DON_ASSIGN_OR_RETURN(options.pairs, flags.Int("pairs", 30, 1, 100000));
-  DON_ASSIGN_OR_RETURN(options.queries_per_pair, flags.Int("queries", 20, 1, 10000));
+  DON_ASSIGN_OR_RETURN(options.pairs, flags.Int("pairs", options.pairs, 1, 100000));
+  DON_ASSIGN_OR_RETURN(options.queries_per_pair,
+                       flags.Int("queries", options.queries_per_pair, 1, 10000));
   options.cross_scene = flags.String("pairing", "cross-scene") != "within-scene";
   options.subpixel = flags.Has("subpixel");
-  DON_ASSIGN_OR_RETURN(int seed, flags.Int("seed", 1, 0, 1 << 30));
+  DON_ASSIGN_OR_RETURN(const int seed,
+                       flags.Int("seed", static_cast<int>(options.seed), 0, 1 << 30));
   options.seed = seed;
-  DON_ASSIGN_OR_RETURN(int stride, flags.Int("baseline-stride", 4, 1, 64));
-  DON_ASSIGN_OR_RETURN(double sift_bin, flags.Double("sift-bin", 8.0, 1.0, 64.0));
+  const eval::DenseFeatureOptions feature_defaults;
+  DON_ASSIGN_OR_RETURN(const int stride,
+                       flags.Int("baseline-stride", feature_defaults.stride_px, 1, 64));
+  DON_ASSIGN_OR_RETURN(const double sift_bin,
+                       flags.Double("sift-bin", feature_defaults.sift_bin_px, 1.0, 64.0));
   const std::vector<std::string> baselines =
       flags.Has("baselines") ? flags.List("baselines") : std::vector<std::string>{"sift", "orb"};
   for (const auto& name : baselines) {
@@ -143,15 +149,39 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
 
 }  // namespace
 
-int RunEvaluate(int argc, char** argv) {
-  auto flags =
-      Flags::Parse(argc, argv, 2,
-                   {"scenes", "scenes-root", "models", "object", "pairs", "queries", "pairing",
-                    "seed", "json", "baselines", "baseline-stride", "sift-bin", "plots", "heatmaps",
-                    "descriptor-frames", "category", "target-objects"},
-                   {"untrained", "keypoints", "subpixel"});
-  if (!flags.ok()) return ExitCodeFor(flags.status(), "evaluate");
-  return ExitCodeFor(EvaluateFromFlags(*flags), "evaluate");
+Command EvaluateCommand() {
+  const eval::EvalOptions defaults;
+  const eval::KeypointEvalOptions keypoint_defaults;
+  const eval::DenseFeatureOptions feature_defaults;
+  return {
+      "evaluate", "--scenes A,B | --scenes-root DIR --models M1,M2",
+      "correspondence metrics against simulator ground truth (--keypoints: cross-instance)",
+      WithSceneListFlags(
+          {{"models", "M1,M2", "none", "model weights (model.pt of trained model folders)"},
+           {"untrained", "", "", "also evaluate an untrained resnet18 (D=16)"},
+           {"keypoints", "", "", "cross-instance keypoints instead of correspondences"},
+           {"object", "NAME", "the first object of each pair's scene A", "object of the queries"},
+           {"pairs", "N",
+            absl::StrCat(defaults.pairs, " (--keypoints: ", keypoint_defaults.pairs, ")"),
+            "image pairs"},
+           {"queries", "K", absl::StrCat(defaults.queries_per_pair), "query pixels per pair"},
+           {"pairing", "P", "cross-scene", "cross-scene or within-scene pairs"},
+           {"seed", "N", absl::StrCat(defaults.seed), "sampling seed"},
+           {"json", "FILE", "none", "also write the report as JSON to FILE"},
+           {"baselines", "B,C", "sift,orb",
+            "feature baselines: sift, orb, sift-oriented, orb-oriented, or none"},
+           {"baseline-stride", "PX", absl::StrCat(feature_defaults.stride_px),
+            "dense feature grid stride, 1..64"},
+           {"sift-bin", "PX", absl::StrCat(feature_defaults.sift_bin_px), "SIFT bin width, 1..64"},
+           {"subpixel", "", "", "sub-pixel best-match search for the networks"},
+           {"plots", "DIR", "none", "write plots, heatmaps and descriptor images to DIR"},
+           {"heatmaps", "N", "4", "with --plots: queries drawn as heatmaps"},
+           {"descriptor-frames", "N", "3", "with --plots: frames drawn as descriptor images"},
+           {"category", "C", "the first scene's keypointed object's",
+            "with --keypoints: the object class"},
+           {"target-objects", "A,B", "none",
+            "with --keypoints: frame B from these instances only, frame A from the others"}}),
+      EvaluateFromFlags};
 }
 
 }  // namespace don::tools

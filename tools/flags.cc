@@ -14,8 +14,9 @@
 namespace don::tools {
 
 absl::StatusOr<Flags> Flags::Parse(int argc, char** argv, int first,
-                                   const std::set<std::string>& known,
-                                   const std::set<std::string>& booleans) {
+                                   const std::vector<FlagSpec>& specs) {
+  std::map<std::string, const FlagSpec*> by_name;
+  for (const FlagSpec& spec : specs) by_name[spec.name] = &spec;
   Flags flags;
   for (int i = first; i < argc; ++i) {
     std::string arg = argv[i];
@@ -28,18 +29,22 @@ absl::StatusOr<Flags> Flags::Parse(int argc, char** argv, int first,
     if (equals != std::string::npos) {
       value = arg.substr(equals + 1);
       arg = arg.substr(0, equals);
-    } else if (booleans.count(arg)) {
-      value = "true";
-    } else if (i + 1 < argc) {
-      value = argv[++i];
-    } else {
-      return absl::InvalidArgumentError(absl::StrCat("flag --", arg, " needs a value"));
     }
-    if (!known.count(arg) && !booleans.count(arg)) {
-      std::set<std::string> all = known;
-      all.insert(booleans.begin(), booleans.end());
-      return absl::InvalidArgumentError(absl::StrCat("unknown flag --", arg, " (known: --",
-                                                     absl::StrJoin(all, ", --"), ")"));
+    const auto spec = by_name.find(arg);
+    if (spec == by_name.end()) {
+      std::vector<std::string> known;
+      for (const auto& [name, unused] : by_name) known.push_back(name);
+      return absl::InvalidArgumentError(
+          absl::StrCat("unknown flag --", arg, " (known: --", absl::StrJoin(known, ", --"), ")"));
+    }
+    if (equals == std::string::npos) {
+      if (spec->second->value_name.empty()) {
+        value = "true";
+      } else if (i + 1 < argc) {
+        value = argv[++i];
+      } else {
+        return absl::InvalidArgumentError(absl::StrCat("flag --", arg, " needs a value"));
+      }
     }
     flags.values_[arg] = value;
   }
@@ -72,12 +77,6 @@ absl::StatusOr<double> Flags::Double(const std::string& name, double fallback, d
         "--%s=%s: expected a number in [%g, %g]", name, it->second, min, max));
   }
   return value;
-}
-
-std::set<std::string> FlagNames(const std::vector<FlagSpec>& specs) {
-  std::set<std::string> names;
-  for (const FlagSpec& spec : specs) names.insert(spec.name);
-  return names;
 }
 
 std::string FlagHelp(const std::vector<FlagSpec>& specs) {
@@ -129,6 +128,14 @@ absl::StatusOr<std::vector<std::filesystem::path>> SceneList(const Flags& flags)
     return absl::InvalidArgumentError("give scenes with --scenes A,B,... or --scenes-root DIR");
   }
   return scenes;
+}
+
+std::vector<FlagSpec> WithSceneListFlags(std::vector<FlagSpec> flags) {
+  flags.insert(
+      flags.begin(),
+      {{"scenes", "A,B", "", "processed scene folders (--scenes and/or --scenes-root is required)"},
+       {"scenes-root", "DIR", "none", "every folder below DIR that holds processed/"}});
+  return flags;
 }
 
 }  // namespace don::tools

@@ -223,18 +223,10 @@ absl::Status Grasp(const Flags& flags) {
 
 }  // namespace
 
-int RunGrasp(int argc, char** argv) {
-  const std::vector<FlagSpec> specs = GraspFlags();
-  if (WantsHelp(argc, argv, 2)) {
-    std::printf(
-        "usage: don grasp --model FILE --reference-scene DIR (--pixel U,V | "
-        "--reference-keypoint NAME) [flags]\nflags:\n%s",
-        FlagHelp(specs).c_str());
-    return 0;
-  }
-  auto flags = Flags::Parse(argc, argv, 2, FlagNames(specs));
-  if (!flags.ok()) return ExitCodeFor(flags.status(), "grasp");
-  return ExitCodeFor(Grasp(*flags), "grasp");
+Command GraspCommand() {
+  return {"grasp", "--model FILE --reference-scene DIR (--pixel U,V | --reference-keypoint NAME)",
+          "grasp the clicked point of a reference image in new simulated scenes", GraspFlags(),
+          Grasp};
 }
 
 }  // namespace don::tools

@@ -34,10 +34,13 @@ std::vector<FlagSpec> GraspFlags() {
       {"model", "FILE", "", "model weights (model.pt of a trained model folder), required"},
       {"reference-scene", "DIR", "", "collected scene of the reference frame, required"},
       {"reference-frame", "N", "0", "frame index of the reference image"},
-      {"pixel", "U,V", "", "reference pixel (full resolution), or mask-centre"},
-      {"reference-keypoint", "NAME", "", "reference pixel from a keypoint's true projection"},
-      {"trial-objects", "A,B", "", "other instances to place in turn (needs --reference-keypoint)"},
-      {"distractors", "A,B", "", "objects placed with the target in every trial"},
+      {"pixel", "U,V", "",
+       "reference pixel (full resolution) or mask-centre; this or --reference-keypoint is "
+       "required"},
+      {"reference-keypoint", "NAME", "none", "reference pixel from a keypoint's true projection"},
+      {"trial-objects", "A,B", "none",
+       "other instances to place in turn (needs --reference-keypoint)"},
+      {"distractors", "A,B", "none", "objects placed with the target in every trial"},
       {"trials", "N", "5", "trials with the target"},
       {"absent-trials", "N", "0", "trials without the target (right answer: NO_MATCH)"},
       {"deformation", "S", "0.6", "deformation strength, 0 (rigid) .. 1"},
@@ -50,7 +53,7 @@ std::vector<FlagSpec> GraspFlags() {
       {"finger-pad-mm", "W,L", "20,20", "the simulated finger pad; 0,0: one ray at the tip"},
       {"camera-scale", "S", "1", "scale of the simulated camera's 640x480 images, (0, 1]"},
       {"oracle-matches", "0|1", "0", "diagnostic: the target's true pixel as every match"},
-      {"out", "DIR", "", "write images of the matches and each trial's cloud"}};
+      {"out", "DIR", "none", "write images of the matches and each trial's cloud"}};
   const grasp::GraspPipelineOptions defaults;
   for (const grasp::PipelineOption& option : grasp::PipelineOptionTable()) {
     specs.push_back({option.flag, option.kind == grasp::PipelineOption::Kind::kBool ? "0|1" : "X",

@@ -74,11 +74,16 @@ absl::Status DrawKeypoints(const Flags& flags) {
 
 }  // namespace
 
-int RunKeypoints(int argc, char** argv) {
-  auto flags =
-      Flags::Parse(argc, argv, 2, {"objects", "category", "out", "deformation", "seed"});
-  if (!flags.ok()) return ExitCodeFor(flags.status(), "keypoints");
-  return ExitCodeFor(DrawKeypoints(*flags), "keypoints");
+Command KeypointsCommand() {
+  return {"keypoints",
+          "--out DIR",
+          "draw the objects' cross-instance keypoints on renders from four sides",
+          {{"objects", "A,B", "every object with keypoints", "objects to draw"},
+           {"category", "C", "all", "only objects of this category"},
+           {"out", "DIR", "", "output folder, one OBJECT.png each (required)"},
+           {"deformation", "S", "0", "deform each object with this strength, 0 .. 1"},
+           {"seed", "N", "1", "seed of the deformations"}},
+          DrawKeypoints};
 }
 
 }  // namespace don::tools

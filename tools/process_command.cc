@@ -78,12 +78,13 @@ absl::Status Process(const Flags& flags) {
     return absl::InvalidArgumentError("give exactly one of --scene DIR or --scenes-root DIR");
   }
   fusion::ProcessOptions options;
-  DON_ASSIGN_OR_RETURN(const double voxel_mm, flags.Double("voxel-mm", 3.0, 0.5, 50.0));
+  DON_ASSIGN_OR_RETURN(const double voxel_mm,
+                       flags.Double("voxel-mm", 1e3 * options.fusion.voxel_size_m, 0.5, 50.0));
   options.fusion.voxel_size_m = voxel_mm * 1e-3;
   DON_ASSIGN_OR_RETURN(options.fusion.truncation_voxels,
                        flags.Double("truncation-voxels", options.fusion.truncation_voxels, 1.0,
                                     20.0));
-  DON_ASSIGN_OR_RETURN(const int threads, flags.Int("threads", 2, 1, 64));
+  DON_ASSIGN_OR_RETURN(const int threads, flags.Int("threads", options.num_threads, 1, 64));
   options.num_threads = threads;
   options.force = flags.Has("force");
   options.write_overview = !flags.Has("no-overview");
@@ -160,13 +161,27 @@ absl::Status Process(const Flags& flags) {
 
 }  // namespace
 
-int RunProcess(int argc, char** argv) {
-  auto flags = Flags::Parse(argc, argv, 2,
-                            {"scene", "scenes-root", "voxel-mm", "truncation-voxels", "threads",
-                             "workspace-centre", "up", "workspace-radius-m"},
-                            {"force", "no-overview"});
-  if (!flags.ok()) return ExitCodeFor(flags.status(), "process");
-  return ExitCodeFor(Process(*flags), "process");
+Command ProcessCommand() {
+  const fusion::ProcessOptions defaults;
+  return {
+      "process",
+      "--scene DIR | --scenes-root DIR",
+      "fusion, rendered depth and object masks of collected scenes",
+      {{"scene", "DIR", "", "one scene folder (this or --scenes-root is required)"},
+       {"scenes-root", "DIR", "",
+        "every scene folder (one holding processed/) below DIR; this or --scene is required"},
+       {"voxel-mm", "MM", absl::StrCat(1e3 * defaults.fusion.voxel_size_m), "TSDF voxel, 0.5..50"},
+       {"truncation-voxels", "T", absl::StrCat(defaults.fusion.truncation_voxels),
+        "TSDF truncation in voxels, 1..20"},
+       {"threads", "N", absl::StrCat(defaults.num_threads), "ray-casting threads, 1..64"},
+       {"force", "", "", "rerun every step even when its outputs are up to date"},
+       {"no-overview", "", "", "do not write fusion_overview.png"},
+       {"workspace-centre", "X,Y,Z", "the scan's gaze point",
+        "where the object is, metres, the scene's world frame"},
+       {"up", "X,Y,Z", "found from the data", "the table's up direction, the scene's world frame"},
+       {"workspace-radius-m", "M", absl::StrCat(defaults.workspace.radius_m),
+        "fusion and the object search stay within this of the centre, 0.05..5"}},
+      Process};
 }
 
 }  // namespace don::tools

@@ -37,10 +37,14 @@ absl::Status ScatterFromFlags(const Flags& flags) {
   if (model_path.empty()) return absl::InvalidArgumentError("--model M is required");
   DON_ASSIGN_OR_RETURN(std::vector<fs::path> scenes, SceneList(flags));
   eval::ScatterOptions options;
-  DON_ASSIGN_OR_RETURN(options.frames_per_scene, flags.Int("frames", 4, 1, 1000));
-  DON_ASSIGN_OR_RETURN(options.pixels_per_object, flags.Int("pixels", 2000, 1, 20000));
-  DON_ASSIGN_OR_RETURN(options.background_pixels, flags.Int("background", 0, 0, 20000));
-  DON_ASSIGN_OR_RETURN(int seed, flags.Int("seed", 1, 0, 1 << 30));
+  DON_ASSIGN_OR_RETURN(options.frames_per_scene,
+                       flags.Int("frames", options.frames_per_scene, 1, 1000));
+  DON_ASSIGN_OR_RETURN(options.pixels_per_object,
+                       flags.Int("pixels", options.pixels_per_object, 1, 20000));
+  DON_ASSIGN_OR_RETURN(options.background_pixels,
+                       flags.Int("background", options.background_pixels, 0, 20000));
+  DON_ASSIGN_OR_RETURN(const int seed,
+                       flags.Int("seed", static_cast<int>(options.seed), 0, 1 << 30));
   options.seed = seed;
   DON_ASSIGN_OR_RETURN(options.image_width, ModelWidth(model_path));
   DON_ASSIGN_OR_RETURN(auto model, model::DescriptorModel::Load(model_path));
@@ -87,12 +91,22 @@ absl::Status ScatterFromFlags(const Flags& flags) {
 
 }  // namespace
 
-int RunScatter(int argc, char** argv) {
-  auto flags = Flags::Parse(argc, argv, 2,
-                            {"model", "scenes", "scenes-root", "frames", "pixels", "background",
-                             "seed", "out", "json", "title"});
-  if (!flags.ok()) return ExitCodeFor(flags.status(), "scatter");
-  return ExitCodeFor(ScatterFromFlags(*flags), "scatter");
+Command ScatterCommand() {
+  const eval::ScatterOptions defaults;
+  return {
+      "scatter", "--model M --scenes A,B,C | --scenes-root DIR",
+      "each object's place in descriptor space (single-object scenes)",
+      WithSceneListFlags(
+          {{"model", "FILE", "", "model weights (model.pt of a trained model folder), required"},
+           {"frames", "N", absl::StrCat(defaults.frames_per_scene), "frames per scene"},
+           {"pixels", "N", absl::StrCat(defaults.pixels_per_object), "pixels per object"},
+           {"background", "N", absl::StrCat(defaults.background_pixels),
+            "background pixels, a group of their own (0: none)"},
+           {"seed", "N", absl::StrCat(defaults.seed), "sampling seed"},
+           {"out", "PNG", "none", "draw the scatter to PNG"},
+           {"json", "FILE", "none", "also write the groups and the agreement as JSON to FILE"},
+           {"title", "TEXT", "MODEL: descriptors of each object", "title of the --out picture"}}),
+      ScatterFromFlags};
 }
 
 }  // namespace don::tools

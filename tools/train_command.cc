@@ -1,6 +1,7 @@
 // `don train`: self-supervised training on processed scenes.
 
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 
 #include "absl/strings/str_cat.h"
@@ -122,20 +123,74 @@ absl::Status TrainFromFlags(const Flags& flags) {
 
 }  // namespace
 
-int RunTrain(int argc, char** argv) {
-  auto flags = Flags::Parse(argc, argv, 2,
-                            {"scenes", "scenes-root", "out", "preset", "steps", "pairs-per-step",
-                             "width", "dim", "threads", "seed", "lr", "backbone", "loss", "init",
-                             "checkpoint-every", "decoder", "matches", "temperature",
-                             "background-randomization", "rotation", "colour-jitter",
-                             "local-negatives", "local-radius", "exclusion-radius",
-                             "masked-nonmatches", "background-nonmatches", "lr-decay-every",
-                             "lr-decay", "synthetic-pairs", "cross-object",
-                             "synthetic-multi-object", "cross-object-margin", "scene-labels",
-                             "cross-instance", "cross-instance-distance", "device", "precision",
-                             "crop"});
-  if (!flags.ok()) return ExitCodeFor(flags.status(), "train");
-  return ExitCodeFor(TrainFromFlags(*flags), "train");
+Command TrainCommand() {
+  // Defaults are the default preset's: another --preset changes them.
+  training::TrainerOptions d;
+  if (!training::ApplyTrainingPreset(training::kDefaultTrainingPreset, &d).ok()) {
+    std::abort();  // the default preset is in core's table
+  }
+  return {
+      "train", "--scenes A,B | --scenes-root DIR --out DIR",
+      "self-supervised training (defaults shown are --preset cpu-default's)",
+      WithSceneListFlags(
+          {{"out", "DIR", "", "model folder to write (required); an existing checkpoint resumes"},
+           {"preset", "P", training::kDefaultTrainingPreset,
+            absl::StrCat("training preset: ",
+                         absl::StrJoin(training::TrainingPresetNames(), ", "))},
+           {"steps", "N", absl::StrCat(d.steps), "training steps"},
+           {"pairs-per-step", "N", absl::StrCat(d.pairs_per_step), "image pairs per step, 1..64"},
+           {"width", "W", absl::StrCat(d.dataset.image_width),
+            "training image width (height = W * 3 / 4)"},
+           {"crop", "W", absl::StrCat(d.crop_width),
+            "train on W x W*3/4 crops of the images (0: whole)"},
+           {"dim", "D", absl::StrCat(d.model.descriptor_dim), "descriptor dimension, 1..512"},
+           {"threads", "N", "2", "CPU threads, 1..64"},
+           {"seed", "N", "1", "training seed"},
+           {"lr", "X", absl::StrCat(d.learning_rate), "Adam learning rate"},
+           {"lr-decay-every", "N", absl::StrCat(d.lr_decay_every),
+            "steps between learning-rate decays"},
+           {"lr-decay", "X", absl::StrCat(d.lr_decay),
+            "learning-rate factor at each decay, 0.01..1"},
+           {"checkpoint-every", "N", absl::StrCat(d.checkpoint_every), "steps between checkpoints"},
+           {"backbone", "B", model::BackboneName(d.model.backbone), "resnet18 or resnet34"},
+           {"decoder", "D", model::DecoderName(d.model.decoder), "dilated8 (the paper's) or fpn"},
+           {"loss", "L", d.loss.type, "contrastive (the paper's) or ntxent"},
+           {"matches", "N", absl::StrCat(d.matches_per_pair), "sampled matches per image pair"},
+           {"masked-nonmatches", "N", absl::StrCat(d.masked_nonmatches),
+            "non-match pool on B's mask"},
+           {"background-nonmatches", "N", absl::StrCat(d.background_nonmatches),
+            "non-match pool on B's background"},
+           {"temperature", "T", absl::StrCat(d.loss.temperature), "ntxent: softmax temperature"},
+           {"local-negatives", "N", absl::StrCat(d.loss.local_negatives),
+            "ntxent: negatives per match near its true pixel"},
+           {"local-radius", "PX", absl::StrCat(d.loss.local_radius_px),
+            "ntxent: the local negatives lie 2..PX from the true pixel"},
+           {"exclusion-radius", "PX", absl::StrCat(d.loss.exclusion_radius_px),
+            "negatives this close to the true match are ignored"},
+           {"background-randomization", "P", absl::StrCat(d.background_randomization_probability),
+            "probability of a random background, per image"},
+           {"rotation", "P", absl::StrCat(d.rotation_probability),
+            "probability of a 180-degree rotation, per image"},
+           {"colour-jitter", "X", absl::StrCat(d.colour_jitter),
+            "max relative colour change (0: off)"},
+           {"synthetic-pairs", "P", absl::StrCat(d.synthetic_pair_probability),
+            "probability of a pair synthesised by warping one frame"},
+           {"cross-object", "P", absl::StrCat(d.cross_object_probability),
+            "probability of a cross-object pair (needs scene labels)"},
+           {"synthetic-multi-object", "P", absl::StrCat(d.synthetic_multi_object_probability),
+            "probability of a pair with another object pasted in (needs scene labels)"},
+           {"cross-object-margin", "M", absl::StrCat(d.cross_object_margin),
+            "hinge margin of the cross-object non-matches"},
+           {"cross-instance", "P", absl::StrCat(d.cross_instance_probability),
+            "probability of a cross-instance pair (needs scene labels)"},
+           {"cross-instance-distance", "X", absl::StrCat(d.cross_instance_max_distance),
+            "cross-instance match distance, normalised box coordinates"},
+           {"scene-labels", "A,B", "each scene's scene_info.yaml",
+            "the object in each scene, one per scene in order"},
+           {"init", "FILE", "none", "start from these weights"},
+           {"device", "DEV", "cpu", "cpu, cuda or cuda:N"},
+           {"precision", "P", model::PrecisionName(d.model.precision), "bf16 or fp32"}}),
+      TrainFromFlags};
 }
 
 }  // namespace don::tools
