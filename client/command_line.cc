@@ -5,6 +5,7 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 
 namespace don::client {
@@ -90,7 +91,11 @@ absl::StatusOr<ParsedArgs> ParseFlags(const std::vector<std::string>& args,
     }
     const FlagSpec* spec = FindSpec(specs, name);
     if (spec == nullptr) {
-      return absl::InvalidArgumentError(absl::StrCat("unknown flag --", name));
+      std::vector<std::string> known;
+      for (const FlagSpec& candidate : specs) known.push_back(candidate.name);
+      std::sort(known.begin(), known.end());
+      return absl::InvalidArgumentError(
+          absl::StrCat("unknown flag --", name, " (known: --", absl::StrJoin(known, ", --"), ")"));
     }
     if (spec->kind == FlagSpec::Kind::kBool) {
       if (has_value && value != "true" && value != "false") {
@@ -135,7 +140,8 @@ std::string FlagHelp(const std::vector<FlagSpec>& specs) {
   std::string help;
   for (size_t i = 0; i < specs.size(); ++i) {
     absl::StrAppend(&help, left[i], std::string(width + 2 - left[i].size(), ' '), specs[i].help,
-                    "\n");
+                    specs[i].default_text.empty() ? "" : " (default: ", specs[i].default_text,
+                    specs[i].default_text.empty() ? "" : ")", "\n");
   }
   return help;
 }

@@ -16,13 +16,15 @@
 
 namespace don::client {
 
+/// A flag declared once: what ParseFlags accepts and what a command's --help lists.
 struct FlagSpec {
   enum class Kind { kBool, kString, kInt, kDouble };
-  std::string name;        ///< without the leading "--"
+  std::string name;  ///< without the leading "--"
   Kind kind = Kind::kString;
-  std::string value_name;  ///< for help: "N", "HOST:PORT"
-  std::string help;
-  bool repeated = false;   ///< may be given more than once (values kept in order)
+  std::string value_name;    ///< for help: "N", "HOST:PORT"
+  std::string default_text;  ///< for help; empty: none (a required flag says so in `help`)
+  std::string help;          ///< one line
+  bool repeated = false;     ///< may be given more than once (values kept in order)
 };
 
 /// The parsed flags and positional arguments of one command.
@@ -53,11 +55,12 @@ class ParsedArgs {
 
 /// Parses `args` (no program name) against `specs`. Everything that is not a flag or a flag's
 /// value is a positional, in order; "--" ends the flags. INVALID_ARGUMENT naming the flag for an
-/// unknown flag, a missing value, a value of the wrong kind, or a repeated non-repeatable flag.
+/// unknown flag (and every known one), a missing value, a value of the wrong kind, or a repeated
+/// non-repeatable flag.
 absl::StatusOr<ParsedArgs> ParseFlags(const std::vector<std::string>& args,
                                       const std::vector<FlagSpec>& specs);
 
-/// Help lines for `specs`, one per flag: "  --name=VALUE  help".
+/// Help lines for `specs`, one per flag: "  --name=VALUE  help (default: D)".
 std::string FlagHelp(const std::vector<FlagSpec>& specs);
 
 /// "a,b,c" into exactly `count` numbers; false when the text is not that.

@@ -236,15 +236,16 @@ std::vector<Command> DescriptorCommands() {
       "compute a descriptor image; writes OUT.png (descriptors as RGB) and OUT.npy (float32 "
       "[height, width, D])";
   compute.flags = {
-      {"model", Kind::kString, "MODEL", "models/ID (required)"},
-      {"frame", Kind::kString, "FRAME", "a stored frame, scenes/ID/frames/N"},
-      {"image", Kind::kString, "FILE", "or an image file (PNG, JPEG)"},
-      {"out", Kind::kString, "PREFIX", "output path without extension (default descriptors)"},
-      {"visualisation", Kind::kString, "pca|first3",
-       "PCA of the descriptors (default) or their first 3 channels, as RGB"},
-      {"full-resolution", Kind::kBool, "",
-       "run the network on the image as it is (default: resized to the model's training "
-       "width, as it was trained; OUT is then at the model's resolution)"},
+      {"model", Kind::kString, "MODEL", "", "models/ID (required)"},
+      {"frame", Kind::kString, "FRAME", "",
+       "a stored frame, scenes/ID/frames/N; this or --image is required"},
+      {"image", Kind::kString, "FILE", "none", "or an image file (PNG, JPEG)"},
+      {"out", Kind::kString, "PREFIX", "descriptors", "output path without extension"},
+      {"visualisation", Kind::kString, "pca|first3", "pca",
+       "PCA of the descriptors or their first 3 channels, as RGB"},
+      {"full-resolution", Kind::kBool, "", "",
+       "run the network on the image as it is (default: resized to the model's training width, as "
+       "it was trained; OUT is then at the model's resolution)"},
   };
   compute.field_flags = {{"model", "--model"}, {"image.frame", "--frame"},
                          {"image.image", "--image"}, {"image", "--frame or --image"},
@@ -257,19 +258,22 @@ std::vector<Command> DescriptorCommands() {
       "best match of a reference pixel in target images: pixel (in the target's own pixels), "
       "descriptor distance and whether the model's threshold accepts it";
   match.flags = {
-      {"model", Kind::kString, "MODEL", "models/ID (required)"},
-      {"frame", Kind::kString, "FRAME", "reference image: a stored frame, scenes/ID/frames/N"},
-      {"image", Kind::kString, "FILE", "or a reference image file"},
-      {"u", Kind::kInt, "U", "reference pixel column, in the reference image's pixels (required)"},
-      {"v", Kind::kInt, "V", "reference pixel row (required)"},
-      {"target-frame", Kind::kString, "FRAME", "target frame", true},
-      {"target-image", Kind::kString, "FILE", "target image file (after the frames)", true},
+      {"model", Kind::kString, "MODEL", "", "models/ID (required)"},
+      {"frame", Kind::kString, "FRAME", "",
+       "reference image: a stored frame, scenes/ID/frames/N; this or --image is required"},
+      {"image", Kind::kString, "FILE", "none", "or a reference image file"},
+      {"u", Kind::kInt, "U", "",
+       "reference pixel column, in the reference image's pixels (required)"},
+      {"v", Kind::kInt, "V", "", "reference pixel row (required)"},
+      {"target-frame", Kind::kString, "FRAME", "",
+       "target frame; at least one --target-frame or --target-image is required", true},
+      {"target-image", Kind::kString, "FILE", "none", "target image file (after the frames)", true},
       {"threshold", Kind::kDouble, "X",
-       "accept matches at or below this distance (default: 1.5 x the model's calibrated "
-       "match_threshold, as grasp point)"},
-      {"full-resolution", Kind::kBool, "",
-       "run the network on the images as they are (default: the model's training width); "
-       "matches are in each target image's own pixels either way"},
+       "1.5 x the model's calibrated match_threshold, as grasp point",
+       "accept matches at or below this distance"},
+      {"full-resolution", Kind::kBool, "", "",
+       "run the network on the images as they are (default: the model's training width); matches "
+       "are in each target image's own pixels either way"},
   };
   match.field_flags = {{"model", "--model"},
                        {"reference_pixel.image", "--frame or --image"},

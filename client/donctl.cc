@@ -16,17 +16,19 @@ namespace {
 
 std::vector<FlagSpec> GlobalFlags() {
   using Kind = FlagSpec::Kind;
+  const GlobalOptions defaults;
   return {
-      {"server", Kind::kString, "HOST:PORT", "don_server address (default 127.0.0.1:50051)"},
-      {"json", Kind::kBool, "", "machine-readable output: one JSON value on stdout"},
-      {"timeout-s", Kind::kDouble, "S", "deadline of each call, seconds (default 60)"},
-      {"max-message-mb", Kind::kInt, "N", "largest response accepted, MiB (default 64)"},
-      {"token", Kind::kString, "TOKEN",
-       "bearer token for mutating and robot calls (default: $DON_TOKEN)"},
-      {"token-file", Kind::kString, "FILE", "read the bearer token from FILE"},
-      {"tls-ca", Kind::kString, "FILE",
-       "connect with TLS, trusting the PEM certificate(s) in FILE (default: plaintext)"},
-      {"help", Kind::kBool, "", "show help"},
+      {"server", Kind::kString, "HOST:PORT", defaults.server, "don_server address"},
+      {"json", Kind::kBool, "", "", "machine-readable output: one JSON value on stdout"},
+      {"timeout-s", Kind::kDouble, "S", absl::StrCat(defaults.timeout_s),
+       "deadline of each call, seconds"},
+      {"max-message-mb", Kind::kInt, "N", absl::StrCat(defaults.max_message_mb),
+       "largest response accepted, MiB, 4..1024"},
+      {"token", Kind::kString, "TOKEN", "$DON_TOKEN", "bearer token for mutating and robot calls"},
+      {"token-file", Kind::kString, "FILE", "none", "read the bearer token from FILE"},
+      {"tls-ca", Kind::kString, "FILE", "none (plaintext)",
+       "connect with TLS, trusting the PEM certificate(s) in FILE"},
+      {"help", Kind::kBool, "", "", "show help"},
   };
 }
 

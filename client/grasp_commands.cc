@@ -640,16 +640,17 @@ std::vector<Command> GraspCommands() {
   reference.verb = "reference";
   reference.summary = "store a reference point: one pixel of one image under a model";
   reference.flags = {
-      {"model", Kind::kString, "MODEL", "models/ID (required)"},
-      {"frame", Kind::kString, "FRAME", "a stored frame, scenes/ID/frames/N"},
-      {"image", Kind::kString, "FILE", "or an image file"},
-      {"u", Kind::kInt, "U", "pixel column (required)"},
-      {"v", Kind::kInt, "V", "pixel row (required)"},
-      {"name", Kind::kString, "TEXT", "a label, e.g. \"mug handle\""},
-      {"save-dir", Kind::kString, "DIR",
-       "write reference.png (the pixel marked), reference_rgb.png and "
-       "reference_descriptors.png to DIR"},
-      {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
+      {"model", Kind::kString, "MODEL", "", "models/ID (required)"},
+      {"frame", Kind::kString, "FRAME", "",
+       "a stored frame, scenes/ID/frames/N; this or --image is required"},
+      {"image", Kind::kString, "FILE", "none", "or an image file"},
+      {"u", Kind::kInt, "U", "", "pixel column (required)"},
+      {"v", Kind::kInt, "V", "", "pixel row (required)"},
+      {"name", Kind::kString, "TEXT", "none", "a label, e.g. \"mug handle\""},
+      {"save-dir", Kind::kString, "DIR", "none",
+       "write reference.png (the pixel marked), reference_rgb.png and reference_descriptors.png to "
+       "DIR"},
+      {"request-id", Kind::kString, "ID", "random", "idempotency key"},
   };
   reference.field_flags = {{"model", "--model"},
                            {"image", "--frame or --image"},
@@ -663,7 +664,8 @@ std::vector<Command> GraspCommands() {
   references.verb = "references";
   references.summary = "list reference points, newest first";
   references.flags = PageFlags();
-  references.flags.push_back({"model", Kind::kString, "MODEL", "only references of this model"});
+  references.flags.push_back(
+      {"model", Kind::kString, "MODEL", "every model", "only references of this model"});
   references.run = ListReferences;
 
   Command show;
@@ -691,41 +693,39 @@ std::vector<Command> GraspCommands() {
       "locate the reference point with the robot's camera and plan (--execute: and run) a grasp; "
       "exit 5 when no grasp";
   point.flags = {
-      {"views", Kind::kInt, "N", "viewpoints to visit, 1..16 (default 4)"},
-      {"threshold", Kind::kDouble, "X",
-       "match acceptance distance (default: 1.5x the model's calibrated threshold, as `don "
-       "grasp`)"},
-      {"min-agreeing-views", Kind::kInt, "N",
-       "the point counts as found only when this many views' matches agree (default 2; 1 "
-       "accepts a lone match)"},
-      {"execute", Kind::kBool, "", "execute the planned grasp"},
-      {"images", Kind::kString, "DIR", "write each view with its match marked to DIR"},
-      {"save-dir", Kind::kString, "DIR",
-       "write per view the match, its heatmap and descriptor pictures, and grasp.png (the "
-       "plan drawn into the best view), to DIR"},
-      {"reference-image", Kind::kString, "FILE",
+      {"views", Kind::kInt, "N", "4", "viewpoints to visit, 1..16"},
+      {"threshold", Kind::kDouble, "X", "1.5x the model's calibrated threshold, as `don grasp`",
+       "match acceptance distance"},
+      {"min-agreeing-views", Kind::kInt, "N", "2",
+       "the point counts as found only when this many views' matches agree (1 accepts a lone "
+       "match)"},
+      {"execute", Kind::kBool, "", "", "execute the planned grasp"},
+      {"images", Kind::kString, "DIR", "none", "write each view with its match marked to DIR"},
+      {"save-dir", Kind::kString, "DIR", "none",
+       "write per view the match, its heatmap and descriptor pictures, and grasp.png (the plan "
+       "drawn into the best view), to DIR"},
+      {"reference-image", Kind::kString, "FILE", "none",
        "with --save-dir: colour the descriptor pictures like this reference image's "
        "(reference_rgb.png of `grasp reference --save-dir`)"},
-      {"sim-trial", Kind::kBool, "",
-       "simulation only: place the reference's object anew (pose, deformation, light) first, "
-       "and score the result with ground truth"},
-      {"sim-seed", Kind::kInt, "N",
-       "with --sim-trial: its seed (default: the server chooses); seed S is trial k of `don "
-       "grasp --seed S-k`"},
-      {"sim-deformation", Kind::kDouble, "X", "with --sim-trial: deformation 0..1 (default 0.6)"},
-      {"look-closer", Kind::kBool, "",
-       "once located, look again from 0.40 m and move the point to the close view's match "
-       "(off by default: measured, it helps only a point the views locate poorly)"},
-      {"look-closer-mode", Kind::kString, "MODE",
-       "with --look-closer: replace (default), mean (of the two points) or locate (report the "
-       "close view only)"},
-      {"max-attempts", Kind::kInt, "N",
-       "with --execute: when a grasp does not hold, try the plan's next distinct grasp, up to "
-       "N grasps in all (default 1: no retry; 1..20)"},
-      {"retry-rescan", Kind::kBool, "",
-       "with --max-attempts: search and plan again before each retry, so a retry follows an "
-       "object the failed grasp pushed (use it on a real robot)"},
-      {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
+      {"sim-trial", Kind::kBool, "", "",
+       "simulation only: place the reference's object anew (pose, deformation, light) first, and "
+       "score the result with ground truth"},
+      {"sim-seed", Kind::kInt, "N", "chosen by the server",
+       "with --sim-trial: its seed; seed S is trial k of `don grasp --seed S-k`"},
+      {"sim-deformation", Kind::kDouble, "X", "0.6", "with --sim-trial: deformation 0..1"},
+      {"look-closer", Kind::kBool, "", "",
+       "once located, look again from 0.40 m and move the point to the close view's match (off by "
+       "default: measured, it helps only a point the views locate poorly)"},
+      {"look-closer-mode", Kind::kString, "MODE", "replace",
+       "with --look-closer: replace, mean (of the two points) or locate (report the close view "
+       "only)"},
+      {"max-attempts", Kind::kInt, "N", "1 (no retry)",
+       "with --execute: when a grasp does not hold, try the plan's next distinct grasp, up to N "
+       "grasps in all, 1..20"},
+      {"retry-rescan", Kind::kBool, "", "",
+       "with --max-attempts: search and plan again before each retry, so a retry follows an object "
+       "the failed grasp pushed (use it on a real robot)"},
+      {"request-id", Kind::kString, "ID", "random", "idempotency key"},
   };
   point.field_flags = {{"viewpoint_count", "--views"},
                        {"match_threshold", "--threshold"},

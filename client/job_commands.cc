@@ -201,7 +201,7 @@ std::vector<Command> JobCommands() {
   list.verb = "list";
   list.summary = "list jobs, newest first";
   list.flags = PageFlags();
-  list.flags.push_back({"state", Kind::kString, "STATE",
+  list.flags.push_back({"state", Kind::kString, "STATE", "every state",
                         "only jobs in this state (queued, running, succeeded, failed, ...)"});
   list.run = ListJobs;
 
@@ -235,25 +235,26 @@ std::vector<Command> JobCommands() {
       "train a descriptor model on processed scenes (a job): live step, loss, hard-negative "
       "rate and ETA; prints the model unless --detach";
   train.flags = {
-      {"scene", Kind::kString, "SCENE", "processed scene (scenes/ID), at least one", true},
-      {"preset", Kind::kString, "NAME",
-       "a training preset; `donctl train presets` lists them (default cpu-default)"},
-      {"scene-label", Kind::kString, "LABEL",
-       "the object in each --scene, one per scene in order (multi-object presets; default: "
-       "each scene's scene_info.yaml)",
+      {"scene", Kind::kString, "SCENE", "", "processed scene (scenes/ID); at least one is required",
        true},
-      {"steps", Kind::kInt, "N", "training steps"},
-      {"image-width", Kind::kInt, "PX", "training image width (height = width * 3 / 4)"},
-      {"descriptor-dim", Kind::kInt, "D", "descriptor dimension"},
-      {"backbone", Kind::kString, "NAME", "resnet18 or resnet34"},
-      {"pairs-per-step", Kind::kInt, "N", "image pairs per step"},
-      {"learning-rate", Kind::kDouble, "X", "Adam learning rate"},
-      {"checkpoint-every", Kind::kInt, "N", "steps between checkpoints"},
-      {"seed", Kind::kInt, "N", "training seed"},
-      {"matches-per-pair", Kind::kInt, "N", "sampled matches per image pair"},
-      {"min-pair-distance-m", Kind::kDouble, "M", "least camera distance of a pair's frames"},
-      {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
-      {"detach", Kind::kBool, "", "print the job and return without waiting"},
+      {"preset", Kind::kString, "NAME", "cpu-default",
+       "a training preset; `donctl train presets` lists them"},
+      {"scene-label", Kind::kString, "LABEL", "each scene's scene_info.yaml",
+       "the object in each --scene, one per scene in order (multi-object presets)", true},
+      {"steps", Kind::kInt, "N", "the preset's", "training steps"},
+      {"image-width", Kind::kInt, "PX", "the preset's",
+       "training image width (height = width * 3 / 4)"},
+      {"descriptor-dim", Kind::kInt, "D", "the preset's", "descriptor dimension"},
+      {"backbone", Kind::kString, "NAME", "the preset's", "resnet18 or resnet34"},
+      {"pairs-per-step", Kind::kInt, "N", "the preset's", "image pairs per step"},
+      {"learning-rate", Kind::kDouble, "X", "the preset's", "Adam learning rate"},
+      {"checkpoint-every", Kind::kInt, "N", "the preset's", "steps between checkpoints"},
+      {"seed", Kind::kInt, "N", "the preset's", "training seed"},
+      {"matches-per-pair", Kind::kInt, "N", "the preset's", "sampled matches per image pair"},
+      {"min-pair-distance-m", Kind::kDouble, "M", "the preset's",
+       "least camera distance of a pair's frames"},
+      {"request-id", Kind::kString, "ID", "random", "idempotency key"},
+      {"detach", Kind::kBool, "", "", "print the job and return without waiting"},
   };
   train.field_flags = {{"scenes", "--scene"},
                        {"preset", "--preset"},

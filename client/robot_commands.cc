@@ -267,16 +267,16 @@ std::vector<Command> RobotCommands() {
   Command reset = Simple("reset", "clear the e-stop", Reset);
   Command capture = Simple(
       "capture", "capture one RGBD frame; writes OUT_rgb.png and OUT_depth.png", Capture);
-  capture.flags = {{"out", Kind::kString, "PREFIX", "output path prefix (default capture)"}};
+  capture.flags = {{"out", Kind::kString, "PREFIX", "capture", "output path prefix"}};
   Command gripper = Simple("gripper", "open or close the gripper", Gripper);
   gripper.arguments = "open|close";
   gripper.min_positionals = gripper.max_positionals = 1;
   Command move = Simple("move", "move the camera (or end effector) to a pose in the base frame",
                         Move);
   move.flags = {
-      {"frame", Kind::kString, "camera|end-effector", "which frame to move (default camera)"},
-      {"xyz", Kind::kString, "X,Y,Z", "position, metres, robot base frame (required)"},
-      {"wxyz", Kind::kString, "W,X,Y,Z", "orientation quaternion (default 1,0,0,0)"},
+      {"frame", Kind::kString, "camera|end-effector", "camera", "which frame to move"},
+      {"xyz", Kind::kString, "X,Y,Z", "", "position, metres, robot base frame (required)"},
+      {"wxyz", Kind::kString, "W,X,Y,Z", "1,0,0,0", "orientation quaternion"},
   };
   move.field_flags = {{"X_WC", "--xyz/--wxyz"}, {"X_WE", "--xyz/--wxyz"}};
   Command calibrate = Simple(
@@ -284,14 +284,14 @@ std::vector<Command> RobotCommands() {
       "hand-eye calibration: views around a chessboard, solve X_EC, store and apply it (a job)",
       Calibrate);
   calibrate.flags = {
-      {"board", Kind::kString, "COLSxROWS", "inner corners of the chessboard (default 9x6)"},
-      {"square-mm", Kind::kDouble, "MM", "side of one square (default 30)"},
-      {"board-center", Kind::kString, "X,Y,Z",
-       "where the board's centre lies, metres, robot base frame (default: workspace centre)"},
-      {"views", Kind::kInt, "N", "views to plan, 6..64 (default 16)"},
-      {"seed", Kind::kInt, "N", "jitter of the planned views (default 1)"},
-      {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
-      {"detach", Kind::kBool, "", "print the job and return without waiting"},
+      {"board", Kind::kString, "COLSxROWS", "9x6", "inner corners of the chessboard"},
+      {"square-mm", Kind::kDouble, "MM", "30", "side of one square"},
+      {"board-center", Kind::kString, "X,Y,Z", "workspace centre",
+       "where the board's centre lies, metres, robot base frame"},
+      {"views", Kind::kInt, "N", "16", "views to plan, 6..64"},
+      {"seed", Kind::kInt, "N", "1", "jitter of the planned views"},
+      {"request-id", Kind::kString, "ID", "random", "idempotency key"},
+      {"detach", Kind::kBool, "", "", "print the job and return without waiting"},
   };
   calibrate.field_flags = {{"board", "--board"},
                            {"board.inner_cols", "--board"},

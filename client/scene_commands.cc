@@ -364,9 +364,9 @@ int Frames(Context& context, const ParsedArgs& args) {
 }  // namespace
 
 std::vector<FlagSpec> PageFlags() {
-  return {{"page-size", Kind::kInt, "N", "results per page (server default 50, at most 1000)"},
-          {"page-token", Kind::kString, "TOKEN", "continue a listing"},
-          {"all", Kind::kBool, "", "fetch every page"}};
+  return {{"page-size", Kind::kInt, "N", "the server's, 50", "results per page, at most 1000"},
+          {"page-token", Kind::kString, "TOKEN", "none (the first page)", "continue a listing"},
+          {"all", Kind::kBool, "", "", "fetch every page"}};
 }
 
 std::vector<Command> SceneCommands() {
@@ -376,14 +376,14 @@ std::vector<Command> SceneCommands() {
   collect.summary =
       "collect scenes with the robot (a job); waits and prints the new scenes unless --detach";
   collect.flags = {
-      {"object", Kind::kString, "NAME", "object library name, at least one", true},
-      {"scenes", Kind::kInt, "N", "arrangements to scan, 1..100 (default 1)"},
-      {"objects-per-scene", Kind::kInt, "N", "objects on the table per scene (default all)"},
-      {"deformation", Kind::kDouble, "X", "0 (rigid) .. 1 (default 0)"},
-      {"scan-duration-s", Kind::kDouble, "S", "scan length, 0.1..600 s (default 70)"},
-      {"seed", Kind::kInt, "N", "placement seed (default: chosen by the server)"},
-      {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
-      {"detach", Kind::kBool, "", "print the job and return without waiting"},
+      {"object", Kind::kString, "NAME", "", "object library name; at least one is required", true},
+      {"scenes", Kind::kInt, "N", "1", "arrangements to scan, 1..100"},
+      {"objects-per-scene", Kind::kInt, "N", "all", "objects on the table per scene"},
+      {"deformation", Kind::kDouble, "X", "0", "0 (rigid) .. 1"},
+      {"scan-duration-s", Kind::kDouble, "S", "70", "scan length, 0.1..600 s"},
+      {"seed", Kind::kInt, "N", "chosen by the server", "placement seed"},
+      {"request-id", Kind::kString, "ID", "random", "idempotency key"},
+      {"detach", Kind::kBool, "", "", "print the job and return without waiting"},
   };
   collect.field_flags = {{"objects_per_scene", "--objects-per-scene"},
                          {"objects", "--object"},
@@ -403,8 +403,8 @@ std::vector<Command> SceneCommands() {
       "processed/images/{camera_info.yaml, pose_data.yaml, NNNNNN_rgb.png, NNNNNN_depth.png}); "
       "prints the new scene. Frames are renumbered 0, 1, ... in index order";
   import.flags = {
-      {"request-id", Kind::kString, "ID",
-       "idempotency key: a retry with the same ID stores the scene once (default: random)"},
+      {"request-id", Kind::kString, "ID", "random",
+       "idempotency key: a retry with the same ID stores the scene once"},
   };
   import.field_flags = {{"header.camera", "FOLDER (processed/images/camera_info.yaml)"},
                         {"frames", "FOLDER (processed/images)"},
@@ -420,16 +420,16 @@ std::vector<Command> SceneCommands() {
       "fusion, change-detection masks and rendered depth for a stored scene (a job); waits "
       "unless --detach";
   process.flags = {
-      {"voxel-size-mm", Kind::kDouble, "MM", "TSDF voxel, 0.5..50 (default 3)"},
-      {"force", Kind::kBool, "", "rerun every step even when its outputs are up to date"},
-      {"workspace-centre", Kind::kString, "X,Y,Z",
-       "where the object is, metres, the scene's world frame (default: the scan's gaze point)"},
-      {"up", Kind::kString, "X,Y,Z",
-       "the table's up direction in the scene's world frame (default: found from the data)"},
-      {"workspace-radius-m", Kind::kDouble, "M",
-       "fusion and the object search stay within this of the centre, 0.05..5 (default 0.55)"},
-      {"request-id", Kind::kString, "ID", "idempotency key (default: random)"},
-      {"detach", Kind::kBool, "", "print the job and return without waiting"},
+      {"voxel-size-mm", Kind::kDouble, "MM", "3", "TSDF voxel, 0.5..50"},
+      {"force", Kind::kBool, "", "", "rerun every step even when its outputs are up to date"},
+      {"workspace-centre", Kind::kString, "X,Y,Z", "the scan's gaze point",
+       "where the object is, metres, the scene's world frame"},
+      {"up", Kind::kString, "X,Y,Z", "found from the data",
+       "the table's up direction in the scene's world frame"},
+      {"workspace-radius-m", Kind::kDouble, "M", "0.55",
+       "fusion and the object search stay within this of the centre, 0.05..5"},
+      {"request-id", Kind::kString, "ID", "random", "idempotency key"},
+      {"detach", Kind::kBool, "", "", "print the job and return without waiting"},
   };
   process.field_flags = {{"voxel_size_mm", "--voxel-size-mm"}, {"scene", "SCENE"},
                          {"workspace_centre_w", "--workspace-centre"}, {"up_w", "--up"},

@@ -3,7 +3,10 @@
 
 #include <cstring>
 #include <sstream>
+#include <string>
+#include <vector>
 
+#include "absl/strings/str_join.h"
 #include "client/command_line.h"
 #include "client/context.h"
 #include "client/descriptor_image.h"
@@ -12,6 +15,7 @@
 #include "client/output.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "tests/common/command_help.h"
 
 namespace don::client {
 namespace {
@@ -20,8 +24,8 @@ using ::testing::HasSubstr;
 using Kind = FlagSpec::Kind;
 
 const std::vector<FlagSpec> kSpecs = {
-    {"steps", Kind::kInt, "N", ""},       {"rate", Kind::kDouble, "X", ""},
-    {"json", Kind::kBool, "", ""},        {"scene", Kind::kString, "S", "", true},
+    {"steps", Kind::kInt, "N", ""},      {"rate", Kind::kDouble, "X", ""},
+    {"json", Kind::kBool, "", ""},       {"scene", Kind::kString, "S", "", "", true},
     {"name", Kind::kString, "TEXT", ""},
 };
 
@@ -189,6 +193,45 @@ TEST(RunDonctlTest, HelpExitsZero) {
   run = RunLocal({"train", "--help"});
   EXPECT_EQ(run.code, 0);
   EXPECT_THAT(run.out, HasSubstr("--steps=N"));
+}
+
+// Every command `donctl --help` lists answers --help and -h on stdout with exit 0, listing every
+// flag it accepts (its own and the global ones), each flag that takes a value with its default
+// or "required"; an unknown flag is a usage error (exit 2) that names it (issue 27). The accepted
+// flags are the ones the parser's unknown-flag message names.
+TEST(RunDonctlTest, EveryCommandsHelpListsEveryFlagItAcceptsWithItsDefault) {
+  const Outcome usage = RunLocal({"--help"});
+  const std::vector<std::string> entries = ::don::testing::CommandColumn(usage.out);
+  ASSERT_GE(entries.size(), 30u) << usage.out;
+  for (const std::string& entry : entries) {
+    const std::vector<std::string> words = ::don::testing::CommandWords(entry);
+    const std::string name = absl::StrJoin(words, " ");
+    SCOPED_TRACE("donctl " + name);
+    ASSERT_FALSE(words.empty()) << entry;
+    std::vector<std::string> args = words;
+    args.push_back("--help");
+    const Outcome help = RunLocal(args);
+    EXPECT_EQ(help.code, 0);
+    EXPECT_THAT(help.out, ::testing::StartsWith("usage: donctl " + name));
+    EXPECT_EQ(help.err, "");
+    args.back() = "-h";
+    EXPECT_EQ(RunLocal(args).out, help.out);
+
+    args.back() = std::string("--") + ::don::testing::kNoSuchFlag + "=1";
+    const Outcome unknown = RunLocal(args);
+    EXPECT_EQ(unknown.code, 2);
+    EXPECT_THAT(unknown.err,
+                HasSubstr(std::string("unknown flag --") + ::don::testing::kNoSuchFlag));
+    const std::vector<std::string> flags = ::don::testing::KnownFlags(unknown.err);
+    EXPECT_FALSE(flags.empty()) << unknown.err;
+    for (const std::string& flag : flags) {
+      const std::string line = ::don::testing::FlagLine(help.out, flag);
+      EXPECT_FALSE(line.empty()) << "--" << flag << " is accepted but not in:\n" << help.out;
+      if (::don::testing::TakesValue(line)) {
+        EXPECT_TRUE(::don::testing::StatesDefault(line)) << "--" << flag << line;
+      }
+    }
+  }
 }
 
 TEST(RunDonctlTest, AnUnreachableServerIsReportedWithAHint) {
