@@ -18,6 +18,7 @@
 #include "core/model/descriptor_net.h"
 #include "core/training/canonical_frame.h"
 #include "core/training/compositing.h"
+#include "core/training/crop_window.h"
 #include "core/training/loss.h"
 #include "opencv2/imgproc.hpp"
 
@@ -40,9 +41,9 @@ absl::Status ValidateTrainerOptions(const TrainerOptions& o) {
   if (o.checkpoint_every <= 0) return absl::InvalidArgumentError("checkpoint_every must be > 0");
   if ((o.crop_width == 0) != (o.crop_height == 0) || o.crop_width < 0 || o.crop_height < 0 ||
       o.crop_width > o.dataset.image_width || o.crop_height > o.dataset.image_height ||
-      (o.crop_width > 0 && (o.crop_width < 32 || o.crop_height < 32))) {
+      (o.crop_width > 0 && (o.crop_width < 16 || o.crop_height < 16))) {
     return absl::InvalidArgumentError(absl::StrFormat(
-        "crop %dx%d: give both crop_width and crop_height (0x0 = no crop), each at least 32 and "
+        "crop %dx%d: give both crop_width and crop_height (0x0 = no crop), each at least 16 and "
         "at most the training resolution %dx%d",
         o.crop_width, o.crop_height, o.dataset.image_width, o.dataset.image_height));
   }
@@ -235,42 +236,19 @@ std::vector<int32_t> SampleOnMask(const cv::Mat& mask, int count, std::mt19937* 
   return picked;
 }
 
-// The top-left corner of a `size`-long window on [0, extent) holding as much of [lo, hi) as fits,
-// drawn uniformly among such corners.
-int RandomWindowStart(int lo, int hi, int size, int extent, std::mt19937* rng) {
-  int first, last;
-  if (hi <= lo) {  // nothing to hold: anywhere
-    first = 0, last = extent - size;
-  } else if (hi - lo <= size) {
-    first = hi - size, last = lo;
-  } else {
-    first = lo, last = hi - size;
-  }
-  first = std::clamp(first, 0, extent - size);
-  last = std::clamp(last, first, extent - size);
-  return std::uniform_int_distribution<int>(first, last)(*rng);
-}
-
 // Crops A and B to o.crop_width x o.crop_height windows over their masks (TrainerOptions) and
 // keeps the supervision inside both: matches whose two pixels stay in, non-match pools and
 // object pixels drawn again inside the window. The masks are cropped alike.
 void CropPair(const TrainerOptions& o, std::mt19937* rng, cv::Mat* mask_a, cv::Mat* mask_b,
               PreparedPair* pair) {
-  const int width = pair->rgb_a.cols, height = pair->rgb_a.rows;
-  const int cw = o.crop_width, ch = o.crop_height;
-  const auto window = [&](const cv::Mat& mask) {
-    const cv::Rect box = cv::boundingRect(mask);
-    return cv::Rect(RandomWindowStart(box.x, box.x + box.width, cw, width, rng),
-                    RandomWindowStart(box.y, box.y + box.height, ch, height, rng), cw, ch);
-  };
-  const cv::Rect ra = window(*mask_a), rb = window(*mask_b);
-  const auto to_window = [&](int32_t flat, const cv::Rect& r) -> int32_t {
-    const int u = flat % width - r.x, v = flat / width - r.y;
-    return (u < 0 || v < 0 || u >= r.width || v >= r.height) ? -1 : v * r.width + u;
-  };
+  const int width = pair->rgb_a.cols;
+  const cv::Size size(o.crop_width, o.crop_height);
+  const cv::Rect ra = RandomWindowOverMask(*mask_a, size, rng);
+  const cv::Rect rb = RandomWindowOverMask(*mask_b, size, rng);
   std::vector<int32_t> kept_a, kept_b;
   for (size_t k = 0; k < pair->matches_a.size(); ++k) {
-    const int32_t a = to_window(pair->matches_a[k], ra), b = to_window(pair->matches_b[k], rb);
+    const int32_t a = ToWindowIndex(pair->matches_a[k], width, ra);
+    const int32_t b = ToWindowIndex(pair->matches_b[k], width, rb);
     if (a < 0 || b < 0) continue;
     kept_a.push_back(a);
     kept_b.push_back(b);

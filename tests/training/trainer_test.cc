@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "core/model/descriptor_model.h"
+#include "core/model/descriptor_net.h"
 #include "core/training/loss.h"
 #include "gtest/gtest.h"
 #include "tests/training/test_scenes.h"
@@ -277,6 +278,49 @@ TEST_F(TrainerTest, SyntheticWarpedPairsAndColourJitterTrain) {
   });
   ASSERT_TRUE(result.ok()) << result.status();
   EXPECT_GT(matches, 50);  // warped pairs yield matches by construction
+}
+
+// Crops (TrainerOptions::crop_width): the network trains on windows of the training-resolution
+// images, keeps matches in both windows, records the crop, and describes whole images after.
+TEST_F(TrainerTest, TrainsOnCropsAndDescribesWholeImages) {
+  TrainerOptions o = TinyOptions("crops");
+  o.crop_width = 48;
+  o.crop_height = 36;
+  o.steps = 3;
+  o.loss.type = "ntxent";
+  std::vector<double> matches;
+  auto result = Train(o, [&](const TrainingProgress& p) {
+    matches.push_back(p.matches_per_pair);
+    EXPECT_TRUE(std::isfinite(p.loss)) << p.step;
+    return true;
+  });
+  ASSERT_TRUE(result.ok()) << result.status();
+  ASSERT_EQ(matches.size(), 3u);
+  for (double m : matches) {
+    EXPECT_GE(m, 50);   // pairs with fewer matches left in the windows are drawn again
+    EXPECT_LE(m, 200);  // matches_per_pair before the crop
+  }
+  std::ifstream config(o.output_dir / "config.yaml");
+  std::stringstream text;
+  text << config.rdbuf();
+  EXPECT_NE(text.str().find("image_width: 64"), std::string::npos);
+  EXPECT_NE(text.str().find("crop_width: 48"), std::string::npos);
+  auto net = model::LoadDescriptorNet((o.output_dir / "model.pt").string());
+  ASSERT_TRUE(net.ok()) << net.status();
+  torch::NoGradGuard no_grad;
+  (*net)->eval();
+  const torch::Tensor d = (*net)->forward(torch::zeros({1, 3, 48, 64}));
+  EXPECT_EQ(d.size(2), 48);
+  EXPECT_EQ(d.size(3), 64);
+
+  for (auto [w, h] : {std::pair{80, 60}, std::pair{48, 0}, std::pair{8, 6}}) {
+    TrainerOptions bad = TinyOptions("bad_crop");
+    bad.crop_width = w;
+    bad.crop_height = h;
+    const auto status = Train(bad).status();
+    EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument) << w << "x" << h;
+    EXPECT_NE(status.message().find("crop"), std::string::npos) << status;
+  }
 }
 
 TEST_F(TrainerTest, CrossObjectAndSyntheticMultiObjectPairsTrainWithSceneLabels) {
