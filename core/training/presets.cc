@@ -9,8 +9,13 @@ namespace don::training {
 const std::vector<TrainingPresetInfo>& TrainingPresets() {
   static const auto* presets = new std::vector<TrainingPresetInfo>{
       {"cpu-default",
-       "for 2 CPU cores (~16 min): ResNet-18 + FPN decoder, 160x120, D=16 unit descriptors, "
-       "pixelwise NT-Xent, 2 pairs per step, 5000 steps",
+       "for 2 CPU cores (~15 min): ResNet-18 + FPN decoder, D=16 unit descriptors, pixelwise "
+       "NT-Xent; trains on 160x120 crops of 320x240 images and describes whole 320x240 images; "
+       "2 pairs per step, 7000 steps",
+       false},
+      {"cpu-160x120",
+       "the previous cpu-default (~10 min): the same network on whole 160x120 images, 5000 "
+       "steps; the base of the multi-object modes",
        false},
       {"standard-so",
        "the paper's recipe (standard-SO): ResNet-34 dilated stride 8, 640x480, D=3, "
@@ -28,16 +33,16 @@ const std::vector<TrainingPresetInfo>& TrainingPresets() {
        "no background randomisation",
        false},
       {"consistent",
-       "class-general mode: cpu-default on single-object within-scene pairs; train on scenes "
-       "of several instances of a class",
+       "class-general mode: the 160x120 network of cpu-default before crops, on single-object "
+       "within-scene pairs; train on scenes of several instances of a class",
        false},
       {"consistent-aligned",
        "consistent with half the pairs across instances, matched through each scene's "
        "canonical object frame",
        true},
       {"specific",
-       "instance-specific mode: cpu-default with half the pairs cross-object (other objects' "
-       "pixels are non-matches)",
+       "instance-specific mode: the 160x120 network with half the pairs cross-object (other "
+       "objects' pixels are non-matches)",
        true},
       {"specific-clutter",
        "a third within-scene, a third cross-object and a third synthetic multi-object pairs "
@@ -77,12 +82,28 @@ absl::Status ApplyTrainingPreset(const std::string& name, TrainerOptions* o) {
     o->loss.hard_negative_scaling = false;
     o->background_randomization_probability = 0;
   } else if (name == "cpu-default" || name.empty()) {
-    // Chosen for ~20 minutes on 2 CPU cores (measurements in docs/results.md): ResNet-18 with the
-    // stride-4 FPN decoder at 160x120 (4x cheaper per step than 320x240, so ~4x more steps),
-    // unit descriptors with the pixelwise NT-Xent loss (optimises the best-match search
-    // directly), two pairs per step, lr 1e-3. No 180-degree rotation: from scratch it halved
-    // within-scene precision after 300 steps (62 px against 31 px median). No local negatives
-    // within 2-10 px: they made the loss floor high and precision worse (38 against 31 px).
+    // Chosen for <= 20 minutes on 2 CPU cores (measurements in docs/results.md, issue 29): the
+    // 160x120 network below, trained on 160x120 crops of the images at 320x240 (each crop holds
+    // the object where it fits), so that a step costs about what a whole 160x120 image costs
+    // (+8%) while the descriptors come at twice the resolution; the model then describes whole
+    // 320x240 images. Cross-scene on the toy train after 5000 steps: median 3.6 px against
+    // 5.5 px at 160x120; crops of 640x480 images lose the object's context (11.7 px at 2500
+    // steps against 4.6 px). 7000 steps with the learning rate halved every 2400.
+    DON_RETURN_IF_ERROR(ApplyTrainingPreset("cpu-160x120", o));
+    o->dataset.image_width = 320;
+    o->dataset.image_height = 240;
+    o->crop_width = 160;
+    o->crop_height = 120;
+    o->steps = 7000;
+    o->lr_decay_every = 2400;
+  } else if (name == "cpu-160x120") {
+    // The previous cpu-default (issue 4), kept for the multi-object modes, whose figures were
+    // measured with it: ResNet-18 with the stride-4 FPN decoder at 160x120 (4x cheaper per step
+    // than 320x240), unit descriptors with the pixelwise NT-Xent loss (optimises the best-match
+    // search directly), two pairs per step, lr 1e-3. No 180-degree rotation: from scratch it
+    // halved within-scene precision after 300 steps (62 px against 31 px median). No local
+    // negatives within 2-10 px: they made the loss floor high and precision worse (38 against
+    // 31 px).
     *o = paper;
     o->model.backbone = model::Backbone::kResNet18;
     o->model.decoder = model::Decoder::kFpn;
@@ -120,7 +141,7 @@ absl::Status ApplyTrainingPreset(const std::string& name, TrainerOptions* o) {
     //   pixel of another), so objects, even of one class, occupy distinct descriptor regions.
     // specific-clutter: a third within-scene, a third cross-object and a third synthetic
     //   multi-object pairs (the paper's shoe-in-clutter network, appendix).
-    DON_RETURN_IF_ERROR(ApplyTrainingPreset("cpu-default", o));
+    DON_RETURN_IF_ERROR(ApplyTrainingPreset("cpu-160x120", o));
     if (name == "specific") {
       o->cross_object_probability = 0.5;
     } else if (name == "specific-clutter") {

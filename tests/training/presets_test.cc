@@ -12,8 +12,13 @@ TEST(TrainingPresetsTest, CpuDefaultIsTheCpuRecipe) {
   EXPECT_EQ(o.model.decoder, model::Decoder::kFpn);
   EXPECT_EQ(o.model.descriptor_dim, 16);
   EXPECT_TRUE(o.model.normalize_descriptors);
-  EXPECT_EQ(o.dataset.image_width, 160);
-  EXPECT_EQ(o.dataset.image_height, 120);
+  // Crops of 160x120 from images at 320x240 (issue 29): the cost per step of 160x120, the
+  // descriptors at 320x240.
+  EXPECT_EQ(o.dataset.image_width, 320);
+  EXPECT_EQ(o.dataset.image_height, 240);
+  EXPECT_EQ(o.crop_width, 160);
+  EXPECT_EQ(o.crop_height, 120);
+  EXPECT_EQ(o.steps, 7000);
   EXPECT_EQ(o.rotation_probability, 0.0);
   EXPECT_EQ(o.loss.local_negatives, 0);
   EXPECT_EQ(o.loss.type, "ntxent");
@@ -21,6 +26,15 @@ TEST(TrainingPresetsTest, CpuDefaultIsTheCpuRecipe) {
   TrainerOptions empty_name;
   ASSERT_TRUE(ApplyTrainingPreset("", &empty_name).ok());
   EXPECT_EQ(empty_name.model.decoder, model::Decoder::kFpn);
+  EXPECT_EQ(empty_name.crop_width, 160);
+  // The previous default: the same network and loss on whole 160x120 images.
+  TrainerOptions previous;
+  ASSERT_TRUE(ApplyTrainingPreset("cpu-160x120", &previous).ok());
+  EXPECT_EQ(previous.dataset.image_width, 160);
+  EXPECT_EQ(previous.crop_width, 0);
+  EXPECT_EQ(previous.steps, 5000);
+  EXPECT_EQ(previous.model.descriptor_dim, o.model.descriptor_dim);
+  EXPECT_EQ(previous.loss.type, o.loss.type);
 }
 
 TEST(TrainingPresetsTest, StandardSoIsThePapersRecipeAndAblationsDifferByOneTrick) {
@@ -57,6 +71,9 @@ TEST(TrainingPresetsTest, MultiObjectModesSetTheirPairMixes) {
   EXPECT_EQ(consistent.cross_object_probability, 0);
   EXPECT_EQ(consistent.synthetic_multi_object_probability, 0);
   EXPECT_EQ(consistent.model.descriptor_dim, cpu.model.descriptor_dim);
+  // The multi-object modes keep the 160x120 recipe their figures were measured with.
+  EXPECT_EQ(specific.dataset.image_width, 160);
+  EXPECT_EQ(specific.crop_width, 0);
   EXPECT_EQ(specific.cross_object_probability, 0.5);
   EXPECT_EQ(specific.synthetic_multi_object_probability, 0);
   EXPECT_NEAR(clutter.cross_object_probability, 1.0 / 3.0, 1e-12);
