@@ -3,7 +3,7 @@
 //   don evaluate --scenes A,B --models M1,M2 [--untrained] [--pairs N] [--queries K]
 //       [--pairing within-scene] [--baselines sift,orb,sift-oriented,orb-oriented|none]
 //       [--baseline-stride 4] [--sift-bin 8] [--json F] [--plots DIR [--heatmaps 4]
-//       [--descriptor-frames 3]] [--subpixel]
+//       [--descriptor-frames 3]] [--pixel-search]
 //   don evaluate --keypoints --scenes A,B,... --models M1,M2 [--category shoe]
 //       [--target-objects O1,O2] [--pairs N] [--seed S] [--json F]
 //       cross-instance keypoints: the same-named keypoint on a DIFFERENT instance of the class
@@ -45,7 +45,8 @@ absl::Status WriteJson(const std::string& json, const std::string& text) {
 absl::Status EvaluateKeypointsFromFlags(const Flags& flags, const std::vector<fs::path>& scenes,
                                         const std::vector<eval::ModelUnderTest>& models) {
   for (const char* flag : {"object", "queries", "pairing", "baselines", "baseline-stride",
-                           "sift-bin", "plots", "heatmaps", "descriptor-frames", "subpixel"}) {
+                           "sift-bin", "plots", "heatmaps", "descriptor-frames", "subpixel",
+                           "pixel-search"}) {
     if (flags.Has(flag)) {
       return absl::InvalidArgumentError(
           absl::StrCat("--", flag,
@@ -102,7 +103,10 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(options.queries_per_pair,
                        flags.Int("queries", options.queries_per_pair, 1, 10000));
   options.cross_scene = flags.String("pairing", "cross-scene") != "within-scene";
-  options.subpixel = flags.Has("subpixel");
+  if (flags.Has("subpixel") && flags.Has("pixel-search")) {
+    return absl::InvalidArgumentError("--subpixel and --pixel-search exclude each other");
+  }
+  options.subpixel = !flags.Has("pixel-search");
   DON_ASSIGN_OR_RETURN(const int seed,
                        flags.Int("seed", static_cast<int>(options.seed), 0, 1 << 30));
   options.seed = seed;
@@ -173,7 +177,10 @@ Command EvaluateCommand() {
            {"baseline-stride", "PX", absl::StrCat(feature_defaults.stride_px),
             "dense feature grid stride, 1..64"},
            {"sift-bin", "PX", absl::StrCat(feature_defaults.sift_bin_px), "SIFT bin width, 1..64"},
-           {"subpixel", "", "", "sub-pixel best-match search for the networks"},
+           {"subpixel", "", "",
+            "sub-pixel best-match search for the networks, as GraspPoint's matcher (the default)"},
+           {"pixel-search", "", "",
+            "the networks' best descriptor pixel instead of the sub-pixel search"},
            {"plots", "DIR", "none", "write plots, heatmaps and descriptor images to DIR"},
            {"heatmaps", "N", "4", "with --plots: queries drawn as heatmaps"},
            {"descriptor-frames", "N", "3", "with --plots: frames drawn as descriptor images"},

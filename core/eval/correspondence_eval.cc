@@ -86,9 +86,10 @@ std::string EvalReport::ResultLine() const {
     std::string key = m.method;
     std::replace(key.begin(), key.end(), ' ', '_');
     absl::StrAppendFormat(&out,
-                          " %s_median_px=%.2f %s_pck10=%.3f %s_auc=%.3f %s_below13=%.3f"
-                          " %s_median3d_mm=%.1f %s_offobj=%.3f %s_wrongobj=%.3f",
-                          key, m.Median(), key, m.Pck(10), key, m.AucPck(), key,
+                          " %s_median_px=%.2f %s_pck3=%.3f %s_pck5=%.3f %s_pck10=%.3f %s_auc=%.3f"
+                          " %s_below13=%.3f %s_median3d_mm=%.1f %s_offobj=%.3f %s_wrongobj=%.3f",
+                          key, m.Median(), key, m.Pck(3), key, m.Pck(5), key, m.Pck(10), key,
+                          m.AucPck(), key,
                           m.FractionBelowNormalized(0.13, image_diagonal_px), key,
                           1000.0 * m.Median3dM(), key, m.OffObjectFraction(), key,
                           m.WrongObjectFraction());
@@ -201,16 +202,24 @@ absl::StatusOr<DescriptorQueryResult> MatchDescriptorImages(const cv::Mat& descr
   } else {
     DON_ASSIGN_OR_RETURN(reference, model::DescriptorAt(descriptors_a, qa.x, qa.y));
   }
-  DON_ASSIGN_OR_RETURN(model::BestMatch best, model::FindBestMatch(descriptors_b, reference));
   DescriptorQueryResult result;
-  const cv::Point2d found = subpixel ? model::RefineSubpixel(best.distance_map, best.u, best.v)
-                                     : cv::Point2d(best.u, best.v);
-  result.found_b = cv::Point2d((found.x + 0.5) / scale - 0.5, (found.y + 0.5) / scale - 0.5);
-  const float true_distance = best.distance_map.at<float>(qb);
-  const cv::Mat closer = (best.distance_map < true_distance) & mask_b;
+  cv::Mat distance_map;
+  if (subpixel) {
+    // GraspPoint's matcher (grasp/descriptor_matcher.h) searches the whole image the same way.
+    DON_ASSIGN_OR_RETURN(model::SubpixelMatch best,
+                         model::FindSubpixelMatch(descriptors_b, reference, scale));
+    result.found_b = best.uv;
+    distance_map = std::move(best.distance_map);
+  } else {
+    DON_ASSIGN_OR_RETURN(model::BestMatch best, model::FindBestMatch(descriptors_b, reference));
+    result.found_b = cv::Point2d((best.u + 0.5) / scale - 0.5, (best.v + 0.5) / scale - 0.5);
+    distance_map = std::move(best.distance_map);
+  }
+  const float true_distance = distance_map.at<float>(qb);
+  const cv::Mat closer = (distance_map < true_distance) & mask_b;
   result.fraction_closer =
       static_cast<double>(cv::countNonZero(closer)) / std::max(1, cv::countNonZero(mask_b));
-  result.distance_map = std::move(best.distance_map);
+  result.distance_map = std::move(distance_map);
   return result;
 }
 

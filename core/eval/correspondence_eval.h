@@ -47,9 +47,10 @@ struct EvalOptions {
   /// `descriptor_frames` pairs (models only).
   int heatmap_queries = 0;
   int descriptor_frames = 0;
-  /// Sub-pixel best-match search for the networks: the query descriptor bilinearly interpolated
-  /// at the query's exact position, the best match refined by model::RefineSubpixel.
-  bool subpixel = false;
+  /// Sub-pixel best-match search for the networks (the default; GraspPoint's matcher): the query
+  /// descriptor bilinearly interpolated at the query's exact position, the best match found and
+  /// refined by model::FindSubpixelMatch. false: the best descriptor pixel.
+  bool subpixel = true;
 };
 
 struct Figure {
