@@ -20,25 +20,23 @@
 # the best match, its heatmap, the descriptors; grasp.png: the planned grasp), and each scene's
 # contact sheet in OUTPUT/server/scenes/ID/. The last line is `RESULT ...`.
 #
-# Knobs (environment): DEMO_STEPS (training steps, default 2500, ~9 minutes), DEMO_SCENES
+# Knobs (environment): DEMO_STEPS (training steps, default 4000, ~8 minutes), DEMO_SCENES
 # (scenes collected, >= 2, default 5), DEMO_TRIALS (grasp trials, default 5), DEMO_SCAN_S
 # (seconds of scan per scene, default 70), DEMO_CAMERA_SCALE (simulated camera, 1 = 640x480),
 # DEMO_PIXEL (the click U,V in the reference frame, default 220,225), DEMO_EVAL_PAIRS (image
-# pairs evaluated, default 20; 0 skips the evaluation), DEMO_THRESHOLD_FACTOR (match acceptance
-# as a multiple of the model's threshold, default 1.5), DEMO_VOXEL_MM (fusion voxel, default 3),
+# pairs evaluated, default 20; 0 skips the evaluation), DEMO_VOXEL_MM (fusion voxel, default 3),
 # DEMO_BUILD_DIR (default build),
 # DEMO_SKIP_SETUP=1 (use the binaries in DEMO_BUILD_DIR as they are; for tests).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-out/demo}"
-STEPS="${DEMO_STEPS:-2500}"
+STEPS="${DEMO_STEPS:-4000}"
 SCENES="${DEMO_SCENES:-5}"
 TRIALS="${DEMO_TRIALS:-5}"
 SCAN_S="${DEMO_SCAN_S:-70}"
 CAMERA_SCALE="${DEMO_CAMERA_SCALE:-1}"
 PIXEL="${DEMO_PIXEL:-220,225}"
 EVAL_PAIRS="${DEMO_EVAL_PAIRS:-20}"
-THRESHOLD_FACTOR="${DEMO_THRESHOLD_FACTOR:-1.5}"
 BUILD_DIR="${DEMO_BUILD_DIR:-build}"
 VOXEL_MM="${DEMO_VOXEL_MM:-3}"
 
@@ -126,9 +124,6 @@ echo "  $TRAINED"
 MODEL="${TRAINED%% *}"
 [[ "$MODEL" == models/* ]] || fail "training printed no model: $TRAINED"
 donctl models show "$MODEL" | sed 's/^/  /'
-MODEL_THRESHOLD=$(donctl models show "$MODEL" | sed -n 's/.*match threshold: \([0-9.]*\).*/\1/p')
-[ -n "$MODEL_THRESHOLD" ] || fail "$MODEL reports no match threshold"
-THRESHOLD=$(awk -v t="$MODEL_THRESHOLD" -v f="$THRESHOLD_FACTOR" 'BEGIN { printf "%.4f", t * f }')
 stage_done
 
 # --- 4. evaluate (extra: the local tool on the server's files) -----------------------------------
@@ -141,7 +136,7 @@ if [ "$EVAL_PAIRS" -gt 0 ]; then
   # `don evaluate` names a model's numbers after its folder (the model id).
   EVAL_RESULT=$(sed -n 's/^RESULT //p' "$OUT/evaluation.txt" | tr ' ' '\n' |
     sed "s/^${MODEL#models/}_/model_/" |
-    grep -E '^(pairs|model_median_px|model_pck10|model_auc|baseline_mask_centre_median_px)=' |
+    grep -E '^(pairs|model_median_px|model_pck3|model_pck5|model_pck10|model_auc|baseline_mask_centre_median_px)=' |
     sed 's/^pairs=/eval_pairs=/' | tr '\n' ' ')
   stage_done
 else
@@ -159,15 +154,16 @@ REFERENCE=$(echo "$REFERENCE_OUT" | head -1 | cut -d' ' -f1)
 stage_done
 
 # --- 6. grasp it in new configurations ---------------------------------------------------------------
-stage "6/6 grasping the clicked point in $TRIALS new configurations (the server places the train anew, bent and relit, before each; match threshold $THRESHOLD = $THRESHOLD_FACTOR x the model's)"
+stage "6/6 grasping the clicked point in $TRIALS new configurations (the server places the train anew, bent and relit, before each; GraspPoint's default match threshold, 1.5x the model's; success: held, with the true point within 20 mm of the grasp, and within 10 mm)"
 successes=0
+successes_10mm=0
 errors_mm=()
 for trial in $(seq 1 "$TRIALS"); do
   dir="$OUT/trial_$trial"
   mkdir -p "$dir"
   echo "[demo] trial $trial/$TRIALS"
   set +e
-  donctl grasp point "$REFERENCE" --execute --threshold="$THRESHOLD" --sim-trial \
+  donctl grasp point "$REFERENCE" --execute --sim-trial \
     --sim-seed=$((100 + trial)) --sim-deformation=0.6 --save-dir="$dir" \
     --reference-image="$OUT/reference/reference_rgb.png" >"$dir/result.txt"
   code=$?
@@ -176,6 +172,7 @@ for trial in $(seq 1 "$TRIALS"); do
   # 0: held; 5: no grasp found or not held (still a result); anything else is an error.
   [ "$code" -eq 0 ] || [ "$code" -eq 5 ] || fail "donctl grasp point exited $code"
   grep -q ': SUCCESS' "$dir/result.txt" && successes=$((successes + 1))
+  grep -q ': SUCCESS (within 10 mm)' "$dir/result.txt" && successes_10mm=$((successes_10mm + 1))
   error=$(sed -n 's/.*located \([0-9.]*\) mm from it.*/\1/p' "$dir/result.txt")
   if [[ "$(head -1 "$dir/result.txt")" == MATCH_FOUND* && -n "$error" ]]; then errors_mm+=("$error"); fi
 done
@@ -194,4 +191,5 @@ echo "  $OUT/trial_N/grasp.png                   the planned grasp in the best v
 echo "  $DATA/scenes/*/contact_sheet.png         the scans"
 echo "[demo] finished in $((SECONDS - START)) s"
 RATE=$(awk -v s="$successes" -v n="$TRIALS" 'BEGIN { printf "%.3f", s / n }')
-echo "RESULT trials=$TRIALS successes=$successes success_rate=$RATE median_point_error_mm=$MEDIAN_MM ${EVAL_RESULT}steps=$STEPS seconds=$((SECONDS - START))"
+RATE_10=$(awk -v s="$successes_10mm" -v n="$TRIALS" 'BEGIN { printf "%.3f", s / n }')
+echo "RESULT trials=$TRIALS successes=$successes success_rate=$RATE successes_10mm=$successes_10mm success_rate_10mm=$RATE_10 median_point_error_mm=$MEDIAN_MM ${EVAL_RESULT}steps=$STEPS seconds=$((SECONDS - START))"

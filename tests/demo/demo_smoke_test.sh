@@ -26,7 +26,7 @@ server_pid() { sed -n 's/.*server at .* (pid \([0-9]*\)).*/\1/p' "$1" | head -1;
 tiny DEMO_STEPS=20 "$SOURCE_DIR/scripts/demo.sh" "$WORK/out" >"$WORK/log" 2>&1 ||
   fail "scripts/demo.sh exited $?"
 last=$(tail -1 "$WORK/log")
-[[ "$last" =~ ^RESULT\ trials=1\ successes=[01]\ success_rate=[0-9.]+\ median_point_error_mm= ]] ||
+[[ "$last" =~ ^RESULT\ trials=1\ successes=[01]\ success_rate=[0-9.]+\ successes_10mm=[01]\ success_rate_10mm=[0-9.]+\ median_point_error_mm= ]] ||
   fail "the last line is not the RESULT line: $last"
 [[ "$last" == *model_median_px=* ]] || fail "RESULT carries no evaluation: $last"
 for picture in reference/reference.png reference/reference_rgb.png \
