@@ -21,7 +21,7 @@
 // gaze point that ProcessScene sets, see workspace.h; and/or an explicit box `bounds_W`) are
 // dropped, so the far table and the room are never integrated (faster, see
 // bench/fusion_bench.cc); and pixels on depth discontinuities are dropped (more accurate
-// silhouettes and thin parts, see `depth_edge_relative` and docs/results.md).
+// silhouettes and thin parts, see `depth_edge_relative` and docs/results.md, "Reconstruction").
 //
 // Thread safety: a TsdfVolume is not thread-safe; Open3D uses OpenMP threads inside Integrate.
 

@@ -68,11 +68,12 @@ using Matcher =
 /// least min_elevation_deg above the table), and the match is searched again within
 /// search_radius_m of the point. The close view sees the point larger and centred; its match's
 /// depth point lies on the surface, where a triangulated point may float beside it.
-/// Measured (docs/results.md, session 11): on a class-general point on unseen shoes it cut the
-/// median error from 12 to 10 mm and added 7 of 150 grasps; on a specific instance in clutter
-/// it changed nothing; on a point the search views already locate within 3 mm it doubled the
-/// error. The views' own matches still decide whether the target is there: this only moves a
-/// located point.
+/// Measured on against off in docs/results.md, "Scenarios ii and iii" (the defaults' table).
+/// When it was added, on a class-general point on unseen shoes it cut the median error from 12
+/// to 10 mm and added 7 of 150 grasps; on a specific instance in clutter it changed nothing; on
+/// a point the search views already locate within 3 mm it doubled the error (git show
+/// 9a455f9:docs/results.md, "Scenarios ii and iii, seventh attempt"). The views' own matches
+/// still decide whether the target is there: this only moves a located point.
 struct LookCloserOptions {
   bool enabled = false;
   double distance_m = 0.40;  ///< the sensor's depth starts at about 0.35 m
@@ -84,7 +85,8 @@ struct LookCloserOptions {
   /// The close view's point is used only when it lies within this of the located point: a
   /// farther one is usually a ray past an edge (a collar's rim, into the shoe).
   double max_move_m = 0.012;
-  /// Fuse the close view into the grasp planner's cloud (measured worse: off).
+  /// Fuse the close view into the grasp planner's cloud (measured worse: off; git show
+  /// 9a455f9:docs/results.md, "Scenarios ii and iii, seventh attempt").
   bool fuse = false;
 };
 
@@ -102,9 +104,10 @@ struct GraspPipelineOptions {
   /// depth puts them at least this far above the table (z_W = planner.table_height_m, the plane
   /// the planner assumes), after a 3x3 opening against depth noise; a view with fewer than
   /// `min_search_pixels` such pixels has no match (nothing stands on the table there).
-  /// <= 0 (default): search every pixel, as the paper does. Measured on shoes (docs/results.md,
-  /// "Scenarios ii and iii"), 6 mm moved matches from the table onto the shoes but also onto
-  /// the distractors, so "no match" with the target absent got rarer; hence off by default.
+  /// <= 0 (default): search every pixel, as the paper does. Measured on shoes (git show
+  /// 9a455f9:docs/results.md, "Scenarios ii and iii, second attempt"), 6 mm moved matches from
+  /// the table onto the shoes but also onto the distractors, so "no match" with the target
+  /// absent got rarer; hence off by default.
   double search_min_height_m = 0.0;
   int min_search_pixels = 50;
   DepthAtMatchOptions depth;

@@ -28,8 +28,8 @@
 //     voxels); its outermost points block closing fingers that have room (most poses within
 //     5 mm of a shoe's collar were rejected for points in the closing sweep or the fingers), and
 //     decide where step 4d's pads touch first. The few points the fit drops (too few
-//     neighbours: isolated noise) are no obstacles either. Measured (docs/results.md,
-//     session 12).
+//     neighbours: isolated noise) are no obstacles either. Measured in docs/results.md,
+//     "Scenarios ii and iii" (the defaults' table).
 //  2. Seeds: up to max_samples cloud points within sample_radius_m of the target, drawn with
 //     weight 1 / max(r, 5 mm) at distance r when there are more (about as many per mm of radius
 //     near the target as far from it; uniform draws from a surface favour the rim). For seed q
@@ -130,7 +130,8 @@ struct GraspPlannerOptions {
   double max_approach_from_vertical_deg = 90.0;
   double normal_radius_m = 0.012;
   /// Step 1a: moving-least-squares smoothing radius of the points near the target (0: off).
-  /// 6 mm: on the shoe scenarios 5, 8 and 12 mm did worse (docs/results.md, session 12).
+  /// 6 mm: on the shoe scenarios 5, 8 and 12 mm did worse (git show 9a455f9:docs/results.md,
+  /// "Scenarios ii and iii, eighth attempt").
   double smooth_radius_m = 0.006;
   double line_radius_m = 0.004;
   double min_width_m = 0.006;
@@ -153,8 +154,10 @@ struct GraspPlannerOptions {
   /// How far the fingertips (G's origin) go beyond the contacts along z_G, tried in order; the
   /// next is tried only when no candidate is feasible at the one before. 5 mm: the contacts on
   /// the pads' outer quarter (the simulated pads are 20 mm long from the tip). Measured on the
-  /// shoe scenarios (docs/results.md, session 8), 5 mm did better than the pads' centre (10 mm)
-  /// and than 0-2.5 mm: deeper fingertips meet more of the part's surroundings.
+  /// shoe scenarios, 5 mm did better than 2.5 mm (docs/results.md, "Scenarios ii and iii", the
+  /// defaults' table) and than the pads' centre (10 mm) and 0 mm (git show
+  /// 9a455f9:docs/results.md, "Scenarios ii and iii, fourth attempt"): deeper fingertips meet
+  /// more of the part's surroundings.
   std::vector<double> contact_depths_m = {0.005, 0.0};
   /// Pad support (step 4b): the seen face at the seed contact must span at least this along
   /// the approach axis inside the pad; 0 turns the check off.
@@ -168,7 +171,8 @@ struct GraspPlannerOptions {
   /// Pad contacts (step 4d): the most either pad's predicted contact force may lean off the
   /// closing axis; >= 90 turns the check off. 30 is the simulated friction cone (34 degrees)
   /// less the cloud's normal noise. On the raw cloud it changed single trials both ways and no
-  /// total (docs/results.md, session 9); on the smoothed cloud (step 1a) it adds to it.
+  /// total; on the smoothed cloud (step 1a) it adds to it (git show 9a455f9:docs/results.md,
+  /// "Scenarios ii and iii, fifth attempt" and "eighth attempt").
   double max_pad_normal_deg = 30.0;
   double pad_ray_spacing_m = 0.005;  ///< the pad's rays (the simulated pad's spacing)
   double pad_ray_radius_m = 0.0025;  ///< cloud points this near a ray stop it

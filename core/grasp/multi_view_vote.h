@@ -4,9 +4,10 @@
 //
 // What it is for: each view's best match is decided by that view alone. When the reference
 // pixel looks like another part of the object from some viewpoints (a shoe's heel collar and
-// its toe on an unseen instance, docs/results.md), two views can match the wrong part precisely
-// while the views that see the right part match it less sharply, and triangulation then keeps
-// the two that agree. Voting asks every view about every candidate instead:
+// its toe on an unseen instance: git show 9a455f9:docs/results.md, "Scenarios ii and iii,
+// sixth attempt"), two views can match the wrong part precisely while the views that see the
+// right part match it less sharply, and triangulation then keeps the two that agree. Voting
+// asks every view about every candidate instead:
 //   candidates: each view's `candidates_per_view` lowest local minima of its cost map (at least
 //     `candidate_separation_px` apart, cost <= threshold), lifted to 3D by DepthAtMatch;
 //   a candidate p_W is scored by every view j that sees it: project p_W into j; j does not vote
@@ -40,10 +41,11 @@ namespace don::grasp {
 
 struct MultiViewVoteOptions {
   /// true (default): vote where the matcher gives cost maps. false: each view's own best match.
-  /// Measured on five sets of 30 trials per scenario (docs/results.md, "sixth attempt"):
-  /// unseen shoes' heel collar 76 -> 96 of 150 successes, the sneaker's tongue in clutter
-  /// 81 -> 76; on two sets: the toy train unchanged (60/60, and 60/60 no match with it
-  /// absent), beside the toy car 54 -> 53 of 60.
+  /// Measured against false in docs/results.md, "Scenarios ii and iii" (the defaults' table):
+  /// it helps on the unseen shoes' heel collar and is neutral on the sneaker's tongue in
+  /// clutter. On two sets of toy-train trials: unchanged (60/60, and 60/60 no match with it
+  /// absent), beside the toy car 54 -> 53 of 60 (git show 9a455f9:docs/results.md, "Scenarios
+  /// ii and iii, sixth attempt").
   bool enabled = true;
   int candidates_per_view = 5;             ///< > 0
   double candidate_separation_px = 24.0;   ///< full-resolution pixels, >= 0

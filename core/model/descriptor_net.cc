@@ -256,8 +256,9 @@ void DescriptorNetImpl::SetPrecision(Precision precision) {
   config_.precision = EffectivePrecision(precision, config_.device);
   bf16_ = config_.precision == Precision::kBf16;
   // Channels-last in both precisions: oneDNN's convolutions then run without reordering
-  // activations (measured, issue 28: fp32 NCHW -> channels-last ~1.4x on the cpu-default
-  // training step; the image batch from NormalizeImages is already NHWC in memory).
+  // activations (measured in docs/results.md, "Training step time against PyTorch; bf16 and
+  // channels-last" (issue 28): fp32 NCHW -> channels-last ~1.4x on the cpu-default training
+  // step; the image batch from NormalizeImages is already NHWC in memory).
   torch::NoGradGuard no_grad;
   for (torch::Tensor& parameter : parameters(/*recurse=*/true)) {
     if (parameter.dim() == 4 && !parameter.is_contiguous(at::MemoryFormat::ChannelsLast)) {

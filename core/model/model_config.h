@@ -91,8 +91,9 @@ struct ModelConfig {
   /// weight files are written from CPU copies, so they load on any device.
   std::string device = "cpu";
   /// Arithmetic of the forward and backward pass (see Precision; a runtime choice, not stored
-  /// in weight files). Default measured in docs/results.md (issue 28): bf16 runs the
-  /// cpu-default training step ~2x faster here.
+  /// in weight files). Default measured in docs/results.md, "Training step time against
+  /// PyTorch; bf16 and channels-last" (issue 28): bf16 runs the cpu-default training step ~2x
+  /// faster here.
   Precision precision = Precision::kBf16;
 };
 
