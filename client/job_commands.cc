@@ -172,6 +172,8 @@ int ListPresets(Context& context, const ParsedArgs&) {
         NumberValue(p.synthetic_multi_object_probability());
     f["cross_instance_probability"] = NumberValue(p.cross_instance_probability());
     f["needs_scene_labels"] = BoolValue(p.needs_scene_labels());
+    f["crop_width"] = NumberValue(p.crop_width());
+    f["crop_height"] = NumberValue(p.crop_height());
     *presets->add_values() = preset;
   }
   context.Emit(out, [&] {
@@ -179,7 +181,11 @@ int ListPresets(Context& context, const ParsedArgs&) {
     for (const v1::TrainingPreset& p : response.presets()) {
       table.Add({p.name() == response.default_preset() ? p.name() + " (default)" : p.name(),
                  absl::StrCat(p.backbone(), "+", p.decoder()),
-                 absl::StrCat(p.image_width(), "x", p.image_height()),
+                 absl::StrCat(p.image_width(), "x", p.image_height(),
+                              p.crop_width() > 0
+                                  ? absl::StrCat(" (", p.crop_width(), "x", p.crop_height(),
+                                                 " crops)")
+                                  : ""),
                  absl::StrCat(p.descriptor_dim(), p.normalize_descriptors() ? " unit" : ""),
                  p.loss(), absl::StrCat(p.steps()), absl::StrCat(p.pairs_per_step()),
                  absl::StrFormat("%g", p.learning_rate()),

@@ -30,8 +30,7 @@ absl::Status ApplyOverrides(const v1::TrainingOverrides& o, training::TrainerOpt
     if (o.image_width() < 16 || o.image_width() > 4096) {
       return OutOfRange("image_width", o.image_width(), "[16, 4096]");
     }
-    options->dataset.image_width = o.image_width();
-    options->dataset.image_height = o.image_width() * 3 / 4;
+    training::SetTrainingWidth(o.image_width(), options);  // the crop scales with it
   }
   if (o.descriptor_dim() != 0) {
     if (o.descriptor_dim() < 1 || o.descriptor_dim() > 512) {

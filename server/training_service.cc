@@ -32,6 +32,8 @@ absl::StatusOr<v1::TrainingPreset> TrainingPresetToProto(
   preset.set_synthetic_multi_object_probability(o.synthetic_multi_object_probability);
   preset.set_cross_instance_probability(o.cross_instance_probability);
   preset.set_needs_scene_labels(info.needs_scene_labels);
+  preset.set_crop_width(o.crop_width);
+  preset.set_crop_height(o.crop_height);
   return preset;
 }
 

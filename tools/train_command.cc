@@ -28,11 +28,12 @@ absl::Status TrainFromFlags(const Flags& flags) {
   if (o.output_dir.empty()) return absl::InvalidArgumentError("--out DIR is required");
   DON_ASSIGN_OR_RETURN(o.steps, flags.Int("steps", o.steps, 1, 1000000));
   DON_ASSIGN_OR_RETURN(o.pairs_per_step, flags.Int("pairs-per-step", o.pairs_per_step, 1, 64));
-  DON_ASSIGN_OR_RETURN(o.dataset.image_width,
-                       flags.Int("width", o.dataset.image_width, 16, 4096));
-  o.dataset.image_height = o.dataset.image_width * 3 / 4;
-  DON_ASSIGN_OR_RETURN(o.crop_width, flags.Int("crop", o.crop_width, 0, 4096));
-  o.crop_height = o.crop_width * 3 / 4;
+  DON_ASSIGN_OR_RETURN(const int width, flags.Int("width", o.dataset.image_width, 16, 4096));
+  training::SetTrainingWidth(width, &o);  // the preset's crop scales with the width
+  if (flags.Has("crop")) {
+    DON_ASSIGN_OR_RETURN(o.crop_width, flags.Int("crop", o.crop_width, 0, 4096));
+    o.crop_height = o.crop_width * 3 / 4;
+  }
   DON_ASSIGN_OR_RETURN(o.model.descriptor_dim, flags.Int("dim", o.model.descriptor_dim, 1, 512));
   DON_ASSIGN_OR_RETURN(o.num_threads, flags.Int("threads", 2, 1, 64));
   DON_ASSIGN_OR_RETURN(int seed, flags.Int("seed", 1, 0, 1 << 30));
@@ -142,7 +143,8 @@ Command TrainCommand() {
            {"width", "W", absl::StrCat(d.dataset.image_width),
             "training image width (height = W * 3 / 4)"},
            {"crop", "W", absl::StrCat(d.crop_width),
-            "train on W x W*3/4 crops of the images (0: whole)"},
+            "train on W x W*3/4 crops of the images at --width (0: whole images; default: the "
+            "preset's, scaled with --width)"},
            {"dim", "D", absl::StrCat(d.model.descriptor_dim), "descriptor dimension, 1..512"},
            {"threads", "N", "2", "CPU threads, 1..64"},
            {"seed", "N", "1", "training seed"},

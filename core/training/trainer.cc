@@ -74,6 +74,22 @@ absl::Status ValidateTrainerOptions(const TrainerOptions& o) {
   return model::ValidateModelConfig(o.model);
 }
 
+void SetTrainingWidth(int width, TrainerOptions* o) {
+  const int old_width = o->dataset.image_width;
+  o->dataset.image_width = width;
+  o->dataset.image_height = width * 3 / 4;
+  if (o->crop_width <= 0 || old_width <= 0) return;
+  const double scale = static_cast<double>(width) / old_width;
+  const int crop_width = static_cast<int>(std::lround(o->crop_width * scale));
+  const int crop_height = static_cast<int>(std::lround(o->crop_height * scale));
+  if (crop_width < 16 || crop_height < 16) {
+    o->crop_width = o->crop_height = 0;
+  } else {
+    o->crop_width = std::min(crop_width, o->dataset.image_width);
+    o->crop_height = std::min(crop_height, o->dataset.image_height);
+  }
+}
+
 namespace {
 
 LossOptions ToLossOptions(const LossSettings& s) {

@@ -127,6 +127,12 @@ using ProgressCallback = std::function<bool(const TrainingProgress&)>;
 
 absl::Status ValidateTrainerOptions(const TrainerOptions& options);
 
+/// Sets the training resolution to width x width * 3 / 4 and scales the crop with it, so that a
+/// crop covers the same share of the image (160x120 of 320x240 becomes 32x24 of 64x48); a crop
+/// that would come out under 16 pixels becomes no crop (whole images). `don train --width` and
+/// the server's image_width override both go through here.
+void SetTrainingWidth(int width, TrainerOptions* options);
+
 /// Trains (or resumes) and writes output_dir/model.pt, config.yaml, training_log.csv and
 /// descriptor_stats.yaml.
 absl::StatusOr<TrainingResult> Train(const TrainerOptions& options,

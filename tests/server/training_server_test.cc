@@ -419,6 +419,8 @@ TEST_F(TrainingServerTest, ListsCoresPresetTableAndTrainsEveryPreset) {
     EXPECT_EQ(preset.descriptor_dim(), o.model.descriptor_dim) << preset.name();
     EXPECT_EQ(preset.image_width(), o.dataset.image_width) << preset.name();
     EXPECT_EQ(preset.image_height(), o.dataset.image_height) << preset.name();
+    EXPECT_EQ(preset.crop_width(), o.crop_width) << preset.name();
+    EXPECT_EQ(preset.crop_height(), o.crop_height) << preset.name();
     EXPECT_EQ(preset.loss(), o.loss.type) << preset.name();
     EXPECT_EQ(preset.steps(), o.steps) << preset.name();
     EXPECT_EQ(preset.pairs_per_step(), o.pairs_per_step) << preset.name();

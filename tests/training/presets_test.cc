@@ -37,6 +37,28 @@ TEST(TrainingPresetsTest, CpuDefaultIsTheCpuRecipe) {
   EXPECT_EQ(previous.loss.type, o.loss.type);
 }
 
+TEST(TrainingPresetsTest, TheTrainingWidthScalesTheCrop) {
+  TrainerOptions o;
+  ASSERT_TRUE(ApplyTrainingPreset("cpu-default", &o).ok());
+  SetTrainingWidth(64, &o);
+  EXPECT_EQ(o.dataset.image_width, 64);
+  EXPECT_EQ(o.dataset.image_height, 48);
+  EXPECT_EQ(o.crop_width, 32);  // half the width, as 160 of 320
+  EXPECT_EQ(o.crop_height, 24);
+  SetTrainingWidth(640, &o);
+  EXPECT_EQ(o.crop_width, 320);
+  EXPECT_EQ(o.crop_height, 240);
+  SetTrainingWidth(24, &o);  // a 12x9 crop would be under 16 px: whole images
+  EXPECT_EQ(o.dataset.image_width, 24);
+  EXPECT_EQ(o.crop_width, 0);
+  EXPECT_EQ(o.crop_height, 0);
+  TrainerOptions previous;
+  ASSERT_TRUE(ApplyTrainingPreset("cpu-160x120", &previous).ok());
+  SetTrainingWidth(320, &previous);
+  EXPECT_EQ(previous.dataset.image_height, 240);
+  EXPECT_EQ(previous.crop_width, 0);
+}
+
 TEST(TrainingPresetsTest, StandardSoIsThePapersRecipeAndAblationsDifferByOneTrick) {
   TrainerOptions o;
   ASSERT_TRUE(ApplyTrainingPreset("standard-so", &o).ok());
