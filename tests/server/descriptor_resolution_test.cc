@@ -118,6 +118,9 @@ class DescriptorResolutionTest : public ::testing::Test {
   std::string TrainModel(int steps) {
     const auto start = std::chrono::steady_clock::now();
     v1::SubmitTrainingRequest request = testing::TinyTraining(scenes_, steps, 1000);
+    // Whole images: in 20 steps the crop-trained default (32x24 crops at this width) learns too
+    // little for the resolution comparison below to mean anything.
+    request.set_preset("cpu-160x120");
     request.mutable_overrides()->set_image_width(64);
     request.mutable_overrides()->set_matches_per_pair(500);
     v1::Job job;
