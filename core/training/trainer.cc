@@ -655,6 +655,65 @@ absl::Status WriteDescriptorStats(model::DescriptorNet& net, const TrainingDatas
                 percentile(match_distances, 0.95), static_cast<int>(match_distances.size())));
 }
 
+// The network to train: the checkpoint's in resume_dir (with its step and log), else
+// o.initial_weights, else a fresh one of o.model.
+absl::StatusOr<model::DescriptorNet> OpenNetwork(const TrainerOptions& o,
+                                                 const fs::path& resume_dir,
+                                                 Checkpoint* checkpoint) {
+  if (resume_dir.empty()) {
+    if (!o.initial_weights.empty()) return model::LoadDescriptorNet(o.initial_weights);
+    return model::DescriptorNet(o.model);
+  }
+  DON_ASSIGN_OR_RETURN(model::DescriptorNet net,
+                       model::LoadDescriptorNet((resume_dir / "model.pt").string()));
+  checkpoint->step = std::stoi(ReadText(resume_dir / "step"));
+  checkpoint->log = ReadText(resume_dir / "log.csv");
+  if (net->config().backbone != o.model.backbone || net->config().decoder != o.model.decoder ||
+      net->config().descriptor_dim != o.model.descriptor_dim) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("checkpoint in ", resume_dir.string(),
+                     " has another architecture than requested; use a new output folder"));
+  }
+  return net;
+}
+
+// The step's loss: the mean over its pairs of each pair's loss (descriptors: 2P x D x H x W,
+// pair p's images at 2p and 2p + 1); the pairs' loss terms go into *report.
+torch::Tensor StepLoss(const torch::Tensor& descriptors, const std::vector<PreparedPair>& pairs,
+                       const TrainerOptions& o, const LossOptions& loss_options,
+                       torch::Device device, TrainingProgress* report) {
+  torch::Tensor total = torch::zeros({}, descriptors.options());
+  for (size_t p = 0; p < pairs.size(); ++p) {
+    if (pairs[p].cross_object) {
+      const LossTerms terms = CrossObjectLoss(
+          descriptors[2 * p], descriptors[2 * p + 1], ToIndexTensor(pairs[p].object_a, device),
+          ToIndexTensor(pairs[p].object_b, device), o.cross_object_margin,
+          o.loss.hard_negative_scaling);
+      total = total + terms.total;
+      report->cross_object_loss += terms.cross_object / pairs.size();
+      report->hard_negative_rate += terms.hard_negative_rate / pairs.size();
+      ++report->cross_object_pairs;
+      continue;
+    }
+    report->synthetic_multi_object_pairs += pairs[p].synthetic_multi_object;
+    report->cross_instance_pairs += pairs[p].cross_instance;
+    PairSupervision supervision;
+    supervision.matches_a = ToIndexTensor(pairs[p].matches_a, device);
+    supervision.matches_b = ToIndexTensor(pairs[p].matches_b, device);
+    supervision.masked_pool_b = ToIndexTensor(pairs[p].masked_pool, device);
+    supervision.background_pool_b = ToIndexTensor(pairs[p].background_pool, device);
+    const LossTerms terms =
+        PairLoss(descriptors[2 * p], descriptors[2 * p + 1], supervision, loss_options);
+    total = total + terms.total;
+    report->match_loss += terms.match / pairs.size();
+    report->masked_nonmatch_loss += terms.masked_nonmatch / pairs.size();
+    report->background_nonmatch_loss += terms.background_nonmatch / pairs.size();
+    report->hard_negative_rate += terms.hard_negative_rate / pairs.size();
+    report->matches_per_pair += static_cast<double>(terms.matches) / pairs.size();
+  }
+  return total / static_cast<double>(pairs.size());
+}
+
 }  // namespace
 
 absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCallback& progress) {
@@ -697,25 +756,9 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
 
   try {
     torch::manual_seed(o.seed);
-    model::DescriptorNet net(nullptr);
     Checkpoint checkpoint;
     const fs::path resume_dir = FindCheckpoint(o.output_dir);
-    if (!resume_dir.empty()) {
-      DON_ASSIGN_OR_RETURN(net, model::LoadDescriptorNet((resume_dir / "model.pt").string()));
-      checkpoint.step = std::stoi(ReadText(resume_dir / "step"));
-      checkpoint.log = ReadText(resume_dir / "log.csv");
-      if (net->config().backbone != o.model.backbone ||
-          net->config().decoder != o.model.decoder ||
-          net->config().descriptor_dim != o.model.descriptor_dim) {
-        return absl::FailedPreconditionError(absl::StrCat(
-            "checkpoint in ", resume_dir.string(),
-            " has another architecture than requested; use a new output folder"));
-      }
-    } else if (!o.initial_weights.empty()) {
-      DON_ASSIGN_OR_RETURN(net, model::LoadDescriptorNet(o.initial_weights));
-    } else {
-      net = model::DescriptorNet(o.model);
-    }
+    DON_ASSIGN_OR_RETURN(model::DescriptorNet net, OpenNetwork(o, resume_dir, &checkpoint));
     // The run's precision (not stored in weight files): bf16 autocast + channels-last weights,
     // or fp32; float32 master weights and optimizer state either way. Before the optimiser, so
     // that it holds the converted parameters.
@@ -765,37 +808,9 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
       // (The 180-degree rotations were applied to the images and indices in PreparePair.)
       const torch::Tensor descriptors = net->forward(images);
       const auto loss_start = std::chrono::steady_clock::now();
-      torch::Tensor total = torch::zeros({}, descriptors.options());
       TrainingProgress report;
-      for (size_t p = 0; p < pairs.size(); ++p) {
-        if (pairs[p].cross_object) {
-          const LossTerms terms = CrossObjectLoss(
-              descriptors[2 * p], descriptors[2 * p + 1], ToIndexTensor(pairs[p].object_a, device),
-              ToIndexTensor(pairs[p].object_b, device), o.cross_object_margin,
-              o.loss.hard_negative_scaling);
-          total = total + terms.total;
-          report.cross_object_loss += terms.cross_object / pairs.size();
-          report.hard_negative_rate += terms.hard_negative_rate / pairs.size();
-          ++report.cross_object_pairs;
-          continue;
-        }
-        report.synthetic_multi_object_pairs += pairs[p].synthetic_multi_object;
-        report.cross_instance_pairs += pairs[p].cross_instance;
-        PairSupervision supervision;
-        supervision.matches_a = ToIndexTensor(pairs[p].matches_a, device);
-        supervision.matches_b = ToIndexTensor(pairs[p].matches_b, device);
-        supervision.masked_pool_b = ToIndexTensor(pairs[p].masked_pool, device);
-        supervision.background_pool_b = ToIndexTensor(pairs[p].background_pool, device);
-        const LossTerms terms =
-            PairLoss(descriptors[2 * p], descriptors[2 * p + 1], supervision, loss_options);
-        total = total + terms.total;
-        report.match_loss += terms.match / pairs.size();
-        report.masked_nonmatch_loss += terms.masked_nonmatch / pairs.size();
-        report.background_nonmatch_loss += terms.background_nonmatch / pairs.size();
-        report.hard_negative_rate += terms.hard_negative_rate / pairs.size();
-        report.matches_per_pair += static_cast<double>(terms.matches) / pairs.size();
-      }
-      total = total / static_cast<double>(pairs.size());
+      const torch::Tensor total =
+          StepLoss(descriptors, pairs, o, loss_options, device, &report);
       const auto backward_start = std::chrono::steady_clock::now();
       optimizer.zero_grad();
       total.backward();
