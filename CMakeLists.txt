@@ -70,7 +70,7 @@ if(TARGET don_fusion)
   target_include_directories(don_fusion SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
   target_compile_definitions(don_fusion PRIVATE ${PCL_DEFINITIONS})
 endif()
-don_module(model PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS ${TORCH_LIBRARIES} yaml-cpp)
+don_module(model PUBLIC_DEPS don_geometry don_scene ${OpenCV_LIBS} PRIVATE_DEPS ${TORCH_LIBRARIES} yaml-cpp)
 don_module(training PUBLIC_DEPS don_scene don_geometry don_model ${OpenCV_LIBS}
            PRIVATE_DEPS ${TORCH_LIBRARIES})
 don_module(eval PUBLIC_DEPS don_model don_scene ${OpenCV_LIBS} PRIVATE_DEPS don_sim yaml-cpp)

@@ -47,6 +47,10 @@ void PrintReference(std::ostream& out, const v1::Reference& r) {
       << (r.reference_descriptor().shape_size() > 0
               ? r.reference_descriptor().shape(r.reference_descriptor().shape_size() - 1)
               : 0)
+      << "\n  descriptor averaged over "
+      << (r.views_averaged() > 1 ? absl::StrCat(r.views_averaged(), " views of the scene")
+                                 : absl::StrCat("the reference image alone (",
+                                                r.single_view_reason(), ")"))
       << "\n  created: " << FormatTime(r.create_time()) << "\n";
 }
 
@@ -187,6 +191,7 @@ int SetReference(Context& context, const ParsedArgs& args) {
   request.set_u(static_cast<int>(args.Int("u")));
   request.set_v(static_cast<int>(args.Int("v")));
   request.set_display_name(args.String("name"));
+  request.set_max_views(static_cast<int>(args.Int("max-views", 0)));
   request.set_return_image(args.Has("save-dir"));
   auto stub = v1::GraspingService::NewStub(context.channel());
   auto call = context.NewCall();
@@ -647,6 +652,9 @@ std::vector<Command> GraspCommands() {
       {"u", Kind::kInt, "U", "", "pixel column (required)"},
       {"v", Kind::kInt, "V", "", "pixel row (required)"},
       {"name", Kind::kString, "TEXT", "none", "a label, e.g. \"mug handle\""},
+      {"max-views", Kind::kInt, "N", "8",
+       "average the pixel's descriptor over up to N frames of a processed scene that see its "
+       "point (1: the image alone), 1..64"},
       {"save-dir", Kind::kString, "DIR", "none",
        "write reference.png (the pixel marked), reference_rgb.png and reference_descriptors.png to "
        "DIR"},
@@ -655,6 +663,7 @@ std::vector<Command> GraspCommands() {
   reference.field_flags = {{"model", "--model"},
                            {"image", "--frame or --image"},
                            {"display_name", "--name"},
+                           {"max_views", "--max-views"},
                            {"u", "--u"},
                            {"v", "--v"}};
   reference.run = SetReference;

@@ -15,6 +15,8 @@
 #include "core/grasp/sim_trial.h"
 #include "core/grasp/viewpoint_ring.h"
 #include "core/model/model_folder.h"
+#include "core/model/reference_views.h"
+#include "core/scene/scene_log.h"
 #include "server/descriptor_service.h"
 #include "server/log.h"
 #include "server/model_service.h"
@@ -193,6 +195,36 @@ void OutcomeToProto(const grasp::GraspPointOutcome& outcome, v1::GraspPointRespo
   latency->set_rescan_s(outcome.latency.rescan_s);
 }
 
+constexpr int kDefaultReferenceViews = 8;
+constexpr int kMaxReferenceViews = 64;
+
+// The reference descriptor: averaged over the reference scene's views of the clicked point for
+// a stored frame (model::SceneReferenceDescriptor), the image's own for an uploaded one.
+absl::StatusOr<model::MultiViewReference> ReferenceDescriptor(
+    const v1::SetReferenceRequest& request, SceneStore& scenes, const ServableModel& model,
+    const cv::Mat& rgb) {
+  const int max_views = request.max_views() == 0 ? kDefaultReferenceViews : request.max_views();
+  if (request.image().source_case() == v1::ImageSource::kFrame) {
+    // The frame resolved already (ResolveImageSource); its scene opens.
+    DON_ASSIGN_OR_RETURN(const auto frame, ParseFrameName(request.image().frame(), "image.frame"));
+    DON_ASSIGN_OR_RETURN(const auto dir, scenes.SceneDir(frame.first));
+    DON_ASSIGN_OR_RETURN(const scene::SceneLog log, scene::SceneLog::Open(dir));
+    model::ReferenceViewsOptions options;
+    options.max_views = max_views;
+    return model::SceneReferenceDescriptor(
+        log, frame.second, cv::Point(request.u(), request.v()),
+        model::DescribeSceneFrames(log, model.Describe(), model.image_width()), options);
+  }
+  model::MultiViewReference single;
+  DON_ASSIGN_OR_RETURN(single.descriptor,
+                       model::ReferenceDescriptorAt(model.Describe(), rgb, model.image_width(),
+                                                    request.u(), request.v()));
+  single.used.push_back({0, Eigen::Vector2d(request.u(), request.v())});
+  single.visible = 1;
+  single.single_view_reason = "an uploaded image (no depth or camera pose)";
+  return single;
+}
+
 // The reference image in the response (not in the store) when the request asks for it.
 absl::Status MaybeReturnImage(const v1::SetReferenceRequest& request, const cv::Mat& rgb,
                               v1::Reference* response) {
@@ -282,16 +314,24 @@ absl::Status GraspingServiceImpl::DoSetReference(const v1::SetReferenceRequest& 
   reference.set_image_height(rgb.rows);
   reference.set_request_id(request.request_id());
   reference.set_display_name(request.display_name());
+  if (request.max_views() < 0 || request.max_views() > kMaxReferenceViews) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("max_views is %d; it must be in 0..%d (0: %d)", request.max_views(),
+                        kMaxReferenceViews, kDefaultReferenceViews));
+  }
+  reference.set_max_views(request.max_views() == 0 ? kDefaultReferenceViews
+                                                   : request.max_views());
   // A retry returns the stored reference without computing again.
   if (std::optional<v1::Reference> earlier = references_->FindByRequestId(request.request_id());
       earlier && ReferenceStore::SameRequest(*earlier, reference)) {
     *response = *earlier;
     return MaybeReturnImage(request, rgb, response);
   }
-  DON_ASSIGN_OR_RETURN(const std::vector<float> descriptor,
-                       model::ReferenceDescriptorAt(model.Describe(), rgb, model.image_width(),
-                                                    request.u(), request.v()));
-  FloatVectorToTensor(descriptor, reference.mutable_reference_descriptor());
+  DON_ASSIGN_OR_RETURN(const model::MultiViewReference averaged,
+                       ReferenceDescriptor(request, *scenes_, model, rgb));
+  reference.set_views_averaged(static_cast<int32_t>(averaged.used.size()));
+  reference.set_single_view_reason(averaged.single_view_reason);
+  FloatVectorToTensor(averaged.descriptor, reference.mutable_reference_descriptor());
   DON_ASSIGN_OR_RETURN(*response, references_->Add(std::move(reference)));
   DON_RETURN_IF_ERROR(MaybeReturnImage(request, rgb, response));
   LogEvent("reference_set", {{"reference", response->name()},

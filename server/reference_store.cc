@@ -64,7 +64,7 @@ absl::StatusOr<std::unique_ptr<ReferenceStore>> ReferenceStore::Create(const fs:
 bool ReferenceStore::SameRequest(const v1::Reference& a, const v1::Reference& b) {
   return a.model() == b.model() && a.frame() == b.frame() && a.u() == b.u() && a.v() == b.v() &&
          a.image_width() == b.image_width() && a.image_height() == b.image_height() &&
-         a.display_name() == b.display_name();
+         a.display_name() == b.display_name() && a.max_views() == b.max_views();
 }
 
 absl::StatusOr<v1::Reference> ReferenceStore::Add(v1::Reference reference) {

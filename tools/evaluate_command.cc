@@ -3,7 +3,7 @@
 //   don evaluate --scenes A,B --models M1,M2 [--untrained] [--pairs N] [--queries K]
 //       [--pairing within-scene] [--baselines sift,orb,sift-oriented,orb-oriented|none]
 //       [--baseline-stride 4] [--sift-bin 8] [--json F] [--plots DIR [--heatmaps 4]
-//       [--descriptor-frames 3]] [--pixel-search]
+//       [--descriptor-frames 3]] [--pixel-search] [--reference-views 1]
 //   don evaluate --keypoints --scenes A,B,... --models M1,M2 [--category shoe]
 //       [--target-objects O1,O2] [--pairs N] [--seed S] [--json F]
 //       cross-instance keypoints: the same-named keypoint on a DIFFERENT instance of the class
@@ -46,7 +46,7 @@ absl::Status EvaluateKeypointsFromFlags(const Flags& flags, const std::vector<fs
                                         const std::vector<eval::ModelUnderTest>& models) {
   for (const char* flag : {"object", "queries", "pairing", "baselines", "baseline-stride",
                            "sift-bin", "plots", "heatmaps", "descriptor-frames", "subpixel",
-                           "pixel-search"}) {
+                           "pixel-search", "reference-views"}) {
     if (flags.Has(flag)) {
       return absl::InvalidArgumentError(
           absl::StrCat("--", flag,
@@ -107,6 +107,8 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
     return absl::InvalidArgumentError("--subpixel and --pixel-search exclude each other");
   }
   options.subpixel = !flags.Has("pixel-search");
+  DON_ASSIGN_OR_RETURN(options.reference_views,
+                       flags.Int("reference-views", options.reference_views, 1, 64));
   DON_ASSIGN_OR_RETURN(const int seed,
                        flags.Int("seed", static_cast<int>(options.seed), 0, 1 << 30));
   options.seed = seed;
@@ -181,6 +183,9 @@ Command EvaluateCommand() {
             "sub-pixel best-match search for the networks, as GraspPoint's matcher (the default)"},
            {"pixel-search", "", "",
             "the networks' best descriptor pixel instead of the sub-pixel search"},
+           {"reference-views", "N", absl::StrCat(defaults.reference_views),
+            "average each query's descriptor over up to N views of its scene that see the point "
+            "(rendered depth and poses), 1..64"},
            {"plots", "DIR", "none", "write plots, heatmaps and descriptor images to DIR"},
            {"heatmaps", "N", "4", "with --plots: queries drawn as heatmaps"},
            {"descriptor-frames", "N", "3", "with --plots: frames drawn as descriptor images"},

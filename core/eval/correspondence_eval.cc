@@ -12,6 +12,8 @@
 #include "core/eval/json_text.h"
 #include "core/eval/plots.h"
 #include "core/model/best_match.h"
+#include "core/model/model_resolution.h"
+#include "core/model/reference_views.h"
 #include "core/scene/scene_log.h"
 #include "core/sim/ground_truth.h"
 #include "opencv2/imgcodecs.hpp"
@@ -180,7 +182,8 @@ absl::StatusOr<DescriptorQueryResult> MatchDescriptorImages(const cv::Mat& descr
                                                             const cv::Mat& descriptors_b,
                                                             const cv::Mat& mask_b, double scale,
                                                             cv::Point query_a, cv::Point true_b,
-                                                            bool subpixel) {
+                                                            bool subpixel,
+                                                            const std::vector<float>* given) {
   if (descriptors_a.empty() || descriptors_b.empty() || !(scale > 0) ||
       mask_b.size() != descriptors_b.size() || mask_b.type() != CV_8UC1) {
     return absl::InvalidArgumentError(
@@ -196,7 +199,9 @@ absl::StatusOr<DescriptorQueryResult> MatchDescriptorImages(const cv::Mat& descr
   const cv::Point qa = to_small(query_a, descriptors_a.size());
   const cv::Point qb = to_small(true_b, descriptors_b.size());
   std::vector<float> reference;
-  if (subpixel) {
+  if (given != nullptr) {
+    reference = *given;
+  } else if (subpixel) {
     DON_ASSIGN_OR_RETURN(reference, model::DescriptorAtFullResolutionPixel(
                                         descriptors_a, query_a.x, query_a.y, scale));
   } else {
@@ -233,10 +238,17 @@ absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderT
     matchers.push_back(std::move(matcher));
   }
   std::vector<EvalScene> scenes;
+  if (options.reference_views < 1) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "reference_views is %d; it must be >= 1", options.reference_views));
+  }
   for (const auto& dir : scene_dirs) {
     DON_ASSIGN_OR_RETURN(EvalScene scene, OpenScene(dir));
     scenes.push_back(std::move(scene));
   }
+  model::ReferenceViewsOptions reference_options;
+  reference_options.max_views = options.reference_views;
+  std::vector<double> reference_views_used;
   const std::string object =
       !options.object.empty()
           ? options.object
@@ -368,11 +380,35 @@ absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderT
       cv::resize(tb.instance == ib, mask_b, size, 0, 0, cv::INTER_NEAREST);
       DON_ASSIGN_OR_RETURN(cv::Mat da, models[m].model->Compute(small_a));
       DON_ASSIGN_OR_RETURN(cv::Mat db, models[m].model->Compute(small_b));
+      // Multi-view references (GraspPoint's, model/reference_views.h): A's frames, each
+      // described once per pair.
+      std::map<int, model::ScaledDescriptors> described;
+      const model::FrameDescriptorsFunction describe_frame =
+          [&](int frame) -> absl::StatusOr<model::ScaledDescriptors> {
+        auto it = described.find(frame);
+        if (it == described.end()) {
+          DON_ASSIGN_OR_RETURN(cv::Mat rgb, A.log.ReadRgb(frame));
+          DON_ASSIGN_OR_RETURN(model::ScaledDescriptors d,
+                               model::DescribeAtModelWidth(*models[m].model, rgb,
+                                                           models[m].image_width));
+          it = described.emplace(frame, std::move(d)).first;
+        }
+        return it->second;
+      };
       for (size_t k = 0; k < queries.size(); ++k) {
         const Query& q = queries[k];
+        std::vector<float> averaged;
+        if (options.reference_views > 1) {
+          DON_ASSIGN_OR_RETURN(model::MultiViewReference reference,
+                               model::SceneReferenceDescriptor(A.log, fa, q.a, describe_frame,
+                                                               reference_options));
+          if (m == 0) reference_views_used.push_back(reference.used.size());
+          averaged = std::move(reference.descriptor);
+        }
         DON_ASSIGN_OR_RETURN(DescriptorQueryResult match,
                              MatchDescriptorImages(da, db, mask_b, scale, q.a, q.b_true,
-                                                   options.subpixel));
+                                                   options.subpixel,
+                                                   averaged.empty() ? nullptr : &averaged));
         score(m, q, match.found_b);
         report.methods[m].fraction_closer.push_back(match.fraction_closer);
         if (heatmap && k == 0) {
@@ -435,6 +471,17 @@ absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderT
           {absl::StrFormat("heatmap_%02d.png", pair_index),
            DrawMatchHeatmap(rgb_a, cv::Point2d(q.a), rgb_b, cv::Point2d(q.b_true), panels)});
     }
+  }
+  if (options.reference_views > 1) {
+    const double mean_views =
+        reference_views_used.empty()
+            ? 0.0
+            : std::accumulate(reference_views_used.begin(), reference_views_used.end(), 0.0) /
+                  reference_views_used.size();
+    report.notes.push_back(absl::StrFormat(
+        "networks: reference descriptors averaged over up to %d views of scene A that see the "
+        "query's point (%.1f on average over %d queries)",
+        options.reference_views, mean_views, static_cast<int>(reference_views_used.size())));
   }
   if (report.pairs == 0) {
     return absl::FailedPreconditionError(absl::StrFormat(

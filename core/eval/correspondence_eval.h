@@ -51,6 +51,11 @@ struct EvalOptions {
   /// descriptor bilinearly interpolated at the query's exact position, the best match found and
   /// refined by model::FindSubpixelMatch. false: the best descriptor pixel.
   bool subpixel = true;
+  /// Reference descriptors averaged over up to this many views of scene A that see the query's
+  /// point (model::MultiViewReferenceDescriptor, through A's rendered depth and camera poses;
+  /// GraspPoint's references from stored frames do the same). 1: frame A's descriptor alone.
+  /// Queries whose pixel has no rendered depth keep frame A's descriptor.
+  int reference_views = 1;
 };
 
 struct Figure {
@@ -85,7 +90,8 @@ struct ModelUnderTest {
 /// target object's pixels for the fraction closer in descriptor space than the true match.
 /// With `subpixel`, the query descriptor is interpolated at the exact (sub-pixel) position of
 /// query_a in the descriptor image and the found pixel is refined by model::RefineSubpixel
-/// before mapping back.
+/// before mapping back. `reference` (optional) replaces the query descriptor taken from
+/// descriptors_a (a multi-view reference, model/reference_views.h).
 struct DescriptorQueryResult {
   cv::Point2d found_b;  ///< full-resolution pixel of B
   double fraction_closer = 0;
@@ -95,7 +101,9 @@ absl::StatusOr<DescriptorQueryResult> MatchDescriptorImages(const cv::Mat& descr
                                                             const cv::Mat& descriptors_b,
                                                             const cv::Mat& mask_b, double scale,
                                                             cv::Point query_a, cv::Point true_b,
-                                                            bool subpixel = false);
+                                                            bool subpixel = false,
+                                                            const std::vector<float>* reference =
+                                                                nullptr);
 
 /// Evaluates `models` on ground-truth pairs drawn from `scenes` (collected by the simulator,
 /// with ground_truth/). Every model sees the same pairs and queries.

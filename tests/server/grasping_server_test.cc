@@ -255,7 +255,8 @@ v1::RobotService::Stub* GraspingServerTest::robot_ = nullptr;
 // References.
 
 TEST_F(GraspingServerTest, SetReferenceStoresTheModelsDescriptorOfThePixel) {
-  const v1::SetReferenceRequest request = ReferenceRequest("ref-descriptor", 30, 20);
+  v1::SetReferenceRequest request = ReferenceRequest("ref-descriptor", 30, 20);
+  request.set_max_views(1);  // the frame's own descriptor (see SetReferenceAveragesViews...)
   v1::Reference reference;
   ASSERT_TRUE(SetReference(request, &reference).ok());
   EXPECT_EQ(reference.name().rfind("references/", 0), 0u) << reference.name();
@@ -266,6 +267,9 @@ TEST_F(GraspingServerTest, SetReferenceStoresTheModelsDescriptorOfThePixel) {
   EXPECT_EQ(reference.image_width(), 64);
   EXPECT_EQ(reference.image_height(), 48);
   EXPECT_EQ(reference.display_name(), "box corner");
+  EXPECT_EQ(reference.views_averaged(), 1);
+  EXPECT_EQ(reference.max_views(), 1);
+  EXPECT_EQ(reference.single_view_reason(), "one view asked for");
   EXPECT_GT(reference.create_time().seconds(), 0);
   ASSERT_EQ(reference.reference_descriptor().shape_size(), 1);
   ASSERT_EQ(reference.reference_descriptor().shape(0), 3);  // the model's D
@@ -299,6 +303,36 @@ TEST_F(GraspingServerTest, SetReferenceStoresTheModelsDescriptorOfThePixel) {
               grpc::StatusCode::ALREADY_EXISTS, "request_id");
 }
 
+TEST_F(GraspingServerTest, SetReferenceAveragesTheViewsOfAProcessedSceneThatSeeThePixel) {
+  // By default the pixel of a processed scene's frame is averaged over the scene's frames that
+  // see its point (model::SceneReferenceDescriptor); max_views caps them.
+  v1::SetReferenceRequest request = ReferenceRequest("", 30, 20);
+  v1::Reference averaged;
+  ASSERT_TRUE(SetReference(request, &averaged).ok());
+  EXPECT_EQ(averaged.max_views(), 8);
+  EXPECT_GT(averaged.views_averaged(), 1) << averaged.single_view_reason();
+  EXPECT_LE(averaged.views_averaged(), 8);
+  EXPECT_EQ(averaged.single_view_reason(), "");
+  request.set_max_views(2);
+  v1::Reference two;
+  ASSERT_TRUE(SetReference(request, &two).ok());
+  EXPECT_EQ(two.views_averaged(), 2);
+  request.set_max_views(1);
+  v1::Reference one;
+  ASSERT_TRUE(SetReference(request, &one).ok());
+  EXPECT_EQ(one.views_averaged(), 1);
+  // Averaging changed the descriptor.
+  const auto values = [](const v1::Reference& r) {
+    const float* data = reinterpret_cast<const float*>(r.reference_descriptor().data().data());
+    return std::vector<float>(data, data + r.reference_descriptor().shape(0));
+  };
+  EXPECT_NE(values(averaged), values(one));
+  request.set_max_views(65);
+  ExpectError(SetReference(request, &one), grpc::StatusCode::INVALID_ARGUMENT, "max_views");
+  request.set_max_views(-1);
+  ExpectError(SetReference(request, &one), grpc::StatusCode::INVALID_ARGUMENT, "max_views");
+}
+
 TEST_F(GraspingServerTest, SetReferenceFromAnUploadedImage) {
   auto log = scene::SceneLog::Open(*data_dir_ / (*scene_names_)[1]);
   ASSERT_TRUE(log.ok());
@@ -314,6 +348,8 @@ TEST_F(GraspingServerTest, SetReferenceFromAnUploadedImage) {
   EXPECT_TRUE(reference.frame().empty());
   EXPECT_EQ(reference.u(), 63);
   EXPECT_EQ(reference.reference_descriptor().shape(0), 3);
+  EXPECT_EQ(reference.views_averaged(), 1);  // no depth or pose with an uploaded image
+  EXPECT_NE(reference.single_view_reason().find("uploaded"), std::string::npos);
 }
 
 TEST_F(GraspingServerTest, SetReferenceErrorsNameTheField) {
