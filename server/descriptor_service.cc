@@ -218,6 +218,10 @@ grpc::Status DescriptorServiceImpl::FindBestMatch(grpc::ServerContext*,
             absl::StrFormat("reference_descriptor has %d values; %s has descriptor_dim %d",
                             values->size(), request->model(), dim)));
       }
+      // Checked here, before any target is described (core's search checks it again).
+      if (absl::Status finite = model::CheckDescriptorFinite(*values); !finite.ok()) {
+        return ToGrpcStatus(WithField(finite, "reference_descriptor"));
+      }
       reference = std::move(*values);
       break;
     }

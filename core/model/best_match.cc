@@ -87,6 +87,17 @@ cv::Point2d RefineSubpixel(const cv::Mat& distance_map, int u, int v) {
   return refined;
 }
 
+absl::Status CheckDescriptorFinite(const std::vector<float>& descriptor) {
+  for (size_t i = 0; i < descriptor.size(); ++i) {
+    if (!std::isfinite(descriptor[i])) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "value [", i, "] of ", descriptor.size(), " is ", descriptor[i],
+          "; every descriptor value must be finite"));
+    }
+  }
+  return absl::OkStatus();
+}
+
 absl::StatusOr<BestMatch> FindBestMatch(const cv::Mat& descriptors,
                                         const std::vector<float>& reference,
                                         const MatchOptions& options) {
@@ -109,6 +120,10 @@ absl::StatusOr<std::vector<BestMatch>> FindBestMatches(
       return absl::InvalidArgumentError(absl::StrCat("reference descriptor ", r, " has size ",
                                                      references[r].size(),
                                                      ", the descriptor image has D = ", dim));
+    }
+    if (absl::Status finite = CheckDescriptorFinite(references[r]); !finite.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("reference descriptor ", r, ": ", finite.message()));
     }
   }
   const cv::Mat& mask = options.mask;

@@ -46,8 +46,14 @@ absl::StatusOr<std::vector<float>> DescriptorAtSubpixel(const cv::Mat& descripto
 /// where the parabola does not open upwards.
 cv::Point2d RefineSubpixel(const cv::Mat& distance_map, int u, int v);
 
-/// Best match of one reference descriptor (size D). INVALID_ARGUMENT for a size mismatch, an
-/// empty or non-CV_32F image, a mask of the wrong size or type, or a mask with no nonzero pixel.
+/// OK when every value of `descriptor` is finite; INVALID_ARGUMENT quoting the first NaN or
+/// infinity and its index otherwise. Against a NaN every distance is NaN and no pixel is ever
+/// the best: the search would find nothing and say so with pixel (-1, -1).
+absl::Status CheckDescriptorFinite(const std::vector<float>& descriptor);
+
+/// Best match of one reference descriptor (size D). INVALID_ARGUMENT for a size mismatch, a
+/// non-finite reference (CheckDescriptorFinite), an empty or non-CV_32F image, a mask of the
+/// wrong size or type, or a mask with no nonzero pixel.
 absl::StatusOr<BestMatch> FindBestMatch(const cv::Mat& descriptors,
                                         const std::vector<float>& reference,
                                         const MatchOptions& options = {});
@@ -77,7 +83,8 @@ absl::StatusOr<SubpixelMatch> FindSubpixelMatch(const cv::Mat& descriptors,
                                                 double scale,
                                                 const cv::Mat& full_resolution_mask = cv::Mat());
 
-/// Best match of each of several reference descriptors (one pass over the image).
+/// Best match of each of several reference descriptors (one pass over the image); errors as
+/// FindBestMatch.
 absl::StatusOr<std::vector<BestMatch>> FindBestMatches(
     const cv::Mat& descriptors, const std::vector<std::vector<float>>& references,
     const MatchOptions& options = {});

@@ -94,6 +94,23 @@ TEST(BestMatchTest, RejectsBadInputsNamingValues) {
   EXPECT_EQ(*inside, (std::vector<float>{3.0f, 20.0f}));
 }
 
+TEST(BestMatchTest, RejectsANonFiniteReferenceQuotingTheValueAndItsIndex) {
+  const cv::Mat descriptors = GridDescriptors();
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  const float infinity = std::numeric_limits<float>::infinity();
+  const auto with_nan = FindBestMatch(descriptors, {1.0f, nan});
+  EXPECT_EQ(with_nan.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(with_nan.status().message().find("value [1] of 2 is nan"), std::string::npos)
+      << with_nan.status();
+  const auto with_infinity = FindSubpixelMatch(descriptors, {-infinity, 0.0f}, 1.0);
+  EXPECT_EQ(with_infinity.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(with_infinity.status().message().find("value [0] of 2 is -inf"), std::string::npos)
+      << with_infinity.status();
+  const auto second = FindBestMatches(descriptors, {{1.0f, 2.0f}, {infinity, 2.0f}});
+  EXPECT_NE(second.status().message().find("reference descriptor 1"), std::string::npos)
+      << second.status();
+  EXPECT_TRUE(CheckDescriptorFinite({0.0f, -3.5f, 1e30f}).ok());
+}
 
 // A descriptor field linear in position (d = 0.1 * (u, v)): bilinear interpolation is exact, and
 // the squared distance to a reference is an exact paraboloid, so refinement recovers the
