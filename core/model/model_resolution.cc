@@ -18,6 +18,34 @@ cv::Size DescriptorImageSize(const cv::Size& image_size, int model_width) {
   return cv::Size(model_width, height);
 }
 
+namespace {
+
+cv::Size PixelCapResolution(int model_width) {
+  const int width = model_width > 0 ? model_width : kUnknownModelWidthForPixelCap;
+  return cv::Size(width, static_cast<int>(std::lround(width * 0.75)));
+}
+
+}  // namespace
+
+int64_t MaxInputPixels(int model_width, double factor) {
+  const cv::Size training = PixelCapResolution(model_width);
+  return static_cast<int64_t>(
+      std::floor(factor * static_cast<double>(training.width) * training.height));
+}
+
+absl::Status CheckInputPixels(int64_t width, int64_t height, int model_width, double factor,
+                              const std::string& field) {
+  const int64_t pixels = width * height;
+  const int64_t cap = MaxInputPixels(model_width, factor);
+  if (pixels <= cap) return absl::OkStatus();
+  const cv::Size training = PixelCapResolution(model_width);
+  return absl::InvalidArgumentError(absl::StrFormat(
+      "%s: a %dx%d image has %d pixels, more than the %d this model accepts (%g x its %dx%d "
+      "training resolution%s); send a smaller image",
+      field, width, height, pixels, cap, factor, training.width, training.height,
+      model_width > 0 ? "" : ", assumed for a model of unknown resolution"));
+}
+
 absl::StatusOr<ScaledDescriptors> DescribeAtModelWidth(const DescribeFunction& describe,
                                                        const cv::Mat& rgb, int model_width) {
   if (rgb.empty() || rgb.type() != CV_8UC3) {

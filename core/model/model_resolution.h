@@ -17,7 +17,9 @@
 //
 // Plain functions; thread-safe when `describe` is.
 
+#include <cstdint>
 #include <functional>
+#include <string>
 
 #include "absl/status/statusor.h"
 #include "core/model/descriptor_model.h"
@@ -35,6 +37,21 @@ struct ScaledDescriptors {
 /// wide: model_width x round(height * model_width / width). model_width <= 0 (unknown) or
 /// equal to the image's width: the image's own size.
 cv::Size DescriptorImageSize(const cv::Size& image_size, int model_width);
+
+/// The input-size cap (issue 30: one unauthenticated 4096x4096 upload took 28.6 s of both cores
+/// and 3.4 GB). An input may have at most `factor` times the pixels of the model's training
+/// resolution, taken as model_width x round(model_width * 3 / 4) (the 4:3 aspect of the DON
+/// camera): a model 320 wide at factor 4 takes up to 640x480 = 307,200 pixels. model_width <= 0
+/// (unknown, e.g. imported weights): as for a model 640 wide.
+inline constexpr int kUnknownModelWidthForPixelCap = 640;
+int64_t MaxInputPixels(int model_width, double factor);
+
+/// OK when a `width` x `height` input has at most MaxInputPixels(model_width, factor) pixels;
+/// otherwise INVALID_ARGUMENT naming `field`, the input's size and pixels, and the cap. Takes the
+/// size alone, so that a front end can check an upload before copying or decoding it.
+/// `factor` > 0.
+absl::Status CheckInputPixels(int64_t width, int64_t height, int model_width, double factor,
+                              const std::string& field);
 
 /// Computes a descriptor image of an RGB image (CV_8UC3, RGB order), as DescriptorModel::Compute.
 using DescribeFunction = std::function<absl::StatusOr<cv::Mat>(const cv::Mat& rgb)>;

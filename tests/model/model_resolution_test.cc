@@ -71,6 +71,24 @@ TEST(ModelResolutionTest, EnlargesSmallImagesAndChecksTheType) {
             absl::StatusCode::kInvalidArgument);
 }
 
+TEST(ModelResolutionTest, InputsMayHaveFourTimesTheTrainingPixelsNamingBothNumbersPastIt) {
+  EXPECT_EQ(MaxInputPixels(320, 4), 640 * 480);
+  EXPECT_EQ(MaxInputPixels(64, 4), 4 * 64 * 48);
+  EXPECT_EQ(MaxInputPixels(160, 1), 160 * 120);
+  EXPECT_EQ(MaxInputPixels(0, 4), 4 * 640 * 480);  // unknown: the DON camera's 640
+  EXPECT_TRUE(CheckInputPixels(640, 480, 320, 4, "image").ok());
+  EXPECT_TRUE(CheckInputPixels(480, 640, 320, 4, "image").ok());  // pixels, not sides
+  const absl::Status over = CheckInputPixels(4096, 4096, 320, 4, "targets[0].image");
+  EXPECT_EQ(over.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(over.message().find("targets[0].image: a 4096x4096 image has 16777216 pixels, more "
+                                "than the 307200 this model accepts (4 x its 320x240"),
+            std::string::npos)
+      << over;
+  EXPECT_FALSE(CheckInputPixels(641, 480, 320, 4, "image").ok());
+  EXPECT_NE(CheckInputPixels(4096, 4096, 0, 4, "image").message().find("unknown"),
+            std::string::npos);
+}
+
 TEST(ModelResolutionTest, DescriptorPixelCentresMapBackToInputPixels) {
   // Descriptor pixel 0 of a 4x downscale covers input pixels 0..3: its centre is input 1.5.
   EXPECT_EQ(InputPixelOfDescriptorPixel(0, 0, 0.25, {640, 480}), cv::Point(2, 2));
