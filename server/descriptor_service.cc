@@ -3,9 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <optional>
 
 #include "absl/strings/escaping.h"
-#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
@@ -34,15 +34,18 @@ absl::StatusOr<std::pair<std::string, int>> ParseFrameName(const std::string& na
                                                            const std::string& field) {
   const std::string marker = "/frames/";
   const size_t at = name.find(marker);
-  int index = -1;
-  if (name.rfind("scenes/", 0) != 0 || at == std::string::npos ||
-      !absl::SimpleAtoi(name.substr(at + marker.size()), &index) || index < 0) {
-    return absl::InvalidArgumentError(
-        absl::StrFormat("%s: \"%s\" is not a frame name (\"scenes/{id}/frames/{index}\")", field,
-                        absl::CHexEscape(name)));
+  // The index as the server writes it: decimal digits, no sign, space or leading zero.
+  const std::string index_text =
+      at == std::string::npos ? std::string() : name.substr(at + marker.size());
+  const std::optional<int64_t> index = ParseDecimal(index_text, 9);
+  if (name.rfind("scenes/", 0) != 0 || !index || std::to_string(*index) != index_text) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "%s: \"%s\" is not a frame name (\"scenes/{id}/frames/{index}\", the index in decimal "
+        "digits without sign, spaces or leading zeros)",
+        field, absl::CHexEscape(name)));
   }
   DON_ASSIGN_OR_RETURN(const std::string id, ParseName(name.substr(0, at), "scenes", field));
-  return std::make_pair(id, index);
+  return std::make_pair(id, static_cast<int>(*index));
 }
 
 absl::StatusOr<v1::Resolution> ParseResolution(int value) {

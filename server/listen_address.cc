@@ -2,8 +2,11 @@
 
 #include <arpa/inet.h>
 
+#include <optional>
+
 #include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
+#include "server/resource_names.h"
 
 namespace don::server {
 
@@ -17,10 +20,9 @@ absl::StatusOr<ListenAddress> ParseListenAddress(const std::string& address,
   ListenAddress parsed;
   parsed.host = address.substr(0, colon);
   const std::string port = address.substr(colon + 1);
-  if (port.empty() || port.size() > 5 || port.find_first_not_of("0123456789") != std::string::npos) {
-    return invalid(absl::StrCat("port \"", port, "\" is not a number in [0, 65535]"));
-  }
-  parsed.port = std::stoi(port);
+  const std::optional<int64_t> number = ParseDecimal(port, 5);
+  if (!number) return invalid(absl::StrCat("port \"", port, "\" is not a number in [0, 65535]"));
+  parsed.port = static_cast<int>(*number);
   if (parsed.port > 65535) {
     return invalid(absl::StrCat("port ", parsed.port, " is outside [0, 65535]"));
   }

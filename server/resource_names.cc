@@ -1,5 +1,6 @@
 #include "server/resource_names.h"
 
+#include <algorithm>
 #include <random>
 
 #include "absl/strings/escaping.h"
@@ -46,6 +47,18 @@ absl::StatusOr<std::string> ParseName(const std::string& name, const std::string
 
 std::string MakeName(const std::string& collection, const std::string& id) {
   return absl::StrCat(collection, "/", id);
+}
+
+std::optional<int64_t> ParseDecimal(const std::string& text, int max_digits) {
+  if (text.empty() || static_cast<int>(text.size()) > std::min(max_digits, 18)) {
+    return std::nullopt;
+  }
+  int64_t value = 0;
+  for (const char c : text) {
+    if (c < '0' || c > '9') return std::nullopt;
+    value = value * 10 + (c - '0');
+  }
+  return value;
 }
 
 std::string NewId() {

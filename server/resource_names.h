@@ -5,6 +5,8 @@
 // '.', and everything else a path could use to leave its folder, so an id can be joined to a
 // data-directory path safely once it has passed ValidateId.
 
+#include <cstdint>
+#include <optional>
 #include <string>
 
 #include "absl/status/status.h"
@@ -22,6 +24,11 @@ absl::StatusOr<std::string> ParseName(const std::string& name, const std::string
 
 /// "<collection>/<id>".
 std::string MakeName(const std::string& collection, const std::string& id);
+
+/// `text` as a non-negative decimal number of at most `max_digits` (<= 18) digits: ASCII digits
+/// and nothing else, so "+1", " 1", "1 ", "-0", "0x10" and "" are not numbers (absl::SimpleAtoi
+/// and std::stoi take the first three). nullopt otherwise. Leading zeros are digits like others.
+std::optional<int64_t> ParseDecimal(const std::string& text, int max_digits);
 
 /// A fresh random id: 16 lowercase hex digits (64 random bits).
 std::string NewId();

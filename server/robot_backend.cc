@@ -1,13 +1,14 @@
 #include "server/robot_backend.h"
 
+#include <optional>
 #include <random>
 
 #include "absl/strings/escaping.h"
-#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
 #include "core/sim/world.h"
+#include "server/resource_names.h"
 
 namespace don::server {
 
@@ -22,9 +23,9 @@ absl::StatusOr<RobotBackendSpec> ParseRobotBackend(const std::string& value) {
   }
   const std::string address = value.substr(sizeof(kBridge) - 1);
   const size_t colon = address.rfind(':');
-  int port = 0;
-  if (colon == std::string::npos || colon == 0 ||
-      !absl::SimpleAtoi(address.substr(colon + 1), &port) || port < 1 || port > 65535) {
+  const std::optional<int64_t> port =
+      colon == std::string::npos ? std::nullopt : ParseDecimal(address.substr(colon + 1), 5);
+  if (colon == 0 || !port || *port < 1 || *port > 65535) {
     return absl::InvalidArgumentError(absl::StrFormat(
         "--robot=%s: the bridge address must be HOST:PORT with a port in 1..65535 (%s)",
         absl::CHexEscape(value), usage));

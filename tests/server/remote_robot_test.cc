@@ -327,7 +327,9 @@ TEST(ParseRobotBackendTest, AcceptsSimAndBridgeAddressesAndNamesBadValues) {
   EXPECT_EQ(bridge->bridge_address, "robot-pc.lab:50061");
   EXPECT_EQ(ParseRobotBackend("bridge:[::1]:7")->bridge_address, "[::1]:7");
   for (const char* bad : {"", "real", "bridge:", "bridge:host", "bridge::50061",
-                          "bridge:host:0", "bridge:host:70000", "bridge:host:port"}) {
+                          "bridge:host:0", "bridge:host:70000", "bridge:host:port",
+                          "bridge:host:+1", "bridge:host: 1", "bridge:host:1 ",
+                          "bridge:host:123456"}) {
     auto parsed = ParseRobotBackend(bad);
     EXPECT_EQ(parsed.status().code(), absl::StatusCode::kInvalidArgument) << bad;
     EXPECT_NE(parsed.status().message().find("--robot="), std::string::npos) << bad;
