@@ -175,36 +175,9 @@ grpc::Status JobServiceImpl::WatchJob(grpc::ServerContext* context,
                                       grpc::ServerWriter<v1::Job>* writer) {
   absl::StatusOr<std::string> id = ParseName(request->name(), "jobs", "name");
   if (!id.ok()) return ToGrpcStatus(id.status());
-  absl::StatusOr<StreamLimiter::Slot> slot = watch_streams_.Acquire(context->peer());
+  absl::StatusOr<StreamLimiter::Slot> slot = watch_streams_->Acquire(context->peer());
   if (!slot.ok()) return ToGrpcStatus(slot.status());
   return StreamJobUpdates(*queue_, *stopping_, context, *id, writer);
-}
-
-std::string StreamLimiter::ClientOf(const std::string& peer) {
-  if (peer.rfind("ipv4:", 0) != 0 && peer.rfind("ipv6:", 0) != 0) return peer;
-  const size_t colon = peer.rfind(':');
-  return colon > 4 ? peer.substr(0, colon) : peer;
-}
-
-absl::StatusOr<StreamLimiter::Slot> StreamLimiter::Acquire(const std::string& peer) {
-  const std::string client = ClientOf(peer);
-  std::lock_guard<std::mutex> lock(mutex_);
-  int& open = open_[client];
-  if (open >= max_per_client_) {
-    if (open == 0) open_.erase(client);
-    return absl::ResourceExhaustedError(absl::StrCat(
-        client, " already has ", open, " watch streams open, the most one client may; close one "
-        "(or poll GetJob) and try again"));
-  }
-  ++open;
-  return Slot(this, client);
-}
-
-void StreamLimiter::Release(const std::string& client) {
-  std::lock_guard<std::mutex> lock(mutex_);
-  const auto found = open_.find(client);
-  DON_CHECK(found != open_.end());  // a slot releases only what it acquired
-  if (--found->second <= 0) open_.erase(found);
 }
 
 }  // namespace don::server

@@ -7,7 +7,8 @@
 //              [--sim_mount_error_mm=0] [--sim_mount_error_deg=0] [--sim_mount_seed=1]
 //              [--tls_cert_file=PEM --tls_key_file=PEM] [--token_file=PATH] [--training_nice=10]
 //              [--metrics_address=127.0.0.1:0] [--metrics_port_file=PATH]
-//              [--allow_insecure_remote=false] [--max_watch_streams_per_client=16]
+//              [--allow_insecure_remote=false] [--max_watch_streams=64]
+//              [--max_watch_streams_per_client=16]
 //
 // --robot: the simulated robot in this process (sim, the default; --camera_scale applies to it)
 // or a remote robot behind a RobotBridge gRPC server (bridge:HOST:PORT; see
@@ -26,9 +27,10 @@
 // --metrics_address serves Prometheus metrics at http://HOST:PORT/metrics (server/metrics.h;
 // loopback and a free port by default, empty: none); --metrics_port_file writes its bound port.
 // --address is parsed strictly (server/listen_address.h); a non-loopback address without a token
-// or TLS is refused unless --allow_insecure_remote=true. A port another server listens on makes
-// the start fail (SO_REUSEPORT off). --max_watch_streams_per_client caps the WatchJob streams one
-// client host holds open (RESOURCE_EXHAUSTED past it).
+// or TLS is refused unless --allow_insecure_remote=true (then it logs a warning). A port
+// another server listens on makes the start fail (SO_REUSEPORT off). --max_watch_streams and
+// --max_watch_streams_per_client cap the WatchJob + WatchTraining streams open in the whole
+// server and per client host (server/stream_limiter.h; RESOURCE_EXHAUSTED past them).
 // Exit codes: 0 after a clean shutdown, 2 for bad flags, 1 when the server cannot start.
 
 #include <signal.h>
@@ -58,7 +60,8 @@ constexpr char kUsage[] =
     "                  [--tls_cert_file=PEM --tls_key_file=PEM] [--token_file=PATH]\n"
     "                  [--training_nice=N]\n"
     "                  [--metrics_address=HOST:PORT|''] [--metrics_port_file=PATH]\n"
-    "                  [--allow_insecure_remote=true|false] [--max_watch_streams_per_client=N]\n";
+    "                  [--allow_insecure_remote=true|false] [--max_watch_streams=N]\n"
+    "                  [--max_watch_streams_per_client=N]\n";
 
 int Fail(const std::string& message, int code) {
   std::fprintf(stderr, "don_server: %s\n%s", message.c_str(), code == 2 ? kUsage : "");
@@ -79,7 +82,8 @@ int main(int argc, char** argv) {
       {"token_file", ""},             {"training_nice", "10"},  {"sim_mount_error_mm", "0"},
       {"sim_mount_error_deg", "0"},   {"sim_mount_seed", "1"},
       {"metrics_address", "127.0.0.1:0"}, {"metrics_port_file", ""},
-      {"allow_insecure_remote", "false"}, {"max_watch_streams_per_client", "16"}};
+      {"allow_insecure_remote", "false"}, {"max_watch_streams", "64"},
+      {"max_watch_streams_per_client", "16"}};
   std::map<std::string, std::string> flags = defaults;
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];
@@ -112,10 +116,17 @@ int main(int argc, char** argv) {
     return Fail("--allow_insecure_remote must be true or false", 2);
   }
   options.allow_insecure_remote = flags["allow_insecure_remote"] == "true";
-  if (!absl::SimpleAtoi(flags["max_watch_streams_per_client"],
-                        &options.max_watch_streams_per_client) ||
-      options.max_watch_streams_per_client < 1 || options.max_watch_streams_per_client > 10000) {
-    return Fail("--max_watch_streams_per_client must be an integer in [1, 10000]", 2);
+  if (!absl::SimpleAtoi(flags["max_watch_streams"], &options.watch_streams.max_streams) ||
+      !absl::SimpleAtoi(flags["max_watch_streams_per_client"],
+                        &options.watch_streams.max_streams_per_client)) {
+    return Fail(absl::StrCat("--max_watch_streams=", flags["max_watch_streams"],
+                             " and --max_watch_streams_per_client=",
+                             flags["max_watch_streams_per_client"], " must be integers"),
+                2);
+  }
+  if (absl::Status limits = don::server::ValidateStreamLimits(options.watch_streams);
+      !limits.ok()) {
+    return Fail(std::string(limits.message()), 2);
   }
   int max_message_mb = 0;
   if (!absl::SimpleAtod(flags["camera_scale"], &options.camera_scale)) {

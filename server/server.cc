@@ -42,6 +42,7 @@
 #include "server/scene_service.h"
 #include "server/scene_store.h"
 #include "server/sqlite_db.h"
+#include "server/stream_limiter.h"
 #include "server/thread_priority.h"
 #include "server/training_runner.h"
 #include "server/training_service.h"
@@ -67,6 +68,7 @@ struct DonServer::State {
   std::unique_ptr<CalibrationRunner> calibrator;
   std::unique_ptr<JobQueue> queue;
   std::unique_ptr<ModelRegistry> registry;
+  std::unique_ptr<StreamLimiter> watch_streams;  // before the services that hold its slots
   std::unique_ptr<RobotServiceImpl> robot_service;
   std::unique_ptr<SceneServiceImpl> scene_service;
   std::unique_ptr<JobServiceImpl> job_service;
@@ -162,11 +164,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   }
   DON_RETURN_IF_ERROR(model::CheckDeviceAvailable(options.torch_device));
   DON_RETURN_IF_ERROR(CheckListenAddresses(options));
-  if (options.max_watch_streams_per_client < 1 || options.max_watch_streams_per_client > 10000) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("max_watch_streams_per_client is ", options.max_watch_streams_per_client,
-                     "; it must be in [1, 10000]"));
-  }
+  DON_RETURN_IF_ERROR(ValidateStreamLimits(options.watch_streams));
   // TLS files and the token are checked before anything is opened.
   DON_ASSIGN_OR_RETURN(const std::shared_ptr<grpc::ServerCredentials> credentials,
                        MakeServerCredentials(options.security));
@@ -311,10 +309,11 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   state.robot_service = std::make_unique<RobotServiceImpl>(state.owner.get());
   state.scene_service = std::make_unique<SceneServiceImpl>(state.queue.get(), state.scenes.get(),
                                                            state.collector.get());
+  state.watch_streams = std::make_unique<StreamLimiter>(options.watch_streams);
   state.job_service = std::make_unique<JobServiceImpl>(state.queue.get(), &server->stopping_,
-                                                       options.max_watch_streams_per_client);
+                                                       state.watch_streams.get());
   state.training_service = std::make_unique<TrainingServiceImpl>(
-      state.queue.get(), state.trainer.get(), &server->stopping_);
+      state.queue.get(), state.trainer.get(), &server->stopping_, state.watch_streams.get());
   state.model_service = std::make_unique<ModelServiceImpl>(state.models.get(), state.queue.get(),
                                                            state.registry.get());
   state.descriptor_service = std::make_unique<DescriptorServiceImpl>(

@@ -31,6 +31,7 @@
 #include "absl/status/statusor.h"
 #include "grpcpp/server.h"
 #include "server/auth.h"
+#include "server/stream_limiter.h"
 
 namespace don::robot {
 class SimRobot;
@@ -74,9 +75,9 @@ struct ServerOptions {
   /// Serve a non-loopback `address` without a token and without TLS (anyone who can reach it
   /// could then move the robot); without this, Start refuses such an address.
   bool allow_insecure_remote = false;
-  /// Open JobService.WatchJob streams per client host (each holds a server thread); the next
-  /// one is RESOURCE_EXHAUSTED. >= 1.
-  int max_watch_streams_per_client = 16;
+  /// Open WatchJob + WatchTraining streams, of the whole server and of one client host (each
+  /// holds a server thread); the next one is RESOURCE_EXHAUSTED (server/stream_limiter.h).
+  StreamLimits watch_streams;
 };
 
 class DonServer {

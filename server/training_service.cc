@@ -125,6 +125,12 @@ grpc::Status TrainingServiceImpl::CancelTraining(grpc::ServerContext*,
 grpc::Status TrainingServiceImpl::WatchTraining(grpc::ServerContext* context,
                                                 const v1::WatchTrainingRequest* request,
                                                 grpc::ServerWriter<v1::Job>* writer) {
+  // The cap before the job store is read: a client over it costs the server nothing more.
+  if (absl::Status named = ParseName(request->name(), "jobs", "name").status(); !named.ok()) {
+    return ToGrpcStatus(named);
+  }
+  absl::StatusOr<StreamLimiter::Slot> slot = watch_streams_->Acquire(context->peer());
+  if (!slot.ok()) return ToGrpcStatus(slot.status());
   absl::StatusOr<std::string> id = TrainingJobId(request->name());
   if (!id.ok()) return ToGrpcStatus(id.status());
   return StreamJobUpdates(*queue_, *stopping_, context, *id, writer);

@@ -7,6 +7,7 @@
 #include "core/training/presets.h"
 #include "proto/don/v1/training.grpc.pb.h"
 #include "server/job_queue.h"
+#include "server/stream_limiter.h"
 #include "server/training_runner.h"
 
 namespace don::server {
@@ -18,9 +19,10 @@ absl::StatusOr<v1::TrainingPreset> TrainingPresetToProto(const training::Trainin
 class TrainingServiceImpl final : public v1::TrainingService::Service {
  public:
   /// All pointers must outlive the service; `stopping` turns true when the server shuts down.
+  /// `watch_streams` caps WatchTraining streams (shared with JobService.WatchJob).
   TrainingServiceImpl(JobQueue* queue, const TrainingRunner* runner,
-                      const std::atomic<bool>* stopping)
-      : queue_(queue), runner_(runner), stopping_(stopping) {}
+                      const std::atomic<bool>* stopping, StreamLimiter* watch_streams)
+      : queue_(queue), runner_(runner), stopping_(stopping), watch_streams_(watch_streams) {}
 
   grpc::Status SubmitTraining(grpc::ServerContext*, const v1::SubmitTrainingRequest* request,
                               v1::Job* response) override;
@@ -43,6 +45,7 @@ class TrainingServiceImpl final : public v1::TrainingService::Service {
   JobQueue* queue_;
   const TrainingRunner* runner_;
   const std::atomic<bool>* stopping_;
+  StreamLimiter* watch_streams_;
 };
 
 }  // namespace don::server
