@@ -105,6 +105,18 @@ absl::StatusOr<cv::Mat> ResolveImageSource(SceneStore& scenes, const v1::ImageSo
       absl::StrCat(field, " is required: set image (RGB8) or frame (\"scenes/{id}/frames/{n}\")"));
 }
 
+absl::Status CheckUploadedImagePixels(const v1::ImageSource& source, int model_width,
+                                      double factor, const std::string& field) {
+  if (source.source_case() != v1::ImageSource::kImage) return absl::OkStatus();
+  const absl::Status checked =
+      model::CheckInputPixels(source.image().width(), source.image().height(), model_width,
+                              factor, absl::StrCat(field, ".image"));
+  if (checked.ok()) return checked;
+  return absl::Status(checked.code(),
+                      absl::StrCat(checked.message(), " (the server's --max_image_pixels_factor=",
+                                   factor, ")"));
+}
+
 absl::Status DescriptorServiceImpl::CheckFits(const cv::Size& size, int descriptor_dim,
                                               const std::string& field) const {
   const int64_t bytes = int64_t{size.height} * size.width * descriptor_dim * 4;
@@ -138,6 +150,9 @@ grpc::Status DescriptorServiceImpl::ComputeDescriptors(grpc::ServerContext*,
   if (!model.ok()) return ToGrpcStatus(model.status());
   absl::StatusOr<v1::Resolution> resolution = ParseResolution(request->resolution());
   if (!resolution.ok()) return ToGrpcStatus(resolution.status());
+  if (absl::Status pixels = CheckPixels(*model, request->image(), "image"); !pixels.ok()) {
+    return ToGrpcStatus(pixels);
+  }
   absl::StatusOr<cv::Mat> rgb = ResolveImage(request->image(), "image");
   if (!rgb.ok()) return ToGrpcStatus(rgb.status());
   const int width = DescribeWidth(*model, *resolution);
@@ -175,7 +190,22 @@ grpc::Status DescriptorServiceImpl::FindBestMatch(grpc::ServerContext*,
         absl::StrFormat("targets: %d given; 1..%d target images are required",
                         request->targets_size(), kMaxTargets)));
   }
-  // Every input is checked before any network runs.
+  // Every input is checked before any network runs, and every upload's size before any
+  // image is copied.
+  for (int i = 0; i < request->targets_size(); ++i) {
+    if (absl::Status pixels =
+            CheckPixels(*model, request->targets(i), absl::StrCat("targets[", i, "]"));
+        !pixels.ok()) {
+      return ToGrpcStatus(pixels);
+    }
+  }
+  if (request->has_reference_pixel()) {
+    if (absl::Status pixels =
+            CheckPixels(*model, request->reference_pixel().image(), "reference_pixel.image");
+        !pixels.ok()) {
+      return ToGrpcStatus(pixels);
+    }
+  }
   std::vector<cv::Mat> targets;
   for (int i = 0; i < request->targets_size(); ++i) {
     absl::StatusOr<cv::Mat> rgb =

@@ -33,16 +33,28 @@ absl::StatusOr<std::pair<std::string, int>> ParseFrameName(const std::string& na
 absl::StatusOr<cv::Mat> ResolveImageSource(SceneStore& scenes, const v1::ImageSource& source,
                                            const std::string& field);
 
+/// The pixel cap on uploaded images of every descriptor call (ComputeDescriptors,
+/// FindBestMatch, GraspingService.SetReference): INVALID_ARGUMENT naming `field`.image and both
+/// pixel counts when `source` uploads an image with more pixels than
+/// model::MaxInputPixels(model_width, factor) (core/model/model_resolution.h; `factor` is the
+/// server's --max_image_pixels_factor). Reads only the declared width and height, so call it
+/// before ResolveImageSource copies, resizes or describes anything. Stored frames (the
+/// server's own scenes) and unset sources pass.
+absl::Status CheckUploadedImagePixels(const v1::ImageSource& source, int model_width,
+                                      double factor, const std::string& field);
+
 class DescriptorServiceImpl final : public v1::DescriptorService::Service {
  public:
   /// All pointers must outlive the service. `max_message_bytes`: the server's send limit, which
-  /// a descriptor image must fit (RESOURCE_EXHAUSTED otherwise).
+  /// a descriptor image must fit (RESOURCE_EXHAUSTED otherwise). `max_image_pixels_factor`:
+  /// the upload cap, CheckUploadedImagePixels.
   DescriptorServiceImpl(ModelRegistry* registry, ModelStore* models, SceneStore* scenes,
-                        int64_t max_message_bytes)
+                        int64_t max_message_bytes, double max_image_pixels_factor)
       : registry_(registry),
         models_(models),
         scenes_(scenes),
-        max_message_bytes_(max_message_bytes) {}
+        max_message_bytes_(max_message_bytes),
+        max_image_pixels_factor_(max_image_pixels_factor) {}
 
   grpc::Status ComputeDescriptors(grpc::ServerContext*,
                                   const v1::ComputeDescriptorsRequest* request,
@@ -68,12 +80,17 @@ class DescriptorServiceImpl final : public v1::DescriptorService::Service {
                                        const std::string& field) const {
     return ResolveImageSource(*scenes_, source, field);
   }
+  absl::Status CheckPixels(const ServedModel& model, const v1::ImageSource& source,
+                           const std::string& field) const {
+    return CheckUploadedImagePixels(source, model.image_width, max_image_pixels_factor_, field);
+  }
   absl::Status CheckFits(const cv::Size& size, int descriptor_dim, const std::string& field) const;
 
   ModelRegistry* registry_;
   ModelStore* models_;
   SceneStore* scenes_;
   int64_t max_message_bytes_;
+  double max_image_pixels_factor_;
 };
 
 /// The resolution a request asks for: RESOLUTION_MODEL for UNSPECIFIED; INVALID_ARGUMENT naming

@@ -265,6 +265,8 @@ absl::Status GraspingServiceImpl::DoSetReference(const v1::SetReferenceRequest& 
   }
   DON_ASSIGN_OR_RETURN(const ServableModel model,
                        ResolveModel(request.model(), "model", *models_, *queue_, *registry_));
+  DON_RETURN_IF_ERROR(CheckUploadedImagePixels(request.image(), model.image_width(),
+                                               options_.max_image_pixels_factor, "image"));
   DON_ASSIGN_OR_RETURN(const cv::Mat rgb, ResolveImageSource(*scenes_, request.image(), "image"));
   if (request.u() < 0 || request.u() >= rgb.cols || request.v() < 0 || request.v() >= rgb.rows) {
     return absl::InvalidArgumentError(absl::StrFormat(

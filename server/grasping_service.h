@@ -56,6 +56,8 @@ struct GraspingOptions {
   grasp::ViewpointRingOptions viewpoints;
   /// GraspPoint results kept for request_id retries.
   int remembered_results = 256;
+  /// SetReference's upload cap (server/descriptor_service.h, CheckUploadedImagePixels).
+  double max_image_pixels_factor = 4;
 };
 
 class GraspingServiceImpl final : public v1::GraspingService::Service {

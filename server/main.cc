@@ -8,7 +8,7 @@
 //              [--tls_cert_file=PEM --tls_key_file=PEM] [--token_file=PATH] [--training_nice=10]
 //              [--metrics_address=127.0.0.1:0] [--metrics_port_file=PATH]
 //              [--allow_insecure_remote=false] [--max_watch_streams=64]
-//              [--max_watch_streams_per_client=16]
+//              [--max_watch_streams_per_client=16] [--max_image_pixels_factor=4]
 //
 // --robot: the simulated robot in this process (sim, the default; --camera_scale applies to it)
 // or a remote robot behind a RobotBridge gRPC server (bridge:HOST:PORT; see
@@ -31,6 +31,8 @@
 // another server listens on makes the start fail (SO_REUSEPORT off). --max_watch_streams and
 // --max_watch_streams_per_client cap the WatchJob + WatchTraining streams open in the whole
 // server and per client host (server/stream_limiter.h; RESOURCE_EXHAUSTED past them).
+// --max_image_pixels_factor caps uploaded images of the descriptor calls at that many times the
+// pixels of the model's training resolution (INVALID_ARGUMENT past it).
 // Exit codes: 0 after a clean shutdown, 2 for bad flags, 1 when the server cannot start.
 
 #include <signal.h>
@@ -61,7 +63,7 @@ constexpr char kUsage[] =
     "                  [--training_nice=N]\n"
     "                  [--metrics_address=HOST:PORT|''] [--metrics_port_file=PATH]\n"
     "                  [--allow_insecure_remote=true|false] [--max_watch_streams=N]\n"
-    "                  [--max_watch_streams_per_client=N]\n";
+    "                  [--max_watch_streams_per_client=N] [--max_image_pixels_factor=X]\n";
 
 int Fail(const std::string& message, int code) {
   std::fprintf(stderr, "don_server: %s\n%s", message.c_str(), code == 2 ? kUsage : "");
@@ -83,7 +85,7 @@ int main(int argc, char** argv) {
       {"sim_mount_error_deg", "0"},   {"sim_mount_seed", "1"},
       {"metrics_address", "127.0.0.1:0"}, {"metrics_port_file", ""},
       {"allow_insecure_remote", "false"}, {"max_watch_streams", "64"},
-      {"max_watch_streams_per_client", "16"}};
+      {"max_watch_streams_per_client", "16"}, {"max_image_pixels_factor", "4"}};
   std::map<std::string, std::string> flags = defaults;
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];
@@ -127,6 +129,12 @@ int main(int argc, char** argv) {
   if (absl::Status limits = don::server::ValidateStreamLimits(options.watch_streams);
       !limits.ok()) {
     return Fail(std::string(limits.message()), 2);
+  }
+  if (!absl::SimpleAtod(flags["max_image_pixels_factor"], &options.max_image_pixels_factor) ||
+      !(options.max_image_pixels_factor > 0 && options.max_image_pixels_factor <= 1024)) {
+    return Fail(absl::StrCat("--max_image_pixels_factor=", flags["max_image_pixels_factor"],
+                             ": give a number in (0, 1024]"),
+                2);
   }
   int max_message_mb = 0;
   if (!absl::SimpleAtod(flags["camera_scale"], &options.camera_scale)) {

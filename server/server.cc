@@ -165,6 +165,11 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   DON_RETURN_IF_ERROR(model::CheckDeviceAvailable(options.torch_device));
   DON_RETURN_IF_ERROR(CheckListenAddresses(options));
   DON_RETURN_IF_ERROR(ValidateStreamLimits(options.watch_streams));
+  if (!(options.max_image_pixels_factor > 0 && options.max_image_pixels_factor <= 1024)) {
+    return absl::InvalidArgumentError(absl::StrCat("--max_image_pixels_factor is ",
+                                                   options.max_image_pixels_factor,
+                                                   "; it must be in (0, 1024]"));
+  }
   // TLS files and the token are checked before anything is opened.
   DON_ASSIGN_OR_RETURN(const std::shared_ptr<grpc::ServerCredentials> credentials,
                        MakeServerCredentials(options.security));
@@ -317,8 +322,10 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   state.model_service = std::make_unique<ModelServiceImpl>(state.models.get(), state.queue.get(),
                                                            state.registry.get());
   state.descriptor_service = std::make_unique<DescriptorServiceImpl>(
-      state.registry.get(), state.models.get(), state.scenes.get(), options.max_message_bytes);
+      state.registry.get(), state.models.get(), state.scenes.get(), options.max_message_bytes,
+      options.max_image_pixels_factor);
   GraspingOptions grasping_options;
+  grasping_options.max_image_pixels_factor = options.max_image_pixels_factor;
   grasping_options.viewpoints.target_W = workspace_centre_W;
   state.grasping_service = std::make_unique<GraspingServiceImpl>(
       grasping_options, state.registry.get(), state.models.get(), state.queue.get(),

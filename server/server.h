@@ -78,6 +78,11 @@ struct ServerOptions {
   /// Open WatchJob + WatchTraining streams, of the whole server and of one client host (each
   /// holds a server thread); the next one is RESOURCE_EXHAUSTED (server/stream_limiter.h).
   StreamLimits watch_streams;
+  /// Uploaded images of the descriptor calls (ComputeDescriptors, FindBestMatch,
+  /// SetReference) may have at most this many times the pixels of the model's training
+  /// resolution (core/model/model_resolution.h, MaxInputPixels); more is INVALID_ARGUMENT,
+  /// checked before the image is copied. In (0, 1024].
+  double max_image_pixels_factor = 4;
 };
 
 class DonServer {

@@ -1,10 +1,14 @@
 // Limits an outside client found missing (issue 30): one server per port (SO_REUSEPORT off),
-// strict --address parsing, no unauthenticated remote address by accident, and caps on the
-// watch streams (server-wide and per client, WatchJob and WatchTraining together).
+// strict --address parsing, no unauthenticated remote address by accident, caps on the watch
+// streams (server-wide and per client, WatchJob and WatchTraining together), a pixel cap on
+// uploaded images of every descriptor call, strict frame names and finite reference
+// descriptors.
 
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <memory>
@@ -13,14 +17,18 @@
 #include <thread>
 #include <vector>
 
+#include "core/scene/scene_log.h"
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
+#include "proto/don/v1/descriptors.grpc.pb.h"
+#include "proto/don/v1/grasping.grpc.pb.h"
 #include "proto/don/v1/jobs.grpc.pb.h"
 #include "proto/don/v1/scenes.grpc.pb.h"
 #include "proto/don/v1/training.grpc.pb.h"
 #include "server/log.h"
 #include "server/server.h"
 #include "tests/server/server_process.h"
+#include "tests/server/training_fixture.h"
 
 namespace don::server {
 namespace {
@@ -300,6 +308,199 @@ TEST_F(LimitsTest, WatchTrainingStreamsCountAgainstTheSameCapsAsWatchJob) {
   ExpectError(status, grpc::NOT_FOUND, "not a training job");
   CancelJob(channel, job.name());
   (*server)->Shutdown(milliseconds(100));
+}
+
+// A server with a tiny trained model (ResNet-18 at 64x48: a pixel cap of 4 x 64 x 48 = 12288
+// at the default factor) on one imported 64x48 scene.
+class LimitsModelTest : public LimitsTest {
+ protected:
+  void SetUp() override {
+    LimitsTest::SetUp();
+    data_dir_ = base_ / "data";
+    scenes_ = testing::ImportProcessedScenes(data_dir_, 1);
+    ASSERT_EQ(scenes_.size(), 1u);
+    StartServer(4);
+    v1::Job job;
+    {
+      grpc::ClientContext context;
+      const grpc::Status submitted =
+          training_->SubmitTraining(&context, testing::TinyTraining(scenes_, 2), &job);
+      ASSERT_TRUE(submitted.ok()) << submitted.error_message();
+    }
+    for (int i = 0; i < 12000 && job.state() < v1::JOB_STATE_SUCCEEDED; ++i) {
+      std::this_thread::sleep_for(milliseconds(10));
+      grpc::ClientContext context;
+      v1::GetTrainingRequest get;
+      get.set_name(job.name());
+      ASSERT_TRUE(training_->GetTraining(&context, get, &job).ok());
+    }
+    ASSERT_EQ(job.state(), v1::JOB_STATE_SUCCEEDED) << job.DebugString();
+    model_ = job.training().model();
+    auto log = scene::SceneLog::Open(data_dir_ / scenes_[0]);
+    ASSERT_TRUE(log.ok()) << log.status();
+    frame_ = log->FrameIndices().front();
+  }
+  void TearDown() override {
+    StopServer();
+    LimitsTest::TearDown();
+  }
+
+  void StartServer(double max_image_pixels_factor) {
+    ServerOptions options = Options("unused");
+    options.data_dir = data_dir_;
+    options.max_image_pixels_factor = max_image_pixels_factor;
+    auto server = DonServer::Start(options);
+    ASSERT_TRUE(server.ok()) << server.status();
+    server_ = std::move(*server);
+    grpc::ChannelArguments arguments;
+    arguments.SetMaxSendMessageSize(64 << 20);
+    auto channel = grpc::CreateCustomChannel("127.0.0.1:" + std::to_string(server_->port()),
+                                             grpc::InsecureChannelCredentials(), arguments);
+    training_ = v1::TrainingService::NewStub(channel);
+    descriptors_ = v1::DescriptorService::NewStub(channel);
+    grasping_ = v1::GraspingService::NewStub(channel);
+  }
+  void StopServer() {
+    if (server_) server_->Shutdown(milliseconds(100));
+    server_.reset();
+  }
+
+  // An upload that says it is width x height; `data_bytes` < 0: the right size, grey.
+  static v1::ImageSource Upload(int width, int height, int64_t data_bytes = -1) {
+    v1::ImageSource source;
+    v1::Image* image = source.mutable_image();
+    image->set_width(width);
+    image->set_height(height);
+    image->set_encoding(v1::Image::ENCODING_RGB8);
+    const int64_t bytes = data_bytes >= 0 ? data_bytes : int64_t{width} * height * 3;
+    image->set_data(std::string(static_cast<size_t>(bytes), static_cast<char>(120)));
+    return source;
+  }
+  static v1::ImageSource Frame(const std::string& name) {
+    v1::ImageSource source;
+    source.set_frame(name);
+    return source;
+  }
+  std::string FrameName(const std::string& index) const {
+    return scenes_[0] + "/frames/" + index;
+  }
+
+  grpc::Status Compute(const v1::ImageSource& image) {
+    v1::ComputeDescriptorsRequest request;
+    request.set_model(model_);
+    *request.mutable_image() = image;
+    v1::ComputeDescriptorsResponse response;
+    grpc::ClientContext context;
+    return descriptors_->ComputeDescriptors(&context, request, &response);
+  }
+  grpc::Status Match(const v1::FindBestMatchRequest& request) {
+    v1::FindBestMatchResponse response;
+    grpc::ClientContext context;
+    return descriptors_->FindBestMatch(&context, request, &response);
+  }
+  v1::FindBestMatchRequest MatchRequest(const v1::ImageSource& reference,
+                                        const std::vector<v1::ImageSource>& targets) const {
+    v1::FindBestMatchRequest request;
+    request.set_model(model_);
+    *request.mutable_reference_pixel()->mutable_image() = reference;
+    request.mutable_reference_pixel()->set_u(1);
+    request.mutable_reference_pixel()->set_v(1);
+    for (const v1::ImageSource& target : targets) *request.add_targets() = target;
+    return request;
+  }
+  grpc::Status SetReference(const v1::ImageSource& image) {
+    v1::SetReferenceRequest request;
+    request.set_model(model_);
+    *request.mutable_image() = image;
+    request.set_u(1);
+    request.set_v(1);
+    v1::Reference reference;
+    grpc::ClientContext context;
+    return grasping_->SetReference(&context, request, &reference);
+  }
+
+  fs::path data_dir_;
+  std::vector<std::string> scenes_;
+  std::string model_;
+  int frame_ = 0;
+  std::unique_ptr<DonServer> server_;
+  std::unique_ptr<v1::TrainingService::Stub> training_;
+  std::unique_ptr<v1::DescriptorService::Stub> descriptors_;
+  std::unique_ptr<v1::GraspingService::Stub> grasping_;
+};
+
+TEST_F(LimitsModelTest, UploadsPastThePixelCapAreInvalidArgumentInEveryDescriptorCall) {
+  const v1::ImageSource at_cap = Upload(128, 96), over = Upload(129, 96);
+  EXPECT_TRUE(Compute(at_cap).ok());
+  const std::string numbers = "a 129x96 image has 12384 pixels, more than the 12288 this model "
+                              "accepts (4 x its 64x48 training resolution)";
+  ExpectError(Compute(over), grpc::INVALID_ARGUMENT, "image.image: " + numbers);
+  ExpectError(Compute(over), grpc::INVALID_ARGUMENT, "--max_image_pixels_factor=4");
+
+  EXPECT_TRUE(Match(MatchRequest(at_cap, {at_cap, at_cap})).ok());
+  ExpectError(Match(MatchRequest(at_cap, {at_cap, over})), grpc::INVALID_ARGUMENT,
+              "targets[1].image: " + numbers);
+  ExpectError(Match(MatchRequest(over, {at_cap})), grpc::INVALID_ARGUMENT,
+              "reference_pixel.image.image: " + numbers);
+
+  EXPECT_TRUE(SetReference(at_cap).ok());
+  ExpectError(SetReference(over), grpc::INVALID_ARGUMENT, "image.image: " + numbers);
+
+  // The check reads the declared size only, before the bytes: a 4096x4096 image that brings 3
+  // bytes is refused for its pixels, not for its data.
+  const v1::ImageSource claimed = Upload(4096, 4096, 3);
+  for (const grpc::Status& status :
+       {Compute(claimed), Match(MatchRequest(at_cap, {claimed})), SetReference(claimed)}) {
+    ExpectError(status, grpc::INVALID_ARGUMENT, "a 4096x4096 image has 16777216 pixels");
+  }
+  // A whole 4096x4096 upload (48 MB) is refused too.
+  ExpectError(Match(MatchRequest(at_cap, {Upload(4096, 4096)})), grpc::INVALID_ARGUMENT,
+              "targets[0].image: a 4096x4096 image has 16777216 pixels");
+}
+
+TEST_F(LimitsModelTest, ThePixelCapFactorIsTheServers) {
+  StopServer();
+  StartServer(1);  // the same data directory and model
+  EXPECT_TRUE(Compute(Upload(64, 48)).ok());
+  ExpectError(Compute(Upload(64, 49)), grpc::INVALID_ARGUMENT,
+              "a 64x49 image has 3136 pixels, more than the 3072 this model accepts (1 x its "
+              "64x48 training resolution)");
+  // Stored frames are the server's own and are not capped.
+  EXPECT_TRUE(Compute(Frame(FrameName(std::to_string(frame_)))).ok());
+}
+
+TEST_F(LimitsModelTest, FrameNamesWithASignSpacesOrLeadingZerosAreInvalidArgument) {
+  const std::string index = std::to_string(frame_);
+  EXPECT_TRUE(Compute(Frame(FrameName(index))).ok());
+  for (const std::string& bad : std::vector<std::string>{" " + index, "+" + index, index + " ",
+                                                          "0" + index, "-0", "0x1", "",
+                                                          index + "/", "1e1"}) {
+    ExpectError(Compute(Frame(FrameName(bad))), grpc::INVALID_ARGUMENT, "image.frame");
+    ExpectError(SetReference(Frame(FrameName(bad))), grpc::INVALID_ARGUMENT, "image.frame");
+  }
+  ExpectError(Compute(Frame(FrameName("+1"))), grpc::INVALID_ARGUMENT, "is not a frame name");
+}
+
+TEST_F(LimitsModelTest, NonFiniteReferenceDescriptorsAreInvalidArgumentNamingTheField) {
+  v1::FindBestMatchRequest request;
+  request.set_model(model_);
+  *request.add_targets() = Upload(64, 48);
+  const auto with_reference = [&request](std::vector<float> values) {
+    v1::Tensor* tensor = request.mutable_reference_descriptor();
+    tensor->set_dtype(v1::DTYPE_FLOAT32);
+    tensor->clear_shape();
+    tensor->add_shape(static_cast<int64_t>(values.size()));
+    tensor->set_data(std::string(reinterpret_cast<const char*>(values.data()),
+                                 values.size() * sizeof(float)));
+    return request;
+  };
+  EXPECT_TRUE(Match(with_reference({0.1f, 0.2f, 0.3f})).ok());
+  ExpectError(Match(with_reference({0.1f, std::nanf(""), 0.3f})), grpc::INVALID_ARGUMENT,
+              "reference_descriptor: value [1] of 3 is nan");
+  ExpectError(Match(with_reference({0.1f, 0.2f, INFINITY})), grpc::INVALID_ARGUMENT,
+              "reference_descriptor: value [2] of 3 is inf");
+  ExpectError(Match(with_reference({-INFINITY, 0.2f, 0.3f})), grpc::INVALID_ARGUMENT,
+              "reference_descriptor: value [0] of 3 is -inf");
 }
 
 }  // namespace
