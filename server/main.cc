@@ -7,7 +7,7 @@
 //              [--sim_mount_error_mm=0] [--sim_mount_error_deg=0] [--sim_mount_seed=1]
 //              [--tls_cert_file=PEM --tls_key_file=PEM] [--token_file=PATH] [--training_nice=10]
 //              [--metrics_address=127.0.0.1:0] [--metrics_port_file=PATH]
-//              [--allow_insecure_remote=false] [--max_watch_streams=64]
+//              [--allow_insecure_remote[=true|false]] [--max_watch_streams=64]
 //              [--max_watch_streams_per_client=16] [--max_image_pixels_factor=4]
 //
 // --robot: the simulated robot in this process (sim, the default; --camera_scale applies to it)
@@ -27,7 +27,7 @@
 // --metrics_address serves Prometheus metrics at http://HOST:PORT/metrics (server/metrics.h;
 // loopback and a free port by default, empty: none); --metrics_port_file writes its bound port.
 // --address is parsed strictly (server/listen_address.h); a non-loopback address without a token
-// or TLS is refused unless --allow_insecure_remote=true (then it logs a warning). A port
+// or TLS is refused unless --allow_insecure_remote is given (then it logs a warning). A port
 // another server listens on makes the start fail (SO_REUSEPORT off). --max_watch_streams and
 // --max_watch_streams_per_client cap the WatchJob + WatchTraining streams open in the whole
 // server and per client host (server/stream_limiter.h; RESOURCE_EXHAUSTED past them).
@@ -41,6 +41,7 @@
 #include <cstdlib>
 #include <fstream>
 #include <map>
+#include <set>
 #include <string>
 
 #include "absl/strings/numbers.h"
@@ -62,7 +63,7 @@ constexpr char kUsage[] =
     "                  [--tls_cert_file=PEM --tls_key_file=PEM] [--token_file=PATH]\n"
     "                  [--training_nice=N]\n"
     "                  [--metrics_address=HOST:PORT|''] [--metrics_port_file=PATH]\n"
-    "                  [--allow_insecure_remote=true|false] [--max_watch_streams=N]\n"
+    "                  [--allow_insecure_remote[=true|false]] [--max_watch_streams=N]\n"
     "                  [--max_watch_streams_per_client=N] [--max_image_pixels_factor=X]\n";
 
 int Fail(const std::string& message, int code) {
@@ -86,6 +87,8 @@ int main(int argc, char** argv) {
       {"metrics_address", "127.0.0.1:0"}, {"metrics_port_file", ""},
       {"allow_insecure_remote", "false"}, {"max_watch_streams", "64"},
       {"max_watch_streams_per_client", "16"}, {"max_image_pixels_factor", "4"}};
+  // Boolean flags: bare (--name) means true; --name=false, --name true|false as well.
+  const std::set<std::string> booleans = {"allow_insecure_remote"};
   std::map<std::string, std::string> flags = defaults;
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];
@@ -100,6 +103,10 @@ int main(int argc, char** argv) {
     if (equals != std::string::npos) {
       value = arg.substr(equals + 1);
       arg = arg.substr(0, equals);
+    } else if (booleans.count(arg) != 0) {
+      const bool next_is_value =
+          i + 1 < argc && (std::string(argv[i + 1]) == "true" || std::string(argv[i + 1]) == "false");
+      value = next_is_value ? argv[++i] : "true";
     } else if (i + 1 < argc) {
       value = argv[++i];
     } else {
@@ -115,7 +122,9 @@ int main(int argc, char** argv) {
   options.robot = flags["robot"];
   options.metrics_address = flags["metrics_address"];
   if (flags["allow_insecure_remote"] != "true" && flags["allow_insecure_remote"] != "false") {
-    return Fail("--allow_insecure_remote must be true or false", 2);
+    return Fail(absl::StrCat("--allow_insecure_remote=", flags["allow_insecure_remote"],
+                             ": give true or false (or the bare flag for true)"),
+                2);
   }
   options.allow_insecure_remote = flags["allow_insecure_remote"] == "true";
   if (!absl::SimpleAtoi(flags["max_watch_streams"], &options.watch_streams.max_streams) ||

@@ -41,6 +41,12 @@ void ExpectError(const grpc::Status& status, grpc::StatusCode code, const std::s
       << "\"" << status.error_message() << "\" does not mention \"" << words << "\"";
 }
 
+std::string ReadFile(const fs::path& path) {
+  std::stringstream text;
+  text << std::ifstream(path).rdbuf();
+  return text.str();
+}
+
 // A job that runs for a while (two long scans), to watch.
 v1::Job StartLongJob(const std::shared_ptr<grpc::Channel>& channel) {
   auto scenes = v1::SceneService::NewStub(channel);
@@ -244,6 +250,46 @@ TEST_F(LimitsTest, WatchJobStreamsPastThePerClientCapAreResourceExhausted) {
     jobs->CancelJob(&context, cancel, &job);
   }
   (*server)->Shutdown(milliseconds(100));
+}
+
+TEST_F(LimitsTest, ASecondDonServerProcessOnTheSamePortExitsSayingThePortIsInUse) {
+  testing::ServerProcess first(base_ / "first", base_ / "first.log");
+  ASSERT_NE(first.port(), 0) << ReadFile(base_ / "first.log");
+  // A later --address overrides ServerProcess's own 127.0.0.1:0.
+  testing::ServerProcess second(base_ / "second", base_ / "second.log",
+                                {"--address=" + first.address()});
+  EXPECT_EQ(second.port(), 0);
+  EXPECT_EQ(second.exit_status(), 1);
+  const std::string log = ReadFile(base_ / "second.log");
+  EXPECT_NE(log.find("cannot listen on " + first.address() + ": the port is in use"),
+            std::string::npos)
+      << log;
+  // The first server still answers.
+  auto jobs = v1::JobService::NewStub(first.Channel());
+  grpc::ClientContext context;
+  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+  v1::ListJobsRequest list;
+  v1::ListJobsResponse listed;
+  EXPECT_TRUE(jobs->ListJobs(&context, list, &listed).ok());
+}
+
+TEST_F(LimitsTest, ABareAllowInsecureRemoteFlagLetsANonLoopbackAddressStartWithAWarning) {
+  {
+    testing::ServerProcess refused(base_ / "refused", base_ / "refused.log",
+                                   {"--address=0.0.0.0:0"});
+    EXPECT_EQ(refused.port(), 0);
+    EXPECT_NE(refused.exit_status(), 0);
+    const std::string log = ReadFile(base_ / "refused.log");
+    EXPECT_NE(log.find("--address=0.0.0.0:0 is not a loopback address"), std::string::npos)
+        << log;
+    EXPECT_NE(log.find("--allow_insecure_remote"), std::string::npos) << log;
+  }
+  testing::ServerProcess allowed(base_ / "allowed", base_ / "allowed.log",
+                                 {"--address=0.0.0.0:0", "--allow_insecure_remote"});
+  EXPECT_NE(allowed.port(), 0) << ReadFile(base_ / "allowed.log");
+  const std::string log = ReadFile(base_ / "allowed.log");
+  EXPECT_NE(log.find("insecure_remote_address"), std::string::npos) << log;
+  EXPECT_NE(log.find("level=warning"), std::string::npos) << log;
 }
 
 TEST_F(LimitsTest, WatchStreamsPastTheServerWideCapAreResourceExhausted) {
