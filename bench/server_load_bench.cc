@@ -9,7 +9,9 @@
 //
 // It starts don_server (the build's) on a free loopback port with a temporary data directory
 // holding two small processed scenes (tests/server/training_fixture.h), trains a tiny model
-// through the API for the interactive calls, then runs the two phases. The busy phase's
+// through the API for the interactive calls, then runs the two phases. The uploads are larger
+// than the server's default pixel cap for that model allows, so the bench raises the cap
+// (--max_image_pixels_factor, enough for --image_width). The busy phase's
 // training job is a real one (cpu-default preset, ResNet-18, 64x48 images, the scenes' own
 // size) with more steps than the window can finish; it is cancelled afterwards. Latency is
 // measured per call in the client (deadline 30 s each); any non-OK status is an error.
@@ -104,6 +106,15 @@ Options ParseOptions(int argc, char** argv) {
   return o;
 }
 
+// The uploads (image_width x image_width * 3 / 4; 160x120 by default) are larger than the
+// server's default cap for the bench's 64x48 model (4 x 64 x 48 pixels), so the bench raises
+// the cap to let them through; --server_flags can set it again.
+std::string UploadCapFlag(int image_width) {
+  const double pixels = static_cast<double>(image_width) * (image_width * 3 / 4);
+  return "--max_image_pixels_factor=" +
+         std::to_string(static_cast<int>(std::max(4.0, std::ceil(pixels / (64 * 48)))));
+}
+
 class ServerProcess {
  public:
   ServerProcess(const fs::path& root, const Options& o) : root_(root) {
@@ -118,7 +129,8 @@ class ServerProcess {
                                        "--camera_scale=0.25",
                                        "--shutdown_grace_s=1",
                                        "--torch_threads=" + std::to_string(o.torch_threads),
-                                       "--port_file=" + port_file.string()};
+                                       "--port_file=" + port_file.string(),
+                                       UploadCapFlag(o.image_width)};
       std::istringstream extra(o.server_flags);
       for (std::string flag; extra >> flag;) args.push_back(flag);
       std::vector<char*> argv;

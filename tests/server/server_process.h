@@ -63,6 +63,8 @@ class ServerProcess {
   ServerProcess(const ServerProcess&) = delete;
   ServerProcess& operator=(const ServerProcess&) = delete;
 
+  /// The server's process id; -1 once it has exited.
+  pid_t pid() const { return pid_; }
   /// The bound port; 0 if the server did not start.
   int port() const { return port_; }
   /// The exit status of a server that exited before listening, or -1.
