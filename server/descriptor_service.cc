@@ -3,9 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <optional>
 
 #include "absl/strings/escaping.h"
-#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
@@ -34,15 +34,18 @@ absl::StatusOr<std::pair<std::string, int>> ParseFrameName(const std::string& na
                                                            const std::string& field) {
   const std::string marker = "/frames/";
   const size_t at = name.find(marker);
-  int index = -1;
-  if (name.rfind("scenes/", 0) != 0 || at == std::string::npos ||
-      !absl::SimpleAtoi(name.substr(at + marker.size()), &index) || index < 0) {
-    return absl::InvalidArgumentError(
-        absl::StrFormat("%s: \"%s\" is not a frame name (\"scenes/{id}/frames/{index}\")", field,
-                        absl::CHexEscape(name)));
+  // The index as the server writes it: decimal digits, no sign, space or leading zero.
+  const std::string index_text =
+      at == std::string::npos ? std::string() : name.substr(at + marker.size());
+  const std::optional<int64_t> index = ParseDecimal(index_text, 9);
+  if (name.rfind("scenes/", 0) != 0 || !index || std::to_string(*index) != index_text) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "%s: \"%s\" is not a frame name (\"scenes/{id}/frames/{index}\", the index in decimal "
+        "digits without sign, spaces or leading zeros)",
+        field, absl::CHexEscape(name)));
   }
   DON_ASSIGN_OR_RETURN(const std::string id, ParseName(name.substr(0, at), "scenes", field));
-  return std::make_pair(id, index);
+  return std::make_pair(id, static_cast<int>(*index));
 }
 
 absl::StatusOr<v1::Resolution> ParseResolution(int value) {
@@ -102,6 +105,18 @@ absl::StatusOr<cv::Mat> ResolveImageSource(SceneStore& scenes, const v1::ImageSo
       absl::StrCat(field, " is required: set image (RGB8) or frame (\"scenes/{id}/frames/{n}\")"));
 }
 
+absl::Status CheckUploadedImagePixels(const v1::ImageSource& source, int model_width,
+                                      double factor, const std::string& field) {
+  if (source.source_case() != v1::ImageSource::kImage) return absl::OkStatus();
+  const absl::Status checked =
+      model::CheckInputPixels(source.image().width(), source.image().height(), model_width,
+                              factor, absl::StrCat(field, ".image"));
+  if (checked.ok()) return checked;
+  return absl::Status(checked.code(),
+                      absl::StrCat(checked.message(), " (the server's --max_image_pixels_factor=",
+                                   factor, ")"));
+}
+
 absl::Status DescriptorServiceImpl::CheckFits(const cv::Size& size, int descriptor_dim,
                                               const std::string& field) const {
   const int64_t bytes = int64_t{size.height} * size.width * descriptor_dim * 4;
@@ -135,6 +150,9 @@ grpc::Status DescriptorServiceImpl::ComputeDescriptors(grpc::ServerContext*,
   if (!model.ok()) return ToGrpcStatus(model.status());
   absl::StatusOr<v1::Resolution> resolution = ParseResolution(request->resolution());
   if (!resolution.ok()) return ToGrpcStatus(resolution.status());
+  if (absl::Status pixels = CheckPixels(*model, request->image(), "image"); !pixels.ok()) {
+    return ToGrpcStatus(pixels);
+  }
   absl::StatusOr<cv::Mat> rgb = ResolveImage(request->image(), "image");
   if (!rgb.ok()) return ToGrpcStatus(rgb.status());
   const int width = DescribeWidth(*model, *resolution);
@@ -172,7 +190,22 @@ grpc::Status DescriptorServiceImpl::FindBestMatch(grpc::ServerContext*,
         absl::StrFormat("targets: %d given; 1..%d target images are required",
                         request->targets_size(), kMaxTargets)));
   }
-  // Every input is checked before any network runs.
+  // Every input is checked before any network runs, and every upload's size before any
+  // image is copied.
+  for (int i = 0; i < request->targets_size(); ++i) {
+    if (absl::Status pixels =
+            CheckPixels(*model, request->targets(i), absl::StrCat("targets[", i, "]"));
+        !pixels.ok()) {
+      return ToGrpcStatus(pixels);
+    }
+  }
+  if (request->has_reference_pixel()) {
+    if (absl::Status pixels =
+            CheckPixels(*model, request->reference_pixel().image(), "reference_pixel.image");
+        !pixels.ok()) {
+      return ToGrpcStatus(pixels);
+    }
+  }
   std::vector<cv::Mat> targets;
   for (int i = 0; i < request->targets_size(); ++i) {
     absl::StatusOr<cv::Mat> rgb =
@@ -217,6 +250,10 @@ grpc::Status DescriptorServiceImpl::FindBestMatch(grpc::ServerContext*,
         return ToGrpcStatus(absl::InvalidArgumentError(
             absl::StrFormat("reference_descriptor has %d values; %s has descriptor_dim %d",
                             values->size(), request->model(), dim)));
+      }
+      // Checked here, before any target is described (core's search checks it again).
+      if (absl::Status finite = model::CheckDescriptorFinite(*values); !finite.ok()) {
+        return ToGrpcStatus(WithField(finite, "reference_descriptor"));
       }
       reference = std::move(*values);
       break;
