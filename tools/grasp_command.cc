@@ -30,6 +30,7 @@
 #include "core/grasp/viewpoint_ring.h"
 #include "core/model/descriptor_model.h"
 #include "core/model/model_folder.h"
+#include "core/model/reference_views.h"
 #include "core/scene/scene_log.h"
 #include "core/sim/surface_lookup.h"
 #include "opencv2/imgproc.hpp"
@@ -147,9 +148,22 @@ absl::Status Grasp(const Flags& flags) {
   const model::DescribeFunction describe = [&model](const cv::Mat& rgb) {
     return model->Compute(rgb);
   };
+  // As GraspingService.SetReference: averaged over the reference scene's frames that see the
+  // point (model/reference_views.h) when the scene is processed.
+  model::ReferenceViewsOptions reference_views;
+  DON_ASSIGN_OR_RETURN(reference_views.max_views,
+                       flags.Int("reference-views", reference_views.max_views, 1, 64));
   DON_ASSIGN_OR_RETURN(
-      std::vector<float> reference,
-      model::ReferenceDescriptorAt(describe, reference_rgb, folder.image_width, pixel.x, pixel.y));
+      model::MultiViewReference averaged,
+      model::SceneReferenceDescriptor(
+          log, frame, pixel, model::DescribeSceneFrames(log, describe, folder.image_width),
+          reference_views));
+  std::printf("reference: pixel (%d, %d) of frame %d, descriptor averaged over %d view(s)%s\n",
+              pixel.x, pixel.y, frame, static_cast<int>(averaged.used.size()),
+              averaged.single_view_reason.empty()
+                  ? ""
+                  : absl::StrCat(" (", averaged.single_view_reason, ")").c_str());
+  std::vector<float> reference = std::move(averaged.descriptor);
   grasp::GraspPipelineOptions options;
   DON_ASSIGN_OR_RETURN(options.match_threshold,
                        flags.Double("threshold", folder.DefaultMatchThreshold(), -kAny, kAny));

@@ -47,6 +47,9 @@ std::vector<FlagSpec> GraspFlags() {
       {"seed", "N", "100", "trial k uses seed N + k (GraspPoint simulated_trial.seed)"},
       {"threshold", "D", "1.5x the model's calibrated", "match threshold, descriptor distance"},
       {"views", "N", "4", "search views on the viewpoint ring"},
+      {"reference-views", "N", "8",
+       "average the reference descriptor over up to N frames of the reference scene that see the "
+       "point (1: the reference image alone), as SetReference's max_views"},
       {"look-closer-mode", "M", "replace", "replace, mean or locate"},
       {"contact-depths-mm", "A,B", ContactDepthsText(),
        "fingertip depths beyond the contacts, tried in order"},
