@@ -8,7 +8,8 @@
 # Environment: OBJECT (default toy_train), SEED (collection seed, default 11), VARIANTS
 # (NAME:STEPS,STEPS,...:FLAGS;... with the cumulative steps evaluated; default the cpu-default
 # preset at 1750..7000 steps against cpu-160x120, the previous default on whole 160x120 images,
-# at 1250..5000), PAIRS (default 100),
+# at 1250..5000), PAIRS (default 100), REFERENCE_VIEWS (`don evaluate --reference-views`, default
+# 1: each query's own image; 8 averages it over its scene's views as SetReference does),
 # BUILD_DIR (default build). The scans are collected and processed into OUT_DIR/data once.
 # Minutes are each variant's own training seconds (from `don train`'s RESULT line), so run it on
 # a quiet machine.
@@ -18,6 +19,7 @@ OBJECT="${OBJECT:-toy_train}"
 SEED="${SEED:-11}"
 VARIANTS="${VARIANTS:-cpu-default:1750,3500,5250,7000:--preset cpu-default;cpu-160x120:1250,2500,3750,5000:--preset cpu-160x120}"
 PAIRS="${PAIRS:-100}"
+REFERENCE_VIEWS="${REFERENCE_VIEWS:-1}"
 DON="${BUILD_DIR:-build}/don"
 HERE="$(cd "$(dirname "$0")" && pwd)"
 [ -x "$DON" ] || { echo "error: $DON is not built" >&2; exit 2; }
@@ -46,7 +48,8 @@ for v in "${variants[@]}"; do
     chunk_s=$(sed -n 's/^RESULT .*seconds=\([0-9.]*\) .*/\1/p' "$dir/train_$steps.log")
     seconds=$(awk -v a="$seconds" -v b="$chunk_s" 'BEGIN { print a + b }')
     "$DON" evaluate --scenes "$D/scene_006,$D/scene_007" --models "$dir/model/model.pt" \
-      --pairs "$PAIRS" --queries 20 --seed 2 --baselines none > "$dir/eval_$steps.log"
+      --pairs "$PAIRS" --queries 20 --seed 2 --baselines none \
+      --reference-views "$REFERENCE_VIEWS" > "$dir/eval_$steps.log"
     line=$(grep '^RESULT' "$dir/eval_$steps.log")
     get() { echo "$line" | tr ' ' '\n' | sed -n "s/^model_$1=//p"; }
     row="$name,$steps,$(awk -v s="$seconds" 'BEGIN { printf "%.2f", s / 60 }'),$(get median_px),$(get pck3),$(get pck5),$(get pck10),$(get median3d_mm)"
