@@ -13,7 +13,8 @@ namespace {
 
 constexpr char kColumns[] =
     "id, job_id, scenes, preset, steps, final_loss, backbone, descriptor_dim, "
-    "normalize_descriptors, image_width, image_height, create_time_ns, sequence";
+    "normalize_descriptors, image_width, image_height, create_time_ns, sequence, model_name, "
+    "version";
 
 ModelRecord FromRow(const SqlRow& row) {
   ModelRecord model;
@@ -31,6 +32,8 @@ ModelRecord FromRow(const SqlRow& row) {
   model.image_height = static_cast<int>(SqlInt(row[10]));
   model.create_time_ns = SqlInt(row[11]);
   model.sequence = SqlInt(row[12]);
+  model.model_name = SqlText(row[13]);
+  model.version = SqlInt(row[14]);
   return model;
 }
 
@@ -61,6 +64,27 @@ absl::StatusOr<std::unique_ptr<ModelStore>> ModelStore::Create(SqliteDb* db,
       image_width INTEGER NOT NULL,
       image_height INTEGER NOT NULL,
       create_time_ns INTEGER NOT NULL);
+  )sql"));
+  // Added with model names: data directories of earlier servers gain the columns.
+  DON_ASSIGN_OR_RETURN(auto columns, db->Query("SELECT name FROM pragma_table_info('models')"));
+  bool has_model_name = false;
+  for (const SqlRow& column : columns) has_model_name |= SqlText(column[0]) == "model_name";
+  if (!has_model_name) {
+    DON_RETURN_IF_ERROR(db->Exec(
+        "ALTER TABLE models ADD COLUMN model_name TEXT NOT NULL DEFAULT '';"
+        "ALTER TABLE models ADD COLUMN version INTEGER NOT NULL DEFAULT 0;"));
+  }
+  DON_RETURN_IF_ERROR(db->Exec(R"sql(
+    CREATE UNIQUE INDEX IF NOT EXISTS models_by_version ON models (model_name, version)
+      WHERE model_name != '';
+    CREATE TABLE IF NOT EXISTS model_names (
+      name TEXT PRIMARY KEY,
+      last_version INTEGER NOT NULL);
+    CREATE TABLE IF NOT EXISTS model_labels (
+      model_name TEXT NOT NULL,
+      label TEXT NOT NULL,
+      version INTEGER NOT NULL,
+      PRIMARY KEY (model_name, label));
   )sql"));
   // Training folders stay (their jobs resume); only deletions cut short are finished here.
   for (const auto& entry : fs::directory_iterator(models_dir, error)) {
@@ -103,25 +127,63 @@ absl::Status ModelStore::Commit(const ModelRecord& record) {
     return absl::InternalError(
         absl::StrCat("model models/", record.id, " has neither a training folder nor model.pt"));
   }
-  return db_
-      ->Query(
-          "INSERT INTO models (id, job_id, scenes, preset, steps, final_loss, backbone, "
-          "descriptor_dim, normalize_descriptors, image_width, image_height, create_time_ns) "
-          "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)",
-          {record.id, record.job_id, absl::StrJoin(record.scenes, ","), record.preset,
-           static_cast<int64_t>(record.steps), record.final_loss, record.backbone,
-           static_cast<int64_t>(record.descriptor_dim),
-           static_cast<int64_t>(record.normalize_descriptors ? 1 : 0),
-           static_cast<int64_t>(record.image_width), static_cast<int64_t>(record.image_height),
-           record.create_time_ns})
-      .status();
+  return Insert(record);
+}
+
+absl::Status ModelStore::Insert(const ModelRecord& record) {
+  DON_RETURN_IF_ERROR(db_->Exec("BEGIN IMMEDIATE"));
+  absl::Status status = [&]() -> absl::Status {
+    int64_t version = 0;
+    if (!record.model_name.empty()) {
+      DON_RETURN_IF_ERROR(
+          db_->Query("INSERT INTO model_names (name, last_version) VALUES (?1, 1) "
+                     "ON CONFLICT (name) DO UPDATE SET last_version = last_version + 1",
+                     {record.model_name})
+              .status());
+      DON_ASSIGN_OR_RETURN(auto rows, db_->Query("SELECT last_version FROM model_names WHERE "
+                                                 "name = ?1",
+                                                 {record.model_name}));
+      if (rows.empty()) return absl::InternalError("model_names lost a row inside a transaction");
+      version = SqlInt(rows[0][0]);
+    }
+    return db_
+        ->Query(
+            "INSERT INTO models (id, job_id, scenes, preset, steps, final_loss, backbone, "
+            "descriptor_dim, normalize_descriptors, image_width, image_height, create_time_ns, "
+            "model_name, version) "
+            "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
+            {record.id, record.job_id, absl::StrJoin(record.scenes, ","), record.preset,
+             static_cast<int64_t>(record.steps), record.final_loss, record.backbone,
+             static_cast<int64_t>(record.descriptor_dim),
+             static_cast<int64_t>(record.normalize_descriptors ? 1 : 0),
+             static_cast<int64_t>(record.image_width), static_cast<int64_t>(record.image_height),
+             record.create_time_ns, record.model_name, version})
+        .status();
+  }();
+  if (!status.ok()) {
+    (void)db_->Exec("ROLLBACK");
+    return status;
+  }
+  return db_->Exec("COMMIT");
+}
+
+absl::Status ModelStore::AddLabels(ModelRecord* record) {
+  record->labels.clear();
+  if (record->model_name.empty()) return absl::OkStatus();
+  DON_ASSIGN_OR_RETURN(auto rows, db_->Query("SELECT label FROM model_labels WHERE model_name = "
+                                             "?1 AND version = ?2 ORDER BY label",
+                                             {record->model_name, record->version}));
+  for (const SqlRow& row : rows) record->labels.push_back(SqlText(row[0]));
+  return absl::OkStatus();
 }
 
 absl::StatusOr<ModelRecord> ModelStore::Get(const std::string& id) {
   DON_ASSIGN_OR_RETURN(
       auto rows, db_->Query(absl::StrCat("SELECT ", kColumns, " FROM models WHERE id = ?1"), {id}));
   if (rows.empty()) return absl::NotFoundError(absl::StrCat("model models/", id, " not found"));
-  return FromRow(rows[0]);
+  ModelRecord record = FromRow(rows[0]);
+  DON_RETURN_IF_ERROR(AddLabels(&record));
+  return record;
 }
 
 absl::StatusOr<std::vector<ModelRecord>> ModelStore::List(int64_t before_sequence, int limit) {
@@ -132,14 +194,112 @@ absl::StatusOr<std::vector<ModelRecord>> ModelStore::List(int64_t before_sequenc
                                                limit),
                                   {before_sequence}));
   std::vector<ModelRecord> models;
-  for (const SqlRow& row : rows) models.push_back(FromRow(row));
+  for (const SqlRow& row : rows) {
+    models.push_back(FromRow(row));
+    DON_RETURN_IF_ERROR(AddLabels(&models.back()));
+  }
   return models;
+}
+
+absl::StatusOr<bool> ModelStore::HasModelName(const std::string& model_name) {
+  DON_ASSIGN_OR_RETURN(auto rows,
+                       db_->Query("SELECT 1 FROM model_names WHERE name = ?1", {model_name}));
+  return !rows.empty();
+}
+
+absl::StatusOr<std::vector<ModelRecord>> ModelStore::ListVersions(const std::string& model_name) {
+  DON_ASSIGN_OR_RETURN(auto rows, db_->Query(absl::StrCat("SELECT ", kColumns,
+                                                          " FROM models WHERE model_name = ?1 "
+                                                          "ORDER BY version DESC"),
+                                             {model_name}));
+  std::vector<ModelRecord> models;
+  for (const SqlRow& row : rows) {
+    models.push_back(FromRow(row));
+    DON_RETURN_IF_ERROR(AddLabels(&models.back()));
+  }
+  return models;
+}
+
+absl::StatusOr<ModelRecord> ModelStore::GetVersion(const std::string& model_name,
+                                                   int64_t version) {
+  DON_ASSIGN_OR_RETURN(auto rows, db_->Query(absl::StrCat("SELECT ", kColumns,
+                                                          " FROM models WHERE model_name = ?1 "
+                                                          "AND version = ?2"),
+                                             {model_name, version}));
+  if (rows.empty()) {
+    return absl::NotFoundError(
+        absl::StrCat("model ", model_name, " has no version ", version));
+  }
+  ModelRecord record = FromRow(rows[0]);
+  DON_RETURN_IF_ERROR(AddLabels(&record));
+  return record;
+}
+
+absl::StatusOr<int64_t> ModelStore::LabelVersion(const std::string& model_name,
+                                                 const std::string& label) {
+  DON_ASSIGN_OR_RETURN(auto rows, db_->Query("SELECT version FROM model_labels WHERE "
+                                             "model_name = ?1 AND label = ?2",
+                                             {model_name, label}));
+  if (rows.empty()) {
+    return absl::NotFoundError(absl::StrCat("model ", model_name, " has no label ", label));
+  }
+  return SqlInt(rows[0][0]);
+}
+
+absl::StatusOr<ModelRecord> ModelStore::GetLabelled(const std::string& model_name,
+                                                    const std::string& label) {
+  std::string columns;
+  for (absl::string_view column : absl::StrSplit(kColumns, ", ")) {
+    absl::StrAppend(&columns, columns.empty() ? "" : ", ", "models.", column);
+  }
+  DON_ASSIGN_OR_RETURN(
+      auto rows,
+      db_->Query(absl::StrCat("SELECT ", columns,
+                              " FROM model_labels JOIN models ON models.model_name = "
+                              "model_labels.model_name AND models.version = model_labels.version "
+                              "WHERE model_labels.model_name = ?1 AND model_labels.label = ?2"),
+                 {model_name, label}));
+  if (rows.empty()) {
+    return absl::NotFoundError(absl::StrCat("model ", model_name, " has no label ", label));
+  }
+  ModelRecord record = FromRow(rows[0]);
+  DON_RETURN_IF_ERROR(AddLabels(&record));
+  return record;
+}
+
+absl::Status ModelStore::SetLabel(const std::string& model_name, const std::string& label,
+                                  int64_t version) {
+  std::lock_guard<std::recursive_mutex> lock(db_->mutex());
+  DON_RETURN_IF_ERROR(GetVersion(model_name, version).status());
+  return db_
+      ->Query("INSERT INTO model_labels (model_name, label, version) VALUES (?1, ?2, ?3) "
+              "ON CONFLICT (model_name, label) DO UPDATE SET version = excluded.version",
+              {model_name, label, version})
+      .status();
+}
+
+absl::Status ModelStore::RemoveLabel(const std::string& model_name, const std::string& label) {
+  std::lock_guard<std::recursive_mutex> lock(db_->mutex());
+  DON_RETURN_IF_ERROR(
+      db_->Query("DELETE FROM model_labels WHERE model_name = ?1 AND label = ?2",
+                 {model_name, label})
+          .status());
+  if (db_->Changes() == 0) {
+    return absl::NotFoundError(absl::StrCat("model ", model_name, " has no label ", label));
+  }
+  return absl::OkStatus();
 }
 
 absl::Status ModelStore::Delete(const std::string& id) {
   DON_ASSIGN_OR_RETURN(const fs::path dir, ModelDir(id));
   {
     std::lock_guard<std::recursive_mutex> lock(db_->mutex());
+    if (absl::StatusOr<ModelRecord> record = Get(id); record.ok() && !record->labels.empty()) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "models/", id, " is version ", record->version, " of ", record->model_name,
+          " and labels ", absl::StrJoin(record->labels, ", "),
+          " point at it; move or remove them first (SetModelLabel, DeleteModelLabel)"));
+    }
     DON_RETURN_IF_ERROR(db_->Query("DELETE FROM models WHERE id = ?1", {id}).status());
     if (db_->Changes() == 0) {
       return absl::NotFoundError(absl::StrCat("model models/", id, " not found"));

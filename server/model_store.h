@@ -9,6 +9,12 @@
 // then the folder (renamed aside, then deleted). Get, List and ModelDir's callers therefore
 // never see a model being written.
 //
+// Names, versions and labels (server/model_names.h): a model committed with a `model_name`
+// becomes the next version of that name (1, 2, ...; numbers are never reused, even after a
+// version is deleted), assigned in the same transaction as its index row. Labels map
+// (name, label) to a version in the `model_labels` table; moving one is one UPDATE, so a reader
+// sees the old version or the new one, never neither.
+//
 // Thread-safe.
 
 #include <cstdint>
@@ -35,6 +41,9 @@ struct ModelRecord {
   int image_width = 0, image_height = 0;  ///< training resolution, pixels
   int64_t create_time_ns = 0;
   int64_t sequence = 0;
+  std::string model_name;           ///< "" for an unnamed model
+  int64_t version = 0;              ///< 1, 2, ... within model_name; 0 when unnamed
+  std::vector<std::string> labels;  ///< labels pointing at this version, sorted (read back only)
 };
 
 class ModelStore {
@@ -47,7 +56,8 @@ class ModelStore {
   absl::StatusOr<std::filesystem::path> TrainingDir(const std::string& id);
   /// Removes the training folder (a failed or cancelled job's partial model).
   void DiscardTraining(const std::string& id);
-  /// Moves the training folder of `record.id` into place and indexes it. Idempotent: after a
+  /// Moves the training folder of `record.id` into place and indexes it; a record with a
+  /// model_name gets that name's next version (record.version is ignored). Idempotent: after a
   /// crash between the rename and the insert, a second Commit only indexes.
   absl::Status Commit(const ModelRecord& record);
 
@@ -55,7 +65,26 @@ class ModelStore {
   absl::StatusOr<ModelRecord> Get(const std::string& id);
   /// Newest first, sequence < before_sequence (0: no bound).
   absl::StatusOr<std::vector<ModelRecord>> List(int64_t before_sequence, int limit);
+  /// FAILED_PRECONDITION, naming the labels, while a label points at the model's version.
   absl::Status Delete(const std::string& id);
+
+  /// Whether any version of `model_name` was ever committed.
+  absl::StatusOr<bool> HasModelName(const std::string& model_name);
+  /// The versions of `model_name`, newest first.
+  absl::StatusOr<std::vector<ModelRecord>> ListVersions(const std::string& model_name);
+  /// NOT_FOUND naming the name and version.
+  absl::StatusOr<ModelRecord> GetVersion(const std::string& model_name, int64_t version);
+  /// The version `label` of `model_name` points at; NOT_FOUND naming both.
+  absl::StatusOr<int64_t> LabelVersion(const std::string& model_name, const std::string& label);
+  /// The version `label` points at, read in one statement with the label (so a concurrent move
+  /// gives the old version or the new one). NOT_FOUND naming the name and label.
+  absl::StatusOr<ModelRecord> GetLabelled(const std::string& model_name, const std::string& label);
+  /// Points `label` at `version` (creating or moving it), in one statement. NOT_FOUND when
+  /// the version does not exist.
+  absl::Status SetLabel(const std::string& model_name, const std::string& label,
+                        int64_t version);
+  /// NOT_FOUND when the label does not exist.
+  absl::Status RemoveLabel(const std::string& model_name, const std::string& label);
 
   /// The folder of a committed model (id validated; the model need not exist).
   absl::StatusOr<std::filesystem::path> ModelDir(const std::string& id) const;
@@ -66,6 +95,9 @@ class ModelStore {
   std::filesystem::path TrainingPath(const std::string& id) const {
     return models_dir_ / (".training-" + id);
   }
+
+  absl::Status Insert(const ModelRecord& record);  // with the db's mutex held
+  absl::Status AddLabels(ModelRecord* record);
 
   SqliteDb* db_;
   std::filesystem::path models_dir_;
