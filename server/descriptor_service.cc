@@ -14,6 +14,7 @@
 #include "core/model/model_resolution.h"
 #include "core/scene/scene_log.h"
 #include "opencv2/core.hpp"
+#include "server/model_service.h"
 #include "server/proto_convert.h"
 #include "server/resource_names.h"
 #include "server/status_mapping.h"
@@ -64,8 +65,11 @@ absl::StatusOr<v1::Resolution> ParseResolution(int value) {
 
 absl::StatusOr<DescriptorServiceImpl::ServedModel> DescriptorServiceImpl::Model(
     const std::string& name) const {
-  DON_ASSIGN_OR_RETURN(const std::string id, ParseName(name, "models", "model"));
+  DON_ASSIGN_OR_RETURN(const ModelRecord record,
+                       ResolveServableModel(*models_, *queue_, name, "model"));
+  const std::string& id = record.id;
   ServedModel served;
+  served.name = MakeName("models", id);
   DON_ASSIGN_OR_RETURN(served.model, registry_->Get(id));  // only servable models load
   DON_ASSIGN_OR_RETURN(const std::filesystem::path dir, models_->ModelDir(id));
   absl::StatusOr<model::ModelFolder> folder = model::ReadModelFolder(dir);
@@ -165,7 +169,7 @@ grpc::Status DescriptorServiceImpl::ComputeDescriptors(grpc::ServerContext*,
   absl::StatusOr<model::ScaledDescriptors> described = model::DescribeAtModelWidth(
       [&network](const cv::Mat& image) { return network.Compute(image); }, *rgb, width);
   if (!described.ok()) return ToGrpcStatus(described.status());
-  response->set_model(request->model());
+  response->set_model(model->name);
   DescriptorsToTensor(described->descriptors, response->mutable_descriptors());
   GeometryToProto(rgb->size(), *described, response->mutable_geometry());
   response->set_resolution(*resolution);
@@ -284,7 +288,7 @@ grpc::Status DescriptorServiceImpl::FindBestMatch(grpc::ServerContext*,
     match->set_accepted(threshold > 0 && best->distance <= threshold);
     GeometryToProto(targets[i].size(), *described, match->mutable_geometry());
   }
-  response->set_model(request->model());
+  response->set_model(model->name);
   for (float value : reference) response->add_reference_descriptor(value);
   response->set_match_threshold(threshold);
   response->set_resolution(*resolution);

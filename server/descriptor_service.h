@@ -17,6 +17,7 @@
 #include "opencv2/core.hpp"
 #include "proto/don/v1/descriptors.grpc.pb.h"
 #include "core/model/model_resolution.h"
+#include "server/job_queue.h"
 #include "server/model_registry.h"
 #include "server/model_store.h"
 #include "server/scene_store.h"
@@ -48,10 +49,12 @@ class DescriptorServiceImpl final : public v1::DescriptorService::Service {
   /// All pointers must outlive the service. `max_message_bytes`: the server's send limit, which
   /// a descriptor image must fit (RESOURCE_EXHAUSTED otherwise). `max_image_pixels_factor`:
   /// the upload cap, CheckUploadedImagePixels.
-  DescriptorServiceImpl(ModelRegistry* registry, ModelStore* models, SceneStore* scenes,
-                        int64_t max_message_bytes, double max_image_pixels_factor)
+  DescriptorServiceImpl(ModelRegistry* registry, ModelStore* models, JobQueue* queue,
+                        SceneStore* scenes, int64_t max_message_bytes,
+                        double max_image_pixels_factor)
       : registry_(registry),
         models_(models),
+        queue_(queue),
         scenes_(scenes),
         max_message_bytes_(max_message_bytes),
         max_image_pixels_factor_(max_image_pixels_factor) {}
@@ -65,11 +68,12 @@ class DescriptorServiceImpl final : public v1::DescriptorService::Service {
  private:
   /// A servable model with what describing and matching need of its folder.
   struct ServedModel {
+    std::string name;  ///< "models/{id}", resolved
     std::shared_ptr<const LoadedModel> model;
     int image_width = 0;         ///< training width, pixels (0: unknown; images stay as they are)
     double match_threshold = 0;  ///< ModelFolder::DefaultMatchThreshold; 0 without statistics
   };
-  /// The model of request field "model" ("models/{id}").
+  /// The model of request field "model" (any form ResolveServableModel takes).
   absl::StatusOr<ServedModel> Model(const std::string& name) const;
   /// The width the network runs at for `resolution`: the model's, or the image's own for
   /// RESOLUTION_INPUT (0 = the image's own).
@@ -88,6 +92,7 @@ class DescriptorServiceImpl final : public v1::DescriptorService::Service {
 
   ModelRegistry* registry_;
   ModelStore* models_;
+  JobQueue* queue_;
   SceneStore* scenes_;
   int64_t max_message_bytes_;
   double max_image_pixels_factor_;

@@ -19,6 +19,7 @@
 #include "core/scene/scene_log.h"
 #include "server/descriptor_service.h"
 #include "server/log.h"
+#include "server/model_names.h"
 #include "server/model_service.h"
 #include "server/pagination.h"
 #include "server/proto_convert.h"
@@ -54,9 +55,9 @@ struct ServableModel {
 absl::StatusOr<ServableModel> ResolveModel(const std::string& name, const std::string& field,
                                            ModelStore& models, JobQueue& queue,
                                            ModelRegistry& registry) {
-  DON_ASSIGN_OR_RETURN(const std::string id, ParseName(name, "models", field));
   ServableModel servable;
-  DON_ASSIGN_OR_RETURN(servable.record, FindServableModel(models, queue, id, field));
+  DON_ASSIGN_OR_RETURN(servable.record, ResolveServableModel(models, queue, name, field));
+  const std::string& id = servable.record.id;
   DON_ASSIGN_OR_RETURN(const std::filesystem::path dir, models.ModelDir(id));
   absl::StatusOr<model::ModelFolder> folder = model::ReadModelFolder(dir);
   if (!folder.ok()) {
@@ -306,7 +307,7 @@ absl::Status GraspingServiceImpl::DoSetReference(const v1::SetReferenceRequest& 
         request.u(), request.v(), rgb.cols, rgb.rows, rgb.cols, rgb.rows));
   }
   v1::Reference reference;
-  reference.set_model(request.model());
+  reference.set_model(MakeName("models", model.record.id));  // resolved: labels may move later
   if (request.image().source_case() == v1::ImageSource::kFrame) {
     reference.set_frame(request.image().frame());
   }
@@ -365,11 +366,21 @@ grpc::Status GraspingServiceImpl::ListReferences(grpc::ServerContext*,
                                                  v1::ListReferencesResponse* response) {
   absl::StatusOr<PageRequest> page = ParsePageRequest(request->page_size(), request->page_token());
   if (!page.ok()) return ToGrpcStatus(page.status());
-  if (!request->model().empty()) {
-    absl::StatusOr<std::string> id = ParseName(request->model(), "models", "model");
-    if (!id.ok()) return ToGrpcStatus(id.status());
+  std::string model_filter = request->model();
+  if (!model_filter.empty()) {
+    // References hold resolved ids; a name or label filters by what it resolves to now. An id
+    // that no longer resolves (a deleted model) still filters its references.
+    absl::StatusOr<ModelRecord> record =
+        ResolveServableModel(*models_, *queue_, model_filter, "model");
+    if (record.ok()) {
+      model_filter = MakeName("models", record->id);
+    } else {
+      absl::StatusOr<ModelReference> parsed = ParseModelReference(model_filter, "model");
+      if (!parsed.ok()) return ToGrpcStatus(parsed.status());
+      if (parsed->kind != ModelReference::Kind::kIdOrName) return ToGrpcStatus(record.status());
+    }
   }
-  auto references = references_->List(page->before_sequence, page->limit + 1, request->model());
+  auto references = references_->List(page->before_sequence, page->limit + 1, model_filter);
   const bool more = static_cast<int>(references.size()) > page->limit;
   if (more) references.resize(page->limit);
   for (auto& [sequence, reference] : references) *response->add_references() = reference;

@@ -53,6 +53,7 @@ absl::StatusOr<std::shared_ptr<const LoadedModel>> ModelRegistry::Get(const std:
       entry->load_status_ = loaded.status();
       entry_lock.unlock();
       std::lock_guard<std::mutex> lock(mutex_);
+      load_failures_[id] = loaded.status();
       auto found = models_.find(id);
       if (found != models_.end() && found->second == entry) {
         models_.erase(found);
@@ -68,6 +69,7 @@ absl::StatusOr<std::shared_ptr<const LoadedModel>> ModelRegistry::Get(const std:
     entry->bytes_.store(error ? 0 : static_cast<int64_t>(bytes));
     entry_lock.unlock();
     std::lock_guard<std::mutex> lock(mutex_);
+    load_failures_.erase(id);
     ++stats_.loads;
     LogEvent("model_loaded",
              {{"model", absl::StrCat("models/", id)}, {"bytes", absl::StrCat(entry->bytes())}});
@@ -100,6 +102,20 @@ void ModelRegistry::Evict(const std::string& id) {
   std::lock_guard<std::mutex> lock(mutex_);
   models_.erase(id);
   recency_.remove(id);
+  load_failures_.erase(id);
+}
+
+bool ModelRegistry::IsResident(const std::string& id) const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  auto found = models_.find(id);
+  return found != models_.end() && found->second->bytes() > 0;
+}
+
+std::optional<absl::Status> ModelRegistry::LoadFailure(const std::string& id) const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  auto found = load_failures_.find(id);
+  if (found == load_failures_.end()) return std::nullopt;
+  return found->second;
 }
 
 ModelRegistryStats ModelRegistry::stats() const {

@@ -22,6 +22,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -79,6 +80,12 @@ class ModelRegistry {
   /// Drops the model from the cache (after DeleteModel).
   void Evict(const std::string& id);
 
+  /// Whether the model is in memory now.
+  bool IsResident(const std::string& id) const;
+  /// The error of the model's last failed load, if its last load failed (cleared by a
+  /// successful load or Evict).
+  std::optional<absl::Status> LoadFailure(const std::string& id) const;
+
   ModelRegistryStats stats() const;
   /// The ids of the models in memory and the estimated bytes of each.
   std::vector<std::pair<std::string, int64_t>> ResidentModels() const;
@@ -91,6 +98,7 @@ class ModelRegistry {
   mutable std::mutex mutex_;
   std::map<std::string, std::shared_ptr<LoadedModel>> models_;
   std::list<std::string> recency_;  // most recently used first
+  std::map<std::string, absl::Status> load_failures_;
   ModelRegistryStats stats_;
 };
 

@@ -322,7 +322,8 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   state.model_service = std::make_unique<ModelServiceImpl>(state.models.get(), state.queue.get(),
                                                            state.registry.get());
   state.descriptor_service = std::make_unique<DescriptorServiceImpl>(
-      state.registry.get(), state.models.get(), state.scenes.get(), options.max_message_bytes,
+      state.registry.get(), state.models.get(), state.queue.get(), state.scenes.get(),
+      options.max_message_bytes,
       options.max_image_pixels_factor);
   GraspingOptions grasping_options;
   grasping_options.max_image_pixels_factor = options.max_image_pixels_factor;

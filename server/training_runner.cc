@@ -9,6 +9,7 @@
 #include "google/protobuf/util/json_util.h"
 #include "proto/don/v1/jobs.pb.h"
 #include "server/log.h"
+#include "server/model_names.h"
 #include "server/resource_names.h"
 #include "core/training/presets.h"
 
@@ -112,6 +113,9 @@ absl::StatusOr<training::TrainerOptions> TrainerOptionsFor(const v1::SubmitTrain
   if (request.request_id().size() > 128) {
     return absl::InvalidArgumentError("request_id has more than 128 characters");
   }
+  if (!request.model_name().empty()) {
+    DON_RETURN_IF_ERROR(ValidateModelName(request.model_name(), "model_name"));
+  }
   training::TrainerOptions options;
   DON_RETURN_IF_ERROR(training::ApplyTrainingPreset(request.preset(), &options));
   DON_RETURN_IF_ERROR(ApplyOverrides(request.overrides(), &options));
@@ -176,9 +180,11 @@ absl::Status TrainingRunner::Run(JobContext& context) {
   }
   const std::string& id = context.id();
   v1::TrainingResult result;
-  if (models_->Get(id).ok()) {
+  if (absl::StatusOr<ModelRecord> committed = models_->Get(id); committed.ok()) {
     // Committed by an earlier run that stopped before recording success.
     result.set_model(MakeName("models", id));
+    result.set_model_name(committed->model_name);
+    result.set_model_version(committed->version);
     return SetResult(context, result);
   }
   DON_ASSIGN_OR_RETURN(const fs::path output_dir, models_->TrainingDir(id));
@@ -230,7 +236,9 @@ absl::Status TrainingRunner::Run(JobContext& context) {
   record.image_width = options->dataset.image_width;
   record.image_height = options->dataset.image_height;
   record.create_time_ns = NowNs();
-  DON_RETURN_IF_ERROR(models_->Commit(record));
+  record.model_name = request.model_name();
+  DON_RETURN_IF_ERROR(models_->Commit(record));  // assigns the version
+  DON_ASSIGN_OR_RETURN(const ModelRecord committed, models_->Get(id));
   // The checkpoint is only needed to resume; the committed model is final.
   if (auto dir = models_->ModelDir(id); dir.ok()) {
     std::error_code error;
@@ -241,7 +249,11 @@ absl::Status TrainingRunner::Run(JobContext& context) {
   result.set_steps(trained->steps);
   result.set_final_loss(trained->final_loss);
   result.set_seconds(trained->seconds);
+  result.set_model_name(committed.model_name);
+  result.set_model_version(committed.version);
   LogEvent("model_trained", {{"model", MakeName("models", id)},
+                             {"model_name", committed.model_name},
+                             {"version", absl::StrCat(committed.version)},
                              {"job", MakeName("jobs", id)},
                              {"steps", absl::StrCat(trained->steps)},
                              {"resumed_from_step", absl::StrCat(trained->resumed_from_step)},
