@@ -20,8 +20,8 @@
 // Needing the token ("mutating and robot calls"): every RobotService call (GetStatus included:
 // the robot is the one physical resource, so even reading it is for token holders), and the
 // create / delete / cancel / job-starting calls: CollectScenes, ImportScene, ProcessScene,
-// DeleteScene, CancelJob, SubmitTraining, CancelTraining, DeleteModel, SetReference,
-// DeleteReference, GraspPoint (drives the robot).
+// DeleteScene, CancelJob, SubmitTraining, CancelTraining, DeleteModel, SetModelLabel,
+// DeleteModelLabel, SetReference, DeleteReference, GraspPoint (drives the robot).
 //
 // The check runs as the C core's auth metadata processor on the listening port's credentials
 // (insecure or TLS): it sees the call's `:path` and metadata before the call is dispatched.
