@@ -105,6 +105,7 @@ int Train(Context& context, const ParsedArgs& args) {
                         "repeat --scene for several scenes; `donctl scenes list` shows them");
   }
   request.set_preset(args.String("preset"));
+  request.set_model_name(args.String("model-name"));
   for (const std::string& label : args.All("scene-label")) request.add_scene_labels(label);
   v1::TrainingOverrides* o = request.mutable_overrides();
   o->set_steps(static_cast<int>(args.Int("steps", 0)));
@@ -133,8 +134,13 @@ int Train(Context& context, const ParsedArgs& args) {
   context.Emit(ToValue(job), [&] {
     if (job.state() == v1::JOB_STATE_SUCCEEDED) {
       const v1::TrainingResult& t = job.training();
-      context.out() << absl::StrFormat("%s  %d steps, final loss %.4f, %s\n", t.model(), t.steps(),
-                                       t.final_loss(), FormatDuration(t.seconds()));
+      const std::string version =
+          t.model_name().empty()
+              ? std::string()
+              : absl::StrFormat(" (models/%s/versions/%d)", t.model_name(), t.model_version());
+      context.out() << absl::StrFormat("%s%s  %d steps, final loss %.4f, %s\n", t.model(),
+                                       version, t.steps(), t.final_loss(),
+                                       FormatDuration(t.seconds()));
     } else {
       PrintJob(context.out(), job);
     }
@@ -245,6 +251,8 @@ std::vector<Command> JobCommands() {
        true},
       {"preset", Kind::kString, "NAME", "cpu-default",
        "a training preset; `donctl train presets` lists them"},
+      {"model-name", Kind::kString, "NAME", "none (the model has only its id)",
+       "register the model as the next version of NAME (models/NAME, models/NAME@LABEL)"},
       {"scene-label", Kind::kString, "LABEL", "each scene's scene_info.yaml",
        "the object in each --scene, one per scene in order (multi-object presets)", true},
       {"steps", Kind::kInt, "N", "the preset's", "training steps"},
@@ -264,6 +272,7 @@ std::vector<Command> JobCommands() {
   };
   train.field_flags = {{"scenes", "--scene"},
                        {"preset", "--preset"},
+                       {"model_name", "--model-name"},
                        {"scene_labels", "--scene-label"},
                        {"overrides.steps", "--steps"},
                        {"steps", "--steps"},

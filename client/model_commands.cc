@@ -1,5 +1,6 @@
-// donctl models list | show | delete.
+// donctl models list | show | delete | label | unlabel.
 
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
@@ -18,6 +19,7 @@ int ListModels(Context& context, const ParsedArgs& args) {
     v1::ListModelsRequest request;
     request.set_page_size(static_cast<int>(args.Int("page-size", 0)));
     request.set_page_token(token);
+    request.set_model_name(args.String("model-name"));
     v1::ListModelsResponse page;
     auto call = context.NewCall();
     grpc::Status status = stub->ListModels(call.get(), request, &page);
@@ -27,9 +29,13 @@ int ListModels(Context& context, const ParsedArgs& args) {
     all.set_next_page_token(token);
   } while (args.Bool("all") && !token.empty());
   context.Emit(ToValue(all), [&] {
-    Table table({"NAME", "BACKBONE", "D", "IMAGE", "STEPS", "LOSS", "SCENES", "CREATED"});
+    Table table({"NAME", "MODEL NAME", "VERSION", "LABELS", "READY", "BACKBONE", "D", "IMAGE",
+                 "STEPS", "LOSS", "SCENES", "CREATED"});
     for (const v1::Model& m : all.models()) {
-      table.Add({m.name(), m.backbone(), absl::StrCat(m.descriptor_dim()),
+      table.Add({m.name(), m.model_name().empty() ? "-" : m.model_name(),
+                 m.version() > 0 ? absl::StrCat(m.version()) : "-",
+                 m.labels().empty() ? "-" : absl::StrJoin(m.labels(), ","),
+                 m.ready() ? "yes" : "no", m.backbone(), absl::StrCat(m.descriptor_dim()),
                  absl::StrCat(m.image_width(), "x", m.image_height()), absl::StrCat(m.steps()),
                  absl::StrFormat("%.4f", m.final_loss()), absl::StrCat(m.scenes_size()),
                  FormatTime(m.create_time())});
@@ -57,6 +63,13 @@ int ShowModel(Context& context, const ParsedArgs& args) {
   context.Emit(ToValue(m), [&] {
     std::ostream& out = context.out();
     out << m.name() << "\n";
+    if (!m.model_name().empty()) {
+      out << absl::StrFormat("  version: models/%s/versions/%d, labels: %s\n", m.model_name(),
+                             m.version(),
+                             m.labels().empty() ? "none" : absl::StrJoin(m.labels(), ", "));
+    }
+    out << "  ready: " << (m.ready() ? "yes" : "no")
+        << (m.loaded() ? " (in the server's memory)" : "") << "\n";
     out << absl::StrFormat("  network: %s, D = %d%s, trained at %dx%d\n", m.backbone(),
                            m.descriptor_dim(), m.normalize_descriptors() ? " (unit length)" : "",
                            m.image_width(), m.image_height());
@@ -94,6 +107,47 @@ int DeleteModel(Context& context, const ParsedArgs& args) {
   return kExitOk;
 }
 
+int LabelModel(Context& context, const ParsedArgs& args) {
+  const std::vector<std::string>& positionals = args.positionals();
+  v1::SetModelLabelRequest request;
+  request.set_model_name(positionals[0]);
+  request.set_label(positionals[1]);
+  int64_t version = 0;
+  if (!absl::SimpleAtoi(positionals[2], &version) || version < 1) {
+    return context.Fail(kExitUsage,
+                        absl::StrCat("VERSION \"", positionals[2], "\" is not a version number"),
+                        "versions are 1, 2, ...; `donctl models list --model-name=NAME` lists them");
+  }
+  request.set_version(version);
+  auto stub = v1::ModelService::NewStub(context.channel());
+  v1::Model m;
+  auto call = context.NewCall();
+  grpc::Status status = stub->SetModelLabel(call.get(), request, &m);
+  if (!status.ok()) return context.Fail(status);
+  context.Emit(ToValue(m), [&] {
+    context.out() << absl::StrFormat("models/%s@%s -> models/%s/versions/%d (%s)\n",
+                                     request.model_name(), request.label(), m.model_name(),
+                                     m.version(), m.name());
+  });
+  return kExitOk;
+}
+
+int UnlabelModel(Context& context, const ParsedArgs& args) {
+  v1::DeleteModelLabelRequest request;
+  request.set_model_name(args.positionals()[0]);
+  request.set_label(args.positionals()[1]);
+  auto stub = v1::ModelService::NewStub(context.channel());
+  v1::DeleteModelLabelResponse response;
+  auto call = context.NewCall();
+  grpc::Status status = stub->DeleteModelLabel(call.get(), request, &response);
+  if (!status.ok()) return context.Fail(status);
+  const std::string name = absl::StrCat("models/", request.model_name(), "@", request.label());
+  google::protobuf::Value deleted;
+  (*deleted.mutable_struct_value()->mutable_fields())["deleted"] = StringValue(name);
+  context.Emit(deleted, [&] { context.out() << "deleted label " << name << "\n"; });
+  return kExitOk;
+}
+
 }  // namespace
 
 std::vector<Command> ModelCommands() {
@@ -102,6 +156,8 @@ std::vector<Command> ModelCommands() {
   list.verb = "list";
   list.summary = "list trained models, newest first";
   list.flags = PageFlags();
+  list.flags.push_back({"model-name", FlagSpec::Kind::kString, "NAME", "every model",
+                        "only the versions of this model name"});
   list.run = ListModels;
 
   Command show;
@@ -109,7 +165,9 @@ std::vector<Command> ModelCommands() {
   show.verb = "show";
   show.arguments = "MODEL";
   show.min_positionals = show.max_positionals = 1;
-  show.summary = "show a model: network, lineage, descriptor-distance metrics";
+  show.summary =
+      "show a model (ID, NAME, NAME@LABEL or NAME/versions/N): version, labels, readiness, "
+      "network, lineage, descriptor-distance metrics";
   show.run = ShowModel;
 
   Command remove;
@@ -117,9 +175,28 @@ std::vector<Command> ModelCommands() {
   remove.verb = "delete";
   remove.arguments = "MODEL";
   remove.min_positionals = remove.max_positionals = 1;
-  remove.summary = "delete a model and its files";
+  remove.summary = "delete a model version and its files (not while a label points at it)";
   remove.run = DeleteModel;
-  return {list, show, remove};
+
+  Command label;
+  label.group = "models";
+  label.verb = "label";
+  label.arguments = "NAME LABEL VERSION";
+  label.min_positionals = label.max_positionals = 3;
+  label.summary =
+      "point LABEL (e.g. stable) of model NAME at VERSION, creating or moving it atomically";
+  label.field_flags = {{"model_name", "NAME"}, {"label", "LABEL"}, {"version", "VERSION"}};
+  label.run = LabelModel;
+
+  Command unlabel;
+  unlabel.group = "models";
+  unlabel.verb = "unlabel";
+  unlabel.arguments = "NAME LABEL";
+  unlabel.min_positionals = unlabel.max_positionals = 2;
+  unlabel.summary = "remove LABEL of model NAME";
+  unlabel.field_flags = {{"model_name", "NAME"}, {"label", "LABEL"}};
+  unlabel.run = UnlabelModel;
+  return {list, show, remove, label, unlabel};
 }
 
 }  // namespace don::client

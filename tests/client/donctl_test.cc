@@ -376,6 +376,53 @@ TEST_F(DonctlTest, TrainsThenComputesDescriptorsAndMatches) {
   EXPECT_THAT(r.out, HasSubstr("CANCELLED"));
 }
 
+TEST_F(DonctlTest, TrainsIntoAModelNameLabelsAVersionAndShowsIt) {
+  const std::vector<std::string> scenes =
+      don::server::testing::ImportProcessedScenes(root_ / "data", 2);
+  ASSERT_EQ(scenes.size(), 2u);
+  ASSERT_NO_FATAL_FAILURE(StartServer());
+  std::vector<std::string> train = {"train",
+                                    "--scene", scenes[0], "--scene", scenes[1],
+                                    "--steps=2", "--image-width=64", "--descriptor-dim=3",
+                                    "--backbone=resnet18", "--pairs-per-step=1",
+                                    "--matches-per-pair=200", "--checkpoint-every=2",
+                                    "--min-pair-distance-m=0.05", "--seed=3"};
+  std::vector<std::string> bad = train;
+  bad.push_back("--model-name=Mug");
+  Result r = Donctl(bad);
+  EXPECT_EQ(r.code, 2) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("--model-name"));
+  train.push_back("--model-name=mug");
+  r = Donctl(train);
+  ASSERT_EQ(r.code, 0) << Describe(r);
+  EXPECT_THAT(r.out, HasSubstr("(models/mug/versions/1)"));
+  const std::string model = r.out.substr(0, r.out.find(' '));
+
+  r = Donctl({"models", "label", "mug", "stable", "1"});
+  ASSERT_EQ(r.code, 0) << Describe(r);
+  EXPECT_THAT(r.out, HasSubstr("models/mug@stable -> models/mug/versions/1 (" + model + ")"));
+  r = Donctl({"models", "show", "mug@stable"});
+  ASSERT_EQ(r.code, 0) << Describe(r);
+  EXPECT_THAT(r.out, HasSubstr(model));
+  EXPECT_THAT(r.out, HasSubstr("version: models/mug/versions/1, labels: stable"));
+  EXPECT_THAT(r.out, HasSubstr("ready: yes"));
+  r = Donctl({"models", "list", "--model-name=mug"});
+  ASSERT_EQ(r.code, 0) << Describe(r);
+  EXPECT_THAT(r.out, HasSubstr("MODEL NAME"));
+  EXPECT_THAT(r.out, ::testing::ContainsRegex("mug +1 +stable +yes"));
+  r = Donctl({"models", "label", "mug", "stable", "2"});
+  EXPECT_EQ(r.code, 3) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("no version 2"));
+  EXPECT_EQ(Donctl({"models", "label", "mug", "stable", "two"}).code, 2);
+  EXPECT_EQ(Donctl({"models", "label", "mug", "stable"}).code, 2);
+  r = Donctl({"models", "unlabel", "mug", "stable"});
+  EXPECT_EQ(r.code, 0) << Describe(r);
+  EXPECT_EQ(Donctl({"models", "show", "models/mug@stable"}).code, 3);
+  r = Donctl({"models", "show", "mug/versions/1"});
+  EXPECT_EQ(r.code, 0) << Describe(r);
+  EXPECT_THAT(r.out, HasSubstr("labels: none"));
+}
+
 TEST_F(DonctlTest, RobotStatusEStopCaptureAndReset) {
   ASSERT_NO_FATAL_FAILURE(StartServer());
   Result r = Donctl({"--json", "robot", "status"});
