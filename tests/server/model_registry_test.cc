@@ -102,7 +102,10 @@ TEST_F(ModelRegistryTest, LocatorErrorsPassThroughAndEvictDropsTheModel) {
   EXPECT_EQ(registry.Get("nothing").status().code(), absl::StatusCode::kNotFound);
   EXPECT_EQ(registry.Get("not-ready").status().code(), absl::StatusCode::kFailedPrecondition);
   ASSERT_TRUE(registry.Get("d3").ok());
+  EXPECT_TRUE(registry.IsResident("d3"));
+  EXPECT_FALSE(registry.LoadFailure("d3").has_value());
   registry.Evict("d3");
+  EXPECT_FALSE(registry.IsResident("d3"));
   EXPECT_EQ(registry.stats().resident_models, 0);
   // A corrupt file is an error naming the model, and is not cached.
   fs::create_directories(*root_ / "bad");
@@ -111,6 +114,12 @@ TEST_F(ModelRegistryTest, LocatorErrorsPassThroughAndEvictDropsTheModel) {
   EXPECT_FALSE(bad.ok());
   EXPECT_NE(bad.message().find("models/bad"), std::string::npos) << bad;
   EXPECT_EQ(registry.stats().resident_models, 0);
+  // ... and is remembered for the model's readiness (Model.ready) until the model is evicted.
+  ASSERT_TRUE(registry.LoadFailure("bad").has_value());
+  EXPECT_EQ(registry.LoadFailure("bad")->code(), bad.code());
+  EXPECT_FALSE(registry.IsResident("bad"));
+  registry.Evict("bad");
+  EXPECT_FALSE(registry.LoadFailure("bad").has_value());
 }
 
 TEST_F(ModelRegistryTest, ConcurrentFirstCallsLoadOnce) {
