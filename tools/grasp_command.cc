@@ -90,6 +90,7 @@ absl::Status Grasp(const Flags& flags) {
   if (model_path.empty() || scene_dir.empty()) {
     return absl::InvalidArgumentError("--model FILE and --reference-scene DIR are required");
   }
+  DON_RETURN_IF_ERROR(CheckMillimetreFlags(flags));
   const std::string keypoint = flags.String("reference-keypoint");
   const std::vector<std::string> trial_objects = flags.List("trial-objects");
   if (flags.Has("reference-keypoint") && keypoint.empty()) {

@@ -18,13 +18,27 @@ namespace {
 
 constexpr double kAny = std::numeric_limits<double>::max();
 
-// The planner's default contact depths in mm, "5,0".
-std::string ContactDepthsText() {
-  std::vector<std::string> depths_mm;
-  for (const double depth_m : grasp::GraspPlannerOptions().contact_depths_m) {
-    depths_mm.push_back(absl::StrFormat("%g", 1e3 * depth_m));
+// Metres as a flag's millimetres, "5,0".
+std::string MillimetresText(const std::vector<double>& values_m) {
+  std::vector<std::string> values_mm;
+  for (const double value_m : values_m) values_mm.push_back(absl::StrFormat("%g", 1e3 * value_m));
+  return absl::StrJoin(values_mm, ",");
+}
+
+// A list flag of millimetres into metres; the flag absent leaves *values_m as it is.
+absl::Status ParseMillimetres(const Flags& flags, const std::string& name,
+                              std::vector<double>* values_m) {
+  if (!flags.Has(name)) return absl::OkStatus();
+  values_m->clear();
+  for (const std::string& text : flags.List(name)) {
+    double value_mm = 0;
+    if (!absl::SimpleAtod(text, &value_mm) || !std::isfinite(value_mm) || value_mm < 0) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--", name, ": '", text, "' is not a length in mm (>= 0)"));
+    }
+    values_m->push_back(value_mm / 1000.0);
   }
-  return absl::StrJoin(depths_mm, ",");
+  return absl::OkStatus();
 }
 
 }  // namespace
@@ -51,8 +65,10 @@ std::vector<FlagSpec> GraspFlags() {
        "average the reference descriptor over up to N frames of the reference scene that see the "
        "point (1: the reference image alone), as SetReference's max_views"},
       {"look-closer-mode", "M", "replace", "replace, mean or locate"},
-      {"contact-depths-mm", "A,B", ContactDepthsText(),
+      {"contact-depths-mm", "A,B", MillimetresText(grasp::GraspPlannerOptions().contact_depths_m),
        "fingertip depths beyond the contacts, tried in order"},
+      {"axis-depths-mm", "A,B", MillimetresText(grasp::GraspPlannerOptions().axis_depths_m),
+       "target-line seeds: the lines' depths under the target"},
       {"finger-pad-mm", "W,L", "20,20", "the simulated finger pad; 0,0: one ray at the tip"},
       {"camera-scale", "S", "1", "scale of the simulated camera's 640x480 images, (0, 1]"},
       {"oracle-matches", "0|1", "0", "diagnostic: the target's true pixel as every match"},
@@ -66,6 +82,12 @@ std::vector<FlagSpec> GraspFlags() {
   return specs;
 }
 
+absl::Status CheckMillimetreFlags(const Flags& flags) {
+  std::vector<double> values_m;
+  DON_RETURN_IF_ERROR(ParseMillimetres(flags, "contact-depths-mm", &values_m));
+  return ParseMillimetres(flags, "axis-depths-mm", &values_m);
+}
+
 absl::Status ApplyPipelineFlags(const Flags& flags, grasp::GraspPipelineOptions* options) {
   for (const grasp::PipelineOption& option : grasp::PipelineOptionTable()) {
     if (!flags.Has(option.flag)) continue;
@@ -75,14 +97,9 @@ absl::Status ApplyPipelineFlags(const Flags& flags, grasp::GraspPipelineOptions*
     }
     option.set(*options, value / option.flag_scale);
   }
-  if (flags.Has("contact-depths-mm")) options->planner.contact_depths_m.clear();
-  for (const std::string& text : flags.List("contact-depths-mm")) {
-    double depth_mm = 0;
-    if (!absl::SimpleAtod(text, &depth_mm)) {
-      return absl::InvalidArgumentError(absl::StrCat("--contact-depths-mm: '", text, "'"));
-    }
-    options->planner.contact_depths_m.push_back(depth_mm / 1000.0);
-  }
+  DON_RETURN_IF_ERROR(
+      ParseMillimetres(flags, "contact-depths-mm", &options->planner.contact_depths_m));
+  DON_RETURN_IF_ERROR(ParseMillimetres(flags, "axis-depths-mm", &options->planner.axis_depths_m));
   const std::string mode = flags.String("look-closer-mode", "replace");
   using Mode = grasp::LookCloserOptions::Mode;
   if (mode != "replace" && mode != "mean" && mode != "locate") {

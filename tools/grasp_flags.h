@@ -18,8 +18,12 @@ namespace don::tools {
 /// Every flag of `don grasp`, in help order.
 std::vector<FlagSpec> GraspFlags();
 
-/// The table's flags, --contact-depths-mm and --look-closer-mode over `options`, then core's
-/// check of all of `options` (INVALID_ARGUMENT naming the flag).
+/// Whether the millimetre-list flags (--contact-depths-mm, --axis-depths-mm) parse; checked
+/// first, so that a typo is named before the model loads.
+absl::Status CheckMillimetreFlags(const Flags& flags);
+
+/// The table's flags, --contact-depths-mm, --axis-depths-mm and --look-closer-mode over
+/// `options`, then core's check of all of `options` (INVALID_ARGUMENT naming the flag).
 absl::Status ApplyPipelineFlags(const Flags& flags, grasp::GraspPipelineOptions* options);
 
 /// The simulated robot of the trials: --camera-scale, --finger-pad-mm; noise seeded by `seed`.

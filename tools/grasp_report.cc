@@ -93,6 +93,23 @@ void PrintCloserAndPlan(const grasp::GraspPointOutcome& outcome, const Eigen::Ve
         best.antipodal_deg, best.pad_normal_deg, best.pad_rays, 1e3 * best.target_distance_m,
         best.approach_from_vertical_deg, best.cost, feasible, feasible >= 20 ? "+" : "",
         outcome.plan->candidates, outcome.plan->seeds, outcome.plan->wall_pinches);
+    const grasp::GraspPlan& plan = *outcome.plan;
+    std::printf(
+        "  plan dropped: %d no partner, %d too wide, %d not antipodal; poses: %d table, %d "
+        "cloud, %d unsupported, %d unobserved, %d pad slips; %d bounded; depths tried %d\n",
+        plan.no_opposite_contact, plan.too_wide, plan.not_antipodal, plan.table_collisions,
+        plan.cloud_collisions, plan.unsupported, plan.unobserved, plan.pad_slips, plan.bounded,
+        plan.contact_depths_tried);
+    for (const grasp::RejectedPose& r : plan.nearest_rejected) {
+      if (r.cost >= plan.best.cost) break;
+      std::printf(
+          "    dropped, cost %.2f: %s%s, %.1f mm from the point, width %.1f mm, depth %.0f mm, "
+          "approach %.0f deg; at (%.1f, %.1f, %.1f) mm in G\n",
+          r.cost, r.reason.c_str(), r.wall_pinch ? " (wall pinch)" : "",
+          1e3 * r.target_distance_m, 1e3 * r.width_m, 1e3 * r.contact_depth_m,
+          r.approach_from_vertical_deg, 1e3 * r.blocking_point_G.x(),
+          1e3 * r.blocking_point_G.y(), 1e3 * r.blocking_point_G.z());
+    }
   }
 }
 

@@ -436,6 +436,7 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   bool first_pass = true;
   // The kKept lowest costs so far (a max-heap): GraspPlan::feasible keeps that many.
   constexpr int kKept = 20;
+  constexpr int kKeptRejected = 8;  // GraspPlan::nearest_rejected
   std::priority_queue<double> kept_costs;
   std::vector<int> pad_points;  // step 4d's search, reused
   std::vector<float> pad_squared_distances;
@@ -521,6 +522,15 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       // G's origin (the fingertips) goes contact_depth beyond the contacts, so that they meet
       // the pads.
       const Eigen::Vector3d origin = c + contact_depth * z;
+      auto reject = [&](const char* reason, const Eigen::Vector3d& blocking_G) {
+        RejectedPose pose{reason, cost, target_distance, width, contact_depth,
+                          from_vertical_deg, wall_pinch, blocking_G};
+        auto& kept = plan.nearest_rejected;
+        auto at = std::upper_bound(kept.begin(), kept.end(), cost,
+                                   [](double c, const RejectedPose& r) { return c < r.cost; });
+        if (at - kept.begin() < kKeptRejected) kept.insert(at, std::move(pose));
+        if (static_cast<int>(kept.size()) > kKeptRejected) kept.pop_back();
+      };
       // 4. Table, then the cloud.
       bool table_hit = false;
       for (const BoxG& box : swept) {
@@ -530,11 +540,14 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       }
       if (table_hit) {
         ++plan.table_collisions;
+        reject("table", Eigen::Vector3d::Zero());
         continue;
       }
       const Eigen::Matrix3d R_GW = R_WG.transpose();
       const double closing_free = width / 2 + options.contact_margin_m;
       bool cloud_hit = false;
+      const char* hit_part = "";
+      Eigen::Vector3d hit_G = Eigen::Vector3d::Zero();
       // 4b. Pad support: how far along z_G the seen face at the seed contact (y = -width/2)
       // spans inside the pad, within the pad's width.
       double support_lo = 0, support_hi = -g.pad_length_m;
@@ -548,9 +561,10 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
           support_lo = std::min(support_lo, p_G.z());
           support_hi = std::max(support_hi, p_G.z());
         }
-        for (const BoxG& box : swept) {
-          if (box.Contains(p_G, m)) {
+        for (size_t b = 0; b < swept.size(); ++b) {
+          if (swept[b].Contains(p_G, m)) {
             cloud_hit = true;
+            hit_part = b + 1 < swept.size() ? "cloud: finger" : "cloud: palm";
             break;
           }
         }
@@ -558,15 +572,21 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
             std::abs(p_G.y()) > closing_free && std::abs(p_G.y()) < half_opening &&
             p_G.z() >= -g.finger_length_m - m) {
           cloud_hit = true;  // in the closing sweep, outside the contacts
+          hit_part = "cloud: closing sweep";
         }
-        if (cloud_hit) break;
+        if (cloud_hit) {
+          hit_G = p_G;
+          break;
+        }
       }
       if (cloud_hit) {
         ++plan.cloud_collisions;
+        reject(hit_part, hit_G);
         continue;
       }
       if (support_hi - support_lo < options.min_pad_support_m) {
         ++plan.unsupported;
+        reject("unsupported", Eigen::Vector3d::Zero());
         continue;
       }
       // 4c. The fingers' final volumes (their centre planes) and closing paths, seen free?
@@ -584,6 +604,7 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
         }
         if (unobserved > options.max_unobserved_fraction * samples) {
           ++plan.unobserved;
+          reject("unobserved", Eigen::Vector3d::Zero());
           continue;
         }
       }
@@ -613,6 +634,7 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
         }
         if (slips) {
           ++plan.pad_slips;
+          reject("pad slip", Eigen::Vector3d::Zero());
           continue;
         }
       }

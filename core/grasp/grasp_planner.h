@@ -96,6 +96,7 @@
 // Thread-safe: a pure function.
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "Eigen/Core"
@@ -208,6 +209,22 @@ struct GraspCandidate {
   double cost = 0;
 };
 
+/// A gripper pose that step 4 dropped (GraspPlan::nearest_rejected): why no grasp nearer the
+/// target was taken.
+struct RejectedPose {
+  /// "table", "cloud: finger", "cloud: palm", "cloud: closing sweep", "unsupported",
+  /// "unobserved" or "pad slip".
+  std::string reason;
+  double cost = 0;
+  double target_distance_m = 0;
+  double width_m = 0;
+  double contact_depth_m = 0;
+  double approach_from_vertical_deg = 0;
+  bool wall_pinch = false;
+  /// For "cloud: ...": the first cloud point found in the gripper, in G (fingertips' frame).
+  Eigen::Vector3d blocking_point_G = Eigen::Vector3d::Zero();
+};
+
 struct GraspPlan {
   GraspCandidate best;
   geometry::RigidTransform X_WG = geometry::RigidTransform::Identity();  ///< = best.X_WG
@@ -235,6 +252,8 @@ struct GraspPlan {
   /// Pairs and poses not checked for collision: their (lowest possible) cost was no better
   /// than 20 feasible candidates' already found. Pairs are tried nearest the target first.
   int bounded = 0;
+  /// The dropped poses of lowest cost (at most 8, lowest first), for diagnosis.
+  std::vector<RejectedPose> nearest_rejected;
 };
 
 /// The depth images the cloud came from, for the free-space check (step 4c).

@@ -185,6 +185,24 @@ TEST(GraspPlannerTest, ClutterPrunesCollidingCandidates) {
   for (const GraspCandidate& candidate : plan->feasible) {
     EXPECT_GT(AngleDeg(candidate.X_WG.linear().col(1), Eigen::Vector3d::UnitY()), 30);
   }
+  // Why nothing nearer: the dropped poses of lowest cost, lowest first, cheaper than the plan,
+  // each with its reason; a pose stopped in the closing sweep names a cloud point beyond its
+  // contacts along the closing axis, within the fingers' width.
+  ASSERT_FALSE(plan->nearest_rejected.empty());
+  EXPECT_LE(plan->nearest_rejected.size(), 8u);
+  EXPECT_LT(plan->nearest_rejected.front().cost, plan->best.cost);
+  int closing_sweep = 0;
+  for (size_t i = 0; i < plan->nearest_rejected.size(); ++i) {
+    const RejectedPose& r = plan->nearest_rejected[i];
+    if (i > 0) EXPECT_GE(r.cost, plan->nearest_rejected[i - 1].cost);
+    EXPECT_FALSE(r.reason.empty());
+    if (r.reason != "cloud: closing sweep") continue;
+    ++closing_sweep;
+    EXPECT_GT(std::abs(r.blocking_point_G.y()), r.width_m / 2 + options.contact_margin_m);
+    EXPECT_LE(std::abs(r.blocking_point_G.x()),
+              options.gripper.finger_width_m / 2 + options.collision_margin_m + 1e-9);
+  }
+  EXPECT_GT(closing_sweep, 0);
 }
 
 // A target in the middle of a wide top face: every point within the sample radius is on the top,

@@ -40,6 +40,7 @@ TEST(GraspToolTest, HelpListsEveryFlagWithItsDefaultOnStdout) {
                            "finger-pad-mm",
                            "axis-directions",
                            "contact-depths-mm",
+                           "axis-depths-mm",
                            "max-reprojection-px",
                            "search-min-height-mm",
                            "sample-radius-mm",
@@ -77,6 +78,16 @@ TEST(GraspToolTest, HelpListsEveryFlagWithItsDefaultOnStdout) {
   EXPECT_THAT(r.output, HasSubstr("[planner.sample_radius_m] (default: 35)"));
   EXPECT_THAT(r.output, HasSubstr("[look_closer.distance_m] (default: 400)"));
   EXPECT_THAT(r.output, HasSubstr("(default: 1.5x the model's calibrated)"));
+  EXPECT_THAT(r.output, HasSubstr("--axis-depths-mm A,B"));
+  EXPECT_THAT(r.output, HasSubstr("(default: 4,8,12)"));
+}
+
+TEST(GraspToolTest, MillimetreListsMustBeLengths) {
+  for (const char* flag : {"--axis-depths-mm 4,x", "--contact-depths-mm -1", "--axis-depths-mm nan"}) {
+    const DonResult r = RunDon(std::string("grasp --model m.pt --reference-scene s --pixel 1,1 ") + flag);
+    EXPECT_NE(r.exit_code, 0) << flag;
+    EXPECT_THAT(r.output, HasSubstr("is not a length in mm")) << flag << ": " << r.output;
+  }
 }
 
 TEST(GraspToolTest, UnknownFlagsAreNamed) {
