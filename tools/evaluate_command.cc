@@ -29,9 +29,12 @@ namespace fs = std::filesystem;
 namespace {
 
 // The model's training width (its folder's config.yaml); 320 for weights without one.
-absl::StatusOr<int> ModelWidth(const fs::path& model_path) {
+absl::StatusOr<eval::ModelUnderTest> ModelFromFolder(const fs::path& model_path,
+                                                     const model::DescriptorModel* loaded) {
   DON_ASSIGN_OR_RETURN(const model::ModelFolder folder, model::ReadModelFolder(model_path));
-  return folder.image_width > 0 ? folder.image_width : 320;
+  return eval::ModelUnderTest{model_path.parent_path().filename().string(), loaded,
+                              folder.image_width > 0 ? folder.image_width : 320,
+                              folder.CalibratedMatchThreshold()};
 }
 absl::Status WriteJson(const std::string& json, const std::string& text) {
   if (json.empty()) return absl::OkStatus();
@@ -84,8 +87,8 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
   std::vector<eval::ModelUnderTest> models;
   for (const auto& path : model_paths) {
     DON_ASSIGN_OR_RETURN(auto loaded, model::DescriptorModel::Load(path));
-    DON_ASSIGN_OR_RETURN(const int width, ModelWidth(path));
-    models.push_back({fs::path(path).parent_path().filename().string(), loaded.get(), width});
+    DON_ASSIGN_OR_RETURN(eval::ModelUnderTest under_test, ModelFromFolder(path, loaded.get()));
+    models.push_back(std::move(under_test));
     owned.push_back(std::move(loaded));
   }
   if (flags.Has("untrained")) {

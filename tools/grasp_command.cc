@@ -154,16 +154,13 @@ absl::Status Grasp(const Flags& flags) {
   model::ReferenceViewsOptions reference_views;
   DON_ASSIGN_OR_RETURN(reference_views.max_views,
                        flags.Int("reference-views", reference_views.max_views, 1, 64));
+  reference_views.max_distance_to_clicked = folder.CalibratedMatchThreshold();
   DON_ASSIGN_OR_RETURN(
       model::MultiViewReference averaged,
       model::SceneReferenceDescriptor(
           log, frame, pixel, model::DescribeSceneFrames(log, describe, folder.image_width),
           reference_views));
-  std::printf("reference: pixel (%d, %d) of frame %d, descriptor averaged over %d view(s)%s\n",
-              pixel.x, pixel.y, frame, static_cast<int>(averaged.used.size()),
-              averaged.single_view_reason.empty()
-                  ? ""
-                  : absl::StrCat(" (", averaged.single_view_reason, ")").c_str());
+  PrintReference(pixel.x, pixel.y, frame, averaged);
   std::vector<float> reference = std::move(averaged.descriptor);
   grasp::GraspPipelineOptions options;
   DON_ASSIGN_OR_RETURN(options.match_threshold,

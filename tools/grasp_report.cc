@@ -115,6 +115,26 @@ void PrintCloserAndPlan(const grasp::GraspPointOutcome& outcome, const Eigen::Ve
 
 }  // namespace
 
+void PrintReference(int u, int v, int frame, const model::MultiViewReference& reference) {
+  std::string views;
+  for (const model::ReferenceProjection& used : reference.used) {
+    absl::StrAppendFormat(&views, "%s%d", views.empty() ? "" : ", ", used.view);
+    if (used.view != frame) absl::StrAppendFormat(&views, " (d %.3f)", used.distance_to_clicked);
+  }
+  std::string disagreed;
+  for (const model::ReferenceProjection& view : reference.disagreed) {
+    absl::StrAppendFormat(&disagreed, "%s%d (d %.3f)", disagreed.empty() ? "" : ", ", view.view,
+                          view.distance_to_clicked);
+  }
+  if (!disagreed.empty()) absl::StrAppend(&views, "; left out, disagreeing: ", disagreed);
+  std::printf("reference: pixel (%d, %d) of frame %d, descriptor averaged over %d view(s)%s: %s\n",
+              u, v, frame, static_cast<int>(reference.used.size()),
+              reference.single_view_reason.empty()
+                  ? ""
+                  : absl::StrCat(" (", reference.single_view_reason, ")").c_str(),
+              views.c_str());
+}
+
 void PrintGraspTrial(int trial, const std::string& label, const grasp::GraspTrialResult& result) {
   const grasp::GraspPointOutcome& outcome = result.outcome;
   const grasp::TrialScore& score = result.score;

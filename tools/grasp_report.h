@@ -10,8 +10,13 @@
 
 #include "absl/status/status.h"
 #include "core/grasp/sim_trial.h"
+#include "core/model/reference_views.h"
 
 namespace don::tools {
+
+/// Prints the reference: the views averaged, each with its descriptor's distance from the
+/// clicked view's, or why the clicked view alone was used.
+void PrintReference(int u, int v, int frame, const model::MultiViewReference& reference);
 
 /// Prints trial `trial`'s block; `label` follows "trial N" (e.g. " (bootie)").
 void PrintGraspTrial(int trial, const std::string& label, const grasp::GraspTrialResult& result);

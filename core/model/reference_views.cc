@@ -1,6 +1,8 @@
 #include "core/model/reference_views.h"
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
@@ -27,6 +29,27 @@ std::vector<size_t> Spread(size_t n, size_t count) {
   std::vector<size_t> picks;
   for (size_t i = 0; i < count; ++i) picks.push_back(i * n / count);
   return picks;
+}
+
+// FAILED_PRECONDITION when the depth within options.edge_radius_px of `pixel` has holes or
+// spans more than options.max_edge_jump_m.
+absl::Status CheckNotOnDepthEdge(const cv::Mat& depth_mm, cv::Point pixel,
+                                 const ReferenceViewsOptions& options) {
+  const int r = options.edge_radius_px;
+  int lo = std::numeric_limits<int>::max(), hi = 0;
+  for (int y = std::max(0, pixel.y - r); y <= std::min(depth_mm.rows - 1, pixel.y + r); ++y) {
+    for (int x = std::max(0, pixel.x - r); x <= std::min(depth_mm.cols - 1, pixel.x + r); ++x) {
+      const int d = depth_mm.at<uint16_t>(y, x);
+      lo = std::min(lo, d);
+      hi = std::max(hi, d);
+    }
+  }
+  if (lo == 0 || (hi - lo) * 1e-3 > options.max_edge_jump_m) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "the reference pixel (%d, %d) is on a depth edge (depth within %d px: %d..%d mm)",
+        pixel.x, pixel.y, r, lo, hi));
+  }
+  return absl::OkStatus();
 }
 
 }  // namespace
@@ -68,10 +91,14 @@ absl::StatusOr<MultiViewReference> MultiViewReferenceDescriptor(
     return absl::InvalidArgumentError(
         absl::StrFormat("max_views is %d; it must be >= 1", options.max_views));
   }
-  if (options.occlusion_tolerance_m <= 0 || options.border_px < 0) {
+  if (!(options.occlusion_tolerance_m > 0) || options.border_px < 0 ||
+      options.edge_radius_px < 0 || options.edge_radius_px > 32 ||
+      !(options.max_edge_jump_m > 0) || !(options.max_distance_to_clicked >= 0)) {
     return absl::InvalidArgumentError(absl::StrFormat(
-        "occlusion_tolerance_m %g must be > 0 and border_px %d >= 0",
-        options.occlusion_tolerance_m, options.border_px));
+        "occlusion_tolerance_m %g and max_edge_jump_m %g must be > 0, border_px %d >= 0, "
+        "edge_radius_px %d in [0, 32], max_distance_to_clicked %g >= 0",
+        options.occlusion_tolerance_m, options.max_edge_jump_m, options.border_px,
+        options.edge_radius_px, options.max_distance_to_clicked));
   }
   const ReferenceView& view = views[clicked];
   DON_RETURN_IF_ERROR(CheckDepth(view, clicked));
@@ -86,6 +113,7 @@ absl::StatusOr<MultiViewReference> MultiViewReferenceDescriptor(
     return absl::FailedPreconditionError(absl::StrFormat(
         "the reference view has no depth at pixel (%d, %d)", pixel.x, pixel.y));
   }
+  DON_RETURN_IF_ERROR(CheckNotOnDepthEdge(view.depth_mm, pixel, options));
   MultiViewReference result;
   const Eigen::Vector2d uv_clicked(pixel.x, pixel.y);
   result.p_W = view.X_WC * view.camera.BackProject(uv_clicked, depth * 1e-3);
@@ -101,7 +129,9 @@ absl::StatusOr<MultiViewReference> MultiViewReferenceDescriptor(
     }
   }
   std::vector<double> sum;
-  for (const ReferenceProjection& projection : result.used) {
+  std::vector<float> clicked_descriptor;
+  std::vector<ReferenceProjection> agreed;
+  for (ReferenceProjection& projection : result.used) {
     DON_ASSIGN_OR_RETURN(const ScaledDescriptors described, describe_view(projection.view));
     const double s = described.scale;
     DON_ASSIGN_OR_RETURN(const std::vector<float> d,
@@ -114,8 +144,21 @@ absl::StatusOr<MultiViewReference> MultiViewReferenceDescriptor(
           "reference view %d has %d-dimensional descriptors, view %d %d", projection.view,
           d.size(), clicked, sum.size()));
     }
+    if (clicked_descriptor.empty()) clicked_descriptor = d;
+    double squared = 0;
+    for (size_t i = 0; i < d.size(); ++i) {
+      squared += (d[i] - clicked_descriptor[i]) * (d[i] - clicked_descriptor[i]);
+    }
+    projection.distance_to_clicked = std::sqrt(squared);
+    if (options.max_distance_to_clicked > 0 &&
+        projection.distance_to_clicked > options.max_distance_to_clicked) {
+      result.disagreed.push_back(projection);
+      continue;
+    }
     for (size_t i = 0; i < d.size(); ++i) sum[i] += d[i];
+    agreed.push_back(projection);
   }
+  result.used = std::move(agreed);
   result.descriptor.resize(sum.size());
   for (size_t i = 0; i < sum.size(); ++i) {
     result.descriptor[i] = static_cast<float>(sum[i] / result.used.size());

@@ -17,7 +17,14 @@
 // clicked one always among them) are taken evenly spaced in their given order (a scan's frames
 // are in trajectory order, so they spread over the viewpoints). Each is described at the model's
 // width (model::DescribeAtModelWidth) and its descriptor interpolated at u_k; the reference is
-// the plain mean.
+// the plain mean of those that agree with the clicked view: a view whose descriptor at u_k is
+// farther than max_distance_to_clicked from the clicked view's (the model's calibrated match
+// threshold, where the caller knows it) sees something else (a wrong depth, a thin wall's other
+// side, a deformation since), and is left out.
+// A click on a depth edge (the clicked view's depth within edge_radius_px of the pixel spans more
+// than max_edge_jump_m, or has holes) is not lifted: the pixel's depth may belong to the
+// background behind a silhouette (a keypoint on a shoe's collar rim lifted onto the table), and
+// the clicked view alone is used (FAILED_PRECONDITION, see below).
 // Frames: W the scene's world, C the view's camera (OpenCV convention). Metres, pixels of the
 // full-resolution images. Thread-safe when `describe_view` is.
 
@@ -50,6 +57,12 @@ struct ReferenceViewsOptions {
   double occlusion_tolerance_m = 0.003;
   /// Projections nearer the border than this are not used (descriptors there see half a patch).
   int border_px = 8;
+  /// A depth edge at the click (see the header comment): the window's radius and largest span.
+  int edge_radius_px = 2;
+  double max_edge_jump_m = 0.050;
+  /// Views whose descriptor is farther than this from the clicked view's are not averaged;
+  /// 0: every view that sees the point is.
+  double max_distance_to_clicked = 0;
   /// SceneReferenceDescriptor: the scene frames considered, evenly spaced over the scan (their
   /// depth images are read to check visibility).
   int max_candidates = 48;
@@ -59,6 +72,9 @@ struct ReferenceViewsOptions {
 struct ReferenceProjection {
   int view = 0;            ///< index into the views
   Eigen::Vector2d uv;      ///< full-resolution pixel
+  /// MultiViewReferenceDescriptor: the L2 distance of this view's descriptor at uv from the
+  /// clicked view's (0 for the clicked view).
+  double distance_to_clicked = 0;
 };
 
 struct MultiViewReference {
@@ -66,7 +82,9 @@ struct MultiViewReference {
   Eigen::Vector3d p_W = Eigen::Vector3d::Zero();  ///< the clicked point lifted by its depth
   /// The views averaged, the clicked view first.
   std::vector<ReferenceProjection> used;
-  int visible = 0;  ///< views that see the point (>= used.size())
+  /// Views that saw the point but disagreed with the clicked view (max_distance_to_clicked).
+  std::vector<ReferenceProjection> disagreed;
+  int visible = 0;  ///< views that see the point (>= used.size() + disagreed.size())
   /// SceneReferenceDescriptor: why the clicked frame alone was used (empty when averaged).
   std::string single_view_reason;
 };
@@ -83,8 +101,8 @@ using ViewDescriptorsFunction = std::function<absl::StatusOr<ScaledDescriptors>(
 /// The reference descriptor of full-resolution pixel `pixel` of view `clicked`, averaged over up
 /// to options.max_views views (see the header comment); `describe_view` gives their descriptor
 /// images. INVALID_ARGUMENT for a clicked index or pixel outside range, max_views < 1, or bad
-/// images; FAILED_PRECONDITION when the clicked view has no depth at the pixel (the caller may
-/// then fall back to model::ReferenceDescriptorAt). `describe_view`'s errors as they are.
+/// images; FAILED_PRECONDITION when the clicked view has no depth at the pixel or the pixel is
+/// on a depth edge (the caller may then fall back to model::ReferenceDescriptorAt). `describe_view`'s errors as they are.
 absl::StatusOr<MultiViewReference> MultiViewReferenceDescriptor(
     const std::vector<ReferenceView>& views, const ViewDescriptorsFunction& describe_view,
     int clicked, cv::Point pixel, const ReferenceViewsOptions& options);

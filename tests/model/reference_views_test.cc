@@ -117,6 +117,61 @@ TEST(ReferenceViewsTest, SkipsOccludedAndOutsideViewsAndKeepsAtMostMaxViews) {
   EXPECT_NEAR(one->descriptor[0], p.x(), 1e-3);
 }
 
+TEST(ReferenceViewsTest, LeavesOutViewsThatDisagreeWithTheClickedOne) {
+  const PlaneViews plane(5);
+  ReferenceViewsOptions options;
+  options.border_px = 2;
+  // View k's descriptor is the clicked view's plus (k, 0): views 3 and 4 are farther than 2.5.
+  options.max_distance_to_clicked = 2.5;
+  const auto reference =
+      MultiViewReferenceDescriptor(plane.views, plane.Describe(), 0, {32, 24}, options);
+  ASSERT_TRUE(reference.ok()) << reference.status();
+  const Eigen::Vector3d p = plane.PointAt(0, 32, 24);
+  std::vector<int> used, disagreed;
+  for (const ReferenceProjection& view : reference->used) {
+    used.push_back(view.view);
+    EXPECT_NEAR(view.distance_to_clicked, view.view, 1e-3);
+  }
+  for (const ReferenceProjection& view : reference->disagreed) {
+    disagreed.push_back(view.view);
+    EXPECT_NEAR(view.distance_to_clicked, view.view, 1e-3);
+  }
+  EXPECT_EQ(used, (std::vector<int>{0, 1, 2}));
+  EXPECT_EQ(disagreed, (std::vector<int>{3, 4}));
+  EXPECT_EQ(reference->visible, 5);
+  EXPECT_NEAR(reference->descriptor[0], p.x() + 1.0, 1e-3);  // biases 0..2
+  options.max_distance_to_clicked = -1;
+  EXPECT_EQ(MultiViewReferenceDescriptor(plane.views, plane.Describe(), 0, {32, 24}, options)
+                .status()
+                .code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+TEST(ReferenceViewsTest, AClickOnADepthEdgeIsNotLifted) {
+  PlaneViews plane(3);
+  ReferenceViewsOptions options;
+  options.border_px = 2;
+  // Something 10 cm nearer than the plane right of u = 33 in the clicked view: the click at
+  // u = 32 is 1 px from its silhouette, where its depth may be the background's.
+  cv::Mat& depth = plane.views[0].depth_mm;
+  for (int v = 0; v < depth.rows; ++v) {
+    for (int u = 33; u < depth.cols; ++u) depth.at<uint16_t>(v, u) -= 100;
+  }
+  const auto edge =
+      MultiViewReferenceDescriptor(plane.views, plane.Describe(), 0, {32, 24}, options);
+  EXPECT_EQ(edge.status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_NE(edge.status().message().find("depth edge"), std::string::npos) << edge.status();
+  // Farther from it than edge_radius_px, the click is lifted.
+  EXPECT_TRUE(
+      MultiViewReferenceDescriptor(plane.views, plane.Describe(), 0, {29, 24}, options).ok());
+  // A step of 2 cm (a part of the object) is within max_edge_jump_m.
+  for (int v = 0; v < depth.rows; ++v) {
+    for (int u = 33; u < depth.cols; ++u) depth.at<uint16_t>(v, u) += 80;
+  }
+  EXPECT_TRUE(
+      MultiViewReferenceDescriptor(plane.views, plane.Describe(), 0, {32, 24}, options).ok());
+}
+
 TEST(ReferenceViewsTest, RejectsBadArgumentsAndMissingDepth) {
   PlaneViews plane(3);
   const ReferenceViewsOptions options;

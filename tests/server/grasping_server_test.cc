@@ -24,6 +24,7 @@
 #include "core/grasp/viewpoint_ring.h"
 #include "core/model/descriptor_model.h"
 #include "core/model/model_folder.h"
+#include "core/model/reference_views.h"
 #include "core/scene/scene_log.h"
 #include "core/sim/ground_truth.h"
 #include "core/sim/world.h"
@@ -305,8 +306,26 @@ TEST_F(GraspingServerTest, SetReferenceStoresTheModelsDescriptorOfThePixel) {
 
 TEST_F(GraspingServerTest, SetReferenceAveragesTheViewsOfAProcessedSceneThatSeeThePixel) {
   // By default the pixel of a processed scene's frame is averaged over the scene's frames that
-  // see its point (model::SceneReferenceDescriptor); max_views caps them.
-  v1::SetReferenceRequest request = ReferenceRequest("", 30, 20);
+  // see its point (model::SceneReferenceDescriptor); max_views caps them. The pixel: the one
+  // nearest (30, 20) off a depth edge by core's rule, since a click on one is not lifted.
+  auto log = scene::SceneLog::Open(*data_dir_ / (*scene_names_)[0]);
+  ASSERT_TRUE(log.ok());
+  auto depth = log->ReadRenderedDepthMm(FirstFrameIndex(0));
+  ASSERT_TRUE(depth.ok()) << depth.status();
+  const model::ReferenceViewsOptions rule;
+  const int e = rule.edge_radius_px;
+  cv::Point flat(-1, -1);
+  for (int r = 0; r < 12 && flat.x < 0; ++r) {
+    for (int v = 20 - r; v <= 20 + r && flat.x < 0; ++v) {
+      for (int u = 30 - r; u <= 30 + r && flat.x < 0; ++u) {
+        double lo = 0, hi = 0;
+        cv::minMaxLoc((*depth)(cv::Rect(u - e, v - e, 2 * e + 1, 2 * e + 1)), &lo, &hi);
+        if (lo > 0 && (hi - lo) * 1e-3 < rule.max_edge_jump_m) flat = cv::Point(u, v);
+      }
+    }
+  }
+  ASSERT_GE(flat.x, 0) << "no pixel off a depth edge near (30, 20) in the test scene";
+  v1::SetReferenceRequest request = ReferenceRequest("", flat.x, flat.y);
   v1::Reference averaged;
   ASSERT_TRUE(SetReference(request, &averaged).ok());
   EXPECT_EQ(averaged.max_views(), 8);
