@@ -287,117 +287,93 @@ double PlannerCloudRadius(const GraspPlannerOptions& options) {
   return std::max(local_radius, obstacle_radius);
 }
 
-absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
-                                    const Eigen::Vector3d& target_W,
-                                    const GraspPlannerOptions& options, const DepthViews* views) {
-  if (!target_W.allFinite()) return absl::InvalidArgumentError("target point is not finite");
-  if (absl::Status status = CheckOptions(options); !status.ok()) return status;
-  // 4c's views: X_CW and depth of each.
-  struct FreeSpaceView {
-    geometry::RigidTransform X_CW;
-    cv::Mat depth_mm;
-  };
-  std::vector<FreeSpaceView> free_space_views;
-  if (views != nullptr && options.max_unobserved_fraction < 1) {
-    for (const robot::RgbdFrame& frame : views->frames) {
-      if (frame.depth_mm.type() != CV_16UC1 || frame.depth_mm.cols != views->camera.width() ||
-          frame.depth_mm.rows != views->camera.height()) {
-        return absl::InvalidArgumentError(absl::StrFormat(
-            "a view's depth image is not CV_16UC1 of the camera's %dx%d",
-            views->camera.width(), views->camera.height()));
-      }
-      free_space_views.push_back({frame.X_WC.inverse(), frame.depth_mm});
-    }
-  }
-  // Whether some view's depth ray passed p_W: it saw beyond p_W, so p_W is free.
-  auto seen_free = [&](const Eigen::Vector3d& p_W) {
-    for (const FreeSpaceView& view : free_space_views) {
-      const Eigen::Vector3d p_C = view.X_CW * p_W;
-      if (p_C.z() < 0.05) continue;
-      const Eigen::Vector2d uv = views->camera.Project(p_C);
-      if (!uv.allFinite() || !views->camera.Contains(uv)) continue;
-      const uint16_t d = view.depth_mm.at<uint16_t>(
-          std::clamp(static_cast<int>(std::lround(uv.y())), 0, view.depth_mm.rows - 1),
-          std::clamp(static_cast<int>(std::lround(uv.x())), 0, view.depth_mm.cols - 1));
-      if (d > 0 && p_C.z() < d * 1e-3 - options.free_space_margin_m) return true;
-    }
-    return false;
-  };
-  const GripperGeometry& g = options.gripper;
-  const double h = g.max_opening_m / 2;
-  const double m = options.collision_margin_m;
+namespace {
 
-  // 1. Object points (table removed) near the target: `local` for seeds, partners and normals,
-  // `obstacles` for collisions (everything the swept gripper could reach).
-  const auto [local_radius, obstacle_radius] = CloudRadii(options);
-  pcl::PointCloud<pcl::PointXYZ>::Ptr local(new pcl::PointCloud<pcl::PointXYZ>);
+// What step 1 leaves: the object points near the target (seeds, partners, normals), their
+// normals and k-d tree, and the obstacles the swept gripper could meet (nearest the target first:
+// a colliding pose meets its first obstacle sooner; whether a pose collides, and its pad
+// support, do not depend on the order).
+struct PlannerCloud {
+  pcl::PointCloud<pcl::PointXYZ>::Ptr local{new pcl::PointCloud<pcl::PointXYZ>};
+  pcl::PointCloud<pcl::Normal> normals;
+  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+  std::vector<Eigen::Vector3d> points;        // local, as Eigen
+  std::vector<Eigen::Vector3d> unit_normals;  // NaN where PCL had too few neighbours (step 4d)
   std::vector<Eigen::Vector3d> obstacles;
+
+  const Eigen::Vector3d& point(int i) const { return points[i]; }
+  Eigen::Vector3d normal(int i) const {
+    const pcl::Normal& n = normals[i];
+    return Eigen::Vector3d(n.normal_x, n.normal_y, n.normal_z);
+  }
+  bool HasNormal(int i) const { return normal(i).allFinite() && normal(i).norm() >= 0.5; }
+};
+
+// Steps 1 and 1a, and the normals. NOT_FOUND when no object point is near the target.
+absl::Status PrepareCloud(const std::vector<Eigen::Vector3f>& cloud_W,
+                          const Eigen::Vector3d& target_W, const GraspPlannerOptions& options,
+                          PlannerCloud* out) {
+  const auto [local_radius, obstacle_radius] = CloudRadii(options);
   for (const Eigen::Vector3f& p : cloud_W) {
     if (!p.allFinite() || p.z() < options.table_height_m + options.table_crop_m) continue;
     const double distance = (p.cast<double>() - target_W).norm();
     if (distance <= local_radius) {
-      local->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
+      out->local->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
       if (options.smooth_radius_m > 0) continue;  // the smoothed point is the obstacle
     }
-    if (distance <= obstacle_radius) obstacles.push_back(p.cast<double>());
+    if (distance <= obstacle_radius) out->obstacles.push_back(p.cast<double>());
   }
   // 1a. Smoothing (smooth_radius_m > 0): moving least squares moves each local point onto a
   // quadratic fitted to its neighbours, so that the sensor's noise (a surface a few mm thick
   // in the fused cloud) neither blocks the closing fingers nor decides where a pad touches.
   if (options.smooth_radius_m > 0) {
-    DON_ASSIGN_OR_RETURN(local, Smooth(local, options.smooth_radius_m, options.threads));
-    for (const pcl::PointXYZ& p : *local) obstacles.emplace_back(p.x, p.y, p.z);
+    DON_ASSIGN_OR_RETURN(out->local, Smooth(out->local, options.smooth_radius_m, options.threads));
+    for (const pcl::PointXYZ& p : *out->local) out->obstacles.emplace_back(p.x, p.y, p.z);
   }
-  // Nearest the target first: a colliding pose meets its first obstacle sooner. (Whether a pose
-  // collides, and its pad support, do not depend on the order.)
-  std::stable_sort(obstacles.begin(), obstacles.end(),
+  std::stable_sort(out->obstacles.begin(), out->obstacles.end(),
                    [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
                      return (a - target_W).squaredNorm() < (b - target_W).squaredNorm();
                    });
-  if (local->empty()) {
+  if (out->local->empty()) {
     return absl::NotFoundError(absl::StrFormat(
         "no grasp: no cloud points above the table within %.3f m of the target (%.3f, %.3f, "
         "%.3f)",
         local_radius, target_W.x(), target_W.y(), target_W.z()));
   }
-  pcl::PointCloud<pcl::Normal> normals;
-  pcl::KdTreeFLANN<pcl::PointXYZ> tree;
   try {
-    tree.setInputCloud(local);
+    out->tree.setInputCloud(out->local);
     pcl::NormalEstimationOMP<pcl::PointXYZ, pcl::Normal> estimation(options.threads);
-    estimation.setInputCloud(local);
+    estimation.setInputCloud(out->local);
     estimation.setSearchMethod(
         pcl::search::KdTree<pcl::PointXYZ>::Ptr(new pcl::search::KdTree<pcl::PointXYZ>));
     estimation.setRadiusSearch(options.normal_radius_m);
-    estimation.compute(normals);
+    estimation.compute(out->normals);
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrFormat("PCL normal estimation failed: %s", e.what()));
   }
-  std::vector<Eigen::Vector3d> local_points;
-  local_points.reserve(local->size());
-  for (const pcl::PointXYZ& p : *local) local_points.emplace_back(p.x, p.y, p.z);
-  // Unit normals (NaN where PCL had too few neighbours), for step 4d when it is on.
-  std::vector<Eigen::Vector3d> local_normals;
+  out->points.reserve(out->local->size());
+  for (const pcl::PointXYZ& p : *out->local) out->points.emplace_back(p.x, p.y, p.z);
   if (options.max_pad_normal_deg < 90) {
-    local_normals.reserve(local->size());
-    for (const pcl::Normal& n : normals) {
+    out->unit_normals.reserve(out->local->size());
+    for (const pcl::Normal& n : out->normals) {
       const Eigen::Vector3d v(n.normal_x, n.normal_y, n.normal_z);
-      local_normals.push_back(v.allFinite() && v.norm() > 0.5
-                                  ? Eigen::Vector3d(v.normalized())
-                                  : Eigen::Vector3d::Constant(std::nan("")));
+      out->unit_normals.push_back(v.allFinite() && v.norm() > 0.5
+                                      ? Eigen::Vector3d(v.normalized())
+                                      : Eigen::Vector3d::Constant(std::nan("")));
     }
   }
-  auto point = [&](int i) -> const Eigen::Vector3d& { return local_points[i]; };
-  auto normal = [&](int i) {
-    const pcl::Normal& n = normals[i];
-    return Eigen::Vector3d(n.normal_x, n.normal_y, n.normal_z);
-  };
+  return absl::OkStatus();
+}
 
-  // 2. Seeds near the target.
-  const pcl::PointXYZ target_point(target_W.x(), target_W.y(), target_W.z());
+// Step 2's seeds: the local points within sample_radius_m of the target, at most max_samples of
+// them, in index order. NOT_FOUND when there are none.
+absl::StatusOr<std::vector<int>> SampleSeeds(const PlannerCloud& cloud,
+                                             const Eigen::Vector3d& target_W,
+                                             const GraspPlannerOptions& options) {
   std::vector<int> seeds;
   std::vector<float> squared_distances;
-  tree.radiusSearch(target_point, options.sample_radius_m, seeds, squared_distances);
+  cloud.tree.radiusSearch(pcl::PointXYZ(target_W.x(), target_W.y(), target_W.z()),
+                          options.sample_radius_m, seeds, squared_distances);
   if (seeds.empty()) {
     return absl::NotFoundError(
         absl::StrFormat("no grasp: no cloud points within %.3f m of the target (%.3f, %.3f, %.3f)",
@@ -423,264 +399,37 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
     for (int i = 0; i < options.max_samples; ++i) seeds[i] = keys[i].second;
   }
   std::sort(seeds.begin(), seeds.end());
+  return seeds;
+}
 
-  GraspPlan plan;
-  plan.approach_distance_m = options.approach_distance_m;
+struct ContactPair {
+  Eigen::Vector3d q, n, q2, n2;
+  bool wall_pinch = false;
+};
+
+// Step 2 and 2c: each point seed's partner on its normal line, and its wall pinch.
+void AddPointSeedPairs(const PlannerCloud& cloud, const std::vector<int>& seeds,
+                       const GraspPlannerOptions& options, GraspPlan* plan,
+                       std::vector<ContactPair>* pairs) {
+  const GripperGeometry& g = options.gripper;
   const double cos_antipodal = std::cos(options.max_antipodal_deg / kDegPerRad);
-  std::vector<GraspCandidate> feasible;
-  std::vector<int> neighbours;
-  // Evaluates the contact pair (q, n) / (q2, n2) with G's origin contact_depth beyond the
-  // contacts: closing axis, width, approaches, pruning. first_pass: count width and antipodal
-  // rejections (once per pair, not once per depth).
-  double contact_depth = 0;
-  bool first_pass = true;
-  // The kKept lowest costs so far (a max-heap): GraspPlan::feasible keeps that many.
-  constexpr int kKept = 20;
-  constexpr int kKeptRejected = 8;  // GraspPlan::nearest_rejected
-  std::priority_queue<double> kept_costs;
-  std::vector<int> pad_points;  // step 4d's search, reused
-  std::vector<float> pad_squared_distances;
-  auto add_candidates = [&](Eigen::Vector3d q, const Eigen::Vector3d& n, Eigen::Vector3d q2,
-                            const Eigen::Vector3d& n2, bool wall_pinch) {
-    // The closing axis: the two normals averaged (each turned to point from q to q'), which is
-    // less noisy than the direction q -> q' between two noisy points.
-    const Eigen::Vector3d q_to_q2 = q2 - q;
-    const Eigen::Vector3d y = ((n.dot(q_to_q2) >= 0 ? n : Eigen::Vector3d(-n)) +
-                               (n2.dot(q_to_q2) >= 0 ? n2 : Eigen::Vector3d(-n2)))
-                                  .normalized();
-    const double width = q_to_q2.dot(y);
-    const double antipodal_deg =
-        std::acos(std::min(std::min(std::abs(n.dot(y)), std::abs(n2.dot(y))), 1.0)) * kDegPerRad;
-    if (width > g.max_opening_m - 2 * options.contact_margin_m) {
-      plan.too_wide += first_pass;
-      return;
-    }
-    if (antipodal_deg > options.max_antipodal_deg) {
-      plan.not_antipodal += first_pass;
-      return;
-    }
-    // Two points of one face side by side (a target line along a thin wall) have parallel
-    // normals but are no pair across the object: closing along y, the fingers straddle the face
-    // between them, which is a wall pinch (or nothing, when wall pinches are off).
-    const double segment_deg =
-        std::acos(std::min(width / std::max(q_to_q2.norm(), 1e-12), 1.0)) * kDegPerRad;
-    if (!wall_pinch && (width < options.min_width_m || segment_deg > options.max_antipodal_deg)) {
-      if (options.wall_thickness_m <= 0) {
-        plan.not_antipodal += first_pass;
-        return;
-      }
-      wall_pinch = true;
-      // The fingers meet the face at the pair's midpoint, not along the segment between the two
-      // points: the contacts (and the target distance) are there.
-      const Eigen::Vector3d mid = 0.5 * (q + q2);
-      q = mid - 0.5 * width * y;
-      q2 = mid + 0.5 * width * y;
-    }
-    const Eigen::Vector3d c = 0.5 * (q + q2);
-    const double target_distance = DistanceToSegment(target_W, q, q2);
-    // 5's cost of a pose of this pair, known before the collision checks.
-    auto cost_at = [&](double from_vertical_deg) {
-      return target_distance / options.target_distance_scale_m +
-             antipodal_deg / options.antipodal_scale_deg +
-             options.approach_weight * from_vertical_deg / 90.0 +
-             (wall_pinch ? options.wall_pinch_cost : 0.0);
-    };
-    // Bound: no pose of this pair costs less than its most downward approach perpendicular to
-    // y (asin(|y_z|) from vertical); once kKept candidates cost less, skip the pair.
-    const double lower_bound = cost_at(std::asin(std::min(std::abs(y.z()), 1.0)) * kDegPerRad);
-    if (static_cast<int>(kept_costs.size()) >= kKept && lower_bound >= kept_costs.top()) {
-      ++plan.bounded;
-      return;
-    }
-    // The pre-shape: open just wide enough for the part and the clearance on each side.
-    const double opening =
-        options.pre_grasp_clearance_m > 0
-            ? std::min(g.max_opening_m, width + 2 * options.pre_grasp_clearance_m)
-            : g.max_opening_m;
-    const double half_opening = opening / 2;
-    const std::vector<BoxG> swept = GripperBoxes(g, opening, options.approach_distance_m);
-    // 3. Approaches perpendicular to y; theta = 0 is the most downward one.
-    Eigen::Vector3d e1 = -Eigen::Vector3d::UnitZ() + y * y.z();  // -z_W minus its y component
-    if (e1.norm() < 1e-3) e1 = y.unitOrthogonal();
-    e1.normalize();
-    const Eigen::Vector3d e2 = y.cross(e1);
-    for (int k = 0; k < options.approach_samples; ++k) {
-      const double theta = 2 * M_PI * k / options.approach_samples;
-      const Eigen::Vector3d z = std::cos(theta) * e1 + std::sin(theta) * e2;
-      const double from_vertical_deg = std::acos(std::clamp(-z.z(), -1.0, 1.0)) * kDegPerRad;
-      if (from_vertical_deg > options.max_approach_from_vertical_deg + 1e-9) continue;
-      const double cost = cost_at(from_vertical_deg);
-      if (static_cast<int>(kept_costs.size()) >= kKept && cost >= kept_costs.top()) {
-        ++plan.bounded;
-        continue;
-      }
-      ++plan.candidates;
-      Eigen::Matrix3d R_WG;
-      R_WG.col(0) = y.cross(z);
-      R_WG.col(1) = y;
-      R_WG.col(2) = z;
-      // G's origin (the fingertips) goes contact_depth beyond the contacts, so that they meet
-      // the pads.
-      const Eigen::Vector3d origin = c + contact_depth * z;
-      auto reject = [&](const char* reason, const Eigen::Vector3d& blocking_G) {
-        RejectedPose pose{reason, cost, target_distance, width, contact_depth,
-                          from_vertical_deg, wall_pinch, blocking_G};
-        auto& kept = plan.nearest_rejected;
-        auto at = std::upper_bound(kept.begin(), kept.end(), cost,
-                                   [](double c, const RejectedPose& r) { return c < r.cost; });
-        if (at - kept.begin() < kKeptRejected) kept.insert(at, std::move(pose));
-        if (static_cast<int>(kept.size()) > kKeptRejected) kept.pop_back();
-      };
-      // 4. Table, then the cloud.
-      bool table_hit = false;
-      for (const BoxG& box : swept) {
-        if (MinWorldZ(box, R_WG, origin) < options.table_height_m + options.table_clearance_m) {
-          table_hit = true;
-        }
-      }
-      if (table_hit) {
-        ++plan.table_collisions;
-        reject("table", Eigen::Vector3d::Zero());
-        continue;
-      }
-      const Eigen::Matrix3d R_GW = R_WG.transpose();
-      const double closing_free = width / 2 + options.contact_margin_m;
-      bool cloud_hit = false;
-      const char* hit_part = "";
-      Eigen::Vector3d hit_G = Eigen::Vector3d::Zero();
-      // 4b. Pad support: how far along z_G the seen face at the seed contact (y = -width/2)
-      // spans inside the pad, within the pad's width.
-      double support_lo = 0, support_hi = -g.pad_length_m;
-      for (const Eigen::Vector3d& p_W : obstacles) {
-        const Eigen::Vector3d p_G = R_GW * (p_W - origin);
-        // Cheap reject: beyond the fingertips or outside the gripper's extent.
-        if (p_G.z() > m) continue;
-        if (p_G.z() <= 0 && p_G.z() >= -g.pad_length_m &&
-            std::abs(p_G.x()) <= g.finger_width_m / 2 &&
-            std::abs(p_G.y() + width / 2) <= options.contact_margin_m) {
-          support_lo = std::min(support_lo, p_G.z());
-          support_hi = std::max(support_hi, p_G.z());
-        }
-        for (size_t b = 0; b < swept.size(); ++b) {
-          if (swept[b].Contains(p_G, m)) {
-            cloud_hit = true;
-            hit_part = b + 1 < swept.size() ? "cloud: finger" : "cloud: palm";
-            break;
-          }
-        }
-        if (!cloud_hit && std::abs(p_G.x()) <= g.finger_width_m / 2 + m &&
-            std::abs(p_G.y()) > closing_free && std::abs(p_G.y()) < half_opening &&
-            p_G.z() >= -g.finger_length_m - m) {
-          cloud_hit = true;  // in the closing sweep, outside the contacts
-          hit_part = "cloud: closing sweep";
-        }
-        if (cloud_hit) {
-          hit_G = p_G;
-          break;
-        }
-      }
-      if (cloud_hit) {
-        ++plan.cloud_collisions;
-        reject(hit_part, hit_G);
-        continue;
-      }
-      if (support_hi - support_lo < options.min_pad_support_m) {
-        ++plan.unsupported;
-        reject("unsupported", Eigen::Vector3d::Zero());
-        continue;
-      }
-      // 4c. The fingers' final volumes (their centre planes) and closing paths, seen free?
-      if (!free_space_views.empty()) {
-        const double step = options.free_space_step_m;
-        int samples = 0, unobserved = 0;
-        for (double side : {-1.0, 1.0}) {
-          for (double yy = closing_free + step; yy <= half_opening + g.finger_thickness_m + 1e-9;
-               yy += step) {
-            for (double zz = -g.finger_length_m; zz < 0; zz += step) {
-              ++samples;
-              unobserved += !seen_free(origin + R_WG * Eigen::Vector3d(0, side * yy, zz));
-            }
-          }
-        }
-        if (unobserved > options.max_unobserved_fraction * samples) {
-          ++plan.unobserved;
-          reject("unobserved", Eigen::Vector3d::Zero());
-          continue;
-        }
-      }
-      // 4d. The pads' contact patches on the cloud.
-      double pad_normal_deg = 0;
-      int pad_rays = 0;
-      if (options.max_pad_normal_deg < 90) {
-        pad_rays = std::numeric_limits<int>::max();
-        bool slips = false;
-        // The points that can reach either pad: within the ball around the pads' region
-        // (|x| <= w/2 + r, -pad_length - r <= z <= r, |y| <= half the opening, in G).
-        const Eigen::Vector3d pads_centre = origin - 0.5 * g.pad_length_m * z;
-        const double pads_radius =
-            std::sqrt(std::pow(g.finger_width_m / 2 + options.pad_ray_radius_m, 2) +
-                      std::pow(g.pad_length_m / 2 + options.pad_ray_radius_m, 2) +
-                      half_opening * half_opening) +
-            1e-4;
-        tree.radiusSearch(pcl::PointXYZ(pads_centre.x(), pads_centre.y(), pads_centre.z()),
-                          pads_radius, pad_points, pad_squared_distances);
-        std::sort(pad_points.begin(), pad_points.end());
-        for (double side : {1.0, -1.0}) {
-          const PadContact pad = ClosePad(local_points, local_normals, pad_points, R_GW, origin,
-                                          side, half_opening, g, options);
-          if (!pad.touched || pad.normal_deg > options.max_pad_normal_deg) slips = true;
-          pad_normal_deg = std::max(pad_normal_deg, pad.normal_deg);
-          pad_rays = std::min(pad_rays, pad.rays);
-        }
-        if (slips) {
-          ++plan.pad_slips;
-          reject("pad slip", Eigen::Vector3d::Zero());
-          continue;
-        }
-      }
-      // 5. Score.
-      GraspCandidate candidate;
-      candidate.X_WG.linear() = R_WG;
-      candidate.X_WG.translation() = origin;
-      candidate.contact_a_W = q;
-      candidate.contact_b_W = q2;
-      candidate.width_m = width;
-      candidate.opening_m = opening;
-      candidate.antipodal_deg = antipodal_deg;
-      candidate.target_distance_m = target_distance;
-      candidate.approach_from_vertical_deg = from_vertical_deg;
-      candidate.wall_pinch = wall_pinch;
-      candidate.pad_normal_deg = pad_normal_deg;
-      candidate.pad_rays = pad_rays;
-      candidate.cost = cost;
-      feasible.push_back(candidate);
-      kept_costs.push(candidate.cost);
-      if (static_cast<int>(kept_costs.size()) > kKept) kept_costs.pop();
-    }
-  };
-
-  // 2. Contact pairs from the point seeds, then from the target lines (2b).
-  struct ContactPair {
-    Eigen::Vector3d q, n, q2, n2;
-    bool wall_pinch = false;
-  };
-  std::vector<ContactPair> pairs;
   // 2c: cloud points on a seed's normal line this close behind it are the wall's far face.
   const double wall_reach = options.wall_thickness_m + options.contact_margin_m;
+  std::vector<int> neighbours;
   for (int seed : seeds) {
-    ++plan.seeds;
-    const Eigen::Vector3d q = point(seed);
-    const Eigen::Vector3d n = normal(seed);
+    ++plan->seeds;
+    const Eigen::Vector3d q = cloud.point(seed);
+    const Eigen::Vector3d n = cloud.normal(seed);
     if (!n.allFinite() || n.norm() < 0.5) {
-      ++plan.no_opposite_contact;
+      ++plan->no_opposite_contact;
       continue;
     }
     // The opposite contact: nearest point on the normal line with a parallel normal. A scan of
     // the local points is faster here than a k-d tree search of this radius (most of them).
     neighbours.clear();
     const double max_squared = g.max_opening_m * g.max_opening_m;
-    for (int j = 0; j < static_cast<int>(local_points.size()); ++j) {
-      if ((local_points[j] - q).squaredNorm() <= max_squared) neighbours.push_back(j);
+    for (int j = 0; j < static_cast<int>(cloud.points.size()); ++j) {
+      if ((cloud.points[j] - q).squaredNorm() <= max_squared) neighbours.push_back(j);
     }
     int partner = -1;
     double partner_t = 0;
@@ -690,18 +439,18 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
     Eigen::Vector3d behind_normal_plus = Eigen::Vector3d::Zero();
     Eigen::Vector3d behind_normal_minus = Eigen::Vector3d::Zero();
     for (int j : neighbours) {
-      const Eigen::Vector3d d = point(j) - q;
+      const Eigen::Vector3d d = cloud.point(j) - q;
       const double t = d.dot(n);
       if ((d - t * n).norm() > options.line_radius_m) continue;
       if (std::abs(t) > 0.001 && std::abs(t) <= wall_reach) {
         ++(t > 0 ? behind_plus : behind_minus);
-        const Eigen::Vector3d nj = normal(j);
+        const Eigen::Vector3d nj = cloud.normal(j);
         if (nj.allFinite() && nj.norm() > 0.5) {
           (t > 0 ? behind_normal_plus : behind_normal_minus) += nj.dot(n) >= 0 ? nj : -nj;
         }
       }
       if (std::abs(t) < options.min_width_m) continue;
-      const Eigen::Vector3d nj = normal(j);
+      const Eigen::Vector3d nj = cloud.normal(j);
       if (!nj.allFinite() || std::abs(nj.dot(n)) < cos_antipodal) continue;
       if (partner < 0 || std::abs(t) < std::abs(partner_t)) {
         partner = j;
@@ -714,71 +463,399 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
       // such as a tapering tongue, is checked for antipodality), else assumed parallel.
       const Eigen::Vector3d behind_normal = side > 0 ? behind_normal_plus : behind_normal_minus;
       const Eigen::Vector3d n2 = behind_normal.norm() > 0.5 ? behind_normal.normalized() : n;
-      pairs.push_back({q, n, q + side * options.wall_thickness_m * n, n2, true});
-      ++plan.wall_pinches;
+      pairs->push_back({q, n, q + side * options.wall_thickness_m * n, n2, true});
+      ++plan->wall_pinches;
     }
     if (partner < 0) {
-      ++plan.no_opposite_contact;
+      ++plan->no_opposite_contact;
       continue;
     }
-    pairs.push_back({q, n, point(partner), normal(partner)});
+    pairs->push_back({q, n, cloud.point(partner), cloud.normal(partner)});
   }
-  // Seeds of a second kind: pinches whose closing segment passes through the target. A
-  // point seed needs its partner on its own normal line, so a target on a top face (whose normal
-  // line leaves the object through the table) gets few pinches nearby; these lines lie across
-  // the object just under the target. Each line through target - s * n_t (n_t the target's
-  // normal, turned outward: away from the centroid of the points around it) along a direction y
-  // perpendicular to n_t, gives the outermost cloud points near the line on either side: where
-  // closing fingers would first touch.
-  if (options.axis_directions > 0 && !options.axis_depths_m.empty()) {
-    std::vector<int> nearest(1);
-    std::vector<float> nearest_distance(1);
-    Eigen::Vector3d n_t = Eigen::Vector3d::UnitZ();
-    if (tree.nearestKSearch(target_point, 1, nearest, nearest_distance) > 0 &&
-        normal(nearest[0]).allFinite() && normal(nearest[0]).norm() > 0.5) {
-      n_t = normal(nearest[0]).normalized();
-      // Outward: away from the centroid of the points around the target.
-      Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
-      for (int j : seeds) centroid += point(j);
-      centroid /= static_cast<double>(seeds.size());
-      if ((target_W - centroid).dot(n_t) < 0) n_t = -n_t;
+}
+
+// Step 2b: pinches whose closing segment passes through the target. A point seed needs its
+// partner on its own normal line, so a target on a top face (whose normal line leaves the object
+// through the table) gets few pinches nearby; these lines lie across the object just under the
+// target. Each line through target - s * n_t (n_t the target's normal, turned outward: away from
+// the centroid of the points around it) along a direction y perpendicular to n_t, gives the
+// outermost cloud points near the line on either side: where closing fingers would first touch.
+void AddTargetLinePairs(const PlannerCloud& cloud, const std::vector<int>& seeds,
+                        const Eigen::Vector3d& target_W, const GraspPlannerOptions& options,
+                        GraspPlan* plan, std::vector<ContactPair>* pairs) {
+  if (options.axis_directions <= 0 || options.axis_depths_m.empty()) return;
+  const double h = options.gripper.max_opening_m / 2;
+  std::vector<int> nearest(1);
+  std::vector<float> nearest_distance(1), squared_distances;
+  Eigen::Vector3d n_t = Eigen::Vector3d::UnitZ();
+  const pcl::PointXYZ target_point(target_W.x(), target_W.y(), target_W.z());
+  if (cloud.tree.nearestKSearch(target_point, 1, nearest, nearest_distance) > 0 &&
+      cloud.normal(nearest[0]).allFinite() && cloud.normal(nearest[0]).norm() > 0.5) {
+    n_t = cloud.normal(nearest[0]).normalized();
+    // Outward: away from the centroid of the points around the target.
+    Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+    for (int j : seeds) centroid += cloud.point(j);
+    centroid /= static_cast<double>(seeds.size());
+    if ((target_W - centroid).dot(n_t) < 0) n_t = -n_t;
+  }
+  const Eigen::Vector3d u1 = n_t.unitOrthogonal(), u2 = n_t.cross(u1);
+  std::vector<int> near_line;
+  for (double depth : options.axis_depths_m) {
+    const Eigen::Vector3d o = target_W - depth * n_t;
+    cloud.tree.radiusSearch(pcl::PointXYZ(o.x(), o.y(), o.z()), h, near_line, squared_distances);
+    // Directions over half a turn: y and -y are the same line.
+    for (int k = 0; k < options.axis_directions; ++k) {
+      const double phi = M_PI * k / options.axis_directions;
+      const Eigen::Vector3d y = std::cos(phi) * u1 + std::sin(phi) * u2;
+      int lo = -1, hi = -1;
+      double t_lo = 0, t_hi = 0;
+      for (int j : near_line) {
+        const Eigen::Vector3d d = cloud.point(j) - o;
+        const double t = d.dot(y);
+        if ((d - t * y).norm() > options.line_radius_m) continue;
+        if (t > t_hi || hi < 0) {
+          hi = j;
+          t_hi = t;
+        }
+        if (t < t_lo || lo < 0) {
+          lo = j;
+          t_lo = t;
+        }
+      }
+      ++plan->seeds;
+      if (lo < 0 || hi < 0 || t_hi - t_lo < options.min_width_m || t_lo > 0 || t_hi < 0 ||
+          !cloud.HasNormal(lo) || !cloud.HasNormal(hi)) {
+        ++plan->no_opposite_contact;
+        continue;
+      }
+      pairs->push_back({cloud.point(lo), cloud.normal(lo), cloud.point(hi), cloud.normal(hi)});
     }
-    const Eigen::Vector3d u1 = n_t.unitOrthogonal(), u2 = n_t.cross(u1);
-    std::vector<int> near_line;
-    for (double depth : options.axis_depths_m) {
-      const Eigen::Vector3d o = target_W - depth * n_t;
-      tree.radiusSearch(pcl::PointXYZ(o.x(), o.y(), o.z()), h, near_line, squared_distances);
-      // Directions over half a turn: y and -y are the same line.
-      for (int k = 0; k < options.axis_directions; ++k) {
-        const double phi = M_PI * k / options.axis_directions;
-        const Eigen::Vector3d y = std::cos(phi) * u1 + std::sin(phi) * u2;
-        int lo = -1, hi = -1;
-        double t_lo = 0, t_hi = 0;
-        for (int j : near_line) {
-          const Eigen::Vector3d d = point(j) - o;
-          const double t = d.dot(y);
-          if ((d - t * y).norm() > options.line_radius_m) continue;
-          if (t > t_hi || hi < 0) {
-            hi = j;
-            t_hi = t;
-          }
-          if (t < t_lo || lo < 0) {
-            lo = j;
-            t_lo = t;
-          }
-        }
-        ++plan.seeds;
-        if (lo < 0 || hi < 0 || t_hi - t_lo < options.min_width_m || t_lo > 0 || t_hi < 0 ||
-            !normal(lo).allFinite() || !normal(hi).allFinite() || normal(lo).norm() < 0.5 ||
-            normal(hi).norm() < 0.5) {
-          ++plan.no_opposite_contact;
-          continue;
-        }
-        pairs.push_back({point(lo), normal(lo), point(hi), normal(hi)});
+  }
+}
+
+// Step 4c's views: X_CW and depth of each.
+struct FreeSpaceView {
+  geometry::RigidTransform X_CW;
+  cv::Mat depth_mm;
+};
+
+// Steps 3-5 over the contact pairs: the approaches of each pair, their checks and costs.
+class CandidateSearch {
+ public:
+  // The kKept lowest costs are kept (GraspPlan::feasible), kKeptRejected dropped poses.
+  static constexpr int kKept = 20;
+  static constexpr int kKeptRejected = 8;
+
+  CandidateSearch(const PlannerCloud& cloud, const Eigen::Vector3d& target_W,
+                  const GraspPlannerOptions& options, const DepthViews* views,
+                  std::vector<FreeSpaceView> free_space_views, GraspPlan* plan)
+      : cloud_(cloud),
+        target_W_(target_W),
+        options_(options),
+        g_(options.gripper),
+        views_(views),
+        free_space_views_(std::move(free_space_views)),
+        plan_(*plan) {}
+
+  // The pair's poses with G's origin contact_depth beyond the contacts. first_pass: count width
+  // and antipodal rejections (once per pair, not once per depth).
+  void AddPair(const ContactPair& pair, double contact_depth, bool first_pass);
+
+  std::vector<GraspCandidate>& feasible() { return feasible_; }
+
+ private:
+  // A pair after the width, antipodal and wall-pinch rules, with what its poses share.
+  struct PairGeometry {
+    Eigen::Vector3d q, q2, y, c;
+    double width = 0, antipodal_deg = 0, target_distance = 0, opening = 0;
+    bool wall_pinch = false;
+    double Cost(const GraspPlannerOptions& o, double from_vertical_deg) const {
+      return target_distance / o.target_distance_scale_m + antipodal_deg / o.antipodal_scale_deg +
+             o.approach_weight * from_vertical_deg / 90.0 + (wall_pinch ? o.wall_pinch_cost : 0.0);
+    }
+  };
+  // One pose's checks (4, 4b, 4c, 4d): nullptr when feasible, else the reason it is dropped
+  // (and the blocking point in G for the cloud's); the pads' figures of 4d.
+  const char* CheckPose(const PairGeometry& pair, const Eigen::Matrix3d& R_WG,
+                        const Eigen::Vector3d& origin, Eigen::Vector3d* blocking_G,
+                        double* pad_normal_deg, int* pad_rays);
+  // Whether some view's depth ray passed p_W: it saw beyond p_W, so p_W is free.
+  bool SeenFree(const Eigen::Vector3d& p_W) const;
+  void Reject(const char* reason, const PairGeometry& pair, double cost, double contact_depth,
+              double from_vertical_deg, const Eigen::Vector3d& blocking_G);
+  bool Bounded(double cost) const {
+    return static_cast<int>(kept_costs_.size()) >= kKept && cost >= kept_costs_.top();
+  }
+
+  const PlannerCloud& cloud_;
+  const Eigen::Vector3d target_W_;
+  const GraspPlannerOptions& options_;
+  const GripperGeometry& g_;
+  const DepthViews* views_;
+  const std::vector<FreeSpaceView> free_space_views_;
+  GraspPlan& plan_;
+  std::vector<GraspCandidate> feasible_;
+  std::priority_queue<double> kept_costs_;  // the kKept lowest costs so far (a max-heap)
+  std::vector<int> pad_points_;             // step 4d's search, reused
+  std::vector<float> pad_squared_distances_;
+};
+
+void CandidateSearch::AddPair(const ContactPair& contacts, double contact_depth,
+                              bool first_pass) {
+  const Eigen::Vector3d &n = contacts.n, &n2 = contacts.n2;
+  PairGeometry pair;
+  pair.q = contacts.q;
+  pair.q2 = contacts.q2;
+  pair.wall_pinch = contacts.wall_pinch;
+  // The closing axis: the two normals averaged (each turned to point from q to q'), which is
+  // less noisy than the direction q -> q' between two noisy points.
+  const Eigen::Vector3d q_to_q2 = pair.q2 - pair.q;
+  const Eigen::Vector3d y = ((n.dot(q_to_q2) >= 0 ? n : Eigen::Vector3d(-n)) +
+                             (n2.dot(q_to_q2) >= 0 ? n2 : Eigen::Vector3d(-n2)))
+                                .normalized();
+  pair.y = y;
+  pair.width = q_to_q2.dot(y);
+  pair.antipodal_deg =
+      std::acos(std::min(std::min(std::abs(n.dot(y)), std::abs(n2.dot(y))), 1.0)) * kDegPerRad;
+  if (pair.width > g_.max_opening_m - 2 * options_.contact_margin_m) {
+    plan_.too_wide += first_pass;
+    return;
+  }
+  if (pair.antipodal_deg > options_.max_antipodal_deg) {
+    plan_.not_antipodal += first_pass;
+    return;
+  }
+  // Two points of one face side by side (a target line along a thin wall) have parallel
+  // normals but are no pair across the object: closing along y, the fingers straddle the face
+  // between them, which is a wall pinch (or nothing, when wall pinches are off).
+  const double segment_deg =
+      std::acos(std::min(pair.width / std::max(q_to_q2.norm(), 1e-12), 1.0)) * kDegPerRad;
+  if (!pair.wall_pinch &&
+      (pair.width < options_.min_width_m || segment_deg > options_.max_antipodal_deg)) {
+    if (options_.wall_thickness_m <= 0) {
+      plan_.not_antipodal += first_pass;
+      return;
+    }
+    pair.wall_pinch = true;
+    // The fingers meet the face at the pair's midpoint, not along the segment between the two
+    // points: the contacts (and the target distance) are there.
+    const Eigen::Vector3d mid = 0.5 * (pair.q + pair.q2);
+    pair.q = mid - 0.5 * pair.width * y;
+    pair.q2 = mid + 0.5 * pair.width * y;
+  }
+  pair.c = 0.5 * (pair.q + pair.q2);
+  pair.target_distance = DistanceToSegment(target_W_, pair.q, pair.q2);
+  // Bound: no pose of this pair costs less than its most downward approach perpendicular to
+  // y (asin(|y_z|) from vertical); once kKept candidates cost less, skip the pair.
+  if (Bounded(pair.Cost(options_, std::asin(std::min(std::abs(y.z()), 1.0)) * kDegPerRad))) {
+    ++plan_.bounded;
+    return;
+  }
+  // The pre-shape: open just wide enough for the part and the clearance on each side.
+  pair.opening = options_.pre_grasp_clearance_m > 0
+                     ? std::min(g_.max_opening_m, pair.width + 2 * options_.pre_grasp_clearance_m)
+                     : g_.max_opening_m;
+  // 3. Approaches perpendicular to y; theta = 0 is the most downward one.
+  Eigen::Vector3d e1 = -Eigen::Vector3d::UnitZ() + y * y.z();  // -z_W minus its y component
+  if (e1.norm() < 1e-3) e1 = y.unitOrthogonal();
+  e1.normalize();
+  const Eigen::Vector3d e2 = y.cross(e1);
+  for (int k = 0; k < options_.approach_samples; ++k) {
+    const double theta = 2 * M_PI * k / options_.approach_samples;
+    const Eigen::Vector3d z = std::cos(theta) * e1 + std::sin(theta) * e2;
+    const double from_vertical_deg = std::acos(std::clamp(-z.z(), -1.0, 1.0)) * kDegPerRad;
+    if (from_vertical_deg > options_.max_approach_from_vertical_deg + 1e-9) continue;
+    const double cost = pair.Cost(options_, from_vertical_deg);
+    if (Bounded(cost)) {
+      ++plan_.bounded;
+      continue;
+    }
+    ++plan_.candidates;
+    Eigen::Matrix3d R_WG;
+    R_WG.col(0) = y.cross(z);
+    R_WG.col(1) = y;
+    R_WG.col(2) = z;
+    // G's origin (the fingertips) goes contact_depth beyond the contacts, so that they meet
+    // the pads.
+    const Eigen::Vector3d origin = pair.c + contact_depth * z;
+    Eigen::Vector3d blocking_G = Eigen::Vector3d::Zero();
+    double pad_normal_deg = 0;
+    int pad_rays = 0;
+    if (const char* reason =
+            CheckPose(pair, R_WG, origin, &blocking_G, &pad_normal_deg, &pad_rays)) {
+      Reject(reason, pair, cost, contact_depth, from_vertical_deg, blocking_G);
+      continue;
+    }
+    // 5. Score.
+    GraspCandidate candidate;
+    candidate.X_WG.linear() = R_WG;
+    candidate.X_WG.translation() = origin;
+    candidate.contact_a_W = pair.q;
+    candidate.contact_b_W = pair.q2;
+    candidate.width_m = pair.width;
+    candidate.opening_m = pair.opening;
+    candidate.antipodal_deg = pair.antipodal_deg;
+    candidate.target_distance_m = pair.target_distance;
+    candidate.approach_from_vertical_deg = from_vertical_deg;
+    candidate.wall_pinch = pair.wall_pinch;
+    candidate.pad_normal_deg = pad_normal_deg;
+    candidate.pad_rays = pad_rays;
+    candidate.cost = cost;
+    feasible_.push_back(candidate);
+    kept_costs_.push(candidate.cost);
+    if (static_cast<int>(kept_costs_.size()) > kKept) kept_costs_.pop();
+  }
+}
+
+const char* CandidateSearch::CheckPose(const PairGeometry& pair, const Eigen::Matrix3d& R_WG,
+                                       const Eigen::Vector3d& origin, Eigen::Vector3d* blocking_G,
+                                       double* pad_normal_deg, int* pad_rays) {
+  const double m = options_.collision_margin_m;
+  const double half_opening = pair.opening / 2;
+  const std::vector<BoxG> swept = GripperBoxes(g_, pair.opening, options_.approach_distance_m);
+  // 4. Table, then the cloud.
+  for (const BoxG& box : swept) {
+    if (MinWorldZ(box, R_WG, origin) < options_.table_height_m + options_.table_clearance_m) {
+      ++plan_.table_collisions;
+      return "table";
+    }
+  }
+  const Eigen::Matrix3d R_GW = R_WG.transpose();
+  const double closing_free = pair.width / 2 + options_.contact_margin_m;
+  // 4b. Pad support: how far along z_G the seen face at the seed contact (y = -width/2)
+  // spans inside the pad, within the pad's width.
+  double support_lo = 0, support_hi = -g_.pad_length_m;
+  for (const Eigen::Vector3d& p_W : cloud_.obstacles) {
+    const Eigen::Vector3d p_G = R_GW * (p_W - origin);
+    // Cheap reject: beyond the fingertips or outside the gripper's extent.
+    if (p_G.z() > m) continue;
+    if (p_G.z() <= 0 && p_G.z() >= -g_.pad_length_m &&
+        std::abs(p_G.x()) <= g_.finger_width_m / 2 &&
+        std::abs(p_G.y() + pair.width / 2) <= options_.contact_margin_m) {
+      support_lo = std::min(support_lo, p_G.z());
+      support_hi = std::max(support_hi, p_G.z());
+    }
+    for (size_t b = 0; b < swept.size(); ++b) {
+      if (swept[b].Contains(p_G, m)) {
+        ++plan_.cloud_collisions;
+        *blocking_G = p_G;
+        return b + 1 < swept.size() ? "cloud: finger" : "cloud: palm";
       }
     }
+    if (std::abs(p_G.x()) <= g_.finger_width_m / 2 + m && std::abs(p_G.y()) > closing_free &&
+        std::abs(p_G.y()) < half_opening && p_G.z() >= -g_.finger_length_m - m) {
+      ++plan_.cloud_collisions;  // in the closing sweep, outside the contacts
+      *blocking_G = p_G;
+      return "cloud: closing sweep";
+    }
   }
-  // Pairs nearest the target first, so that the bound in add_candidates skips most of the rest.
+  if (support_hi - support_lo < options_.min_pad_support_m) {
+    ++plan_.unsupported;
+    return "unsupported";
+  }
+  // 4c. The fingers' final volumes (their centre planes) and closing paths, seen free?
+  if (!free_space_views_.empty()) {
+    const double step = options_.free_space_step_m;
+    int samples = 0, unobserved = 0;
+    for (double side : {-1.0, 1.0}) {
+      for (double yy = closing_free + step; yy <= half_opening + g_.finger_thickness_m + 1e-9;
+           yy += step) {
+        for (double zz = -g_.finger_length_m; zz < 0; zz += step) {
+          ++samples;
+          unobserved += !SeenFree(origin + R_WG * Eigen::Vector3d(0, side * yy, zz));
+        }
+      }
+    }
+    if (unobserved > options_.max_unobserved_fraction * samples) {
+      ++plan_.unobserved;
+      return "unobserved";
+    }
+  }
+  // 4d. The pads' contact patches on the cloud.
+  if (options_.max_pad_normal_deg < 90) {
+    *pad_rays = std::numeric_limits<int>::max();
+    bool slips = false;
+    // The points that can reach either pad: within the ball around the pads' region
+    // (|x| <= w/2 + r, -pad_length - r <= z <= r, |y| <= half the opening, in G).
+    const Eigen::Vector3d pads_centre = origin - 0.5 * g_.pad_length_m * R_WG.col(2);
+    const double pads_radius =
+        std::sqrt(std::pow(g_.finger_width_m / 2 + options_.pad_ray_radius_m, 2) +
+                  std::pow(g_.pad_length_m / 2 + options_.pad_ray_radius_m, 2) +
+                  half_opening * half_opening) +
+        1e-4;
+    cloud_.tree.radiusSearch(pcl::PointXYZ(pads_centre.x(), pads_centre.y(), pads_centre.z()),
+                             pads_radius, pad_points_, pad_squared_distances_);
+    std::sort(pad_points_.begin(), pad_points_.end());
+    for (double side : {1.0, -1.0}) {
+      const PadContact pad = ClosePad(cloud_.points, cloud_.unit_normals, pad_points_, R_GW,
+                                      origin, side, half_opening, g_, options_);
+      if (!pad.touched || pad.normal_deg > options_.max_pad_normal_deg) slips = true;
+      *pad_normal_deg = std::max(*pad_normal_deg, pad.normal_deg);
+      *pad_rays = std::min(*pad_rays, pad.rays);
+    }
+    if (slips) {
+      ++plan_.pad_slips;
+      return "pad slip";
+    }
+  }
+  return nullptr;
+}
+
+bool CandidateSearch::SeenFree(const Eigen::Vector3d& p_W) const {
+  for (const FreeSpaceView& view : free_space_views_) {
+    const Eigen::Vector3d p_C = view.X_CW * p_W;
+    if (p_C.z() < 0.05) continue;
+    const Eigen::Vector2d uv = views_->camera.Project(p_C);
+    if (!uv.allFinite() || !views_->camera.Contains(uv)) continue;
+    const uint16_t d = view.depth_mm.at<uint16_t>(
+        std::clamp(static_cast<int>(std::lround(uv.y())), 0, view.depth_mm.rows - 1),
+        std::clamp(static_cast<int>(std::lround(uv.x())), 0, view.depth_mm.cols - 1));
+    if (d > 0 && p_C.z() < d * 1e-3 - options_.free_space_margin_m) return true;
+  }
+  return false;
+}
+
+void CandidateSearch::Reject(const char* reason, const PairGeometry& pair, double cost,
+                             double contact_depth, double from_vertical_deg,
+                             const Eigen::Vector3d& blocking_G) {
+  RejectedPose pose{reason,        cost,          pair.target_distance, pair.width,
+                    contact_depth, from_vertical_deg, pair.wall_pinch, blocking_G};
+  std::vector<RejectedPose>& kept = plan_.nearest_rejected;
+  auto at = std::upper_bound(kept.begin(), kept.end(), cost,
+                             [](double c, const RejectedPose& r) { return c < r.cost; });
+  if (at - kept.begin() < kKeptRejected) kept.insert(at, std::move(pose));
+  if (static_cast<int>(kept.size()) > kKeptRejected) kept.pop_back();
+}
+
+}  // namespace
+
+absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
+                                    const Eigen::Vector3d& target_W,
+                                    const GraspPlannerOptions& options, const DepthViews* views) {
+  if (!target_W.allFinite()) return absl::InvalidArgumentError("target point is not finite");
+  if (absl::Status status = CheckOptions(options); !status.ok()) return status;
+  std::vector<FreeSpaceView> free_space_views;
+  if (views != nullptr && options.max_unobserved_fraction < 1) {
+    for (const robot::RgbdFrame& frame : views->frames) {
+      if (frame.depth_mm.type() != CV_16UC1 || frame.depth_mm.cols != views->camera.width() ||
+          frame.depth_mm.rows != views->camera.height()) {
+        return absl::InvalidArgumentError(absl::StrFormat(
+            "a view's depth image is not CV_16UC1 of the camera's %dx%d",
+            views->camera.width(), views->camera.height()));
+      }
+      free_space_views.push_back({frame.X_WC.inverse(), frame.depth_mm});
+    }
+  }
+  // 1. Object points (table removed) near the target, 1a, normals; 2. seeds and contact pairs.
+  PlannerCloud cloud;
+  DON_RETURN_IF_ERROR(PrepareCloud(cloud_W, target_W, options, &cloud));
+  DON_ASSIGN_OR_RETURN(const std::vector<int> seeds, SampleSeeds(cloud, target_W, options));
+  GraspPlan plan;
+  plan.approach_distance_m = options.approach_distance_m;
+  std::vector<ContactPair> pairs;
+  AddPointSeedPairs(cloud, seeds, options, &plan, &pairs);
+  AddTargetLinePairs(cloud, seeds, target_W, options, &plan, &pairs);
+  // Pairs nearest the target first, so that the bound in AddPair skips most of the rest.
   {
     std::vector<std::pair<double, size_t>> order(pairs.size());
     for (size_t i = 0; i < pairs.size(); ++i) {
@@ -791,16 +868,18 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
     for (const auto& [distance, i] : order) sorted.push_back(pairs[i]);
     pairs = std::move(sorted);
   }
-  // The contact depths in order; a shallower one only when nothing is feasible at the deeper.
+  // 3-5. The contact depths in order; a shallower one only when nothing is feasible at the
+  // deeper.
+  CandidateSearch search(cloud, target_W, options, views, std::move(free_space_views), &plan);
+  bool first_pass = true;
   for (double depth : options.contact_depths_m) {
-    contact_depth = depth;
     ++plan.contact_depths_tried;
-    for (const ContactPair& pair : pairs) {
-      add_candidates(pair.q, pair.n, pair.q2, pair.n2, pair.wall_pinch);
-    }
+    for (const ContactPair& pair : pairs) search.AddPair(pair, depth, first_pass);
     first_pass = false;
-    if (!feasible.empty()) break;
+    if (!search.feasible().empty()) break;
   }
+  std::vector<GraspCandidate>& feasible = search.feasible();
+  const GripperGeometry& g = options.gripper;
   if (feasible.empty()) {
     return absl::NotFoundError(absl::StrFormat(
         "no feasible grasp near the target (%.3f, %.3f, %.3f): %d seeds (%d without an "
@@ -817,7 +896,9 @@ absl::StatusOr<GraspPlan> PlanGrasp(const std::vector<Eigen::Vector3f>& cloud_W,
   std::stable_sort(
       feasible.begin(), feasible.end(),
       [](const GraspCandidate& a, const GraspCandidate& b) { return a.cost < b.cost; });
-  if (static_cast<int>(feasible.size()) > kKept) feasible.resize(kKept);
+  if (static_cast<int>(feasible.size()) > CandidateSearch::kKept) {
+    feasible.resize(CandidateSearch::kKept);
+  }
   plan.best = feasible.front();
   plan.X_WG = plan.best.X_WG;
   plan.X_WG_pregrasp = plan.X_WG;
