@@ -56,10 +56,6 @@ struct ModelFolder {
 
   /// kDefaultMatchThresholdFactor x the calibrated threshold; 0 without statistics.
   double DefaultMatchThreshold() const;
-  /// The calibrated threshold itself; 0 without statistics.
-  double CalibratedMatchThreshold() const {
-    return statistics ? statistics->match_threshold : 0.0;
-  }
 };
 
 /// Reads the folder `path` names: the folder itself or its weights file. NOT_FOUND when the

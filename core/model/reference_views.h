@@ -18,9 +18,10 @@
 // are in trajectory order, so they spread over the viewpoints). Each is described at the model's
 // width (model::DescribeAtModelWidth) and its descriptor interpolated at u_k; the reference is
 // the plain mean of those that agree with the clicked view: a view whose descriptor at u_k is
-// farther than max_distance_to_clicked from the clicked view's (the model's calibrated match
-// threshold, where the caller knows it) sees something else (a wrong depth, a thin wall's other
-// side, a deformation since), and is left out.
+// farther than max_distance_to_clicked from the clicked view's (the model's match threshold,
+// 1.5x its calibrated one, where the caller knows it: it would not be accepted as a match of the
+// clicked point) sees something else (a wrong depth, a thin wall's other side, a deformation
+// since), and is left out.
 // A click on a depth edge (the clicked view's depth within edge_radius_px of the pixel spans more
 // than max_edge_jump_m, or has holes) is not lifted: the pixel's depth may belong to the
 // background behind a silhouette (a keypoint on a shoe's collar rim lifted onto the table), and
