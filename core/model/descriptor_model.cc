@@ -88,29 +88,68 @@ absl::Status DescriptorModel::Save(const std::string& path) const {
   return SaveDescriptorNet(impl_->net, path);
 }
 
-absl::StatusOr<cv::Mat> DescriptorModel::Compute(const cv::Mat& rgb) const {
+absl::Status CheckRgbImage(const cv::Mat& rgb) {
   if (rgb.empty()) return absl::InvalidArgumentError("image is empty");
   if (rgb.type() != CV_8UC3 || rgb.dims != 2) {
     return absl::InvalidArgumentError(
         absl::StrCat("image has ", rgb.channels(), " channels of OpenCV depth ", rgb.depth(),
                      " (type ", rgb.type(), "), expected 8-bit RGB CV_8UC3 (type ", CV_8UC3, ")"));
   }
-  const cv::Mat input = rgb.isContinuous() ? rgb : rgb.clone();
-  const int height = input.rows;
-  const int width = input.cols;
+  return absl::OkStatus();
+}
+
+absl::StatusOr<cv::Mat> DescriptorModel::Compute(const cv::Mat& rgb) const {
+  absl::StatusOr<std::vector<cv::Mat>> described = ComputeBatch({rgb});
+  if (!described.ok()) return described.status();
+  return std::move(described->front());
+}
+
+absl::StatusOr<std::vector<cv::Mat>> DescriptorModel::ComputeBatch(
+    const std::vector<cv::Mat>& rgbs) const {
+  if (rgbs.empty()) return absl::InvalidArgumentError("no images to describe");
+  for (size_t i = 0; i < rgbs.size(); ++i) {
+    if (absl::Status valid = CheckRgbImage(rgbs[i]); !valid.ok()) {
+      if (rgbs.size() == 1) return valid;
+      return absl::InvalidArgumentError(absl::StrCat("images[", i, "]: ", valid.message()));
+    }
+    if (rgbs[i].size() != rgbs[0].size()) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "images[", i, "] is ", rgbs[i].cols, "x", rgbs[i].rows, " but images[0] is ",
+          rgbs[0].cols, "x", rgbs[0].rows, "; a batch holds images of one size"));
+    }
+  }
+  const int64_t count = static_cast<int64_t>(rgbs.size());
+  const int height = rgbs[0].rows;
+  const int width = rgbs[0].cols;
   const int dim = impl_->config.descriptor_dim;
-  cv::Mat descriptors(height, width, CV_32FC(dim));
+  std::vector<cv::Mat> descriptors;
   try {
     c10::InferenceMode inference;
-    const torch::Tensor pixels = torch::from_blob(const_cast<uint8_t*>(input.ptr<uint8_t>()),
-                                                  {1, height, width, 3}, torch::kUInt8)
-                                     .to(impl_->device);
-    const torch::Tensor output = impl_->net->forward(impl_->net->NormalizeImages(pixels));
-    torch::from_blob(descriptors.ptr<float>(), {height, width, dim}, torch::kFloat)
-        .copy_(output[0].permute({1, 2, 0}).to(torch::kCPU));
+    torch::Tensor pixels;
+    if (count == 1 && rgbs[0].isContinuous()) {
+      pixels = torch::from_blob(const_cast<uint8_t*>(rgbs[0].ptr<uint8_t>()),
+                                {1, height, width, 3}, torch::kUInt8);
+    } else {
+      pixels = torch::empty({count, height, width, 3}, torch::kUInt8);
+      for (int64_t i = 0; i < count; ++i) {
+        cv::Mat slot(height, width, CV_8UC3, pixels[i].data_ptr<uint8_t>());
+        rgbs[i].copyTo(slot);
+      }
+    }
+    const torch::Tensor output =
+        impl_->net->forward(impl_->net->NormalizeImages(pixels.to(impl_->device)))
+            .permute({0, 2, 3, 1})
+            .to(torch::kCPU);
+    for (int64_t i = 0; i < count; ++i) {
+      cv::Mat image(height, width, CV_32FC(dim));
+      torch::from_blob(image.ptr<float>(), {height, width, dim}, torch::kFloat).copy_(output[i]);
+      descriptors.push_back(std::move(image));
+    }
   } catch (const c10::Error& e) {
-    return absl::InternalError(absl::StrCat("descriptor network failed on a ", width, "x", height,
-                                            " image: ", e.what_without_backtrace()));
+    return absl::InternalError(absl::StrCat("descriptor network failed on ",
+                                            count == 1 ? "a " : absl::StrCat(count, " "), width,
+                                            "x", height, count == 1 ? " image: " : " images: ",
+                                            e.what_without_backtrace()));
   }
   return descriptors;
 }

@@ -14,6 +14,7 @@
 #include <memory>
 #include <opencv2/core.hpp>
 #include <string>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -25,6 +26,10 @@ namespace don::model {
 /// a malformed name, FAILED_PRECONDITION naming it when it is not there (e.g. "cuda" with a
 /// CPU-only LibTorch).
 absl::Status CheckDeviceAvailable(const std::string& device);
+
+/// OK for an image Compute takes (non-empty, 2-D, CV_8UC3); otherwise INVALID_ARGUMENT naming
+/// its channels and depth.
+absl::Status CheckRgbImage(const cv::Mat& rgb);
 
 class DescriptorModel {
  public:
@@ -54,6 +59,13 @@ class DescriptorModel {
   /// (the descriptors are float32 either way).
   /// INVALID_ARGUMENT for an empty image or another type than CV_8UC3.
   absl::StatusOr<cv::Mat> Compute(const cv::Mat& rgb) const;
+
+  /// The descriptor images of several images of one size, in one forward pass (a batch of
+  /// N): element i describes rgbs[i]. Each result equals Compute's of that image up to float
+  /// rounding (eval-mode BatchNorm makes every image independent of the others).
+  /// INVALID_ARGUMENT for an empty list, an image Compute would refuse (CheckRgbImage) or
+  /// images of different sizes.
+  absl::StatusOr<std::vector<cv::Mat>> ComputeBatch(const std::vector<cv::Mat>& rgbs) const;
 
   const ModelConfig& config() const;
   int descriptor_dim() const { return config().descriptor_dim; }

@@ -1,8 +1,10 @@
 #include "core/model/descriptor_model.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <string>
+#include <vector>
 
 #include "core/model/best_match.h"
 #include "gtest/gtest.h"
@@ -112,6 +114,48 @@ TEST(DescriptorModelTest, RejectsBadImagesNamingValues) {
   EXPECT_NE(gray.status().message().find("1 channels"), std::string::npos) << gray.status();
   auto floats = (*model)->Compute(cv::Mat::zeros(48, 64, CV_32FC3));
   EXPECT_EQ(floats.status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(DescriptorModelTest, ComputeBatchEqualsComputeOfEachImage) {
+  for (const Precision precision : {Precision::kFp32, Precision::kBf16}) {
+    ModelConfig config = TinyConfig();
+    config.precision = precision;
+    auto model = DescriptorModel::Create(config);
+    ASSERT_TRUE(model.ok()) << model.status();
+    // The third image is a view into a wider one (not continuous).
+    const cv::Mat wide = RandomImage(80, 48, 13);
+    const std::vector<cv::Mat> images = {RandomImage(64, 48, 11), RandomImage(64, 48, 12),
+                                         wide(cv::Rect(8, 0, 64, 48))};
+    ASSERT_FALSE(images[2].isContinuous());
+    const auto batch = (*model)->ComputeBatch(images);
+    ASSERT_TRUE(batch.ok()) << batch.status();
+    ASSERT_EQ(batch->size(), images.size());
+    for (size_t i = 0; i < images.size(); ++i) {
+      const cv::Mat alone = (*model)->Compute(images[i]).value();
+      ASSERT_EQ((*batch)[i].size(), alone.size());
+      ASSERT_EQ((*batch)[i].type(), alone.type());
+      const double scale = cv::norm(alone.reshape(1), cv::NORM_INF);
+      EXPECT_LE(MaxAbsDifference((*batch)[i], alone), 1e-4 * std::max(1.0, scale))
+          << "image " << i << " precision " << static_cast<int>(precision);
+    }
+    // Different images give different descriptors (the batch is not one image repeated).
+    EXPECT_GT(MaxAbsDifference((*batch)[0], (*batch)[1]), 1e-6);
+  }
+}
+
+TEST(DescriptorModelTest, ComputeBatchRejectsMixedSizesAndBadImages) {
+  auto model = DescriptorModel::Create(TinyConfig());
+  ASSERT_TRUE(model.ok());
+  EXPECT_EQ((*model)->ComputeBatch({}).status().code(), absl::StatusCode::kInvalidArgument);
+  const auto mixed = (*model)->ComputeBatch({RandomImage(64, 48, 1), RandomImage(32, 24, 2)});
+  ASSERT_EQ(mixed.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(mixed.status().message().find("images[1] is 32x24 but images[0] is 64x48"),
+            std::string::npos)
+      << mixed.status();
+  const auto gray = (*model)->ComputeBatch({RandomImage(64, 48, 1), cv::Mat::zeros(48, 64, CV_8UC1)});
+  ASSERT_EQ(gray.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(gray.status().message().find("images[1]: image has 1 channels"), std::string::npos)
+      << gray.status();
 }
 
 TEST(DescriptorModelTest, RejectsBadConfigsAndFiles) {
