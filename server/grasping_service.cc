@@ -554,6 +554,7 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
   }
   response->mutable_latency()->set_total_s(
       std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  if (options_.on_latency) options_.on_latency(response->latency());
   LogEvent("grasp_point",
            {{"reference", reference->name()},
             {"model", reference->model()},

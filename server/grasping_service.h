@@ -24,6 +24,7 @@
 // Thread-safe.
 
 #include <deque>
+#include <functional>
 #include <map>
 #include <mutex>
 #include <optional>
@@ -58,6 +59,8 @@ struct GraspingOptions {
   int remembered_results = 256;
   /// SetReference's upload cap (server/descriptor_service.h, CheckUploadedImagePixels).
   double max_image_pixels_factor = 4;
+  /// Called with the stage times of every GraspPoint that succeeds (metrics); may be empty.
+  std::function<void(const v1::GraspPointLatency&)> on_latency;
 };
 
 class GraspingServiceImpl final : public v1::GraspingService::Service {

@@ -9,6 +9,8 @@
 //              [--metrics_address=127.0.0.1:0] [--metrics_port_file=PATH]
 //              [--allow_insecure_remote[=true|false]] [--max_watch_streams=64]
 //              [--max_watch_streams_per_client=16] [--max_image_pixels_factor=4]
+//              [--descriptor_max_batch=8] [--descriptor_batch_delay_ms=2]
+//              [--descriptor_max_queue=64]
 //
 // --robot: the simulated robot in this process (sim, the default; --camera_scale applies to it)
 // or a remote robot behind a RobotBridge gRPC server (bridge:HOST:PORT; see
@@ -33,6 +35,10 @@
 // server and per client host (server/stream_limiter.h; RESOURCE_EXHAUSTED past them).
 // --max_image_pixels_factor caps uploaded images of the descriptor calls at that many times the
 // pixels of the model's training resolution (INVALID_ARGUMENT past it).
+// --descriptor_max_batch gathers up to that many concurrent descriptor inferences on one model
+// (images of one size) into one forward pass, waiting at most --descriptor_batch_delay_ms for a
+// batch to fill (1: no batching, one call at a time); --descriptor_max_queue calls may wait per
+// model, more are RESOURCE_EXHAUSTED (server/descriptor_batcher.h).
 // Exit codes: 0 after a clean shutdown, 2 for bad flags, 1 when the server cannot start.
 
 #include <signal.h>
@@ -64,7 +70,9 @@ constexpr char kUsage[] =
     "                  [--training_nice=N]\n"
     "                  [--metrics_address=HOST:PORT|''] [--metrics_port_file=PATH]\n"
     "                  [--allow_insecure_remote[=true|false]] [--max_watch_streams=N]\n"
-    "                  [--max_watch_streams_per_client=N] [--max_image_pixels_factor=X]\n";
+    "                  [--max_watch_streams_per_client=N] [--max_image_pixels_factor=X]\n"
+    "                  [--descriptor_max_batch=N] [--descriptor_batch_delay_ms=MS]\n"
+    "                  [--descriptor_max_queue=N]\n";
 
 int Fail(const std::string& message, int code) {
   std::fprintf(stderr, "don_server: %s\n%s", message.c_str(), code == 2 ? kUsage : "");
@@ -86,7 +94,9 @@ int main(int argc, char** argv) {
       {"sim_mount_error_deg", "0"},   {"sim_mount_seed", "1"},
       {"metrics_address", "127.0.0.1:0"}, {"metrics_port_file", ""},
       {"allow_insecure_remote", "false"}, {"max_watch_streams", "64"},
-      {"max_watch_streams_per_client", "16"}, {"max_image_pixels_factor", "4"}};
+      {"max_watch_streams_per_client", "16"}, {"max_image_pixels_factor", "4"},
+      {"descriptor_max_batch", "8"}, {"descriptor_batch_delay_ms", "2"},
+      {"descriptor_max_queue", "64"}};
   // Boolean flags: bare (--name) means true; --name=false, --name true|false as well.
   const std::set<std::string> booleans = {"allow_insecure_remote"};
   std::map<std::string, std::string> flags = defaults;
@@ -144,6 +154,24 @@ int main(int argc, char** argv) {
     return Fail(absl::StrCat("--max_image_pixels_factor=", flags["max_image_pixels_factor"],
                              ": give a number in (0, 1024]"),
                 2);
+  }
+  double batch_delay_ms = 0;
+  if (!absl::SimpleAtoi(flags["descriptor_max_batch"], &options.descriptor_batching.max_batch) ||
+      !absl::SimpleAtod(flags["descriptor_batch_delay_ms"], &batch_delay_ms) ||
+      !absl::SimpleAtoi(flags["descriptor_max_queue"], &options.descriptor_batching.max_queue) ||
+      !(batch_delay_ms >= 0 && batch_delay_ms <= 1000)) {
+    return Fail(absl::StrCat("--descriptor_max_batch=", flags["descriptor_max_batch"],
+                             " and --descriptor_max_queue=", flags["descriptor_max_queue"],
+                             " must be integers, --descriptor_batch_delay_ms=",
+                             flags["descriptor_batch_delay_ms"], " a number in [0, 1000]"),
+                2);
+  }
+  options.descriptor_batching.max_delay =
+      std::chrono::microseconds(static_cast<int64_t>(batch_delay_ms * 1000));
+  if (absl::Status batching =
+          don::server::ValidateDescriptorBatcherOptions(options.descriptor_batching);
+      !batching.ok()) {
+    return Fail(absl::StrCat("--", batching.message()), 2);
   }
   int max_message_mb = 0;
   if (!absl::SimpleAtod(flags["camera_scale"], &options.camera_scale)) {

@@ -31,6 +31,7 @@
 #include "prometheus/histogram.h"
 #include "prometheus/metric_family.h"
 #include "prometheus/registry.h"
+#include "proto/don/v1/grasping.pb.h"
 #include "server/job_queue.h"
 #include "server/listen_address.h"
 #include "server/model_registry.h"
@@ -104,6 +105,15 @@ class SourcesCollectable final : public prometheus::Collectable {
             GaugeSample(static_cast<double>(model_bytes), {{"model", MakeName("models", id)}}));
       }
       families.push_back(std::move(bytes));
+      prometheus::MetricFamily depth =
+          Family("don_descriptor_queue_depth",
+                 "Calls waiting for each resident model's descriptor network.",
+                 prometheus::MetricType::Gauge);
+      for (const auto& [id, waiting] : registry_->QueueDepths()) {
+        depth.metric.push_back(
+            GaugeSample(static_cast<double>(waiting), {{"model", MakeName("models", id)}}));
+      }
+      families.push_back(std::move(depth));
       const std::pair<const char*, int64_t> counters[] = {
           {"loads", stats.loads}, {"hits", stats.hits}, {"evictions", stats.evictions}};
       for (const auto& [what, value] : counters) {
@@ -298,6 +308,8 @@ struct ServerMetrics::Impl {
   prometheus::Family<prometheus::Gauge>* training_step = nullptr;
   prometheus::Family<prometheus::Gauge>* training_steps_per_second = nullptr;
   prometheus::Family<prometheus::Gauge>* training_loss = nullptr;
+  prometheus::Histogram* descriptor_batch_size = nullptr;
+  prometheus::Family<prometheus::Histogram>* grasp_stage = nullptr;
   std::mutex methods_mutex;
   std::set<std::string, std::less<>> methods;  // names with their own label (kMaxMethods)
   // Last: stops serving before the registry it reads goes.
@@ -329,6 +341,16 @@ absl::StatusOr<std::unique_ptr<ServerMetrics>> ServerMetrics::Create(const std::
                             .Name("don_training_loss")
                             .Help("Loss of the last reported step of each training job.")
                             .Register(*impl.registry);
+  impl.descriptor_batch_size =
+      &prometheus::BuildHistogram()
+           .Name("don_descriptor_batch_size")
+           .Help("Images per forward pass of the descriptor network (dynamic batching).")
+           .Register(*impl.registry)
+           .Add({}, prometheus::Histogram::BucketBoundaries{1, 2, 4, 8, 16, 32, 64});
+  impl.grasp_stage = &prometheus::BuildHistogram()
+                          .Name("don_grasp_stage_seconds")
+                          .Help("GraspPoint time by stage (successful calls), seconds.")
+                          .Register(*impl.registry);
   Impl* raw = &impl;
   DON_ASSIGN_OR_RETURN(impl.http, MetricsHttpServer::Start(address, [raw] {
                          std::vector<prometheus::MetricFamily> families = raw->registry->Collect();
@@ -354,6 +376,20 @@ ServerMetrics::MakeInterceptorFactory() {
   return std::make_unique<RpcInterceptorFactory>(this);
 }
 
+namespace {
+
+// 1 ms .. ~65 s in factors of 2: descriptor calls take tens of ms, GraspPoint seconds.
+const prometheus::Histogram::BucketBoundaries& SecondsBuckets() {
+  static const prometheus::Histogram::BucketBoundaries kBuckets = [] {
+    prometheus::Histogram::BucketBoundaries buckets;
+    for (double bound = 0.001; bound < 70; bound *= 2) buckets.push_back(bound);
+    return buckets;
+  }();
+  return kBuckets;
+}
+
+}  // namespace
+
 void ServerMetrics::RecordRpc(std::string_view method, grpc::StatusCode code, double seconds) {
   std::string label(method);
   {
@@ -368,13 +404,7 @@ void ServerMetrics::RecordRpc(std::string_view method, grpc::StatusCode code, do
   }
   const prometheus::Labels labels = {{"method", label}, {"code", GrpcCodeName(code)}};
   impl_->rpc_requests->Add(labels).Increment();
-  // 1 ms .. ~65 s in factors of 2: descriptor calls take tens of ms, GraspPoint seconds.
-  static const prometheus::Histogram::BucketBoundaries kBuckets = [] {
-    prometheus::Histogram::BucketBoundaries buckets;
-    for (double bound = 0.001; bound < 70; bound *= 2) buckets.push_back(bound);
-    return buckets;
-  }();
-  impl_->rpc_duration->Add(labels, kBuckets).Observe(seconds);
+  impl_->rpc_duration->Add(labels, SecondsBuckets()).Observe(seconds);
 }
 
 void ServerMetrics::RecordTrainingProgress(const std::string& job, int step,
@@ -383,6 +413,25 @@ void ServerMetrics::RecordTrainingProgress(const std::string& job, int step,
   impl_->training_step->Add(labels).Set(step);
   impl_->training_steps_per_second->Add(labels).Set(steps_per_second);
   impl_->training_loss->Add(labels).Set(loss);
+}
+
+void ServerMetrics::RecordDescriptorBatch(int batch_size) {
+  impl_->descriptor_batch_size->Observe(batch_size);
+}
+
+void ServerMetrics::RecordGraspLatency(const v1::GraspPointLatency& latency) {
+  const std::pair<const char*, double> stages[] = {
+      {"capture", latency.capture_s()},
+      {"inference", latency.inference_s()},
+      {"matching", latency.matching_s()},
+      {"triangulation", latency.triangulation_s()},
+      {"planning", latency.planning_s()},
+      {"execution", latency.execution_s()},
+      {"rescan", latency.rescan_s()},
+      {"total", latency.total_s()}};
+  for (const auto& [stage, seconds] : stages) {
+    impl_->grasp_stage->Add({{"stage", stage}}, SecondsBuckets()).Observe(seconds);
+  }
 }
 
 }  // namespace don::server

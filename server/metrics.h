@@ -17,6 +17,15 @@
 //   don_model_cache_resident_models              gauge  } read from the ModelRegistry at each
 //   don_model_cache_resident_bytes{model}        gauge  } scrape; loads/hits/evictions are
 //   don_model_cache_{loads,hits,evictions}_total counter} counters since the start
+//   don_descriptor_batch_size                    histogram: images per forward pass of the
+//                                                descriptor network (all models; 1 for every
+//                                                call with --descriptor_max_batch=1)
+//   don_descriptor_queue_depth{model}            gauge: calls waiting for each resident
+//                                                model's network, read at each scrape
+//   don_grasp_stage_seconds{stage}               histogram: each successful GraspPoint's time
+//                                                per stage (GraspPointLatency: capture,
+//                                                inference, matching, triangulation, planning,
+//                                                execution, rescan, total)
 // RPC metrics come from a gRPC server interceptor (MakeInterceptorFactory), so every service,
 // health and reflection included, is counted the same way, with the code actually sent.
 //
@@ -35,6 +44,11 @@ namespace don::server {
 
 class JobQueue;
 class ModelRegistry;
+}  // namespace don::server
+namespace don::v1 {
+class GraspPointLatency;
+}  // namespace don::v1
+namespace don::server {
 
 class ServerMetrics {
  public:
@@ -64,6 +78,12 @@ class ServerMetrics {
   /// The latest progress of training job `job` ("jobs/<id>").
   void RecordTrainingProgress(const std::string& job, int step, double steps_per_second,
                               double loss);
+
+  /// One forward pass of the descriptor network over `batch_size` images.
+  void RecordDescriptorBatch(int batch_size);
+
+  /// The stage times of one GraspPoint.
+  void RecordGraspLatency(const v1::GraspPointLatency& latency);
 
  private:
   struct Impl;

@@ -3,14 +3,15 @@
 #include <algorithm>
 
 #include "absl/strings/str_cat.h"
+#include "core/common/status_macros.h"
 #include "server/log.h"
 
 namespace don::server {
 namespace fs = std::filesystem;
 
 absl::StatusOr<cv::Mat> LoadedModel::Compute(const cv::Mat& rgb) const {
-  std::lock_guard<std::mutex> lock(mutex_);
-  return model_->Compute(rgb);
+  // batcher_ is set once, before the registry hands the model out.
+  return batcher_->Compute(rgb);
 }
 
 absl::StatusOr<std::shared_ptr<const LoadedModel>> ModelRegistry::Get(const std::string& id) {
@@ -62,7 +63,14 @@ absl::StatusOr<std::shared_ptr<const LoadedModel>> ModelRegistry::Get(const std:
       return absl::Status(loaded.status().code(),
                           absl::StrCat("models/", id, ": ", loaded.status().message()));
     }
+    const model::DescriptorModel* network = loaded->get();
+    absl::StatusOr<std::unique_ptr<DescriptorBatcher>> batcher = DescriptorBatcher::Create(
+        options_.batching,
+        [network](const std::vector<cv::Mat>& rgbs) { return network->ComputeBatch(rgbs); },
+        options_.on_batch);
+    DON_CHECK(batcher.ok());  // options are validated before the registry is built
     entry->model_ = std::move(*loaded);
+    entry->batcher_ = std::move(*batcher);
     entry->load_status_ = absl::OkStatus();
     std::error_code error;
     const auto bytes = fs::file_size(*path, error);
@@ -132,6 +140,15 @@ std::vector<std::pair<std::string, int64_t>> ModelRegistry::ResidentModels() con
   std::vector<std::pair<std::string, int64_t>> resident;
   for (const auto& [id, model] : models_) resident.emplace_back(id, model->bytes());
   return resident;
+}
+
+std::vector<std::pair<std::string, int>> ModelRegistry::QueueDepths() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::vector<std::pair<std::string, int>> depths;
+  for (const auto& [id, model] : models_) {
+    if (model->bytes() > 0) depths.emplace_back(id, model->queue_depth());
+  }
+  return depths;
 }
 
 }  // namespace don::server

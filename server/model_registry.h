@@ -10,9 +10,14 @@
 // keep it alive until they finish); the model just used always stays, even if alone it exceeds
 // the budget.
 //
+// Inference: each loaded model has a DescriptorBatcher (server/descriptor_batcher.h), which
+// gathers concurrent Compute calls on images of one size into one forward pass
+// (ModelRegistryOptions::batching; max_batch 1 runs the calls one at a time on their own
+// threads) and bounds the calls that wait (RESOURCE_EXHAUSTED past it). DescriptorModel is not
+// safe for concurrent Compute calls; the batcher runs one forward pass at a time per model.
+//
 // Thread-safe. The registry's own lock is held only for map updates, never while loading or
-// computing, so a slow load of one model does not block calls on another. DescriptorModel is not
-// safe for concurrent Compute calls, so each model serialises its own calls.
+// computing, so a slow load of one model does not block calls on another.
 
 #include <atomic>
 #include <cstdint>
@@ -29,6 +34,7 @@
 
 #include "absl/status/statusor.h"
 #include "core/model/descriptor_model.h"
+#include "server/descriptor_batcher.h"
 #include "opencv2/core.hpp"
 
 namespace don::server {
@@ -36,16 +42,20 @@ namespace don::server {
 /// One model of the registry.
 class LoadedModel {
  public:
-  /// The descriptor image of `rgb` (CV_8UC3, RGB): CV_32FC(D), same size. Thread-safe
-  /// (serialised per model).
+  /// The descriptor image of `rgb` (CV_8UC3, RGB): CV_32FC(D), same size, computed in a batch
+  /// with concurrent calls' images of its size. Thread-safe. DescriptorBatcher::Compute's
+  /// errors (RESOURCE_EXHAUSTED when the model's queue is full).
   absl::StatusOr<cv::Mat> Compute(const cv::Mat& rgb) const;
   const model::ModelConfig& config() const { return model_->config(); }
   int64_t bytes() const { return bytes_.load(); }
+  /// Calls waiting for the model's network now (DescriptorBatcher::queue_depth).
+  int queue_depth() const { return batcher_ ? batcher_->queue_depth() : 0; }
 
  private:
   friend class ModelRegistry;
-  mutable std::mutex mutex_;  // guards model_ (loading and Compute)
+  mutable std::mutex mutex_;  // guards loading (model_, batcher_, load_status_, attempted_)
   std::unique_ptr<model::DescriptorModel> model_;
+  std::unique_ptr<DescriptorBatcher> batcher_;  // after model_: stops before the model goes
   absl::Status load_status_ = absl::UnknownError("not loaded yet");
   bool attempted_ = false;
   std::atomic<int64_t> bytes_{0};  // read by the registry without mutex_
@@ -55,6 +65,10 @@ struct ModelRegistryOptions {
   int64_t budget_bytes = int64_t{2} << 30;
   int num_threads = 2;  ///< for DescriptorModel::Load (LibTorch's thread count is process-wide)
   std::string device = "cpu";  ///< for DescriptorModel::Load (model::ModelConfig::device)
+  /// Each model's batching (valid: ValidateDescriptorBatcherOptions).
+  DescriptorBatcherOptions batching;
+  /// Called after every forward pass of any model with its batch size (metrics); may be empty.
+  DescriptorBatcher::BatchObserver on_batch;
 };
 
 struct ModelRegistryStats {
@@ -89,6 +103,8 @@ class ModelRegistry {
   ModelRegistryStats stats() const;
   /// The ids of the models in memory and the estimated bytes of each.
   std::vector<std::pair<std::string, int64_t>> ResidentModels() const;
+  /// The ids of the models in memory and the calls waiting for each (LoadedModel::queue_depth).
+  std::vector<std::pair<std::string, int>> QueueDepths() const;
 
  private:
   void EvictForBudget(const std::string& keep);  // with mutex_ held

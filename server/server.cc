@@ -170,6 +170,7 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
                                                    options.max_image_pixels_factor,
                                                    "; it must be in (0, 1024]"));
   }
+  DON_RETURN_IF_ERROR(ValidateDescriptorBatcherOptions(options.descriptor_batching));
   // TLS files and the token are checked before anything is opened.
   DON_ASSIGN_OR_RETURN(const std::shared_ptr<grpc::ServerCredentials> credentials,
                        MakeServerCredentials(options.security));
@@ -301,6 +302,10 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   registry_options.budget_bytes = options.model_cache_bytes;
   registry_options.num_threads = options.torch_threads;
   registry_options.device = options.torch_device;
+  registry_options.batching = options.descriptor_batching;
+  if (ServerMetrics* metrics = state.metrics.get()) {
+    registry_options.on_batch = [metrics](int size) { metrics->RecordDescriptorBatch(size); };
+  }
   ModelStore* models = state.models.get();
   JobQueue* queue = state.queue.get();
   state.registry = std::make_unique<ModelRegistry>(
@@ -328,6 +333,11 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   GraspingOptions grasping_options;
   grasping_options.max_image_pixels_factor = options.max_image_pixels_factor;
   grasping_options.viewpoints.target_W = workspace_centre_W;
+  if (ServerMetrics* metrics = state.metrics.get()) {
+    grasping_options.on_latency = [metrics](const v1::GraspPointLatency& latency) {
+      metrics->RecordGraspLatency(latency);
+    };
+  }
   state.grasping_service = std::make_unique<GraspingServiceImpl>(
       grasping_options, state.registry.get(), state.models.get(), state.queue.get(),
       state.scenes.get(), state.references.get(), state.owner.get(), state.sim_robot);

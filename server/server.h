@@ -31,6 +31,7 @@
 #include "absl/status/statusor.h"
 #include "grpcpp/server.h"
 #include "server/auth.h"
+#include "server/descriptor_batcher.h"
 #include "server/stream_limiter.h"
 
 namespace don::robot {
@@ -83,6 +84,9 @@ struct ServerOptions {
   /// resolution (core/model/model_resolution.h, MaxInputPixels); more is INVALID_ARGUMENT,
   /// checked before the image is copied. In (0, 1024].
   double max_image_pixels_factor = 4;
+  /// Dynamic batching of each model's descriptor inference (server/descriptor_batcher.h):
+  /// max_batch (1: no batching, calls one at a time), max_delay and the bounded queue.
+  DescriptorBatcherOptions descriptor_batching;
 };
 
 class DonServer {

@@ -15,6 +15,7 @@
 #include <filesystem>
 #include <functional>
 #include <limits>
+#include <map>
 #include <thread>
 
 #include "Eigen/Core"
@@ -40,6 +41,7 @@
 #include "server/log.h"
 #include "server/proto_convert.h"
 #include "server/server.h"
+#include "tests/server/metrics_scrape.h"
 #include "tests/server/training_fixture.h"
 
 namespace don::server {
@@ -566,6 +568,52 @@ TEST_F(GraspingServerTest, GraspPointRunsThePipelineOnTheSimulatedRobot) {
         << rescanned.retry_detail();
     EXPECT_EQ(rescanned.latency().rescan_s() > 0, rescanned.rescans() > 0);
   }
+}
+
+TEST_F(GraspingServerTest, GraspPointStageTimesReachTheMetrics) {
+  const auto scrape = [] {
+    return testing::ParseExposition(
+        testing::Body(testing::HttpGet(server_->metrics_port(), "/metrics")));
+  };
+  const char* stages[] = {"capture",  "inference", "matching", "triangulation",
+                          "planning", "execution", "rescan",   "total"};
+  const std::vector<testing::Sample> before = scrape();
+  const v1::Reference reference = MakeReference("ref-stage-metrics");
+  v1::GraspPointRequest request;
+  request.set_reference(reference.name());
+  request.set_viewpoint_count(2);
+  request.set_match_threshold(1e9);
+  request.set_min_agreeing_views(1);
+  v1::GraspPointResponse response;
+  const grpc::Status status = GraspPoint(request, &response);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  const std::vector<testing::Sample> after = scrape();
+  const v1::GraspPointLatency& latency = response.latency();
+  const double seconds[] = {latency.capture_s(),  latency.inference_s(), latency.matching_s(),
+                            latency.triangulation_s(), latency.planning_s(),
+                            latency.execution_s(), latency.rescan_s(),   latency.total_s()};
+  EXPECT_GT(latency.capture_s(), 0);
+  EXPECT_GT(latency.inference_s(), 0);
+  for (int i = 0; i < 8; ++i) {
+    const std::map<std::string, std::string> stage = {{"stage", stages[i]}};
+    EXPECT_EQ(testing::Sum(after, "don_grasp_stage_seconds_count", stage) -
+                  testing::Sum(before, "don_grasp_stage_seconds_count", stage),
+              1)
+        << stages[i];
+    EXPECT_NEAR(testing::Sum(after, "don_grasp_stage_seconds_sum", stage) -
+                    testing::Sum(before, "don_grasp_stage_seconds_sum", stage),
+                seconds[i], 1e-6)
+        << stages[i];
+  }
+  // The views' descriptors went through the batcher: at least one image per view.
+  EXPECT_GE(testing::Sum(after, "don_descriptor_batch_size_sum") -
+                testing::Sum(before, "don_descriptor_batch_size_sum"),
+            2);
+  // A call that fails records no stage times.
+  request.set_reference("references/does-not-exist");
+  EXPECT_FALSE(GraspPoint(request, &response).ok());
+  EXPECT_EQ(testing::Sum(scrape(), "don_grasp_stage_seconds_count", {{"stage", "total"}}),
+            testing::Sum(after, "don_grasp_stage_seconds_count", {{"stage", "total"}}));
 }
 
 TEST_F(GraspingServerTest, GraspPointLooksCloserWhenAsked) {

@@ -4,9 +4,6 @@
 
 #include "server/metrics.h"
 
-#include <arpa/inet.h>
-#include <netinet/in.h>
-#include <sys/socket.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -27,6 +24,7 @@
 #include "proto/don/v1/training.grpc.pb.h"
 #include "server/log.h"
 #include "server/server.h"
+#include "tests/server/metrics_scrape.h"
 #include "tests/server/server_process.h"
 #include "tests/server/training_fixture.h"
 
@@ -34,96 +32,12 @@ namespace don::server {
 namespace {
 namespace fs = std::filesystem;
 using std::chrono::milliseconds;
-
-/// GET http://127.0.0.1:port/path; returns the whole response (status line, headers, body).
-std::string HttpGet(int port, const std::string& path) {
-  const int fd = socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in address{};
-  address.sin_family = AF_INET;
-  address.sin_port = htons(static_cast<uint16_t>(port));
-  address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  std::string response;
-  if (connect(fd, reinterpret_cast<sockaddr*>(&address), sizeof(address)) == 0) {
-    const std::string request = "GET " + path + " HTTP/1.1\r\nHost: localhost\r\n\r\n";
-    if (send(fd, request.data(), request.size(), 0) == static_cast<ssize_t>(request.size())) {
-      char buffer[4096];
-      ssize_t got = 0;
-      while ((got = recv(fd, buffer, sizeof(buffer), 0)) > 0) response.append(buffer, got);
-    }
-  }
-  close(fd);
-  return response;
-}
-
-std::string Body(const std::string& response) {
-  const size_t end = response.find("\r\n\r\n");
-  return end == std::string::npos ? "" : response.substr(end + 4);
-}
-
-/// One sample of the text exposition: name, labels, value.
-struct Sample {
-  std::string name;
-  std::map<std::string, std::string> labels;
-  double value = 0;
-};
-
-std::vector<Sample> ParseExposition(const std::string& text) {
-  std::vector<Sample> samples;
-  std::istringstream lines(text);
-  std::string line;
-  while (std::getline(lines, line)) {
-    if (line.empty() || line[0] == '#') continue;
-    Sample sample;
-    const size_t brace = line.find('{');
-    const size_t space = line.rfind(' ');
-    if (brace != std::string::npos && brace < space) {
-      sample.name = line.substr(0, brace);
-      const std::string labels = line.substr(brace + 1, line.rfind('}') - brace - 1);
-      size_t at = 0;
-      while (at < labels.size()) {  // name="value" pairs; our values hold no quotes
-        const size_t equals = labels.find('=', at);
-        const size_t close = labels.find('"', equals + 2);
-        sample.labels[labels.substr(at, equals - at)] =
-            labels.substr(equals + 2, close - equals - 2);
-        at = close + 2;  // past `",`
-      }
-    } else {
-      sample.name = line.substr(0, space);
-    }
-    sample.value = std::strtod(line.c_str() + space + 1, nullptr);
-    samples.push_back(std::move(sample));
-  }
-  return samples;
-}
-
-/// The value of the sample `name` whose labels include `labels`; NaN if there is none.
-double Value(const std::vector<Sample>& samples, const std::string& name,
-             const std::map<std::string, std::string>& labels = {}) {
-  for (const Sample& sample : samples) {
-    if (sample.name != name) continue;
-    bool match = true;
-    for (const auto& [key, value] : labels) {
-      const auto found = sample.labels.find(key);
-      match = match && found != sample.labels.end() && found->second == value;
-    }
-    if (match) return sample.value;
-  }
-  return std::nan("");
-}
-
-/// `promtool check metrics` on `text`: "" if it passes, its complaint otherwise, "skip" if
-/// promtool is not installed.
-std::string PromtoolCheck(const std::string& text, const fs::path& dir) {
-  if (std::system("command -v promtool > /dev/null 2>&1") != 0) return "skip";
-  const fs::path input = dir / "metrics.txt", output = dir / "promtool.txt";
-  std::ofstream(input) << text;
-  const int status = std::system(
-      ("promtool check metrics < " + input.string() + " > " + output.string() + " 2>&1").c_str());
-  std::ifstream in(output);
-  std::stringstream complaint;
-  complaint << in.rdbuf();
-  return status == 0 ? "" : "promtool: " + complaint.str();
-}
+using testing::Body;
+using testing::HttpGet;
+using testing::ParseExposition;
+using testing::PromtoolCheck;
+using testing::Sample;
+using testing::Value;
 
 class MetricsTest : public ::testing::Test {
  protected:
@@ -140,8 +54,9 @@ class MetricsTest : public ::testing::Test {
     fs::remove_all(data_dir_);
   }
 
-  void StartServer() {
+  void StartServer(const DescriptorBatcherOptions& batching = {}) {
     ServerOptions options;
+    options.descriptor_batching = batching;
     options.address = "127.0.0.1:0";
     options.data_dir = data_dir_;
     options.camera_scale = 0.25;
@@ -230,7 +145,10 @@ TEST_F(MetricsTest, RpcCountersMoveByTheCallsMadeByMethodAndCode) {
 TEST_F(MetricsTest, TrainingProgressJobCountsAndModelCacheAreVisible) {
   const std::vector<std::string> scenes = testing::ImportProcessedScenes(data_dir_, 2);
   ASSERT_EQ(scenes.size(), 2u);
-  StartServer();
+  DescriptorBatcherOptions batching;
+  batching.max_batch = 8;
+  batching.max_delay = milliseconds(300);  // the concurrent calls below arrive well within it
+  StartServer(batching);
   v1::Job job;
   {
     grpc::ClientContext context;
@@ -245,19 +163,37 @@ TEST_F(MetricsTest, TrainingProgressJobCountsAndModelCacheAreVisible) {
     ASSERT_TRUE(jobs_->GetJob(&context, request, &job).ok());
   }
   ASSERT_EQ(job.state(), v1::JOB_STATE_SUCCEEDED) << job.DebugString();
+  v1::ComputeDescriptorsRequest compute;
+  compute.set_model(job.training().model());
+  v1::Image* image = compute.mutable_image()->mutable_image();
+  image->set_width(64);
+  image->set_height(48);
+  image->set_encoding(v1::Image::ENCODING_RGB8);
+  image->set_data(std::string(64 * 48 * 3, static_cast<char>(120)));
   {
-    v1::ComputeDescriptorsRequest request;
-    request.set_model(job.training().model());
-    v1::Image* image = request.mutable_image()->mutable_image();
-    image->set_width(64);
-    image->set_height(48);
-    image->set_encoding(v1::Image::ENCODING_RGB8);
-    image->set_data(std::string(64 * 48 * 3, static_cast<char>(120)));
     v1::ComputeDescriptorsResponse response;
     grpc::ClientContext context;
-    const grpc::Status status = descriptors_->ComputeDescriptors(&context, request, &response);
+    const grpc::Status status = descriptors_->ComputeDescriptors(&context, compute, &response);
     ASSERT_TRUE(status.ok()) << status.error_message();
   }
+  // One call alone: one forward pass of one image.
+  const std::vector<Sample> alone = ParseExposition(Scrape());
+  EXPECT_EQ(Value(alone, "don_descriptor_batch_size_count"), 1);
+  EXPECT_EQ(Value(alone, "don_descriptor_batch_size_sum"), 1);
+  EXPECT_EQ(Value(alone, "don_descriptor_queue_depth", {{"model", job.training().model()}}), 0);
+
+  // Eight at once: eight more images, gathered into fewer forward passes.
+  std::vector<std::thread> clients;
+  std::vector<grpc::Status> statuses(8);
+  for (int i = 0; i < 8; ++i) {
+    clients.emplace_back([&, i] {
+      v1::ComputeDescriptorsResponse response;
+      grpc::ClientContext context;
+      statuses[i] = descriptors_->ComputeDescriptors(&context, compute, &response);
+    });
+  }
+  for (std::thread& client : clients) client.join();
+  for (const grpc::Status& status : statuses) EXPECT_TRUE(status.ok()) << status.error_message();
 
   const std::string text = Scrape();
   const std::vector<Sample> samples = ParseExposition(text);
@@ -273,7 +209,12 @@ TEST_F(MetricsTest, TrainingProgressJobCountsAndModelCacheAreVisible) {
             1000);
   EXPECT_EQ(Value(samples, "don_rpc_requests_total",
                   {{"method", "/don.v1.DescriptorService/ComputeDescriptors"}, {"code", "OK"}}),
-            1);
+            9);
+  EXPECT_EQ(Value(samples, "don_descriptor_batch_size_sum"), 9);
+  const double batches = Value(samples, "don_descriptor_batch_size_count");
+  EXPECT_GE(batches, 2);
+  EXPECT_LT(batches, 9) << "the eight concurrent calls were not batched";
+  EXPECT_EQ(Value(samples, "don_descriptor_batch_size_bucket", {{"le", "+Inf"}}), batches);
   EXPECT_EQ(Value(samples, "don_rpc_requests_total",
                   {{"method", "/don.v1.TrainingService/SubmitTraining"}, {"code", "OK"}}),
             1);

@@ -2,9 +2,12 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <thread>
+#include <vector>
 
 #include "gtest/gtest.h"
 #include "server/log.h"
@@ -135,6 +138,53 @@ TEST_F(ModelRegistryTest, ConcurrentFirstCallsLoadOnce) {
   for (auto& thread : threads) thread.join();
   EXPECT_EQ(ok.load(), 4);
   EXPECT_EQ(registry.stats().loads, 1);
+}
+
+TEST_F(ModelRegistryTest, BatchedInferenceEqualsOneAtATimeAndBatchesConcurrentCalls) {
+  std::mutex mutex;
+  std::vector<int> batches;
+  ModelRegistryOptions options;
+  options.batching.max_batch = 4;
+  options.batching.max_delay = std::chrono::milliseconds(200);  // the calls below fill it
+  options.on_batch = [&](int size) {
+    std::lock_guard<std::mutex> lock(mutex);
+    batches.push_back(size);
+  };
+  ModelRegistry registry(options, Locator());
+  auto model = registry.Get("d5");
+  ASSERT_TRUE(model.ok()) << model.status();
+  auto reference = model::DescriptorModel::Load((*root_ / "d5" / "model.pt").string(), 2);
+  ASSERT_TRUE(reference.ok()) << reference.status();
+  // Eight images of one size and two of another, from ten threads at once.
+  std::vector<cv::Mat> images;
+  for (int i = 0; i < 10; ++i) {
+    cv::Mat rgb(i < 8 ? 24 : 40, i < 8 ? 32 : 48, CV_8UC3);
+    cv::RNG(100 + i).fill(rgb, cv::RNG::UNIFORM, 0, 256);
+    images.push_back(rgb);
+  }
+  std::vector<absl::StatusOr<cv::Mat>> results(images.size(), absl::UnknownError("not run"));
+  std::vector<std::thread> threads;
+  for (size_t i = 0; i < images.size(); ++i) {
+    threads.emplace_back([&, i] { results[i] = (*model)->Compute(images[i]); });
+  }
+  for (std::thread& thread : threads) thread.join();
+  for (size_t i = 0; i < images.size(); ++i) {
+    ASSERT_TRUE(results[i].ok()) << results[i].status();
+    const cv::Mat alone = (*reference)->Compute(images[i]).value();
+    ASSERT_EQ(results[i]->size(), alone.size());
+    const double scale = std::max(1.0, cv::norm(alone.reshape(1), cv::NORM_INF));
+    EXPECT_LE(cv::norm(results[i]->reshape(1), alone.reshape(1), cv::NORM_INF), 1e-4 * scale)
+        << "image " << i;
+  }
+  std::lock_guard<std::mutex> lock(mutex);
+  int described = 0;
+  for (int size : batches) {
+    EXPECT_LE(size, 4);
+    described += size;
+  }
+  EXPECT_EQ(described, 10);
+  EXPECT_GT(*std::max_element(batches.begin(), batches.end()), 1) << "no call was batched";
+  EXPECT_EQ((*model)->queue_depth(), 0);
 }
 
 }  // namespace
