@@ -336,23 +336,26 @@ void Report(const char* phase, const PhaseResult& r) {
   std::fflush(stdout);
 }
 
-// Trains the tiny model the interactive calls use; returns its name.
-std::string TrainTinyModel(const ServerProcess& server, const std::vector<std::string>& scenes) {
-  std::printf("training the model for the interactive calls...\n");
-  std::fflush(stdout);
+// Submits a tiny training job of `steps` steps and waits until `done` holds for it.
+don::v1::Job Train(const ServerProcess& server, const std::vector<std::string>& scenes, int steps,
+                   const std::function<bool(const don::v1::Job&)>& done, double timeout_s) {
   auto channel = server.NewChannel();
   auto training = don::v1::TrainingService::NewStub(channel);
   auto jobs = don::v1::JobService::NewStub(channel);
   don::v1::Job job;
-  {
-    auto context = Call();
-    const grpc::Status status = training->SubmitTraining(
-        context.get(), don::server::testing::TinyTraining(scenes, 4), &job);
-    if (!status.ok()) Die("SubmitTraining: " + status.error_message());
-  }
-  job = WaitForJob(*jobs, job.name(),
-                   [](const don::v1::Job& j) { return j.state() >= don::v1::JOB_STATE_SUCCEEDED; },
-                   900);
+  auto context = Call();
+  const grpc::Status status = training->SubmitTraining(
+      context.get(), don::server::testing::TinyTraining(scenes, steps, steps), &job);
+  if (!status.ok()) Die("SubmitTraining: " + status.error_message());
+  return WaitForJob(*jobs, job.name(), done, timeout_s);
+}
+
+// Trains the tiny model the interactive calls use; returns its name.
+std::string TrainTinyModel(const ServerProcess& server, const std::vector<std::string>& scenes) {
+  std::printf("training the model for the interactive calls...\n");
+  std::fflush(stdout);
+  const don::v1::Job job = Train(server, scenes, 4,
+      [](const don::v1::Job& j) { return j.state() >= don::v1::JOB_STATE_SUCCEEDED; }, 900);
   if (job.state() != don::v1::JOB_STATE_SUCCEEDED) Die("training failed: " + job.DebugString());
   return job.training().model();
 }
@@ -367,22 +370,12 @@ void WarmUp(const ServerProcess& server, const Options& o, const std::string& mo
 // A training job that outlasts the window, running (at least one step done) on return.
 don::v1::Job StartBusyTraining(const ServerProcess& server,
                                const std::vector<std::string>& scenes) {
-  auto channel = server.NewChannel();
-  auto training = don::v1::TrainingService::NewStub(channel);
-  auto jobs = don::v1::JobService::NewStub(channel);
-  don::v1::Job job;
-  {
-    auto context = Call();
-    const grpc::Status status = training->SubmitTraining(
-        context.get(), don::server::testing::TinyTraining(scenes, 1000000, 1000000), &job);
-    if (!status.ok()) Die("SubmitTraining: " + status.error_message());
-  }
-  job = WaitForJob(*jobs, job.name(),
-                   [](const don::v1::Job& j) {
-                     return j.state() > don::v1::JOB_STATE_RUNNING ||
-                            j.training().progress().step() >= 1;
-                   },
-                   600);
+  const don::v1::Job job = Train(server, scenes, 1000000,
+                                 [](const don::v1::Job& j) {
+                                   return j.state() > don::v1::JOB_STATE_RUNNING ||
+                                          j.training().progress().step() >= 1;
+                                 },
+                                 600);
   if (job.state() != don::v1::JOB_STATE_RUNNING) {
     Die("the training job is not running: " + job.DebugString());
   }

@@ -79,17 +79,22 @@ inline std::vector<Sample> ParseExposition(const std::string& text) {
   return samples;
 }
 
+/// Whether `sample` is named `name` and its labels include `labels`.
+inline bool Matches(const Sample& sample, const std::string& name,
+                    const std::map<std::string, std::string>& labels) {
+  if (sample.name != name) return false;
+  for (const auto& [key, value] : labels) {
+    const auto found = sample.labels.find(key);
+    if (found == sample.labels.end() || found->second != value) return false;
+  }
+  return true;
+}
+
 /// The value of the sample `name` whose labels include `labels`; NaN if there is none.
 inline double Value(const std::vector<Sample>& samples, const std::string& name,
-             const std::map<std::string, std::string>& labels = {}) {
+                    const std::map<std::string, std::string>& labels = {}) {
   for (const Sample& sample : samples) {
-    if (sample.name != name) continue;
-    bool match = true;
-    for (const auto& [key, value] : labels) {
-      const auto found = sample.labels.find(key);
-      match = match && found != sample.labels.end() && found->second == value;
-    }
-    if (match) return sample.value;
+    if (Matches(sample, name, labels)) return sample.value;
   }
   return std::nan("");
 }
@@ -113,13 +118,7 @@ inline double Sum(const std::vector<Sample>& samples, const std::string& name,
                   const std::map<std::string, std::string>& labels = {}) {
   double sum = 0;
   for (const Sample& sample : samples) {
-    if (sample.name != name) continue;
-    bool match = true;
-    for (const auto& [key, value] : labels) {
-      const auto found = sample.labels.find(key);
-      match = match && found != sample.labels.end() && found->second == value;
-    }
-    if (match) sum += sample.value;
+    if (Matches(sample, name, labels)) sum += sample.value;
   }
   return sum;
 }

@@ -298,14 +298,37 @@ TEST_F(ServerProcessTest, HealthServiceServesEveryServiceAndSigtermExitsCleanly)
 }
 #endif
 
-TEST_F(ServerProcessTest, BadFlagsExitWithUsage) {
-  const std::string command = std::string(DON_SERVER_PATH) + " --bogus=1 2>&1";
+// Runs don_server with `flags` (for flags it exits on); its stdout and stderr, and its exit
+// status in `exit_status`.
+std::string RunServer(const std::string& flags, int* exit_status) {
+  const std::string command = std::string(DON_SERVER_PATH) + " " + flags + " 2>&1";
   FILE* pipe = popen(command.c_str(), "r");
   std::string output;
   char buffer[4096];
   while (size_t n = fread(buffer, 1, sizeof(buffer), pipe)) output.append(buffer, n);
-  EXPECT_EQ(WEXITSTATUS(pclose(pipe)), 2);
+  *exit_status = WEXITSTATUS(pclose(pipe));
+  return output;
+}
+
+TEST_F(ServerProcessTest, BadFlagsExitWithUsage) {
+  int exit_status = 0;
+  const std::string output = RunServer("--bogus=1", &exit_status);
+  EXPECT_EQ(exit_status, 2);
   EXPECT_NE(output.find("unknown flag --bogus"), std::string::npos) << output;
+}
+
+TEST_F(ServerProcessTest, BatchingFlagsOutOfRangeExitWithUsage) {
+  const std::pair<std::string, std::string> cases[] = {
+      {"--descriptor_max_batch=0", "descriptor_max_batch is 0; it must be in [1, 64]"},
+      {"--descriptor_max_batch=eight", "must be integers"},
+      {"--descriptor_batch_delay_ms=-1", "a number in [0, 1000]"},
+      {"--descriptor_max_queue=0", "descriptor_max_queue is 0; it must be in [1, 100000]"}};
+  for (const auto& [flag, words] : cases) {
+    int exit_status = 0;
+    const std::string output = RunServer("--data_dir=/nonexistent " + flag, &exit_status);
+    EXPECT_EQ(exit_status, 2) << flag;
+    EXPECT_NE(output.find(words), std::string::npos) << flag << ": " << output;
+  }
 }
 
 // --torch_device: a malformed name is a usage error; "cuda" without a GPU build stops at start
