@@ -212,7 +212,6 @@ absl::StatusOr<model::MultiViewReference> ReferenceDescriptor(
     DON_ASSIGN_OR_RETURN(const scene::SceneLog log, scene::SceneLog::Open(dir));
     model::ReferenceViewsOptions options;
     options.max_views = max_views;
-    options.max_distance_to_clicked = model.folder.DefaultMatchThreshold();
     return model::SceneReferenceDescriptor(
         log, frame.second, cv::Point(request.u(), request.v()),
         model::DescribeSceneFrames(log, model.Describe(), model.image_width()), options);

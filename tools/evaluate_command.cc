@@ -33,8 +33,7 @@ absl::StatusOr<eval::ModelUnderTest> ModelFromFolder(const fs::path& model_path,
                                                      const model::DescriptorModel* loaded) {
   DON_ASSIGN_OR_RETURN(const model::ModelFolder folder, model::ReadModelFolder(model_path));
   return eval::ModelUnderTest{model_path.parent_path().filename().string(), loaded,
-                              folder.image_width > 0 ? folder.image_width : 320,
-                              folder.DefaultMatchThreshold()};
+                              folder.image_width > 0 ? folder.image_width : 320};
 }
 absl::Status WriteJson(const std::string& json, const std::string& text) {
   if (json.empty()) return absl::OkStatus();

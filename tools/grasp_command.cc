@@ -154,7 +154,6 @@ absl::Status Grasp(const Flags& flags) {
   model::ReferenceViewsOptions reference_views;
   DON_ASSIGN_OR_RETURN(reference_views.max_views,
                        flags.Int("reference-views", reference_views.max_views, 1, 64));
-  reference_views.max_distance_to_clicked = folder.DefaultMatchThreshold();
   DON_ASSIGN_OR_RETURN(
       model::MultiViewReference averaged,
       model::SceneReferenceDescriptor(

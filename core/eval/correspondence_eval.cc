@@ -399,7 +399,6 @@ absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderT
         const Query& q = queries[k];
         std::vector<float> averaged;
         if (options.reference_views > 1) {
-          reference_options.max_distance_to_clicked = models[m].match_threshold;
           DON_ASSIGN_OR_RETURN(model::MultiViewReference reference,
                                model::SceneReferenceDescriptor(A.log, fa, q.a, describe_frame,
                                                                reference_options));

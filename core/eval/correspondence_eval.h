@@ -80,10 +80,6 @@ struct ModelUnderTest {
   std::string name;
   const model::DescriptorModel* model = nullptr;
   int image_width = 320;  ///< the resolution it runs at (height keeps the aspect ratio)
-  /// The model's match threshold (model::ModelFolder::DefaultMatchThreshold, 1.5x the
-  /// calibrated one); 0 when unknown. Multi-view references leave out views farther than this
-  /// from the clicked one, as SetReference does.
-  double match_threshold = 0;
 };
 
 /// One query of a descriptor network, given both descriptor images (CV_32FC(D)) computed at

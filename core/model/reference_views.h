@@ -17,11 +17,12 @@
 // clicked one always among them) are taken evenly spaced in their given order (a scan's frames
 // are in trajectory order, so they spread over the viewpoints). Each is described at the model's
 // width (model::DescribeAtModelWidth) and its descriptor interpolated at u_k; the reference is
-// the plain mean of those that agree with the clicked view: a view whose descriptor at u_k is
-// farther than max_distance_to_clicked from the clicked view's (the model's match threshold,
-// 1.5x its calibrated one, where the caller knows it: it would not be accepted as a match of the
-// clicked point) sees something else (a wrong depth, a thin wall's other side, a deformation
-// since), and is left out.
+// the plain mean. Optionally (max_distance_to_clicked > 0; off in SetReference, don grasp and
+// don evaluate) a view whose descriptor at u_k is farther than that from the clicked view's is
+// left out as seeing something else. Measured off: at the model's calibrated threshold or 1.5x
+// it, the toy train's cross-scene median went 2.68 -> 2.81 / 2.78 px, since dropping the views
+// that differ from the clicked one pulls the mean back toward the clicked view's own error
+// (docs/results.md, "Multi-view references").
 // A click on a depth edge (the clicked view's depth within edge_radius_px of the pixel spans more
 // than max_edge_jump_m, or has holes) is not lifted: the pixel's depth may belong to the
 // background behind a silhouette (a keypoint on a shoe's collar rim lifted onto the table), and
