@@ -31,23 +31,25 @@ std::vector<size_t> Spread(size_t n, size_t count) {
   return picks;
 }
 
-// FAILED_PRECONDITION when the depth within options.edge_radius_px of `pixel` has holes or
-// spans more than options.max_edge_jump_m.
-absl::Status CheckNotOnDepthEdge(const cv::Mat& depth_mm, cv::Point pixel,
-                                 const ReferenceViewsOptions& options) {
+// FAILED_PRECONDITION when some depth within options.edge_radius_px of `pixel` is nearer than
+// the pixel's own (non-zero) depth by more than options.max_edge_jump_m: the pixel is on the far
+// side of a silhouette. (On the near side, its depth is the surface the click is on.)
+absl::Status CheckNotBehindAnEdge(const cv::Mat& depth_mm, cv::Point pixel,
+                                  const ReferenceViewsOptions& options) {
   const int r = options.edge_radius_px;
-  int lo = std::numeric_limits<int>::max(), hi = 0;
+  const int own = depth_mm.at<uint16_t>(pixel);
+  int nearest = own;
   for (int y = std::max(0, pixel.y - r); y <= std::min(depth_mm.rows - 1, pixel.y + r); ++y) {
     for (int x = std::max(0, pixel.x - r); x <= std::min(depth_mm.cols - 1, pixel.x + r); ++x) {
       const int d = depth_mm.at<uint16_t>(y, x);
-      lo = std::min(lo, d);
-      hi = std::max(hi, d);
+      if (d > 0) nearest = std::min(nearest, d);
     }
   }
-  if (lo == 0 || (hi - lo) * 1e-3 > options.max_edge_jump_m) {
+  if ((own - nearest) * 1e-3 > options.max_edge_jump_m) {
     return absl::FailedPreconditionError(absl::StrFormat(
-        "the reference pixel (%d, %d) is on a depth edge (depth within %d px: %d..%d mm)",
-        pixel.x, pixel.y, r, lo, hi));
+        "the reference pixel (%d, %d) is behind a depth edge (its depth %d mm, %d mm within %d "
+        "px)",
+        pixel.x, pixel.y, own, nearest, r));
   }
   return absl::OkStatus();
 }
@@ -113,7 +115,7 @@ absl::StatusOr<MultiViewReference> MultiViewReferenceDescriptor(
     return absl::FailedPreconditionError(absl::StrFormat(
         "the reference view has no depth at pixel (%d, %d)", pixel.x, pixel.y));
   }
-  DON_RETURN_IF_ERROR(CheckNotOnDepthEdge(view.depth_mm, pixel, options));
+  DON_RETURN_IF_ERROR(CheckNotBehindAnEdge(view.depth_mm, pixel, options));
   MultiViewReference result;
   const Eigen::Vector2d uv_clicked(pixel.x, pixel.y);
   result.p_W = view.X_WC * view.camera.BackProject(uv_clicked, depth * 1e-3);

@@ -19,14 +19,14 @@
 // width (model::DescribeAtModelWidth) and its descriptor interpolated at u_k; the reference is
 // the plain mean. Optionally (max_distance_to_clicked > 0; off in SetReference, don grasp and
 // don evaluate) a view whose descriptor at u_k is farther than that from the clicked view's is
-// left out as seeing something else. Measured off: at the model's calibrated threshold or 1.5x
-// it, the toy train's cross-scene median went 2.68 -> 2.81 / 2.78 px, since dropping the views
-// that differ from the clicked one pulls the mean back toward the clicked view's own error
-// (docs/results.md, "Multi-view references").
-// A click on a depth edge (the clicked view's depth within edge_radius_px of the pixel spans more
-// than max_edge_jump_m, or has holes) is not lifted: the pixel's depth may belong to the
-// background behind a silhouette (a keypoint on a shoe's collar rim lifted onto the table), and
-// the clicked view alone is used (FAILED_PRECONDITION, see below).
+// left out as seeing something else. Off, since measured no better: at the model's calibrated
+// threshold the toy train's cross-scene median was 2.81 px against 2.78 without it, at 1.5x the
+// same (docs/results.md, "Multi-view references").
+// A click behind a depth edge (some depth within edge_radius_px of the pixel nearer than the
+// pixel's own by more than max_edge_jump_m) is not lifted: the pixel's depth is the background
+// behind a silhouette (a keypoint on a shoe's collar rim would be lifted onto the table), and
+// the clicked view alone is used (FAILED_PRECONDITION, see below). On the edge's near side the
+// pixel's depth is the surface clicked, and it is lifted.
 // Frames: W the scene's world, C the view's camera (OpenCV convention). Metres, pixels of the
 // full-resolution images. Thread-safe when `describe_view` is.
 
@@ -59,7 +59,7 @@ struct ReferenceViewsOptions {
   double occlusion_tolerance_m = 0.003;
   /// Projections nearer the border than this are not used (descriptors there see half a patch).
   int border_px = 8;
-  /// A depth edge at the click (see the header comment): the window's radius and largest span.
+  /// A click behind a depth edge (see the header comment): the window's radius and the jump.
   int edge_radius_px = 2;
   double max_edge_jump_m = 0.050;
   /// Views whose descriptor is farther than this from the clicked view's are not averaged;
@@ -104,7 +104,7 @@ using ViewDescriptorsFunction = std::function<absl::StatusOr<ScaledDescriptors>(
 /// to options.max_views views (see the header comment); `describe_view` gives their descriptor
 /// images. INVALID_ARGUMENT for a clicked index or pixel outside range, max_views < 1, or bad
 /// images; FAILED_PRECONDITION when the clicked view has no depth at the pixel or the pixel is
-/// on a depth edge (the caller may then fall back to model::ReferenceDescriptorAt). `describe_view`'s errors as they are.
+/// behind a depth edge (the caller may then fall back to model::ReferenceDescriptorAt). `describe_view`'s errors as they are.
 absl::StatusOr<MultiViewReference> MultiViewReferenceDescriptor(
     const std::vector<ReferenceView>& views, const ViewDescriptorsFunction& describe_view,
     int clicked, cv::Point pixel, const ReferenceViewsOptions& options);

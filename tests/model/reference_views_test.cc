@@ -147,7 +147,7 @@ TEST(ReferenceViewsTest, LeavesOutViewsThatDisagreeWithTheClickedOne) {
             absl::StatusCode::kInvalidArgument);
 }
 
-TEST(ReferenceViewsTest, AClickOnADepthEdgeIsNotLifted) {
+TEST(ReferenceViewsTest, AClickBehindADepthEdgeIsNotLifted) {
   PlaneViews plane(3);
   ReferenceViewsOptions options;
   options.border_px = 2;
@@ -160,10 +160,13 @@ TEST(ReferenceViewsTest, AClickOnADepthEdgeIsNotLifted) {
   const auto edge =
       MultiViewReferenceDescriptor(plane.views, plane.Describe(), 0, {32, 24}, options);
   EXPECT_EQ(edge.status().code(), absl::StatusCode::kFailedPrecondition);
-  EXPECT_NE(edge.status().message().find("depth edge"), std::string::npos) << edge.status();
-  // Farther from it than edge_radius_px, the click is lifted.
+  EXPECT_NE(edge.status().message().find("behind a depth edge"), std::string::npos)
+      << edge.status();
+  // Farther from it than edge_radius_px, or on its near side, the click is lifted.
   EXPECT_TRUE(
       MultiViewReferenceDescriptor(plane.views, plane.Describe(), 0, {29, 24}, options).ok());
+  EXPECT_TRUE(
+      MultiViewReferenceDescriptor(plane.views, plane.Describe(), 0, {33, 24}, options).ok());
   // A step of 2 cm (a part of the object) is within max_edge_jump_m.
   for (int v = 0; v < depth.rows; ++v) {
     for (int u = 33; u < depth.cols; ++u) depth.at<uint16_t>(v, u) += 80;
