@@ -4,11 +4,12 @@
 //
 //   don_robot_bridge [--address=127.0.0.1:50061] [--camera_scale=1] [--seed=1]
 //                    [--objects=NAME,NAME...] [--deformation=0] [--max_message_mb=64]
-//                    [--port_file=PATH]
+//                    [--port_file=PATH] [--allow_insecure_remote=false]
 //
 // The simulated world is built as don_server builds its sim backend (server/robot_backend.h),
 // plus --objects placed on the table at random (seeded by --seed) so the camera sees something.
-// Listens on loopback by default. SIGTERM or SIGINT stop it. --port_file writes the bound port
+// Listens on loopback by default; a non-loopback address needs --allow_insecure_remote=true (the
+// protocol has no token or TLS), and a port already in use is an error (no SO_REUSEPORT). SIGTERM or SIGINT stop it. --port_file writes the bound port
 // (useful with --address=127.0.0.1:0). Exit codes: 0 after SIGTERM/SIGINT, 2 for bad flags,
 // 1 when it cannot start.
 
@@ -24,6 +25,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_split.h"
 #include "grpcpp/grpcpp.h"
+#include "server/listen_address.h"
 #include "server/log.h"
 #include "server/robot_backend.h"
 #include "server/robot_bridge_service.h"
@@ -33,7 +35,7 @@ namespace {
 constexpr char kUsage[] =
     "usage: don_robot_bridge [--address=HOST:PORT] [--camera_scale=S] [--seed=N]\n"
     "                        [--objects=NAME,NAME...] [--deformation=D] [--max_message_mb=N]\n"
-    "                        [--port_file=PATH]\n";
+    "                        [--port_file=PATH] [--allow_insecure_remote=false]\n";
 
 int Fail(const std::string& message, int code) {
   std::fprintf(stderr, "don_robot_bridge: %s\n%s", message.c_str(), code == 2 ? kUsage : "");
@@ -46,7 +48,7 @@ int main(int argc, char** argv) {
   const std::map<std::string, std::string> defaults = {
       {"address", "127.0.0.1:50061"}, {"camera_scale", "1"},    {"seed", "1"},
       {"objects", ""},                {"deformation", "0"},     {"max_message_mb", "64"},
-      {"port_file", ""}};
+      {"port_file", ""},              {"allow_insecure_remote", "false"}};
   std::map<std::string, std::string> flags = defaults;
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];
@@ -68,6 +70,24 @@ int main(int argc, char** argv) {
     }
     if (defaults.count(arg) == 0) return Fail(absl::StrCat("unknown flag --", arg), 2);
     flags[arg] = value;
+  }
+
+  // The RobotBridge protocol has no token or TLS: a non-loopback address is refused unless the
+  // operator says the network is trusted. Parsed strictly (gRPC's parser would take a port of
+  // 99999 modulo 65536).
+  absl::StatusOr<don::server::ListenAddress> address =
+      don::server::ParseListenAddress(flags["address"], "--address");
+  if (!address.ok()) return Fail(std::string(address.status().message()), 2);
+  const std::string& insecure = flags["allow_insecure_remote"];
+  if (insecure != "true" && insecure != "false") {
+    return Fail("--allow_insecure_remote must be true or false", 2);
+  }
+  if (!address->loopback && insecure != "true") {
+    return Fail(absl::StrCat("--address=", flags["address"],
+                             " is not a loopback address and the bridge has no token or TLS: "
+                             "any host that reaches it can move the robot; pass "
+                             "--allow_insecure_remote=true on a trusted network"),
+                2);
   }
 
   don::server::SimRobotBackendOptions sim_options;
@@ -111,6 +131,8 @@ int main(int argc, char** argv) {
   grpc::ServerBuilder builder;
   int port = 0;
   builder.AddListeningPort(flags["address"], grpc::InsecureServerCredentials(), &port);
+  // A second bridge on the same port must fail, not share its connections.
+  builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
   builder.SetMaxReceiveMessageSize(max_message_mb << 20);
   builder.SetMaxSendMessageSize(max_message_mb << 20);
   builder.RegisterService(&service);

@@ -403,5 +403,43 @@ TEST_F(RobotBridgeProcessTest, TheBridgeRejectsBadFlagsWithUsage) {
   EXPECT_NE(Log("unknown.log").find("no_such_object"), std::string::npos) << Log("unknown.log");
 }
 
+// Strict flags: a malformed or non-loopback address is refused with exit code 2 and a message
+// naming it; a second bridge on a port in use fails instead of sharing it (no SO_REUSEPORT).
+TEST(RobotBridgeFlagsTest, AddressesAreCheckedAndAPortInUseIsAnError) {
+  const auto run = [](const std::string& args) {
+    const std::string command = std::string(DON_ROBOT_BRIDGE_PATH) + " " + args + " 2>&1";
+    std::string output;
+    FILE* pipe = popen(command.c_str(), "r");
+    char buffer[512];
+    while (pipe != nullptr && fgets(buffer, sizeof buffer, pipe) != nullptr) output += buffer;
+    const int status = pipe != nullptr ? pclose(pipe) : -1;
+    return std::make_pair(WIFEXITED(status) ? WEXITSTATUS(status) : -1, output);
+  };
+  for (const char* bad : {"--address=127.0.0.1:99999", "--address=127.0.0.1:+1",
+                          "--address=127.0.0.1"}) {
+    const auto [code, output] = run(bad);
+    EXPECT_EQ(code, 2) << bad << ": " << output;
+    EXPECT_NE(output.find("--address"), std::string::npos) << bad << ": " << output;
+  }
+  const auto [code, output] = run("--address=0.0.0.0:0");
+  EXPECT_EQ(code, 2) << output;
+  EXPECT_NE(output.find("--allow_insecure_remote=true"), std::string::npos) << output;
+  EXPECT_EQ(run("--address=127.0.0.1:0 --allow_insecure_remote=maybe").first, 2);
+
+  const fs::path dir = fs::temp_directory_path() / ("don_bridge_flags_" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  ChildProcess first({DON_ROBOT_BRIDGE_PATH, "--address=127.0.0.1:0",
+                      "--port_file=" + (dir / "port").string()},
+                     dir / "first.log", dir / "port");
+  const int port = first.port();
+  ASSERT_GT(port, 0);
+  const auto [second_code, second_output] =
+      run("--address=127.0.0.1:" + std::to_string(port));
+  EXPECT_EQ(second_code, 1) << second_output;
+  EXPECT_NE(second_output.find("cannot listen"), std::string::npos) << second_output;
+  EXPECT_EQ(first.Signal(SIGTERM), 0);
+  fs::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace don::server
