@@ -79,34 +79,48 @@ int Fail(const std::string& message, int code) {
   return code;
 }
 
-}  // namespace
+using Flags = std::map<std::string, std::string>;
 
-int main(int argc, char** argv) {
-  // Descriptor inference and training jobs reuse freed memory (core/common/allocator_policy.h).
-  don::common::UseCachingMallocPolicy();
-  // Flags: --name=value or --name value.
-  const std::map<std::string, std::string> defaults = {
-      {"address", "127.0.0.1:50051"}, {"data_dir", ""},         {"robot", "sim"},
-      {"camera_scale", "1"},          {"max_message_mb", "64"}, {"port_file", ""},
-      {"shutdown_grace_s", "2"},      {"training_jobs", "1"},   {"model_cache_mb", "2048"},
-      {"torch_threads", "2"},         {"torch_device", "cpu"},         {"tls_cert_file", ""},    {"tls_key_file", ""},
-      {"token_file", ""},             {"training_nice", "10"},  {"sim_mount_error_mm", "0"},
-      {"sim_mount_error_deg", "0"},   {"sim_mount_seed", "1"},
-      {"metrics_address", "127.0.0.1:0"}, {"metrics_port_file", ""},
-      {"allow_insecure_remote", "false"}, {"max_watch_streams", "64"},
-      {"max_watch_streams_per_client", "16"}, {"max_image_pixels_factor", "4"},
-      {"descriptor_max_batch", "8"}, {"descriptor_batch_delay_ms", "2"},
-      {"descriptor_max_queue", "64"}};
+// --name=value or --name value into `flags` (the defaults first); --help sets *help.
+absl::Status ParseFlags(int argc, char** argv, Flags& flags, bool* help) {
+  const std::map<std::string, std::string> defaults = {{"address", "127.0.0.1:50051"},
+                                                       {"data_dir", ""},
+                                                       {"robot", "sim"},
+                                                       {"camera_scale", "1"},
+                                                       {"max_message_mb", "64"},
+                                                       {"port_file", ""},
+                                                       {"shutdown_grace_s", "2"},
+                                                       {"training_jobs", "1"},
+                                                       {"model_cache_mb", "2048"},
+                                                       {"torch_threads", "2"},
+                                                       {"torch_device", "cpu"},
+                                                       {"tls_cert_file", ""},
+                                                       {"tls_key_file", ""},
+                                                       {"token_file", ""},
+                                                       {"training_nice", "10"},
+                                                       {"sim_mount_error_mm", "0"},
+                                                       {"sim_mount_error_deg", "0"},
+                                                       {"sim_mount_seed", "1"},
+                                                       {"metrics_address", "127.0.0.1:0"},
+                                                       {"metrics_port_file", ""},
+                                                       {"allow_insecure_remote", "false"},
+                                                       {"max_watch_streams", "64"},
+                                                       {"max_watch_streams_per_client", "16"},
+                                                       {"max_image_pixels_factor", "4"},
+                                                       {"descriptor_max_batch", "8"},
+                                                       {"descriptor_batch_delay_ms", "2"},
+                                                       {"descriptor_max_queue", "64"}};
   // Boolean flags: bare (--name) means true; --name=false, --name true|false as well.
   const std::set<std::string> booleans = {"allow_insecure_remote"};
-  std::map<std::string, std::string> flags = defaults;
+  flags = defaults;
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];
     if (arg == "--help" || arg == "-h") {
-      std::fputs(kUsage, stdout);
-      return 0;
+      *help = true;
+      return absl::OkStatus();
     }
-    if (arg.rfind("--", 0) != 0) return Fail(absl::StrCat("unexpected argument ", arg), 2);
+    if (arg.rfind("--", 0) != 0)
+      return absl::InvalidArgumentError(absl::StrCat("unexpected argument ", arg));
     arg = arg.substr(2);
     std::string value;
     const size_t equals = arg.find('=');
@@ -114,123 +128,162 @@ int main(int argc, char** argv) {
       value = arg.substr(equals + 1);
       arg = arg.substr(0, equals);
     } else if (booleans.count(arg) != 0) {
-      const bool next_is_value =
-          i + 1 < argc && (std::string(argv[i + 1]) == "true" || std::string(argv[i + 1]) == "false");
+      const bool next_is_value = i + 1 < argc && (std::string(argv[i + 1]) == "true" ||
+                                                  std::string(argv[i + 1]) == "false");
       value = next_is_value ? argv[++i] : "true";
     } else if (i + 1 < argc) {
       value = argv[++i];
     } else {
-      return Fail(absl::StrCat("--", arg, " needs a value"), 2);
+      return absl::InvalidArgumentError(absl::StrCat("--", arg, " needs a value"));
     }
-    if (defaults.count(arg) == 0) return Fail(absl::StrCat("unknown flag --", arg), 2);
+    if (defaults.count(arg) == 0)
+      return absl::InvalidArgumentError(absl::StrCat("unknown flag --", arg));
     flags[arg] = value;
   }
 
-  don::server::ServerOptions options;
-  options.address = flags["address"];
-  options.data_dir = flags["data_dir"];
-  options.robot = flags["robot"];
-  options.metrics_address = flags["metrics_address"];
+  return absl::OkStatus();
+}
+
+// The stream, upload and batching limits of `flags`.
+absl::Status LimitsFromFlags(Flags& flags, don::server::ServerOptions* options) {
+  options->address = flags["address"];
+  options->data_dir = flags["data_dir"];
+  options->robot = flags["robot"];
+  options->metrics_address = flags["metrics_address"];
   if (flags["allow_insecure_remote"] != "true" && flags["allow_insecure_remote"] != "false") {
-    return Fail(absl::StrCat("--allow_insecure_remote=", flags["allow_insecure_remote"],
-                             ": give true or false (or the bare flag for true)"),
-                2);
+    return absl::InvalidArgumentError(
+        absl::StrCat("--allow_insecure_remote=", flags["allow_insecure_remote"],
+                     ": give true or false (or the bare flag for true)"));
   }
-  options.allow_insecure_remote = flags["allow_insecure_remote"] == "true";
-  if (!absl::SimpleAtoi(flags["max_watch_streams"], &options.watch_streams.max_streams) ||
+  options->allow_insecure_remote = flags["allow_insecure_remote"] == "true";
+  if (!absl::SimpleAtoi(flags["max_watch_streams"], &options->watch_streams.max_streams) ||
       !absl::SimpleAtoi(flags["max_watch_streams_per_client"],
-                        &options.watch_streams.max_streams_per_client)) {
-    return Fail(absl::StrCat("--max_watch_streams=", flags["max_watch_streams"],
-                             " and --max_watch_streams_per_client=",
-                             flags["max_watch_streams_per_client"], " must be integers"),
-                2);
+                        &options->watch_streams.max_streams_per_client)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--max_watch_streams=", flags["max_watch_streams"], " and --max_watch_streams_per_client=",
+        flags["max_watch_streams_per_client"], " must be integers"));
   }
-  if (absl::Status limits = don::server::ValidateStreamLimits(options.watch_streams);
+  if (absl::Status limits = don::server::ValidateStreamLimits(options->watch_streams);
       !limits.ok()) {
-    return Fail(std::string(limits.message()), 2);
+    return absl::InvalidArgumentError(std::string(limits.message()));
   }
-  if (!absl::SimpleAtod(flags["max_image_pixels_factor"], &options.max_image_pixels_factor) ||
-      !(options.max_image_pixels_factor > 0 && options.max_image_pixels_factor <= 1024)) {
-    return Fail(absl::StrCat("--max_image_pixels_factor=", flags["max_image_pixels_factor"],
-                             ": give a number in (0, 1024]"),
-                2);
+  if (!absl::SimpleAtod(flags["max_image_pixels_factor"], &options->max_image_pixels_factor) ||
+      !(options->max_image_pixels_factor > 0 && options->max_image_pixels_factor <= 1024)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--max_image_pixels_factor=", flags["max_image_pixels_factor"],
+                     ": give a number in (0, 1024]"));
   }
   double batch_delay_ms = 0;
-  if (!absl::SimpleAtoi(flags["descriptor_max_batch"], &options.descriptor_batching.max_batch) ||
+  if (!absl::SimpleAtoi(flags["descriptor_max_batch"], &options->descriptor_batching.max_batch) ||
       !absl::SimpleAtod(flags["descriptor_batch_delay_ms"], &batch_delay_ms) ||
-      !absl::SimpleAtoi(flags["descriptor_max_queue"], &options.descriptor_batching.max_queue) ||
+      !absl::SimpleAtoi(flags["descriptor_max_queue"], &options->descriptor_batching.max_queue) ||
       !(batch_delay_ms >= 0 && batch_delay_ms <= 1000)) {
-    return Fail(absl::StrCat("--descriptor_max_batch=", flags["descriptor_max_batch"],
-                             " and --descriptor_max_queue=", flags["descriptor_max_queue"],
-                             " must be integers, --descriptor_batch_delay_ms=",
-                             flags["descriptor_batch_delay_ms"], " a number in [0, 1000]"),
-                2);
+    return absl::InvalidArgumentError(absl::StrCat(
+        "--descriptor_max_batch=", flags["descriptor_max_batch"],
+        " and --descriptor_max_queue=", flags["descriptor_max_queue"],
+        " must be integers, --descriptor_batch_delay_ms=", flags["descriptor_batch_delay_ms"],
+        " a number in [0, 1000]"));
   }
-  options.descriptor_batching.max_delay =
+  options->descriptor_batching.max_delay =
       std::chrono::microseconds(static_cast<int64_t>(batch_delay_ms * 1000));
   if (absl::Status batching =
-          don::server::ValidateDescriptorBatcherOptions(options.descriptor_batching);
+          don::server::ValidateDescriptorBatcherOptions(options->descriptor_batching);
       !batching.ok()) {
-    return Fail(absl::StrCat("--", batching.message()), 2);
+    return absl::InvalidArgumentError(absl::StrCat("--", batching.message()));
   }
+  return absl::OkStatus();
+}
+
+// The rest of the options; *grace_s: --shutdown_grace_s.
+absl::Status OptionsFromFlags(Flags& flags, don::server::ServerOptions* options, double* grace_s) {
   int max_message_mb = 0;
-  if (!absl::SimpleAtod(flags["camera_scale"], &options.camera_scale)) {
-    return Fail("--camera_scale must be a number in (0, 1]", 2);
+  if (!absl::SimpleAtod(flags["camera_scale"], &options->camera_scale)) {
+    return absl::InvalidArgumentError("--camera_scale must be a number in (0, 1]");
   }
   if (!absl::SimpleAtoi(flags["max_message_mb"], &max_message_mb) || max_message_mb < 4 ||
       max_message_mb > 1024) {
-    return Fail("--max_message_mb must be an integer in [4, 1024]", 2);
+    return absl::InvalidArgumentError("--max_message_mb must be an integer in [4, 1024]");
   }
-  options.max_message_bytes = max_message_mb << 20;
-  double grace_s = 0;
-  if (!absl::SimpleAtod(flags["shutdown_grace_s"], &grace_s) || !(grace_s >= 0 && grace_s <= 600)) {
-    return Fail("--shutdown_grace_s must be a number of seconds in [0, 600]", 2);
+  options->max_message_bytes = max_message_mb << 20;
+  if (!absl::SimpleAtod(flags["shutdown_grace_s"], grace_s) ||
+      !(*grace_s >= 0 && *grace_s <= 600)) {
+    return absl::InvalidArgumentError("--shutdown_grace_s must be a number of seconds in [0, 600]");
   }
-  if (!absl::SimpleAtoi(flags["training_jobs"], &options.training_jobs) ||
-      options.training_jobs < 1 || options.training_jobs > 64) {
-    return Fail("--training_jobs must be an integer in [1, 64]", 2);
+  if (!absl::SimpleAtoi(flags["training_jobs"], &options->training_jobs) ||
+      options->training_jobs < 1 || options->training_jobs > 64) {
+    return absl::InvalidArgumentError("--training_jobs must be an integer in [1, 64]");
   }
   int64_t model_cache_mb = 0;
   if (!absl::SimpleAtoi(flags["model_cache_mb"], &model_cache_mb) || model_cache_mb < 1 ||
       model_cache_mb > (int64_t{1} << 20)) {
-    return Fail("--model_cache_mb must be an integer in [1, 1048576]", 2);
+    return absl::InvalidArgumentError("--model_cache_mb must be an integer in [1, 1048576]");
   }
-  options.model_cache_bytes = model_cache_mb << 20;
-  if (!absl::SimpleAtoi(flags["torch_threads"], &options.torch_threads) ||
-      options.torch_threads < 1 || options.torch_threads > 256) {
-    return Fail("--torch_threads must be an integer in [1, 256]", 2);
+  options->model_cache_bytes = model_cache_mb << 20;
+  if (!absl::SimpleAtoi(flags["torch_threads"], &options->torch_threads) ||
+      options->torch_threads < 1 || options->torch_threads > 256) {
+    return absl::InvalidArgumentError("--torch_threads must be an integer in [1, 256]");
   }
-  options.torch_device = flags["torch_device"];
-  if (absl::Status device = don::model::ValidateDeviceName(options.torch_device); !device.ok()) {
-    return Fail(absl::StrCat("--torch_device: ", device.message()), 2);
+  options->torch_device = flags["torch_device"];
+  if (absl::Status device = don::model::ValidateDeviceName(options->torch_device); !device.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("--torch_device: ", device.message()));
   }
-  if (!absl::SimpleAtod(flags["sim_mount_error_mm"], &options.sim_mount_error_mm) ||
-      !(options.sim_mount_error_mm >= 0 && options.sim_mount_error_mm <= 100)) {
-    return Fail("--sim_mount_error_mm must be a number of millimetres in [0, 100]", 2);
+  if (!absl::SimpleAtod(flags["sim_mount_error_mm"], &options->sim_mount_error_mm) ||
+      !(options->sim_mount_error_mm >= 0 && options->sim_mount_error_mm <= 100)) {
+    return absl::InvalidArgumentError(
+        "--sim_mount_error_mm must be a number of millimetres in [0, 100]");
   }
-  if (!absl::SimpleAtod(flags["sim_mount_error_deg"], &options.sim_mount_error_deg) ||
-      !(options.sim_mount_error_deg >= 0 && options.sim_mount_error_deg <= 30)) {
-    return Fail("--sim_mount_error_deg must be a number of degrees in [0, 30]", 2);
+  if (!absl::SimpleAtod(flags["sim_mount_error_deg"], &options->sim_mount_error_deg) ||
+      !(options->sim_mount_error_deg >= 0 && options->sim_mount_error_deg <= 30)) {
+    return absl::InvalidArgumentError(
+        "--sim_mount_error_deg must be a number of degrees in [0, 30]");
   }
-  if (!absl::SimpleAtoi(flags["sim_mount_seed"], &options.sim_mount_seed)) {
-    return Fail("--sim_mount_seed must be a non-negative integer", 2);
+  if (!absl::SimpleAtoi(flags["sim_mount_seed"], &options->sim_mount_seed)) {
+    return absl::InvalidArgumentError("--sim_mount_seed must be a non-negative integer");
   }
-  if (!absl::SimpleAtoi(flags["training_nice"], &options.training_nice) ||
-      options.training_nice < 0 || options.training_nice > 19) {
-    return Fail("--training_nice must be an integer in [0, 19] (0: training at the priority "
-                "of interactive calls)", 2);
+  if (!absl::SimpleAtoi(flags["training_nice"], &options->training_nice) ||
+      options->training_nice < 0 || options->training_nice > 19) {
+    return absl::InvalidArgumentError(
+        "--training_nice must be an integer in [0, 19] (0: training at the priority "
+        "of interactive calls)");
   }
-  if (options.data_dir.empty()) return Fail("--data_dir is required", 2);
-  options.security.tls_cert_file = flags["tls_cert_file"];
-  options.security.tls_key_file = flags["tls_key_file"];
+  if (options->data_dir.empty()) return absl::InvalidArgumentError("--data_dir is required");
+  options->security.tls_cert_file = flags["tls_cert_file"];
+  options->security.tls_key_file = flags["tls_key_file"];
   if (!flags["token_file"].empty()) {
     absl::StatusOr<std::string> token = don::server::ReadTokenFile(flags["token_file"]);
-    if (!token.ok()) return Fail(absl::StrCat("--token_file: ", token.status().message()), 2);
-    options.security.token = *token;
+    if (!token.ok())
+      return absl::InvalidArgumentError(absl::StrCat("--token_file: ", token.status().message()));
+    options->security.token = *token;
   } else if (const char* token = std::getenv("DON_SERVER_TOKEN"); token != nullptr && *token) {
     const absl::Status valid = don::server::ValidateToken(token, "DON_SERVER_TOKEN");
-    if (!valid.ok()) return Fail(std::string(valid.message()), 2);
-    options.security.token = token;
+    if (!valid.ok()) return absl::InvalidArgumentError(std::string(valid.message()));
+    options->security.token = token;
+  }
+
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  // Descriptor inference and training jobs reuse freed memory (core/common/allocator_policy.h).
+  don::common::UseCachingMallocPolicy();
+  Flags flags;
+  bool help = false;
+  don::server::ServerOptions options;
+  double grace_s = 0;
+  if (absl::Status parsed = ParseFlags(argc, argv, flags, &help); !parsed.ok()) {
+    return Fail(std::string(parsed.message()), 2);
+  }
+  if (help) {
+    std::fputs(kUsage, stdout);
+    return 0;
+  }
+  if (absl::Status limits = LimitsFromFlags(flags, &options); !limits.ok()) {
+    return Fail(std::string(limits.message()), 2);
+  }
+  if (absl::Status parsed = OptionsFromFlags(flags, &options, &grace_s); !parsed.ok()) {
+    return Fail(std::string(parsed.message()), 2);
   }
 
   // Block the shutdown signals in every thread (the server's threads inherit the mask) and
