@@ -108,9 +108,9 @@ std::string KeypointEvalReport::Table() const {
     for (const std::string& keypoint : rows) {
       const MethodResult s = m.Summary(keypoint);
       if (s.errors_px.empty()) continue;
-      absl::StrAppendFormat(&out, "%-24s %-14s %6d %7.1f %7.1f %7.3f %7.3f %7.3f %8.1f\n",
-                            m.method, keypoint.empty() ? "ALL" : keypoint, s.errors_px.size(),
-                            s.Median(), s.Mean(), s.Pck(10), s.Pck(20), s.Pck(40),
+      absl::StrAppendFormat(&out, "%-24s %-14s %6d %7.1f %7.1f %7.3f %7.3f %7.3f %8.1f\n", m.method,
+                            keypoint.empty() ? "ALL" : keypoint, s.errors_px.size(), s.Median(),
+                            s.Mean(), s.Pck(10), s.Pck(20), s.Pck(40),
                             100.0 * m.OffTargetFraction(keypoint));
     }
   }
@@ -163,8 +163,8 @@ std::string KeypointEvalReport::Json() const {
 }
 
 std::string KeypointEvalReport::ResultLine() const {
-  std::string out = absl::StrFormat("RESULT category=%s pairs=%d queries=%d", category, pairs,
-                                    queries);
+  std::string out =
+      absl::StrFormat("RESULT category=%s pairs=%d queries=%d", category, pairs, queries);
   for (const auto& m : methods) {
     std::string key = m.method;
     std::replace(key.begin(), key.end(), ' ', '_');
@@ -178,11 +178,12 @@ std::string KeypointEvalReport::ResultLine() const {
   return out;
 }
 
-absl::StatusOr<KeypointEvalReport> EvaluateKeypoints(const std::vector<ModelUnderTest>& models,
-                                                     const std::vector<fs::path>& scene_dirs,
-                                                     const KeypointEvalOptions& options) {
-  if (scene_dirs.empty()) return absl::InvalidArgumentError("no evaluation scenes given");
-  DON_ASSIGN_OR_RETURN(sim::ObjectLibrary library, sim::ObjectLibrary::Create());
+namespace {
+
+// Each scene with its keypoints and the frames that have ground truth (FAILED_PRECONDITION for
+// a scene without any).
+absl::StatusOr<std::vector<OpenedScene>> OpenKeypointScenes(const std::vector<fs::path>& scene_dirs,
+                                                            const sim::ObjectLibrary& library) {
   std::vector<OpenedScene> scenes;
   for (const fs::path& dir : scene_dirs) {
     DON_ASSIGN_OR_RETURN(scene::SceneLog log, scene::SceneLog::Open(dir));
@@ -200,6 +201,18 @@ absl::StatusOr<KeypointEvalReport> EvaluateKeypoints(const std::vector<ModelUnde
     }
     scenes.push_back({std::move(log), std::move(keypoints), std::move(frames)});
   }
+  return scenes;
+}
+
+}  // namespace
+
+absl::StatusOr<KeypointEvalReport> EvaluateKeypoints(const std::vector<ModelUnderTest>& models,
+                                                     const std::vector<fs::path>& scene_dirs,
+                                                     const KeypointEvalOptions& options) {
+  if (scene_dirs.empty()) return absl::InvalidArgumentError("no evaluation scenes given");
+  DON_ASSIGN_OR_RETURN(sim::ObjectLibrary library, sim::ObjectLibrary::Create());
+  DON_ASSIGN_OR_RETURN(const std::vector<OpenedScene> scenes,
+                       OpenKeypointScenes(scene_dirs, library));
   KeypointEvalReport report;
   report.category = options.category;
   if (report.category.empty()) {
@@ -209,9 +222,11 @@ absl::StatusOr<KeypointEvalReport> EvaluateKeypoints(const std::vector<ModelUnde
     }
   }
   if (report.category.empty()) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "scene ", scene_dirs.front().string(), " shows no object with keypoints (objects with "
-        "keypoints: ", absl::StrJoin(sim::ObjectsWithKeypoints(), ", "), ")"));
+    return absl::InvalidArgumentError(absl::StrCat("scene ", scene_dirs.front().string(),
+                                                   " shows no object with keypoints (objects with "
+                                                   "keypoints: ",
+                                                   absl::StrJoin(sim::ObjectsWithKeypoints(), ", "),
+                                                   ")"));
   }
   // The class's instances in every scene.
   std::vector<Slot> slots;
@@ -224,8 +239,7 @@ absl::StatusOr<KeypointEvalReport> EvaluateKeypoints(const std::vector<ModelUnde
       instances.insert(k.object);
     }
   }
-  const std::set<std::string> targets(options.target_objects.begin(),
-                                       options.target_objects.end());
+  const std::set<std::string> targets(options.target_objects.begin(), options.target_objects.end());
   for (const std::string& target : targets) {
     if (!instances.count(target)) {
       return absl::InvalidArgumentError(absl::StrCat(
