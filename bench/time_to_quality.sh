@@ -10,7 +10,8 @@
 # preset at 1750..7000 steps against cpu-160x120, the previous default on whole 160x120 images,
 # at 1250..5000), PAIRS (default 100), REFERENCE_VIEWS (`don evaluate --reference-views`, default
 # 1: each query's own image; 8 averages it over its scene's views as SetReference does),
-# BUILD_DIR (default build). The scans are collected and processed into OUT_DIR/data once.
+# BUILD_DIR (default build), COLLECT_FLAGS (extra `don collect` flags, e.g. `--deformation 0`
+# for a rigid object). The scans are collected and processed into OUT_DIR/data once.
 # Minutes are each variant's own training seconds (from `don train`'s RESULT line), so run it on
 # a quiet machine.
 set -euo pipefail
@@ -20,13 +21,15 @@ SEED="${SEED:-11}"
 VARIANTS="${VARIANTS:-cpu-default:1750,3500,5250,7000:--preset cpu-default;cpu-160x120:1250,2500,3750,5000:--preset cpu-160x120}"
 PAIRS="${PAIRS:-100}"
 REFERENCE_VIEWS="${REFERENCE_VIEWS:-1}"
+read -ra collect_flags <<< "${COLLECT_FLAGS:-}"
 DON="${BUILD_DIR:-build}/don"
 HERE="$(cd "$(dirname "$0")" && pwd)"
 [ -x "$DON" ] || { echo "error: $DON is not built" >&2; exit 2; }
 mkdir -p "$OUT"
 D="$OUT/data"
 if [ ! -d "$D/scene_007" ]; then
-  "$DON" collect --out "$D" --objects "$OBJECT" --scenes 8 --seed "$SEED" > "$OUT/collect.log"
+  "$DON" collect --out "$D" --objects "$OBJECT" --scenes 8 --seed "$SEED" \
+    "${collect_flags[@]}" > "$OUT/collect.log"
   "$DON" process --scenes-root "$D" > "$OUT/process.log"
 fi
 TRAIN="$D/scene_000,$D/scene_001,$D/scene_002,$D/scene_003,$D/scene_004,$D/scene_005"
