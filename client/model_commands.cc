@@ -119,6 +119,15 @@ int LabelModel(Context& context, const ParsedArgs& args) {
                         "versions are 1, 2, ...; `donctl models list --model-name=NAME` lists them");
   }
   request.set_version(version);
+  if (args.Has("expected-version")) {
+    const int64_t expected = args.Int("expected-version");
+    if (expected < 0) {
+      return context.Fail(kExitUsage,
+                          absl::StrCat("--expected-version ", expected, " is not a version"),
+                          "0: the label must not exist yet; N >= 1: it points at version N");
+    }
+    request.set_expected_version(expected);
+  }
   auto stub = v1::ModelService::NewStub(context.channel());
   v1::Model m;
   auto call = context.NewCall();
@@ -185,7 +194,15 @@ std::vector<Command> ModelCommands() {
   label.min_positionals = label.max_positionals = 3;
   label.summary =
       "point LABEL (e.g. stable) of model NAME at VERSION, creating or moving it atomically";
-  label.field_flags = {{"model_name", "NAME"}, {"label", "LABEL"}, {"version", "VERSION"}};
+  label.flags = {
+      {"expected-version", FlagSpec::Kind::kInt, "N", "none",
+       "move the label only if it points at version N now (0: only create it); otherwise "
+       "exit with ABORTED and change nothing"},
+  };
+  label.field_flags = {{"model_name", "NAME"},
+                       {"label", "LABEL"},
+                       {"version", "VERSION"},
+                       {"expected_version", "--expected-version"}};
   label.run = LabelModel;
 
   Command unlabel;

@@ -1,6 +1,7 @@
 #include "server/model_service.h"
 
 #include "absl/strings/str_cat.h"
+#include "google/protobuf/util/json_util.h"
 #include "core/common/status_macros.h"
 #include "core/model/model_folder.h"
 #include "server/pagination.h"
@@ -9,6 +10,7 @@
 #include "server/model_names.h"
 #include "server/resource_names.h"
 #include "server/status_mapping.h"
+#include "proto/don/v1/training.pb.h"
 #include "server/training_runner.h"
 
 namespace don::server {
@@ -32,6 +34,26 @@ bool ReadMetrics(const fs::path& path, v1::ModelMetrics* metrics) {
   metrics->set_match_threshold(stats->match_threshold);
   metrics->set_samples(stats->samples);
   return true;
+}
+
+// The oldest training job, queued or running, whose model will register as `model_name`
+// (nullopt: none).
+absl::StatusOr<std::optional<JobRecord>> PendingTrainingOf(JobQueue& queue,
+                                                           const std::string& model_name) {
+  std::optional<JobRecord> oldest;
+  for (const JobState state : {JobState::kRunning, JobState::kQueued}) {
+    DON_ASSIGN_OR_RETURN(const std::vector<JobRecord> jobs,
+                         queue.List(state, 0, 1000, kTrainModelJobType));
+    for (const JobRecord& job : jobs) {  // newest first
+      v1::SubmitTrainingRequest request;
+      if (!google::protobuf::util::JsonStringToMessage(job.params, &request).ok() ||
+          request.model_name() != model_name) {
+        continue;
+      }
+      if (!oldest || job.sequence < oldest->sequence) oldest = job;
+    }
+  }
+  return oldest;
 }
 
 }  // namespace
@@ -87,6 +109,16 @@ absl::StatusOr<ModelRecord> ResolveServableModel(ModelStore& models, JobQueue& q
   }
   DON_ASSIGN_OR_RETURN(const bool known, models.HasModelName(model_name));
   if (!known) {
+    // A name whose first version is still training is not ready rather than unknown.
+    DON_ASSIGN_OR_RETURN(const std::optional<JobRecord> pending,
+                         PendingTrainingOf(queue, model_name));
+    if (pending) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          field, ": model ", name, " is not ready: its first version is being trained by jobs/",
+          pending->id, ", which is ", JobStateName(pending->state),
+          pending->progress_message.empty() ? ""
+                                            : absl::StrCat(" (", pending->progress_message, ")")));
+    }
     return absl::NotFoundError(absl::StrCat(
         field, ": model ", name, " not found (no model has the ",
         reference.kind == ModelReference::Kind::kIdOrName ? "id or name " : "name ", model_name,
@@ -246,9 +278,17 @@ grpc::Status ModelServiceImpl::SetModelLabel(grpc::ServerContext*,
   }
   // SetLabel checks the version again under the database lock, so a concurrent DeleteModel
   // either sees the label (and refuses) or deletes the version first (and this fails).
-  if (absl::Status set = models_->SetLabel(model_name, request->label(), request->version());
+  if (request->has_expected_version() && request->expected_version() < 0) {
+    return ToGrpcStatus(absl::InvalidArgumentError(
+        absl::StrCat("expected_version: ", request->expected_version(),
+                     " is not a version (0: the label must not exist yet; versions start at 1)")));
+  }
+  std::optional<int64_t> expected;
+  if (request->has_expected_version()) expected = request->expected_version();
+  if (absl::Status set =
+          models_->SetLabel(model_name, request->label(), request->version(), expected);
       !set.ok()) {
-    return ToGrpcStatus(WithField(set, "version"));
+    return ToGrpcStatus(WithField(set, absl::IsAborted(set) ? "expected_version" : "version"));
   }
   LogEvent("model_label_set", {{"model_name", model_name},
                                {"label", request->label()},

@@ -268,9 +268,22 @@ absl::StatusOr<ModelRecord> ModelStore::GetLabelled(const std::string& model_nam
 }
 
 absl::Status ModelStore::SetLabel(const std::string& model_name, const std::string& label,
-                                  int64_t version) {
+                                  int64_t version, std::optional<int64_t> expected_version) {
   std::lock_guard<std::recursive_mutex> lock(db_->mutex());
   DON_RETURN_IF_ERROR(GetVersion(model_name, version).status());
+  if (expected_version.has_value()) {
+    absl::StatusOr<int64_t> current = LabelVersion(model_name, label);
+    if (!current.ok() && !absl::IsNotFound(current.status())) return current.status();
+    const int64_t now = current.ok() ? *current : 0;
+    if (now != *expected_version) {
+      return absl::AbortedError(absl::StrCat(
+          "label ", label, " of ", model_name,
+          current.ok() ? absl::StrCat(" points at version ", now) : std::string(" does not exist"),
+          ", not ", *expected_version == 0 ? std::string("absent")
+                                           : absl::StrCat("version ", *expected_version),
+          " as expected; nothing changed"));
+    }
+  }
   return db_
       ->Query("INSERT INTO model_labels (model_name, label, version) VALUES (?1, ?2, ?3) "
               "ON CONFLICT (model_name, label) DO UPDATE SET version = excluded.version",

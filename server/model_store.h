@@ -20,6 +20,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -80,9 +81,11 @@ class ModelStore {
   /// gives the old version or the new one). NOT_FOUND naming the name and label.
   absl::StatusOr<ModelRecord> GetLabelled(const std::string& model_name, const std::string& label);
   /// Points `label` at `version` (creating or moving it), in one statement. NOT_FOUND when
-  /// the version does not exist.
+  /// the version does not exist. With `expected_version`, a compare-and-set under the database
+  /// lock: ABORTED, naming the version the label points at now (or that it does not exist),
+  /// unless it points at *expected_version (0: the label must not exist yet).
   absl::Status SetLabel(const std::string& model_name, const std::string& label,
-                        int64_t version);
+                        int64_t version, std::optional<int64_t> expected_version = std::nullopt);
   /// NOT_FOUND when the label does not exist.
   absl::Status RemoveLabel(const std::string& model_name, const std::string& label);
 

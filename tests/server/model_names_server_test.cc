@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <functional>
 #include <mutex>
+#include <optional>
 #include <set>
 #include <thread>
 
@@ -241,6 +242,63 @@ TEST_F(ModelNamesServerTest, TwoTrainingsBecomeVersionsAndEveryFormResolvesAcros
   ExpectError(Simple([&](auto* c) { return models_->DeleteModelLabel(c, unlabel, &unlabelled); }),
               grpc::StatusCode::NOT_FOUND, {"label", "canary"});
   ExpectError(GetModel("models/mug@canary", &model), grpc::StatusCode::NOT_FOUND, {"canary"});
+}
+
+// A label moved with expected_version is a compare-and-set: a stale move is ABORTED, names the
+// version the label points at now, and changes nothing.
+TEST_F(ModelNamesServerTest, ExpectedVersionMakesALabelMoveACompareAndSet) {
+  const std::string v1_id = TrainInto("mug").training().model();
+  const std::string v2_id = TrainInto("mug").training().model();
+  auto set = [&](int64_t version, std::optional<int64_t> expected, v1::Model* model) {
+    v1::SetModelLabelRequest request;
+    request.set_model_name("mug");
+    request.set_label("stable");
+    request.set_version(version);
+    if (expected) request.set_expected_version(*expected);
+    return Simple([&](auto* c) { return models_->SetModelLabel(c, request, model); });
+  };
+  v1::Model model;
+  ASSERT_TRUE(set(1, 0, &model).ok());  // 0: create only
+  EXPECT_EQ(model.name(), v1_id);
+  ExpectError(set(2, 0, &model), grpc::StatusCode::ABORTED,
+              {"expected_version", "points at version 1"});
+  ExpectError(set(2, 2, &model), grpc::StatusCode::ABORTED,
+              {"expected_version", "points at version 1", "not version 2"});
+  ASSERT_TRUE(GetModel("models/mug@stable", &model).ok());
+  EXPECT_EQ(model.name(), v1_id);  // unchanged
+  ASSERT_TRUE(set(2, 1, &model).ok());
+  EXPECT_EQ(model.name(), v2_id);
+  ExpectError(set(1, 1, &model), grpc::StatusCode::ABORTED, {"points at version 2"});
+  ExpectError(set(1, -1, &model), grpc::StatusCode::INVALID_ARGUMENT, {"expected_version", "-1"});
+  ASSERT_TRUE(set(1, std::nullopt, &model).ok());  // unset: unconditional
+  EXPECT_EQ(model.name(), v1_id);
+}
+
+// A name whose first version is still training is not ready (FAILED_PRECONDITION naming the
+// job), not unknown; a name nobody trains stays NOT_FOUND.
+TEST_F(ModelNamesServerTest, ANameStillTrainingIsNotReadyRatherThanUnknown) {
+  v1::SubmitTrainingRequest request = testing::TinyTraining(scenes_, 100000, 1000);
+  request.set_model_name("bowl");
+  v1::Job job;
+  ASSERT_TRUE(Simple([&](auto* c) { return training_->SubmitTraining(c, request, &job); }).ok());
+  v1::Model model;
+  const std::string job_id = job.name().substr(job.name().find('/') + 1);
+  ExpectError(GetModel("models/bowl", &model), grpc::StatusCode::FAILED_PRECONDITION,
+              {"name", "models/bowl", "not ready", job_id});
+  v1::ComputeDescriptorsResponse described;
+  ExpectError(Compute("models/bowl", &described), grpc::StatusCode::FAILED_PRECONDITION,
+              {"model", "not ready", job_id});
+  ExpectError(GetModel("models/cup", &model), grpc::StatusCode::NOT_FOUND, {"cup"});
+  v1::CancelTrainingRequest cancel;
+  cancel.set_name(job.name());
+  ASSERT_TRUE(Simple([&](auto* c) { return training_->CancelTraining(c, cancel, &job); }).ok());
+  v1::GetTrainingRequest get;
+  get.set_name(job.name());
+  for (int i = 0; i < 3000 && job.state() < v1::JOB_STATE_SUCCEEDED; ++i) {
+    std::this_thread::sleep_for(milliseconds(10));
+    ASSERT_TRUE(Simple([&](auto* c) { return training_->GetTraining(c, get, &job); }).ok());
+  }
+  ExpectError(GetModel("models/bowl", &model), grpc::StatusCode::NOT_FOUND, {"bowl"});
 }
 
 // Issue 30, done-when 4: `stable` moves from version 1 to 2 while a client keeps describing
