@@ -5,6 +5,8 @@
 #include <cmath>
 #include <limits>
 #include <numeric>
+#include <optional>
+#include <random>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -228,46 +230,104 @@ absl::StatusOr<DescriptorQueryResult> MatchDescriptorImages(const cv::Mat& descr
   return result;
 }
 
-absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderTest>& models,
-                                                   const std::vector<fs::path>& scene_dirs,
-                                                   const EvalOptions& options) {
-  if (scene_dirs.empty()) return absl::InvalidArgumentError("no evaluation scenes given");
-  std::vector<DenseFeatureMatcher> matchers;
-  for (const auto& feature : options.feature_baselines) {
-    DON_ASSIGN_OR_RETURN(DenseFeatureMatcher matcher, DenseFeatureMatcher::Create(feature));
-    matchers.push_back(std::move(matcher));
+namespace {
+
+// One drawn frame pair: query pixels of the object in A with their true matches in B.
+struct SampledPair {
+  const EvalScene* A = nullptr;
+  const EvalScene* B = nullptr;
+  int ib = 0;  // the object's instance id in B
+  int fa = 0, fb = 0;
+  sim::GroundTruthFrame tb;
+  std::vector<cv::Point> pixels_b;  // the object's pixels in B
+  bool others_visible = false;      // other objects are visible in B
+  std::vector<Query> queries;
+};
+
+// Draws a pair of frames (from two scenes when `cross`) and up to options.queries_per_pair
+// query pixels of `object` in A whose surface point B sees within the visibility tolerance.
+// nullopt when the draw is unusable (the caller draws again).
+absl::StatusOr<std::optional<SampledPair>> SamplePair(const std::vector<EvalScene>& scenes,
+                                                      const std::string& object, bool cross,
+                                                      const EvalOptions& options,
+                                                      std::mt19937& rng) {
+  std::uniform_int_distribution<size_t> pick_scene(0, scenes.size() - 1);
+  const size_t sa = pick_scene(rng);
+  size_t sb = sa;
+  while (cross && sb == sa) sb = pick_scene(rng);
+  SampledPair pair;
+  pair.A = &scenes[sa];
+  pair.B = &scenes[sb];
+  const EvalScene& A = *pair.A;
+  const EvalScene& B = *pair.B;
+  const int ia = InstanceOf(A, object);
+  pair.ib = InstanceOf(B, object);
+  if (ia == 0 || pair.ib == 0) return std::nullopt;
+  std::uniform_int_distribution<size_t> pick_a(0, A.frames.size() - 1),
+      pick_b(0, B.frames.size() - 1);
+  pair.fa = A.frames[pick_a(rng)];
+  pair.fb = B.frames[pick_b(rng)];
+  if (sa == sb && pair.fa == pair.fb) return std::nullopt;
+  DON_ASSIGN_OR_RETURN(sim::GroundTruthFrame ta,
+                       sim::ReadGroundTruthFrame(A.log.ground_truth_dir(), pair.fa));
+  DON_ASSIGN_OR_RETURN(pair.tb, sim::ReadGroundTruthFrame(B.log.ground_truth_dir(), pair.fb));
+  const sim::GroundTruthFrame& tb = pair.tb;
+  // Object pixels and their surface points in B; other objects in B.
+  std::vector<cv::Vec3f> surface_b;
+  for (int r = 0; r < tb.instance.rows; ++r) {
+    for (int c = 0; c < tb.instance.cols; ++c) {
+      const int id = tb.instance.at<uint16_t>(r, c);
+      if (id == pair.ib) {
+        pair.pixels_b.emplace_back(c, r);
+        surface_b.push_back(tb.surface_O.at<cv::Vec3f>(r, c));
+      } else if (id != 0) {
+        pair.others_visible = true;
+      }
+    }
   }
-  std::vector<EvalScene> scenes;
-  if (options.reference_views < 1) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "reference_views is %d; it must be >= 1", options.reference_views));
+  std::vector<cv::Point> pixels_a;
+  for (int r = 0; r < ta.instance.rows; ++r)
+    for (int c = 0; c < ta.instance.cols; ++c)
+      if (ta.instance.at<uint16_t>(r, c) == ia) pixels_a.emplace_back(c, r);
+  if (pair.pixels_b.size() < 50 || pixels_a.size() < 50) return std::nullopt;
+  std::shuffle(pixels_a.begin(), pixels_a.end(), rng);
+  const double tolerance2 = options.visibility_tolerance_m * options.visibility_tolerance_m;
+  for (size_t k = 0; k < pixels_a.size() && k < 400 &&
+                     static_cast<int>(pair.queries.size()) < options.queries_per_pair;
+       ++k) {
+    const cv::Vec3f s = ta.surface_O.at<cv::Vec3f>(pixels_a[k]);
+    double best = 1e18;
+    size_t best_index = 0;
+    for (size_t j = 0; j < surface_b.size(); ++j) {
+      const cv::Vec3f d = surface_b[j] - s;
+      const double d2 = d.dot(d);
+      if (d2 < best) {
+        best = d2;
+        best_index = j;
+      }
+    }
+    if (best <= tolerance2) pair.queries.push_back({pixels_a[k], pair.pixels_b[best_index], s});
   }
-  for (const auto& dir : scene_dirs) {
-    DON_ASSIGN_OR_RETURN(EvalScene scene, OpenScene(dir));
-    scenes.push_back(std::move(scene));
-  }
-  model::ReferenceViewsOptions reference_options;
-  reference_options.max_views = options.reference_views;
-  std::vector<double> reference_views_used;
-  const std::string object =
-      !options.object.empty()
-          ? options.object
-          : (scenes.front().names.empty() ? "" : scenes.front().names.begin()->second);
-  if (object.empty() || InstanceOf(scenes.front(), object) == 0) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("object '", object, "' is not in scene ", scene_dirs.front().string()));
-  }
-  const bool cross = options.cross_scene && scenes.size() > 1;
-  std::mt19937 rng(options.seed);
+  if (pair.queries.size() < 3) return std::nullopt;
+  return pair;
+}
+
+void Score(const SampledPair& pair, size_t method, const Query& q, cv::Point2d found,
+           EvalReport* report) {
+  report->methods[method].Add(ScoreMatch(pair.tb.instance, pair.tb.surface_O, pair.ib,
+                                         q.surface_O, cv::Point2d(q.b_true), found),
+                              pair.others_visible);
+}
+
+// The report's methods (models, feature baselines, then the two trivial baselines) and notes.
+EvalReport NewReport(const std::vector<ModelUnderTest>& models,
+                     const std::vector<DenseFeatureMatcher>& matchers, const EvalOptions& options,
+                     const std::string& object, int full_width, int full_height) {
   EvalReport report;
   report.object = object;
-  const int full_width = scenes.front().log.camera().width();
-  const int full_height = scenes.front().log.camera().height();
   report.image_diagonal_px = std::hypot(full_width, full_height);
   for (const auto& m : models) report.methods.push_back({m.name});
-  const size_t first_feature = report.methods.size();
   for (const auto& matcher : matchers) report.methods.push_back({matcher.Name()});
-  const size_t mask_centre = report.methods.size(), same_pixel = mask_centre + 1;
   report.methods.push_back({"baseline mask centre"});
   report.methods.push_back({"baseline same pixel"});
   report.method_seconds.assign(report.methods.size(), 0.0);
@@ -287,189 +347,232 @@ absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderT
         "networks: sub-pixel search (query descriptor interpolated bilinearly, best match refined "
         "by a parabola through the squared distances)");
   }
+  return report;
+}
+
+// What one pair's scoring adds beside the scores: the first query's heatmap panels, the
+// descriptor images kept for the figure, and the number of views each multi-view reference used.
+struct PairExtras {
+  bool heatmap = false;    // collect panels for the pair's first query
+  bool keep_descriptors = false;
+  std::vector<HeatmapPanel> panels;
+  DescriptorSample sample;
+  std::vector<double>* reference_views_used = nullptr;
+};
+
+// Scores every model on the pair's queries (methods 0..models.size()-1), matching as
+// GraspPoint does (MatchDescriptorImages), with multi-view references when asked.
+absl::Status ScoreModels(const std::vector<ModelUnderTest>& models, const SampledPair& pair,
+                         const cv::Mat& rgb_a, const cv::Mat& rgb_b, const EvalOptions& options,
+                         PairExtras* extras, EvalReport* report) {
+  const EvalScene& A = *pair.A;
+  const int full_width = rgb_a.cols, full_height = rgb_a.rows;
+  model::ReferenceViewsOptions reference_options;
+  reference_options.max_views = options.reference_views;
+  for (size_t m = 0; m < models.size(); ++m) {
+    const auto start = std::chrono::steady_clock::now();
+    const double scale = static_cast<double>(models[m].image_width) / full_width;
+    const cv::Size size(models[m].image_width,
+                        static_cast<int>(std::lround(full_height * scale)));
+    cv::Mat small_a, small_b, mask_b;
+    cv::resize(rgb_a, small_a, size, 0, 0, cv::INTER_AREA);
+    cv::resize(rgb_b, small_b, size, 0, 0, cv::INTER_AREA);
+    cv::resize(pair.tb.instance == pair.ib, mask_b, size, 0, 0, cv::INTER_NEAREST);
+    DON_ASSIGN_OR_RETURN(cv::Mat da, models[m].model->Compute(small_a));
+    DON_ASSIGN_OR_RETURN(cv::Mat db, models[m].model->Compute(small_b));
+    // Multi-view references (GraspPoint's, model/reference_views.h): A's frames, each
+    // described once per pair.
+    std::map<int, model::ScaledDescriptors> described;
+    const model::FrameDescriptorsFunction describe_frame =
+        [&](int frame) -> absl::StatusOr<model::ScaledDescriptors> {
+      auto it = described.find(frame);
+      if (it == described.end()) {
+        DON_ASSIGN_OR_RETURN(cv::Mat rgb, A.log.ReadRgb(frame));
+        DON_ASSIGN_OR_RETURN(
+            model::ScaledDescriptors d,
+            model::DescribeAtModelWidth(*models[m].model, rgb, models[m].image_width));
+        it = described.emplace(frame, std::move(d)).first;
+      }
+      return it->second;
+    };
+    for (size_t k = 0; k < pair.queries.size(); ++k) {
+      const Query& q = pair.queries[k];
+      std::vector<float> averaged;
+      if (options.reference_views > 1) {
+        DON_ASSIGN_OR_RETURN(model::MultiViewReference reference,
+                             model::SceneReferenceDescriptor(A.log, pair.fa, q.a, describe_frame,
+                                                             reference_options));
+        if (m == 0) extras->reference_views_used->push_back(reference.used.size());
+        averaged = std::move(reference.descriptor);
+      }
+      DON_ASSIGN_OR_RETURN(DescriptorQueryResult match,
+                           MatchDescriptorImages(da, db, mask_b, scale, q.a, q.b_true,
+                                                 options.subpixel,
+                                                 averaged.empty() ? nullptr : &averaged));
+      Score(pair, m, q, match.found_b, report);
+      report->methods[m].fraction_closer.push_back(match.fraction_closer);
+      if (extras->heatmap && k == 0) {
+        extras->panels.push_back({models[m].name, std::move(match.distance_map), match.found_b});
+      }
+    }
+    report->method_seconds[m] += Seconds(start);
+    if (extras->keep_descriptors) {
+      if (m == 0) extras->sample.rgb = small_a;
+      extras->sample.descriptors.push_back(da);
+    }
+  }
+  return absl::OkStatus();
+}
+
+// Scores the dense SIFT / ORB baselines (methods first_method..) on the full-resolution images.
+absl::Status ScoreFeatureMatchers(const std::vector<DenseFeatureMatcher>& matchers,
+                                  size_t first_method, const SampledPair& pair,
+                                  const cv::Mat& rgb_a, const cv::Mat& rgb_b, PairExtras* extras,
+                                  EvalReport* report) {
+  if (matchers.empty()) return absl::OkStatus();
+  std::vector<cv::Point2f> query_pixels, true_pixels;
+  for (const Query& q : pair.queries) {
+    query_pixels.emplace_back(static_cast<float>(q.a.x), static_cast<float>(q.a.y));
+    true_pixels.emplace_back(static_cast<float>(q.b_true.x), static_cast<float>(q.b_true.y));
+  }
+  for (size_t f = 0; f < matchers.size(); ++f) {
+    const auto start = std::chrono::steady_clock::now();
+    const size_t method = first_method + f;
+    const DenseFeatureMatcher& matcher = matchers[f];
+    DON_ASSIGN_OR_RETURN(cv::Mat references, matcher.DescribeAt(rgb_a, query_pixels));
+    DON_ASSIGN_OR_RETURN(cv::Mat at_truth, matcher.DescribeAt(rgb_b, true_pixels));
+    DON_ASSIGN_OR_RETURN(DescriptorGrid grid, matcher.DescribeGrid(rgb_b));
+    DON_ASSIGN_OR_RETURN(std::vector<FeatureMatch> matches, matcher.Match(references, grid));
+    // Grid points on the object, for the fraction closer than the true match.
+    std::vector<int> object_cells;
+    for (int index = 0; index < grid.cols * grid.rows; ++index) {
+      const cv::Point2d p = grid.Pixel(index);
+      if (pair.tb.instance.at<uint16_t>(static_cast<int>(p.y), static_cast<int>(p.x)) ==
+          pair.ib) {
+        object_cells.push_back(index);
+      }
+    }
+    for (size_t k = 0; k < pair.queries.size(); ++k) {
+      Score(pair, method, pair.queries[k], matches[k].pixel, report);
+      const double true_distance = matcher.Distance(references.row(static_cast<int>(k)),
+                                                    at_truth.row(static_cast<int>(k)));
+      const float* map = matches[k].distance_map.ptr<float>();
+      const auto closer = std::count_if(object_cells.begin(), object_cells.end(),
+                                        [&](int index) { return map[index] < true_distance; });
+      report->methods[method].fraction_closer.push_back(
+          object_cells.empty() ? 0.0 : static_cast<double>(closer) / object_cells.size());
+      if (extras->heatmap && k == 0) {
+        extras->panels.push_back({matcher.Name(),
+                                  GridMapToFull(matches[k].distance_map, grid.stride,
+                                                rgb_b.size()),
+                                  matches[k].pixel});
+      }
+    }
+    report->method_seconds[method] += Seconds(start);
+  }
+  return absl::OkStatus();
+}
+
+// The descriptor figure: one row per kept frame, RGB and each model's descriptor image, one
+// colouring per model fitted on all kept frames.
+Figure DescriptorFigure(const std::vector<ModelUnderTest>& models,
+                        const std::vector<DescriptorSample>& samples) {
+  std::vector<DescriptorColoring> colorings;
+  for (size_t m = 0; m < models.size(); ++m) {
+    std::vector<cv::Mat> images;
+    for (const auto& sample : samples) images.push_back(sample.descriptors[m]);
+    colorings.push_back(DescriptorColoring::Fit(images));
+  }
+  std::vector<cv::Mat> rows;
+  for (const auto& sample : samples) {
+    cv::Mat bgr;
+    cv::cvtColor(sample.rgb, bgr, cv::COLOR_RGB2BGR);
+    std::vector<cv::Mat> images{bgr};
+    std::vector<std::string> captions{"RGB"};
+    for (size_t m = 0; m < models.size(); ++m) {
+      images.push_back(colorings[m].Render(sample.descriptors[m]));
+      const int dim = sample.descriptors[m].channels();
+      captions.push_back(
+          absl::StrFormat("%s (D=%d%s)", models[m].name, dim, dim > 3 ? ", PCA to 3" : ""));
+    }
+    rows.push_back(LabelledRow(images, captions, 240));
+  }
+  cv::Mat figure;
+  cv::vconcat(rows, figure);
+  return {"descriptors.png", figure};
+}
+
+}  // namespace
+
+absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderTest>& models,
+                                                   const std::vector<fs::path>& scene_dirs,
+                                                   const EvalOptions& options) {
+  if (scene_dirs.empty()) return absl::InvalidArgumentError("no evaluation scenes given");
+  std::vector<DenseFeatureMatcher> matchers;
+  for (const auto& feature : options.feature_baselines) {
+    DON_ASSIGN_OR_RETURN(DenseFeatureMatcher matcher, DenseFeatureMatcher::Create(feature));
+    matchers.push_back(std::move(matcher));
+  }
+  std::vector<EvalScene> scenes;
+  if (options.reference_views < 1) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "reference_views is %d; it must be >= 1", options.reference_views));
+  }
+  for (const auto& dir : scene_dirs) {
+    DON_ASSIGN_OR_RETURN(EvalScene scene, OpenScene(dir));
+    scenes.push_back(std::move(scene));
+  }
+  std::vector<double> reference_views_used;
+  const std::string object =
+      !options.object.empty()
+          ? options.object
+          : (scenes.front().names.empty() ? "" : scenes.front().names.begin()->second);
+  if (object.empty() || InstanceOf(scenes.front(), object) == 0) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("object '", object, "' is not in scene ", scene_dirs.front().string()));
+  }
+  const bool cross = options.cross_scene && scenes.size() > 1;
+  std::mt19937 rng(options.seed);
+  EvalReport report =
+      NewReport(models, matchers, options, object, scenes.front().log.camera().width(),
+                scenes.front().log.camera().height());
+  const size_t first_feature = models.size();
+  const size_t mask_centre = first_feature + matchers.size(), same_pixel = mask_centre + 1;
   std::vector<DescriptorSample> descriptor_samples;
 
   int attempts = 0;
   while (report.pairs < options.pairs && attempts++ < options.pairs * 20) {
-    std::uniform_int_distribution<size_t> pick_scene(0, scenes.size() - 1);
-    const size_t sa = pick_scene(rng);
-    size_t sb = sa;
-    while (cross && sb == sa) sb = pick_scene(rng);
-    const EvalScene& A = scenes[sa];
-    const EvalScene& B = scenes[sb];
-    const int ia = InstanceOf(A, object), ib = InstanceOf(B, object);
-    if (ia == 0 || ib == 0) continue;
-    std::uniform_int_distribution<size_t> pick_a(0, A.frames.size() - 1),
-        pick_b(0, B.frames.size() - 1);
-    const int fa = A.frames[pick_a(rng)], fb = B.frames[pick_b(rng)];
-    if (sa == sb && fa == fb) continue;
-    DON_ASSIGN_OR_RETURN(sim::GroundTruthFrame ta,
-                         sim::ReadGroundTruthFrame(A.log.ground_truth_dir(), fa));
-    DON_ASSIGN_OR_RETURN(sim::GroundTruthFrame tb,
-                         sim::ReadGroundTruthFrame(B.log.ground_truth_dir(), fb));
-    // Object pixels and their surface points in B; other objects in B.
-    std::vector<cv::Point> pixels_b;
-    std::vector<cv::Vec3f> surface_b;
-    bool others_visible = false;
-    for (int r = 0; r < tb.instance.rows; ++r) {
-      for (int c = 0; c < tb.instance.cols; ++c) {
-        const int id = tb.instance.at<uint16_t>(r, c);
-        if (id == ib) {
-          pixels_b.emplace_back(c, r);
-          surface_b.push_back(tb.surface_O.at<cv::Vec3f>(r, c));
-        } else if (id != 0) {
-          others_visible = true;
-        }
-      }
-    }
-    std::vector<cv::Point> pixels_a;
-    for (int r = 0; r < ta.instance.rows; ++r)
-      for (int c = 0; c < ta.instance.cols; ++c)
-        if (ta.instance.at<uint16_t>(r, c) == ia) pixels_a.emplace_back(c, r);
-    if (pixels_b.size() < 50 || pixels_a.size() < 50) continue;
-    std::shuffle(pixels_a.begin(), pixels_a.end(), rng);
-    std::vector<Query> queries;
-    const double tolerance2 = options.visibility_tolerance_m * options.visibility_tolerance_m;
-    for (size_t k = 0; k < pixels_a.size() && k < 400 &&
-                       static_cast<int>(queries.size()) < options.queries_per_pair;
-         ++k) {
-      const cv::Vec3f s = ta.surface_O.at<cv::Vec3f>(pixels_a[k]);
-      double best = 1e18;
-      size_t best_index = 0;
-      for (size_t j = 0; j < surface_b.size(); ++j) {
-        const cv::Vec3f d = surface_b[j] - s;
-        const double d2 = d.dot(d);
-        if (d2 < best) {
-          best = d2;
-          best_index = j;
-        }
-      }
-      if (best <= tolerance2) queries.push_back({pixels_a[k], pixels_b[best_index], s});
-    }
-    if (queries.size() < 3) continue;
+    DON_ASSIGN_OR_RETURN(std::optional<SampledPair> pair,
+                         SamplePair(scenes, object, cross, options, rng));
+    if (!pair) continue;
     const int pair_index = report.pairs++;
-    report.queries += static_cast<int>(queries.size());
-    auto score = [&](size_t method, const Query& q, cv::Point2d found) {
-      report.methods[method].Add(
-          ScoreMatch(tb.instance, tb.surface_O, ib, q.surface_O, cv::Point2d(q.b_true), found),
-          others_visible);
-    };
+    report.queries += static_cast<int>(pair->queries.size());
 
     // Trivial baselines.
     cv::Point2d centre(0, 0);
-    for (const auto& p : pixels_b) centre += cv::Point2d(p.x, p.y);
-    centre *= 1.0 / pixels_b.size();
-    for (const Query& q : queries) {
-      score(mask_centre, q, centre);
-      score(same_pixel, q, cv::Point2d(q.a));
+    for (const auto& p : pair->pixels_b) centre += cv::Point2d(p.x, p.y);
+    centre *= 1.0 / pair->pixels_b.size();
+    for (const Query& q : pair->queries) {
+      Score(*pair, mask_centre, q, centre, &report);
+      Score(*pair, same_pixel, q, cv::Point2d(q.a), &report);
     }
-    DON_ASSIGN_OR_RETURN(cv::Mat rgb_a, A.log.ReadRgb(fa));
-    DON_ASSIGN_OR_RETURN(cv::Mat rgb_b, B.log.ReadRgb(fb));
-    const bool heatmap = pair_index < options.heatmap_queries;
-    std::vector<HeatmapPanel> panels;  // for the first query of this pair
-    DescriptorSample sample;
-    // Models.
-    for (size_t m = 0; m < models.size(); ++m) {
-      const auto start = std::chrono::steady_clock::now();
-      const double scale = static_cast<double>(models[m].image_width) / full_width;
-      const cv::Size size(models[m].image_width,
-                          static_cast<int>(std::lround(full_height * scale)));
-      cv::Mat small_a, small_b, mask_b;
-      cv::resize(rgb_a, small_a, size, 0, 0, cv::INTER_AREA);
-      cv::resize(rgb_b, small_b, size, 0, 0, cv::INTER_AREA);
-      cv::resize(tb.instance == ib, mask_b, size, 0, 0, cv::INTER_NEAREST);
-      DON_ASSIGN_OR_RETURN(cv::Mat da, models[m].model->Compute(small_a));
-      DON_ASSIGN_OR_RETURN(cv::Mat db, models[m].model->Compute(small_b));
-      // Multi-view references (GraspPoint's, model/reference_views.h): A's frames, each
-      // described once per pair.
-      std::map<int, model::ScaledDescriptors> described;
-      const model::FrameDescriptorsFunction describe_frame =
-          [&](int frame) -> absl::StatusOr<model::ScaledDescriptors> {
-        auto it = described.find(frame);
-        if (it == described.end()) {
-          DON_ASSIGN_OR_RETURN(cv::Mat rgb, A.log.ReadRgb(frame));
-          DON_ASSIGN_OR_RETURN(model::ScaledDescriptors d,
-                               model::DescribeAtModelWidth(*models[m].model, rgb,
-                                                           models[m].image_width));
-          it = described.emplace(frame, std::move(d)).first;
-        }
-        return it->second;
-      };
-      for (size_t k = 0; k < queries.size(); ++k) {
-        const Query& q = queries[k];
-        std::vector<float> averaged;
-        if (options.reference_views > 1) {
-          DON_ASSIGN_OR_RETURN(model::MultiViewReference reference,
-                               model::SceneReferenceDescriptor(A.log, fa, q.a, describe_frame,
-                                                               reference_options));
-          if (m == 0) reference_views_used.push_back(reference.used.size());
-          averaged = std::move(reference.descriptor);
-        }
-        DON_ASSIGN_OR_RETURN(DescriptorQueryResult match,
-                             MatchDescriptorImages(da, db, mask_b, scale, q.a, q.b_true,
-                                                   options.subpixel,
-                                                   averaged.empty() ? nullptr : &averaged));
-        score(m, q, match.found_b);
-        report.methods[m].fraction_closer.push_back(match.fraction_closer);
-        if (heatmap && k == 0) {
-          panels.push_back({models[m].name, std::move(match.distance_map), match.found_b});
-        }
-      }
-      report.method_seconds[m] += Seconds(start);
-      if (pair_index < options.descriptor_frames) {
-        if (m == 0) sample.rgb = small_a;
-        sample.descriptors.push_back(da);
-      }
+    DON_ASSIGN_OR_RETURN(cv::Mat rgb_a, pair->A->log.ReadRgb(pair->fa));
+    DON_ASSIGN_OR_RETURN(cv::Mat rgb_b, pair->B->log.ReadRgb(pair->fb));
+    PairExtras extras;
+    extras.heatmap = pair_index < options.heatmap_queries;
+    extras.keep_descriptors = pair_index < options.descriptor_frames;
+    extras.reference_views_used = &reference_views_used;
+    DON_RETURN_IF_ERROR(ScoreModels(models, *pair, rgb_a, rgb_b, options, &extras, &report));
+    if (!models.empty() && extras.keep_descriptors) {
+      descriptor_samples.push_back(std::move(extras.sample));
     }
-    if (!models.empty() && pair_index < options.descriptor_frames) {
-      descriptor_samples.push_back(std::move(sample));
-    }
-    // Dense SIFT / ORB on the full-resolution images.
-    if (!matchers.empty()) {
-      std::vector<cv::Point2f> query_pixels, true_pixels;
-      for (const Query& q : queries) {
-        query_pixels.emplace_back(static_cast<float>(q.a.x), static_cast<float>(q.a.y));
-        true_pixels.emplace_back(static_cast<float>(q.b_true.x), static_cast<float>(q.b_true.y));
-      }
-      for (size_t f = 0; f < matchers.size(); ++f) {
-        const auto start = std::chrono::steady_clock::now();
-        const size_t method = first_feature + f;
-        const DenseFeatureMatcher& matcher = matchers[f];
-        DON_ASSIGN_OR_RETURN(cv::Mat references, matcher.DescribeAt(rgb_a, query_pixels));
-        DON_ASSIGN_OR_RETURN(cv::Mat at_truth, matcher.DescribeAt(rgb_b, true_pixels));
-        DON_ASSIGN_OR_RETURN(DescriptorGrid grid, matcher.DescribeGrid(rgb_b));
-        DON_ASSIGN_OR_RETURN(std::vector<FeatureMatch> matches, matcher.Match(references, grid));
-        // Grid points on the object, for the fraction closer than the true match.
-        std::vector<int> object_cells;
-        for (int index = 0; index < grid.cols * grid.rows; ++index) {
-          const cv::Point2d p = grid.Pixel(index);
-          if (tb.instance.at<uint16_t>(static_cast<int>(p.y), static_cast<int>(p.x)) == ib) {
-            object_cells.push_back(index);
-          }
-        }
-        for (size_t k = 0; k < queries.size(); ++k) {
-          score(method, queries[k], matches[k].pixel);
-          const double true_distance = matcher.Distance(references.row(static_cast<int>(k)),
-                                                        at_truth.row(static_cast<int>(k)));
-          const float* map = matches[k].distance_map.ptr<float>();
-          const auto closer = std::count_if(object_cells.begin(), object_cells.end(),
-                                            [&](int index) { return map[index] < true_distance; });
-          report.methods[method].fraction_closer.push_back(
-              object_cells.empty() ? 0.0 : static_cast<double>(closer) / object_cells.size());
-          if (heatmap && k == 0) {
-            panels.push_back({matcher.Name(),
-                              GridMapToFull(matches[k].distance_map, grid.stride, rgb_b.size()),
-                              matches[k].pixel});
-          }
-        }
-        report.method_seconds[method] += Seconds(start);
-      }
-    }
-    if (heatmap && !panels.empty()) {
-      const Query& q = queries.front();
-      report.figures.push_back(
-          {absl::StrFormat("heatmap_%02d.png", pair_index),
-           DrawMatchHeatmap(rgb_a, cv::Point2d(q.a), rgb_b, cv::Point2d(q.b_true), panels)});
+    DON_RETURN_IF_ERROR(
+        ScoreFeatureMatchers(matchers, first_feature, *pair, rgb_a, rgb_b, &extras, &report));
+    if (extras.heatmap && !extras.panels.empty()) {
+      const Query& q = pair->queries.front();
+      report.figures.push_back({absl::StrFormat("heatmap_%02d.png", pair_index),
+                                DrawMatchHeatmap(rgb_a, cv::Point2d(q.a), rgb_b,
+                                                 cv::Point2d(q.b_true), extras.panels)});
     }
   }
   if (options.reference_views > 1) {
@@ -488,31 +591,8 @@ absl::StatusOr<EvalReport> EvaluateCorrespondences(const std::vector<ModelUnderT
         "found no frame pair where '%s' is visible in both frames with matching surface points",
         object));
   }
-  // Descriptor images: one colouring per model, fitted on all kept frames.
   if (!descriptor_samples.empty()) {
-    std::vector<DescriptorColoring> colorings;
-    for (size_t m = 0; m < models.size(); ++m) {
-      std::vector<cv::Mat> images;
-      for (const auto& sample : descriptor_samples) images.push_back(sample.descriptors[m]);
-      colorings.push_back(DescriptorColoring::Fit(images));
-    }
-    std::vector<cv::Mat> rows;
-    for (const auto& sample : descriptor_samples) {
-      cv::Mat bgr;
-      cv::cvtColor(sample.rgb, bgr, cv::COLOR_RGB2BGR);
-      std::vector<cv::Mat> images{bgr};
-      std::vector<std::string> captions{"RGB"};
-      for (size_t m = 0; m < models.size(); ++m) {
-        images.push_back(colorings[m].Render(sample.descriptors[m]));
-        const int dim = sample.descriptors[m].channels();
-        captions.push_back(
-            absl::StrFormat("%s (D=%d%s)", models[m].name, dim, dim > 3 ? ", PCA to 3" : ""));
-      }
-      rows.push_back(LabelledRow(images, captions, 240));
-    }
-    cv::Mat figure;
-    cv::vconcat(rows, figure);
-    report.figures.push_back({"descriptors.png", figure});
+    report.figures.push_back(DescriptorFigure(models, descriptor_samples));
   }
   return report;
 }
