@@ -257,11 +257,7 @@ void BuildProblem(const geometry::PinholeCamera& camera, const std::vector<HandE
   }
 }
 
-}  // namespace
-
-absl::StatusOr<HandEyeResult> SolveHandEye(const geometry::PinholeCamera& camera,
-                                           const std::vector<HandEyeView>& views,
-                                           const HandEyeOptions& options) {
+absl::Status ValidateInput(const std::vector<HandEyeView>& views, const HandEyeOptions& options) {
   DON_RETURN_IF_ERROR(options.board.Validate());
   const int min_views = std::max(3, options.min_views);
   if (static_cast<int>(views.size()) < min_views) {
@@ -286,79 +282,191 @@ absl::StatusOr<HandEyeResult> SolveHandEye(const geometry::PinholeCamera& camera
         options.corner_sigma_px, options.loss_scale_px, options.pose_sigma_translation_m,
         options.pose_sigma_rotation_deg));
   }
-  DON_RETURN_IF_ERROR(CheckMotion(views, options));
+  return CheckMotion(views, options);
+}
 
+// Step 1: the board's pose in the camera in each view (PnP), and the poses in OpenCV's form for
+// calibrateHandEye.
+struct BoardPoses {
+  std::vector<RigidTransform> X_CB;
+  std::vector<cv::Mat> R_WE, t_WE, R_CB, t_CB;
+};
+
+absl::StatusOr<BoardPoses> BoardPosesInCamera(const geometry::PinholeCamera& camera,
+                                              const std::vector<HandEyeView>& views,
+                                              const std::vector<Eigen::Vector3d>& p_B) {
+  std::vector<cv::Point3d> object;
+  for (const Eigen::Vector3d& p : p_B) object.emplace_back(p.x(), p.y(), p.z());
+  cv::Mat K;
+  cv::eigen2cv(camera.K(), K);
+  const std::array<double, 5> d = camera.distortion().AsArray();
+  const cv::Mat distortion(1, 5, CV_64F, const_cast<double*>(d.data()));
+  BoardPoses poses;
+  poses.X_CB.resize(views.size());
+  for (size_t i = 0; i < views.size(); ++i) {
+    std::vector<cv::Point2d> image;
+    for (const Eigen::Vector2d& c : views[i].corners_px) image.emplace_back(c.x(), c.y());
+    cv::Mat rvec, tvec;
+    if (!cv::solvePnP(object, image, K, distortion, rvec, tvec, false, cv::SOLVEPNP_ITERATIVE)) {
+      return absl::FailedPreconditionError(
+          absl::StrCat("cannot find the board pose in view '", views[i].name, "'"));
+    }
+    cv::Mat R;
+    cv::Rodrigues(rvec, R);
+    Eigen::Matrix3d R_eigen;
+    cv::cv2eigen(R, R_eigen);
+    poses.X_CB[i].setIdentity();
+    poses.X_CB[i].linear() = R_eigen;
+    poses.X_CB[i].translation() =
+        Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
+    poses.R_WE.push_back(ToCv(Eigen::Matrix3d(views[i].X_WE.linear())));
+    poses.t_WE.push_back(ToCv(Eigen::Vector3d(views[i].X_WE.translation())));
+    poses.R_CB.push_back(R.clone());
+    poses.t_CB.push_back(tvec.clone());
+  }
+  return poses;
+}
+
+// Step 2: OpenCV's four closed forms; the one with the lowest reprojection RMS is kept
+// (result's X_EC_closed_form, closed_form_method, closed_form_rms_px). Returns its X_WB.
+absl::StatusOr<RigidTransform> BestClosedForm(const geometry::PinholeCamera& camera,
+                                              const std::vector<HandEyeView>& views,
+                                              const std::vector<Eigen::Vector3d>& p_B,
+                                              const BoardPoses& poses, HandEyeResult* result) {
+  const int n = static_cast<int>(p_B.size());
+  const std::array<std::pair<cv::HandEyeCalibrationMethod, const char*>, 4> methods = {{
+      {cv::CALIB_HAND_EYE_TSAI, "tsai"},
+      {cv::CALIB_HAND_EYE_PARK, "park"},
+      {cv::CALIB_HAND_EYE_HORAUD, "horaud"},
+      {cv::CALIB_HAND_EYE_DANIILIDIS, "daniilidis"},
+  }};
+  double best_rms = std::numeric_limits<double>::infinity();
+  RigidTransform best_X_WB = RigidTransform::Identity();
+  for (const auto& [method, name] : methods) {
+    cv::Mat R_EC, t_EC;
+    cv::calibrateHandEye(poses.R_WE, poses.t_WE, poses.R_CB, poses.t_CB, R_EC, t_EC, method);
+    Eigen::Matrix3d R;
+    Eigen::Vector3d t;
+    cv::cv2eigen(R_EC, R);
+    cv::cv2eigen(t_EC, t);
+    if (!R.allFinite() || !t.allFinite()) continue;
+    RigidTransform X_EC = RigidTransform::Identity();
+    X_EC.linear() = Eigen::Quaterniond(R).normalized().toRotationMatrix();
+    X_EC.translation() = t;
+    std::vector<RigidTransform> X_WB_i;
+    for (size_t i = 0; i < views.size(); ++i) {
+      X_WB_i.push_back(views[i].X_WE * X_EC * poses.X_CB[i]);
+    }
+    const RigidTransform X_WB = MeanPose(X_WB_i);
+    const double rms = Rms(ViewSquaredErrors(camera, views, p_B, X_EC, X_WB), n);
+    if (rms < best_rms) {
+      best_rms = rms;
+      result->X_EC_closed_form = X_EC;
+      result->closed_form_method = name;
+      best_X_WB = X_WB;
+    }
+  }
+  if (!std::isfinite(best_rms)) {
+    return absl::FailedPreconditionError("every closed-form hand-eye solution failed");
+  }
+  result->closed_form_rms_px = best_rms;
+  return best_X_WB;
+}
+
+// After step 3: residuals against the reported poses and against the corrected ones, and the
+// size of the corrections. Returns the corrected views.
+std::vector<HandEyeView> ReportResiduals(const geometry::PinholeCamera& camera,
+                                         const std::vector<HandEyeView>& views,
+                                         const std::vector<Eigen::Vector3d>& p_B,
+                                         const Problem& solve, HandEyeResult* result) {
+  const int n = static_cast<int>(p_B.size());
+  const std::vector<double> sums =
+      ViewSquaredErrors(camera, views, p_B, result->X_EC, result->X_WB);
+  double total = 0;
+  for (double s : sums) {
+    result->view_rms_px.push_back(std::sqrt(s / n));
+    total += s;
+  }
+  result->rms_px = std::sqrt(total / result->num_corners);
+  std::vector<HandEyeView> corrected = views;
+  double correction_rotation_sum = 0, correction_translation_sum = 0;
+  for (size_t i = 0; i < views.size(); ++i) {
+    const double* e = solve.ee[i].data();
+    corrected[i].X_WE = views[i].X_WE * Perturbed(RigidTransform::Identity(), e);
+    correction_rotation_sum += Eigen::Vector3d(e[0], e[1], e[2]).squaredNorm();
+    correction_translation_sum += Eigen::Vector3d(e[3], e[4], e[5]).squaredNorm();
+  }
+  result->corrected_rms_px =
+      Rms(ViewSquaredErrors(camera, corrected, p_B, result->X_EC, result->X_WB), n);
+  result->pose_correction_rms_deg =
+      std::sqrt(correction_rotation_sum / views.size()) * kDegPerRad;
+  result->pose_correction_rms_mm = std::sqrt(correction_translation_sum / views.size()) * 1000;
+  return corrected;
+}
+
+// X_EC's standard deviations from the covariance of the refined problem, scaled up by the
+// observed corner noise where it exceeds options.corner_sigma_px; infinite when rank-deficient.
+void EstimateUncertainty(const geometry::PinholeCamera& camera,
+                         const std::vector<HandEyeView>& views,
+                         const std::vector<HandEyeView>& corrected,
+                         const std::vector<Eigen::Vector3d>& p_B, const HandEyeOptions& options,
+                         Problem& solve, HandEyeResult* result) {
+  const int n = static_cast<int>(p_B.size());
+  ceres::Covariance::Options covariance_options;
+  covariance_options.algorithm_type = ceres::DENSE_SVD;
+  ceres::Covariance covariance(covariance_options);
+  const std::vector<std::pair<const double*, const double*>> blocks = {
+      {solve.ec.data(), solve.ec.data()}};
+  if (!covariance.Compute(blocks, &solve.problem)) {
+    // Rank-deficient despite the motion check: report the uncertainty as unbounded.
+    result->rotation_std_deg.setConstant(std::numeric_limits<double>::infinity());
+    result->translation_std_mm.setConstant(std::numeric_limits<double>::infinity());
+    result->rotation_std_total_deg = result->translation_std_total_mm =
+        std::numeric_limits<double>::infinity();
+    return;
+  }
+  Eigen::Matrix<double, 6, 6, Eigen::RowMajor> cov;
+  covariance.GetCovarianceBlock(solve.ec.data(), solve.ec.data(), cov.data());
+  // Residuals are whitened by corner_sigma_px; scale by the observed noise when it is
+  // larger (1.4826 x the median absolute corrected residual component is sigma for
+  // Gaussian noise, robust to outliers).
+  std::vector<double> abs_components;
+  for (size_t i = 0; i < views.size(); ++i) {
+    const RigidTransform X_CB_i =
+        result->X_EC.inverse() * corrected[i].X_WE.inverse() * result->X_WB;
+    for (int k = 0; k < n; ++k) {
+      const Eigen::Vector2d r = camera.Project(X_CB_i * p_B[k]) - views[i].corners_px[k];
+      abs_components.push_back(std::abs(r.x()));
+      abs_components.push_back(std::abs(r.y()));
+    }
+  }
+  std::nth_element(abs_components.begin(), abs_components.begin() + abs_components.size() / 2,
+                   abs_components.end());
+  const double sigma_px = 1.4826 * abs_components[abs_components.size() / 2];
+  const double scale2 = std::max(1.0, std::pow(sigma_px / options.corner_sigma_px, 2));
+  const Eigen::Matrix<double, 6, 1> std_dev = (scale2 * cov.diagonal()).cwiseSqrt();
+  result->rotation_std_deg = std_dev.head<3>() * kDegPerRad;
+  result->translation_std_mm = std_dev.tail<3>() * 1000.0;
+  result->rotation_std_total_deg = result->rotation_std_deg.norm();
+  result->translation_std_total_mm = result->translation_std_mm.norm();
+}
+
+}  // namespace
+
+absl::StatusOr<HandEyeResult> SolveHandEye(const geometry::PinholeCamera& camera,
+                                           const std::vector<HandEyeView>& views,
+                                           const HandEyeOptions& options) {
+  DON_RETURN_IF_ERROR(ValidateInput(views, options));
   const std::vector<Eigen::Vector3d> p_B = options.board.CornerPoints_B();
   HandEyeResult result;
   result.num_views = static_cast<int>(views.size());
-  result.num_corners = n * result.num_views;
+  result.num_corners = options.board.num_corners() * result.num_views;
   try {
     // 1. Board in camera per view.
-    std::vector<cv::Point3d> object;
-    for (const Eigen::Vector3d& p : p_B) object.emplace_back(p.x(), p.y(), p.z());
-    cv::Mat K;
-    cv::eigen2cv(camera.K(), K);
-    const std::array<double, 5> d = camera.distortion().AsArray();
-    const cv::Mat distortion(1, 5, CV_64F, const_cast<double*>(d.data()));
-    std::vector<RigidTransform> X_CB(views.size());
-    std::vector<cv::Mat> R_WE, t_WE, R_CB, t_CB;
-    for (size_t i = 0; i < views.size(); ++i) {
-      std::vector<cv::Point2d> image;
-      for (const Eigen::Vector2d& c : views[i].corners_px) image.emplace_back(c.x(), c.y());
-      cv::Mat rvec, tvec;
-      if (!cv::solvePnP(object, image, K, distortion, rvec, tvec, false, cv::SOLVEPNP_ITERATIVE)) {
-        return absl::FailedPreconditionError(
-            absl::StrCat("cannot find the board pose in view '", views[i].name, "'"));
-      }
-      cv::Mat R;
-      cv::Rodrigues(rvec, R);
-      Eigen::Matrix3d R_eigen;
-      cv::cv2eigen(R, R_eigen);
-      X_CB[i].setIdentity();
-      X_CB[i].linear() = R_eigen;
-      X_CB[i].translation() =
-          Eigen::Vector3d(tvec.at<double>(0), tvec.at<double>(1), tvec.at<double>(2));
-      R_WE.push_back(ToCv(Eigen::Matrix3d(views[i].X_WE.linear())));
-      t_WE.push_back(ToCv(Eigen::Vector3d(views[i].X_WE.translation())));
-      R_CB.push_back(R.clone());
-      t_CB.push_back(tvec.clone());
-    }
+    DON_ASSIGN_OR_RETURN(const BoardPoses poses, BoardPosesInCamera(camera, views, p_B));
     // 2. Closed forms; keep the best by reprojection.
-    const std::array<std::pair<cv::HandEyeCalibrationMethod, const char*>, 4> methods = {{
-        {cv::CALIB_HAND_EYE_TSAI, "tsai"},
-        {cv::CALIB_HAND_EYE_PARK, "park"},
-        {cv::CALIB_HAND_EYE_HORAUD, "horaud"},
-        {cv::CALIB_HAND_EYE_DANIILIDIS, "daniilidis"},
-    }};
-    double best_rms = std::numeric_limits<double>::infinity();
-    RigidTransform best_X_WB = RigidTransform::Identity();
-    for (const auto& [method, name] : methods) {
-      cv::Mat R_EC, t_EC;
-      cv::calibrateHandEye(R_WE, t_WE, R_CB, t_CB, R_EC, t_EC, method);
-      Eigen::Matrix3d R;
-      Eigen::Vector3d t;
-      cv::cv2eigen(R_EC, R);
-      cv::cv2eigen(t_EC, t);
-      if (!R.allFinite() || !t.allFinite()) continue;
-      RigidTransform X_EC = RigidTransform::Identity();
-      X_EC.linear() = Eigen::Quaterniond(R).normalized().toRotationMatrix();
-      X_EC.translation() = t;
-      std::vector<RigidTransform> X_WB_i;
-      for (size_t i = 0; i < views.size(); ++i) X_WB_i.push_back(views[i].X_WE * X_EC * X_CB[i]);
-      const RigidTransform X_WB = MeanPose(X_WB_i);
-      const double rms = Rms(ViewSquaredErrors(camera, views, p_B, X_EC, X_WB), n);
-      if (rms < best_rms) {
-        best_rms = rms;
-        result.X_EC_closed_form = X_EC;
-        result.closed_form_method = name;
-        best_X_WB = X_WB;
-      }
-    }
-    if (!std::isfinite(best_rms)) {
-      return absl::FailedPreconditionError("every closed-form hand-eye solution failed");
-    }
-    result.closed_form_rms_px = best_rms;
-
+    DON_ASSIGN_OR_RETURN(const RigidTransform best_X_WB,
+                         BestClosedForm(camera, views, p_B, poses, &result));
     // 3. Refinement; the covariance is then taken on the same problem at the optimum.
     Problem solve(views.size());
     BuildProblem(camera, views, p_B, result.X_EC_closed_form, best_X_WB, options, &solve);
@@ -377,66 +485,9 @@ absl::StatusOr<HandEyeResult> SolveHandEye(const geometry::PinholeCamera& camera
     result.iterations = static_cast<int>(summary.iterations.size());
     result.X_EC = Perturbed(result.X_EC_closed_form, solve.ec.data());
     result.X_WB = Perturbed(best_X_WB, solve.wb.data());
-
-    // Residuals against the reported poses, and against the corrected ones.
-    const std::vector<double> sums =
-        ViewSquaredErrors(camera, views, p_B, result.X_EC, result.X_WB);
-    double total = 0;
-    for (double s : sums) {
-      result.view_rms_px.push_back(std::sqrt(s / n));
-      total += s;
-    }
-    result.rms_px = std::sqrt(total / result.num_corners);
-    std::vector<HandEyeView> corrected = views;
-    double correction_rotation_sum = 0, correction_translation_sum = 0;
-    for (size_t i = 0; i < views.size(); ++i) {
-      const double* e = solve.ee[i].data();
-      corrected[i].X_WE = views[i].X_WE * Perturbed(RigidTransform::Identity(), e);
-      correction_rotation_sum += Eigen::Vector3d(e[0], e[1], e[2]).squaredNorm();
-      correction_translation_sum += Eigen::Vector3d(e[3], e[4], e[5]).squaredNorm();
-    }
-    result.corrected_rms_px =
-        Rms(ViewSquaredErrors(camera, corrected, p_B, result.X_EC, result.X_WB), n);
-    result.pose_correction_rms_deg = std::sqrt(correction_rotation_sum / views.size()) * kDegPerRad;
-    result.pose_correction_rms_mm = std::sqrt(correction_translation_sum / views.size()) * 1000;
-
-    ceres::Covariance::Options covariance_options;
-    covariance_options.algorithm_type = ceres::DENSE_SVD;
-    ceres::Covariance covariance(covariance_options);
-    const std::vector<std::pair<const double*, const double*>> blocks = {
-        {solve.ec.data(), solve.ec.data()}};
-    if (covariance.Compute(blocks, &solve.problem)) {
-      Eigen::Matrix<double, 6, 6, Eigen::RowMajor> cov;
-      covariance.GetCovarianceBlock(solve.ec.data(), solve.ec.data(), cov.data());
-      // Residuals are whitened by corner_sigma_px; scale by the observed noise when it is
-      // larger (1.4826 x the median absolute corrected residual component is sigma for
-      // Gaussian noise, robust to outliers).
-      std::vector<double> abs_components;
-      for (size_t i = 0; i < views.size(); ++i) {
-        const RigidTransform X_CB_i =
-            result.X_EC.inverse() * corrected[i].X_WE.inverse() * result.X_WB;
-        for (int k = 0; k < n; ++k) {
-          const Eigen::Vector2d r = camera.Project(X_CB_i * p_B[k]) - views[i].corners_px[k];
-          abs_components.push_back(std::abs(r.x()));
-          abs_components.push_back(std::abs(r.y()));
-        }
-      }
-      std::nth_element(abs_components.begin(), abs_components.begin() + abs_components.size() / 2,
-                       abs_components.end());
-      const double sigma_px = 1.4826 * abs_components[abs_components.size() / 2];
-      const double scale2 = std::max(1.0, std::pow(sigma_px / options.corner_sigma_px, 2));
-      const Eigen::Matrix<double, 6, 1> std_dev = (scale2 * cov.diagonal()).cwiseSqrt();
-      result.rotation_std_deg = std_dev.head<3>() * kDegPerRad;
-      result.translation_std_mm = std_dev.tail<3>() * 1000.0;
-      result.rotation_std_total_deg = result.rotation_std_deg.norm();
-      result.translation_std_total_mm = result.translation_std_mm.norm();
-    } else {
-      // Rank-deficient despite the motion check: report the uncertainty as unbounded.
-      result.rotation_std_deg.setConstant(std::numeric_limits<double>::infinity());
-      result.translation_std_mm.setConstant(std::numeric_limits<double>::infinity());
-      result.rotation_std_total_deg = result.translation_std_total_mm =
-          std::numeric_limits<double>::infinity();
-    }
+    const std::vector<HandEyeView> corrected =
+        ReportResiduals(camera, views, p_B, solve, &result);
+    EstimateUncertainty(camera, views, corrected, p_B, options, solve, &result);
   } catch (const cv::Exception& e) {
     return absl::InternalError(absl::StrCat("OpenCV failed in hand-eye calibration: ", e.what()));
   }
