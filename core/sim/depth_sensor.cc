@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <thread>
 #include <vector>
@@ -21,6 +22,40 @@ constexpr double kAngleTermNegligibleCos = 0.96592582628906831;
 
 bool IsProbability(double p) { return p >= 0.0 && p <= 1.0; }
 bool IsNonNegative(double x) { return x >= 0.0 && std::isfinite(x); }
+
+// The 3x3 minimum and maximum of the valid (finite, > 0) depths around each pixel.
+void NeighbourhoodDepthRange(const cv::Mat& depth_m, cv::Mat* minimum, cv::Mat* maximum) {
+  cv::Mat for_min(depth_m.size(), CV_32FC1), for_max(depth_m.size(), CV_32FC1);
+  for (int v = 0; v < depth_m.rows; ++v) {
+    const float* z_row = depth_m.ptr<float>(v);
+    float* min_row = for_min.ptr<float>(v);
+    float* max_row = for_max.ptr<float>(v);
+    for (int u = 0; u < depth_m.cols; ++u) {
+      const bool valid = std::isfinite(z_row[u]) && z_row[u] > 0.f;
+      min_row[u] = valid ? z_row[u] : std::numeric_limits<float>::max();
+      max_row[u] = valid ? z_row[u] : 0.f;
+    }
+  }
+  cv::erode(for_min, *minimum, cv::Mat());   // 3x3 minimum
+  cv::dilate(for_max, *maximum, cv::Mat());  // 3x3 maximum
+}
+
+// Runs process_band(0 .. num_bands-1) on `requested_threads` threads (0: one per core), each
+// taking the next band not yet taken.
+void RunBands(int num_bands, int requested_threads, const std::function<void(int)>& process_band) {
+  std::atomic<int> next_band{0};
+  auto worker = [&] {
+    for (int band = next_band++; band < num_bands; band = next_band++) process_band(band);
+  };
+  const int num_threads = std::min(
+      num_bands, requested_threads > 0
+                     ? requested_threads
+                     : std::max(1, static_cast<int>(std::thread::hardware_concurrency())));
+  std::vector<std::thread> threads;
+  for (int i = 1; i < num_threads; ++i) threads.emplace_back(worker);
+  worker();
+  for (std::thread& thread : threads) thread.join();
+}
 
 }  // namespace
 
@@ -143,21 +178,7 @@ absl::StatusOr<cv::Mat> DepthSensor::Measure(const cv::Mat& depth_m, const cv::M
 
   // 3x3 minimum and maximum of the valid ideal depths, for the discontinuity test.
   cv::Mat neighbourhood_min, neighbourhood_max;
-  if (edges) {
-    cv::Mat for_min(height, width, CV_32FC1), for_max(height, width, CV_32FC1);
-    for (int v = 0; v < height; ++v) {
-      const float* z_row = depth_m.ptr<float>(v);
-      float* min_row = for_min.ptr<float>(v);
-      float* max_row = for_max.ptr<float>(v);
-      for (int u = 0; u < width; ++u) {
-        const bool valid = std::isfinite(z_row[u]) && z_row[u] > 0.f;
-        min_row[u] = valid ? z_row[u] : std::numeric_limits<float>::max();
-        max_row[u] = valid ? z_row[u] : 0.f;
-      }
-    }
-    cv::erode(for_min, neighbourhood_min, cv::Mat());   // 3x3 minimum
-    cv::dilate(for_max, neighbourhood_max, cv::Mat());  // 3x3 maximum
-  }
+  if (edges) NeighbourhoodDepthRange(depth_m, &neighbourhood_min, &neighbourhood_max);
 
   // Rows are processed in bands of kBandRows, each with its own generator seeded from `rng` in
   // band order, so the result does not depend on the number of threads.
@@ -229,18 +250,7 @@ absl::StatusOr<cv::Mat> DepthSensor::Measure(const cv::Mat& depth_m, const cv::M
     }
   };
 
-  std::atomic<int> next_band{0};
-  auto worker = [&] {
-    for (int band = next_band++; band < num_bands; band = next_band++) process_band(band);
-  };
-  const int num_threads =
-      std::min(num_bands, o.num_threads > 0
-                              ? o.num_threads
-                              : std::max(1, static_cast<int>(std::thread::hardware_concurrency())));
-  std::vector<std::thread> threads;
-  for (int i = 1; i < num_threads; ++i) threads.emplace_back(worker);
-  worker();
-  for (std::thread& thread : threads) thread.join();
+  RunBands(num_bands, o.num_threads, process_band);
   return out;
 }
 
