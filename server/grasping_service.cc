@@ -281,6 +281,7 @@ void SimulatedTrialToProto(uint32_t seed, const grasp::GraspTrialResult& trial,
   proto->set_tight_success_radius_m(grasp::kTrialTightSuccessRadiusM);
   proto->set_tight_success(score.tight_success);
   proto->set_wrong_object(score.wrong_object);
+  proto->set_first_attempt_success(score.first_attempt_success);
 }
 
 }  // namespace
@@ -454,6 +455,7 @@ absl::StatusOr<grasp::GraspPipelineOptions> GraspingServiceImpl::PipelineOptions
   options.execute = request.execute();
   if (request.max_attempts() != 0) options.max_attempts = request.max_attempts();
   options.retry_rescan = request.retry_rescan();
+  options.search_min_height_m = request.search_min_height_m();  // 0: off, as core's default
   DON_ASSIGN_OR_RETURN(options.look_closer, LookCloserFromProto(request.look_closer()));
   DON_RETURN_IF_ERROR(grasp::ValidateGraspPipelineOptions(options));
   return options;
@@ -473,9 +475,14 @@ absl::StatusOr<std::optional<grasp::TrialSetup>> GraspingServiceImpl::SimulatedT
   }
   *trial_seed = request.simulated_trial().seed() != 0 ? request.simulated_trial().seed()
                                                       : std::random_device{}() | 1u;
-  DON_ASSIGN_OR_RETURN(grasp::TrialSetup setup,
-                       simulated_trials_.Setup(clicked, *trial_seed,
-                                               request.simulated_trial().deformation()));
+  const v1::SimulatedTrial& proto = request.simulated_trial();
+  SimulatedTrials::Request trial;
+  trial.seed = *trial_seed;
+  trial.deformation = proto.deformation();
+  trial.keypoint = proto.keypoint();
+  trial.trial_object = proto.trial_object();
+  trial.distractors.assign(proto.distractors().begin(), proto.distractors().end());
+  DON_ASSIGN_OR_RETURN(grasp::TrialSetup setup, simulated_trials_.Setup(clicked, trial));
   return std::optional<grasp::TrialSetup>(std::move(setup));
 }
 

@@ -12,6 +12,8 @@
 #include <cstdint>
 #include <mutex>
 #include <optional>
+#include <string>
+#include <vector>
 
 #include "absl/status/statusor.h"
 #include "core/grasp/sim_trial.h"
@@ -33,10 +35,23 @@ class SimulatedTrials {
   /// only answer NO_MATCH (the caller holds the robot).
   bool TableIsEmpty() const;
 
-  /// The trial that places `clicked`'s object alone (`seed`, `deformation` in [0, 1]).
-  /// INVALID_ARGUMENT naming `simulated_trial.deformation`; the library's errors.
-  absl::StatusOr<grasp::TrialSetup> Setup(const grasp::ClickedPoint& clicked, uint32_t seed,
-                                          double deformation);
+  /// What a GraspPointRequest.simulated_trial asks for (proto/don/v1/grasping.proto), in
+  /// core's terms: `keypoint` is `don grasp --reference-keypoint`, `trial_object` one of its
+  /// --trial-objects, `distractors` its --distractors.
+  struct Request {
+    uint32_t seed = 1;
+    double deformation = 0;
+    std::string keypoint;
+    std::string trial_object;
+    std::vector<std::string> distractors;
+  };
+
+  /// The trial for `request` from the reference's `clicked` point, built as `don grasp` builds
+  /// it (grasp::TrialTargets, grasp::ValidateTrialSetup). Errors are core's and the object
+  /// library's, their message prefixed with the request field they concern
+  /// ("simulated_trial.trial_object: ..."); an inconsistent request is INVALID_ARGUMENT.
+  absl::StatusOr<grasp::TrialSetup> Setup(const grasp::ClickedPoint& clicked,
+                                          const Request& request);
 
  private:
   robot::SimRobot* robot_;

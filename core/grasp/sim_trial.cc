@@ -187,6 +187,10 @@ absl::StatusOr<TrialArrangement> ArrangeTrial(robot::SimRobot& robot, const Tria
             .cast<double>();
   }
   DON_CHECK(arrangement.target_instance >= 0);  // PlaceRandomly placed every model
+  for (size_t i = 0; i < setup.distractors.size(); ++i) {
+    absl::StrAppend(&arrangement.description, i == 0 ? ", with " : ", ",
+                    setup.distractors[i]->name);
+  }
   return arrangement;
 }
 

@@ -81,7 +81,8 @@ struct TrialSetup {
 absl::Status ValidateTrialSetup(const TrialSetup& setup);
 
 struct TrialArrangement {
-  /// What was placed: "toy_train (bend ..., twist ...)" for the target (or "no target").
+  /// What was placed: "toy_train (bend ..., twist ...)" for the target (or "no target"), then
+  /// ", with NAME, NAME" for the distractors when the target is there.
   std::string description;
   TrialTruth truth;
   int target_instance = -1;  ///< the target's instance id on the table (-1: absent)
