@@ -992,10 +992,141 @@ TEST_F(GraspingServerTest, SimulatedTrialIsTheTrialDonGraspRuns) {
                                              local->score.final_attempt->grasp_error_m.has_value());
     EXPECT_EQ(trial.success(), local->score.success);
     EXPECT_EQ(trial.tight_success(), local->score.tight_success);
+    EXPECT_EQ(trial.first_attempt_success(), local->score.first_attempt_success);
     EXPECT_EQ(trial.wrong_object(), local->score.wrong_object);
     executed += served.executed();
   }
   RecordProperty("executed_grasps", executed);
+}
+
+// SimulatedTrial's keypoint, trial_object and distractors (`don grasp --reference-keypoint`,
+// --trial-objects, --distractors) change what a trial places and aims at; errors name the field.
+TEST_F(GraspingServerTest, SimulatedTrialPlacesTheTrialObjectAndDistractors) {
+  MugClick click;
+  ASSERT_NO_FATAL_FAILURE(CollectMugScene(13, &click));
+  v1::SetReferenceRequest set;
+  set.set_model(*model_);
+  set.mutable_image()->set_frame(click.scene + "/frames/" + std::to_string(click.index));
+  set.set_u(click.on_object.x);
+  set.set_v(click.on_object.y);
+  set.set_max_views(1);
+  v1::Reference reference;
+  ASSERT_TRUE(SetReference(set, &reference).ok());
+  v1::GraspPointRequest request;
+  request.set_reference(reference.name());
+  request.set_viewpoint_count(1);
+  request.set_match_threshold(1e9);
+  request.set_min_agreeing_views(1);
+  v1::SimulatedTrial* trial = request.mutable_simulated_trial();
+  trial->set_seed(31);
+  trial->set_deformation(0.3);
+  const auto run = [&](v1::GraspPointResponse* response) {
+    const grpc::Status status = GraspPoint(request, response);
+    ASSERT_TRUE(status.ok()) << status.error_message();
+  };
+  v1::GraspPointResponse plain;
+  ASSERT_NO_FATAL_FAILURE(run(&plain));
+  const std::string& placed = plain.simulated_trial().object();
+  EXPECT_EQ(placed.rfind("mug (", 0), 0u) << placed;
+  EXPECT_EQ(placed.find(", with"), std::string::npos) << placed;
+
+  // keypoint: the same placement, aimed at the mug's handle instead of the clicked point.
+  trial->set_keypoint("handle");
+  v1::GraspPointResponse handle;
+  ASSERT_NO_FATAL_FAILURE(run(&handle));
+  EXPECT_EQ(handle.simulated_trial().object(), placed);
+  EXPECT_NE(handle.simulated_trial().p_w_true().SerializeAsString(),
+            plain.simulated_trial().p_w_true().SerializeAsString());
+
+  // trial_object: another mug instead of the reference's, aimed at its handle.
+  trial->set_trial_object("coffee_mug");
+  v1::GraspPointResponse other;
+  ASSERT_NO_FATAL_FAILURE(run(&other));
+  EXPECT_EQ(other.simulated_trial().object().rfind("coffee_mug (", 0), 0u)
+      << other.simulated_trial().object();
+
+  // distractors: placed beside the target.
+  trial->clear_trial_object();
+  trial->clear_keypoint();
+  trial->add_distractors("cup");
+  trial->add_distractors("toy_train");
+  v1::GraspPointResponse cluttered;
+  ASSERT_NO_FATAL_FAILURE(run(&cluttered));
+  const std::string& cluttered_placed = cluttered.simulated_trial().object();
+  EXPECT_EQ(cluttered_placed.rfind("mug (", 0), 0u) << cluttered_placed;
+  EXPECT_NE(cluttered_placed.find(", with cup, toy_train"), std::string::npos) << cluttered_placed;
+
+  // Errors, before the robot moves.
+  v1::GraspPointResponse response;
+  trial->clear_distractors();
+  trial->add_distractors("no_such_object");
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::NOT_FOUND,
+              "simulated_trial.distractors: ");
+  trial->set_distractors(0, "mug");
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+              "simulated_trial.distractors lists the target object 'mug'");
+  trial->clear_distractors();
+  trial->set_keypoint("heel");
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+              "simulated_trial.keypoint: object 'mug' has no keypoint 'heel'");
+  trial->set_trial_object("coffee_mug");
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+              "simulated_trial.keypoint: ");
+  trial->set_keypoint("handle");
+  trial->set_trial_object("toy_train");
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+              "simulated_trial.trial_object: 'toy_train' has no keypoints");
+  trial->set_trial_object("no_such_object");
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::NOT_FOUND,
+              "simulated_trial.trial_object: ");
+  trial->set_trial_object("coffee_mug");
+  trial->clear_keypoint();
+  ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+              "simulated_trial.trial_object needs simulated_trial.keypoint");
+}
+
+// GraspPointRequest.search_min_height_m (`don grasp --search-min-height-mm`): matches are
+// searched only that far above the table; core checks its range, the message names the field.
+TEST_F(GraspingServerTest, GraspPointSearchesOnlyAboveTheTableWhenAsked) {
+  MugClick click;
+  ASSERT_NO_FATAL_FAILURE(CollectMugScene(17, &click));
+  v1::SetReferenceRequest set;
+  set.set_model(*model_);
+  set.mutable_image()->set_frame(click.scene + "/frames/" + std::to_string(click.index));
+  set.set_u(click.on_object.x);
+  set.set_v(click.on_object.y);
+  set.set_max_views(1);
+  v1::Reference reference;
+  ASSERT_TRUE(SetReference(set, &reference).ok());
+  v1::GraspPointRequest request;
+  request.set_reference(reference.name());
+  request.set_viewpoint_count(2);
+  request.set_match_threshold(1e9);
+  request.set_min_agreeing_views(1);
+  request.mutable_simulated_trial()->set_seed(5);
+  request.mutable_simulated_trial()->set_deformation(0.3);
+  v1::GraspPointResponse everywhere, on_the_mug, above_it;
+  ASSERT_TRUE(GraspPoint(request, &everywhere).ok());
+  request.set_search_min_height_m(0.006);  // the mug stands ~10 cm tall
+  ASSERT_TRUE(GraspPoint(request, &on_the_mug).ok());
+  request.set_search_min_height_m(0.5);  // nothing there: no view has pixels to search
+  ASSERT_TRUE(GraspPoint(request, &above_it).ok());
+  ASSERT_EQ(everywhere.views_size(), 2);
+  ASSERT_EQ(on_the_mug.views_size(), 2);
+  ASSERT_EQ(above_it.views_size(), 2);
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_TRUE(everywhere.views(i).accepted()) << i;
+    EXPECT_TRUE(std::isfinite(on_the_mug.views(i).distance())) << i;
+    EXPECT_FALSE(above_it.views(i).accepted()) << i;
+    EXPECT_TRUE(std::isinf(above_it.views(i).distance())) << i;
+  }
+  EXPECT_EQ(above_it.outcome(), v1::GraspPointResponse::OUTCOME_NO_MATCH);
+  for (const double height_m : {-0.01, 2.0, std::nan("")}) {
+    request.set_search_min_height_m(height_m);
+    v1::GraspPointResponse response;
+    ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+                "search_min_height_m is ");
+  }
 }
 
 TEST_F(GraspingServerTest, ReferencesSurviveARestart) {
