@@ -9,6 +9,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/strings/str_split.h"
 #include "client/context.h"
 #include "client/descriptor_image.h"
 #include "client/grasp_pictures.h"
@@ -474,7 +475,8 @@ absl::StatusOr<v1::GraspPointRequest> GraspPointRequestFromArgs(const ParsedArgs
                           std::numeric_limits<int32_t>::max())));
   request.set_retry_rescan(args.Bool("retry-rescan"));
   request.set_return_images(args.Has("images") || args.Has("save-dir"));
-  if (args.Bool("sim-trial") || args.Has("sim-seed") || args.Has("sim-deformation")) {
+  if (args.Bool("sim-trial") || args.Has("sim-seed") || args.Has("sim-deformation") ||
+      args.Has("sim-keypoint") || args.Has("sim-trial-object") || args.Has("sim-distractors")) {
     v1::SimulatedTrial* trial = request.mutable_simulated_trial();
     const int64_t seed = args.Int("sim-seed", 0);
     if (seed < 0 || seed > 0xffffffffLL) {
@@ -483,7 +485,14 @@ absl::StatusOr<v1::GraspPointRequest> GraspPointRequestFromArgs(const ParsedArgs
     }
     trial->set_seed(static_cast<uint32_t>(seed));
     trial->set_deformation(args.Double("sim-deformation", 0.6));
+    trial->set_keypoint(args.String("sim-keypoint", ""));
+    trial->set_trial_object(args.String("sim-trial-object", ""));
+    for (const absl::string_view name :
+         absl::StrSplit(args.String("sim-distractors", ""), ',', absl::SkipEmpty())) {
+      trial->add_distractors(std::string(name));
+    }
   }
+  request.set_search_min_height_m(args.Double("search-min-height-mm", 0) / 1000.0);
   if (args.Bool("look-closer") || args.Has("look-closer-mode")) {
     v1::LookCloser* closer = request.mutable_look_closer();
     closer->set_enabled(true);
@@ -722,6 +731,16 @@ std::vector<Command> GraspCommands() {
       {"sim-seed", Kind::kInt, "N", "chosen by the server",
        "with --sim-trial: its seed; seed S is trial k of `don grasp --seed S-k`"},
       {"sim-deformation", Kind::kDouble, "X", "0.6", "with --sim-trial: deformation 0..1"},
+      {"sim-keypoint", Kind::kString, "NAME", "none",
+       "with --sim-trial: aim at this keypoint of the placed object, as `don grasp "
+       "--reference-keypoint`"},
+      {"sim-trial-object", Kind::kString, "NAME", "none",
+       "with --sim-trial: place this object instead of the reference's (needs --sim-keypoint), "
+       "as `don grasp --trial-objects`"},
+      {"sim-distractors", Kind::kString, "A,B", "none",
+       "with --sim-trial: place these objects beside the target, as `don grasp --distractors`"},
+      {"search-min-height-mm", Kind::kDouble, "MM", "0 (every pixel)",
+       "search matches only among pixels this far above the table"},
       {"look-closer", Kind::kBool, "", "",
        "once located, look again from 0.40 m and move the point to the close view's match (off by "
        "default: measured, it helps only a point the views locate poorly)"},
@@ -744,6 +763,10 @@ std::vector<Command> GraspCommands() {
                        {"look_closer", "--look-closer"},
                        {"reference", "REFERENCE"},
                        {"simulated_trial.deformation", "--sim-deformation"},
+                       {"simulated_trial.keypoint", "--sim-keypoint"},
+                       {"simulated_trial.trial_object", "--sim-trial-object"},
+                       {"simulated_trial.distractors", "--sim-distractors"},
+                       {"search_min_height_m", "--search-min-height-mm"},
                        {"simulated_trial", "--sim-trial"}};
   point.run = GraspPoint;
   return {reference, references, show, remove, point};
