@@ -611,7 +611,7 @@ int main(int argc, char** argv) {
       "server_wrong_object_grasps=%d tool_successes=%d tool_successes_10mm=%d "
       "tool_first_attempt_successes=%d tool_located=%d tool_median_point_error_mm=%.1f "
       "tool_wrong_object_grasps=%d identical_trials=%d server_call_median_s=%.2f\n",
-      o.name, o.trials, o.seed, server.successes, server.tight_successes,
+      o.name.c_str(), o.trials, o.seed, server.successes, server.tight_successes,
       server.first_attempt_successes, server.located, server.median_point_error_mm,
       server.wrong_object, tool_reported.successes, tool_reported.tight_successes,
       tool_reported.first_attempt_successes, tool_reported.located,
