@@ -81,8 +81,8 @@ constexpr char kSceneId[] = "reference";
 constexpr char kModelId[] = "bench-model";
 
 struct Options {
-  std::string model, reference_scene, pixel, reference_keypoint, name = "scenario", json,
-      work_dir, server_flags;
+  std::string model, reference_scene, pixel, reference_keypoint, name = "scenario", json, work_dir,
+                                                                 server_flags;
   int reference_frame = 0, trials = 30;
   uint32_t seed = 100;
   std::vector<std::string> trial_objects, distractors;
@@ -161,7 +161,8 @@ Options ParseOptions(int argc, char** argv) {
       std::exit(2);
     }
   }
-  if (o.model.empty() || o.reference_scene.empty()) Die("--model and --reference_scene are required");
+  if (o.model.empty() || o.reference_scene.empty())
+    Die("--model and --reference_scene are required");
   if (o.pixel.empty() == o.reference_keypoint.empty()) {
     Die("give one of --pixel=U,V and --reference_keypoint=NAME");
   }
@@ -228,9 +229,10 @@ class ServerProcess {
     if (pid_ == 0) {
       const int fd = open((root / "server.log").c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
       dup2(fd, STDERR_FILENO);
-      std::vector<std::string> args = {DON_SERVER_PATH, "--data_dir=" + (root / "data").string(),
-                                       "--address=127.0.0.1:0", "--shutdown_grace_s=1",
-                                       "--metrics_address=", "--port_file=" + port_file.string()};
+      std::vector<std::string> args = {
+          DON_SERVER_PATH,         "--data_dir=" + (root / "data").string(),
+          "--address=127.0.0.1:0", "--shutdown_grace_s=1",
+          "--metrics_address=",    "--port_file=" + port_file.string()};
       std::istringstream extra(extra_flags);
       for (std::string flag; extra >> flag;) args.push_back(flag);
       std::vector<char*> argv;
@@ -271,13 +273,13 @@ class ServerProcess {
 // One trial as both paths report it.
 
 struct Trial {
-  std::string outcome;               // MATCH_FOUND, NO_MATCH, ...
-  double point_error_mm = NAN;       // located point's error
-  double grasp_error_mm = NAN;       // the final grasp's distance from the target
-  std::string execution;             // "held sneakers_single", "not held: ...", ...
+  std::string outcome;          // MATCH_FOUND, NO_MATCH, ...
+  double point_error_mm = NAN;  // located point's error
+  double grasp_error_mm = NAN;  // the final grasp's distance from the target
+  std::string execution;        // "held sneakers_single", "not held: ...", ...
   bool success = false, tight_success = false, first_attempt_success = false;
   bool wrong_object = false;
-  double seconds = 0;                // GraspPoint's latency.total_s (server path)
+  double seconds = 0;  // GraspPoint's latency.total_s (server path)
 
   // What the tool prints of a trial, for the comparison.
   std::string Key() const {
@@ -287,8 +289,8 @@ struct Trial {
 };
 
 struct Totals {
-  int trials = 0, successes = 0, tight_successes = 0, first_attempt_successes = 0,
-      wrong_object = 0, located = 0;
+  int trials = 0, successes = 0, tight_successes = 0, first_attempt_successes = 0, wrong_object = 0,
+      located = 0;
   double median_point_error_mm = NAN;
 };
 
@@ -392,11 +394,11 @@ std::vector<Trial> RunServerPath(const Options& o, const fs::path& root, int u, 
     t.first_attempt_success = result.first_attempt_success();
     t.wrong_object = result.wrong_object();
     t.seconds = response.latency().total_s();
-    std::printf("server trial %d (seed %u): %s; located point error %.1f mm; grasp %.1f mm from "
-                "target; %s; %s\n",
-                k, o.seed + k, t.outcome.c_str(), t.point_error_mm, t.grasp_error_mm,
-                t.execution.c_str(),
-                t.success ? (t.tight_success ? "SUCCESS (within 10 mm)" : "SUCCESS") : "failed");
+    std::printf(
+        "server trial %d (seed %u): %s; located point error %.1f mm; grasp %.1f mm from "
+        "target; %s; %s\n",
+        k, o.seed + k, t.outcome.c_str(), t.point_error_mm, t.grasp_error_mm, t.execution.c_str(),
+        t.success ? (t.tight_success ? "SUCCESS (within 10 mm)" : "SUCCESS") : "failed");
     std::fflush(stdout);
     trials.push_back(t);
   }
@@ -538,7 +540,9 @@ std::vector<Trial> RunToolPath(const Options& o, const fs::path& root, Totals* r
 }
 
 std::string Json(const Trial& t) {
-  const auto number = [](double x) { return std::isnan(x) ? std::string("null") : absl::StrFormat("%.3f", x); };
+  const auto number = [](double x) {
+    return std::isnan(x) ? std::string("null") : absl::StrFormat("%.3f", x);
+  };
   std::string execution;
   for (const char c : t.execution) {
     if (c == '"' || c == '\\') execution.push_back('\\');
@@ -553,10 +557,11 @@ std::string Json(const Trial& t) {
 }
 
 void PrintTotals(const char* path, const Totals& t, double wall_s) {
-  std::printf("%s: %d/%d at 20 mm, %d/%d at 10 mm, first attempt %d/%d, located %d, located-point "
-              "error median %.1f mm, wrong-object grasps %d; %.0f s\n",
-              path, t.successes, t.trials, t.tight_successes, t.trials, t.first_attempt_successes,
-              t.trials, t.located, t.median_point_error_mm, t.wrong_object, wall_s);
+  std::printf(
+      "%s: %d/%d at 20 mm, %d/%d at 10 mm, first attempt %d/%d, located %d, located-point "
+      "error median %.1f mm, wrong-object grasps %d; %.0f s\n",
+      path, t.successes, t.trials, t.tight_successes, t.trials, t.first_attempt_successes, t.trials,
+      t.located, t.median_point_error_mm, t.wrong_object, wall_s);
 }
 
 }  // namespace
@@ -564,9 +569,9 @@ void PrintTotals(const char* path, const Totals& t, double wall_s) {
 int main(int argc, char** argv) {
   const Options o = ParseOptions(argc, argv);
   don::server::SetLoggingEnabled(false);
-  const fs::path root =
-      o.work_dir.empty() ? fs::temp_directory_path() / ("don_grasp_scenarios_" + std::to_string(getpid()))
-                         : fs::path(o.work_dir);
+  const fs::path root = o.work_dir.empty() ? fs::temp_directory_path() /
+                                                 ("don_grasp_scenarios_" + std::to_string(getpid()))
+                                           : fs::path(o.work_dir);
   if (fs::exists(root / "data")) Die((root / "data").string() + " exists; give a new --work_dir");
   fs::create_directories(root);
   const auto [u, v] = ReferencePixel(o);
@@ -615,8 +620,8 @@ int main(int argc, char** argv) {
       server.first_attempt_successes, server.located, server.median_point_error_mm,
       server.wrong_object, tool_reported.successes, tool_reported.tight_successes,
       tool_reported.first_attempt_successes, tool_reported.located,
-      tool_reported.median_point_error_mm, tool_reported.wrong_object,
-      o.skip_tool ? -1 : identical, seconds[seconds.size() / 2]);
+      tool_reported.median_point_error_mm, tool_reported.wrong_object, o.skip_tool ? -1 : identical,
+      seconds[seconds.size() / 2]);
 
   if (!o.json.empty()) {
     std::ofstream out(o.json);

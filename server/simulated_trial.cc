@@ -10,8 +10,8 @@ namespace {
 
 // `status` with its message prefixed by the request field it concerns.
 absl::Status Named(const absl::Status& status, const std::string& field) {
-  return absl::Status(status.code(), absl::StrCat("simulated_trial.", field, ": ",
-                                                  status.message()));
+  return absl::Status(status.code(),
+                      absl::StrCat("simulated_trial.", field, ": ", status.message()));
 }
 
 }  // namespace
@@ -47,10 +47,10 @@ absl::StatusOr<grasp::TrialSetup> SimulatedTrials::Setup(const grasp::ClickedPoi
     const auto loaded = library_->Load(request.trial_object);
     if (!loaded.ok()) return Named(loaded.status(), "trial_object");
     if (!sim::HasKeypoints(request.trial_object)) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "simulated_trial.trial_object: '", request.trial_object,
-          "' has no keypoints (objects with them: ", absl::StrJoin(sim::ObjectsWithKeypoints(), ", "),
-          ")"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("simulated_trial.trial_object: '", request.trial_object,
+                       "' has no keypoints (objects with them: ",
+                       absl::StrJoin(sim::ObjectsWithKeypoints(), ", "), ")"));
     }
     trial_objects.push_back(request.trial_object);
   }
@@ -76,7 +76,8 @@ absl::StatusOr<grasp::TrialSetup> SimulatedTrials::Setup(const grasp::ClickedPoi
     setup.distractors.push_back(*distractor);
   }
   const absl::Status valid = grasp::ValidateTrialSetup(setup);  // "distractors lists ..."
-  if (!valid.ok()) return absl::Status(valid.code(), absl::StrCat("simulated_trial.", valid.message()));
+  if (!valid.ok())
+    return absl::Status(valid.code(), absl::StrCat("simulated_trial.", valid.message()));
   return setup;
 }
 
