@@ -23,9 +23,18 @@ namespace {
 absl::Status TrainFromFlags(const Flags& flags) {
   training::TrainerOptions o;
   DON_RETURN_IF_ERROR(training::ApplyTrainingPreset(flags.String("preset", "cpu-default"), &o));
+  // Data-parallel flags first: a bad rank or address fails before any scene is read.
+  DON_ASSIGN_OR_RETURN(o.distributed.world_size, flags.Int("world-size", 1, 1, 1024));
+  DON_ASSIGN_OR_RETURN(o.distributed.rank, flags.Int("rank", 0, 0, 1023));
+  o.distributed.rendezvous = flags.String("rendezvous", "");
+  DON_ASSIGN_OR_RETURN(o.distributed.timeout_s,
+                       flags.Double("timeout", o.distributed.timeout_s, 0.1, 86400));
+  DON_RETURN_IF_ERROR(training::ValidateDistributedOptions(o.distributed));
   DON_ASSIGN_OR_RETURN(o.scenes, SceneList(flags));
   o.output_dir = flags.String("out");
-  if (o.output_dir.empty()) return absl::InvalidArgumentError("--out DIR is required");
+  if (o.output_dir.empty() && o.distributed.rank == 0) {
+    return absl::InvalidArgumentError("--out DIR is required");
+  }
   DON_ASSIGN_OR_RETURN(o.steps, flags.Int("steps", o.steps, 1, 1000000));
   DON_ASSIGN_OR_RETURN(o.pairs_per_step, flags.Int("pairs-per-step", o.pairs_per_step, 1, 64));
   DON_ASSIGN_OR_RETURN(const int width, flags.Int("width", o.dataset.image_width, 16, 4096));
@@ -107,18 +116,28 @@ absl::Status TrainFromFlags(const Flags& flags) {
         return true;
       }));
   bar.Finish();
-  std::printf("model: %s (%d steps, resumed from %d, %.1f s)\n", result.model_path.c_str(),
-              result.steps, result.resumed_from_step, result.seconds);
+  if (o.distributed.rank == 0) {
+    std::printf("model: %s (%d steps, resumed from %d, %.1f s)\n", result.model_path.c_str(),
+                result.steps, result.resumed_from_step, result.seconds);
+  }
   const double stepped = result.data_seconds + result.network_seconds + result.loss_seconds;
   std::printf("RESULT steps=%d seconds=%.1f final_loss=%.5f seconds_per_step=%.3f "
-              "precision=%s data_fraction=%.3f loss_fraction=%.3f network_fraction=%.3f\n",
+              "precision=%s data_fraction=%.3f loss_fraction=%.3f network_fraction=%.3f "
+              "rank=%d world_size=%d pairs_per_second=%.3f allreduce_seconds_per_step=%.4f "
+              "allreduce_bytes=%lld resumed_from=%d parameter_sum=%.6f\n",
               result.steps, result.seconds, result.final_loss,
               result.seconds / std::max(1, result.steps - result.resumed_from_step),
               model::PrecisionName(model::EffectivePrecision(o.model.precision, o.model.device))
                   .c_str(),
               result.data_seconds / std::max(1e-9, stepped),
               result.loss_seconds / std::max(1e-9, stepped),
-              result.network_seconds / std::max(1e-9, stepped));
+              result.network_seconds / std::max(1e-9, stepped), o.distributed.rank,
+              o.distributed.world_size,
+              static_cast<double>(result.steps - result.resumed_from_step) * o.pairs_per_step *
+                  o.distributed.world_size / std::max(1e-9, result.seconds),
+              result.allreduce_seconds / std::max(1, result.steps - result.resumed_from_step),
+              static_cast<long long>(result.allreduce_bytes), result.resumed_from_step,
+              result.parameter_sum);
   return absl::OkStatus();
 }
 
@@ -191,7 +210,15 @@ Command TrainCommand() {
             "the object in each scene, one per scene in order"},
            {"init", "FILE", "none", "start from these weights"},
            {"device", "DEV", "cpu", "cpu, cuda or cuda:N"},
-           {"precision", "P", model::PrecisionName(d.model.precision), "bf16 or fp32"}}),
+           {"precision", "P", model::PrecisionName(d.model.precision), "bf16 or fp32"},
+           {"world-size", "N", "1",
+            "data-parallel: processes training together (each runs this command with its --rank; "
+            "--pairs-per-step is per process)"},
+           {"rank", "R", "0", "data-parallel: this process, 0..N-1 (rank 0 writes --out)"},
+           {"rendezvous", "HOST:PORT", "none",
+            "data-parallel: rank 0's address; rank 0 listens on PORT"},
+           {"timeout", "S", absl::StrCat(d.distributed.timeout_s),
+            "data-parallel: seconds the rendezvous and each gradient exchange may wait"}}),
       TrainFromFlags};
 }
 

@@ -27,7 +27,10 @@ namespace fs = std::filesystem;
 
 absl::Status ValidateTrainerOptions(const TrainerOptions& o) {
   if (o.scenes.empty()) return absl::InvalidArgumentError("no training scenes given");
-  if (o.output_dir.empty()) return absl::InvalidArgumentError("output_dir is empty");
+  DON_RETURN_IF_ERROR(ValidateDistributedOptions(o.distributed));
+  if (o.output_dir.empty() && o.distributed.rank == 0) {
+    return absl::InvalidArgumentError("output_dir is empty");
+  }
   if (o.steps <= 0) return absl::InvalidArgumentError(absl::StrCat("steps=", o.steps, " <= 0"));
   if (o.pairs_per_step <= 0 || o.pairs_per_step > 64) {
     return absl::InvalidArgumentError(
@@ -714,11 +717,51 @@ torch::Tensor StepLoss(const torch::Tensor& descriptors, const std::vector<Prepa
   return total / static_cast<double>(pairs.size());
 }
 
+// Pair k of a step's global batch (rank r draws k = r * pairs_per_step + p) comes from its own
+// generator, so that N ranks of P pairs sample what one process of N * P pairs does. (Pair 0's
+// seed is the one every pair of a step shared before data-parallel training.)
+std::mt19937 PairGenerator(uint64_t seed, int step, int global_pair) {
+  return std::mt19937(static_cast<uint32_t>(seed * 1000003u + step) +
+                      static_cast<uint32_t>(global_pair) * 0x9E3779B9u);
+}
+
+// Data-parallel start: every rank takes rank 0's step, weights, BatchNorm statistics and
+// optimizer state (rank 0's checkpoint when it resumed), so all start identical.
+absl::Status SynchronizeStart(DataParallelGroup& group, model::DescriptorNet& net,
+                              torch::optim::Adam& optimizer, Checkpoint* checkpoint) {
+  std::string step = absl::StrCat(checkpoint->step);
+  DON_RETURN_IF_ERROR(group.BroadcastBytes(&step, "the step to start from"));
+  checkpoint->step = std::stoi(step);
+  DON_RETURN_IF_ERROR(group.Broadcast(net->parameters(), "network parameters"));
+  DON_RETURN_IF_ERROR(group.Broadcast(net->buffers(), "network buffers"));
+  std::string state;
+  if (group.rank() == 0) {
+    std::ostringstream out;
+    torch::save(optimizer, out);
+    state = out.str();
+  }
+  DON_RETURN_IF_ERROR(group.BroadcastBytes(&state, "the optimizer state"));
+  if (group.rank() != 0) {
+    std::istringstream in(state);
+    torch::load(optimizer, in);
+  }
+  return absl::OkStatus();
+}
+
+double ParameterSum(model::DescriptorNet& net) {
+  torch::NoGradGuard no_grad;
+  double sum = 0;
+  for (const auto& p : net->parameters()) sum += p.to(torch::kFloat64).sum().item<double>();
+  return sum;
+}
+
 }  // namespace
 
 absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCallback& progress) {
   DON_RETURN_IF_ERROR(ValidateTrainerOptions(o));
   DON_ASSIGN_OR_RETURN(const torch::Device device, model::ResolveDevice(o.model.device));
+  // Only rank 0 of a data-parallel run writes (checkpoints, logs, the model).
+  const bool writes_outputs = o.distributed.rank == 0;
   // Fresh memory is expensive on this VM (first touch ~11 us per page): keep freed memory.
   common::UseCachingMallocPolicy();
   torch::set_num_threads(std::max(1, o.num_threads));
@@ -740,24 +783,32 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
         "scenes); the scenes have: ", labels));
   }
   std::error_code error;
-  fs::create_directories(o.output_dir, error);
-  if (error || !fs::is_directory(o.output_dir)) {
-    return absl::PermissionDeniedError(
-        absl::StrCat("cannot create output folder ", o.output_dir.string()));
+  if (writes_outputs) {
+    fs::create_directories(o.output_dir, error);
+    if (error || !fs::is_directory(o.output_dir)) {
+      return absl::PermissionDeniedError(
+          absl::StrCat("cannot create output folder ", o.output_dir.string()));
+    }
   }
   const LossOptions loss_options = ToLossOptions(o.loss);
   SceneCanonicalFrames canonical;
   if (o.cross_instance_probability > 0) {
     DON_ASSIGN_OR_RETURN(canonical, ComputeSceneCanonicalFrames(*dataset, 12, 1500,
                                                                 static_cast<uint32_t>(o.seed)));
-    DON_RETURN_IF_ERROR(
-        WriteText(o.output_dir / "canonical_frames.yaml", CanonicalFramesYaml(*dataset, canonical)));
+    if (writes_outputs) {
+      DON_RETURN_IF_ERROR(WriteText(o.output_dir / "canonical_frames.yaml",
+                                    CanonicalFramesYaml(*dataset, canonical)));
+    }
+  }
+  std::unique_ptr<DataParallelGroup> group;
+  if (o.distributed.world_size > 1) {
+    DON_ASSIGN_OR_RETURN(group, DataParallelGroup::Create(o.distributed));
   }
 
   try {
     torch::manual_seed(o.seed);
     Checkpoint checkpoint;
-    const fs::path resume_dir = FindCheckpoint(o.output_dir);
+    const fs::path resume_dir = writes_outputs ? FindCheckpoint(o.output_dir) : fs::path();
     DON_ASSIGN_OR_RETURN(model::DescriptorNet net, OpenNetwork(o, resume_dir, &checkpoint));
     // The run's precision (not stored in weight files): bf16 autocast + channels-last weights,
     // or fp32; float32 master weights and optimizer state either way. Before the optimiser, so
@@ -769,6 +820,7 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
         net->parameters(),
         torch::optim::AdamOptions(o.learning_rate).weight_decay(o.weight_decay));
     if (!resume_dir.empty()) torch::load(optimizer, (resume_dir / "optimizer.pt").string());
+    if (group) DON_RETURN_IF_ERROR(SynchronizeStart(*group, net, optimizer, &checkpoint));
     if (checkpoint.log.empty()) {
       checkpoint.log =
           "step,loss,match,masked_nonmatch,background_nonmatch,cross_object,hard_negative_rate,"
@@ -784,9 +836,10 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
     // the dataset at a time). A pending preparation finishes before Train returns (the
     // future's destructor waits), so the dataset outlives it.
     const auto prepare = [&](int for_step) -> absl::StatusOr<std::vector<PreparedPair>> {
-      std::mt19937 rng(static_cast<uint32_t>(o.seed * 1000003u + for_step));
       std::vector<PreparedPair> pairs;
       for (int p = 0; p < o.pairs_per_step; ++p) {
+        std::mt19937 rng =
+            PairGenerator(o.seed, for_step, o.distributed.rank * o.pairs_per_step + p);
         DON_ASSIGN_OR_RETURN(PreparedPair pair, PreparePair(*dataset, o, canonical.frames, &rng));
         pairs.push_back(std::move(pair));
       }
@@ -814,14 +867,33 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
       const auto backward_start = std::chrono::steady_clock::now();
       optimizer.zero_grad();
       total.backward();
+      last_loss = total.item<double>();
+      double allreduce_seconds = 0;
+      if (group) {
+        // Every rank's gradients, and its loss terms for the report, averaged over the ranks.
+        std::vector<double> statistics = {
+            last_loss, report.match_loss, report.masked_nonmatch_loss,
+            report.background_nonmatch_loss, report.cross_object_loss, report.hard_negative_rate,
+            report.matches_per_pair};
+        const double before = group->allreduce_seconds();
+        DON_RETURN_IF_ERROR(group->AverageGradients(net->parameters(), &statistics, step));
+        allreduce_seconds = group->allreduce_seconds() - before;
+        last_loss = statistics[0];
+        report.match_loss = statistics[1];
+        report.masked_nonmatch_loss = statistics[2];
+        report.background_nonmatch_loss = statistics[3];
+        report.cross_object_loss = statistics[4];
+        report.hard_negative_rate = statistics[5];
+        report.matches_per_pair = statistics[6];
+      }
       optimizer.step();
       ++step;
-      last_loss = total.item<double>();
       const auto step_end = std::chrono::steady_clock::now();
       using Seconds = std::chrono::duration<double>;
       result.data_seconds += Seconds(network_start - data_start).count();
-      result.network_seconds +=
-          Seconds(loss_start - network_start).count() + Seconds(step_end - backward_start).count();
+      result.network_seconds += Seconds(loss_start - network_start).count() +
+                                Seconds(step_end - backward_start).count() - allreduce_seconds;
+      result.allreduce_seconds += allreduce_seconds;
       result.loss_seconds += Seconds(backward_start - loss_start).count();
 
       const double seconds =
@@ -839,7 +911,7 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
                             report.matches_per_pair, lr, seconds);
       checkpoint.step = step;
       const bool keep_going = !progress || progress(report);
-      if (step % o.checkpoint_every == 0 || step == o.steps || !keep_going) {
+      if (writes_outputs && (step % o.checkpoint_every == 0 || step == o.steps || !keep_going)) {
         DON_RETURN_IF_ERROR(SaveCheckpoint(o.output_dir, net, optimizer, checkpoint));
       }
       if (!keep_going) {
@@ -850,6 +922,9 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
     result.steps = step;
     result.final_loss = last_loss;
     result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    result.parameter_sum = ParameterSum(net);
+    if (group) result.allreduce_bytes = group->bucket_bytes();
+    if (!writes_outputs) return result;
     result.model_path = o.output_dir / "model.pt";
     DON_RETURN_IF_ERROR(model::SaveDescriptorNet(net, (o.output_dir / "model.pt.tmp").string()));
     fs::rename(o.output_dir / "model.pt.tmp", result.model_path, error);

@@ -10,7 +10,14 @@
 // Checkpoints (model, optimizer state, step, log) are written to `output_dir/checkpoint/`
 // every `checkpoint_every` steps, atomically; Run() resumes from an existing checkpoint, so a
 // killed job continues where it stopped. Randomness is seeded per step (seed + step), so a
-// resumed run samples the same pairs as an uninterrupted one would.
+// resumed run samples the same pairs as an uninterrupted one would: pair k of a step is drawn
+// from a generator seeded by (seed, step, k).
+//
+// Data-parallel (TrainerOptions::distributed, see distributed.h): world_size processes each
+// train on pairs_per_step pairs of their own (pairs rank * pairs_per_step ... of the step's
+// world_size * pairs_per_step) and average their gradients every step; rank 0 starts the others
+// from its network and optimizer state (its checkpoint when it resumes) and alone writes the
+// checkpoints and outputs.
 //
 // Reads only what a robot gives and the pipeline derives (RGB, rendered depth, masks, poses);
 // never the simulator's ground_truth/.
@@ -24,6 +31,7 @@
 #include "absl/status/statusor.h"
 #include "core/model/model_config.h"
 #include "core/training/dataset.h"
+#include "core/training/distributed.h"
 
 namespace don::training {
 
@@ -96,6 +104,9 @@ struct TrainerOptions {
   uint64_t seed = 1;
   /// Where training starts from: a model file (e.g. imported ImageNet weights), or empty.
   std::string initial_weights;
+  /// Data-parallel training over several processes (world_size 1: this process alone).
+  /// pairs_per_step is per rank; output_dir is needed on rank 0 only.
+  DistributedOptions distributed;
 };
 
 struct TrainingProgress {
@@ -120,6 +131,12 @@ struct TrainingResult {
   /// pairs (sampling, correspondences, augmentation, batching), the network (forward, backward
   /// through it, optimizer step) and the loss (forward; its backward is inside the network's).
   double data_seconds = 0, network_seconds = 0, loss_seconds = 0;
+  /// Data-parallel runs: the steps' time in the gradient all-reduce (waiting for the slowest
+  /// rank included; not in network_seconds) and the bytes one all-reduce carries.
+  double allreduce_seconds = 0;
+  int64_t allreduce_bytes = 0;
+  /// Sum of all parameters at the end (float64): equal on every rank of a data-parallel run.
+  double parameter_sum = 0;
 };
 
 /// Called every step; return false to cancel (the run checkpoints and returns CANCELLED).
@@ -134,7 +151,8 @@ absl::Status ValidateTrainerOptions(const TrainerOptions& options);
 void SetTrainingWidth(int width, TrainerOptions* options);
 
 /// Trains (or resumes) and writes output_dir/model.pt, config.yaml, training_log.csv and
-/// descriptor_stats.yaml.
+/// descriptor_stats.yaml (data-parallel: rank 0 writes them; the others write nothing and
+/// return an empty model_path).
 absl::StatusOr<TrainingResult> Train(const TrainerOptions& options,
                                      const ProgressCallback& progress = nullptr);
 
