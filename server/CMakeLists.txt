@@ -7,6 +7,9 @@ find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 find_package(SQLite3 REQUIRED)
 find_package(prometheus-cpp CONFIG REQUIRED)  # Debian prometheus-cpp-dev: server/metrics.cc
+# libpq (Debian libpq-dev): the shared PostgreSQL job store, server/postgres_job_store.cc only.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBPQ REQUIRED IMPORTED_TARGET libpq)
 
 # don_training and don_model (LibTorch) serve the training, model and descriptor services;
 # don_grasp the grasping service; don_fusion the scene processing job; don_calib calibration.
@@ -68,7 +71,7 @@ target_link_libraries(don_server
          don_calib
          ${DON_ABSL} gRPC::grpc++
          gRPC::grpc++_reflection
-  PRIVATE SQLite::SQLite3 Threads::Threads yaml-cpp prometheus-cpp::core)
+  PRIVATE SQLite::SQLite3 Threads::Threads yaml-cpp prometheus-cpp::core PkgConfig::LIBPQ)
 
 # The executable is `don_server` on disk; its target is don_server_main (the library already
 # has the name don_server).

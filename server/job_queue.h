@@ -44,8 +44,8 @@ class JobContext {
   absl::Status ReportProgress(double fraction, const std::string& message);
   /// Whether the job was asked to stop (cancel or shutdown).
   bool stop_requested() const { return stop_->load(); }
-  /// Whether the stop (if any) comes from the queue shutting down rather than a cancel: a
-  /// resumable job then keeps what it needs to resume.
+  /// Whether the stop (if any) comes from the queue shutting down, or from losing the job to
+  /// another server, rather than a cancel: a resumable job then keeps what it needs to resume.
   bool shutdown_requested() const;
   /// Records (and persists) the job's result so far; it stays even if the job later fails.
   absl::Status SetResult(const std::string& result);
@@ -67,13 +67,30 @@ struct JobTypeOptions {
   std::string lane = "default";
   /// A job left RUNNING by a previous process becomes INTERRUPTED (true) or QUEUED (false).
   bool interrupt_on_restart = true;
+  /// The job runs on this server's robot: with a shared store only the server whose
+  /// QueueOptions::robot_route it was submitted with claims it.
+  bool needs_robot = false;
+};
+
+struct QueueOptions {
+  /// This process in claims (JobRecord::owner); unique among the servers of a shared store.
+  /// Empty: "local-" + a random id.
+  std::string owner;
+  /// The route of this server's robot ("robot:" + its id); jobs of `needs_robot` types get it
+  /// and this server claims them. Empty: such jobs take route "" (any server).
+  std::string robot_route;
+  /// Shared stores: how long a claim holds without a heartbeat, and how often the queue renews
+  /// leases, recovers expired ones and polls for jobs other servers queued.
+  int lease_ms = 15000;
+  int poll_ms = 1000;
 };
 
 class JobQueue {
  public:
   /// `lanes`: lane name -> worker threads (>= 1). The store must outlive the queue.
   static absl::StatusOr<std::unique_ptr<JobQueue>> Create(JobStore* store,
-                                                          const std::map<std::string, int>& lanes);
+                                                          const std::map<std::string, int>& lanes,
+                                                          const QueueOptions& options = {});
   ~JobQueue();
 
   /// Registers a job type (before Start).
@@ -98,7 +115,11 @@ class JobQueue {
   /// Jobs by type and state (JobStore::CountByTypeAndState).
   absl::StatusOr<std::vector<JobCount>> Counts() { return store_->CountByTypeAndState(); }
 
-  /// A counter that increases whenever any job changes.
+  /// This process's owner id in claims (QueueOptions::owner).
+  const std::string& owner() const { return options_.owner; }
+
+  /// A counter that increases whenever any job changes (with a shared store, also every
+  /// poll_ms, since other servers change jobs too).
   uint64_t version() const;
   /// Waits until version() exceeds `seen` or `timeout_ms` passes; returns version().
   uint64_t WaitForChange(uint64_t seen, int timeout_ms);
@@ -112,16 +133,24 @@ class JobQueue {
   struct Running {
     std::shared_ptr<std::atomic<bool>> stop;
     bool cancelled = false;  // stop came from Cancel (not Shutdown)
+    bool lost = false;       // the claim went to another server (or the job was cancelled there)
   };
 
-  explicit JobQueue(JobStore* store) : store_(store) {}
+  JobQueue(JobStore* store, QueueOptions options) : store_(store), options_(std::move(options)) {}
   void WorkerLoop(const std::string& lane);
+  /// Shared stores: renews leases, recovers expired ones, wakes the workers.
+  void MaintenanceLoop();
+  /// Recovers jobs a previous process (or, with a shared store, a dead server) left RUNNING.
+  absl::Status Recover(std::vector<JobRecord> left_running, bool shared);
+  /// The claim on `id` failed: stop its handler and drop its result.
+  void LoseClaim(const std::string& id, const absl::Status& why);
   void RunJob(JobRecord job);
   absl::Status UpdateProgress(const std::string& id, double fraction, const std::string& message);
   absl::Status UpdateResult(const std::string& id, const std::string& result);
   void NotifyChange();
 
   JobStore* store_;
+  const QueueOptions options_;
   std::map<std::string, Lane> lanes_;
   std::map<std::string, std::pair<JobTypeOptions, JobHandler>> types_;
 
@@ -133,6 +162,9 @@ class JobQueue {
   bool shutting_down_ = false;
   std::map<std::string, Running> running_;  // by job id
   std::vector<std::thread> workers_;
+  std::thread maintenance_;
+  bool maintenance_stop_ = false;  // set once the workers have stopped
+  std::condition_variable maintenance_wake_;
 };
 
 /// Unix time now, nanoseconds.

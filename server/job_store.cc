@@ -3,6 +3,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "core/common/status_macros.h"
+#include "server/job_queue.h"  // NowNs
 
 namespace don::server {
 namespace {
@@ -38,6 +39,43 @@ absl::StatusOr<std::vector<JobRecord>> FromRows(const std::vector<SqlRow>& rows)
   }
   return jobs;
 }
+
+// The embedded store: one process per database, so claims need no lease (see job_store.h).
+class SqliteJobStore : public JobStore {
+ public:
+  explicit SqliteJobStore(SqliteDb* db) : db_(db) {}
+
+  absl::StatusOr<JobRecord> Insert(const JobRecord& job, bool* created) override;
+  absl::StatusOr<JobRecord> Get(const std::string& id) override;
+  absl::StatusOr<std::vector<JobRecord>> List(std::optional<JobState> state,
+                                              int64_t before_sequence, int limit,
+                                              const std::string& type) override;
+  absl::Status Update(const JobRecord& job) override;
+  absl::Status UpdateIfState(const JobRecord& job, JobState expected) override;
+  absl::StatusOr<std::optional<JobRecord>> OldestQueued(
+      const std::set<std::string>& types) override;
+  absl::StatusOr<std::vector<JobRecord>> WithState(JobState state) override;
+  absl::StatusOr<std::vector<JobCount>> CountByTypeAndState() override;
+
+  absl::StatusOr<std::optional<JobRecord>> Claim(const std::set<std::string>& types,
+                                                 const std::set<std::string>& routes,
+                                                 const std::string& owner,
+                                                 int64_t lease_ns) override;
+  absl::Status Renew(const std::string&, const std::string&, int64_t) override {
+    return absl::OkStatus();
+  }
+  // One process: the queue is the only writer of a running job.
+  absl::Status UpdateClaimed(const JobRecord& job, const std::string&) override {
+    return Update(job);
+  }
+  absl::StatusOr<std::vector<JobRecord>> ExpiredLeases() override {
+    return std::vector<JobRecord>();
+  }
+  absl::Status UpdateExpired(const JobRecord& job) override { return Update(job); }
+
+ private:
+  SqliteDb* db_;
+};
 
 }  // namespace
 
@@ -91,10 +129,10 @@ absl::StatusOr<std::unique_ptr<JobStore>> JobStore::Create(SqliteDb* db) {
       end_time_ns INTEGER NOT NULL DEFAULT 0);
     CREATE INDEX IF NOT EXISTS jobs_by_state ON jobs (state, sequence);
   )sql"));
-  return std::unique_ptr<JobStore>(new JobStore(db));
+  return std::unique_ptr<JobStore>(new SqliteJobStore(db));
 }
 
-absl::StatusOr<JobRecord> JobStore::Insert(const JobRecord& job, bool* created) {
+absl::StatusOr<JobRecord> SqliteJobStore::Insert(const JobRecord& job, bool* created) {
   std::lock_guard<std::recursive_mutex> lock(db_->mutex());
   *created = false;
   if (!job.request_id.empty()) {
@@ -114,14 +152,14 @@ absl::StatusOr<JobRecord> JobStore::Insert(const JobRecord& job, bool* created) 
   return Get(job.id);
 }
 
-absl::StatusOr<JobRecord> JobStore::Get(const std::string& id) {
+absl::StatusOr<JobRecord> SqliteJobStore::Get(const std::string& id) {
   DON_ASSIGN_OR_RETURN(
       auto rows, db_->Query(absl::StrCat("SELECT ", kColumns, " FROM jobs WHERE id = ?1"), {id}));
   if (rows.empty()) return absl::NotFoundError(absl::StrCat("job jobs/", id, " not found"));
   return FromRow(rows[0]);
 }
 
-absl::StatusOr<std::vector<JobRecord>> JobStore::List(std::optional<JobState> state,
+absl::StatusOr<std::vector<JobRecord>> SqliteJobStore::List(std::optional<JobState> state,
                                                       int64_t before_sequence, int limit,
                                                       const std::string& type) {
   std::string sql = absl::StrCat("SELECT ", kColumns, " FROM jobs WHERE (?1 = 0 OR sequence < ?1)");
@@ -139,7 +177,7 @@ absl::StatusOr<std::vector<JobRecord>> JobStore::List(std::optional<JobState> st
   return FromRows(rows);
 }
 
-absl::Status JobStore::Update(const JobRecord& job) {
+absl::Status SqliteJobStore::Update(const JobRecord& job) {
   std::lock_guard<std::recursive_mutex> lock(db_->mutex());
   DON_RETURN_IF_ERROR(
       db_->Query("UPDATE jobs SET state = ?2, progress = ?3, progress_message = ?4, "
@@ -154,7 +192,31 @@ absl::Status JobStore::Update(const JobRecord& job) {
   return absl::OkStatus();
 }
 
-absl::StatusOr<std::optional<JobRecord>> JobStore::OldestQueued(
+absl::Status SqliteJobStore::UpdateIfState(const JobRecord& job, JobState expected) {
+  std::lock_guard<std::recursive_mutex> lock(db_->mutex());
+  DON_ASSIGN_OR_RETURN(const JobRecord stored, Get(job.id));
+  if (stored.state != expected) {
+    return absl::FailedPreconditionError(absl::StrCat("job jobs/", job.id, " is ",
+                                                      JobStateName(stored.state), ", not ",
+                                                      JobStateName(expected)));
+  }
+  return Update(job);
+}
+
+absl::StatusOr<std::optional<JobRecord>> SqliteJobStore::Claim(
+    const std::set<std::string>& types, const std::set<std::string>&, const std::string& owner,
+    int64_t) {
+  std::lock_guard<std::recursive_mutex> lock(db_->mutex());
+  DON_ASSIGN_OR_RETURN(std::optional<JobRecord> next, OldestQueued(types));
+  if (!next) return std::nullopt;
+  next->state = JobState::kRunning;
+  next->start_time_ns = NowNs();
+  next->owner = owner;
+  DON_RETURN_IF_ERROR(Update(*next));
+  return next;
+}
+
+absl::StatusOr<std::optional<JobRecord>> SqliteJobStore::OldestQueued(
     const std::set<std::string>& types) {
   if (types.empty()) return std::nullopt;
   std::vector<SqlValue> params;
@@ -174,7 +236,7 @@ absl::StatusOr<std::optional<JobRecord>> JobStore::OldestQueued(
   return job;
 }
 
-absl::StatusOr<std::vector<JobRecord>> JobStore::WithState(JobState state) {
+absl::StatusOr<std::vector<JobRecord>> SqliteJobStore::WithState(JobState state) {
   DON_ASSIGN_OR_RETURN(
       auto rows,
       db_->Query(absl::StrCat("SELECT ", kColumns, " FROM jobs WHERE state = ?1 ORDER BY sequence"),
@@ -182,7 +244,7 @@ absl::StatusOr<std::vector<JobRecord>> JobStore::WithState(JobState state) {
   return FromRows(rows);
 }
 
-absl::StatusOr<std::vector<JobCount>> JobStore::CountByTypeAndState() {
+absl::StatusOr<std::vector<JobCount>> SqliteJobStore::CountByTypeAndState() {
   DON_ASSIGN_OR_RETURN(
       auto rows,
       db_->Query("SELECT type, state, COUNT(*) FROM jobs GROUP BY type, state ORDER BY type, state"));

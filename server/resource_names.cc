@@ -61,8 +61,19 @@ std::optional<int64_t> ParseDecimal(const std::string& text, int max_digits) {
   return value;
 }
 
+namespace {
+// Seeded with 256 bits from the OS, not one 32-bit word: threads of servers that share a job
+// store or a data directory then draw from independent streams (ids must never collide).
+std::mt19937_64 SeededGenerator() {
+  std::random_device device;
+  std::seed_seq seed{device(), device(), device(), device(),
+                     device(), device(), device(), device()};
+  return std::mt19937_64(seed);
+}
+}  // namespace
+
 std::string NewId() {
-  static thread_local std::mt19937_64 rng(std::random_device{}());
+  static thread_local std::mt19937_64 rng = SeededGenerator();
   return absl::StrFormat("%016x", rng());
 }
 

@@ -30,7 +30,8 @@ std::string MakeName(const std::string& collection, const std::string& id);
 /// and std::stoi take the first three). nullopt otherwise. Leading zeros are digits like others.
 std::optional<int64_t> ParseDecimal(const std::string& text, int max_digits);
 
-/// A fresh random id: 16 lowercase hex digits (64 random bits).
+/// A fresh random id: 16 lowercase hex digits (64 random bits, from a per-thread generator
+/// seeded with 256 bits of OS entropy).
 std::string NewId();
 
 }  // namespace don::server
