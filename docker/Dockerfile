@@ -21,5 +21,7 @@ VOLUME /data
 # Listen on all interfaces inside the container; publish the ports to loopback on the host
 # (docker run -p 127.0.0.1:50051:50051 -p 127.0.0.1:9464:9464). Plaintext without a token is
 # allowed explicitly for that reason; give --token_file (and TLS) before publishing further.
+# Several servers on one job queue (docs/scale.md): append --job_store=postgresql://USER@HOST/DB
+# and --server_id=NAME (the packages above include libpq-dev; `postgresql` is there for tests).
 CMD ["build/server/don_server", "--address", "0.0.0.0:50051", "--data_dir", "/data", "--robot", "sim", \
      "--metrics_address", "0.0.0.0:9464", "--allow_insecure_remote", "true"]

@@ -11,6 +11,8 @@
 //              [--max_watch_streams_per_client=16] [--max_image_pixels_factor=4]
 //              [--descriptor_max_batch=8] [--descriptor_batch_delay_ms=2]
 //              [--descriptor_max_queue=64]
+//              [--job_store=sqlite|postgresql://USER@HOST:PORT/DB] [--server_id=ID]
+//              [--robot_id=ID] [--job_lease_s=15]
 //
 // --robot: the simulated robot in this process (sim, the default; --camera_scale applies to it)
 // or a remote robot behind a RobotBridge gRPC server (bridge:HOST:PORT; see
@@ -39,6 +41,12 @@
 // (images of one size) into one forward pass, waiting at most --descriptor_batch_delay_ms for a
 // batch to fill (1: no batching, one call at a time); --descriptor_max_queue calls may wait per
 // model, more are RESOURCE_EXHAUSTED (server/descriptor_batcher.h).
+// --job_store: where jobs live: sqlite (the default, <data_dir>/don.db, one server) or a
+// PostgreSQL database several servers share as one queue (docs/scale.md). Then --server_id names
+// this server in claims (default: the host name), --robot_id the robot it owns (robot jobs
+// submitted here run only on a server with that id; default sim@SERVER_ID or
+// bridge:HOST:PORT), and a dead server's jobs are re-claimed --job_lease_s after its last
+// heartbeat (1..600).
 // Exit codes: 0 after a clean shutdown, 2 for bad flags, 1 when the server cannot start.
 
 #include <signal.h>
@@ -72,7 +80,9 @@ constexpr char kUsage[] =
     "                  [--allow_insecure_remote[=true|false]] [--max_watch_streams=N]\n"
     "                  [--max_watch_streams_per_client=N] [--max_image_pixels_factor=X]\n"
     "                  [--descriptor_max_batch=N] [--descriptor_batch_delay_ms=MS]\n"
-    "                  [--descriptor_max_queue=N]\n";
+    "                  [--descriptor_max_queue=N]\n"
+    "                  [--job_store=sqlite|postgresql://USER@HOST:PORT/DB]\n"
+    "                  [--server_id=ID] [--robot_id=ID] [--job_lease_s=S]\n";
 
 int Fail(const std::string& message, int code) {
   std::fprintf(stderr, "don_server: %s\n%s", message.c_str(), code == 2 ? kUsage : "");
@@ -109,7 +119,11 @@ absl::Status ParseFlags(int argc, char** argv, Flags& flags, bool* help) {
                                                        {"max_image_pixels_factor", "4"},
                                                        {"descriptor_max_batch", "8"},
                                                        {"descriptor_batch_delay_ms", "2"},
-                                                       {"descriptor_max_queue", "64"}};
+                                                       {"descriptor_max_queue", "64"},
+                                                       {"job_store", "sqlite"},
+                                                       {"server_id", ""},
+                                                       {"robot_id", ""},
+                                                       {"job_lease_s", "15"}};
   // Boolean flags: bare (--name) means true; --name=false, --name true|false as well.
   const std::set<std::string> booleans = {"allow_insecure_remote"};
   flags = defaults;
@@ -246,6 +260,15 @@ absl::Status OptionsFromFlags(Flags& flags, don::server::ServerOptions* options,
         "--training_nice must be an integer in [0, 19] (0: training at the priority "
         "of interactive calls)");
   }
+  options->job_store = flags["job_store"];
+  options->server_id = flags["server_id"];
+  options->robot_id = flags["robot_id"];
+  double job_lease_s = 0;
+  if (!absl::SimpleAtod(flags["job_lease_s"], &job_lease_s) ||
+      !(job_lease_s >= 1 && job_lease_s <= 600)) {
+    return absl::InvalidArgumentError("--job_lease_s must be a number of seconds in [1, 600]");
+  }
+  options->job_lease_ms = static_cast<int>(job_lease_s * 1000);
   if (options->data_dir.empty()) return absl::InvalidArgumentError("--data_dir is required");
   options->security.tls_cert_file = flags["tls_cert_file"];
   options->security.tls_key_file = flags["tls_key_file"];

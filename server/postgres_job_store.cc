@@ -134,6 +134,9 @@ class PgConnection {
       return absl::UnavailableError(
           absl::StrCat("cannot connect to job store ", WithoutPassword(uri), ": ", message));
     }
+    // NOTICEs ("relation jobs already exists, skipping") would go to stderr, between the logfmt
+    // lines.
+    PQsetNoticeProcessor(conn, [](void*, const char*) {}, nullptr);
     return std::unique_ptr<PgConnection>(new PgConnection(conn, uri));
   }
   ~PgConnection() { PQfinish(conn_); }

@@ -35,7 +35,8 @@ absl::Status FileError(const std::string& what, const fs::path& path,
 }  // namespace
 
 absl::StatusOr<std::unique_ptr<SceneStore>> SceneStore::Create(SqliteDb* db,
-                                                               const fs::path& scenes_dir) {
+                                                               const fs::path& scenes_dir,
+                                                               bool remove_leftovers) {
   std::error_code error;
   fs::create_directories(scenes_dir, error);
   if (error) return FileError("cannot create", scenes_dir, error);
@@ -57,6 +58,7 @@ absl::StatusOr<std::unique_ptr<SceneStore>> SceneStore::Create(SqliteDb* db,
         db->Exec("ALTER TABLE scenes ADD COLUMN request_id TEXT NOT NULL DEFAULT ''"));
   }
   for (const auto& entry : fs::directory_iterator(scenes_dir, error)) {
+    if (!remove_leftovers) break;
     const std::string name = entry.path().filename().string();
     if (name.rfind(".staging-", 0) == 0 || name.rfind(".trash-", 0) == 0) {
       fs::remove_all(entry.path(), error);

@@ -32,8 +32,10 @@ struct SceneRecord {
 
 class SceneStore {
  public:
+  /// `remove_leftovers`: remove staging and trash folders a crashed process left (false when
+  /// other servers share the folder: they may be theirs, in progress).
   static absl::StatusOr<std::unique_ptr<SceneStore>> Create(
-      SqliteDb* db, const std::filesystem::path& scenes_dir);
+      SqliteDb* db, const std::filesystem::path& scenes_dir, bool remove_leftovers = true);
 
   /// Where a new scene `id` is written before Commit (created empty; id validated).
   absl::StatusOr<std::filesystem::path> MakeStagingDir(const std::string& id);

@@ -31,6 +31,7 @@
 #include "server/model_registry.h"
 #include "server/model_service.h"
 #include "server/model_store.h"
+#include "server/postgres_job_store.h"
 #include "server/reference_store.h"
 #include "server/remote_robot.h"
 #include "server/resource_names.h"
@@ -88,19 +89,28 @@ struct DonServer::State {
 
 namespace {
 
-absl::StatusOr<int> LockDataDir(const fs::path& data_dir) {
+// `shared`: servers that share a job store may share the directory too (a shared flock, which an
+// exclusive one of a SQLite-queue server excludes, and the other way round).
+absl::StatusOr<int> LockDataDir(const fs::path& data_dir, bool shared) {
   const fs::path path = data_dir / "LOCK";
   const int fd = open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0) {
     return absl::PermissionDeniedError(
         absl::StrCat("cannot open ", path.string(), ": ", std::strerror(errno)));
   }
-  if (flock(fd, LOCK_EX | LOCK_NB) != 0) {
+  if (flock(fd, (shared ? LOCK_SH : LOCK_EX) | LOCK_NB) != 0) {
     close(fd);
     return absl::FailedPreconditionError(
         absl::StrCat("data dir ", data_dir.string(), " is in use by another server"));
   }
   return fd;
+}
+
+// The default server id in a shared job queue.
+std::string HostName() {
+  char name[256] = {};
+  if (gethostname(name, sizeof(name) - 1) != 0 || name[0] == '\0') return "don-server";
+  return name;
 }
 
 // Both addresses parse strictly; a non-loopback gRPC address needs a token or TLS (both, or a
@@ -187,11 +197,29 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
     DON_ASSIGN_OR_RETURN(state.metrics, ServerMetrics::Create(options.metrics_address));
     server->metrics_port_ = state.metrics->port();
   }
-  DON_ASSIGN_OR_RETURN(state.lock_fd, LockDataDir(options.data_dir));
+  const bool shared_jobs = IsPostgresUri(options.job_store);
+  if (!shared_jobs && !options.job_store.empty() && options.job_store != "sqlite") {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--job_store=", options.job_store,
+                     ": give sqlite (the default) or a postgresql://USER@HOST:PORT/DATABASE URI"));
+  }
+  if (options.job_lease_ms < 1000 || options.job_lease_ms > 600000) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "job lease is ", options.job_lease_ms, " ms; it must be in [1000, 600000] ms"));
+  }
+  DON_ASSIGN_OR_RETURN(state.lock_fd, LockDataDir(options.data_dir, shared_jobs));
   DON_ASSIGN_OR_RETURN(state.db, SqliteDb::Open(options.data_dir / "don.db"));
-  DON_ASSIGN_OR_RETURN(state.jobs, JobStore::Create(state.db.get()));
-  DON_ASSIGN_OR_RETURN(state.scenes,
-                       SceneStore::Create(state.db.get(), options.data_dir / "scenes"));
+  if (shared_jobs) {
+    PostgresJobStoreOptions store_options;
+    store_options.uri = options.job_store;
+    DON_ASSIGN_OR_RETURN(state.jobs, PostgresJobStore::Create(store_options));
+  } else {
+    DON_ASSIGN_OR_RETURN(state.jobs, JobStore::Create(state.db.get()));
+  }
+  // With a shared directory, leftover staging folders may be another server's scans in progress.
+  DON_ASSIGN_OR_RETURN(state.scenes, SceneStore::Create(state.db.get(),
+                                                        options.data_dir / "scenes",
+                                                        /*remove_leftovers=*/!shared_jobs));
   DON_ASSIGN_OR_RETURN(state.models,
                        ModelStore::Create(state.db.get(), options.data_dir / "models"));
   DON_ASSIGN_OR_RETURN(state.references, ReferenceStore::Create(options.data_dir / "references"));
@@ -257,14 +285,29 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   state.processor =
       std::make_unique<SceneProcessingRunner>(state.scenes.get(), options.torch_threads);
 
+  QueueOptions queue_options;
+  const std::string server_id = options.server_id.empty() ? HostName() : options.server_id;
+  queue_options.owner = absl::StrCat(server_id, "/", NewId());
+  std::string robot_id = options.robot_id;
+  if (robot_id.empty()) {
+    robot_id = backend.kind == RobotBackendSpec::Kind::kSim
+                   ? absl::StrCat("sim@", server_id)
+                   : absl::StrCat("bridge:", backend.bridge_address);
+  }
+  queue_options.robot_route = absl::StrCat("robot:", robot_id);
+  queue_options.lease_ms = options.job_lease_ms;
+  queue_options.poll_ms = std::min(1000, options.job_lease_ms / 3);
   DON_ASSIGN_OR_RETURN(state.queue,
-                       JobQueue::Create(state.jobs.get(), {{"robot", 1},
-                                                           {"training", options.training_jobs},
-                                                           {"processing", 1}}));
+                       JobQueue::Create(state.jobs.get(),
+                                        {{"robot", 1},
+                                         {"training", options.training_jobs},
+                                         {"processing", 1}},
+                                        queue_options));
   SceneCollector* collector = state.collector.get();
   JobTypeOptions robot_job;
   robot_job.lane = "robot";
   robot_job.interrupt_on_restart = true;  // robot work is never resumed
+  robot_job.needs_robot = true;           // only this server's robot runs it
   DON_RETURN_IF_ERROR(state.queue->RegisterType(
       kCollectScenesJobType, robot_job,
       [collector](JobContext& context) { return collector->Run(context); }));
@@ -396,7 +439,9 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
                               {"training_nice", absl::StrCat(options.training_nice)},
                               {"metrics_port", absl::StrCat(server->metrics_port_)},
                               {"tls", options.security.tls_cert_file.empty() ? "off" : "on"},
-                              {"token", options.security.token.empty() ? "off" : "required"}});
+                              {"token", options.security.token.empty() ? "off" : "required"},
+                              {"job_store", shared_jobs ? "postgresql" : "sqlite"},
+                              {"job_owner", state.queue->owner()}});
   return server;
 }
 

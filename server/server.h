@@ -10,7 +10,12 @@
 //                              its job runs (with checkpoints, kept across restarts)
 //   <data_dir>/references/<id>.pb  one grasp reference each (GraspingService.SetReference)
 //   <data_dir>/calibration/hand_eye.json  the hand-eye calibration in use (applied at start)
-//   <data_dir>/LOCK            held (flock) while a server uses the directory
+//   <data_dir>/LOCK            held (flock) while a server uses the directory: exclusively with
+//                              the SQLite job store, shared with a PostgreSQL one (then several
+//                              servers on one host may share the directory, docs/scale.md)
+//
+// Job store: SQLite in don.db (the default: one server), or a PostgreSQL database that several
+// servers share as one queue (`job_store` = postgresql://..., server/postgres_job_store.h).
 //
 // Message limits: requests and responses up to `max_message_bytes` (default 64 MiB; gRPC's own
 // default of 4 MiB is too small for a 640x480 descriptor image with D >= 4 floats: 1.2 MB per
@@ -87,6 +92,18 @@ struct ServerOptions {
   /// Dynamic batching of each model's descriptor inference (server/descriptor_batcher.h):
   /// max_batch (1: no batching, calls one at a time), max_delay and the bounded queue.
   DescriptorBatcherOptions descriptor_batching;
+  /// "" (or "sqlite"): jobs in <data_dir>/don.db. A libpq URI (postgresql://USER@HOST:PORT/DB):
+  /// the shared queue of several servers (jobs only; scenes and models stay in don.db).
+  std::string job_store;
+  /// This server among those sharing a job store (claims record it, with a random suffix per
+  /// process). Empty: the host name. Give each server its own (e.g. the pod name).
+  std::string server_id;
+  /// The robot this server owns; robot jobs submitted here run only on a server with this id.
+  /// Empty: "bridge:HOST:PORT" for a bridge, "sim@<server_id>" for the simulator.
+  std::string robot_id;
+  /// Shared job store: a claim's lease without a heartbeat (a dead server's jobs are
+  /// re-claimed this long after its last heartbeat), in [1000, 600000] ms.
+  int job_lease_ms = 15000;
 };
 
 class DonServer {
