@@ -163,7 +163,7 @@ if(EXISTS ${CMAKE_SOURCE_DIR}/client/CMakeLists.txt)
   add_subdirectory(client)
 endif()
 # The server benchmarks drive a real don_server through the generated client.
-foreach(server_bench server_load_bench oversize_request_bench)
+foreach(server_bench server_load_bench oversize_request_bench shared_queue_bench)
   if(TARGET ${server_bench})
     if(TARGET don_server_main)
       target_link_libraries(${server_bench} PRIVATE don_server)
