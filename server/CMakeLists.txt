@@ -7,6 +7,9 @@ find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 find_package(SQLite3 REQUIRED)
 find_package(prometheus-cpp CONFIG REQUIRED)  # Debian prometheus-cpp-dev: server/metrics.cc
+# libpq (Debian libpq-dev): the shared PostgreSQL job store, server/postgres_job_store.cc only.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBPQ REQUIRED IMPORTED_TARGET libpq)
 
 # don_training and don_model (LibTorch) serve the training, model and descriptor services;
 # don_grasp the grasping service; don_fusion the scene processing job; don_calib calibration.
@@ -68,7 +71,7 @@ target_link_libraries(don_server
          don_calib
          ${DON_ABSL} gRPC::grpc++
          gRPC::grpc++_reflection
-  PRIVATE SQLite::SQLite3 Threads::Threads yaml-cpp prometheus-cpp::core)
+  PRIVATE SQLite::SQLite3 Threads::Threads yaml-cpp prometheus-cpp::core PkgConfig::LIBPQ)
 
 # The executable is `don_server` on disk; its target is don_server_main (the library already
 # has the name don_server).
@@ -85,6 +88,16 @@ target_link_libraries(don_robot_bridge PRIVATE don_server)
 
 # Tests ------------------------------------------------------------------------------------
 file(GLOB DON_SERVER_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/server/*_test.cc)
+# The shared job queue's tests start a real PostgreSQL server: their own executable
+# (server_postgres_test), so that they build and run without the rest of the server tests.
+set(DON_SERVER_POSTGRES_TEST ${CMAKE_SOURCE_DIR}/tests/server/postgres_job_store_test.cc)
+list(REMOVE_ITEM DON_SERVER_TEST_SOURCES ${DON_SERVER_POSTGRES_TEST})
+if(EXISTS ${DON_SERVER_POSTGRES_TEST} AND TARGET don_server_main)
+  add_executable(server_postgres_test ${DON_SERVER_POSTGRES_TEST})
+  target_link_libraries(server_postgres_test PRIVATE don_server GTest::gtest GTest::gtest_main)
+  gtest_discover_tests(server_postgres_test PROPERTIES LABELS "server;postgres"
+                       DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60)
+endif()
 if(DON_SERVER_TEST_SOURCES AND TARGET don_server_main)
   # The standard health and reflection protocols, for client-side checks (Debian ships no
   # generated headers for them; package grpc-proto has the .proto files).
