@@ -15,6 +15,9 @@ absl::StatusOr<cv::Mat> LoadedModel::Compute(const cv::Mat& rgb) const {
 }
 
 absl::StatusOr<std::shared_ptr<const LoadedModel>> ModelRegistry::Get(const std::string& id) {
+  if (shut_down_.load()) {
+    return absl::UnavailableError(absl::StrCat("models/", id, ": the server is shutting down"));
+  }
   std::shared_ptr<LoadedModel> entry;
   {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -69,6 +72,8 @@ absl::StatusOr<std::shared_ptr<const LoadedModel>> ModelRegistry::Get(const std:
         [network](const std::vector<cv::Mat>& rgbs) { return network->ComputeBatch(rgbs); },
         options_.on_batch);
     DON_CHECK(batcher.ok());  // options are validated before the registry is built
+    // A load that ends after Shutdown gives a batcher that refuses calls like the others.
+    if (shut_down_.load()) (*batcher)->Shutdown();
     entry->model_ = std::move(*loaded);
     entry->batcher_ = std::move(*batcher);
     entry->load_status_ = absl::OkStatus();
@@ -111,6 +116,20 @@ void ModelRegistry::Evict(const std::string& id) {
   models_.erase(id);
   recency_.remove(id);
   load_failures_.erase(id);
+}
+
+void ModelRegistry::Shutdown() {
+  shut_down_.store(true);
+  std::vector<std::shared_ptr<LoadedModel>> entries;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (const auto& [id, entry] : models_) entries.push_back(entry);
+  }
+  // One entry's lock at a time, never with the registry's (Get takes the two in that order).
+  for (const std::shared_ptr<LoadedModel>& entry : entries) {
+    std::lock_guard<std::mutex> lock(entry->mutex_);
+    if (entry->batcher_) entry->batcher_->Shutdown();
+  }
 }
 
 bool ModelRegistry::IsResident(const std::string& id) const {

@@ -93,6 +93,10 @@ class ModelRegistry {
   absl::StatusOr<std::shared_ptr<const LoadedModel>> Get(const std::string& id);
   /// Drops the model from the cache (after DeleteModel).
   void Evict(const std::string& id);
+  /// For a server that stops: every call waiting for a resident model's network is answered
+  /// UNAVAILABLE (DescriptorBatcher::Shutdown; a batch that runs finishes), and Get answers
+  /// UNAVAILABLE from now on, so no call is left waiting on inference. Idempotent.
+  void Shutdown();
 
   /// Whether the model is in memory now.
   bool IsResident(const std::string& id) const;
@@ -116,6 +120,7 @@ class ModelRegistry {
   std::list<std::string> recency_;  // most recently used first
   std::map<std::string, absl::Status> load_failures_;
   ModelRegistryStats stats_;
+  std::atomic<bool> shut_down_{false};
 };
 
 }  // namespace don::server

@@ -6,6 +6,8 @@
 
 #include <cerrno>
 #include <cstring>
+#include <future>
+#include <thread>
 
 #include "absl/strings/str_cat.h"
 #include "core/calib/robot_calibration.h"
@@ -455,10 +457,23 @@ void DonServer::Shutdown(std::chrono::milliseconds grace) {
     if (auto* health = server_->GetHealthCheckService()) health->Shutdown();
     // gRPC 1.51 waits for connected clients to close their connections after its GOAWAY, so
     // with idle clients connected this takes the whole grace period; calls still running
-    // then are cancelled.
-    server_->Shutdown(std::chrono::system_clock::now() + grace);
+    // then are cancelled. gRPC also waits for every handler to return, so when the grace ends
+    // the calls still waiting for a model's network are answered UNAVAILABLE rather than
+    // served one batch after another.
+    const auto deadline = std::chrono::system_clock::now() + grace;
+    std::promise<void> stopped;
+    std::thread stop_inference([&, done = stopped.get_future()] {
+      if (done.wait_until(deadline) == std::future_status::timeout && state_ &&
+          state_->registry) {
+        state_->registry->Shutdown();
+      }
+    });
+    server_->Shutdown(deadline);
     server_->Wait();
+    stopped.set_value();
+    stop_inference.join();
   }
+  if (state_ && state_->registry) state_->registry->Shutdown();
   state_.reset();  // closes the database, releases the data directory
   LogEvent("server_stopped", {});
 }

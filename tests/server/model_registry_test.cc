@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <mutex>
@@ -185,6 +186,34 @@ TEST_F(ModelRegistryTest, BatchedInferenceEqualsOneAtATimeAndBatchesConcurrentCa
   EXPECT_EQ(described, 10);
   EXPECT_GT(*std::max_element(batches.begin(), batches.end()), 1) << "no call was batched";
   EXPECT_EQ((*model)->queue_depth(), 0);
+}
+
+TEST_F(ModelRegistryTest, ShutdownAnswersWaitingCallsAndRefusesNewOnes) {
+  ModelRegistryOptions options;
+  options.batching.max_batch = 2;
+  options.batching.max_delay = std::chrono::seconds(1);  // a lone call waits this long
+  ModelRegistry registry(options, Locator());
+  auto model = registry.Get("d3");
+  ASSERT_TRUE(model.ok()) << model.status();
+  cv::Mat rgb(24, 32, CV_8UC3, cv::Scalar(10, 20, 30));
+  absl::StatusOr<cv::Mat> waiting = absl::UnknownError("not run");
+  const auto start = std::chrono::steady_clock::now();
+  std::thread call([&] { waiting = (*model)->Compute(rgb); });
+  while ((*model)->queue_depth() == 0 &&
+         std::chrono::steady_clock::now() - start < std::chrono::milliseconds(500)) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  EXPECT_EQ((*model)->queue_depth(), 1) << "the call never waited for a batch";
+  registry.Shutdown();
+  call.join();
+  EXPECT_EQ(waiting.status().code(), absl::StatusCode::kUnavailable) << waiting.status();
+  EXPECT_LT(std::chrono::steady_clock::now() - start, std::chrono::milliseconds(900))
+      << "the call waited for its batch instead of being answered";
+  const auto later = registry.Get("d3");
+  EXPECT_EQ(later.status().code(), absl::StatusCode::kUnavailable) << later.status();
+  EXPECT_NE(later.status().message().find("shutting down"), std::string::npos);
+  EXPECT_EQ((*model)->Compute(rgb).status().code(), absl::StatusCode::kUnavailable);
+  registry.Shutdown();  // idempotent
 }
 
 }  // namespace
