@@ -755,6 +755,171 @@ double ParameterSum(model::DescriptorNet& net) {
   return sum;
 }
 
+// Cross-object, cross-instance and synthetic multi-object pairs need two labelled objects.
+absl::Status CheckCrossObjectScenes(const TrainingDataset& dataset, const TrainerOptions& o) {
+  if ((o.cross_object_probability > 0 || o.synthetic_multi_object_probability > 0 ||
+       o.cross_instance_probability > 0) &&
+      !dataset.HasCrossObjectPairs()) {
+    std::string labels;
+    for (int i = 0; i < dataset.num_scenes(); ++i) {
+      absl::StrAppend(&labels, i ? "; " : "", dataset.scene(i).scene_dir().filename().string(),
+                      ": ", dataset.object_labels(i).empty()
+                                ? "(no label)"
+                                : absl::StrJoin(dataset.object_labels(i), "+"));
+    }
+    return absl::FailedPreconditionError(absl::StrCat(
+        "cross-object, cross-instance and synthetic multi-object pairs need scenes of at least two different "
+        "labelled objects (scene_info.yaml object_labels, or scene labels given with the "
+        "scenes); the scenes have: ", labels));
+  }
+  return absl::OkStatus();
+}
+
+// The scenes' canonical object frames when the run draws cross-instance pairs (written to
+// canonical_frames.yaml by the rank that writes outputs), else none.
+absl::StatusOr<SceneCanonicalFrames> CrossInstanceFrames(const TrainingDataset& dataset,
+                                                         const TrainerOptions& o,
+                                                         bool writes_outputs) {
+  SceneCanonicalFrames canonical;
+  if (o.cross_instance_probability > 0) {
+    DON_ASSIGN_OR_RETURN(canonical, ComputeSceneCanonicalFrames(dataset, 12, 1500,
+                                                                static_cast<uint32_t>(o.seed)));
+    if (writes_outputs) {
+      DON_RETURN_IF_ERROR(WriteText(o.output_dir / "canonical_frames.yaml",
+                                    CanonicalFramesYaml(dataset, canonical)));
+    }
+  }
+  return canonical;
+}
+
+// OpenNetwork's network in the run's precision, in training mode, on `device`.
+absl::StatusOr<model::DescriptorNet> OpenNetworkOn(const TrainerOptions& o,
+                                                   torch::Device device,
+                                                   const fs::path& resume_dir,
+                                                   Checkpoint* checkpoint) {
+  DON_ASSIGN_OR_RETURN(model::DescriptorNet net, OpenNetwork(o, resume_dir, checkpoint));
+  // The run's precision (not stored in weight files): bf16 autocast + channels-last weights,
+  // or fp32; float32 master weights and optimizer state either way. Before the optimiser, so
+  // that it holds the converted parameters.
+  net->SetPrecision(o.model.precision);
+  net->train();
+  net->to(device);  // before the optimiser, so that its state lives on the device too
+  return net;
+}
+
+// The pairs of step `for_step` of this rank (depend only on the seed, the step and the rank).
+absl::StatusOr<std::vector<PreparedPair>> PrepareStep(
+    const TrainingDataset& dataset, const TrainerOptions& o,
+    const std::vector<CanonicalFrame>& canonical_frames, int for_step) {
+  std::vector<PreparedPair> pairs;
+  for (int p = 0; p < o.pairs_per_step; ++p) {
+    std::mt19937 rng = PairGenerator(o.seed, for_step, o.distributed.rank * o.pairs_per_step + p);
+    DON_ASSIGN_OR_RETURN(PreparedPair pair, PreparePair(dataset, o, canonical_frames, &rng));
+    pairs.push_back(std::move(pair));
+  }
+  return pairs;
+}
+
+// What every step of a run uses.
+struct StepContext {
+  const TrainerOptions& o;
+  torch::Device device;
+  const LossOptions& loss_options;
+  DataParallelGroup* group;  ///< null unless data-parallel
+  model::DescriptorNet& net;
+  torch::optim::Adam& optimizer;
+};
+
+// Data-parallel: every rank's gradients, and its loss terms for the report, averaged over the
+// ranks; the seconds the all-reduce took.
+absl::StatusOr<double> AverageOverRanks(DataParallelGroup& group, model::DescriptorNet& net,
+                                        int step, double* loss, TrainingProgress* report) {
+  std::vector<double> statistics = {
+      *loss, report->match_loss, report->masked_nonmatch_loss,
+      report->background_nonmatch_loss, report->cross_object_loss, report->hard_negative_rate,
+      report->matches_per_pair};
+  const double before = group.allreduce_seconds();
+  DON_RETURN_IF_ERROR(group.AverageGradients(net->parameters(), &statistics, step));
+  const double allreduce_seconds = group.allreduce_seconds() - before;
+  *loss = statistics[0];
+  report->match_loss = statistics[1];
+  report->masked_nonmatch_loss = statistics[2];
+  report->background_nonmatch_loss = statistics[3];
+  report->cross_object_loss = statistics[4];
+  report->hard_negative_rate = statistics[5];
+  report->matches_per_pair = statistics[6];
+  return allreduce_seconds;
+}
+
+// One optimiser step on `pairs` (step `step`'s, whose wait began at data_start): batch,
+// forward, loss, backward, the ranks' average, Adam. The step's loss terms (report.loss
+// included) in the returned report; its time added to *result's data, network, all-reduce
+// and loss seconds.
+absl::StatusOr<TrainingProgress> OptimizerStep(
+    const StepContext& run, const std::vector<PreparedPair>& pairs, int step,
+    std::chrono::steady_clock::time_point data_start, TrainingResult* result) {
+  const torch::Tensor batch = BatchImages(pairs).to(run.device);
+  const auto network_start = std::chrono::steady_clock::now();
+  const torch::Tensor images = run.net->NormalizeImages(batch);
+  // (The 180-degree rotations were applied to the images and indices in PreparePair.)
+  const torch::Tensor descriptors = run.net->forward(images);
+  const auto loss_start = std::chrono::steady_clock::now();
+  TrainingProgress report;
+  const torch::Tensor total =
+      StepLoss(descriptors, pairs, run.o, run.loss_options, run.device, &report);
+  const auto backward_start = std::chrono::steady_clock::now();
+  run.optimizer.zero_grad();
+  total.backward();
+  double loss = total.item<double>();
+  double allreduce_seconds = 0;
+  if (run.group) {
+    DON_ASSIGN_OR_RETURN(allreduce_seconds,
+                         AverageOverRanks(*run.group, run.net, step, &loss, &report));
+  }
+  run.optimizer.step();
+  const auto step_end = std::chrono::steady_clock::now();
+  using Seconds = std::chrono::duration<double>;
+  result->data_seconds += Seconds(network_start - data_start).count();
+  result->network_seconds += Seconds(loss_start - network_start).count() +
+                             Seconds(step_end - backward_start).count() - allreduce_seconds;
+  result->allreduce_seconds += allreduce_seconds;
+  result->loss_seconds += Seconds(backward_start - loss_start).count();
+  report.loss = loss;
+  return report;
+}
+
+// The step's progress fields (`step` steps done, `seconds` since this run began) and its line
+// of the training log.
+void RecordStep(const TrainerOptions& o, int step, double lr, double seconds, int first_step,
+                TrainingProgress* report, Checkpoint* checkpoint) {
+  report->step = step;
+  report->total_steps = o.steps;
+  report->learning_rate = lr;
+  report->steps_per_second = (step - first_step) / std::max(1e-9, seconds);
+  report->eta_seconds = (o.steps - step) / std::max(1e-9, report->steps_per_second);
+  absl::StrAppendFormat(&checkpoint->log, "%d,%.6f,%.6f,%.6f,%.6f,%.6f,%.4f,%.0f,%.3g,%.2f\n",
+                        step, report->loss, report->match_loss, report->masked_nonmatch_loss,
+                        report->background_nonmatch_loss, report->cross_object_loss,
+                        report->hard_negative_rate,
+                        report->matches_per_pair, lr, seconds);
+  checkpoint->step = step;
+}
+
+// The finished run's outputs: model.pt (written aside, then renamed into place; its path in
+// result->model_path), training_log.csv, config.yaml and descriptor_stats.yaml.
+absl::Status WriteTrainedModel(model::DescriptorNet& net, const TrainingDataset& dataset,
+                               const TrainerOptions& o, torch::Device device,
+                               const Checkpoint& checkpoint, TrainingResult* result) {
+  result->model_path = o.output_dir / "model.pt";
+  DON_RETURN_IF_ERROR(model::SaveDescriptorNet(net, (o.output_dir / "model.pt.tmp").string()));
+  std::error_code error;
+  fs::rename(o.output_dir / "model.pt.tmp", result->model_path, error);
+  if (error) return absl::InternalError(absl::StrCat("cannot write ", result->model_path.string()));
+  DON_RETURN_IF_ERROR(WriteText(o.output_dir / "training_log.csv", checkpoint.log));
+  DON_RETURN_IF_ERROR(WriteText(o.output_dir / "config.yaml", ConfigYaml(o, result->steps)));
+  return WriteDescriptorStats(net, dataset, o, device, o.output_dir / "descriptor_stats.yaml");
+}
+
 }  // namespace
 
 absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCallback& progress) {
@@ -767,23 +932,9 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
   torch::set_num_threads(std::max(1, o.num_threads));
   DON_ASSIGN_OR_RETURN(std::unique_ptr<TrainingDataset> dataset,
                        TrainingDataset::Open(o.scenes, o.dataset));
-  if ((o.cross_object_probability > 0 || o.synthetic_multi_object_probability > 0 ||
-       o.cross_instance_probability > 0) &&
-      !dataset->HasCrossObjectPairs()) {
-    std::string labels;
-    for (int i = 0; i < dataset->num_scenes(); ++i) {
-      absl::StrAppend(&labels, i ? "; " : "", dataset->scene(i).scene_dir().filename().string(),
-                      ": ", dataset->object_labels(i).empty()
-                                ? "(no label)"
-                                : absl::StrJoin(dataset->object_labels(i), "+"));
-    }
-    return absl::FailedPreconditionError(absl::StrCat(
-        "cross-object, cross-instance and synthetic multi-object pairs need scenes of at least two different "
-        "labelled objects (scene_info.yaml object_labels, or scene labels given with the "
-        "scenes); the scenes have: ", labels));
-  }
-  std::error_code error;
+  DON_RETURN_IF_ERROR(CheckCrossObjectScenes(*dataset, o));
   if (writes_outputs) {
+    std::error_code error;
     fs::create_directories(o.output_dir, error);
     if (error || !fs::is_directory(o.output_dir)) {
       return absl::PermissionDeniedError(
@@ -791,15 +942,8 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
     }
   }
   const LossOptions loss_options = ToLossOptions(o.loss);
-  SceneCanonicalFrames canonical;
-  if (o.cross_instance_probability > 0) {
-    DON_ASSIGN_OR_RETURN(canonical, ComputeSceneCanonicalFrames(*dataset, 12, 1500,
-                                                                static_cast<uint32_t>(o.seed)));
-    if (writes_outputs) {
-      DON_RETURN_IF_ERROR(WriteText(o.output_dir / "canonical_frames.yaml",
-                                    CanonicalFramesYaml(*dataset, canonical)));
-    }
-  }
+  DON_ASSIGN_OR_RETURN(const SceneCanonicalFrames canonical,
+                       CrossInstanceFrames(*dataset, o, writes_outputs));
   std::unique_ptr<DataParallelGroup> group;
   if (o.distributed.world_size > 1) {
     DON_ASSIGN_OR_RETURN(group, DataParallelGroup::Create(o.distributed));
@@ -809,13 +953,8 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
     torch::manual_seed(o.seed);
     Checkpoint checkpoint;
     const fs::path resume_dir = writes_outputs ? FindCheckpoint(o.output_dir) : fs::path();
-    DON_ASSIGN_OR_RETURN(model::DescriptorNet net, OpenNetwork(o, resume_dir, &checkpoint));
-    // The run's precision (not stored in weight files): bf16 autocast + channels-last weights,
-    // or fp32; float32 master weights and optimizer state either way. Before the optimiser, so
-    // that it holds the converted parameters.
-    net->SetPrecision(o.model.precision);
-    net->train();
-    net->to(device);  // before the optimiser, so that its state lives on the device too
+    DON_ASSIGN_OR_RETURN(model::DescriptorNet net,
+                         OpenNetworkOn(o, device, resume_dir, &checkpoint));
     torch::optim::Adam optimizer(
         net->parameters(),
         torch::optim::AdamOptions(o.learning_rate).weight_decay(o.weight_decay));
@@ -835,18 +974,12 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
     // while this step's network runs (the data is off the critical path; only one thread uses
     // the dataset at a time). A pending preparation finishes before Train returns (the
     // future's destructor waits), so the dataset outlives it.
-    const auto prepare = [&](int for_step) -> absl::StatusOr<std::vector<PreparedPair>> {
-      std::vector<PreparedPair> pairs;
-      for (int p = 0; p < o.pairs_per_step; ++p) {
-        std::mt19937 rng =
-            PairGenerator(o.seed, for_step, o.distributed.rank * o.pairs_per_step + p);
-        DON_ASSIGN_OR_RETURN(PreparedPair pair, PreparePair(*dataset, o, canonical.frames, &rng));
-        pairs.push_back(std::move(pair));
-      }
-      return pairs;
+    const auto prepare = [&](int for_step) {
+      return PrepareStep(*dataset, o, canonical.frames, for_step);
     };
     std::future<absl::StatusOr<std::vector<PreparedPair>>> next_pairs;
     if (step < o.steps) next_pairs = std::async(std::launch::async, prepare, step);
+    const StepContext run{o, device, loss_options, group.get(), net, optimizer};
     while (step < o.steps) {
       const double lr = o.learning_rate * std::pow(o.lr_decay, step / o.lr_decay_every);
       for (auto& group : optimizer.param_groups())
@@ -855,61 +988,13 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
       const auto data_start = std::chrono::steady_clock::now();
       DON_ASSIGN_OR_RETURN(std::vector<PreparedPair> pairs, next_pairs.get());
       if (step + 1 < o.steps) next_pairs = std::async(std::launch::async, prepare, step + 1);
-      const torch::Tensor batch = BatchImages(pairs).to(device);
-      const auto network_start = std::chrono::steady_clock::now();
-      const torch::Tensor images = net->NormalizeImages(batch);
-      // (The 180-degree rotations were applied to the images and indices in PreparePair.)
-      const torch::Tensor descriptors = net->forward(images);
-      const auto loss_start = std::chrono::steady_clock::now();
-      TrainingProgress report;
-      const torch::Tensor total =
-          StepLoss(descriptors, pairs, o, loss_options, device, &report);
-      const auto backward_start = std::chrono::steady_clock::now();
-      optimizer.zero_grad();
-      total.backward();
-      last_loss = total.item<double>();
-      double allreduce_seconds = 0;
-      if (group) {
-        // Every rank's gradients, and its loss terms for the report, averaged over the ranks.
-        std::vector<double> statistics = {
-            last_loss, report.match_loss, report.masked_nonmatch_loss,
-            report.background_nonmatch_loss, report.cross_object_loss, report.hard_negative_rate,
-            report.matches_per_pair};
-        const double before = group->allreduce_seconds();
-        DON_RETURN_IF_ERROR(group->AverageGradients(net->parameters(), &statistics, step));
-        allreduce_seconds = group->allreduce_seconds() - before;
-        last_loss = statistics[0];
-        report.match_loss = statistics[1];
-        report.masked_nonmatch_loss = statistics[2];
-        report.background_nonmatch_loss = statistics[3];
-        report.cross_object_loss = statistics[4];
-        report.hard_negative_rate = statistics[5];
-        report.matches_per_pair = statistics[6];
-      }
-      optimizer.step();
+      DON_ASSIGN_OR_RETURN(TrainingProgress report,
+                           OptimizerStep(run, pairs, step, data_start, &result));
+      last_loss = report.loss;
       ++step;
-      const auto step_end = std::chrono::steady_clock::now();
-      using Seconds = std::chrono::duration<double>;
-      result.data_seconds += Seconds(network_start - data_start).count();
-      result.network_seconds += Seconds(loss_start - network_start).count() +
-                                Seconds(step_end - backward_start).count() - allreduce_seconds;
-      result.allreduce_seconds += allreduce_seconds;
-      result.loss_seconds += Seconds(backward_start - loss_start).count();
-
       const double seconds =
           std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-      report.step = step;
-      report.total_steps = o.steps;
-      report.loss = last_loss;
-      report.learning_rate = lr;
-      report.steps_per_second = (step - result.resumed_from_step) / std::max(1e-9, seconds);
-      report.eta_seconds = (o.steps - step) / std::max(1e-9, report.steps_per_second);
-      absl::StrAppendFormat(&checkpoint.log, "%d,%.6f,%.6f,%.6f,%.6f,%.6f,%.4f,%.0f,%.3g,%.2f\n",
-                            step, report.loss, report.match_loss, report.masked_nonmatch_loss,
-                            report.background_nonmatch_loss, report.cross_object_loss,
-                            report.hard_negative_rate,
-                            report.matches_per_pair, lr, seconds);
-      checkpoint.step = step;
+      RecordStep(o, step, lr, seconds, result.resumed_from_step, &report, &checkpoint);
       const bool keep_going = !progress || progress(report);
       if (writes_outputs && (step % o.checkpoint_every == 0 || step == o.steps || !keep_going)) {
         DON_RETURN_IF_ERROR(SaveCheckpoint(o.output_dir, net, optimizer, checkpoint));
@@ -925,14 +1010,7 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
     result.parameter_sum = ParameterSum(net);
     if (group) result.allreduce_bytes = group->bucket_bytes();
     if (!writes_outputs) return result;
-    result.model_path = o.output_dir / "model.pt";
-    DON_RETURN_IF_ERROR(model::SaveDescriptorNet(net, (o.output_dir / "model.pt.tmp").string()));
-    fs::rename(o.output_dir / "model.pt.tmp", result.model_path, error);
-    if (error) return absl::InternalError(absl::StrCat("cannot write ", result.model_path.string()));
-    DON_RETURN_IF_ERROR(WriteText(o.output_dir / "training_log.csv", checkpoint.log));
-    DON_RETURN_IF_ERROR(WriteText(o.output_dir / "config.yaml", ConfigYaml(o, step)));
-    DON_RETURN_IF_ERROR(
-        WriteDescriptorStats(net, *dataset, o, device, o.output_dir / "descriptor_stats.yaml"));
+    DON_RETURN_IF_ERROR(WriteTrainedModel(net, *dataset, o, device, checkpoint, &result));
     return result;
   } catch (const c10::Error& e) {
     return absl::InternalError(absl::StrCat("torch: ", e.what_without_backtrace()));
