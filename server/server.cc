@@ -81,6 +81,38 @@ struct DonServer::State {
   // Last, so destroyed first: its scrapes read the queue and the registry.
   std::unique_ptr<ServerMetrics> metrics;
 
+  // Start's steps after the options are checked and the metrics endpoint is up, in order; each
+  // fills the members it names.
+
+  /// The LOCK, don.db, the job store and the scene, model, reference and calibration stores.
+  absl::Status OpenStores(const ServerOptions& options, bool shared_jobs);
+  /// The robot: the simulator over an empty table (collection jobs place objects), or a remote
+  /// robot behind a RobotBridge (collection jobs scan its table as it is). Fills `robot` (and
+  /// `sim_robot`), with the stored calibration applied, and its `owner`; returns the workspace
+  /// centre the collectors, the calibration and the grasp viewpoints aim at.
+  absl::StatusOr<Eigen::Vector3d> ConnectRobot(const ServerOptions& options,
+                                               const RobotBackendSpec& backend);
+  /// The scene collector, the training runner (reporting to `metrics`) and the scene processor.
+  absl::Status CreateRunners(const ServerOptions& options,
+                             const Eigen::Vector3d& workspace_centre_W);
+  /// The job queue with its lanes and job types (`calibrator` among them), started: jobs of a
+  /// previous process are recovered here.
+  absl::Status StartJobQueue(const ServerOptions& options, const RobotBackendSpec& backend,
+                             const Eigen::Vector3d& workspace_centre_W);
+  /// The model cache, which serves only models the queue's finished jobs produced.
+  void CreateRegistry(const ServerOptions& options);
+  /// The gRPC service implementations (and the WatchJob/WatchTraining stream limiter).
+  void CreateServices(const ServerOptions& options, const Eigen::Vector3d& workspace_centre_W,
+                      std::atomic<bool>* stopping);
+  /// Builds and starts the gRPC server on options.address with every service, health and
+  /// reflection; *server and *port as bound. UNAVAILABLE if the address cannot be bound.
+  absl::Status Serve(const ServerOptions& options,
+                     const std::shared_ptr<grpc::ServerCredentials>& credentials,
+                     std::unique_ptr<grpc::Server>* server, int* port);
+  /// The server_started log line.
+  void LogStarted(const ServerOptions& options, int port, int metrics_port,
+                  bool shared_jobs) const;
+
   ~State() {
     if (queue) queue->Shutdown();
     if (lock_fd >= 0) close(lock_fd);  // releases the flock
@@ -151,9 +183,9 @@ absl::Status CheckListenAddresses(const ServerOptions& options) {
   return absl::OkStatus();
 }
 
-}  // namespace
-
-absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions& options) {
+// The checks of Start that need nothing opened, in the order Start makes them; the robot
+// backend parsed.
+absl::StatusOr<RobotBackendSpec> ValidateServerOptions(const ServerOptions& options) {
   if (options.data_dir.empty()) return absl::InvalidArgumentError("--data_dir is required");
   DON_ASSIGN_OR_RETURN(const RobotBackendSpec backend, ParseRobotBackend(options.robot));
   if (!(options.camera_scale > 0.0 && options.camera_scale <= 1.0)) {
@@ -181,6 +213,13 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
                                                    "; it must be in (0, 1024]"));
   }
   DON_RETURN_IF_ERROR(ValidateDescriptorBatcherOptions(options.descriptor_batching));
+  return backend;
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions& options) {
+  DON_ASSIGN_OR_RETURN(const RobotBackendSpec backend, ValidateServerOptions(options));
   // TLS files and the token are checked before anything is opened.
   DON_ASSIGN_OR_RETURN(const std::shared_ptr<grpc::ServerCredentials> credentials,
                        MakeServerCredentials(options.security));
@@ -198,6 +237,19 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
     server->metrics_port_ = state.metrics->port();
   }
   const bool shared_jobs = IsPostgresUri(options.job_store);
+  DON_RETURN_IF_ERROR(state.OpenStores(options, shared_jobs));
+  DON_ASSIGN_OR_RETURN(const Eigen::Vector3d workspace_centre_W,
+                       state.ConnectRobot(options, backend));
+  DON_RETURN_IF_ERROR(state.CreateRunners(options, workspace_centre_W));
+  DON_RETURN_IF_ERROR(state.StartJobQueue(options, backend, workspace_centre_W));
+  state.CreateRegistry(options);
+  state.CreateServices(options, workspace_centre_W, &server->stopping_);
+  DON_RETURN_IF_ERROR(state.Serve(options, credentials, &server->server_, &server->port_));
+  state.LogStarted(options, server->port_, server->metrics_port_, shared_jobs);
+  return server;
+}
+
+absl::Status DonServer::State::OpenStores(const ServerOptions& options, bool shared_jobs) {
   if (!shared_jobs && !options.job_store.empty() && options.job_store != "sqlite") {
     return absl::InvalidArgumentError(
         absl::StrCat("--job_store=", options.job_store,
@@ -207,27 +259,26 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
     return absl::InvalidArgumentError(absl::StrCat(
         "job lease is ", options.job_lease_ms, " ms; it must be in [1000, 600000] ms"));
   }
-  DON_ASSIGN_OR_RETURN(state.lock_fd, LockDataDir(options.data_dir, shared_jobs));
-  DON_ASSIGN_OR_RETURN(state.db, SqliteDb::Open(options.data_dir / "don.db"));
+  DON_ASSIGN_OR_RETURN(lock_fd, LockDataDir(options.data_dir, shared_jobs));
+  DON_ASSIGN_OR_RETURN(db, SqliteDb::Open(options.data_dir / "don.db"));
   if (shared_jobs) {
     PostgresJobStoreOptions store_options;
     store_options.uri = options.job_store;
-    DON_ASSIGN_OR_RETURN(state.jobs, PostgresJobStore::Create(store_options));
+    DON_ASSIGN_OR_RETURN(jobs, PostgresJobStore::Create(store_options));
   } else {
-    DON_ASSIGN_OR_RETURN(state.jobs, JobStore::Create(state.db.get()));
+    DON_ASSIGN_OR_RETURN(jobs, JobStore::Create(db.get()));
   }
   // With a shared directory, leftover staging folders may be another server's scans in progress.
-  DON_ASSIGN_OR_RETURN(state.scenes, SceneStore::Create(state.db.get(),
-                                                        options.data_dir / "scenes",
-                                                        /*remove_leftovers=*/!shared_jobs));
-  DON_ASSIGN_OR_RETURN(state.models,
-                       ModelStore::Create(state.db.get(), options.data_dir / "models"));
-  DON_ASSIGN_OR_RETURN(state.references, ReferenceStore::Create(options.data_dir / "references"));
-  DON_ASSIGN_OR_RETURN(state.calibration,
-                       CalibrationStore::Create(options.data_dir / "calibration"));
+  DON_ASSIGN_OR_RETURN(scenes, SceneStore::Create(db.get(), options.data_dir / "scenes",
+                                                  /*remove_leftovers=*/!shared_jobs));
+  DON_ASSIGN_OR_RETURN(models, ModelStore::Create(db.get(), options.data_dir / "models"));
+  DON_ASSIGN_OR_RETURN(references, ReferenceStore::Create(options.data_dir / "references"));
+  DON_ASSIGN_OR_RETURN(calibration, CalibrationStore::Create(options.data_dir / "calibration"));
+  return absl::OkStatus();
+}
 
-  // The robot: the simulator over an empty table (collection jobs place objects), or a remote
-  // robot behind a RobotBridge (collection jobs scan its table as it is).
+absl::StatusOr<Eigen::Vector3d> DonServer::State::ConnectRobot(const ServerOptions& options,
+                                                               const RobotBackendSpec& backend) {
   Eigen::Vector3d workspace_centre_W;
   if (!(options.sim_mount_error_mm >= 0 && options.sim_mount_error_mm <= 100 &&
         options.sim_mount_error_deg >= 0 && options.sim_mount_error_deg <= 30)) {
@@ -245,10 +296,10 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
           robot::SimRobotOptions::DefaultX_EC(), options.sim_mount_error_mm * 1e-3,
           options.sim_mount_error_deg * M_PI / 180, options.sim_mount_seed);
     }
-    DON_ASSIGN_OR_RETURN(std::unique_ptr<robot::SimRobot> sim_robot, MakeSimRobot(sim_options));
-    state.sim_robot = sim_robot.get();
-    workspace_centre_W = sim_robot->world().workspace_centre_W();
-    state.robot = std::move(sim_robot);
+    DON_ASSIGN_OR_RETURN(std::unique_ptr<robot::SimRobot> sim, MakeSimRobot(sim_options));
+    sim_robot = sim.get();
+    workspace_centre_W = sim->world().workspace_centre_W();
+    robot = std::move(sim);
   } else {
     if (mount_error) {
       return absl::InvalidArgumentError(
@@ -262,29 +313,37 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
     LogEvent("robot_bridge_connected", {{"bridge", backend.bridge_address},
                                         {"robot_name", remote->robot_name()}});
     workspace_centre_W = remote->workspace_centre_W();
-    state.robot = std::move(remote);
+    robot = std::move(remote);
   }
-  DON_RETURN_IF_ERROR(ApplyStoredCalibration(*state.calibration, *state.robot));
-  state.owner = std::make_unique<RobotOwner>(state.robot.get());
-  DON_ASSIGN_OR_RETURN(sim::ObjectLibrary library, sim::ObjectLibrary::Create());
-  state.collector =
-      std::make_unique<SceneCollector>(state.owner.get(), state.sim_robot, std::move(library),
-                                       state.scenes.get(), workspace_centre_W);
+  DON_RETURN_IF_ERROR(ApplyStoredCalibration(*calibration, *robot));
+  owner = std::make_unique<RobotOwner>(robot.get());
+  return workspace_centre_W;
+}
 
-  state.trainer = std::make_unique<TrainingRunner>(state.scenes.get(), state.models.get(),
-                                                   options.torch_threads, options.torch_device);
-  if (state.metrics) {
-    ServerMetrics* metrics = state.metrics.get();
-    state.trainer->set_progress_observer(
-        [metrics](const std::string& job_id, const training::TrainingProgress& progress) {
-          metrics->RecordTrainingProgress(MakeName("jobs", job_id), progress.step,
-                                          progress.steps_per_second, progress.loss);
+absl::Status DonServer::State::CreateRunners(const ServerOptions& options,
+                                             const Eigen::Vector3d& workspace_centre_W) {
+  DON_ASSIGN_OR_RETURN(sim::ObjectLibrary library, sim::ObjectLibrary::Create());
+  collector = std::make_unique<SceneCollector>(owner.get(), sim_robot, std::move(library),
+                                               scenes.get(), workspace_centre_W);
+
+  trainer = std::make_unique<TrainingRunner>(scenes.get(), models.get(), options.torch_threads,
+                                             options.torch_device);
+  if (metrics) {
+    ServerMetrics* server_metrics = metrics.get();
+    trainer->set_progress_observer(
+        [server_metrics](const std::string& job_id, const training::TrainingProgress& progress) {
+          server_metrics->RecordTrainingProgress(MakeName("jobs", job_id), progress.step,
+                                                 progress.steps_per_second, progress.loss);
         });
   }
 
-  state.processor =
-      std::make_unique<SceneProcessingRunner>(state.scenes.get(), options.torch_threads);
+  processor = std::make_unique<SceneProcessingRunner>(scenes.get(), options.torch_threads);
+  return absl::OkStatus();
+}
 
+absl::Status DonServer::State::StartJobQueue(const ServerOptions& options,
+                                             const RobotBackendSpec& backend,
+                                             const Eigen::Vector3d& workspace_centre_W) {
   QueueOptions queue_options;
   const std::string server_id = options.server_id.empty() ? HostName() : options.server_id;
   queue_options.owner = absl::StrCat(server_id, "/", NewId());
@@ -297,125 +356,131 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
   queue_options.robot_route = absl::StrCat("robot:", robot_id);
   queue_options.lease_ms = options.job_lease_ms;
   queue_options.poll_ms = std::min(1000, options.job_lease_ms / 3);
-  DON_ASSIGN_OR_RETURN(state.queue,
-                       JobQueue::Create(state.jobs.get(),
-                                        {{"robot", 1},
-                                         {"training", options.training_jobs},
-                                         {"processing", 1}},
-                                        queue_options));
-  SceneCollector* collector = state.collector.get();
+  DON_ASSIGN_OR_RETURN(queue, JobQueue::Create(jobs.get(),
+                                               {{"robot", 1},
+                                                {"training", options.training_jobs},
+                                                {"processing", 1}},
+                                               queue_options));
+  SceneCollector* scene_collector = collector.get();
   JobTypeOptions robot_job;
   robot_job.lane = "robot";
   robot_job.interrupt_on_restart = true;  // robot work is never resumed
   robot_job.needs_robot = true;           // only this server's robot runs it
-  DON_RETURN_IF_ERROR(state.queue->RegisterType(
+  DON_RETURN_IF_ERROR(queue->RegisterType(
       kCollectScenesJobType, robot_job,
-      [collector](JobContext& context) { return collector->Run(context); }));
-  TrainingRunner* trainer = state.trainer.get();
+      [scene_collector](JobContext& context) { return scene_collector->Run(context); }));
+  TrainingRunner* training_runner = trainer.get();
   JobTypeOptions training_job;
   training_job.lane = "training";
   training_job.interrupt_on_restart = false;  // resumes from its checkpoint
   // Training yields the CPU to interactive calls (server/thread_priority.h).
   const int training_nice = options.training_nice;
-  DON_RETURN_IF_ERROR(state.queue->RegisterType(
-      kTrainModelJobType, training_job, [trainer, training_nice](JobContext& context) {
+  DON_RETURN_IF_ERROR(queue->RegisterType(
+      kTrainModelJobType, training_job, [training_runner, training_nice](JobContext& context) {
         if (absl::Status lowered = LowerThreadPriority(training_nice); !lowered.ok()) {
           LogEvent("training_priority_unchanged", {{"error", lowered.ToString()}},
                    LogLevel::kWarning);
         }
-        return trainer->Run(context);
+        return training_runner->Run(context);
       }));
-  SceneProcessingRunner* processor = state.processor.get();
+  SceneProcessingRunner* scene_processor = processor.get();
   JobTypeOptions processing_job;
   processing_job.lane = "processing";
   processing_job.interrupt_on_restart = false;  // idempotent: runs again after a restart
-  DON_RETURN_IF_ERROR(state.queue->RegisterType(
+  DON_RETURN_IF_ERROR(queue->RegisterType(
       kProcessSceneJobType, processing_job,
-      [processor](JobContext& context) { return processor->Run(context); }));
-  state.calibrator = std::make_unique<CalibrationRunner>(state.owner.get(), state.sim_robot,
-                                                         state.calibration.get(),
-                                                         workspace_centre_W);
-  CalibrationRunner* calibrator = state.calibrator.get();
-  DON_RETURN_IF_ERROR(state.queue->RegisterType(
+      [scene_processor](JobContext& context) { return scene_processor->Run(context); }));
+  calibrator = std::make_unique<CalibrationRunner>(owner.get(), sim_robot, calibration.get(),
+                                                   workspace_centre_W);
+  CalibrationRunner* calibration_runner = calibrator.get();
+  DON_RETURN_IF_ERROR(queue->RegisterType(
       kCalibrateHandEyeJobType, robot_job,
-      [calibrator](JobContext& context) { return calibrator->Run(context); }));
-  DON_RETURN_IF_ERROR(state.queue->Start());
+      [calibration_runner](JobContext& context) { return calibration_runner->Run(context); }));
+  return queue->Start();
+}
 
+void DonServer::State::CreateRegistry(const ServerOptions& options) {
   ModelRegistryOptions registry_options;
   registry_options.budget_bytes = options.model_cache_bytes;
   registry_options.num_threads = options.torch_threads;
   registry_options.device = options.torch_device;
   registry_options.batching = options.descriptor_batching;
-  if (ServerMetrics* metrics = state.metrics.get()) {
-    registry_options.on_batch = [metrics](int size) { metrics->RecordDescriptorBatch(size); };
+  if (ServerMetrics* server_metrics = metrics.get()) {
+    registry_options.on_batch = [server_metrics](int size) {
+      server_metrics->RecordDescriptorBatch(size);
+    };
   }
-  ModelStore* models = state.models.get();
-  JobQueue* queue = state.queue.get();
-  state.registry = std::make_unique<ModelRegistry>(
-      registry_options, [models, queue](const std::string& id) -> absl::StatusOr<fs::path> {
-        DON_RETURN_IF_ERROR(FindServableModel(*models, *queue, id, "model").status());
-        DON_ASSIGN_OR_RETURN(const fs::path dir, models->ModelDir(id));
+  ModelStore* model_store = models.get();
+  JobQueue* job_queue = queue.get();
+  registry = std::make_unique<ModelRegistry>(
+      registry_options,
+      [model_store, job_queue](const std::string& id) -> absl::StatusOr<fs::path> {
+        DON_RETURN_IF_ERROR(FindServableModel(*model_store, *job_queue, id, "model").status());
+        DON_ASSIGN_OR_RETURN(const fs::path dir, model_store->ModelDir(id));
         return dir / "model.pt";
       });
-  if (state.metrics) state.metrics->SetSources(state.queue.get(), state.registry.get());
+  if (metrics) metrics->SetSources(queue.get(), registry.get());
+}
 
-  state.robot_service = std::make_unique<RobotServiceImpl>(state.owner.get());
-  state.scene_service = std::make_unique<SceneServiceImpl>(state.queue.get(), state.scenes.get(),
-                                                           state.collector.get());
-  state.watch_streams = std::make_unique<StreamLimiter>(options.watch_streams);
-  state.job_service = std::make_unique<JobServiceImpl>(state.queue.get(), &server->stopping_,
-                                                       state.watch_streams.get());
-  state.training_service = std::make_unique<TrainingServiceImpl>(
-      state.queue.get(), state.trainer.get(), &server->stopping_, state.watch_streams.get());
-  state.model_service = std::make_unique<ModelServiceImpl>(state.models.get(), state.queue.get(),
-                                                           state.registry.get());
-  state.descriptor_service = std::make_unique<DescriptorServiceImpl>(
-      state.registry.get(), state.models.get(), state.queue.get(), state.scenes.get(),
-      options.max_message_bytes,
+void DonServer::State::CreateServices(const ServerOptions& options,
+                                      const Eigen::Vector3d& workspace_centre_W,
+                                      std::atomic<bool>* stopping) {
+  robot_service = std::make_unique<RobotServiceImpl>(owner.get());
+  scene_service = std::make_unique<SceneServiceImpl>(queue.get(), scenes.get(), collector.get());
+  watch_streams = std::make_unique<StreamLimiter>(options.watch_streams);
+  job_service = std::make_unique<JobServiceImpl>(queue.get(), stopping, watch_streams.get());
+  training_service = std::make_unique<TrainingServiceImpl>(queue.get(), trainer.get(), stopping,
+                                                           watch_streams.get());
+  model_service = std::make_unique<ModelServiceImpl>(models.get(), queue.get(), registry.get());
+  descriptor_service = std::make_unique<DescriptorServiceImpl>(
+      registry.get(), models.get(), queue.get(), scenes.get(), options.max_message_bytes,
       options.max_image_pixels_factor);
   GraspingOptions grasping_options;
   grasping_options.max_image_pixels_factor = options.max_image_pixels_factor;
   grasping_options.viewpoints.target_W = workspace_centre_W;
-  if (ServerMetrics* metrics = state.metrics.get()) {
-    grasping_options.on_latency = [metrics](const v1::GraspPointLatency& latency) {
-      metrics->RecordGraspLatency(latency);
+  if (ServerMetrics* server_metrics = metrics.get()) {
+    grasping_options.on_latency = [server_metrics](const v1::GraspPointLatency& latency) {
+      server_metrics->RecordGraspLatency(latency);
     };
   }
-  state.grasping_service = std::make_unique<GraspingServiceImpl>(
-      grasping_options, state.registry.get(), state.models.get(), state.queue.get(),
-      state.scenes.get(), state.references.get(), state.owner.get(), state.sim_robot);
-  state.calibration_service =
-      std::make_unique<CalibrationServiceImpl>(state.queue.get(), state.calibration.get());
+  grasping_service = std::make_unique<GraspingServiceImpl>(
+      grasping_options, registry.get(), models.get(), queue.get(), scenes.get(),
+      references.get(), owner.get(), sim_robot);
+  calibration_service = std::make_unique<CalibrationServiceImpl>(queue.get(), calibration.get());
+}
 
+absl::Status DonServer::State::Serve(const ServerOptions& options,
+                                     const std::shared_ptr<grpc::ServerCredentials>& credentials,
+                                     std::unique_ptr<grpc::Server>* server, int* port) {
   grpc::EnableDefaultHealthCheckService(true);
   // Without this call, --as-needed linking drops the reflection library and its plugin.
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
-  builder.AddListeningPort(options.address, credentials, &server->port_);
+  builder.AddListeningPort(options.address, credentials, port);
   // A second server on a bound port must fail to start, not share the port's connections.
   builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
   builder.SetMaxReceiveMessageSize(options.max_message_bytes);
   builder.SetMaxSendMessageSize(options.max_message_bytes);
-  if (state.metrics) {
+  if (metrics) {
     std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> creators;
-    creators.push_back(state.metrics->MakeInterceptorFactory());
+    creators.push_back(metrics->MakeInterceptorFactory());
     builder.experimental().SetInterceptorCreators(std::move(creators));
   }
-  builder.RegisterService(state.robot_service.get());
-  builder.RegisterService(state.scene_service.get());
-  builder.RegisterService(state.job_service.get());
-  builder.RegisterService(state.training_service.get());
-  builder.RegisterService(state.model_service.get());
-  builder.RegisterService(state.descriptor_service.get());
-  builder.RegisterService(state.grasping_service.get());
-  builder.RegisterService(state.calibration_service.get());
-  server->server_ = builder.BuildAndStart();
-  if (!server->server_ || server->port_ == 0) {
+  builder.RegisterService(robot_service.get());
+  builder.RegisterService(scene_service.get());
+  builder.RegisterService(job_service.get());
+  builder.RegisterService(training_service.get());
+  builder.RegisterService(model_service.get());
+  builder.RegisterService(descriptor_service.get());
+  builder.RegisterService(grasping_service.get());
+  builder.RegisterService(calibration_service.get());
+  *server = builder.BuildAndStart();
+  if (!*server || *port == 0) {
     return absl::UnavailableError(absl::StrCat(
         "cannot listen on ", options.address,
         ": the port is in use (another don_server?) or the host is not an address of this machine"));
   }
-  grpc::HealthCheckServiceInterface* health = server->server_->GetHealthCheckService();
+  grpc::HealthCheckServiceInterface* health = (*server)->GetHealthCheckService();
   if (health != nullptr) {
     for (const char* service :
          {"", "don.v1.RobotService", "don.v1.SceneService", "don.v1.JobService",
@@ -424,11 +489,16 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
       health->SetServingStatus(service, true);
     }
   }
+  return absl::OkStatus();
+}
+
+void DonServer::State::LogStarted(const ServerOptions& options, int port, int metrics_port,
+                                  bool shared_jobs) const {
   LogEvent("server_started", {{"address", options.address},
-                              {"port", absl::StrCat(server->port_)},
+                              {"port", absl::StrCat(port)},
                               {"data_dir", options.data_dir.string()},
                               {"robot", options.robot},
-                              {"camera", state.robot->camera().DebugString()},
+                              {"camera", robot->camera().DebugString()},
                               {"sim_mount_error_mm", absl::StrCat(options.sim_mount_error_mm)},
                               {"sim_mount_error_deg", absl::StrCat(options.sim_mount_error_deg)},
                               {"max_message_bytes", absl::StrCat(options.max_message_bytes)},
@@ -437,12 +507,11 @@ absl::StatusOr<std::unique_ptr<DonServer>> DonServer::Start(const ServerOptions&
                               {"torch_threads", absl::StrCat(options.torch_threads)},
                               {"torch_device", options.torch_device},
                               {"training_nice", absl::StrCat(options.training_nice)},
-                              {"metrics_port", absl::StrCat(server->metrics_port_)},
+                              {"metrics_port", absl::StrCat(metrics_port)},
                               {"tls", options.security.tls_cert_file.empty() ? "off" : "on"},
                               {"token", options.security.token.empty() ? "off" : "required"},
                               {"job_store", shared_jobs ? "postgresql" : "sqlite"},
-                              {"job_owner", state.queue->owner()}});
-  return server;
+                              {"job_owner", queue->owner()}});
 }
 
 void DonServer::Shutdown(std::chrono::milliseconds grace) {
