@@ -127,6 +127,15 @@ don_test_module(eval don_eval don_robot)
 don_test_module(grasp don_grasp don_robot)
 don_test_module(calib don_calib don_robot don_fusion)
 
+# function_lengths (label `style`): no function in core/, server/ or tools/ is over 150 lines,
+# brace to brace (scripts/function_lengths.py lists any; issue 27).
+if(EXISTS /usr/bin/python3)
+  add_test(NAME function_lengths COMMAND /usr/bin/python3
+           ${CMAKE_SOURCE_DIR}/scripts/function_lengths.py
+           ${CMAKE_SOURCE_DIR}/core ${CMAKE_SOURCE_DIR}/server ${CMAKE_SOURCE_DIR}/tools)
+  set_tests_properties(function_lengths PROPERTIES LABELS style TIMEOUT 60)
+endif()
+
 # Benchmarks -----------------------------------------------------------------------------
 file(GLOB DON_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/bench/*_bench.cc)
 foreach(src ${DON_BENCH_SOURCES})
