@@ -7,7 +7,7 @@
 #   bench/time_to_quality.sh OUT_DIR
 # Environment: OBJECT (default toy_train), SEED (collection seed, default 11), VARIANTS
 # (NAME:STEPS,STEPS,...:FLAGS;... with the cumulative steps evaluated; default the cpu-default
-# preset at 1750..7000 steps against cpu-160x120, the previous default on whole 160x120 images,
+# preset at 2250..9000 steps against cpu-160x120, the previous default on whole 160x120 images,
 # at 1250..5000), PAIRS (default 100), REFERENCE_VIEWS (`don evaluate --reference-views`, default
 # 1: each query's own image; 8 averages it over its scene's views as SetReference does),
 # BUILD_DIR (default build), COLLECT_FLAGS (extra `don collect` flags, e.g. `--deformation 0`
@@ -18,7 +18,7 @@ set -euo pipefail
 OUT="${1:?usage: bench/time_to_quality.sh OUT_DIR}"
 OBJECT="${OBJECT:-toy_train}"
 SEED="${SEED:-11}"
-VARIANTS="${VARIANTS:-cpu-default:1750,3500,5250,7000:--preset cpu-default;cpu-160x120:1250,2500,3750,5000:--preset cpu-160x120}"
+VARIANTS="${VARIANTS:-cpu-default:2250,4500,6750,9000:--preset cpu-default;cpu-160x120:1250,2500,3750,5000:--preset cpu-160x120}"
 PAIRS="${PAIRS:-100}"
 REFERENCE_VIEWS="${REFERENCE_VIEWS:-1}"
 read -ra collect_flags <<< "${COLLECT_FLAGS:-}"

@@ -9,9 +9,9 @@ namespace don::training {
 const std::vector<TrainingPresetInfo>& TrainingPresets() {
   static const auto* presets = new std::vector<TrainingPresetInfo>{
       {"cpu-default",
-       "for 2 CPU cores (~15 min): ResNet-18 + FPN decoder, D=16 unit descriptors, pixelwise "
+       "for 2 CPU cores (~17 min): ResNet-18 + FPN decoder, D=16 unit descriptors, pixelwise "
        "NT-Xent; trains on 160x120 crops of 320x240 images and describes whole 320x240 images; "
-       "2 pairs per step, 7000 steps",
+       "2 pairs per step, 9000 steps",
        false},
       {"cpu-160x120",
        "the previous cpu-default (~10 min): the same network on whole 160x120 images, 5000 "
@@ -88,13 +88,15 @@ absl::Status ApplyTrainingPreset(const std::string& name, TrainerOptions* o) {
     // (+8%) while the descriptors come at twice the resolution; the model then describes whole
     // 320x240 images. Cross-scene on the toy train after 5000 steps: median 3.6 px against
     // 5.5 px at 160x120; crops of 640x480 images lose the object's context (11.7 px at 2500
-    // steps against 4.6 px). 7000 steps with the learning rate halved every 2400.
+    // steps against 4.6 px). The learning rate halved every 2400 steps. 9000 steps (about 17
+    // minutes at 0.112 s a step) fill the 20-minute budget with room for processing the scans;
+    // on the toy train they gave 2.55 px against 2.68 px after 7000 (docs/results.md).
     DON_RETURN_IF_ERROR(ApplyTrainingPreset("cpu-160x120", o));
     o->dataset.image_width = 320;
     o->dataset.image_height = 240;
     o->crop_width = 160;
     o->crop_height = 120;
-    o->steps = 7000;
+    o->steps = 9000;
     o->lr_decay_every = 2400;
   } else if (name == "cpu-160x120") {
     // The previous cpu-default (issue 4), kept for the multi-object modes, whose figures were

@@ -45,7 +45,7 @@ declare -A AMEND=(
 )
 declare -A AMEND_REASON=(
   ["donctl scenes collect --object=toy_train --scenes=2"]="the default 70 s scan renders ~170 frames a scene (~50 s each here)"
-  ["donctl train --scene=scenes/ID --scene=scenes/ID2 --preset=cpu-default"]="cpu-default's 7000 steps take ~14 minutes"
+  ["donctl train --scene=scenes/ID --scene=scenes/ID2 --preset=cpu-default"]="cpu-default's 9000 steps take ~17 minutes"
 )
 
 [ -x "$SERVER_BIN" ] || fail "$SERVER_BIN is not built"

@@ -18,7 +18,7 @@ TEST(TrainingPresetsTest, CpuDefaultIsTheCpuRecipe) {
   EXPECT_EQ(o.dataset.image_height, 240);
   EXPECT_EQ(o.crop_width, 160);
   EXPECT_EQ(o.crop_height, 120);
-  EXPECT_EQ(o.steps, 7000);
+  EXPECT_EQ(o.steps, 9000);
   EXPECT_EQ(o.rotation_probability, 0.0);
   EXPECT_EQ(o.loss.local_negatives, 0);
   EXPECT_EQ(o.loss.type, "ntxent");
