@@ -62,7 +62,9 @@ don_module(geometry PUBLIC_DEPS don_common Eigen3::Eigen)
 don_module(scene PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS yaml-cpp)
 don_module(sim PUBLIC_DEPS don_geometry don_scene ${OpenCV_LIBS} Threads::Threads
            PRIVATE_DEPS embree assimp::assimp PkgConfig::LIBZIP yaml-cpp)
-don_module(robot PUBLIC_DEPS don_sim don_scene)
+# robot: the Robot interface, scans and scan trajectories (no simulator); sim_robot: the
+# simulated robot, simulated collection and grasp trials, which need the simulator.
+don_module(robot PUBLIC_DEPS don_geometry don_scene)
 don_module(fusion PUBLIC_DEPS don_scene don_geometry ${OpenCV_LIBS}
            PRIVATE_DEPS Open3D::Open3D embree ${PCL_LIBRARIES})
 if(TARGET don_fusion)
@@ -81,12 +83,13 @@ if(TARGET don_grasp)
   target_compile_definitions(don_grasp PRIVATE ${PCL_DEFINITIONS})
 endif()
 don_module(calib PUBLIC_DEPS don_geometry don_robot ${OpenCV_LIBS} PRIVATE_DEPS Ceres::ceres)
+don_module(sim_robot PUBLIC_DEPS don_robot don_sim don_grasp)
 
 # Command-line tool ----------------------------------------------------------------------
 file(GLOB DON_TOOL_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tools/*.cc)
 if(DON_TOOL_SOURCES)
   add_executable(don ${DON_TOOL_SOURCES})
-  target_link_libraries(don PRIVATE don_robot don_sim don_scene don_training don_eval
+  target_link_libraries(don PRIVATE don_sim_robot don_robot don_sim don_scene don_training don_eval
                         $<TARGET_NAME_IF_EXISTS:don_fusion> don_grasp yaml-cpp)
 endif()
 
@@ -118,14 +121,14 @@ endfunction()
 don_test_module(geometry don_geometry)
 don_test_module(scene don_scene)
 don_test_module(sim don_sim)
-don_test_module(robot don_robot)
+don_test_module(robot don_robot don_sim_robot)
 don_test_module(tools don_scene)
-don_test_module(fusion don_fusion don_robot)
+don_test_module(fusion don_fusion don_robot don_sim_robot)
 don_test_module(model don_model)
-don_test_module(training don_training don_robot ${TORCH_LIBRARIES})
-don_test_module(eval don_eval don_robot)
-don_test_module(grasp don_grasp don_robot)
-don_test_module(calib don_calib don_robot don_fusion)
+don_test_module(training don_training don_robot don_sim_robot ${TORCH_LIBRARIES})
+don_test_module(eval don_eval don_robot don_sim_robot)
+don_test_module(grasp don_grasp don_robot don_sim_robot)
+don_test_module(calib don_calib don_robot don_fusion don_sim_robot)
 
 # function_lengths (label `style`): no function in core/, server/ or tools/ is over 150 lines,
 # brace to brace (scripts/function_lengths.py lists any; issue 27).
@@ -141,7 +144,7 @@ file(GLOB DON_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/bench/*_bench.
 foreach(src ${DON_BENCH_SOURCES})
   get_filename_component(bench_name ${src} NAME_WE)
   add_executable(${bench_name} ${src})
-  target_link_libraries(${bench_name} PRIVATE don_robot don_sim benchmark::benchmark)
+  target_link_libraries(${bench_name} PRIVATE don_sim_robot don_robot don_sim benchmark::benchmark)
   # Absolute, so benches find their reference scripts from any build (ccache's CCACHE_BASEDIR
   # makes __FILE__ relative).
   target_compile_definitions(${bench_name} PRIVATE DON_BENCH_DIR="${CMAKE_SOURCE_DIR}/bench")

@@ -59,7 +59,7 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "core/grasp/grasp_pipeline.h"
-#include "core/grasp/sim_trial.h"
+#include "core/sim_robot/sim_trial.h"
 #include "core/model/descriptor_model.h"
 #include "core/model/model_config.h"
 #include "core/model/model_folder.h"

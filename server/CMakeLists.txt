@@ -13,7 +13,7 @@ pkg_check_modules(LIBPQ REQUIRED IMPORTED_TARGET libpq)
 
 # don_training and don_model (LibTorch) serve the training, model and descriptor services;
 # don_grasp the grasping service; don_fusion the scene processing job; don_calib calibration.
-foreach(dep don_robot don_sim don_scene don_training don_model don_grasp don_fusion don_calib)
+foreach(dep don_robot don_sim_robot don_sim don_scene don_training don_model don_grasp don_fusion don_calib)
   if(NOT TARGET ${dep})
     message(STATUS "server: ${dep} is not built yet; skipping the server")
     return()
@@ -67,7 +67,7 @@ list(REMOVE_ITEM DON_SERVER_SOURCES ${CMAKE_SOURCE_DIR}/server/main.cc)
 list(REMOVE_ITEM DON_SERVER_SOURCES ${CMAKE_SOURCE_DIR}/server/robot_bridge_main.cc)
 add_library(don_server STATIC ${DON_SERVER_SOURCES})
 target_link_libraries(don_server
-  PUBLIC don_proto don_robot don_sim don_scene don_training don_model don_grasp don_fusion
+  PUBLIC don_proto don_sim_robot don_robot don_sim don_scene don_training don_model don_grasp don_fusion
          don_calib
          ${DON_ABSL} gRPC::grpc++
          gRPC::grpc++_reflection

@@ -8,7 +8,7 @@
 #include "absl/strings/str_format.h"
 #include "core/calib/robot_calibration.h"
 #include "core/common/status_macros.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 #include "core/sim/chessboard_target.h"
 #include "google/protobuf/util/json_util.h"
 #include "server/log.h"

@@ -12,7 +12,7 @@
 #include "core/grasp/descriptor_matcher.h"
 #include "core/grasp/grasp_pipeline.h"
 #include "core/grasp/grasp_trial.h"
-#include "core/grasp/sim_trial.h"
+#include "core/sim_robot/sim_trial.h"
 #include "core/grasp/viewpoint_ring.h"
 #include "core/model/model_folder.h"
 #include "core/model/reference_views.h"

@@ -16,7 +16,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 #include "core/sim/object_library.h"
 
 namespace don::server {

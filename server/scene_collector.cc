@@ -10,7 +10,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
-#include "core/robot/collect.h"
+#include "core/sim_robot/collect.h"
 #include "core/scene/scene_log.h"
 #include "core/sim/contact_sheet.h"
 #include "google/protobuf/util/json_util.h"
@@ -167,11 +167,11 @@ absl::Status SceneCollector::Run(JobContext& context) {
       };
       if (robot_ == nullptr) {
         // Not simulated: scan the table as it is, around the workspace centre.
-        sim::ScanTrajectoryOptions trajectory_options;
+        robot::ScanTrajectoryOptions trajectory_options;
         trajectory_options.duration_s = collect_options.duration_s;
         trajectory_options.target_W = workspace_centre_W_;
-        const std::vector<sim::TimedPose> trajectory =
-            sim::MakeScanTrajectory(trajectory_options, &rng);
+        const std::vector<robot::TimedPose> trajectory =
+            robot::MakeScanTrajectory(trajectory_options, &rng);
         robot::CollectedScene scene;
         DON_ASSIGN_OR_RETURN(
             scene.scan,

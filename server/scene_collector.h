@@ -19,7 +19,7 @@
 #include <string>
 
 #include "absl/status/status.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 #include "core/sim/object_library.h"
 #include "proto/don/v1/scenes.pb.h"
 #include "server/job_queue.h"

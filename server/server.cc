@@ -13,7 +13,7 @@
 #include "core/calib/robot_calibration.h"
 #include "core/common/status_macros.h"
 #include "core/model/descriptor_model.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 #include "core/sim/object_library.h"
 #include "core/sim/world.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"

@@ -1,7 +1,7 @@
 #pragma once
 // Simulation only: the server's side of GraspPointRequest.simulated_trial
 // (proto/don/v1/grasping.proto). The trial itself, the ground-truth click, the arrangement and
-// the score, is core's (core/grasp/sim_trial.h), the same `don grasp --trials` runs; this
+// the score, is core's (core/sim_robot/sim_trial.h), the same `don grasp --trials` runs; this
 // class holds what the server adds: the simulated robot, when the backend is the simulator
 // (the seam through which product code reaches simulation, set by DonServer; no casts), and
 // the object library the trials load the clicked object from.
@@ -16,8 +16,8 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "core/grasp/sim_trial.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_trial.h"
+#include "core/sim_robot/sim_robot.h"
 #include "core/sim/object_library.h"
 
 namespace don::server {

@@ -26,7 +26,7 @@
 #include "absl/strings/str_split.h"
 #include "core/common/status_macros.h"
 #include "core/grasp/descriptor_matcher.h"
-#include "core/grasp/sim_trial.h"
+#include "core/sim_robot/sim_trial.h"
 #include "core/grasp/viewpoint_ring.h"
 #include "core/model/descriptor_model.h"
 #include "core/model/model_folder.h"

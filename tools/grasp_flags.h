@@ -10,7 +10,7 @@
 
 #include "absl/status/statusor.h"
 #include "core/grasp/grasp_pipeline.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 #include "tools/flags.h"
 
 namespace don::tools {

@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "absl/status/status.h"
-#include "core/grasp/sim_trial.h"
+#include "core/sim_robot/sim_trial.h"
 #include "core/model/reference_views.h"
 
 namespace don::tools {

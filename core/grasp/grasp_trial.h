@@ -2,7 +2,7 @@
 // Scoring a grasp trial against the truth (paper Sec. 5.4): did GraspPoint locate and grasp
 // the point the user clicked? Used by every trial runner (`don grasp`, GraspingService's
 // simulated trials) so that their figures mean the same; the truth comes from the simulator
-// (core/grasp/sim_trial.h) or, on a real robot, from a person.
+// (core/sim_robot/sim_trial.h) or, on a real robot, from a person.
 //
 // A trial's target is present (its object is on the table, the clicked point at p_W_true) or
 // absent (the right answer is NO_MATCH). Scores:

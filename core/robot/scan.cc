@@ -7,7 +7,7 @@
 
 namespace don::robot {
 
-absl::StatusOr<ScanSummary> ScanScene(Robot& robot, const std::vector<sim::TimedPose>& trajectory,
+absl::StatusOr<ScanSummary> ScanScene(Robot& robot, const std::vector<robot::TimedPose>& trajectory,
                                       const scene::FrameSelectionOptions& selection,
                                       scene::SceneLog* log, const ScanFrameCallback& on_frame) {
   if (trajectory.empty()) return absl::InvalidArgumentError("scan trajectory has no poses");

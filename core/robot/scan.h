@@ -12,7 +12,7 @@
 #include "core/robot/robot.h"
 #include "core/scene/frame_selection.h"
 #include "core/scene/scene_log.h"
-#include "core/sim/scan_trajectory.h"
+#include "core/robot/scan_trajectory.h"
 
 namespace don::robot {
 
@@ -30,7 +30,7 @@ using ScanFrameCallback = std::function<absl::Status(int index, const RgbdFrame&
 /// `log` (which must be empty). Frame indices in the log are the trajectory sample indices.
 /// Fails with the robot's status if it is e-stopped or a pose is unreachable; frames written
 /// before the failure stay in the log (its pose file is flushed).
-absl::StatusOr<ScanSummary> ScanScene(Robot& robot, const std::vector<sim::TimedPose>& trajectory,
+absl::StatusOr<ScanSummary> ScanScene(Robot& robot, const std::vector<robot::TimedPose>& trajectory,
                                       const scene::FrameSelectionOptions& selection,
                                       scene::SceneLog* log, const ScanFrameCallback& on_frame);
 

@@ -20,7 +20,7 @@
 
 #include "core/calib/chessboard.h"
 #include "core/calib/hand_eye.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 #include "core/sim/chessboard_target.h"
 #include "core/sim/world.h"
 #include "gtest/gtest.h"

@@ -9,7 +9,7 @@
 #include <cstdio>
 #include <memory>
 
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 #include "core/sim/chessboard_target.h"
 #include "core/sim/world.h"
 #include "gmock/gmock.h"

@@ -6,8 +6,8 @@
 #include <filesystem>
 #include <random>
 
-#include "core/robot/collect.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/collect.h"
+#include "core/sim_robot/sim_robot.h"
 #include "core/scene/scene_log.h"
 #include "core/sim/object_library.h"
 #include "gmock/gmock.h"

@@ -12,7 +12,7 @@
 #include "Eigen/Geometry"
 #include "absl/strings/str_split.h"
 #include "core/robot/scan.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 #include "core/sim/ground_truth.h"
 #include "core/sim/object_library.h"
 #include "tests/fusion/fusion_eval.h"
@@ -41,10 +41,10 @@ class SimSceneTest : public ::testing::Test {
     robot::SimRobotOptions options;
     options.camera = geometry::PinholeCamera::Carmine().Scaled(0.5);
     auto robot = robot::SimRobot::Create(std::move(world), options).value();
-    sim::ScanTrajectoryOptions trajectory_options;
+    robot::ScanTrajectoryOptions trajectory_options;
     trajectory_options.duration_s = 3;
     trajectory_options.target_W = robot->world().workspace_centre_W();
-    const auto trajectory = sim::MakeScanTrajectory(trajectory_options, &rng);
+    const auto trajectory = robot::MakeScanTrajectory(trajectory_options, &rng);
     auto log = scene::SceneLog::Create(*dir_, robot->camera()).value();
     auto summary = robot::ScanScene(
         *robot, trajectory, {}, &log, [&](int index, const robot::RgbdFrame&, int, int) {

@@ -5,7 +5,7 @@
 #include <string>
 
 #include "core/common/status_macros.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 #include "core/sim/surface_lookup.h"
 #include "core/sim/world.h"
 #include "gmock/gmock.h"

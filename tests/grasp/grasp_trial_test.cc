@@ -7,7 +7,7 @@
 #include <cmath>
 
 #include "core/grasp/pipeline_option_table.h"
-#include "core/grasp/sim_trial.h"
+#include "core/sim_robot/sim_trial.h"
 #include "core/grasp/viewpoint_ring.h"
 #include "core/sim/world.h"
 #include "gtest/gtest.h"

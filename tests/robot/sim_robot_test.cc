@@ -1,4 +1,4 @@
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 
 #include <cmath>
 #include <filesystem>
@@ -243,10 +243,10 @@ TEST(ScanTest, ScansKeyframesIntoASceneLog) {
   Eigen::Vector3d object_W;
   auto robot = MakeRobot(&object_W);
   std::mt19937 rng(2);
-  sim::ScanTrajectoryOptions options;
+  robot::ScanTrajectoryOptions options;
   options.duration_s = 6;
   options.target_W = object_W;
-  const auto trajectory = sim::MakeScanTrajectory(options, &rng);
+  const auto trajectory = robot::MakeScanTrajectory(options, &rng);
   const auto dir = std::filesystem::temp_directory_path() / "don_scan_test";
   std::filesystem::remove_all(dir);
   auto log = scene::SceneLog::Create(dir, robot->camera());

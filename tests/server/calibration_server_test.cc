@@ -14,7 +14,7 @@
 #include <thread>
 
 #include "core/calib/robot_calibration.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 #include "gmock/gmock.h"
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"

@@ -21,7 +21,7 @@
 #include "Eigen/Core"
 #include "absl/strings/match.h"
 #include "core/grasp/descriptor_matcher.h"
-#include "core/grasp/sim_trial.h"
+#include "core/sim_robot/sim_trial.h"
 #include "core/grasp/viewpoint_ring.h"
 #include "core/model/descriptor_model.h"
 #include "core/model/model_folder.h"

@@ -13,7 +13,7 @@
 #include <thread>
 
 #include "core/geometry/rigid_transform.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 #include "grpcpp/grpcpp.h"
 #include "gtest/gtest.h"
 #include "server/log.h"

@@ -9,7 +9,7 @@
 #include <random>
 
 #include "core/robot/scan.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 #include "core/scene/scene_log.h"
 #include "core/sim/ground_truth.h"
 
@@ -58,10 +58,10 @@ inline std::vector<std::filesystem::path> MakeProcessedScenes(const std::filesys
   for (int s = 0; s < count; ++s) {
     if (!robot->world().PlaceRandomly({MakeTexturedBox()}, 0.3, &rng).ok()) return {};
     if (!robot->world().Commit().ok()) return {};
-    sim::ScanTrajectoryOptions trajectory;
+    robot::ScanTrajectoryOptions trajectory;
     trajectory.duration_s = duration_s;
     trajectory.target_W = robot->world().workspace_centre_W();
-    const auto poses = sim::MakeScanTrajectory(trajectory, &rng);
+    const auto poses = robot::MakeScanTrajectory(trajectory, &rng);
     const auto dir = root / ("scene_" + std::to_string(s));
     std::filesystem::remove_all(dir);
     auto log = scene::SceneLog::Create(dir, robot->camera()).value();

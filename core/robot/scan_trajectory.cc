@@ -1,8 +1,8 @@
-#include "core/sim/scan_trajectory.h"
+#include "core/robot/scan_trajectory.h"
 
 #include <cmath>
 
-namespace don::sim {
+namespace don::robot {
 
 std::vector<TimedPose> MakeScanTrajectory(const ScanTrajectoryOptions& o, std::mt19937* rng) {
   std::uniform_real_distribution<double> unit(0.0, 1.0);
@@ -47,4 +47,4 @@ std::vector<TimedPose> MakeScanTrajectory(const ScanTrajectoryOptions& o, std::m
   return poses;
 }
 
-}  // namespace don::sim
+}  // namespace don::robot

@@ -1,4 +1,4 @@
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 
 #include <algorithm>
 #include <cmath>

@@ -1,4 +1,4 @@
-#include "core/grasp/sim_trial.h"
+#include "core/sim_robot/sim_trial.h"
 
 #include <algorithm>
 #include <random>

@@ -27,7 +27,7 @@
 #include "absl/status/statusor.h"
 #include "core/grasp/grasp_pipeline.h"
 #include "core/grasp/grasp_trial.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 #include "core/sim/object_library.h"
 
 namespace don::grasp {

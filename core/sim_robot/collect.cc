@@ -1,4 +1,4 @@
-#include "core/robot/collect.h"
+#include "core/sim_robot/collect.h"
 
 #include <algorithm>
 
@@ -6,7 +6,7 @@
 #include "absl/strings/str_format.h"
 #include "core/common/status_macros.h"
 #include "core/sim/ground_truth.h"
-#include "core/sim/scan_trajectory.h"
+#include "core/robot/scan_trajectory.h"
 
 namespace don::robot {
 
@@ -33,10 +33,10 @@ absl::StatusOr<CollectedScene> CollectScene(
   world.set_lighting(sim::SimWorld::RandomLighting(rng));
   DON_RETURN_IF_ERROR(world.Commit());
 
-  sim::ScanTrajectoryOptions trajectory_options;
+  robot::ScanTrajectoryOptions trajectory_options;
   trajectory_options.duration_s = options.duration_s;
   trajectory_options.target_W = world.workspace_centre_W();
-  const std::vector<sim::TimedPose> trajectory = sim::MakeScanTrajectory(trajectory_options, rng);
+  const std::vector<robot::TimedPose> trajectory = robot::MakeScanTrajectory(trajectory_options, rng);
 
   DON_RETURN_IF_ERROR(world.WriteDescription(log->ground_truth_dir() / "world.yaml"));
   CollectedScene collected;

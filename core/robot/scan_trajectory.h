@@ -15,7 +15,7 @@
 #include "Eigen/Core"
 #include "core/geometry/rigid_transform.h"
 
-namespace don::sim {
+namespace don::robot {
 
 struct ScanTrajectoryOptions {
   double duration_s = 70.0;
@@ -37,4 +37,4 @@ struct TimedPose {
 /// The scan's poses at `rate_hz`. Randomness (phases, start azimuth) comes from `rng`.
 std::vector<TimedPose> MakeScanTrajectory(const ScanTrajectoryOptions& options, std::mt19937* rng);
 
-}  // namespace don::sim
+}  // namespace don::robot

@@ -5,7 +5,7 @@
 //   1. choose `objects_per_scene` of the given models (a random subset, random order),
 //   2. place them on the table at random with a random deformation (SimWorld::PlaceRandomly),
 //   3. change the light (SimWorld::RandomLighting) and rebuild the ray-casting scene (Commit),
-//   4. draw a scan trajectory around the workspace centre (sim::MakeScanTrajectory),
+//   4. draw a scan trajectory around the workspace centre (robot::MakeScanTrajectory),
 //   5. write the world's description to <scene>/ground_truth/world.yaml,
 //   6. scan (robot::ScanScene), writing each kept frame's simulator ground truth beside it
 //      (sim::WriteGroundTruthFrame into <scene>/ground_truth/).
@@ -22,7 +22,7 @@
 
 #include "absl/status/statusor.h"
 #include "core/robot/scan.h"
-#include "core/robot/sim_robot.h"
+#include "core/sim_robot/sim_robot.h"
 #include "core/scene/frame_selection.h"
 #include "core/scene/scene_log.h"
 #include "core/sim/object_library.h"
