@@ -1,9 +1,18 @@
 #include "core/grasp/pipeline_option_table.h"
 
+#include <algorithm>
 #include <cmath>
+#include <fstream>
+#include <iterator>
+#include <set>
 #include <type_traits>
 
+#include "absl/status/statusor.h"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "core/common/status_macros.h"
+#include "yaml-cpp/yaml.h"
 
 namespace don::grasp {
 namespace {
@@ -111,6 +120,124 @@ std::vector<PipelineOption> MakeTable() {
 
 #undef DON_OPTION
 
+// OK when `field_value` (SI) is within `option`'s range.
+absl::Status CheckRange(const PipelineOption& option, double field_value) {
+  if (std::isfinite(field_value) && field_value >= option.min && field_value <= option.max) {
+    return absl::OkStatus();
+  }
+  return absl::InvalidArgumentError(absl::StrFormat(
+      "%s is %g; it must be in [%g, %g]", option.field, field_value, option.min, option.max));
+}
+
+// "line N: " of a node of a parsed document (yaml-cpp counts from 0), or "" when it has none.
+std::string LineOf(const YAML::Node& node) {
+  const YAML::Mark mark = node.Mark();
+  return mark.is_null() ? "" : absl::StrFormat("line %d: ", mark.line + 1);
+}
+
+// Levenshtein distance, for the nearest known key.
+size_t EditDistance(const std::string& a, const std::string& b) {
+  std::vector<size_t> row(b.size() + 1);
+  for (size_t j = 0; j <= b.size(); ++j) row[j] = j;
+  for (size_t i = 1; i <= a.size(); ++i) {
+    size_t diagonal = row[0];
+    row[0] = i;
+    for (size_t j = 1; j <= b.size(); ++j) {
+      const size_t above = row[j];
+      row[j] = std::min({row[j] + 1, row[j - 1] + 1, diagonal + (a[i - 1] != b[j - 1])});
+      diagonal = above;
+    }
+  }
+  return row[b.size()];
+}
+
+// The message for a key that is no option's flag: with the flag of the field it names, or the
+// nearest flag when it is a few edits away.
+std::string UnknownKeyMessage(const std::string& key) {
+  const PipelineOption* nearest = nullptr;
+  size_t nearest_distance = std::max<size_t>(2, key.size() / 3) + 1;
+  for (const PipelineOption& option : PipelineOptionTable()) {
+    if (key == option.field) {
+      nearest = &option;
+      break;
+    }
+    const size_t distance = EditDistance(key, option.flag);
+    if (distance < nearest_distance) {
+      nearest = &option;
+      nearest_distance = distance;
+    }
+  }
+  return absl::StrCat("unknown key '", key, "'",
+                      nearest ? absl::StrCat(" (did you mean '", nearest->flag, "'?)")
+                              : " (not an option of the pipeline table)");
+}
+
+// A config value in the flag's unit: a number; a whole one for an integer option; 0, 1, false
+// or true for a switch.
+absl::StatusOr<double> ParseFlagValue(const PipelineOption& option, const YAML::Node& value) {
+  if (!value.IsScalar()) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        option.flag, ": expected ", option.kind == Kind::kBool ? "0, 1, false or true" : "a number",
+        value.IsNull() ? ", got nothing" : ", got a list or map"));
+  }
+  const std::string& text = value.Scalar();
+  if (option.kind == Kind::kBool) {
+    if (text == "0" || text == "false") return 0.0;
+    if (text == "1" || text == "true") return 1.0;
+    return absl::InvalidArgumentError(
+        absl::StrCat(option.flag, ": '", text, "' is not 0, 1, false or true"));
+  }
+  double flag_value = 0;
+  if (!absl::SimpleAtod(text, &flag_value)) {
+    return absl::InvalidArgumentError(absl::StrCat(option.flag, ": '", text, "' is not a number"));
+  }
+  if (option.kind == Kind::kInteger && flag_value != std::round(flag_value)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(option.flag, ": '", text, "' is not a whole number"));
+  }
+  return flag_value;
+}
+
+// One entry of a config over *options: the option its key names, its value, the range check.
+absl::Status ApplyConfigEntry(const YAML::Node& key, const YAML::Node& value,
+                              std::set<std::string>* seen, GraspPipelineOptions* options) {
+  const std::string name = key.IsScalar() ? key.Scalar() : "";
+  const auto option = std::find_if(PipelineOptionTable().begin(), PipelineOptionTable().end(),
+                                   [&name](const PipelineOption& o) { return o.flag == name; });
+  if (option == PipelineOptionTable().end()) {
+    return absl::InvalidArgumentError(LineOf(key) + UnknownKeyMessage(name));
+  }
+  if (!seen->insert(name).second) {
+    return absl::InvalidArgumentError(absl::StrCat(LineOf(key), name, " is given twice"));
+  }
+  absl::StatusOr<double> flag_value = ParseFlagValue(*option, value);
+  if (!flag_value.ok()) {
+    return absl::InvalidArgumentError(LineOf(key) + std::string(flag_value.status().message()));
+  }
+  option->set(*options, *flag_value / option->flag_scale);
+  const absl::Status in_range = CheckRange(*option, option->get(*options));
+  if (!in_range.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat(LineOf(key), name, ": ", in_range.message()));
+  }
+  return absl::OkStatus();
+}
+
+// The flag-unit text of `option`'s value: the fewest decimals (no exponent) that read back to
+// the same field value.
+std::string FlagValueText(const PipelineOption& option, const GraspPipelineOptions& options) {
+  const double field_value = option.get(options);
+  const double flag_value = field_value * option.flag_scale;
+  GraspPipelineOptions read_back = options;
+  for (int decimals = 0; decimals <= 17; ++decimals) {
+    const std::string text = absl::StrFormat("%.*f", decimals, flag_value);
+    double parsed = 0;
+    if (!absl::SimpleAtod(text, &parsed)) continue;
+    option.set(read_back, parsed / option.flag_scale);
+    if (option.get(read_back) == field_value) return text;
+  }
+  return absl::StrFormat("%.17g", flag_value);
+}
+
 }  // namespace
 
 const std::vector<PipelineOption>& PipelineOptionTable() {
@@ -120,14 +247,65 @@ const std::vector<PipelineOption>& PipelineOptionTable() {
 
 absl::Status CheckPipelineOptionRanges(const GraspPipelineOptions& options) {
   for (const PipelineOption& option : PipelineOptionTable()) {
-    const double value = option.get(options);
-    if (!(std::isfinite(value) && value >= option.min && value <= option.max)) {
-      return absl::InvalidArgumentError(absl::StrFormat("%s is %g; it must be in [%g, %g]",
-                                                        option.field, value, option.min,
-                                                        option.max));
-    }
+    DON_RETURN_IF_ERROR(CheckRange(option, option.get(options)));
   }
   return absl::OkStatus();
+}
+
+absl::Status ApplyPipelineConfigYaml(const std::string& yaml_text, GraspPipelineOptions* options) {
+  YAML::Node root;
+  try {
+    root = YAML::Load(yaml_text);
+  } catch (const YAML::Exception& e) {
+    return absl::InvalidArgumentError(
+        e.mark.is_null() ? absl::StrCat("invalid YAML: ", e.msg)
+                         : absl::StrFormat("line %d, column %d: invalid YAML: %s", e.mark.line + 1,
+                                           e.mark.column + 1, e.msg));
+  }
+  if (root.IsNull()) return absl::OkStatus();  // empty, or only comments
+  if (!root.IsMap()) {
+    return absl::InvalidArgumentError(
+        LineOf(root) + "expected a map of option flags to values, e.g. 'sample-radius-mm: 30'");
+  }
+  GraspPipelineOptions configured = *options;
+  std::set<std::string> seen;
+  for (const auto& entry : root) {
+    DON_RETURN_IF_ERROR(ApplyConfigEntry(entry.first, entry.second, &seen, &configured));
+  }
+  *options = std::move(configured);
+  return absl::OkStatus();
+}
+
+absl::Status LoadPipelineConfigFile(const std::filesystem::path& path,
+                                    GraspPipelineOptions* options) {
+  std::error_code error;
+  if (!std::filesystem::exists(path, error)) {
+    return absl::NotFoundError(absl::StrCat(path.string(), ": no such pipeline config file"));
+  }
+  std::ifstream in;
+  if (std::filesystem::is_regular_file(path, error)) in.open(path);
+  if (!in.is_open() || !in) {
+    return absl::InvalidArgumentError(absl::StrCat(path.string(), ": cannot read it as a file"));
+  }
+  const std::string text{std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+  const absl::Status applied = ApplyPipelineConfigYaml(text, options);
+  if (applied.ok()) return applied;
+  return absl::Status(applied.code(), absl::StrCat(path.string(), ": ", applied.message()));
+}
+
+std::string PipelineConfigYaml(const GraspPipelineOptions& options) {
+  std::string yaml =
+      "# Grasp pipeline options (core/grasp/pipeline_option_table.h). Each key is a `don grasp`\n"
+      "# flag, its value in the flag's unit; a key left out keeps its default.\n";
+  for (const PipelineOption& option : PipelineOptionTable()) {
+    const std::string range = option.kind == Kind::kBool
+                                  ? "0 or 1"
+                                  : absl::StrFormat("%g to %g", option.min * option.flag_scale,
+                                                    option.max * option.flag_scale);
+    absl::StrAppend(&yaml, "\n# ", option.help, " [", option.field, "; ", range, "]\n", option.flag,
+                    ": ", FlagValueText(option, options), "\n");
+  }
+  return yaml;
 }
 
 }  // namespace don::grasp
