@@ -13,7 +13,8 @@
 // view with its match marked (PNG) and each trial's fused cloud with the truth marked (PLY).
 // --oracle-matches 1 (a diagnostic) replaces the model's matches by the target's true pixel.
 // The pipeline's options come from core's table (core/grasp/pipeline_option_table.h), which
-// also checks their ranges. `don grasp --help` lists every flag with its default.
+// also checks their ranges: its defaults, then --pipeline-config FILE, then the flags given
+// (--print-pipeline-config prints them as such a file). `don grasp --help` lists every flag.
 
 #include <climits>
 #include <cstdio>
@@ -86,11 +87,12 @@ absl::StatusOr<cv::Point> ReferencePixel(const Flags& flags, const scene::SceneL
 }
 
 absl::Status Grasp(const Flags& flags) {
+  if (flags.Has("print-pipeline-config")) return PrintPipelineConfig(flags);
   const fs::path model_path = flags.String("model"), scene_dir = flags.String("reference-scene");
   if (model_path.empty() || scene_dir.empty()) {
     return absl::InvalidArgumentError("--model FILE and --reference-scene DIR are required");
   }
-  DON_RETURN_IF_ERROR(CheckMillimetreFlags(flags));
+  DON_RETURN_IF_ERROR(CheckPipelineFlags(flags));
   const std::string keypoint = flags.String("reference-keypoint");
   const std::vector<std::string> trial_objects = flags.List("trial-objects");
   if (flags.Has("reference-keypoint") && keypoint.empty()) {

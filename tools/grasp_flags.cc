@@ -1,6 +1,7 @@
 #include "tools/grasp_flags.h"
 
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <string>
 
@@ -41,6 +42,36 @@ absl::Status ParseMillimetres(const Flags& flags, const std::string& name,
   return absl::OkStatus();
 }
 
+// --pipeline-config's file, then the table's flags over it: a flag given wins over the file.
+absl::Status ApplyConfigAndTableFlags(const Flags& flags, grasp::GraspPipelineOptions* options) {
+  if (!flags.String("pipeline-config").empty()) {
+    const absl::Status loaded =
+        grasp::LoadPipelineConfigFile(flags.String("pipeline-config"), options);
+    if (!loaded.ok()) {
+      return absl::Status(loaded.code(), absl::StrCat("--pipeline-config ", loaded.message()));
+    }
+  }
+  for (const grasp::PipelineOption& option : grasp::PipelineOptionTable()) {
+    if (!flags.Has(option.flag)) continue;
+    DON_ASSIGN_OR_RETURN(const double value, flags.Double(option.flag, 0, -kAny, kAny));
+    if (option.kind != grasp::PipelineOption::Kind::kNumber && value != std::round(value)) {
+      return absl::InvalidArgumentError(absl::StrCat("--", option.flag, " needs a whole number"));
+    }
+    option.set(*options, value / option.flag_scale);
+  }
+  return absl::OkStatus();
+}
+
+// Core's range error "<field> is ..." as "--<flag>: <field> is ..."; other statuses as they are.
+absl::Status NamedByFlag(const absl::Status& valid) {
+  for (const grasp::PipelineOption& option : grasp::PipelineOptionTable()) {
+    if (absl::StartsWith(valid.message(), option.field + " ")) {
+      return absl::InvalidArgumentError(absl::StrCat("--", option.flag, ": ", valid.message()));
+    }
+  }
+  return valid;
+}
+
 }  // namespace
 
 std::vector<FlagSpec> GraspFlags() {
@@ -72,7 +103,12 @@ std::vector<FlagSpec> GraspFlags() {
       {"finger-pad-mm", "W,L", "20,20", "the simulated finger pad; 0,0: one ray at the tip"},
       {"camera-scale", "S", "1", "scale of the simulated camera's 640x480 images, (0, 1]"},
       {"oracle-matches", "0|1", "0", "diagnostic: the target's true pixel as every match"},
-      {"out", "DIR", "none", "write images of the matches and each trial's cloud"}};
+      {"out", "DIR", "none", "write images of the matches and each trial's cloud"},
+      {"pipeline-config", "FILE", "none",
+       "the options below from a YAML file, 'flag-name: value' in the flag's unit; flags given "
+       "override it"},
+      {"print-pipeline-config", "", "",
+       "print the options below as such a file (defaults, --pipeline-config, flags) and exit"}};
   const grasp::GraspPipelineOptions defaults;
   for (const grasp::PipelineOption& option : grasp::PipelineOptionTable()) {
     specs.push_back({option.flag, option.kind == grasp::PipelineOption::Kind::kBool ? "0|1" : "X",
@@ -82,21 +118,17 @@ std::vector<FlagSpec> GraspFlags() {
   return specs;
 }
 
-absl::Status CheckMillimetreFlags(const Flags& flags) {
+absl::Status CheckPipelineFlags(const Flags& flags) {
+  grasp::GraspPipelineOptions options;
+  DON_RETURN_IF_ERROR(ApplyConfigAndTableFlags(flags, &options));
+  DON_RETURN_IF_ERROR(NamedByFlag(grasp::CheckPipelineOptionRanges(options)));
   std::vector<double> values_m;
   DON_RETURN_IF_ERROR(ParseMillimetres(flags, "contact-depths-mm", &values_m));
   return ParseMillimetres(flags, "axis-depths-mm", &values_m);
 }
 
 absl::Status ApplyPipelineFlags(const Flags& flags, grasp::GraspPipelineOptions* options) {
-  for (const grasp::PipelineOption& option : grasp::PipelineOptionTable()) {
-    if (!flags.Has(option.flag)) continue;
-    DON_ASSIGN_OR_RETURN(const double value, flags.Double(option.flag, 0, -kAny, kAny));
-    if (option.kind != grasp::PipelineOption::Kind::kNumber && value != std::round(value)) {
-      return absl::InvalidArgumentError(absl::StrCat("--", option.flag, " needs a whole number"));
-    }
-    option.set(*options, value / option.flag_scale);
-  }
+  DON_RETURN_IF_ERROR(ApplyConfigAndTableFlags(flags, options));
   DON_RETURN_IF_ERROR(
       ParseMillimetres(flags, "contact-depths-mm", &options->planner.contact_depths_m));
   DON_RETURN_IF_ERROR(ParseMillimetres(flags, "axis-depths-mm", &options->planner.axis_depths_m));
@@ -109,13 +141,15 @@ absl::Status ApplyPipelineFlags(const Flags& flags, grasp::GraspPipelineOptions*
   options->look_closer.mode = mode == "replace" ? Mode::kReplace
                               : mode == "mean"  ? Mode::kMean
                                                 : Mode::kLocateOnly;
-  const absl::Status valid = grasp::ValidateGraspPipelineOptions(*options);
-  for (const grasp::PipelineOption& option : grasp::PipelineOptionTable()) {
-    if (absl::StartsWith(valid.message(), option.field + " ")) {
-      return absl::InvalidArgumentError(absl::StrCat("--", option.flag, ": ", valid.message()));
-    }
-  }
-  return valid;
+  return NamedByFlag(grasp::ValidateGraspPipelineOptions(*options));
+}
+
+absl::Status PrintPipelineConfig(const Flags& flags) {
+  grasp::GraspPipelineOptions options;
+  DON_RETURN_IF_ERROR(ApplyConfigAndTableFlags(flags, &options));
+  DON_RETURN_IF_ERROR(NamedByFlag(grasp::CheckPipelineOptionRanges(options)));
+  std::fputs(grasp::PipelineConfigYaml(options).c_str(), stdout);
+  return absl::OkStatus();
 }
 
 absl::StatusOr<std::unique_ptr<robot::SimRobot>> MakeGraspRobot(const Flags& flags, uint32_t seed) {

@@ -1,4 +1,11 @@
-// `don grasp --help`: every flag, with its default, on stdout, exit 0 (issue 27).
+// `don grasp --help`: every flag, with its default, on stdout, exit 0 (issue 27); its flags'
+// errors; --pipeline-config and --print-pipeline-config.
+
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <string>
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -71,7 +78,9 @@ TEST(GraspToolTest, HelpListsEveryFlagWithItsDefaultOnStdout) {
                            "vote-radius-px",
                            "vote-skip-back-faces",
                            "vote-mean-score",
-                           "camera-scale"}) {
+                           "camera-scale",
+                           "pipeline-config",
+                           "print-pipeline-config"}) {
     EXPECT_THAT(r.output, HasSubstr(std::string("\n  --") + flag + " ")) << flag;
   }
   // Defaults in the flag's unit, from core's options.
@@ -80,6 +89,7 @@ TEST(GraspToolTest, HelpListsEveryFlagWithItsDefaultOnStdout) {
   EXPECT_THAT(r.output, HasSubstr("(default: 1.5x the model's calibrated)"));
   EXPECT_THAT(r.output, HasSubstr("--axis-depths-mm A,B"));
   EXPECT_THAT(r.output, HasSubstr("(default: 4,8,12)"));
+  EXPECT_THAT(r.output, HasSubstr("--pipeline-config FILE "));
 }
 
 TEST(GraspToolTest, MillimetreListsMustBeLengths) {
@@ -94,6 +104,68 @@ TEST(GraspToolTest, UnknownFlagsAreNamed) {
   const DonResult r = RunDon("grasp --sample-radius 5");
   EXPECT_EQ(r.exit_code, 2) << r.output;
   EXPECT_THAT(r.output, HasSubstr("unknown flag --sample-radius"));
+}
+
+// A folder for config files, removed at the end.
+class GraspConfigToolTest : public ::testing::Test {
+ protected:
+  void SetUp() override { std::filesystem::create_directories(dir_); }
+  void TearDown() override { std::filesystem::remove_all(dir_); }
+  std::string Write(const std::string& name, const std::string& text) const {
+    const std::string path = (dir_ / name).string();
+    std::ofstream(path) << text;
+    return path;
+  }
+  const std::filesystem::path dir_ = std::filesystem::temp_directory_path() /
+                                     ("don_grasp_config_test_" + std::to_string(getpid()));
+};
+
+TEST_F(GraspConfigToolTest, PrintedConfigLoadsBackUnchanged) {
+  const DonResult defaults = RunDon("grasp --print-pipeline-config 2>/dev/null; exit $?");
+  ASSERT_EQ(defaults.exit_code, 0) << defaults.output;
+  EXPECT_THAT(defaults.output, HasSubstr("\nsample-radius-mm: 35\n"));
+  EXPECT_THAT(defaults.output, HasSubstr("\nlook-closer-distance-mm: 400\n"));
+  const std::string printed = Write("defaults.yaml", defaults.output);
+  const DonResult again = RunDon("grasp --pipeline-config " + printed +
+                                 " --print-pipeline-config 2>/dev/null; exit $?");
+  EXPECT_EQ(again.exit_code, 0) << again.output;
+  EXPECT_EQ(again.output, defaults.output);
+}
+
+TEST_F(GraspConfigToolTest, FlagsGivenOverrideTheFileEvenAtTheirDefault) {
+  const std::string config = Write("experiment.yaml", "sample-radius-mm: 20\nmax-samples: 7\n");
+  const DonResult file = RunDon("grasp --pipeline-config " + config + " --print-pipeline-config");
+  ASSERT_EQ(file.exit_code, 0) << file.output;
+  EXPECT_THAT(file.output, HasSubstr("\nsample-radius-mm: 20\n"));
+  EXPECT_THAT(file.output, HasSubstr("\nmax-samples: 7\n"));
+  // --sample-radius-mm 35 is the default, and still wins over the file's 20.
+  const DonResult flag = RunDon("grasp --sample-radius-mm 35 --pipeline-config " + config +
+                                " --print-pipeline-config");
+  ASSERT_EQ(flag.exit_code, 0) << flag.output;
+  EXPECT_THAT(flag.output, HasSubstr("\nsample-radius-mm: 35\n"));
+  EXPECT_THAT(flag.output, HasSubstr("\nmax-samples: 7\n"));
+}
+
+TEST_F(GraspConfigToolTest, BadConfigsAreNamedBeforeTheModelLoads) {
+  const std::string run = "grasp --model no_such.pt --reference-scene no_such --pixel 1,1 ";
+  const std::string unknown = Write("unknown.yaml", "max-samples: 7\nsample-radius: 30\n");
+  DonResult r = RunDon(run + "--pipeline-config " + unknown);
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_THAT(r.output, HasSubstr("--pipeline-config " + unknown +
+                                  ": line 2: unknown key 'sample-radius' (did you mean "
+                                  "'sample-radius-mm'?)"));
+  const std::string range = Write("range.yaml", "sample-radius-mm: 999\n");
+  r = RunDon(run + "--pipeline-config " + range);
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_THAT(r.output, HasSubstr("sample-radius-mm: planner.sample_radius_m is 0.999"));
+  r = RunDon(run + "--pipeline-config " + (dir_ / "missing.yaml").string());
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_THAT(r.output, HasSubstr("missing.yaml: no such pipeline config file"));
+  // A flag out of range after a good file is named by the flag.
+  r = RunDon(run + "--pipeline-config " + Write("good.yaml", "max-samples: 7\n") +
+             " --max-samples 0");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_THAT(r.output, HasSubstr("--max-samples: planner.max_samples is 0"));
 }
 
 }  // namespace
