@@ -214,11 +214,13 @@ absl::Status ApplyConfigEntry(const YAML::Node& key, const YAML::Node& value,
   if (!flag_value.ok()) {
     return absl::InvalidArgumentError(LineOf(key) + std::string(flag_value.status().message()));
   }
-  option->set(*options, *flag_value / option->flag_scale);
-  const absl::Status in_range = CheckRange(*option, option->get(*options));
+  // Checked before it is set: an integer field cannot hold every double.
+  const double field_value = *flag_value / option->flag_scale;
+  const absl::Status in_range = CheckRange(*option, field_value);
   if (!in_range.ok()) {
     return absl::InvalidArgumentError(absl::StrCat(LineOf(key), name, ": ", in_range.message()));
   }
+  option->set(*options, field_value);
   return absl::OkStatus();
 }
 

@@ -133,6 +133,10 @@ TEST(PipelineConfigTest, OutOfRangeValuesNameTheKeyAndTheField) {
             "line 3: sample-radius-mm: planner.sample_radius_m is 0.999; it must be in [0.001, "
             "0.2]");
   ExpectSameTableOptions(read.options, GraspPipelineOptions());
+  // Too large for the integer field: named, not cast.
+  const Applied huge = ApplyToDefaults("max-samples: 1e30\n");
+  EXPECT_THAT(std::string(huge.status.message()),
+              HasSubstr("line 1: max-samples: planner.max_samples is 1e+30; it must be in"));
 }
 
 TEST(PipelineConfigTest, MalformedYamlGivesTheLineAndColumn) {
