@@ -57,6 +57,11 @@ absl::Status ApplyConfigAndTableFlags(const Flags& flags, grasp::GraspPipelineOp
     if (option.kind != grasp::PipelineOption::Kind::kNumber && value != std::round(value)) {
       return absl::InvalidArgumentError(absl::StrCat("--", option.flag, " needs a whole number"));
     }
+    // Checked before it is set: an integer field cannot hold every double.
+    const absl::Status in_range = grasp::CheckPipelineOptionValue(option, value / option.flag_scale);
+    if (!in_range.ok()) {
+      return absl::InvalidArgumentError(absl::StrCat("--", option.flag, ": ", in_range.message()));
+    }
     option.set(*options, value / option.flag_scale);
   }
   return absl::OkStatus();

@@ -247,6 +247,10 @@ const std::vector<PipelineOption>& PipelineOptionTable() {
   return *table;
 }
 
+absl::Status CheckPipelineOptionValue(const PipelineOption& option, double field_value) {
+  return CheckRange(option, field_value);
+}
+
 absl::Status CheckPipelineOptionRanges(const GraspPipelineOptions& options) {
   for (const PipelineOption& option : PipelineOptionTable()) {
     DON_RETURN_IF_ERROR(CheckRange(option, option.get(options)));

@@ -44,6 +44,11 @@ const std::vector<PipelineOption>& PipelineOptionTable();
 /// INVALID_ARGUMENT "<field> is <value>; it must be in [<min>, <max>]".
 absl::Status CheckPipelineOptionRanges(const GraspPipelineOptions& options);
 
+/// OK when `field_value` (SI) is within `option`'s range (and finite); else INVALID_ARGUMENT
+/// "<field> is <value>; it must be in [<min>, <max>]". For a front end to check a value before
+/// it sets it (an integer field must not be given 1e30).
+absl::Status CheckPipelineOptionValue(const PipelineOption& option, double field_value);
+
 /// Sets the options that `yaml_text`, a pipeline config, names; the others keep their values.
 /// INVALID_ARGUMENT, naming the line and the key, for: malformed YAML (with yaml-cpp's line and
 /// column), a document that is not a map, an unknown key (with the nearest known one), a key

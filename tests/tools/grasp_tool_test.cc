@@ -166,6 +166,10 @@ TEST_F(GraspConfigToolTest, BadConfigsAreNamedBeforeTheModelLoads) {
              " --max-samples 0");
   EXPECT_EQ(r.exit_code, 2) << r.output;
   EXPECT_THAT(r.output, HasSubstr("--max-samples: planner.max_samples is 0"));
+  // An integer flag far out of range is refused before it is set (no cast of 1e30 to int).
+  r = RunDon(run + "--max-samples 1e30");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_THAT(r.output, HasSubstr("--max-samples: planner.max_samples is 1e+30"));
 }
 
 }  // namespace
