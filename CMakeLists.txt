@@ -118,6 +118,7 @@ function(don_test_module name)
                        DISCOVERY_TIMEOUT 60)
 endfunction()
 
+don_test_module(common don_common)
 don_test_module(geometry don_geometry)
 don_test_module(scene don_scene)
 don_test_module(sim don_sim)
