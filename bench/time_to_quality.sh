@@ -11,7 +11,9 @@
 # at 1250..5000), PAIRS (default 100), REFERENCE_VIEWS (`don evaluate --reference-views`, default
 # 1: each query's own image; 8 averages it over its scene's views as SetReference does),
 # BUILD_DIR (default build), COLLECT_FLAGS (extra `don collect` flags, e.g. `--deformation 0`
-# for a rigid object). The scans are collected and processed into OUT_DIR/data once.
+# for a rigid object), THREADS (`--threads` of every `don train` and `don evaluate`, default 2;
+# 1 beside other work: two threads sharing busy cores spin in OpenMP barriers). The scans are
+# collected and processed into OUT_DIR/data once.
 # Minutes are each variant's own training seconds (from `don train`'s RESULT line), so run it on
 # a quiet machine.
 set -euo pipefail
@@ -21,6 +23,7 @@ SEED="${SEED:-11}"
 VARIANTS="${VARIANTS:-cpu-default:2250,4500,6750,9000:--preset cpu-default;cpu-160x120:1250,2500,3750,5000:--preset cpu-160x120}"
 PAIRS="${PAIRS:-100}"
 REFERENCE_VIEWS="${REFERENCE_VIEWS:-1}"
+THREADS="${THREADS:-2}"
 read -ra collect_flags <<< "${COLLECT_FLAGS:-}"
 DON="${BUILD_DIR:-build}/don"
 HERE="$(cd "$(dirname "$0")" && pwd)"
@@ -46,12 +49,12 @@ for v in "${variants[@]}"; do
   mkdir -p "$dir"
   seconds=0
   for steps in ${chunks//,/ }; do
-    "$DON" train "${flags[@]}" --out "$dir/model" --steps "$steps" --scenes "$TRAIN" \
+    "$DON" train --threads "$THREADS" "${flags[@]}" --out "$dir/model" --steps "$steps" --scenes "$TRAIN" \
       > "$dir/train_$steps.log" 2>&1
     chunk_s=$(sed -n 's/^RESULT .*seconds=\([0-9.]*\) .*/\1/p' "$dir/train_$steps.log")
     seconds=$(awk -v a="$seconds" -v b="$chunk_s" 'BEGIN { print a + b }')
     "$DON" evaluate --scenes "$D/scene_006,$D/scene_007" --models "$dir/model/model.pt" \
-      --pairs "$PAIRS" --queries 20 --seed 2 --baselines none \
+      --pairs "$PAIRS" --queries 20 --seed 2 --baselines none --threads "$THREADS" \
       --reference-views "$REFERENCE_VIEWS" > "$dir/eval_$steps.log"
     line=$(grep '^RESULT' "$dir/eval_$steps.log")
     get() { echo "$line" | tr ' ' '\n' | sed -n "s/^model_$1=//p"; }

@@ -84,8 +84,9 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
   const std::vector<std::string> model_paths = flags.List("models");
   std::vector<std::unique_ptr<model::DescriptorModel>> owned;
   std::vector<eval::ModelUnderTest> models;
+  DON_ASSIGN_OR_RETURN(const int threads, flags.Int("threads", 2, 1, 64));
   for (const auto& path : model_paths) {
-    DON_ASSIGN_OR_RETURN(auto loaded, model::DescriptorModel::Load(path));
+    DON_ASSIGN_OR_RETURN(auto loaded, model::DescriptorModel::Load(path, threads));
     DON_ASSIGN_OR_RETURN(eval::ModelUnderTest under_test, ModelFromFolder(path, loaded.get()));
     models.push_back(std::move(under_test));
     owned.push_back(std::move(loaded));
@@ -94,6 +95,7 @@ absl::Status EvaluateFromFlags(const Flags& flags) {
     model::ModelConfig config;
     config.backbone = model::Backbone::kResNet18;
     config.descriptor_dim = 16;
+    config.num_threads = threads;
     DON_ASSIGN_OR_RETURN(auto untrained, model::DescriptorModel::Create(config));
     models.push_back({"untrained resnet18", untrained.get(), 320});
     owned.push_back(std::move(untrained));
@@ -167,6 +169,7 @@ Command EvaluateCommand() {
       WithSceneListFlags(
           {{"models", "M1,M2", "none", "model weights (model.pt of trained model folders)"},
            {"untrained", "", "", "also evaluate an untrained resnet18 (D=16)"},
+           {"threads", "N", "2", "CPU threads for the networks, 1..64"},
            {"keypoints", "", "", "cross-instance keypoints instead of correspondences"},
            {"object", "NAME", "the first object of each pair's scene A", "object of the queries"},
            {"pairs", "N",
