@@ -57,7 +57,7 @@ endfunction()
 
 set(DON_ABSL absl::status absl::statusor absl::strings absl::str_format)
 
-don_module(common PUBLIC_DEPS ${DON_ABSL})
+don_module(common PUBLIC_DEPS ${DON_ABSL} Threads::Threads ${CMAKE_DL_LIBS})
 don_module(geometry PUBLIC_DEPS don_common Eigen3::Eigen)
 don_module(scene PUBLIC_DEPS don_geometry ${OpenCV_LIBS} PRIVATE_DEPS yaml-cpp)
 don_module(sim PUBLIC_DEPS don_geometry don_scene ${OpenCV_LIBS} Threads::Threads

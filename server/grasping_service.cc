@@ -8,6 +8,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "core/common/fresh_thread.h"
 #include "core/common/status_macros.h"
 #include "core/grasp/descriptor_matcher.h"
 #include "core/grasp/grasp_pipeline.h"
@@ -539,15 +540,31 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
     return model_matcher(rgb, search_mask);
   };
   std::optional<grasp::GraspTrialResult> trial;
-  if (trial_setup) {
-    robot::SimRobot* sim_robot = simulated_trials_.robot();
-    DON_CHECK(static_cast<robot::Robot*>(sim_robot) == &lease.robot());
-    DON_ASSIGN_OR_RETURN(trial, grasp::RunGraspTrial(*sim_robot, pipeline, matcher, *trial_setup));
-  }
   grasp::GraspPointOutcome run_outcome;
-  if (!trial) {
-    DON_ASSIGN_OR_RETURN(run_outcome, pipeline.Run(lease.robot(), matcher));
-  }
+  absl::Status ran = absl::OkStatus();
+  // The planner's smoothing and normals start an OpenMP pool (PCL): on a thread of its own, it
+  // ends with the call instead of slowing a training job (core/common/fresh_thread.h).
+  common::RunOnFreshThread([&] {
+    if (trial_setup) {
+      robot::SimRobot* sim_robot = simulated_trials_.robot();
+      DON_CHECK(static_cast<robot::Robot*>(sim_robot) == &lease.robot());
+      absl::StatusOr<grasp::GraspTrialResult> ran_trial =
+          grasp::RunGraspTrial(*sim_robot, pipeline, matcher, *trial_setup);
+      if (ran_trial.ok()) {
+        trial = std::move(*ran_trial);
+      } else {
+        ran = ran_trial.status();
+      }
+    } else {
+      absl::StatusOr<grasp::GraspPointOutcome> outcome = pipeline.Run(lease.robot(), matcher);
+      if (outcome.ok()) {
+        run_outcome = std::move(*outcome);
+      } else {
+        ran = outcome.status();
+      }
+    }
+  });
+  DON_RETURN_IF_ERROR(ran);
   const grasp::GraspPointOutcome& outcome = trial ? trial->outcome : run_outcome;
 
   response->set_reference(reference->name());

@@ -4,6 +4,7 @@
 #include <chrono>
 
 #include "absl/strings/str_cat.h"
+#include "core/common/fresh_thread.h"
 #include "core/common/status_macros.h"
 #include "server/log.h"
 #include "server/resource_names.h"
@@ -397,7 +398,9 @@ void JobQueue::RunJob(JobRecord job) {
   JobContext context(this, job.id, job.params, stop);
   absl::Status status;
   try {
-    status = handler(context);
+    // On a thread of its own, so that the OpenMP pool the job starts (fusion, training) ends
+    // with it and does not slow the next job's parallel regions (core/common/fresh_thread.h).
+    common::RunOnFreshThread([&] { status = handler(context); });
   } catch (const std::exception& e) {
     status = absl::InternalError(absl::StrCat("job handler threw: ", e.what()));
   }
