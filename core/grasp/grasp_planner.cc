@@ -299,6 +299,10 @@ struct PlannerCloud {
   pcl::KdTreeFLANN<pcl::PointXYZ> tree;
   std::vector<Eigen::Vector3d> points;        // local, as Eigen
   std::vector<Eigen::Vector3d> unit_normals;  // NaN where PCL had too few neighbours (step 4d)
+  // Step 2b's normals (line_normal_radius_m; empty when it equals normal_radius_m): the target
+  // lines' contacts and their pads' patches.
+  pcl::PointCloud<pcl::Normal> line_normals;
+  std::vector<Eigen::Vector3d> line_unit_normals;
   std::vector<Eigen::Vector3d> obstacles;
 
   const Eigen::Vector3d& point(int i) const { return points[i]; }
@@ -307,7 +311,29 @@ struct PlannerCloud {
     return Eigen::Vector3d(n.normal_x, n.normal_y, n.normal_z);
   }
   bool HasNormal(int i) const { return normal(i).allFinite() && normal(i).norm() >= 0.5; }
+  Eigen::Vector3d line_normal(int i) const {
+    if (line_normals.empty()) return normal(i);
+    const pcl::Normal& n = line_normals[i];
+    return Eigen::Vector3d(n.normal_x, n.normal_y, n.normal_z);
+  }
+  bool HasLineNormal(int i) const {
+    return line_normal(i).allFinite() && line_normal(i).norm() >= 0.5;
+  }
+  const std::vector<Eigen::Vector3d>& pad_normals(bool target_line) const {
+    return target_line && !line_unit_normals.empty() ? line_unit_normals : unit_normals;
+  }
 };
+
+std::vector<Eigen::Vector3d> UnitNormals(const pcl::PointCloud<pcl::Normal>& normals) {
+  std::vector<Eigen::Vector3d> unit;
+  unit.reserve(normals.size());
+  for (const pcl::Normal& n : normals) {
+    const Eigen::Vector3d v(n.normal_x, n.normal_y, n.normal_z);
+    unit.push_back(v.allFinite() && v.norm() > 0.5 ? Eigen::Vector3d(v.normalized())
+                                                   : Eigen::Vector3d::Constant(std::nan("")));
+  }
+  return unit;
+}
 
 // Steps 1 and 1a, and the normals. NOT_FOUND when no object point is near the target.
 absl::Status PrepareCloud(const std::vector<Eigen::Vector3f>& cloud_W,
@@ -348,19 +374,20 @@ absl::Status PrepareCloud(const std::vector<Eigen::Vector3f>& cloud_W,
         pcl::search::KdTree<pcl::PointXYZ>::Ptr(new pcl::search::KdTree<pcl::PointXYZ>));
     estimation.setRadiusSearch(options.normal_radius_m);
     estimation.compute(out->normals);
+    if (options.axis_directions > 0 && !options.axis_depths_m.empty() &&
+        options.line_normal_radius_m > 0 &&
+        options.line_normal_radius_m != options.normal_radius_m) {
+      estimation.setRadiusSearch(options.line_normal_radius_m);
+      estimation.compute(out->line_normals);
+    }
   } catch (const std::exception& e) {
     return absl::InternalError(absl::StrFormat("PCL normal estimation failed: %s", e.what()));
   }
   out->points.reserve(out->local->size());
   for (const pcl::PointXYZ& p : *out->local) out->points.emplace_back(p.x, p.y, p.z);
   if (options.max_pad_normal_deg < 90) {
-    out->unit_normals.reserve(out->local->size());
-    for (const pcl::Normal& n : out->normals) {
-      const Eigen::Vector3d v(n.normal_x, n.normal_y, n.normal_z);
-      out->unit_normals.push_back(v.allFinite() && v.norm() > 0.5
-                                      ? Eigen::Vector3d(v.normalized())
-                                      : Eigen::Vector3d::Constant(std::nan("")));
-    }
+    out->unit_normals = UnitNormals(out->normals);
+    if (!out->line_normals.empty()) out->line_unit_normals = UnitNormals(out->line_normals);
   }
   return absl::OkStatus();
 }
@@ -405,6 +432,7 @@ absl::StatusOr<std::vector<int>> SampleSeeds(const PlannerCloud& cloud,
 struct ContactPair {
   Eigen::Vector3d q, n, q2, n2;
   bool wall_pinch = false;
+  bool target_line = false;  // step 2b's: its pads' patches use the line normals
 };
 
 // Step 2 and 2c: each point seed's partner on its normal line, and its wall pinch.
@@ -524,11 +552,12 @@ void AddTargetLinePairs(const PlannerCloud& cloud, const std::vector<int>& seeds
       }
       ++plan->seeds;
       if (lo < 0 || hi < 0 || t_hi - t_lo < options.min_width_m || t_lo > 0 || t_hi < 0 ||
-          !cloud.HasNormal(lo) || !cloud.HasNormal(hi)) {
+          !cloud.HasLineNormal(lo) || !cloud.HasLineNormal(hi)) {
         ++plan->no_opposite_contact;
         continue;
       }
-      pairs->push_back({cloud.point(lo), cloud.normal(lo), cloud.point(hi), cloud.normal(hi)});
+      pairs->push_back({cloud.point(lo), cloud.line_normal(lo), cloud.point(hi),
+                        cloud.line_normal(hi), false, true});
     }
   }
 }
@@ -569,6 +598,7 @@ class CandidateSearch {
     Eigen::Vector3d q, q2, y, c;
     double width = 0, antipodal_deg = 0, target_distance = 0, opening = 0;
     bool wall_pinch = false;
+    bool target_line = false;
     double Cost(const GraspPlannerOptions& o, double from_vertical_deg) const {
       return target_distance / o.target_distance_scale_m + antipodal_deg / o.antipodal_scale_deg +
              o.approach_weight * from_vertical_deg / 90.0 + (wall_pinch ? o.wall_pinch_cost : 0.0);
@@ -607,6 +637,7 @@ void CandidateSearch::AddPair(const ContactPair& contacts, double contact_depth,
   pair.q = contacts.q;
   pair.q2 = contacts.q2;
   pair.wall_pinch = contacts.wall_pinch;
+  pair.target_line = contacts.target_line;
   // The closing axis: the two normals averaged (each turned to point from q to q'), which is
   // less noisy than the direction q -> q' between two noisy points.
   const Eigen::Vector3d q_to_q2 = pair.q2 - pair.q;
@@ -787,7 +818,8 @@ const char* CandidateSearch::CheckPose(const PairGeometry& pair, const Eigen::Ma
                              pads_radius, pad_points_, pad_squared_distances_);
     std::sort(pad_points_.begin(), pad_points_.end());
     for (double side : {1.0, -1.0}) {
-      const PadContact pad = ClosePad(cloud_.points, cloud_.unit_normals, pad_points_, R_GW,
+      const PadContact pad = ClosePad(cloud_.points, cloud_.pad_normals(pair.target_line),
+                                      pad_points_, R_GW,
                                       origin, side, half_opening, g_, options_);
       if (!pad.touched || pad.normal_deg > options_.max_pad_normal_deg) slips = true;
       *pad_normal_deg = std::max(*pad_normal_deg, pad.normal_deg);

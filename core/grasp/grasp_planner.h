@@ -130,6 +130,9 @@ struct GraspPlannerOptions {
   int approach_samples = 16;
   double max_approach_from_vertical_deg = 90.0;
   double normal_radius_m = 0.012;
+  /// Step 2b's normals: the target lines' contacts and their pads' patches (step 4d) use
+  /// normals estimated over this radius (<= 0 or equal to normal_radius_m: the same normals).
+  double line_normal_radius_m = 0.006;
   /// Step 1a: moving-least-squares smoothing radius of the points near the target (0: off).
   /// 6 mm: on the shoe scenarios 5, 8 and 12 mm did worse (git show 9a455f9:docs/results.md,
   /// "Scenarios ii and iii, eighth attempt").

@@ -74,6 +74,8 @@ std::vector<PipelineOption> MakeTable() {
                  "at most this many seeds"),
       DON_OPTION(planner.normal_radius_m, "normal-radius-mm", Kind::kNumber, kMm, 0.001, 0.1,
                  "normal estimation radius"),
+      DON_OPTION(planner.line_normal_radius_m, "line-normal-radius-mm", Kind::kNumber, kMm, 0,
+                 0.1, "target lines' normal radius (0: the normal radius)"),
       DON_OPTION(planner.smooth_radius_m, "smooth-radius-mm", Kind::kNumber, kMm, 0, 0.05,
                  "moving-least-squares smoothing radius (0: off)"),
       DON_OPTION(planner.axis_directions, "axis-directions", Kind::kInteger, 1, 0, 180,

@@ -219,7 +219,9 @@ TEST(GraspPlannerTest, TargetLineSeedsPinchUnderATargetOnAWideTop) {
   GraspPlannerOptions options;
   auto plan = PlanGrasp(scene.cloud(), target_W, options);
   ASSERT_TRUE(plan.ok()) << plan.status();
-  EXPECT_LT(AngleDeg(plan->X_WG.linear().col(1), Eigen::Vector3d::UnitX()), 4);
+  // Across the box (x), not along it: the lines' 6 mm normals of this noisy cloud tilt the
+  // closing axis by a few degrees.
+  EXPECT_LT(AngleDeg(plan->X_WG.linear().col(1), Eigen::Vector3d::UnitX()), 6);
   EXPECT_NEAR(plan->best.width_m, 0.075, 0.004);
   EXPECT_LT(plan->best.target_distance_m, 0.015);  // the deepest line is 12 mm under the top
   ExpectCollisionFree(*plan, scene.cloud(), options.gripper);
@@ -228,6 +230,29 @@ TEST(GraspPlannerTest, TargetLineSeedsPinchUnderATargetOnAWideTop) {
   bad.axis_depths_m = {0.2};
   EXPECT_EQ(PlanGrasp(scene.cloud(), target_W, bad).status().code(),
             absl::StatusCode::kInvalidArgument);
+}
+
+// A target on the top of a block as wide as the toy train's cars (38 mm): normals over 12 mm
+// blend the top face into those of the side faces' first few millimetres, so the target lines'
+// pinches just under the top fail the antipodal and pad checks, and the nearest feasible pinch
+// is far below the target. The lines' own normals (6 mm) keep the side faces vertical there.
+TEST(GraspPlannerTest, TargetLinesUseTheirOwnNormalsJustUnderATopFace) {
+  Scene scene;
+  scene.AddBox({0.6, 0.0}, {0.038, 0.1, 0.03});
+  const Eigen::Vector3d target_W(0.6, 0.0, 0.03);
+  GraspPlannerOptions blended;
+  blended.line_normal_radius_m = 0;  // the 12 mm normals everywhere
+  auto far = PlanGrasp(scene.cloud(), target_W, blended);
+  ASSERT_TRUE(far.ok()) << far.status();
+  GraspPlannerOptions options;
+  ASSERT_EQ(options.line_normal_radius_m, 0.006);
+  auto near = PlanGrasp(scene.cloud(), target_W, options);
+  ASSERT_TRUE(near.ok()) << near.status();
+  EXPECT_GT(far->best.target_distance_m, 0.010);  // 12.2 mm when measured
+  EXPECT_LT(near->best.target_distance_m, 0.009);  // 7.4 mm: the 8 mm line
+  EXPECT_LT(AngleDeg(near->X_WG.linear().col(1), Eigen::Vector3d::UnitX()), 4);
+  EXPECT_NEAR(near->best.width_m, 0.038, 0.004);
+  ExpectCollisionFree(*near, scene.cloud(), options.gripper);
 }
 
 // A low box (12 mm): with the contacts at the pads' centres the fingertips would go 10 mm
