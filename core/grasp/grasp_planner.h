@@ -43,6 +43,9 @@
 //     (closing fingers touch the outermost surface first); pairs then go through 2-5 like seeds.
 //     They give pinches whose segment passes right under a target on a top face, where point
 //     seeds rarely find a partner.
+//     Their contacts' normals, and their pads' in step 4d, are estimated over
+//     line_normal_radius_m (6 mm), not normal_radius_m (12 mm): the wider normals blend the top
+//     face into the first millimetres of the side faces, where these contacts lie.
 //  2c. Wall pinches (wall_thickness_m > 0): every point seed also makes the pinch of a thin wall
 //     of wall_thickness_m through it, the second contact q + w s n on the side s of the normal
 //     line with more cloud points within a few mm (the wall's other face, when a view saw it;
