@@ -88,11 +88,12 @@ target_link_libraries(don_robot_bridge PRIVATE don_server)
 
 # Tests ------------------------------------------------------------------------------------
 file(GLOB DON_SERVER_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/server/*_test.cc)
-# The shared job queue's tests start a real PostgreSQL server: their own executable
+# The shared job queue's and registry's tests start a real PostgreSQL server: their own executable
 # (server_postgres_test), so that they build and run without the rest of the server tests.
-set(DON_SERVER_POSTGRES_TEST ${CMAKE_SOURCE_DIR}/tests/server/postgres_job_store_test.cc)
+set(DON_SERVER_POSTGRES_TEST ${CMAKE_SOURCE_DIR}/tests/server/postgres_job_store_test.cc
+                             ${CMAKE_SOURCE_DIR}/tests/server/postgres_registry_test.cc)
 list(REMOVE_ITEM DON_SERVER_TEST_SOURCES ${DON_SERVER_POSTGRES_TEST})
-if(EXISTS ${DON_SERVER_POSTGRES_TEST} AND TARGET don_server_main)
+if(TARGET don_server_main)
   add_executable(server_postgres_test ${DON_SERVER_POSTGRES_TEST})
   target_link_libraries(server_postgres_test PRIVATE don_server GTest::gtest GTest::gtest_main)
   gtest_discover_tests(server_postgres_test PROPERTIES LABELS "server;postgres"

@@ -42,13 +42,8 @@ absl::Status FileError(const std::string& what, const fs::path& path,
   return absl::InternalError(absl::StrCat(what, " ", path.string(), ": ", error.message()));
 }
 
-}  // namespace
-
-absl::StatusOr<std::unique_ptr<ModelStore>> ModelStore::Create(SqliteDb* db,
-                                                               const fs::path& models_dir) {
-  std::error_code error;
-  fs::create_directories(models_dir, error);
-  if (error) return FileError("cannot create", models_dir, error);
+// The SQLite file's schema; data directories of earlier servers gain the newer columns.
+absl::Status CreateSqliteSchema(SqlDb* db) {
   DON_RETURN_IF_ERROR(db->Exec(R"sql(
     CREATE TABLE IF NOT EXISTS models (
       sequence INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -86,6 +81,54 @@ absl::StatusOr<std::unique_ptr<ModelStore>> ModelStore::Create(SqliteDb* db,
       version INTEGER NOT NULL,
       PRIMARY KEY (model_name, label));
   )sql"));
+  return absl::OkStatus();
+}
+
+// The shared database's (several servers may start at once: one at a time, under an advisory
+// lock).
+absl::Status CreatePostgresSchema(SqlDb* db) {
+  return db->Exec(R"sql(
+    BEGIN;
+    SELECT pg_advisory_xact_lock(8032);
+    CREATE TABLE IF NOT EXISTS models (
+      sequence BIGSERIAL PRIMARY KEY,
+      id TEXT NOT NULL UNIQUE,
+      job_id TEXT NOT NULL DEFAULT '',
+      scenes TEXT NOT NULL DEFAULT '',
+      preset TEXT NOT NULL DEFAULT '',
+      steps BIGINT NOT NULL,
+      final_loss DOUBLE PRECISION NOT NULL,
+      backbone TEXT NOT NULL,
+      descriptor_dim BIGINT NOT NULL,
+      normalize_descriptors BIGINT NOT NULL,
+      image_width BIGINT NOT NULL,
+      image_height BIGINT NOT NULL,
+      create_time_ns BIGINT NOT NULL,
+      model_name TEXT NOT NULL DEFAULT '',
+      version BIGINT NOT NULL DEFAULT 0);
+    CREATE UNIQUE INDEX IF NOT EXISTS models_by_version ON models (model_name, version)
+      WHERE model_name != '';
+    CREATE TABLE IF NOT EXISTS model_names (
+      name TEXT PRIMARY KEY,
+      last_version BIGINT NOT NULL);
+    CREATE TABLE IF NOT EXISTS model_labels (
+      model_name TEXT NOT NULL,
+      label TEXT NOT NULL,
+      version BIGINT NOT NULL,
+      PRIMARY KEY (model_name, label));
+    COMMIT;
+  )sql");
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<ModelStore>> ModelStore::Create(SqlDb* db,
+                                                               const fs::path& models_dir) {
+  std::error_code error;
+  fs::create_directories(models_dir, error);
+  if (error) return FileError("cannot create", models_dir, error);
+  DON_RETURN_IF_ERROR(db->dialect() == SqlDialect::kPostgres ? CreatePostgresSchema(db)
+                                                              : CreateSqliteSchema(db));
   // Training folders stay (their jobs resume); only deletions cut short are finished here.
   for (const auto& entry : fs::directory_iterator(models_dir, error)) {
     if (entry.path().filename().string().rfind(".trash-", 0) == 0) {
@@ -131,13 +174,15 @@ absl::Status ModelStore::Commit(const ModelRecord& record) {
 }
 
 absl::Status ModelStore::Insert(const ModelRecord& record) {
-  DON_RETURN_IF_ERROR(db_->Exec("BEGIN IMMEDIATE"));
+  std::lock_guard<std::recursive_mutex> lock(db_->mutex());
+  DON_RETURN_IF_ERROR(db_->Begin());
   absl::Status status = [&]() -> absl::Status {
     int64_t version = 0;
     if (!record.model_name.empty()) {
       DON_RETURN_IF_ERROR(
           db_->Query("INSERT INTO model_names (name, last_version) VALUES (?1, 1) "
-                     "ON CONFLICT (name) DO UPDATE SET last_version = last_version + 1",
+                     "ON CONFLICT (name) DO UPDATE "
+                     "SET last_version = model_names.last_version + 1",
                      {record.model_name})
               .status());
       DON_ASSIGN_OR_RETURN(auto rows, db_->Query("SELECT last_version FROM model_names WHERE "

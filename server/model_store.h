@@ -25,7 +25,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "server/sqlite_db.h"
+#include "server/sql_db.h"
 
 namespace don::server {
 
@@ -50,7 +50,7 @@ struct ModelRecord {
 class ModelStore {
  public:
   static absl::StatusOr<std::unique_ptr<ModelStore>> Create(
-      SqliteDb* db, const std::filesystem::path& models_dir);
+      SqlDb* db, const std::filesystem::path& models_dir);
 
   /// Where training job `id` writes its model and checkpoints (created if missing; an existing
   /// one is kept, so that a resumed job finds its checkpoint).
@@ -93,7 +93,7 @@ class ModelStore {
   absl::StatusOr<std::filesystem::path> ModelDir(const std::string& id) const;
 
  private:
-  ModelStore(SqliteDb* db, std::filesystem::path models_dir)
+  ModelStore(SqlDb* db, std::filesystem::path models_dir)
       : db_(db), models_dir_(std::move(models_dir)) {}
   std::filesystem::path TrainingPath(const std::string& id) const {
     return models_dir_ / (".training-" + id);
@@ -102,7 +102,7 @@ class ModelStore {
   absl::Status Insert(const ModelRecord& record);  // with the db's mutex held
   absl::Status AddLabels(ModelRecord* record);
 
-  SqliteDb* db_;
+  SqlDb* db_;
   std::filesystem::path models_dir_;
 };
 

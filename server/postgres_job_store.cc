@@ -1,6 +1,5 @@
 #include "server/postgres_job_store.h"
 
-#include <libpq-fe.h>
 
 #include <cstdlib>
 #include <mutex>
@@ -13,6 +12,7 @@
 #include "absl/strings/str_join.h"
 #include "core/common/status_macros.h"
 #include "server/job_queue.h"  // NowNs
+#include "server/pg_connection.h"
 
 namespace don::server {
 namespace {
@@ -50,8 +50,8 @@ constexpr char kSchema[] = R"sql(
 )sql";
 constexpr char kIndex[] = "CREATE INDEX IF NOT EXISTS jobs_by_state ON jobs (state, sequence)";
 
-using Param = std::optional<std::string>;  // nullopt: SQL NULL
-using Row = std::vector<std::string>;      // NULL reads as ""
+using Param = PgParam;
+using Row = PgRow;
 
 std::string Double(double value) { return absl::StrFormat("%.17g", value); }
 
@@ -67,16 +67,6 @@ std::string ArrayLiteral(const std::set<std::string>& values) {
     quoted.push_back(absl::StrCat("\"", escaped, "\""));
   }
   return absl::StrCat("{", absl::StrJoin(quoted, ","), "}");
-}
-
-// "postgresql://user:secret@host/db" -> "postgresql://user:***@host/db" for messages.
-std::string WithoutPassword(const std::string& uri) {
-  const size_t scheme = uri.find("://");
-  const size_t at = uri.find('@');
-  if (scheme == std::string::npos || at == std::string::npos || at < scheme) return uri;
-  const size_t colon = uri.find(':', scheme + 3);
-  if (colon == std::string::npos || colon > at) return uri;
-  return absl::StrCat(uri.substr(0, colon + 1), "***", uri.substr(at));
 }
 
 int64_t ToInt(const std::string& text) {
@@ -117,85 +107,6 @@ absl::StatusOr<std::vector<JobRecord>> FromRows(const std::vector<Row>& rows) {
   return jobs;
 }
 
-// The rows of a statement and how many rows it changed.
-struct QueryResult {
-  std::vector<Row> rows;
-  int64_t changed = 0;
-};
-
-// One libpq connection, one statement at a time.
-class PgConnection {
- public:
-  static absl::StatusOr<std::unique_ptr<PgConnection>> Open(const std::string& uri) {
-    PGconn* conn = PQconnectdb(uri.c_str());
-    if (conn == nullptr || PQstatus(conn) != CONNECTION_OK) {
-      const std::string message = conn != nullptr ? PQerrorMessage(conn) : "out of memory";
-      if (conn != nullptr) PQfinish(conn);
-      return absl::UnavailableError(
-          absl::StrCat("cannot connect to job store ", WithoutPassword(uri), ": ", message));
-    }
-    // NOTICEs ("relation jobs already exists, skipping") would go to stderr, between the logfmt
-    // lines.
-    PQsetNoticeProcessor(conn, [](void*, const char*) {}, nullptr);
-    return std::unique_ptr<PgConnection>(new PgConnection(conn, uri));
-  }
-  ~PgConnection() { PQfinish(conn_); }
-
-  /// Runs `sql` with $1.. bound to `params` (text); ALREADY_EXISTS for a unique violation
-  /// (naming the constraint), UNAVAILABLE when the connection broke twice, INTERNAL otherwise.
-  absl::StatusOr<QueryResult> Query(const std::string& sql, const std::vector<Param>& params = {}) {
-    std::lock_guard<std::mutex> lock(mutex_);
-    for (int attempt = 0;; ++attempt) {
-      absl::StatusOr<QueryResult> result = QueryOnce(sql, params);
-      if (result.ok() || PQstatus(conn_) == CONNECTION_OK || attempt == 1) return result;
-      PQreset(conn_);  // the server restarted or the connection dropped: once more
-    }
-  }
-
- private:
-  PgConnection(PGconn* conn, std::string uri) : conn_(conn), uri_(std::move(uri)) {}
-
-  absl::StatusOr<QueryResult> QueryOnce(const std::string& sql, const std::vector<Param>& params) {
-    std::vector<const char*> values;
-    for (const Param& param : params) values.push_back(param ? param->c_str() : nullptr);
-    PGresult* result = PQexecParams(conn_, sql.c_str(), static_cast<int>(values.size()),
-                                    nullptr, values.data(), nullptr, nullptr, 0);
-    const ExecStatusType status = result != nullptr ? PQresultStatus(result) : PGRES_FATAL_ERROR;
-    if (status != PGRES_COMMAND_OK && status != PGRES_TUPLES_OK) {
-      const char* sqlstate = result ? PQresultErrorField(result, PG_DIAG_SQLSTATE) : nullptr;
-      const char* constraint =
-          result ? PQresultErrorField(result, PG_DIAG_CONSTRAINT_NAME) : nullptr;
-      const std::string message = PQerrorMessage(conn_);
-      PQclear(result);
-      if (sqlstate != nullptr && std::string(sqlstate) == "23505") {
-        return absl::AlreadyExistsError(
-            absl::StrCat("job store: duplicate key (", constraint ? constraint : "?", ")"));
-      }
-      if (PQstatus(conn_) != CONNECTION_OK) {
-        return absl::UnavailableError(
-            absl::StrCat("job store ", WithoutPassword(uri_), " unreachable: ", message));
-      }
-      return absl::InternalError(absl::StrCat("job store query failed: ", message));
-    }
-    QueryResult out;
-    const int rows = PQntuples(result), columns = PQnfields(result);
-    for (int r = 0; r < rows; ++r) {
-      Row row;
-      for (int c = 0; c < columns; ++c) {
-        row.push_back(PQgetisnull(result, r, c) ? std::string() : PQgetvalue(result, r, c));
-      }
-      out.rows.push_back(std::move(row));
-    }
-    out.changed = ToInt(PQcmdTuples(result));
-    PQclear(result);
-    return out;
-  }
-
-  PGconn* conn_;
-  std::string uri_;
-  std::mutex mutex_;
-};
-
 class PostgresStore : public JobStore {
  public:
   explicit PostgresStore(std::unique_ptr<PgConnection> db) : db_(std::move(db)) {}
@@ -206,7 +117,7 @@ class PostgresStore : public JobStore {
     *created = false;
     const Param request_id = job.request_id.empty() ? Param() : Param(job.request_id);
     DON_ASSIGN_OR_RETURN(
-        QueryResult inserted,
+        PgResult inserted,
         db_->Query(absl::StrCat("INSERT INTO jobs (id, type, state, request_id, params, progress, "
                                 "progress_message, create_time_ns, route) "
                                 "VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) "
@@ -221,7 +132,7 @@ class PostgresStore : public JobStore {
     }
     // Another request with this request_id was first (possibly on another server).
     DON_ASSIGN_OR_RETURN(
-        QueryResult existing,
+        PgResult existing,
         db_->Query(absl::StrCat("SELECT ", kColumns, " FROM jobs WHERE request_id = $1"),
                    {job.request_id}));
     if (existing.rows.empty()) {
@@ -233,7 +144,7 @@ class PostgresStore : public JobStore {
 
   absl::StatusOr<JobRecord> Get(const std::string& id) override {
     DON_ASSIGN_OR_RETURN(
-        QueryResult result,
+        PgResult result,
         db_->Query(absl::StrCat("SELECT ", kColumns, " FROM jobs WHERE id = $1"), {id}));
     if (result.rows.empty()) return absl::NotFoundError(absl::StrCat("job jobs/", id, " not found"));
     return FromRow(result.rows[0]);
@@ -254,19 +165,19 @@ class PostgresStore : public JobStore {
       absl::StrAppend(&sql, " AND type = $", params.size());
     }
     absl::StrAppend(&sql, " ORDER BY sequence DESC LIMIT ", limit);
-    DON_ASSIGN_OR_RETURN(QueryResult result, db_->Query(sql, params));
+    DON_ASSIGN_OR_RETURN(PgResult result, db_->Query(sql, params));
     return FromRows(result.rows);
   }
 
   absl::Status Update(const JobRecord& job) override {
-    DON_ASSIGN_OR_RETURN(QueryResult result, UpdateWhere(job, "", {}));
+    DON_ASSIGN_OR_RETURN(PgResult result, UpdateWhere(job, "", {}));
     if (result.changed != 1)
       return absl::NotFoundError(absl::StrCat("job jobs/", job.id, " not found"));
     return absl::OkStatus();
   }
 
   absl::Status UpdateIfState(const JobRecord& job, JobState expected) override {
-    DON_ASSIGN_OR_RETURN(QueryResult result,
+    DON_ASSIGN_OR_RETURN(PgResult result,
                          UpdateWhere(job, " AND state = $10", {JobStateName(expected)}));
     if (result.changed == 1) return absl::OkStatus();
     DON_ASSIGN_OR_RETURN(const JobRecord stored, Get(job.id));
@@ -279,7 +190,7 @@ class PostgresStore : public JobStore {
       const std::set<std::string>& types) override {
     if (types.empty()) return std::nullopt;
     DON_ASSIGN_OR_RETURN(
-        QueryResult result,
+        PgResult result,
         db_->Query(absl::StrCat("SELECT ", kColumns,
                                 " FROM jobs WHERE state = 'QUEUED' AND type = ANY($1::TEXT[]) "
                                 "ORDER BY sequence LIMIT 1"),
@@ -291,7 +202,7 @@ class PostgresStore : public JobStore {
 
   absl::StatusOr<std::vector<JobRecord>> WithState(JobState state) override {
     DON_ASSIGN_OR_RETURN(
-        QueryResult result,
+        PgResult result,
         db_->Query(absl::StrCat("SELECT ", kColumns, " FROM jobs WHERE state = $1 ORDER BY sequence"),
                    {std::string(JobStateName(state))}));
     return FromRows(result.rows);
@@ -299,7 +210,7 @@ class PostgresStore : public JobStore {
 
   absl::StatusOr<std::vector<JobCount>> CountByTypeAndState() override {
     DON_ASSIGN_OR_RETURN(
-        QueryResult result,
+        PgResult result,
         db_->Query("SELECT type, state, COUNT(*) FROM jobs GROUP BY type, state "
                    "ORDER BY type, state"));
     std::vector<JobCount> counts;
@@ -321,7 +232,7 @@ class PostgresStore : public JobStore {
     // The inner SELECT locks the oldest claimable row, skipping rows other claims hold; under
     // READ COMMITTED a row that changed meanwhile is re-checked against its WHERE when locked.
     DON_ASSIGN_OR_RETURN(
-        QueryResult result,
+        PgResult result,
         db_->Query(
             absl::StrCat("UPDATE jobs SET state = 'RUNNING', owner = $1, lease_expiry_ns = ",
                          kNowNs,
@@ -340,7 +251,7 @@ class PostgresStore : public JobStore {
 
   absl::Status Renew(const std::string& id, const std::string& owner, int64_t lease_ns) override {
     DON_ASSIGN_OR_RETURN(
-        QueryResult result,
+        PgResult result,
         db_->Query(absl::StrCat("UPDATE jobs SET lease_expiry_ns = ", kNowNs,
                                 " + $3::BIGINT WHERE id = $1 AND owner = $2 AND state = 'RUNNING'"),
                    {id, owner, absl::StrCat(lease_ns)}));
@@ -349,7 +260,7 @@ class PostgresStore : public JobStore {
   }
 
   absl::Status UpdateClaimed(const JobRecord& job, const std::string& owner) override {
-    DON_ASSIGN_OR_RETURN(QueryResult result,
+    DON_ASSIGN_OR_RETURN(PgResult result,
                          UpdateWhere(job, " AND state = 'RUNNING' AND owner = $10", {owner}));
     if (result.changed != 1) return LostClaim(job.id, owner);
     return absl::OkStatus();
@@ -357,7 +268,7 @@ class PostgresStore : public JobStore {
 
   absl::StatusOr<std::vector<JobRecord>> ExpiredLeases() override {
     DON_ASSIGN_OR_RETURN(
-        QueryResult result,
+        PgResult result,
         db_->Query(absl::StrCat("SELECT ", kColumns,
                                 " FROM jobs WHERE state = 'RUNNING' AND lease_expiry_ns < ", kNowNs,
                                 " ORDER BY sequence")));
@@ -366,7 +277,7 @@ class PostgresStore : public JobStore {
 
   absl::Status UpdateExpired(const JobRecord& job) override {
     DON_ASSIGN_OR_RETURN(
-        QueryResult result,
+        PgResult result,
         UpdateWhere(job,
                     absl::StrCat(" AND state = 'RUNNING' AND owner = $10 AND lease_expiry_ns < ",
                                  kNowNs),
@@ -391,7 +302,7 @@ class PostgresStore : public JobStore {
 
  private:
   // UPDATE of the mutable columns ($1..$9) with `condition` (it may use $10.. from `extra`).
-  absl::StatusOr<QueryResult> UpdateWhere(const JobRecord& job, const std::string& condition,
+  absl::StatusOr<PgResult> UpdateWhere(const JobRecord& job, const std::string& condition,
                                           const std::vector<std::string>& extra) {
     std::vector<Param> params = {job.id,
                                  std::string(JobStateName(job.state)),
@@ -437,11 +348,11 @@ absl::StatusOr<std::unique_ptr<JobStore>> PostgresJobStore::Create(
     const PostgresJobStoreOptions& options) {
   if (!IsPostgresUri(options.uri)) {
     return absl::InvalidArgumentError(absl::StrCat(
-        "job store \"", WithoutPassword(options.uri),
+        "job store \"", UriWithoutPassword(options.uri),
         "\" is not a PostgreSQL URI (postgresql://USER@HOST:PORT/DATABASE)"));
   }
   DON_ASSIGN_OR_RETURN(std::unique_ptr<PgConnection> connection,
-                       PgConnection::Open(options.uri));
+                       PgConnection::Open(options.uri, "job store"));
   auto store = std::make_unique<PostgresStore>(std::move(connection));
   DON_RETURN_IF_ERROR(store->CreateSchema());
   return std::unique_ptr<JobStore>(std::move(store));

@@ -32,14 +32,8 @@ absl::Status FileError(const std::string& what, const fs::path& path,
   return absl::InternalError(absl::StrCat(what, " ", path.string(), ": ", error.message()));
 }
 
-}  // namespace
-
-absl::StatusOr<std::unique_ptr<SceneStore>> SceneStore::Create(SqliteDb* db,
-                                                               const fs::path& scenes_dir,
-                                                               bool remove_leftovers) {
-  std::error_code error;
-  fs::create_directories(scenes_dir, error);
-  if (error) return FileError("cannot create", scenes_dir, error);
+// The SQLite file's schema; data directories of earlier servers gain the newer columns.
+absl::Status CreateSqliteSchema(SqlDb* db) {
   DON_RETURN_IF_ERROR(db->Exec(R"sql(
     CREATE TABLE IF NOT EXISTS scenes (
       sequence INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -57,6 +51,37 @@ absl::StatusOr<std::unique_ptr<SceneStore>> SceneStore::Create(SqliteDb* db,
     DON_RETURN_IF_ERROR(
         db->Exec("ALTER TABLE scenes ADD COLUMN request_id TEXT NOT NULL DEFAULT ''"));
   }
+  return absl::OkStatus();
+}
+
+// The shared database's (several servers may start at once: one at a time, under an advisory
+// lock).
+absl::Status CreatePostgresSchema(SqlDb* db) {
+  return db->Exec(R"sql(
+    BEGIN;
+    SELECT pg_advisory_xact_lock(8033);
+    CREATE TABLE IF NOT EXISTS scenes (
+      sequence BIGSERIAL PRIMARY KEY,
+      id TEXT NOT NULL UNIQUE,
+      job_id TEXT NOT NULL DEFAULT '',
+      objects TEXT NOT NULL DEFAULT '',
+      frame_count BIGINT NOT NULL,
+      create_time_ns BIGINT NOT NULL,
+      request_id TEXT NOT NULL DEFAULT '');
+    COMMIT;
+  )sql");
+}
+
+}  // namespace
+
+absl::StatusOr<std::unique_ptr<SceneStore>> SceneStore::Create(SqlDb* db,
+                                                               const fs::path& scenes_dir,
+                                                               bool remove_leftovers) {
+  std::error_code error;
+  fs::create_directories(scenes_dir, error);
+  if (error) return FileError("cannot create", scenes_dir, error);
+  DON_RETURN_IF_ERROR(db->dialect() == SqlDialect::kPostgres ? CreatePostgresSchema(db)
+                                                              : CreateSqliteSchema(db));
   for (const auto& entry : fs::directory_iterator(scenes_dir, error)) {
     if (!remove_leftovers) break;
     const std::string name = entry.path().filename().string();

@@ -16,7 +16,7 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "server/sqlite_db.h"
+#include "server/sql_db.h"
 
 namespace don::server {
 
@@ -35,7 +35,7 @@ class SceneStore {
   /// `remove_leftovers`: remove staging and trash folders a crashed process left (false when
   /// other servers share the folder: they may be theirs, in progress).
   static absl::StatusOr<std::unique_ptr<SceneStore>> Create(
-      SqliteDb* db, const std::filesystem::path& scenes_dir, bool remove_leftovers = true);
+      SqlDb* db, const std::filesystem::path& scenes_dir, bool remove_leftovers = true);
 
   /// Where a new scene `id` is written before Commit (created empty; id validated).
   absl::StatusOr<std::filesystem::path> MakeStagingDir(const std::string& id);
@@ -56,13 +56,13 @@ class SceneStore {
   absl::StatusOr<std::filesystem::path> SceneDir(const std::string& id) const;
 
  private:
-  SceneStore(SqliteDb* db, std::filesystem::path scenes_dir)
+  SceneStore(SqlDb* db, std::filesystem::path scenes_dir)
       : db_(db), scenes_dir_(std::move(scenes_dir)) {}
   std::filesystem::path StagingPath(const std::string& id) const {
     return scenes_dir_ / (".staging-" + id);
   }
 
-  SqliteDb* db_;
+  SqlDb* db_;
   std::filesystem::path scenes_dir_;
 };
 

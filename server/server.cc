@@ -33,6 +33,7 @@
 #include "server/model_registry.h"
 #include "server/model_service.h"
 #include "server/model_store.h"
+#include "server/postgres_db.h"
 #include "server/postgres_job_store.h"
 #include "server/reference_store.h"
 #include "server/remote_robot.h"
@@ -56,7 +57,7 @@ namespace fs = std::filesystem;
 // Members in construction order (destroyed in reverse).
 struct DonServer::State {
   int lock_fd = -1;
-  std::unique_ptr<SqliteDb> db;
+  std::unique_ptr<SqlDb> db;  // the registry's: the data root's SQLite file, or PostgreSQL
   std::unique_ptr<JobStore> jobs;
   std::unique_ptr<SceneStore> scenes;
   std::unique_ptr<ModelStore> models;
@@ -262,13 +263,18 @@ absl::Status DonServer::State::OpenStores(const ServerOptions& options, bool sha
         "job lease is ", options.job_lease_ms, " ms; it must be in [1000, 600000] ms"));
   }
   DON_ASSIGN_OR_RETURN(lock_fd, LockDataDir(options.data_dir, shared_jobs));
-  DON_ASSIGN_OR_RETURN(db, SqliteDb::Open(options.data_dir / "don.db"));
   if (shared_jobs) {
+    // The queue and the registry of scenes and models both live in the shared database, so
+    // that every server sees what any of them stored (the files: the shared data root).
     PostgresJobStoreOptions store_options;
     store_options.uri = options.job_store;
     DON_ASSIGN_OR_RETURN(jobs, PostgresJobStore::Create(store_options));
+    DON_ASSIGN_OR_RETURN(db, PostgresDb::Open(options.job_store));
   } else {
-    DON_ASSIGN_OR_RETURN(jobs, JobStore::Create(db.get()));
+    DON_ASSIGN_OR_RETURN(std::unique_ptr<SqliteDb> sqlite,
+                         SqliteDb::Open(options.data_dir / "don.db"));
+    DON_ASSIGN_OR_RETURN(jobs, JobStore::Create(sqlite.get()));
+    db = std::move(sqlite);
   }
   // With a shared directory, leftover staging folders may be another server's scans in progress.
   DON_ASSIGN_OR_RETURN(scenes, SceneStore::Create(db.get(), options.data_dir / "scenes",

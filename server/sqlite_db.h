@@ -14,21 +14,17 @@
 #include <memory>
 #include <mutex>
 #include <string>
-#include <variant>
 #include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "server/sql_db.h"
 
 struct sqlite3;
 
 namespace don::server {
 
-/// A value bound to or read from a statement.
-using SqlValue = std::variant<std::nullptr_t, int64_t, double, std::string>;
-using SqlRow = std::vector<SqlValue>;
-
-class SqliteDb {
+class SqliteDb : public SqlDb {
  public:
   static absl::StatusOr<std::unique_ptr<SqliteDb>> Open(const std::filesystem::path& path);
   ~SqliteDb();
@@ -37,14 +33,16 @@ class SqliteDb {
 
   /// Runs one statement with bound parameters (?1, ?2, ...) and returns its rows.
   absl::StatusOr<std::vector<SqlRow>> Query(const std::string& sql,
-                                            const std::vector<SqlValue>& params = {});
+                                            const std::vector<SqlValue>& params = {}) override;
   /// Runs statements without parameters (schema, pragmas).
-  absl::Status Exec(const std::string& sql);
+  absl::Status Exec(const std::string& sql) override;
   /// Number of rows the last INSERT/UPDATE/DELETE on this connection changed.
-  int64_t Changes();
+  int64_t Changes() override;
+  SqlDialect dialect() const override { return SqlDialect::kSqlite; }
+  /// BEGIN IMMEDIATE: the write lock is taken now, not at the first write.
+  absl::Status Begin() override { return Exec("BEGIN IMMEDIATE"); }
 
-  /// For transactions spanning several calls: hold the lock, Exec("BEGIN IMMEDIATE") ...
-  std::recursive_mutex& mutex() { return mutex_; }
+  std::recursive_mutex& mutex() override { return mutex_; }
 
   const std::filesystem::path& path() const { return path_; }
 
@@ -56,10 +54,5 @@ class SqliteDb {
   std::filesystem::path path_;
   std::recursive_mutex mutex_;
 };
-
-/// Accessors for a row read back (checked: a type mismatch is a schema bug).
-int64_t SqlInt(const SqlValue& value);
-double SqlDouble(const SqlValue& value);
-std::string SqlText(const SqlValue& value);  ///< NULL reads as ""
 
 }  // namespace don::server

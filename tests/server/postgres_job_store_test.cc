@@ -20,42 +20,25 @@
 #include "server/job_queue.h"
 #include "server/log.h"
 #include "server/server.h"
-#include "tests/server/postgres_process.h"
+#include "tests/server/postgres_fixture.h"
 
 namespace don::server {
 namespace {
 using std::chrono::milliseconds;
 
-class PostgresJobStoreTest : public ::testing::Test {
+class PostgresJobStoreTest : public testing::PostgresTest {
  protected:
-  static void SetUpTestSuite() { postgres_ = new testing::PostgresProcess(); }
-  static void TearDownTestSuite() {
-    delete postgres_;
-    postgres_ = nullptr;
-  }
-
-  void SetUp() override {
-    SetLoggingEnabled(false);
-    if (!postgres_->ok()) GTEST_SKIP() << "no PostgreSQL server: " << postgres_->error();
-    std::string name = ::testing::UnitTest::GetInstance()->current_test_info()->name();
-    std::transform(name.begin(), name.end(), name.begin(), ::tolower);
-    database_ = "t_" + name;
-    ASSERT_TRUE(postgres_->CreateDatabase(database_)) << database_;
-  }
+  void SetUp() override { SetUpDatabase("t_"); }
 
   // One store is one server's connection.
   std::unique_ptr<JobStore> NewStore() {
     PostgresJobStoreOptions options;
-    options.uri = postgres_->Uri(database_);
+    options.uri = Uri();
     auto store = PostgresJobStore::Create(options);
     EXPECT_TRUE(store.ok()) << store.status();
     return store.ok() ? std::move(*store) : nullptr;
   }
-
-  static testing::PostgresProcess* postgres_;
-  std::string database_;
 };
-testing::PostgresProcess* PostgresJobStoreTest::postgres_ = nullptr;
 
 JobRecord MakeJob(const std::string& id, const std::string& request_id,
                   const std::string& type = "test") {
