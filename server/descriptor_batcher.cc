@@ -6,7 +6,7 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-#include "core/common/fresh_thread.h"
+#include "core/common/openmp_pool.h"
 #include "core/model/descriptor_model.h"
 
 namespace don::server {
@@ -92,10 +92,10 @@ absl::Status QueueFull(int max_queue) {
 absl::StatusOr<std::vector<cv::Mat>> CallDescribe(const DescriptorBatcher::BatchFunction& describe,
                                                   const std::vector<cv::Mat>& images) {
   try {
-    // On a thread of its own: the OpenMP pool of the forward pass ends with it, so that an
-    // idle batcher does not slow a training job's parallel regions (core/common/fresh_thread.h).
+    // The OpenMP pool of the forward pass ends with it, so that an idle batcher does not slow a
+    // training job's parallel regions (core/common/openmp_pool.h).
     absl::StatusOr<std::vector<cv::Mat>> described = absl::InternalError("not run");
-    common::RunOnFreshThread([&] { described = describe(images); });
+    common::RunReleasingOpenMpPool([&] { described = describe(images); });
     if (described.ok() && described->size() != images.size()) {
       return absl::InternalError(absl::StrCat("the batch function returned ", described->size(),
                                               " descriptor images for ", images.size(),

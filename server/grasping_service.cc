@@ -8,7 +8,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "core/common/fresh_thread.h"
+#include "core/common/openmp_pool.h"
 #include "core/common/status_macros.h"
 #include "core/grasp/descriptor_matcher.h"
 #include "core/grasp/grasp_pipeline.h"
@@ -542,9 +542,9 @@ absl::Status GraspingServiceImpl::DoGraspPoint(const v1::GraspPointRequest& requ
   std::optional<grasp::GraspTrialResult> trial;
   grasp::GraspPointOutcome run_outcome;
   absl::Status ran = absl::OkStatus();
-  // The planner's smoothing and normals start an OpenMP pool (PCL): on a thread of its own, it
-  // ends with the call instead of slowing a training job (core/common/fresh_thread.h).
-  common::RunOnFreshThread([&] {
+  // The views' forward passes and the planner's smoothing and normals (PCL) start an OpenMP
+  // pool: it ends with the call instead of slowing a training job (core/common/openmp_pool.h).
+  common::RunReleasingOpenMpPool([&] {
     if (trial_setup) {
       robot::SimRobot* sim_robot = simulated_trials_.robot();
       DON_CHECK(static_cast<robot::Robot*>(sim_robot) == &lease.robot());

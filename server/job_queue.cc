@@ -4,7 +4,7 @@
 #include <chrono>
 
 #include "absl/strings/str_cat.h"
-#include "core/common/fresh_thread.h"
+#include "core/common/openmp_pool.h"
 #include "core/common/status_macros.h"
 #include "server/log.h"
 #include "server/resource_names.h"
@@ -398,9 +398,9 @@ void JobQueue::RunJob(JobRecord job) {
   JobContext context(this, job.id, job.params, stop);
   absl::Status status;
   try {
-    // On a thread of its own, so that the OpenMP pool the job starts (fusion, training) ends
-    // with it and does not slow the next job's parallel regions (core/common/fresh_thread.h).
-    common::RunOnFreshThread([&] { status = handler(context); });
+    // The OpenMP pool the job starts (fusion, training) ends with it and does not slow the next
+    // job's parallel regions (core/common/openmp_pool.h).
+    common::RunReleasingOpenMpPool([&] { status = handler(context); });
   } catch (const std::exception& e) {
     status = absl::InternalError(absl::StrCat("job handler threw: ", e.what()));
   }

@@ -1,7 +1,7 @@
-// core/common/fresh_thread.h with LibTorch's OpenMP (libgomp), the runtime whose per-thread
+// core/common/openmp_pool.h with LibTorch's OpenMP (libgomp), the runtime whose per-thread
 // worker pools it is for. Here rather than with core/common's tests: it needs a real OpenMP
 // runtime, which comes with LibTorch.
-#include "core/common/fresh_thread.h"
+#include "core/common/openmp_pool.h"
 
 #include <dlfcn.h>
 
@@ -58,7 +58,7 @@ void ParallelRegion() {
   EXPECT_EQ(x.sum().item<double>(), 2.0 * (1 << 22));
 }
 
-class FreshThreadPoolTest : public testing::Test {
+class OpenMpPoolTest : public testing::Test {
  protected:
   void SetUp() override {
     if (std::thread::hardware_concurrency() < 2) GTEST_SKIP() << "needs 2 CPUs for a team";
@@ -70,7 +70,7 @@ class FreshThreadPoolTest : public testing::Test {
   int before_ = 0;
 };
 
-TEST_F(FreshThreadPoolTest, AThreadsOpenMpPoolOutlivesItsParallelRegion) {
+TEST_F(OpenMpPoolTest, AThreadsOpenMpPoolOutlivesItsParallelRegion) {
   std::promise<void> release;
   std::promise<void> ran;
   std::thread worker([&] {
@@ -86,30 +86,53 @@ TEST_F(FreshThreadPoolTest, AThreadsOpenMpPoolOutlivesItsParallelRegion) {
   EXPECT_EQ(SettleTo(before_), before_);
 }
 
-TEST_F(FreshThreadPoolTest, ThePoolEndsWithTheFreshThread) {
-  int inside = 0;
-  RunOnFreshThread([&] {
-    ParallelRegion();
-    inside = ThreadsOfThisProcess();
+TEST_F(OpenMpPoolTest, ThePoolEndsWithTheWorkAndTheThreadStays) {
+  std::promise<void> release;
+  std::promise<int> inside, after;
+  std::thread worker([&] {
+    RunReleasingOpenMpPool([&] {
+      ParallelRegion();
+      inside.set_value(ThreadsOfThisProcess());
+    });
+    after.set_value(SettleTo(before_ + 1));  // this thread alone: its pool ended
+    release.get_future().wait();
   });
-  EXPECT_GE(inside, before_ + 2);
+  EXPECT_GE(inside.get_future().get(), before_ + 2);
+  // Only the worker's own pool ends: the main thread's (from SetUp) stays.
+  EXPECT_EQ(after.get_future().get(), before_ + 1);
+  release.set_value();
+  worker.join();
   EXPECT_EQ(SettleTo(before_), before_);
 }
 
-TEST(FreshThreadTest, CarriesTheCallersOpenMpThreadCountOver) {
-  const int before = omp_get_max_threads();
-  for (int threads : {3, 1}) {
-    omp_set_num_threads(threads);
-    int seen = 0;
-    RunOnFreshThread([&] { seen = omp_get_max_threads(); });
-    EXPECT_EQ(seen, threads);
-  }
-  omp_set_num_threads(before);
+TEST_F(OpenMpPoolTest, ThePoolEndsWhenTheWorkThrows) {
+  std::promise<int> after;
+  std::thread worker([&] {
+    EXPECT_THROW(RunReleasingOpenMpPool([] {
+                   ParallelRegion();
+                   throw std::runtime_error("from the work");
+                 }),
+                 std::runtime_error);
+    after.set_value(SettleTo(before_ + 1));
+  });
+  EXPECT_EQ(after.get_future().get(), before_ + 1);
+  worker.join();
 }
 
-TEST(FreshThreadTest, RethrowsWhatTheWorkThrows) {
-  EXPECT_THROW(RunOnFreshThread([] { throw std::runtime_error("from the work"); }),
-               std::runtime_error);
+TEST(OpenMpPoolNoRegionTest, KeepsTheCallersThreadAndThreadCount) {
+  const int before = omp_get_max_threads();
+  omp_set_num_threads(3);
+  const std::thread::id caller = std::this_thread::get_id();
+  std::thread::id ran_on;
+  int seen = 0;
+  RunReleasingOpenMpPool([&] {
+    ran_on = std::this_thread::get_id();
+    seen = omp_get_max_threads();
+  });
+  EXPECT_EQ(ran_on, caller);
+  EXPECT_EQ(seen, 3);
+  EXPECT_EQ(omp_get_max_threads(), 3);
+  omp_set_num_threads(before);
 }
 
 }  // namespace
