@@ -52,6 +52,7 @@ TEST(GraspToolTest, HelpListsEveryFlagWithItsDefaultOnStdout) {
                            "search-min-height-mm",
                            "sample-radius-mm",
                            "normal-radius-mm",
+                           "line-normal-radius-mm",
                            "smooth-radius-mm",
                            "min-width-mm",
                            "wall-thickness-mm",
@@ -86,6 +87,7 @@ TEST(GraspToolTest, HelpListsEveryFlagWithItsDefaultOnStdout) {
   // Defaults in the flag's unit, from core's options.
   EXPECT_THAT(r.output, HasSubstr("[planner.sample_radius_m] (default: 35)"));
   EXPECT_THAT(r.output, HasSubstr("[look_closer.distance_m] (default: 400)"));
+  EXPECT_THAT(r.output, HasSubstr("[planner.line_normal_radius_m] (default: 6)"));
   EXPECT_THAT(r.output, HasSubstr("(default: 1.5x the model's calibrated)"));
   EXPECT_THAT(r.output, HasSubstr("--axis-depths-mm A,B"));
   EXPECT_THAT(r.output, HasSubstr("(default: 4,8,12)"));
