@@ -1,6 +1,5 @@
 #include "server/postgres_job_store.h"
 
-
 #include <cstdlib>
 #include <mutex>
 #include <optional>
