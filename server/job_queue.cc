@@ -66,6 +66,7 @@ absl::Status JobQueue::RegisterType(const std::string& type, const JobTypeOption
         absl::StrCat("job type ", type, ": unknown lane \"", options.lane, "\""));
   }
   lane->second.types.insert(type);
+  if (options.claim_first) lane->second.first_types.insert(type);
   types_[type] = {options, std::move(handler)};
   return absl::OkStatus();
 }
@@ -359,6 +360,8 @@ void JobQueue::NotifyChange() {
 
 void JobQueue::WorkerLoop(const std::string& lane_name) {
   const std::set<std::string> types = lanes_.at(lane_name).types;
+  const std::set<std::string> first_types = lanes_.at(lane_name).first_types;
+  const int64_t lease_ns = int64_t{options_.lease_ms} * 1000000;
   while (true) {
     std::optional<JobRecord> next;
     {
@@ -368,8 +371,13 @@ void JobQueue::WorkerLoop(const std::string& lane_name) {
       while (!shutting_down_) {
         // Claimed while holding the lock so that no other worker of this process takes it too
         // (a shared store's claim is atomic across processes on its own).
-        absl::StatusOr<std::optional<JobRecord>> claimed = store_->Claim(
-            types, routes, options_.owner, int64_t{options_.lease_ms} * 1000000);
+        absl::StatusOr<std::optional<JobRecord>> claimed = std::optional<JobRecord>();
+        if (!first_types.empty()) {
+          claimed = store_->Claim(first_types, routes, options_.owner, lease_ns);
+        }
+        if (claimed.ok() && !claimed->has_value()) {
+          claimed = store_->Claim(types, routes, options_.owner, lease_ns);
+        }
         if (!claimed.ok()) {
           LogEvent("job_queue_error", {{"error", claimed.status().ToString()}}, LogLevel::kError);
         } else if (claimed->has_value()) {

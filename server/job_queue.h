@@ -70,6 +70,10 @@ struct JobTypeOptions {
   /// The job runs on this server's robot: with a shared store only the server whose
   /// QueueOptions::robot_route it was submitted with claims it.
   bool needs_robot = false;
+  /// An idle worker of the lane claims queued jobs of this type before any other type's (the
+  /// ranks of a data-parallel training job that already runs, server/training_runner.h, go
+  /// before a training job that would wait for ranks of its own).
+  bool claim_first = false;
 };
 
 struct QueueOptions {
@@ -117,6 +121,8 @@ class JobQueue {
 
   /// This process's owner id in claims (QueueOptions::owner).
   const std::string& owner() const { return options_.owner; }
+  /// Whether other servers share the job store (JobStore::shared).
+  bool shared() const { return store_->shared(); }
 
   /// A counter that increases whenever any job changes (with a shared store, also every
   /// poll_ms, since other servers change jobs too).
@@ -129,6 +135,7 @@ class JobQueue {
   struct Lane {
     int workers = 1;
     std::set<std::string> types;
+    std::set<std::string> first_types;  // of `types`, those with claim_first
   };
   struct Running {
     std::shared_ptr<std::atomic<bool>> stop;
