@@ -118,6 +118,8 @@ int Train(Context& context, const ParsedArgs& args) {
   o->set_seed(static_cast<uint32_t>(args.Int("seed", 0)));
   o->set_matches_per_pair(static_cast<int>(args.Int("matches-per-pair", 0)));
   o->set_min_pair_distance_m(args.Double("min-pair-distance-m", 0));
+  request.set_world_size(static_cast<int>(args.Int("world-size", 0)));
+  request.set_collective_timeout_s(args.Double("collective-timeout-s", 0));
 
   auto stub = v1::TrainingService::NewStub(context.channel());
   auto call = context.NewCall();
@@ -267,6 +269,11 @@ std::vector<Command> JobCommands() {
       {"matches-per-pair", Kind::kInt, "N", "the preset's", "sampled matches per image pair"},
       {"min-pair-distance-m", Kind::kDouble, "M", "the preset's",
        "least camera distance of a pair's frames"},
+      {"world-size", Kind::kInt, "N", "1",
+       "data-parallel training over N server processes (ranks; needs servers sharing a "
+       "PostgreSQL job store, with N free training workers among them)"},
+      {"collective-timeout-s", Kind::kDouble, "S", "60",
+       "data-parallel: the longest the ranks' rendezvous and each all-reduce wait"},
       {"request-id", Kind::kString, "ID", "random", "idempotency key"},
       {"detach", Kind::kBool, "", "", "print the job and return without waiting"},
   };
@@ -284,6 +291,8 @@ std::vector<Command> JobCommands() {
                        {"checkpoint_every", "--checkpoint-every"},
                        {"matches_per_pair", "--matches-per-pair"},
                        {"min_pair_distance_m", "--min-pair-distance-m"},
+                       {"world_size", "--world-size"},
+                       {"collective_timeout_s", "--collective-timeout-s"},
                        {"request_id", "--request-id"}};
   train.run = Train;
 

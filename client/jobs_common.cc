@@ -86,6 +86,16 @@ void PrintJob(std::ostream& out, const v1::Job& job) {
   if (job.has_training()) {
     const v1::TrainingResult& t = job.training();
     if (!t.model().empty()) out << "  model: " << t.model() << "\n";
+    if (!t.training_job().empty()) {
+      out << absl::StrFormat("  rank %d of %d of %s\n", t.rank(), t.world_size(), t.training_job());
+    } else if (t.world_size() > 1) {
+      out << absl::StrFormat("  %d ranks (%d restarts):", t.world_size(), t.rank_restarts());
+      for (const v1::TrainingRank& rank : t.ranks()) {
+        out << absl::StrFormat(" %d=%s@%s", rank.rank(), rank.job(),
+                               rank.server().empty() ? "(queued)" : rank.server());
+      }
+      out << "\n";
+    }
     if (t.resumed_from_step() > 0) out << "  resumed from step " << t.resumed_from_step() << "\n";
     if (t.steps() > 0) {
       out << absl::StrFormat("  %d steps, final loss %.4f, %s\n", t.steps(), t.final_loss(),

@@ -65,6 +65,8 @@ v1::Job JobToProto(const JobRecord& job) {
     proto.set_type(v1::JOB_TYPE_PROCESS_SCENE);
   } else if (job.type == kCalibrateHandEyeJobType) {
     proto.set_type(v1::JOB_TYPE_CALIBRATE_HAND_EYE);
+  } else if (job.type == kTrainingRankJobType) {
+    proto.set_type(v1::JOB_TYPE_TRAINING_RANK);
   }
   proto.set_state(StateToProto(job.state));
   proto.set_request_id(job.request_id);
@@ -83,7 +85,7 @@ v1::Job JobToProto(const JobRecord& job) {
         google::protobuf::util::JsonStringToMessage(job.result, proto.mutable_collect_scenes());
     DON_CHECK(parsed.ok());
   }
-  if (job.type == kTrainModelJobType && !job.result.empty()) {
+  if ((job.type == kTrainModelJobType || job.type == kTrainingRankJobType) && !job.result.empty()) {
     const auto parsed =
         google::protobuf::util::JsonStringToMessage(job.result, proto.mutable_training());
     DON_CHECK(parsed.ok());

@@ -12,7 +12,7 @@
 //              [--descriptor_max_batch=8] [--descriptor_batch_delay_ms=2]
 //              [--descriptor_max_queue=64]
 //              [--job_store=sqlite|postgresql://USER@HOST:PORT/DB] [--server_id=ID]
-//              [--robot_id=ID] [--job_lease_s=15]
+//              [--robot_id=ID] [--job_lease_s=15] [--advertise_host=127.0.0.1]
 //
 // --robot: the simulated robot in this process (sim, the default; --camera_scale applies to it)
 // or a remote robot behind a RobotBridge gRPC server (bridge:HOST:PORT; see
@@ -46,7 +46,9 @@
 // this server in claims (default: the host name), --robot_id the robot it owns (robot jobs
 // submitted here run only on a server with that id; default sim@SERVER_ID or
 // bridge:HOST:PORT), and a dead server's jobs are re-claimed --job_lease_s after its last
-// heartbeat (1..600).
+// heartbeat (1..600). --advertise_host: the name or address other servers reach this one at,
+// where rank 0 of a data-parallel training job claimed here hosts the ranks' rendezvous
+// (default 127.0.0.1: servers of one host).
 // Exit codes: 0 after a clean shutdown, 2 for bad flags, 1 when the server cannot start.
 
 #include <signal.h>
@@ -82,7 +84,8 @@ constexpr char kUsage[] =
     "                  [--descriptor_max_batch=N] [--descriptor_batch_delay_ms=MS]\n"
     "                  [--descriptor_max_queue=N]\n"
     "                  [--job_store=sqlite|postgresql://USER@HOST:PORT/DB]\n"
-    "                  [--server_id=ID] [--robot_id=ID] [--job_lease_s=S]\n";
+    "                  [--server_id=ID] [--robot_id=ID] [--job_lease_s=S]\n"
+    "                  [--advertise_host=HOST]\n";
 
 int Fail(const std::string& message, int code) {
   std::fprintf(stderr, "don_server: %s\n%s", message.c_str(), code == 2 ? kUsage : "");
@@ -123,7 +126,8 @@ absl::Status ParseFlags(int argc, char** argv, Flags& flags, bool* help) {
                                                        {"job_store", "sqlite"},
                                                        {"server_id", ""},
                                                        {"robot_id", ""},
-                                                       {"job_lease_s", "15"}};
+                                                       {"job_lease_s", "15"},
+                                                       {"advertise_host", "127.0.0.1"}};
   // Boolean flags: bare (--name) means true; --name=false, --name true|false as well.
   const std::set<std::string> booleans = {"allow_insecure_remote"};
   flags = defaults;
@@ -269,6 +273,7 @@ absl::Status OptionsFromFlags(Flags& flags, don::server::ServerOptions* options,
     return absl::InvalidArgumentError("--job_lease_s must be a number of seconds in [1, 600]");
   }
   options->job_lease_ms = static_cast<int>(job_lease_s * 1000);
+  options->advertise_host = flags["advertise_host"];
   if (options->data_dir.empty()) return absl::InvalidArgumentError("--data_dir is required");
   options->security.tls_cert_file = flags["tls_cert_file"];
   options->security.tls_key_file = flags["tls_key_file"];

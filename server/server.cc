@@ -13,9 +13,10 @@
 #include "core/calib/robot_calibration.h"
 #include "core/common/status_macros.h"
 #include "core/model/descriptor_model.h"
-#include "core/sim_robot/sim_robot.h"
 #include "core/sim/object_library.h"
 #include "core/sim/world.h"
+#include "core/sim_robot/sim_robot.h"
+#include "core/training/distributed.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
 #include "grpcpp/server_builder.h"
@@ -209,6 +210,16 @@ absl::StatusOr<RobotBackendSpec> ValidateServerOptions(const ServerOptions& opti
   }
   DON_RETURN_IF_ERROR(model::CheckDeviceAvailable(options.torch_device));
   DON_RETURN_IF_ERROR(CheckListenAddresses(options));
+  if (absl::Status host =
+          training::ParseRendezvous(options.advertise_host.find(':') != std::string::npos
+                                        ? absl::StrCat("[", options.advertise_host, "]:1")
+                                        : absl::StrCat(options.advertise_host, ":1"))
+              .status();
+      !host.ok() || options.advertise_host.empty()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--advertise_host=", options.advertise_host,
+                     " is not a host name or address (e.g. 10.0.0.5 or node0.example)"));
+  }
   DON_RETURN_IF_ERROR(ValidateStreamLimits(options.watch_streams));
   if (!(options.max_image_pixels_factor > 0 && options.max_image_pixels_factor <= 1024)) {
     return absl::InvalidArgumentError(absl::StrCat("--max_image_pixels_factor is ",
@@ -391,6 +402,20 @@ absl::Status DonServer::State::StartJobQueue(const ServerOptions& options,
         }
         return training_runner->Run(context);
       }));
+  // The ranks of data-parallel training jobs (any server's): never resumed (their rank 0 starts
+  // new ones), and claimed before training jobs, which would wait for ranks of their own.
+  training_runner->set_distributed(queue.get(), options.advertise_host);
+  JobTypeOptions rank_job = training_job;
+  rank_job.interrupt_on_restart = true;
+  rank_job.claim_first = true;
+  DON_RETURN_IF_ERROR(queue->RegisterType(
+      kTrainingRankJobType, rank_job, [training_runner, training_nice](JobContext& context) {
+        if (absl::Status lowered = LowerThreadPriority(training_nice); !lowered.ok()) {
+          LogEvent("training_priority_unchanged", {{"error", lowered.ToString()}},
+                   LogLevel::kWarning);
+        }
+        return training_runner->RunRank(context);
+      }));
   SceneProcessingRunner* scene_processor = processor.get();
   JobTypeOptions processing_job;
   processing_job.lane = "processing";
@@ -511,6 +536,7 @@ void DonServer::State::LogStarted(const ServerOptions& options, int port, int me
                               {"sim_mount_error_deg", absl::StrCat(options.sim_mount_error_deg)},
                               {"max_message_bytes", absl::StrCat(options.max_message_bytes)},
                               {"training_jobs", absl::StrCat(options.training_jobs)},
+                              {"advertise_host", options.advertise_host},
                               {"model_cache_bytes", absl::StrCat(options.model_cache_bytes)},
                               {"torch_threads", absl::StrCat(options.torch_threads)},
                               {"torch_device", options.torch_device},

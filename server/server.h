@@ -22,8 +22,9 @@
 // descriptor dimension). The limits are documented for clients in proto/don/v1/common.proto.
 //
 // Job lanes: "robot" (one worker: the robot is exclusive), "training" (`training_jobs`
-// workers) and "processing" (one worker: scene fusion, no robot). Interactive calls run on
-// gRPC's threads and share no lock with any lane.
+// workers: training jobs and the ranks of other servers' data-parallel training jobs) and
+// "processing" (one worker: scene fusion, no robot). Interactive calls run on gRPC's threads and
+// share no lock with any lane.
 //
 // Thread-safe: Shutdown may be called from any thread, once or more.
 
@@ -104,6 +105,10 @@ struct ServerOptions {
   /// Shared job store: a claim's lease without a heartbeat (a dead server's jobs are
   /// re-claimed this long after its last heartbeat), in [1000, 600000] ms.
   int job_lease_ms = 15000;
+  /// Shared job store: the host name or address other servers reach this one at, where its
+  /// data-parallel training jobs' rank 0 hosts their rendezvous (server/training_runner.h; a
+  /// free port each time). The default, loopback, serves servers on this host only.
+  std::string advertise_host = "127.0.0.1";
 };
 
 class DonServer {
