@@ -91,11 +91,16 @@ file(GLOB DON_SERVER_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/se
 # The shared job queue's and registry's tests start a real PostgreSQL server: their own executable
 # (server_postgres_test), so that they build and run without the rest of the server tests.
 set(DON_SERVER_POSTGRES_TEST ${CMAKE_SOURCE_DIR}/tests/server/postgres_job_store_test.cc
-                             ${CMAKE_SOURCE_DIR}/tests/server/postgres_registry_test.cc)
+                             ${CMAKE_SOURCE_DIR}/tests/server/postgres_registry_test.cc
+                             ${CMAKE_SOURCE_DIR}/tests/server/postgres_training_test.cc)
 list(REMOVE_ITEM DON_SERVER_TEST_SOURCES ${DON_SERVER_POSTGRES_TEST})
 if(TARGET don_server_main)
   add_executable(server_postgres_test ${DON_SERVER_POSTGRES_TEST})
   target_link_libraries(server_postgres_test PRIVATE don_server GTest::gtest GTest::gtest_main)
+  # postgres_training_test.cc runs don_server processes on the shared queue.
+  target_compile_definitions(server_postgres_test PRIVATE
+    DON_SERVER_PATH="$<TARGET_FILE:don_server_main>")
+  add_dependencies(server_postgres_test don_server_main)
   gtest_discover_tests(server_postgres_test PROPERTIES LABELS "server;postgres"
                        DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60)
 endif()

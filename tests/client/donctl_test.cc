@@ -392,6 +392,17 @@ TEST_F(DonctlTest, TrainsIntoAModelNameLabelsAVersionAndShowsIt) {
   Result r = Donctl(bad);
   EXPECT_EQ(r.code, 2) << Describe(r);
   EXPECT_THAT(r.err, HasSubstr("--model-name"));
+  bad = train;
+  bad.push_back("--world-size=-1");
+  r = Donctl(bad);
+  EXPECT_EQ(r.code, 2) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("--world-size"));
+  // Data-parallel training needs servers on a shared PostgreSQL queue; this one has SQLite.
+  bad = train;
+  bad.push_back("--world-size=2");
+  r = Donctl(bad);
+  EXPECT_EQ(r.code, 4) << Describe(r);
+  EXPECT_THAT(r.err, HasSubstr("PostgreSQL"));
   train.push_back("--model-name=mug");
   r = Donctl(train);
   ASSERT_EQ(r.code, 0) << Describe(r);

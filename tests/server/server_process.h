@@ -22,9 +22,12 @@ namespace don::server::testing {
 
 class ServerProcess {
  public:
+  /// `port_file`: where the server writes its port; empty: next to data_dir (give servers that
+  /// share a data directory their own).
   ServerProcess(const std::filesystem::path& data_dir, const std::filesystem::path& log_path,
-                const std::vector<std::string>& extra_flags = {}) {
-    port_file_ = data_dir.string() + ".port";
+                const std::vector<std::string>& extra_flags = {},
+                const std::string& port_file = "") {
+    port_file_ = port_file.empty() ? data_dir.string() + ".port" : port_file;
     std::filesystem::remove(port_file_);
     std::vector<std::string> args = {DON_SERVER_PATH,         "--data_dir=" + data_dir.string(),
                                      "--address=127.0.0.1:0", "--camera_scale=0.25",

@@ -15,20 +15,20 @@
 
 namespace don::server::testing {
 
-/// Writes `count` processed scenes and indexes them in <data_dir>/don.db; returns their names
-/// ("scenes/{id}"). Call while no server uses `data_dir`. Empty on failure. `camera_scale` of
-/// the 640x480 camera: 0.1 gives 64x48 frames.
-inline std::vector<std::string> ImportProcessedScenes(const std::filesystem::path& data_dir,
-                                                      int count, double camera_scale = 0.1) {
+/// Writes `count` processed scenes into <data_dir>/scenes and indexes them in the registry
+/// `db` (<data_dir>/don.db's, or a shared PostgreSQL one); returns their names ("scenes/{id}").
+/// Call while no server uses `data_dir`. Empty on failure. `camera_scale` of the 640x480
+/// camera: 0.1 gives 64x48 frames.
+inline std::vector<std::string> ImportProcessedScenesInto(SqlDb* db,
+                                                          const std::filesystem::path& data_dir,
+                                                          int count, double camera_scale = 0.1) {
   namespace fs = std::filesystem;
   fs::create_directories(data_dir);
   const fs::path work = data_dir / "import-work";
   const std::vector<fs::path> made =
       training::testing::MakeProcessedScenes(work, count, camera_scale);
   if (static_cast<int>(made.size()) != count) return {};
-  auto db = SqliteDb::Open(data_dir / "don.db");
-  if (!db.ok()) return {};
-  auto store = SceneStore::Create(db->get(), data_dir / "scenes");
+  auto store = SceneStore::Create(db, data_dir / "scenes");
   if (!store.ok()) return {};
   std::vector<std::string> names;
   for (int i = 0; i < count; ++i) {
@@ -48,6 +48,15 @@ inline std::vector<std::string> ImportProcessedScenes(const std::filesystem::pat
   }
   fs::remove_all(work);
   return names;
+}
+
+/// ImportProcessedScenesInto <data_dir>/don.db (the SQLite registry).
+inline std::vector<std::string> ImportProcessedScenes(const std::filesystem::path& data_dir,
+                                                      int count, double camera_scale = 0.1) {
+  std::filesystem::create_directories(data_dir);
+  auto db = SqliteDb::Open(data_dir / "don.db");
+  if (!db.ok()) return {};
+  return ImportProcessedScenesInto(db->get(), data_dir, count, camera_scale);
 }
 
 /// A training request that finishes in seconds on the imported scenes.

@@ -388,6 +388,20 @@ TEST_F(TrainingServerTest, SubmitValidatesScenesPresetAndOverrides) {
   expect_error(request, grpc::StatusCode::INVALID_ARGUMENT, "overrides.backbone");
   request = testing::TinyTraining(scenes_, -3);
   expect_error(request, grpc::StatusCode::INVALID_ARGUMENT, "overrides.steps");
+  // Data-parallel training needs the shared PostgreSQL queue; this server's is SQLite.
+  request = testing::TinyTraining(scenes_, 4);
+  request.set_world_size(2);
+  expect_error(request, grpc::StatusCode::FAILED_PRECONDITION, "world_size is 2");
+  expect_error(request, grpc::StatusCode::FAILED_PRECONDITION, "PostgreSQL");
+  request.set_world_size(-1);
+  expect_error(request, grpc::StatusCode::INVALID_ARGUMENT, "world_size is -1");
+  request.set_world_size(65);
+  expect_error(request, grpc::StatusCode::INVALID_ARGUMENT, "world_size is 65");
+  request.set_world_size(1);
+  request.set_collective_timeout_s(-5);
+  expect_error(request, grpc::StatusCode::INVALID_ARGUMENT, "collective_timeout_s is -5");
+  request.set_collective_timeout_s(4000);
+  expect_error(request, grpc::StatusCode::INVALID_ARGUMENT, "collective_timeout_s");
   // Not a training job.
   v1::GetTrainingRequest get;
   get.set_name("jobs/0123456789abcdef");
