@@ -177,7 +177,7 @@ if(EXISTS ${CMAKE_SOURCE_DIR}/client/CMakeLists.txt)
 endif()
 # The server benchmarks drive a real don_server through the generated client.
 foreach(server_bench server_load_bench oversize_request_bench grasp_scenarios_bench
-        shared_queue_bench)
+        shared_queue_bench server_data_parallel_bench)
   if(TARGET ${server_bench})
     if(TARGET don_server_main)
       target_link_libraries(${server_bench} PRIVATE don_server)
