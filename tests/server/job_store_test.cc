@@ -7,6 +7,7 @@
 #include <atomic>
 #include <chrono>
 #include <filesystem>
+#include <mutex>
 #include <thread>
 
 #include "gtest/gtest.h"
@@ -129,6 +130,47 @@ TEST(ResourceNamesTest, IdsCannotEscapeAFolder) {
             absl::StatusCode::kInvalidArgument);
   EXPECT_NE(NewId(), NewId());
   EXPECT_TRUE(ValidateId(NewId(), "id").ok());
+}
+
+// The ranks of a data-parallel training job (claim_first) go before older training jobs.
+TEST_F(JobStoreTest, AnIdleWorkerClaimsClaimFirstTypesBeforeOlderJobsOfItsLane) {
+  auto db = SqliteDb::Open(dir_ / "don.db");
+  ASSERT_TRUE(db.ok());
+  auto store = JobStore::Create(db->get());
+  ASSERT_TRUE(store.ok());
+  auto queue = JobQueue::Create(store->get(), {{"training", 1}});
+  ASSERT_TRUE(queue.ok());
+  std::mutex mutex;
+  std::vector<std::string> order;
+  const auto record = [&](JobContext& context) {
+    std::lock_guard<std::mutex> lock(mutex);
+    order.push_back(context.params());
+    return absl::OkStatus();
+  };
+  JobTypeOptions training;
+  training.lane = "training";
+  JobTypeOptions rank = training;
+  rank.claim_first = true;
+  ASSERT_TRUE((*queue)->RegisterType("train", training, record).ok());
+  ASSERT_TRUE((*queue)->RegisterType("rank", rank, record).ok());
+  std::vector<std::string> ids;
+  for (const auto& [type, params] : std::vector<std::pair<std::string, std::string>>{
+           {"train", "t1"}, {"train", "t2"}, {"rank", "r1"}}) {
+    auto job = (*queue)->Submit(type, "", params);
+    ASSERT_TRUE(job.ok()) << job.status();
+    ids.push_back(job->id);
+  }
+  ASSERT_TRUE((*queue)->Start().ok());
+  for (const std::string& id : ids) {
+    for (int i = 0; i < 500; ++i) {
+      auto job = (*queue)->Get(id);
+      if (job.ok() && IsTerminal(job->state)) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+  }
+  (*queue)->Shutdown();
+  std::lock_guard<std::mutex> lock(mutex);
+  EXPECT_EQ(order, (std::vector<std::string>{"r1", "t1", "t2"}));
 }
 
 // The queue with a job type whose handler counts steps until told to stop.
