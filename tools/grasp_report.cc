@@ -154,6 +154,18 @@ void PrintGraspTrial(int trial, const std::string& label, const grasp::GraspTria
       score.success ? (score.tight_success ? "SUCCESS (within 10 mm)" : "SUCCESS") : "failed",
       outcome.detail.empty() ? "" : (" (" + outcome.detail + ")").c_str());
   PrintAttempts(result);
+  if (!outcome.points_without_grasp.empty()) {
+    std::string line = absl::StrFormat("  points without a grasp before %s:",
+                                       outcome.result == grasp::GraspPointResult::kNoGrasp
+                                           ? "giving up"
+                                           : "the one planned");
+    for (const auto& point : outcome.points_without_grasp) {
+      absl::StrAppendFormat(&line, " %.1f mm from the target;",
+                            1e3 * (point.p_W - result.arrangement.truth.p_W_true).norm());
+    }
+    line.pop_back();
+    std::printf("%s\n", line.c_str());
+  }
   PrintViews(outcome);
   PrintCloserAndPlan(outcome, result.arrangement.truth.p_W_true);
   const grasp::GraspPointLatency& latency = outcome.latency;
@@ -207,6 +219,8 @@ void GraspTrialTotals::Add(const grasp::GraspTrialResult& result) {
     retried_trials_ += result.outcome.attempts.size() > 1;
     rescans_ += result.outcome.rescans;
   }
+  alternative_trials_ += !result.outcome.points_without_grasp.empty() &&
+                         result.outcome.result != grasp::GraspPointResult::kNoGrasp;
 }
 
 void GraspTrialTotals::PrintResult() const {
@@ -218,12 +232,14 @@ void GraspTrialTotals::PrintResult() const {
       "RESULT trials=%d successes=%d success_rate=%.3f successes_10mm=%d success_rate_10mm=%.3f "
       "first_attempt_successes=%d first_attempt_success_rate=%.3f executions=%d "
       "retried_trials=%d rescans=%d located=%d median_point_error_mm=%.1f "
-      "wrong_object_grasps=%d absent_trials=%d no_match_correct=%d no_match_rate=%.3f\n",
+      "wrong_object_grasps=%d absent_trials=%d no_match_correct=%d no_match_rate=%.3f "
+      "alternative_point_trials=%d\n",
       trials_, successes_, successes_ / trials, tight_successes_, tight_successes_ / trials,
       first_attempt_successes_, first_attempt_successes_ / trials, executions_, retried_trials_,
       rescans_, static_cast<int>(errors_mm.size()), median, wrong_object_, absent_trials_,
       no_match_correct_,
-      absent_trials_ > 0 ? static_cast<double>(no_match_correct_) / absent_trials_ : NAN);
+      absent_trials_ > 0 ? static_cast<double>(no_match_correct_) / absent_trials_ : NAN,
+      alternative_trials_);
 }
 
 }  // namespace don::tools

@@ -35,6 +35,7 @@ class GraspTrialTotals {
  private:
   int trials_ = 0, successes_ = 0, tight_successes_ = 0, first_attempt_successes_ = 0;
   int executions_ = 0, retried_trials_ = 0, rescans_ = 0, wrong_object_ = 0;
+  int alternative_trials_ = 0;  ///< located at an alternative point, and planned there
   int absent_trials_ = 0, no_match_correct_ = 0;
   std::vector<double> errors_mm_;
 };

@@ -204,6 +204,26 @@ void ReportNoMatch(const GraspPipelineOptions& o, GraspPointOutcome& outcome) {
                             best, searched, o.match_threshold);
 }
 
+// The views as VoteForPoint takes them: pose, depth, and the searched views' cost maps.
+std::vector<VoteView> VoteViewsOf(const std::vector<robot::RgbdFrame>& frames,
+                                  const std::vector<ViewMatch>& views) {
+  std::vector<VoteView> vote_views(frames.size());
+  for (size_t i = 0; i < frames.size(); ++i) {
+    vote_views[i].X_WC = frames[i].X_WC;
+    vote_views[i].depth_mm = frames[i].depth_mm;
+    if (views[i].search_pixels == 0) continue;
+    vote_views[i].cost_map = views[i].match.cost_map;
+    vote_views[i].cost_map_scale = views[i].match.cost_map_scale;
+    vote_views[i].best_uv = views[i].match.uv;
+  }
+  return vote_views;
+}
+
+int AgreeingViewsNeeded(const GraspPipelineOptions& o) {
+  return std::min<int>(std::max(1, o.min_agreeing_views),
+                       static_cast<int>(o.viewpoints_X_WC.size()));
+}
+
 // Step 2, the 3D point: the target counts as there when enough views agree on one point (see
 // below). True with outcome.point set; false with outcome.result saying why not.
 absl::StatusOr<bool> LocatePoint(const GraspPipelineOptions& o,
@@ -221,23 +241,14 @@ absl::StatusOr<bool> LocatePoint(const GraspPipelineOptions& o,
   if (!point.ok() && point.status().code() != absl::StatusCode::kFailedPrecondition) {
     return point.status();
   }
-  const int needed =
-      std::min<int>(std::max(1, o.min_agreeing_views), static_cast<int>(o.viewpoints_X_WC.size()));
+  const int needed = AgreeingViewsNeeded(o);
   const bool own_matches_agree =
       point.ok() && static_cast<int>(point->inlier_views.size()) >= needed;
   bool vote_supported = false;
   if (o.vote.enabled) {
     start = Clock::now();
-    std::vector<VoteView> vote_views(frames.size());
-    for (size_t i = 0; i < frames.size(); ++i) {
-      vote_views[i].X_WC = frames[i].X_WC;
-      vote_views[i].depth_mm = frames[i].depth_mm;
-      if (outcome.views[i].search_pixels == 0) continue;
-      vote_views[i].cost_map = outcome.views[i].match.cost_map;
-      vote_views[i].cost_map_scale = outcome.views[i].match.cost_map_scale;
-      vote_views[i].best_uv = outcome.views[i].match.uv;
-    }
-    auto vote = VoteForPoint(vote_views, camera, o.match_threshold, o.depth, o.vote);
+    auto vote = VoteForPoint(VoteViewsOf(frames, outcome.views), camera, o.match_threshold,
+                             o.depth, o.vote);
     outcome.latency.matching_s += SecondsSince(start);
     if (!vote.ok() && vote.status().code() != absl::StatusCode::kNotFound) return vote.status();
     if (vote.ok()) {
@@ -290,6 +301,51 @@ absl::StatusOr<bool> LocatePoint(const GraspPipelineOptions& o,
   }
   outcome.p_W = point->p_W;
   outcome.point = *std::move(point);
+  return true;
+}
+
+// GraspPipelineOptions::alternative_points: the vote's winner away from `excluded_W`, when
+// enough views support it and its pixels triangulate to one point; true with outcome's point,
+// views and vote replaced by it, false with outcome unchanged.
+absl::StatusOr<bool> LocateAlternative(const GraspPipelineOptions& o,
+                                       const geometry::PinholeCamera& camera,
+                                       const std::vector<robot::RgbdFrame>& frames,
+                                       const std::vector<Eigen::Vector3d>& excluded_W,
+                                       GraspPointOutcome& outcome) {
+  using Clock = std::chrono::steady_clock;
+  auto start = Clock::now();
+  auto vote = VoteForPoint(VoteViewsOf(frames, outcome.views), camera, o.match_threshold, o.depth,
+                           o.vote, excluded_W, o.alternative_exclusion_m);
+  outcome.latency.matching_s += SecondsSince(start);
+  if (!vote.ok()) {
+    if (vote.status().code() == absl::StatusCode::kNotFound) return false;
+    return vote.status();
+  }
+  const int needed = AgreeingViewsNeeded(o);
+  if (vote->best.supporting_views < needed) return false;
+  std::vector<ViewMatch> voted_views = outcome.views;
+  std::vector<TriangulationView> voted;
+  for (size_t i = 0; i < frames.size(); ++i) {
+    voted_views[i].observation = -1;
+    voted_views[i].voted_uv.reset();
+    if (!vote->uv[i]) continue;
+    voted_views[i].voted_uv = vote->uv[i];
+    DON_RETURN_IF_ERROR(
+        Observe(o, camera, frames[i], *vote->uv[i], vote->cost[i], voted_views[i], voted));
+  }
+  start = Clock::now();
+  auto point = Triangulate(voted, o.triangulation);
+  outcome.latency.triangulation_s += SecondsSince(start);
+  if (!point.ok()) {
+    if (point.status().code() == absl::StatusCode::kFailedPrecondition) return false;
+    return point.status();
+  }
+  if (static_cast<int>(point->inlier_views.size()) < needed) return false;
+  outcome.views = std::move(voted_views);
+  outcome.vote = *std::move(vote);
+  outcome.p_W = point->p_W;
+  outcome.point = *std::move(point);
+  outcome.detail.clear();  // the previous point's NO_GRASP reason: in points_without_grasp
   return true;
 }
 
@@ -444,7 +500,35 @@ absl::Status GraspPipeline::Locate(robot::Robot& robot, const Matcher& matcher,
     DON_RETURN_IF_ERROR(LookCloser(options_, robot, matcher, camera, outcome, frames));
   }
   // 3. The grasp.
-  return PlanOnFusedCloud(options_, camera, std::move(frames), outcome);
+  if (options_.alternative_points <= 0 || !options_.vote.enabled) {
+    return PlanOnFusedCloud(options_, camera, std::move(frames), outcome);
+  }
+  // 3b. Where no grasp fits, the next points the views agree on (alternative_points).
+  DON_RETURN_IF_ERROR(PlanOnFusedCloud(options_, camera, frames, outcome));
+  if (outcome.result != GraspPointResult::kNoGrasp) return absl::OkStatus();
+  const GraspPointOutcome first = outcome;
+  std::vector<Eigen::Vector3d> tried;
+  std::vector<GraspPointOutcome::PointWithoutGrasp> given_up;
+  for (int k = 0; k <= options_.alternative_points; ++k) {
+    given_up.push_back({outcome.p_W, outcome.detail});
+    tried.push_back(outcome.p_W);
+    if (k == options_.alternative_points) break;
+    DON_ASSIGN_OR_RETURN(const bool found,
+                         LocateAlternative(options_, camera, frames, tried, outcome));
+    if (!found) break;
+    const double planned_s = outcome.latency.planning_s;
+    DON_RETURN_IF_ERROR(PlanOnFusedCloud(options_, camera, frames, outcome));
+    outcome.latency.planning_s += planned_s;
+    if (outcome.result != GraspPointResult::kNoGrasp) break;
+  }
+  if (outcome.result == GraspPointResult::kNoGrasp) {
+    // Every point failed: report the best one, as without alternatives, with the others listed.
+    const GraspPointLatency latency = outcome.latency;
+    outcome = first;
+    outcome.latency = latency;
+  }
+  outcome.points_without_grasp = std::move(given_up);
+  return absl::OkStatus();
 }
 
 absl::StatusOr<GraspPointOutcome> GraspPipeline::Run(robot::Robot& robot,

@@ -115,6 +115,18 @@ struct GraspPipelineOptions {
   /// (VoteForPoint) instead of each view's own best match; needs the matcher's cost maps (a
   /// matcher without them gets each view's own best match).
   MultiViewVoteOptions vote;
+  /// With voting, when no grasp is feasible at the located point (NO_GRASP): vote again without
+  /// the candidates within alternative_exclusion_m of the points tried so far, and plan at the
+  /// new winner when at least min_agreeing_views views support it (their own best matches lie
+  /// near it, as VoteForPoint counts support) and its pixels triangulate; up to this many more
+  /// points. The next-best point the views agree on, tried only where the best one cannot be
+  /// grasped: on an unseen shoe a quarter of scenario ii's trials located the toe instead of
+  /// the heel collar, where no grasp fits. Measured over 300 trials each (docs/results.md,
+  /// "Scenarios ii and iii"): (ii) 165 -> 185 successes (86 -> 102 within 10 mm), (iii) 142 ->
+  /// 145, the same 2 grasps of another shoe; 3 points gave (ii) the same as 1.
+  /// GraspPointOutcome::points_without_grasp lists the points given up. 0: off. In [0, 8].
+  int alternative_points = 1;
+  double alternative_exclusion_m = 0.03;
   TriangulationOptions triangulation;
   LookCloserOptions look_closer;
   PointCloudOptions cloud;
@@ -216,6 +228,14 @@ struct GraspPointOutcome {
   std::optional<TriangulatedPoint> point;
   std::optional<MultiViewVote> vote;  ///< with voting, when any view had a candidate
   std::optional<LookCloserView> closer;  ///< with look_closer, once a point was located
+  /// GraspPipelineOptions::alternative_points: the located points where no grasp was feasible,
+  /// in order, each with the planner's reason; p_W is then the point planned last (or, when
+  /// every point failed, the first, and the result NO_GRASP with the first point's detail).
+  struct PointWithoutGrasp {
+    Eigen::Vector3d p_W = Eigen::Vector3d::Zero();
+    std::string detail;
+  };
+  std::vector<PointWithoutGrasp> points_without_grasp;
   Eigen::Vector3d p_W = Eigen::Vector3d::Zero();  ///< the located point (point->p_W)
   /// The fused cloud of all views (W, metres) the grasp was planned on (with
   /// crop_cloud_to_planner, only its part near the point); empty when no point was located.

@@ -139,7 +139,13 @@ absl::StatusOr<MultiViewVote> VoteForPoint(const std::vector<VoteView>& views,
                                            const geometry::PinholeCamera& camera,
                                            double threshold,
                                            const DepthAtMatchOptions& depth_options,
-                                           const MultiViewVoteOptions& options) {
+                                           const MultiViewVoteOptions& options,
+                                           const std::vector<Eigen::Vector3d>& excluded_W,
+                                           double exclusion_radius_m) {
+  if (!(exclusion_radius_m >= 0)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("vote exclusion radius %g must be >= 0", exclusion_radius_m));
+  }
   if (!(threshold > 0)) {
     return absl::InvalidArgumentError(absl::StrFormat("vote threshold %g must be > 0", threshold));
   }
@@ -178,6 +184,11 @@ absl::StatusOr<MultiViewVote> VoteForPoint(const std::vector<VoteView>& views,
       if (!camera.Contains(uv)) continue;
       auto point = DepthAtMatch(view.depth_mm, camera, view.X_WC, uv, depth_options);
       if (!point.ok()) continue;  // no depth there: the other views' candidates may cover it
+      if (std::any_of(excluded_W.begin(), excluded_W.end(), [&](const Eigen::Vector3d& p) {
+            return (p - point->p_W).norm() <= exclusion_radius_m;
+          })) {
+        continue;  // a point already tried
+      }
       VoteCandidate candidate;
       candidate.p_W = point->p_W;
       candidate.normal_W = SurfaceNormal(view, camera, depth_options, uv, options.normal_offset_px);
@@ -186,7 +197,11 @@ absl::StatusOr<MultiViewVote> VoteForPoint(const std::vector<VoteView>& views,
     }
   }
   if (candidates.empty()) {
-    return absl::NotFoundError("vote: no cost minimum under the threshold with valid depth");
+    return absl::NotFoundError(
+        excluded_W.empty()
+            ? "vote: no cost minimum under the threshold with valid depth"
+            : "vote: no cost minimum under the threshold with valid depth away from the points "
+              "already tried");
   }
 
   // Score every candidate by every view.

@@ -99,11 +99,15 @@ struct MultiViewVote {
 };
 
 /// INVALID_ARGUMENT: bad options, threshold <= 0, a cost map of the wrong type, a depth image of
-/// the wrong type or size. NOT_FOUND: no view has a cost minimum under the threshold with depth.
+/// the wrong type or size, exclusion_radius_m < 0. NOT_FOUND: no view has a cost minimum under
+/// the threshold with depth, or every such candidate lies within exclusion_radius_m of a point
+/// of `excluded_W` (points already tried: GraspPipelineOptions::alternative_points).
 absl::StatusOr<MultiViewVote> VoteForPoint(const std::vector<VoteView>& views,
                                            const geometry::PinholeCamera& camera,
                                            double threshold,
                                            const DepthAtMatchOptions& depth_options,
-                                           const MultiViewVoteOptions& options);
+                                           const MultiViewVoteOptions& options,
+                                           const std::vector<Eigen::Vector3d>& excluded_W = {},
+                                           double exclusion_radius_m = 0);
 
 }  // namespace don::grasp

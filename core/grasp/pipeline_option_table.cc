@@ -50,6 +50,11 @@ std::vector<PipelineOption> MakeTable() {
                  "views that see a candidate's back face do not vote"),
       DON_OPTION(vote.mean_score, "vote-mean-score", Kind::kBool, 1, 0, 1,
                  "score: votes over the views that see the candidate (0: the plain sum)"),
+      DON_OPTION(alternative_points, "alternative-points", Kind::kInteger, 1, 0, 8,
+                 "where no grasp fits the located point, plan at up to N next points the views "
+                 "agree on (0: off)"),
+      DON_OPTION(alternative_exclusion_m, "alternative-exclusion-mm", Kind::kNumber, kMm, 0.001,
+                 0.5, "an alternative point lies at least this far from the points tried"),
       // The closer look (step 2b).
       DON_OPTION(look_closer.enabled, "look-closer", Kind::kBool, 1, 0, 1,
                  "a second, closer view of the located point before planning"),

@@ -1,5 +1,6 @@
 #include "core/grasp/grasp_pipeline.h"
 
+#include <array>
 #include <cstdio>
 #include <limits>
 #include <string>
@@ -379,6 +380,116 @@ TEST_F(GraspPipelineTest, VotingFindsTheTargetThatTwoViewsMatchElsewhere) {
   EXPECT_GE(voted->point->inlier_views.size(), 3u);
   // From behind the target is hidden: that view does not vote.
   EXPECT_FALSE(voted->views[3].voted_uv.has_value());
+}
+
+// A box of size (x, y, z) standing on the table, its origin at the bottom face's centre.
+std::shared_ptr<sim::ObjectModel> MakeBox(const Eigen::Vector3f& size) {
+  auto model = std::make_shared<sim::ObjectModel>();
+  model->name = "test_box";
+  model->category = "other";
+  sim::TriangleMesh& mesh = model->mesh;
+  for (int i = 0; i < 8; ++i) {  // bit 0: x, bit 1: y, bit 2: z
+    mesh.vertices.emplace_back((i & 1 ? 0.5f : -0.5f) * size.x(), (i & 2 ? 0.5f : -0.5f) * size.y(),
+                               i & 4 ? size.z() : 0.f);
+  }
+  // Counter-clockwise seen from outside.
+  for (const auto& [a, b, c] : std::vector<std::array<int, 3>>{{0, 2, 3}, {0, 3, 1}, {4, 5, 7},
+                                                               {4, 7, 6}, {0, 4, 6}, {0, 6, 2},
+                                                               {1, 3, 7}, {1, 7, 5}, {0, 1, 5},
+                                                               {0, 5, 4}, {2, 6, 7}, {2, 7, 3}}) {
+    mesh.triangles.emplace_back(a, b, c);
+  }
+  mesh.triangle_materials.assign(mesh.triangles.size(), 0);
+  mesh.materials.push_back(sim::Material{});
+  return model;
+}
+
+TEST_F(GraspPipelineTest, AlternativePointsPlanAtTheNextPointWhereTheBestHasNoGrasp) {
+  // Beside the cylinder a slab 16 x 16 x 3 cm, whose top centre no grasp reaches (wider than the
+  // gripper opens, far from its edges). The matcher's cost is the ground-truth distance to the
+  // slab's top centre plus 1 mm on the slab, and the distance to the target on the cylinder,
+  // plus 6 mm in views 0 and 1: views 0 and 1 match the slab, views 2-4 the target, and the
+  // vote (the slab costs 1 mm in every view) elects the slab, which two views support. Without
+  // alternative points that is NO_GRASP; with one, the target (supported by three views) is
+  // planned, as when an unseen shoe's toe wins the vote over its heel collar.
+  auto world = sim::SimWorld::Create().value();
+  RigidTransform X_WO = RigidTransform::Identity(), X_WS = RigidTransform::Identity();
+  X_WO.translation() = world->workspace_centre_W();
+  X_WS.translation() = world->workspace_centre_W() + Eigen::Vector3d(0.03, 0.15, 0);
+  ASSERT_TRUE(world->AddObject(MakeCylinder(), X_WO).ok());
+  ASSERT_TRUE(world->AddObject(MakeBox(Eigen::Vector3f(0.16f, 0.16f, 0.03f)), X_WS).ok());
+  ASSERT_TRUE(world->Commit().ok());
+  robot::SimRobotOptions robot_options;
+  robot_options.camera = geometry::PinholeCamera::Carmine().Scaled(0.5);
+  auto robot = robot::SimRobot::Create(std::move(world), robot_options).value();
+  const Eigen::Vector3d target_O(-0.025, 0.0, 0.05), decoy_S(0, 0, 0.03);
+  const Eigen::Vector3d target_W = X_WO * target_O, decoy_W = X_WS * decoy_S;
+  GraspPipelineOptions options;
+  options.viewpoints_X_WC = Viewpoints({-50, -25, 0, 25, 50});
+  options.match_threshold = 0.02;
+  options.execute = false;
+  // The radii are for 640 x 480 images; these are 320 x 240.
+  options.vote.candidate_separation_px = 12;
+  options.vote.search_radius_px = 6;
+  options.vote.support_radius_px = 12;
+  options.alternative_points = 0;
+  int view = 0;
+  Matcher matcher = [&](const cv::Mat&, const cv::Mat&) -> absl::StatusOr<PixelMatch> {
+    const sim::RenderOutput& truth = robot->last_ground_truth();
+    PixelMatch best;
+    best.distance = std::numeric_limits<double>::infinity();
+    best.cost_map = cv::Mat(truth.instance.size(), CV_32FC1,
+                            cv::Scalar(std::numeric_limits<float>::infinity()));
+    for (int v = 0; v < truth.instance.rows; ++v) {
+      for (int u = 0; u < truth.instance.cols; ++u) {
+        const int instance = truth.instance.at<uint16_t>(v, u);
+        if (instance != 1 && instance != 2) continue;
+        const cv::Vec3f s = truth.surface_O.at<cv::Vec3f>(v, u);
+        const Eigen::Vector3d p(s[0], s[1], s[2]);
+        const double d = instance == 2 ? (p - decoy_S).norm() + 0.001
+                                       : (p - target_O).norm() + (view % 5 < 2 ? 0.006 : 0.0);
+        best.cost_map.at<float>(v, u) = static_cast<float>(d);
+        if (d < best.distance) {
+          best.distance = d;
+          best.uv = Eigen::Vector2d(u, v);
+        }
+      }
+    }
+    ++view;
+    return best;
+  };
+  robot->ReseedNoise(5);  // the same captures in every run
+  auto plain = GraspPipeline::Create(options)->Run(*robot, matcher);
+  ASSERT_TRUE(plain.ok()) << plain.status();
+  ASSERT_EQ(plain->result, GraspPointResult::kNoGrasp) << plain->detail;
+  EXPECT_LT((plain->p_W - decoy_W).norm(), 0.01) << plain->p_W.transpose();
+  EXPECT_TRUE(plain->points_without_grasp.empty());
+
+  options.alternative_points = 1;
+  view = 0;
+  robot->ReseedNoise(5);
+  auto alternative = GraspPipeline::Create(options)->Run(*robot, matcher);
+  ASSERT_TRUE(alternative.ok()) << alternative.status();
+  ASSERT_EQ(alternative->result, GraspPointResult::kMatchFound) << alternative->detail;
+  EXPECT_EQ(alternative->detail, "");
+  EXPECT_LT((alternative->p_W - target_W).norm(), 0.006) << alternative->p_W.transpose();
+  ASSERT_EQ(alternative->points_without_grasp.size(), 1u);
+  EXPECT_LT((alternative->points_without_grasp[0].p_W - decoy_W).norm(), 0.01);
+  EXPECT_EQ(alternative->points_without_grasp[0].detail, plain->detail);
+  ASSERT_TRUE(alternative->plan.has_value());
+  EXPECT_LT((alternative->plan->best.contact_a_W - target_W).norm(), 0.04);
+
+  // With an exclusion radius wider than the two points' distance no alternative is left: the
+  // slab's NO_GRASP, as without alternatives.
+  options.alternative_exclusion_m = 0.5;
+  view = 0;
+  robot->ReseedNoise(5);
+  auto none_left = GraspPipeline::Create(options)->Run(*robot, matcher);
+  ASSERT_TRUE(none_left.ok()) << none_left.status();
+  EXPECT_EQ(none_left->result, GraspPointResult::kNoGrasp);
+  EXPECT_LT((none_left->p_W - decoy_W).norm(), 0.01);
+  EXPECT_EQ(none_left->detail, plain->detail);
+  ASSERT_EQ(none_left->points_without_grasp.size(), 1u);
 }
 
 // The look-closer tests' matcher: in the call-th image, the pixel among the search mask's whose

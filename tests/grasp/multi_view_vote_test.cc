@@ -92,6 +92,26 @@ TEST_F(MultiViewVoteTest, PicksThePointEveryViewFindsGoodOverOneTwoViewsFindBest
   }
 }
 
+TEST_F(MultiViewVoteTest, ExcludedPointsAreNotCandidates) {
+  const std::vector<VoteView> views = DecoyedViews();
+  // The target excluded: the decoy wins, supported by views 0 and 1 (their own best).
+  auto vote = VoteForPoint(views, camera_, kThreshold, {}, {}, {target_W_}, 0.03);
+  ASSERT_TRUE(vote.ok()) << vote.status();
+  EXPECT_LT((vote->best.p_W - decoy_W_).norm(), 0.01) << vote->best.p_W.transpose();
+  EXPECT_EQ(vote->best.supporting_views, 2);
+  EXPECT_EQ(vote->candidates, 2);  // views 0 and 1's decoy minima
+  // Both excluded: nothing is left.
+  vote = VoteForPoint(views, camera_, kThreshold, {}, {}, {target_W_, decoy_W_}, 0.03);
+  EXPECT_EQ(vote.status().code(), absl::StatusCode::kNotFound);
+  EXPECT_NE(vote.status().message().find("already tried"), std::string::npos) << vote.status();
+  // A radius smaller than the candidates' offset from the point excludes nothing.
+  vote = VoteForPoint(views, camera_, kThreshold, {}, {}, {target_W_}, 0.0);
+  ASSERT_TRUE(vote.ok()) << vote.status();
+  EXPECT_LT((vote->best.p_W - target_W_).norm(), 0.01);
+  EXPECT_EQ(VoteForPoint(views, camera_, kThreshold, {}, {}, {target_W_}, -0.01).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 TEST_F(MultiViewVoteTest, TheSumOfVotesPicksTheSamePoint) {
   const std::vector<VoteView> views = DecoyedViews();
   MultiViewVoteOptions options;
