@@ -257,13 +257,16 @@ std::vector<int32_t> SampleOnMask(const cv::Mat& mask, int count, std::mt19937* 
 
 // Crops A and B to o.crop_width x o.crop_height windows over their masks (TrainerOptions) and
 // keeps the supervision inside both: matches whose two pixels stay in, non-match pools and
-// object pixels drawn again inside the window. The masks are cropped alike.
+// object pixels drawn again inside the window. The masks are cropped alike. place_a / place_b,
+// when given, are the masks the windows are placed over instead (synthetic multi-object pairs:
+// the object's own mask, not its union with the pasted one, whose box outgrows the window).
 void CropPair(const TrainerOptions& o, std::mt19937* rng, cv::Mat* mask_a, cv::Mat* mask_b,
-              PreparedPair* pair) {
+              PreparedPair* pair, const cv::Mat* place_a = nullptr,
+              const cv::Mat* place_b = nullptr) {
   const int width = pair->rgb_a.cols;
   const cv::Size size(o.crop_width, o.crop_height);
-  const cv::Rect ra = RandomWindowOverMask(*mask_a, size, rng);
-  const cv::Rect rb = RandomWindowOverMask(*mask_b, size, rng);
+  const cv::Rect ra = RandomWindowOverMask(place_a ? *place_a : *mask_a, size, rng);
+  const cv::Rect rb = RandomWindowOverMask(place_b ? *place_b : *mask_b, size, rng);
   std::vector<int32_t> kept_a, kept_b;
   for (size_t k = 0; k < pair->matches_a.size(); ++k) {
     const int32_t a = ToWindowIndex(pair->matches_a[k], width, ra);
@@ -292,8 +295,9 @@ void CropPair(const TrainerOptions& o, std::mt19937* rng, cv::Mat* mask_a, cv::M
 // randomisation outside each image's mask, colour jitter, and 180-degree rotations (the pixel
 // indices follow).
 void Augment(cv::Mat mask_a, cv::Mat mask_b, const TrainerOptions& o, std::mt19937* rng,
-             PreparedPair* pair) {
-  if (o.crop_width > 0) CropPair(o, rng, &mask_a, &mask_b, pair);
+             PreparedPair* pair, const cv::Mat* place_a = nullptr,
+             const cv::Mat* place_b = nullptr) {
+  if (o.crop_width > 0) CropPair(o, rng, &mask_a, &mask_b, pair, place_a, place_b);
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   if (unit(*rng) < o.background_randomization_probability)
     RandomizeBackground(&pair->rgb_a, mask_a, rng);
@@ -459,6 +463,7 @@ absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const T
     prepared.rgb_a = a->rgb.clone();
     prepared.rgb_b = b->rgb.clone();
     cv::Mat mask_a = a->geometry.mask, mask_b = b->geometry.mask;
+    const cv::Mat object_a = mask_a, object_b = mask_b;  // (before a pasted object joins them)
     if (synthetic_multi) {
       // Paste another object (two frames of one scene with other objects) into A and B, and
       // drop the matches it hides in either image.
@@ -482,7 +487,7 @@ absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const T
     prepared.matches_b = std::move(matches.flat_b);
     SamplePools(mask_b, o.masked_nonmatches, o.background_nonmatches, rng,
                 &prepared.masked_pool, &prepared.background_pool);
-    Augment(mask_a, mask_b, o, rng, &prepared);
+    Augment(mask_a, mask_b, o, rng, &prepared, &object_a, &object_b);
     if (prepared.matches_a.size() < 50) continue;  // the crop left too few
     return prepared;
   }

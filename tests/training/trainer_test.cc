@@ -363,6 +363,28 @@ TEST_F(TrainerTest, CrossObjectAndSyntheticMultiObjectPairsTrainWithSceneLabels)
   EXPECT_NE(text.find("cross_object_probability: 0.4"), std::string::npos) << text;
 }
 
+TEST_F(TrainerTest, SyntheticMultiObjectPairsTrainOnCrops) {
+  // Every pair synthetic, on crops: the windows are placed over each image's own object, not
+  // over its union with the pasted one (whose box can outgrow the window and leave too few
+  // matches inside it, pair after pair).
+  TrainerOptions o = TinyOptions("multi_crop");
+  o.steps = 6;
+  o.pairs_per_step = 3;
+  o.synthetic_multi_object_probability = 1.0;
+  o.crop_width = 32;
+  o.crop_height = 24;
+  o.dataset.scene_labels = {"red_box", "blue_box"};
+  int synthetic = 0;
+  auto result = Train(o, [&](const TrainingProgress& p) {
+    synthetic += p.synthetic_multi_object_pairs;
+    EXPECT_TRUE(std::isfinite(p.loss)) << p.step;
+    EXPECT_GE(p.matches_per_pair, 50) << p.step;
+    return true;
+  });
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_GT(synthetic, 0);
+}
+
 TEST_F(TrainerTest, CrossInstancePairsTrainAndWriteCanonicalFrames) {
   TrainerOptions o = TinyOptions("cross_instance");
   o.steps = 4;
