@@ -255,6 +255,9 @@ std::vector<int32_t> SampleOnMask(const cv::Mat& mask, int count, std::mt19937* 
   return picked;
 }
 
+// Fewer matches than this left in a pair's crops: the pair is drawn again.
+constexpr size_t kMinCropMatches = 50;
+
 // Crops A and B to o.crop_width x o.crop_height windows over their masks (TrainerOptions) and
 // keeps the supervision inside both: matches whose two pixels stay in, non-match pools and
 // object pixels drawn again inside the window. The masks are cropped alike. place_a / place_b,
@@ -266,14 +269,46 @@ void CropPair(const TrainerOptions& o, std::mt19937* rng, cv::Mat* mask_a, cv::M
   const int width = pair->rgb_a.cols;
   const cv::Size size(o.crop_width, o.crop_height);
   const cv::Rect ra = RandomWindowOverMask(place_a ? *place_a : *mask_a, size, rng);
-  const cv::Rect rb = RandomWindowOverMask(place_b ? *place_b : *mask_b, size, rng);
+  cv::Rect rb = RandomWindowOverMask(place_b ? *place_b : *mask_b, size, rng);
   std::vector<int32_t> kept_a, kept_b;
-  for (size_t k = 0; k < pair->matches_a.size(); ++k) {
-    const int32_t a = ToWindowIndex(pair->matches_a[k], width, ra);
-    const int32_t b = ToWindowIndex(pair->matches_b[k], width, rb);
-    if (a < 0 || b < 0) continue;
-    kept_a.push_back(a);
-    kept_b.push_back(b);
+  const auto keep = [&](const cv::Rect& window_b) {
+    kept_a.clear();
+    kept_b.clear();
+    for (size_t k = 0; k < pair->matches_a.size(); ++k) {
+      const int32_t a = ToWindowIndex(pair->matches_a[k], width, ra);
+      const int32_t b = ToWindowIndex(pair->matches_b[k], width, window_b);
+      if (a < 0 || b < 0) continue;
+      kept_a.push_back(a);
+      kept_b.push_back(b);
+    }
+  };
+  keep(rb);
+  if (kept_a.size() < kMinCropMatches && !pair->matches_a.empty()) {
+    // An object larger than the window: B's window, drawn on its own, shows another part of it
+    // than A's. Centre it on the median of the matches of A's window instead, so that the pair
+    // is not drawn again (pair after pair of a large object: the run failed after 20).
+    std::vector<int> us, vs;
+    for (size_t k = 0; k < pair->matches_a.size(); ++k) {
+      if (ToWindowIndex(pair->matches_a[k], width, ra) < 0) continue;
+      us.push_back(pair->matches_b[k] % width);
+      vs.push_back(pair->matches_b[k] / width);
+    }
+    if (us.size() >= kMinCropMatches) {
+      std::nth_element(us.begin(), us.begin() + us.size() / 2, us.end());
+      std::nth_element(vs.begin(), vs.begin() + vs.size() / 2, vs.end());
+      const cv::Rect centred(
+          std::clamp(us[us.size() / 2] - size.width / 2, 0, pair->rgb_b.cols - size.width),
+          std::clamp(vs[vs.size() / 2] - size.height / 2, 0, pair->rgb_b.rows - size.height),
+          size.width, size.height);
+      std::vector<int32_t> random_a = kept_a, random_b = kept_b;
+      keep(centred);
+      if (kept_a.size() > random_a.size()) {
+        rb = centred;
+      } else {
+        kept_a = std::move(random_a);
+        kept_b = std::move(random_b);
+      }
+    }
   }
   pair->matches_a = std::move(kept_a);
   pair->matches_b = std::move(kept_b);

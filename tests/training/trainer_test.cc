@@ -385,6 +385,23 @@ TEST_F(TrainerTest, SyntheticMultiObjectPairsTrainOnCrops) {
   EXPECT_GT(synthetic, 0);
 }
 
+TEST_F(TrainerTest, CropsSmallerThanTheObjectKeepEnoughMatches) {
+  // 20x16 windows of 64x48 images: the box is larger than the window, so windows drawn on
+  // their own would often show different parts of it in A and B; B's window then follows A's
+  // matches, and every pair keeps at least 50 matches without being drawn again 20 times.
+  TrainerOptions o = TinyOptions("small_crop");
+  o.steps = 8;
+  o.pairs_per_step = 3;
+  o.crop_width = 20;
+  o.crop_height = 16;
+  auto result = Train(o, [&](const TrainingProgress& p) {
+    EXPECT_TRUE(std::isfinite(p.loss)) << p.step;
+    EXPECT_GE(p.matches_per_pair, 50) << p.step;
+    return true;
+  });
+  ASSERT_TRUE(result.ok()) << result.status();
+}
+
 TEST_F(TrainerTest, CrossInstancePairsTrainAndWriteCanonicalFrames) {
   TrainerOptions o = TinyOptions("cross_instance");
   o.steps = 4;
