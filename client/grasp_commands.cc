@@ -474,6 +474,9 @@ absl::StatusOr<v1::GraspPointRequest> GraspPointRequestFromArgs(const ParsedArgs
       std::clamp<int64_t>(args.Int("max-attempts", 0), std::numeric_limits<int32_t>::min(),
                           std::numeric_limits<int32_t>::max())));
   request.set_retry_rescan(args.Bool("retry-rescan"));
+  request.set_alternative_points(static_cast<int>(
+      std::clamp<int64_t>(args.Int("alternative-points", 0), std::numeric_limits<int32_t>::min(),
+                          std::numeric_limits<int32_t>::max())));
   request.set_return_images(args.Has("images") || args.Has("save-dir"));
   if (args.Bool("sim-trial") || args.Has("sim-seed") || args.Has("sim-deformation") ||
       args.Has("sim-keypoint") || args.Has("sim-trial-object") || args.Has("sim-distractors")) {
@@ -562,6 +565,9 @@ void PrintGraspPoint(std::ostream& o, const v1::GraspPointResponse& response,
                         : "missed")
       << (e.object_name().empty() ? "" : " " + e.object_name())
       << (e.detail().empty() ? "" : " (" + e.detail() + ")") << "\n";
+  }
+  for (const v1::PointWithoutGrasp& p : response.points_without_grasp()) {
+    o << "  no grasp at " << FormatPoint(p.p_w()) << ": " << p.detail() << "\n";
   }
   if (response.attempts_size() > 1 || !response.retry_detail().empty()) {
     o << "  attempts: " << response.attempts_size();
@@ -753,9 +759,13 @@ std::vector<Command> GraspCommands() {
       {"retry-rescan", Kind::kBool, "", "",
        "with --max-attempts: search and plan again before each retry, so a retry follows an object "
        "the failed grasp pushed (use it on a real robot)"},
+      {"alternative-points", Kind::kInt, "N", "1",
+       "where no grasp fits the located point, plan at up to N next points the views agree on "
+       "(-1: none; 1..8)"},
       {"request-id", Kind::kString, "ID", "random", "idempotency key"},
   };
   point.field_flags = {{"viewpoint_count", "--views"},
+                       {"alternative_points", "--alternative-points"},
                        {"match_threshold", "--threshold"},
                        {"max_attempts", "--max-attempts"},
                        {"retry_rescan", "--retry-rescan"},

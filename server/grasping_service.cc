@@ -173,6 +173,11 @@ void OutcomeToProto(const grasp::GraspPointOutcome& outcome, v1::GraspPointRespo
   }
   response->set_rescans(outcome.rescans);
   response->set_retry_detail(outcome.retry_detail);
+  for (const auto& point : outcome.points_without_grasp) {
+    v1::PointWithoutGrasp* proto = response->add_points_without_grasp();
+    VectorToProto(point.p_W, proto->mutable_p_w());
+    proto->set_detail(point.detail);
+  }
   if (outcome.closer) {
     v1::CloserView* closer = response->mutable_closer();
     PoseToProto(outcome.closer->X_WC, closer->mutable_x_wc());
@@ -457,6 +462,14 @@ absl::StatusOr<grasp::GraspPipelineOptions> GraspingServiceImpl::PipelineOptions
   if (request.max_attempts() != 0) options.max_attempts = request.max_attempts();
   options.retry_rescan = request.retry_rescan();
   options.search_min_height_m = request.search_min_height_m();  // 0: off, as core's default
+  if (request.alternative_points() != 0) {
+    if (request.alternative_points() < -1 || request.alternative_points() > 8) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "alternative_points is ", request.alternative_points(),
+          "; it must be -1 (none), 0 (the default, 1) or 1..8"));
+    }
+    options.alternative_points = std::max(0, request.alternative_points());
+  }
   DON_ASSIGN_OR_RETURN(options.look_closer, LookCloserFromProto(request.look_closer()));
   DON_RETURN_IF_ERROR(grasp::ValidateGraspPipelineOptions(options));
   return options;

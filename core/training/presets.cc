@@ -33,20 +33,20 @@ const std::vector<TrainingPresetInfo>& TrainingPresets() {
        "no background randomisation",
        false},
       {"consistent",
-       "class-general mode: the 160x120 network of cpu-default before crops, on single-object "
-       "within-scene pairs; train on scenes of several instances of a class",
+       "class-general mode: the 160x120 network of cpu-default before crops (cpu-160x120), on "
+       "single-object within-scene pairs; train on scenes of several instances of a class",
        false},
       {"consistent-aligned",
        "consistent with half the pairs across instances, matched through each scene's "
        "canonical object frame",
        true},
       {"specific",
-       "instance-specific mode: the 160x120 network with half the pairs cross-object (other "
-       "objects' pixels are non-matches)",
+       "instance-specific mode: cpu-default (crops, 9000 steps) with half the pairs cross-object "
+       "(other objects' pixels are non-matches)",
        true},
       {"specific-clutter",
-       "a third within-scene, a third cross-object and a third synthetic multi-object pairs "
-       "(masked objects pasted in)",
+       "cpu-default (crops, 9000 steps) with a third within-scene, a third cross-object and a "
+       "third synthetic multi-object pairs (masked objects pasted in)",
        true},
   };
   return *presets;
@@ -138,12 +138,17 @@ absl::Status ApplyTrainingPreset(const std::string& name, TrainerOptions* o) {
   } else if (name == "consistent" || name == "specific" || name == "specific-clutter") {
     // The paper's multi-object modes (§4.1, §5.3), on the CPU default's network and loss.
     // consistent: single-object within-scene pairs only; trained on scenes of several instances
-    //   of a class, the descriptors become consistent across the class.
+    //   of a class, the descriptors become consistent across the class. On whole 160x120
+    //   images (cpu-160x120): on cpu-default's crops, scenario ii (an unseen shoe) fell from
+    //   165 to 22 of 300 trials (docs/results.md, "Scenarios ii and iii").
     // specific: half the pairs cross-object (every pixel of one object is a non-match of every
     //   pixel of another), so objects, even of one class, occupy distinct descriptor regions.
     // specific-clutter: a third within-scene, a third cross-object and a third synthetic
     //   multi-object pairs (the paper's shoe-in-clutter network, appendix).
-    DON_RETURN_IF_ERROR(ApplyTrainingPreset("cpu-160x120", o));
+    // The specific modes train on cpu-default's crops: scenario iii (one sneaker among two other
+    //   shoes) 145 -> 196 of 300 trials against 4,000 steps at 160x120.
+    DON_RETURN_IF_ERROR(
+        ApplyTrainingPreset(name == "consistent" ? "cpu-160x120" : "cpu-default", o));
     if (name == "specific") {
       o->cross_object_probability = 0.5;
     } else if (name == "specific-clutter") {

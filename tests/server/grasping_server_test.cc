@@ -715,6 +715,12 @@ TEST_F(GraspingServerTest, GraspPointErrors) {
                 "max_attempts is " + std::to_string(max_attempts));
   }
   request.set_max_attempts(0);
+  for (int alternative_points : {-2, 9}) {
+    request.set_alternative_points(alternative_points);
+    ExpectError(GraspPoint(request, &response), grpc::StatusCode::INVALID_ARGUMENT,
+                "alternative_points is " + std::to_string(alternative_points));
+  }
+  request.set_alternative_points(0);
   // look_closer: each field is range-checked, and the message names it.
   v1::LookCloser* closer = request.mutable_look_closer();
   closer->set_enabled(true);

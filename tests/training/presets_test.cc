@@ -93,9 +93,14 @@ TEST(TrainingPresetsTest, MultiObjectModesSetTheirPairMixes) {
   EXPECT_EQ(consistent.cross_object_probability, 0);
   EXPECT_EQ(consistent.synthetic_multi_object_probability, 0);
   EXPECT_EQ(consistent.model.descriptor_dim, cpu.model.descriptor_dim);
-  // The multi-object modes keep the 160x120 recipe their figures were measured with.
-  EXPECT_EQ(specific.dataset.image_width, 160);
-  EXPECT_EQ(specific.crop_width, 0);
+  // consistent keeps the whole 160x120 images; the specific modes train on cpu-default's crops.
+  EXPECT_EQ(consistent.dataset.image_width, 160);
+  EXPECT_EQ(consistent.crop_width, 0);
+  for (const TrainerOptions* o : {&specific, &clutter}) {
+    EXPECT_EQ(o->dataset.image_width, cpu.dataset.image_width);
+    EXPECT_EQ(o->crop_width, cpu.crop_width);
+    EXPECT_EQ(o->steps, cpu.steps);
+  }
   EXPECT_EQ(specific.cross_object_probability, 0.5);
   EXPECT_EQ(specific.synthetic_multi_object_probability, 0);
   EXPECT_NEAR(clutter.cross_object_probability, 1.0 / 3.0, 1e-12);
