@@ -498,7 +498,6 @@ absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const T
     prepared.rgb_a = a->rgb.clone();
     prepared.rgb_b = b->rgb.clone();
     cv::Mat mask_a = a->geometry.mask, mask_b = b->geometry.mask;
-    const cv::Mat object_a = mask_a, object_b = mask_b;  // (before a pasted object joins them)
     if (synthetic_multi) {
       // Paste another object (two frames of one scene with other objects) into A and B, and
       // drop the matches it hides in either image.
@@ -522,7 +521,8 @@ absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const T
     prepared.matches_b = std::move(matches.flat_b);
     SamplePools(mask_b, o.masked_nonmatches, o.background_nonmatches, rng,
                 &prepared.masked_pool, &prepared.background_pool);
-    Augment(mask_a, mask_b, o, rng, &prepared, &object_a, &object_b);
+    // The windows go over the frames' own objects (a pasted object may have joined the masks).
+    Augment(mask_a, mask_b, o, rng, &prepared, &a->geometry.mask, &b->geometry.mask);
     if (prepared.matches_a.size() < 50) continue;  // the crop left too few
     return prepared;
   }
