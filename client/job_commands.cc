@@ -182,6 +182,7 @@ int ListPresets(Context& context, const ParsedArgs&) {
     f["needs_scene_labels"] = BoolValue(p.needs_scene_labels());
     f["crop_width"] = NumberValue(p.crop_width());
     f["crop_height"] = NumberValue(p.crop_height());
+    f["upsampling"] = StringValue(p.upsampling());
     *presets->add_values() = preset;
   }
   context.Emit(out, [&] {

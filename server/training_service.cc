@@ -34,6 +34,7 @@ absl::StatusOr<v1::TrainingPreset> TrainingPresetToProto(
   preset.set_needs_scene_labels(info.needs_scene_labels);
   preset.set_crop_width(o.crop_width);
   preset.set_crop_height(o.crop_height);
+  preset.set_upsampling(model::UpsamplingName(o.model.upsampling));
   return preset;
 }
 

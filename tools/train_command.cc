@@ -55,6 +55,9 @@ absl::Status TrainFromFlags(const Flags& flags) {
   if (flags.Has("decoder")) {
     DON_ASSIGN_OR_RETURN(o.model.decoder, model::ParseDecoder(flags.String("decoder")));
   }
+  if (flags.Has("upsampling")) {
+    DON_ASSIGN_OR_RETURN(o.model.upsampling, model::ParseUpsampling(flags.String("upsampling")));
+  }
   if (flags.Has("loss")) o.loss.type = flags.String("loss");
   DON_ASSIGN_OR_RETURN(o.matches_per_pair, flags.Int("matches", o.matches_per_pair, 1, 1000000));
   DON_ASSIGN_OR_RETURN(o.background_randomization_probability,
@@ -175,6 +178,8 @@ Command TrainCommand() {
            {"checkpoint-every", "N", absl::StrCat(d.checkpoint_every), "steps between checkpoints"},
            {"backbone", "B", model::BackboneName(d.model.backbone), "resnet18 or resnet34"},
            {"decoder", "D", model::DecoderName(d.model.decoder), "dilated8 (the paper's) or fpn"},
+           {"upsampling", "U", model::UpsamplingName(d.model.upsampling),
+            "corners (align_corners, the paper's) or aligned (the same offset at every pixel)"},
            {"loss", "L", d.loss.type, "contrastive (the paper's) or ntxent"},
            {"matches", "N", absl::StrCat(d.matches_per_pair), "sampled matches per image pair"},
            {"masked-nonmatches", "N", absl::StrCat(d.masked_nonmatches),

@@ -139,6 +139,16 @@ absl::StatusOr<ModelConfig> ConfigFromDict(const c10::impl::GenericDict& dict,
     if (!channels->isInt()) return absl::InvalidArgumentError("\"fpn_channels\" is not an int");
     config.fpn_channels = static_cast<int>(channels->toInt());
   }
+  // Files written before the upsampling option existed use align_corners (kCorners).
+  if (dict.contains(torch::IValue(std::string("upsampling")))) {
+    const torch::IValue upsampling = dict.at(torch::IValue(std::string("upsampling")));
+    if (!upsampling.isString()) {
+      return absl::InvalidArgumentError("\"upsampling\" is not a string");
+    }
+    auto parsed_upsampling = ParseUpsampling(upsampling.toStringRef());
+    if (!parsed_upsampling.ok()) return parsed_upsampling.status();
+    config.upsampling = *parsed_upsampling;
+  }
   auto dim = Field(dict, "descriptor_dim", path);
   if (!dim.ok()) return dim.status();
   if (!dim->isInt()) return absl::InvalidArgumentError("\"descriptor_dim\" is not an int");
@@ -287,7 +297,9 @@ torch::Tensor DescriptorNetImpl::ForwardCoarse(torch::Tensor images) {
     const torch::Tensor c2 = layer2_->forward(c1);
     const torch::Tensor c3 = layer3_->forward(c2);
     const torch::Tensor c4 = layer4_->forward(c3);
-    auto up_add = [](const torch::Tensor& coarse, const torch::Tensor& fine) {
+    const bool aligned = config_.upsampling == Upsampling::kAligned;
+    auto up_add = [aligned](const torch::Tensor& coarse, const torch::Tensor& fine) {
+      if (aligned) return fine + UpsampleAligned(coarse, 2, fine.size(2), fine.size(3));
       return fine + F::interpolate(coarse, F::InterpolateFuncOptions()
                                                .size(std::vector<int64_t>{fine.size(2), fine.size(3)})
                                                .mode(torch::kBilinear)
@@ -318,15 +330,33 @@ torch::Tensor DescriptorNetImpl::forward(torch::Tensor images) {
   } else {
     coarse = ForwardCoarse(input);
   }
-  torch::Tensor descriptors =
-      F::interpolate(coarse.to(torch::kFloat), F::InterpolateFuncOptions()
-                                                .size(std::vector<int64_t>{height, width})
-                                                .mode(torch::kBilinear)
-                                                .align_corners(true));
+  torch::Tensor descriptors;
+  if (config_.upsampling == Upsampling::kAligned) {
+    const int64_t stride = config_.decoder == Decoder::kFpn ? 4 : 8;
+    descriptors = UpsampleAligned(coarse.to(torch::kFloat), stride, height, width);
+  } else {
+    descriptors =
+        F::interpolate(coarse.to(torch::kFloat), F::InterpolateFuncOptions()
+                                                     .size(std::vector<int64_t>{height, width})
+                                                     .mode(torch::kBilinear)
+                                                     .align_corners(true));
+  }
   if (config_.normalize_descriptors) {
     descriptors = F::normalize(descriptors, F::NormalizeFuncOptions().p(2).dim(1));
   }
   return descriptors;
+}
+
+torch::Tensor UpsampleAligned(const torch::Tensor& coarse, int64_t factor, int64_t height,
+                              int64_t width) {
+  const double f = static_cast<double>(factor);
+  return F::interpolate(coarse, F::InterpolateFuncOptions()
+                                    .scale_factor(std::vector<double>{f, f})
+                                    .mode(torch::kBilinear)
+                                    .align_corners(false)
+                                    .recompute_scale_factor(false))
+      .narrow(2, 0, height)
+      .narrow(3, 0, width);
 }
 
 torch::Tensor DescriptorNetImpl::NormalizeImages(const torch::Tensor& rgb) const {
@@ -373,6 +403,7 @@ absl::Status SaveDescriptorNet(DescriptorNet& net, const std::string& path) {
     dict.insert(std::string("dilation"), DilationSchemeName(config.dilation));
     dict.insert(std::string("decoder"), DecoderName(config.decoder));
     dict.insert(std::string("fpn_channels"), static_cast<int64_t>(config.fpn_channels));
+    dict.insert(std::string("upsampling"), UpsamplingName(config.upsampling));
     dict.insert(std::string("descriptor_dim"), static_cast<int64_t>(config.descriptor_dim));
     dict.insert(std::string("normalize_descriptors"), config.normalize_descriptors);
     dict.insert(

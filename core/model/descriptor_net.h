@@ -14,7 +14,8 @@
 // Weight file ("don.descriptor_net" format, version 1): a zip-format pickle of a dict, as written
 // by Python's torch.save and by torch::pickle_save, read by torch::pickle_load and torch.load:
 //   {"format": "don.descriptor_net", "version": 1, "backbone": "resnet18"|"resnet34",
-//    "dilation": "every_block"|"torchvision", "descriptor_dim": int,
+//    "dilation": "every_block"|"torchvision", "decoder": "dilated8"|"fpn", "fpn_channels": int,
+//    "upsampling": "corners"|"aligned" (absent: corners), "descriptor_dim": int,
 //    "normalize_descriptors": bool, "image_mean": [3 floats], "image_std": [3 floats],
 //    "state_dict": {name: tensor}}   (every parameter and buffer above, float32 / int64)
 // scripts/import_weights.py writes it from torchvision or original-implementation checkpoints.
@@ -93,6 +94,14 @@ class DescriptorNetImpl : public torch::nn::Module {
   torch::Tensor mean_, std_;  // 1 x 3 x 1 x 1, not registered (not part of the state dict)
 };
 TORCH_MODULE(DescriptorNet);
+
+/// Upsampling::kAligned's resampling: `coarse` (N x C x h x w, cell k centred on fine pixel
+/// factor * k) to N x C x height x width, bilinear at exactly `factor` with half-pixel centres
+/// (fine pixel x reads coarse position (x + 0.5) / factor - 0.5, the same offset everywhere),
+/// then cut to height x width. Needs factor * h >= height and factor * w >= width, as every
+/// stride-`factor` map of a height x width input has.
+torch::Tensor UpsampleAligned(const torch::Tensor& coarse, int64_t factor, int64_t height,
+                              int64_t width);
 
 /// The Torch device for a ModelConfig::device name. INVALID_ARGUMENT for a malformed name;
 /// FAILED_PRECONDITION naming the device when this LibTorch has no CUDA support, no GPU is

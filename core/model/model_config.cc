@@ -40,6 +40,17 @@ absl::StatusOr<Decoder> ParseDecoder(const std::string& name) {
       absl::StrCat("unknown decoder \"", name, "\" (expected dilated8 or fpn)"));
 }
 
+std::string UpsamplingName(Upsampling upsampling) {
+  return upsampling == Upsampling::kAligned ? "aligned" : "corners";
+}
+
+absl::StatusOr<Upsampling> ParseUpsampling(const std::string& name) {
+  if (name == "corners") return Upsampling::kCorners;
+  if (name == "aligned") return Upsampling::kAligned;
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown upsampling \"", name, "\" (expected corners or aligned)"));
+}
+
 std::string DilationSchemeName(DilationScheme scheme) {
   switch (scheme) {
     case DilationScheme::kEveryBlock:

@@ -45,6 +45,20 @@ enum class Decoder { kDilated8, kFpn };
 std::string DecoderName(Decoder decoder);
 absl::StatusOr<Decoder> ParseDecoder(const std::string& name);
 
+/// How the decoder's coarse maps are resampled to finer ones and, at the end, to the input's
+/// pixels. Cell k of a stride-s map is centred on input pixel s * k.
+/// - kCorners (the paper's network; every model file without the field): bilinear with
+///   align_corners, to the finer map's size. The last map's corner cells land on the image's
+///   corner pixels, so pixel x reads the cell of input pixel x * s (w - 1) / (W - 1): up to s - 1
+///   pixels from x across the image, by an amount that depends on the image size. A crop at a
+///   random place, or a whole image of another size, sees its features shifted differently.
+/// - kAligned: bilinear at exactly the stride's factor (half-pixel centres, then cut to the
+///   finer size): every pixel reads its features at the same offset from itself, at every place
+///   and image size, so a match's two pixels are compared at the same place on the object.
+enum class Upsampling { kCorners, kAligned };
+std::string UpsamplingName(Upsampling upsampling);  ///< "corners" / "aligned"
+absl::StatusOr<Upsampling> ParseUpsampling(const std::string& name);
+
 /// Arithmetic of the network's convolutions and matrix products (a runtime choice, like the
 /// device; weight files always hold float32).
 /// - kFp32: float32 everywhere.
@@ -76,6 +90,7 @@ struct ModelConfig {
   /// Descriptor dimension D, 1..512 (the paper's default is 3).
   Decoder decoder = Decoder::kDilated8;
   int fpn_channels = 96;  ///< decoder width for kFpn
+  Upsampling upsampling = Upsampling::kCorners;
   int descriptor_dim = 3;
   /// Scale every descriptor to unit length (off in the paper).
   bool normalize_descriptors = false;

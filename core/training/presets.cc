@@ -10,8 +10,8 @@ const std::vector<TrainingPresetInfo>& TrainingPresets() {
   static const auto* presets = new std::vector<TrainingPresetInfo>{
       {"cpu-default",
        "for 2 CPU cores (~17 min): ResNet-18 + FPN decoder, D=16 unit descriptors, pixelwise "
-       "NT-Xent; trains on 160x120 crops of 320x240 images and describes whole 320x240 images; "
-       "2 pairs per step, 9000 steps",
+       "NT-Xent; trains on 160x120 crops of 320x240 images and describes whole 320x240 images "
+       "(aligned upsampling); 2 pairs per step, 9000 steps",
        false},
       {"cpu-160x120",
        "the previous cpu-default (~10 min): the same network on whole 160x120 images, 5000 "
@@ -98,6 +98,12 @@ absl::Status ApplyTrainingPreset(const std::string& name, TrainerOptions* o) {
     o->crop_height = 120;
     o->steps = 9000;
     o->lr_decay_every = 2400;
+    // Aligned upsampling (model::Upsampling): with align_corners a pixel's descriptor came
+    // from up to 3 px beside it, by an amount that depends on where it sits in the crop, so a
+    // match's two pixels, at different places in their crops, were trained on different parts
+    // of the object. Toy train, same scans and steps (docs/results.md, "Aligned upsampling"):
+    // 2.65 against 3.04 px median after 6000 steps.
+    o->model.upsampling = model::Upsampling::kAligned;
   } else if (name == "cpu-160x120") {
     // The previous cpu-default (issue 4), kept for the multi-object modes, whose figures were
     // measured with it: ResNet-18 with the stride-4 FPN decoder at 160x120 (4x cheaper per step

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "core/model/best_match.h"
+#include "core/model/descriptor_net.h"
 #include "gtest/gtest.h"
 
 namespace don::model {
@@ -304,6 +305,77 @@ TEST(DescriptorModelFpnTest, FpnDecoderComputesFullSizeDescriptorsAndRoundTrips)
   // The paper's dilated network is a different architecture of the same backbone.
   EXPECT_EQ(ParseDecoder("dilated8").value(), Decoder::kDilated8);
   EXPECT_EQ(ParseDecoder("unet").status().code(), absl::StatusCode::kInvalidArgument);
+  std::remove(path.c_str());
+}
+
+}  // namespace
+}  // namespace don::model
+
+namespace don::model {
+namespace {
+
+// Where cell (1, k) of a stride-`stride` map of an image `width` wide lands in the upsampled
+// map: the centroid of its weights along the cell's row, in pixels.
+double CellCentre(int k, int stride, int width, Upsampling upsampling) {
+  const int64_t cells = (width + stride - 1) / stride;
+  torch::Tensor coarse = torch::zeros({1, 1, 3, cells});
+  coarse.index_put_({0, 0, 1, k}, 1.0f);
+  torch::Tensor fine;
+  if (upsampling == Upsampling::kAligned) {
+    fine = UpsampleAligned(coarse, stride, 3 * stride, width);
+  } else {
+    fine = torch::nn::functional::interpolate(
+        coarse, torch::nn::functional::InterpolateFuncOptions()
+                    .size(std::vector<int64_t>{3 * stride, width})
+                    .mode(torch::kBilinear)
+                    .align_corners(true));
+  }
+  EXPECT_EQ(fine.size(3), width);
+  const torch::Tensor row = fine.index({0, 0, stride}).to(torch::kDouble);
+  const torch::Tensor x = torch::arange(width, torch::kDouble);
+  return (row * x).sum().item<double>() / row.sum().item<double>();
+}
+
+// Cell k of a stride-s map belongs to pixel s * k. Aligned: it lands at the same offset from
+// s * k for every k and image width (what a crop at a random place, or a whole image of
+// another size, needs). Corners (align_corners): the offset drifts across the image, by a
+// different amount at each width.
+TEST(UpsamplingTest, AlignedCellsKeepTheirOffsetAtEveryPlaceAndImageSize) {
+  for (int width : {160, 320}) {
+    for (int k : {1, 10, width / 8 - 2}) {
+      EXPECT_NEAR(CellCentre(k, 4, width, Upsampling::kAligned) - 4 * k, 1.5, 1e-6)
+          << "width " << width << " cell " << k;
+      EXPECT_NEAR(CellCentre(k, 8, width, Upsampling::kAligned) - 8 * k, 3.5, 1e-6)
+          << "stride 8, width " << width << " cell " << k;
+    }
+  }
+  // align_corners: cell 38 of 40 (160 px) lands 2.9 px past 4k, of 80 (320 px) 1.4 px past.
+  EXPECT_NEAR(CellCentre(38, 4, 160, Upsampling::kCorners) - 152, 2.92, 0.1);
+  EXPECT_NEAR(CellCentre(38, 4, 320, Upsampling::kCorners) - 152, 1.44, 0.1);
+  EXPECT_NEAR(CellCentre(1, 4, 160, Upsampling::kCorners) - 4, 0.08, 0.1);
+}
+
+TEST(UpsamplingTest, NamesRoundTripAndModelFilesKeepIt) {
+  EXPECT_EQ(ParseUpsampling(UpsamplingName(Upsampling::kAligned)).value(), Upsampling::kAligned);
+  EXPECT_EQ(ParseUpsampling("corners").value(), Upsampling::kCorners);
+  EXPECT_EQ(ParseUpsampling("nearest").status().code(), absl::StatusCode::kInvalidArgument);
+  ModelConfig config = TinyConfig();
+  config.decoder = Decoder::kFpn;
+  config.fpn_channels = 16;
+  config.descriptor_dim = 4;
+  config.upsampling = Upsampling::kAligned;
+  auto model = DescriptorModel::Create(config);
+  ASSERT_TRUE(model.ok()) << model.status();
+  const cv::Mat image = RandomImage(80, 60, 3);
+  const cv::Mat aligned = (*model)->Compute(image).value();
+  EXPECT_EQ(aligned.cols, 80);
+  EXPECT_EQ(aligned.rows, 60);
+  const std::string path = TempPath("descriptor_model_test_aligned.pt");
+  ASSERT_TRUE((*model)->Save(path).ok());
+  auto loaded = DescriptorModel::Load(path, 2);
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  EXPECT_EQ((*loaded)->config().upsampling, Upsampling::kAligned);
+  EXPECT_EQ(MaxAbsDifference(aligned, (*loaded)->Compute(image).value()), 0.0);
   std::remove(path.c_str());
 }
 

@@ -23,6 +23,8 @@ TEST(TrainingPresetsTest, CpuDefaultIsTheCpuRecipe) {
   EXPECT_EQ(o.loss.local_negatives, 0);
   EXPECT_EQ(o.loss.type, "ntxent");
   EXPECT_EQ(o.pairs_per_step, 2);
+  // Every pixel reads its features at the same offset wherever it sits in a crop.
+  EXPECT_EQ(o.model.upsampling, model::Upsampling::kAligned);
   TrainerOptions empty_name;
   ASSERT_TRUE(ApplyTrainingPreset("", &empty_name).ok());
   EXPECT_EQ(empty_name.model.decoder, model::Decoder::kFpn);
@@ -33,6 +35,7 @@ TEST(TrainingPresetsTest, CpuDefaultIsTheCpuRecipe) {
   EXPECT_EQ(previous.dataset.image_width, 160);
   EXPECT_EQ(previous.crop_width, 0);
   EXPECT_EQ(previous.steps, 5000);
+  EXPECT_EQ(previous.model.upsampling, model::Upsampling::kCorners);
   EXPECT_EQ(previous.model.descriptor_dim, o.model.descriptor_dim);
   EXPECT_EQ(previous.loss.type, o.loss.type);
 }
