@@ -183,7 +183,6 @@ int ListPresets(Context& context, const ParsedArgs&) {
     f["crop_width"] = NumberValue(p.crop_width());
     f["crop_height"] = NumberValue(p.crop_height());
     f["upsampling"] = StringValue(p.upsampling());
-    f["output_stride"] = NumberValue(p.output_stride());
     *presets->add_values() = preset;
   }
   context.Emit(out, [&] {

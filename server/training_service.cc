@@ -35,7 +35,6 @@ absl::StatusOr<v1::TrainingPreset> TrainingPresetToProto(
   preset.set_crop_width(o.crop_width);
   preset.set_crop_height(o.crop_height);
   preset.set_upsampling(model::UpsamplingName(o.model.upsampling));
-  preset.set_output_stride(model::OutputStride(o.model));
   return preset;
 }
 

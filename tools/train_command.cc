@@ -58,11 +58,6 @@ absl::Status TrainFromFlags(const Flags& flags) {
   if (flags.Has("upsampling")) {
     DON_ASSIGN_OR_RETURN(o.model.upsampling, model::ParseUpsampling(flags.String("upsampling")));
   }
-  DON_ASSIGN_OR_RETURN(o.model.fpn_output_stride,
-                       flags.Int("output-stride", o.model.fpn_output_stride, 2, 4));
-  if (o.model.fpn_output_stride == 3) {
-    return absl::InvalidArgumentError("--output-stride 3: use 4 or 2");
-  }
   if (flags.Has("loss")) o.loss.type = flags.String("loss");
   DON_ASSIGN_OR_RETURN(o.matches_per_pair, flags.Int("matches", o.matches_per_pair, 1, 1000000));
   DON_ASSIGN_OR_RETURN(o.background_randomization_probability,
@@ -185,8 +180,6 @@ Command TrainCommand() {
            {"decoder", "D", model::DecoderName(d.model.decoder), "dilated8 (the paper's) or fpn"},
            {"upsampling", "U", model::UpsamplingName(d.model.upsampling),
             "corners (align_corners, the paper's) or aligned (the same offset at every pixel)"},
-           {"output-stride", "S", absl::StrCat(d.model.fpn_output_stride),
-            "fpn: the decoder's last stride, 4 or 2 (a light branch on the stem's features)"},
            {"loss", "L", d.loss.type, "contrastive (the paper's) or ntxent"},
            {"matches", "N", absl::StrCat(d.matches_per_pair), "sampled matches per image pair"},
            {"masked-nonmatches", "N", absl::StrCat(d.masked_nonmatches),

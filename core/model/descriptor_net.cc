@@ -138,15 +138,6 @@ absl::StatusOr<ModelConfig> ConfigFromDict(const c10::impl::GenericDict& dict,
     if (!channels.ok()) return channels.status();
     if (!channels->isInt()) return absl::InvalidArgumentError("\"fpn_channels\" is not an int");
     config.fpn_channels = static_cast<int>(channels->toInt());
-    // Files written before the stride-2 branch existed end at stride 4.
-    for (auto [key, field] : {std::pair<const char*, int*>{"fpn_output_stride",
-                                                            &config.fpn_output_stride},
-                              {"fpn_fine_channels", &config.fpn_fine_channels}}) {
-      if (!dict.contains(torch::IValue(std::string(key)))) continue;
-      const torch::IValue value = dict.at(torch::IValue(std::string(key)));
-      if (!value.isInt()) return absl::InvalidArgumentError(absl::StrCat("\"", key, "\" is not an int"));
-      *field = static_cast<int>(value.toInt());
-    }
   }
   // Files written before the upsampling option existed use align_corners (kCorners).
   if (dict.contains(torch::IValue(std::string("upsampling")))) {
@@ -240,19 +231,8 @@ DescriptorNetImpl::DescriptorNetImpl(const ModelConfig& config) : config_(config
     smooth_ = register_module(
         "smooth", torch::nn::Conv2d(torch::nn::Conv2dOptions(c, c, 3).padding(1).bias(false)));
     smooth_bn_ = register_module("smooth_bn", torch::nn::BatchNorm2d(c));
-    int64_t head_in = c;
-    if (config.fpn_output_stride == 2) {
-      const int64_t f = config.fpn_fine_channels;
-      reduce2_ = register_module("reduce2", torch::nn::Conv2d(torch::nn::Conv2dOptions(c, f, 1)));
-      lateral0_ =
-          register_module("lateral0", torch::nn::Conv2d(torch::nn::Conv2dOptions(64, f, 1)));
-      smooth2_ = register_module(
-          "smooth2", torch::nn::Conv2d(torch::nn::Conv2dOptions(f, f, 3).padding(1).bias(false)));
-      smooth2_bn_ = register_module("smooth2_bn", torch::nn::BatchNorm2d(f));
-      head_in = f;
-    }
     head_ = register_module(
-        "head", torch::nn::Conv2d(torch::nn::Conv2dOptions(head_in, config.descriptor_dim, 1)));
+        "head", torch::nn::Conv2d(torch::nn::Conv2dOptions(c, config.descriptor_dim, 1)));
   } else {
     // Output stride 8: layer3 and layer4 keep stride 1 and dilate instead.
     layer3_ =
@@ -310,8 +290,8 @@ torch::nn::Sequential DescriptorNetImpl::MakeLayer(int64_t in_planes, int64_t pl
 }
 
 torch::Tensor DescriptorNetImpl::ForwardCoarse(torch::Tensor images) {
-  const torch::Tensor c0 = torch::relu(bn1_->forward(conv1_->forward(images)));
-  torch::Tensor x = torch::max_pool2d(c0, /*kernel_size=*/3, /*stride=*/2, /*padding=*/1);
+  torch::Tensor x = torch::relu(bn1_->forward(conv1_->forward(images)));
+  x = torch::max_pool2d(x, /*kernel_size=*/3, /*stride=*/2, /*padding=*/1);
   if (config_.decoder == Decoder::kFpn) {
     const torch::Tensor c1 = layer1_->forward(x);
     const torch::Tensor c2 = layer2_->forward(c1);
@@ -330,10 +310,6 @@ torch::Tensor DescriptorNetImpl::ForwardCoarse(torch::Tensor images) {
     p = up_add(p, lateral2_->forward(c2));
     p = up_add(p, lateral1_->forward(c1));
     p = torch::relu(smooth_bn_->forward(smooth_->forward(p)));
-    if (config_.fpn_output_stride == 2) {
-      p = up_add(reduce2_->forward(p), lateral0_->forward(c0));
-      p = torch::relu(smooth2_bn_->forward(smooth2_->forward(p)));
-    }
     return head_->forward(p);
   }
   x = layer1_->forward(x);
@@ -356,8 +332,8 @@ torch::Tensor DescriptorNetImpl::forward(torch::Tensor images) {
   }
   torch::Tensor descriptors;
   if (config_.upsampling == Upsampling::kAligned) {
-    descriptors =
-        UpsampleAligned(coarse.to(torch::kFloat), OutputStride(config_), height, width);
+    const int64_t stride = config_.decoder == Decoder::kFpn ? 4 : 8;
+    descriptors = UpsampleAligned(coarse.to(torch::kFloat), stride, height, width);
   } else {
     descriptors =
         F::interpolate(coarse.to(torch::kFloat), F::InterpolateFuncOptions()
@@ -427,8 +403,6 @@ absl::Status SaveDescriptorNet(DescriptorNet& net, const std::string& path) {
     dict.insert(std::string("dilation"), DilationSchemeName(config.dilation));
     dict.insert(std::string("decoder"), DecoderName(config.decoder));
     dict.insert(std::string("fpn_channels"), static_cast<int64_t>(config.fpn_channels));
-    dict.insert(std::string("fpn_output_stride"), static_cast<int64_t>(config.fpn_output_stride));
-    dict.insert(std::string("fpn_fine_channels"), static_cast<int64_t>(config.fpn_fine_channels));
     dict.insert(std::string("upsampling"), UpsamplingName(config.upsampling));
     dict.insert(std::string("descriptor_dim"), static_cast<int64_t>(config.descriptor_dim));
     dict.insert(std::string("normalize_descriptors"), config.normalize_descriptors);

@@ -67,8 +67,8 @@ class DescriptorNetImpl : public torch::nn::Module {
   /// during a forward pass. The constructor calls it with config.precision.
   void SetPrecision(Precision precision);
 
-  /// The head output before upsampling, at OutputStride(config()) s: N x D x ceil(H/s) x
-  /// ceil(W/s) (for the usual sizes). forward() = Upsample(ForwardCoarse(x)) (+ unit-length scaling).
+  /// The stride-8 head output before upsampling: N x D x ceil(H/8) x ceil(W/8) (for the
+  /// usual sizes). forward() = Upsample(ForwardCoarse(x)) (+ unit-length scaling).
   torch::Tensor ForwardCoarse(torch::Tensor images);
 
   /// rgb: N x H x W x 3 uint8 (RGB order) -> N x 3 x H x W float, (rgb / 255 - mean) / std.
@@ -91,10 +91,6 @@ class DescriptorNetImpl : public torch::nn::Module {
   torch::nn::Conv2d lateral1_{nullptr}, lateral2_{nullptr}, lateral3_{nullptr},
       lateral4_{nullptr}, smooth_{nullptr};
   torch::nn::BatchNorm2d smooth_bn_{nullptr};
-  // fpn_output_stride 2 only: the stride-4 map's 1x1 reduction, the stem's lateral and the
-  // stride-2 3x3 conv + BatchNorm.
-  torch::nn::Conv2d reduce2_{nullptr}, lateral0_{nullptr}, smooth2_{nullptr};
-  torch::nn::BatchNorm2d smooth2_bn_{nullptr};
   torch::Tensor mean_, std_;  // 1 x 3 x 1 x 1, not registered (not part of the state dict)
 };
 TORCH_MODULE(DescriptorNet);

@@ -119,10 +119,6 @@ absl::Status ValidateDeviceName(const std::string& device) {
       absl::StrCat("device '", device, "' is not one of cpu, cuda, cuda:N"));
 }
 
-int OutputStride(const ModelConfig& config) {
-  return config.decoder == Decoder::kFpn ? config.fpn_output_stride : 8;
-}
-
 absl::Status ValidateModelConfig(const ModelConfig& config) {
   if (config.descriptor_dim < 1 || config.descriptor_dim > 512) {
     return absl::InvalidArgumentError(
@@ -131,17 +127,6 @@ absl::Status ValidateModelConfig(const ModelConfig& config) {
   if (config.fpn_channels < 8 || config.fpn_channels > 1024) {
     return absl::InvalidArgumentError(
         absl::StrCat("fpn_channels ", config.fpn_channels, " outside [8, 1024]"));
-  }
-  if (config.fpn_output_stride != 4 && config.fpn_output_stride != 2) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("fpn_output_stride ", config.fpn_output_stride, " is neither 4 nor 2"));
-  }
-  if (config.fpn_output_stride == 2 && config.decoder != Decoder::kFpn) {
-    return absl::InvalidArgumentError("fpn_output_stride 2 needs the fpn decoder");
-  }
-  if (config.fpn_fine_channels < 8 || config.fpn_fine_channels > 1024) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("fpn_fine_channels ", config.fpn_fine_channels, " outside [8, 1024]"));
   }
   if (config.num_threads < 0) {
     return absl::InvalidArgumentError(

@@ -40,8 +40,7 @@ enum class DilationScheme {
 /// - kFpn: a plain stride-32 ResNet with a feature-pyramid decoder (lateral 1x1 convs from
 ///   layer1..layer4, top-down upsample-and-add to stride 4, a 3x3 conv), then the 1x1 head and
 ///   bilinear upsampling. About 4x cheaper for ResNet-18 at 320x240, with skip connections for
-///   pixel precision (DESIGN.md, "levers"). ModelConfig::fpn_output_stride 2 continues it to
-///   stride 2 with a light branch on the stem's features.
+///   pixel precision (DESIGN.md, "levers").
 enum class Decoder { kDilated8, kFpn };
 std::string DecoderName(Decoder decoder);
 absl::StatusOr<Decoder> ParseDecoder(const std::string& name);
@@ -91,13 +90,6 @@ struct ModelConfig {
   /// Descriptor dimension D, 1..512 (the paper's default is 3).
   Decoder decoder = Decoder::kDilated8;
   int fpn_channels = 96;  ///< decoder width for kFpn
-  /// kFpn only: the stride of the decoder's last map, 4 or 2. At 2, a light branch continues the
-  /// pyramid one level: the stride-4 map reduced to fpn_fine_channels (1x1), upsampled 2x and
-  /// added to a 1x1 lateral of the stem's stride-2 features (conv1 after BatchNorm and ReLU),
-  /// then a 3x3 conv + BatchNorm + ReLU; the head reads that. Each descriptor cell then covers
-  /// 2x2 input pixels instead of 4x4, from features that see the image's own edges.
-  int fpn_output_stride = 4;
-  int fpn_fine_channels = 32;  ///< the stride-2 branch's width (fpn_output_stride 2)
   Upsampling upsampling = Upsampling::kCorners;
   int descriptor_dim = 3;
   /// Scale every descriptor to unit length (off in the paper).
@@ -119,10 +111,6 @@ struct ModelConfig {
   /// faster here.
   Precision precision = Precision::kBf16;
 };
-
-/// The stride of the network's last map before the upsampling to the input's pixels: 8 for
-/// kDilated8, fpn_output_stride for kFpn.
-int OutputStride(const ModelConfig& config);
 
 /// OK, or INVALID_ARGUMENT naming the bad field and value.
 absl::Status ValidateModelConfig(const ModelConfig& config);

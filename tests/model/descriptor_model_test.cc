@@ -308,58 +308,6 @@ TEST(DescriptorModelFpnTest, FpnDecoderComputesFullSizeDescriptorsAndRoundTrips)
   std::remove(path.c_str());
 }
 
-// fpn_output_stride 2: the head reads a stride-2 map (the stem's features through the light
-// branch), the descriptors still come at the input's size, and the weight file keeps the stride.
-TEST(DescriptorModelFpnTest, OutputStrideTwoReadsAStrideTwoMapAndRoundTrips) {
-  ModelConfig config = TinyConfig();
-  config.decoder = Decoder::kFpn;
-  config.fpn_channels = 16;
-  config.fpn_fine_channels = 8;
-  config.upsampling = Upsampling::kAligned;
-  for (int stride : {4, 2}) {
-    config.fpn_output_stride = stride;
-    EXPECT_EQ(OutputStride(config), stride);
-    DescriptorNet net(config);
-    torch::NoGradGuard no_grad;
-    net->eval();
-    const torch::Tensor coarse = net->ForwardCoarse(torch::randn({1, 3, 48, 64}));
-    EXPECT_EQ(coarse.size(2), 48 / stride) << "stride " << stride;
-    EXPECT_EQ(coarse.size(3), 64 / stride) << "stride " << stride;
-    EXPECT_EQ(coarse.size(1), 3);
-    const bool has_branch = net->named_parameters().contains("lateral0.weight");
-    EXPECT_EQ(has_branch, stride == 2);
-  }
-  config.fpn_output_stride = 2;
-  auto model = DescriptorModel::Create(config);
-  ASSERT_TRUE(model.ok()) << model.status();
-  const cv::Mat image = RandomImage(80, 60, 9);
-  auto descriptors = (*model)->Compute(image);
-  ASSERT_TRUE(descriptors.ok()) << descriptors.status();
-  EXPECT_EQ(descriptors->cols, 80);
-  EXPECT_EQ(descriptors->rows, 60);
-  const std::string path = TempPath("descriptor_model_test_fpn_s2.pt");
-  ASSERT_TRUE((*model)->Save(path).ok());
-  auto loaded = DescriptorModel::Load(path, 2);
-  ASSERT_TRUE(loaded.ok()) << loaded.status();
-  EXPECT_EQ((*loaded)->config().fpn_output_stride, 2);
-  EXPECT_EQ((*loaded)->config().fpn_fine_channels, 8);
-  EXPECT_EQ(MaxAbsDifference(*descriptors, (*loaded)->Compute(image).value()), 0.0);
-  std::remove(path.c_str());
-
-  // Strides other than 4 and 2, and stride 2 on the dilated network, are refused by name.
-  config.fpn_output_stride = 3;
-  absl::Status bad = ValidateModelConfig(config);
-  EXPECT_EQ(bad.code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_NE(bad.message().find("fpn_output_stride 3"), std::string::npos) << bad;
-  config.fpn_output_stride = 2;
-  config.decoder = Decoder::kDilated8;
-  bad = ValidateModelConfig(config);
-  EXPECT_EQ(bad.code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_NE(bad.message().find("fpn"), std::string::npos) << bad;
-  // The default network (and every file written before the option) ends at stride 4.
-  EXPECT_EQ(ModelConfig().fpn_output_stride, 4);
-}
-
 }  // namespace
 }  // namespace don::model
 

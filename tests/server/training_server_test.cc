@@ -436,7 +436,6 @@ TEST_F(TrainingServerTest, ListsCoresPresetTableAndTrainsEveryPreset) {
     EXPECT_EQ(preset.crop_width(), o.crop_width) << preset.name();
     EXPECT_EQ(preset.crop_height(), o.crop_height) << preset.name();
     EXPECT_EQ(preset.upsampling(), model::UpsamplingName(o.model.upsampling)) << preset.name();
-    EXPECT_EQ(preset.output_stride(), model::OutputStride(o.model)) << preset.name();
     EXPECT_EQ(preset.loss(), o.loss.type) << preset.name();
     EXPECT_EQ(preset.steps(), o.steps) << preset.name();
     EXPECT_EQ(preset.pairs_per_step(), o.pairs_per_step) << preset.name();
