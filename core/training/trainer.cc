@@ -391,6 +391,64 @@ absl::StatusOr<std::optional<CrossScenePair>> SampleCrossScenePair(const Trainin
   return frames;
 }
 
+// A pair synthesised from one frame (TrainerOptions::synthetic_pair_probability): B is A warped
+// by RandomWarp, the matches exact by construction. nullopt when 20 draws in a row kept fewer
+// than 50 matches.
+absl::StatusOr<std::optional<PreparedPair>> PrepareSyntheticPair(const TrainingDataset& dataset,
+                                                                 const TrainerOptions& o,
+                                                                 std::mt19937* rng) {
+  std::uniform_real_distribution<double> chance(0.0, 1.0);
+  for (int attempt = 0; attempt < 20; ++attempt) {
+    const FramePair pair = dataset.SamplePair(rng);
+    DON_ASSIGN_OR_RETURN(auto a, dataset.Load(pair.scene, pair.index_a));
+    const cv::Mat& mask_a = a->geometry.mask;
+    const SyntheticWarp warp = RandomWarp(mask_a, o, rng);
+    PreparedPair prepared;
+    prepared.rgb_a = a->rgb.clone();
+    cv::remap(a->rgb, prepared.rgb_b, warp.map_x, warp.map_y, cv::INTER_LINEAR,
+              cv::BORDER_REFLECT101);
+    cv::Mat mask_b;
+    cv::remap(mask_a, mask_b, warp.map_x, warp.map_y, cv::INTER_NEAREST, cv::BORDER_CONSTANT,
+              cv::Scalar(0));
+    std::vector<int32_t> on_b;
+    for (int v = 0; v < mask_b.rows; ++v) {
+      const uint8_t* m = mask_b.ptr<uint8_t>(v);
+      for (int u = 0; u < mask_b.cols; ++u)
+        if (m[u]) on_b.push_back(v * mask_b.cols + u);
+    }
+    if (on_b.size() < 50) continue;
+    std::shuffle(on_b.begin(), on_b.end(), *rng);
+    const int width = mask_b.cols, height = mask_b.rows;
+    for (size_t k = 0; k < on_b.size() &&
+                       static_cast<int>(prepared.matches_b.size()) < o.matches_per_pair;
+         ++k) {
+      const int u = on_b[k] % width, v = on_b[k] / width;
+      const int ua = static_cast<int>(std::lround(warp.map_x.at<float>(v, u)));
+      const int va = static_cast<int>(std::lround(warp.map_y.at<float>(v, u)));
+      if (ua < 0 || va < 0 || ua >= width || va >= height || !mask_a.at<uint8_t>(va, ua)) continue;
+      prepared.matches_a.push_back(va * width + ua);
+      prepared.matches_b.push_back(on_b[k]);
+    }
+    if (prepared.matches_a.size() < 50) continue;
+    SamplePools(mask_b, o.masked_nonmatches, o.background_nonmatches, rng,
+                &prepared.masked_pool, &prepared.background_pool);
+    cv::Mat window_mask_a = mask_a;
+    if (o.crop_width > 0) {
+      CropPair(o, rng, &window_mask_a, &mask_b, &prepared);
+      if (prepared.matches_a.size() < 50) continue;
+    }
+    if (chance(*rng) < o.background_randomization_probability)
+      RandomizeBackground(&prepared.rgb_a, window_mask_a, rng);
+    if (chance(*rng) < o.background_randomization_probability)
+      RandomizeBackground(&prepared.rgb_b, mask_b, rng);
+    const double jitter = std::max(o.colour_jitter, 0.2);
+    JitterColour(&prepared.rgb_a, jitter, rng);
+    JitterColour(&prepared.rgb_b, jitter, rng);
+    return prepared;
+  }
+  return std::nullopt;
+}
+
 absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const TrainerOptions& o,
                                          const std::vector<CanonicalFrame>& canonical,
                                          std::mt19937* rng) {
@@ -399,54 +457,9 @@ absl::StatusOr<PreparedPair> PreparePair(const TrainingDataset& dataset, const T
   correspondence.sample_on_mask = o.sample_matches_on_mask;
   std::uniform_real_distribution<double> chance(0.0, 1.0);
   if (o.synthetic_pair_probability > 0 && chance(*rng) < o.synthetic_pair_probability) {
-    for (int attempt = 0; attempt < 20; ++attempt) {
-      const FramePair pair = dataset.SamplePair(rng);
-      DON_ASSIGN_OR_RETURN(auto a, dataset.Load(pair.scene, pair.index_a));
-      const cv::Mat& mask_a = a->geometry.mask;
-      const SyntheticWarp warp = RandomWarp(mask_a, o, rng);
-      PreparedPair prepared;
-      prepared.rgb_a = a->rgb.clone();
-      cv::remap(a->rgb, prepared.rgb_b, warp.map_x, warp.map_y, cv::INTER_LINEAR,
-                cv::BORDER_REFLECT101);
-      cv::Mat mask_b;
-      cv::remap(mask_a, mask_b, warp.map_x, warp.map_y, cv::INTER_NEAREST, cv::BORDER_CONSTANT,
-                cv::Scalar(0));
-      std::vector<int32_t> on_b;
-      for (int v = 0; v < mask_b.rows; ++v) {
-        const uint8_t* m = mask_b.ptr<uint8_t>(v);
-        for (int u = 0; u < mask_b.cols; ++u)
-          if (m[u]) on_b.push_back(v * mask_b.cols + u);
-      }
-      if (on_b.size() < 50) continue;
-      std::shuffle(on_b.begin(), on_b.end(), *rng);
-      const int width = mask_b.cols, height = mask_b.rows;
-      for (size_t k = 0; k < on_b.size() &&
-                         static_cast<int>(prepared.matches_b.size()) < o.matches_per_pair;
-           ++k) {
-        const int u = on_b[k] % width, v = on_b[k] / width;
-        const int ua = static_cast<int>(std::lround(warp.map_x.at<float>(v, u)));
-        const int va = static_cast<int>(std::lround(warp.map_y.at<float>(v, u)));
-        if (ua < 0 || va < 0 || ua >= width || va >= height || !mask_a.at<uint8_t>(va, ua)) continue;
-        prepared.matches_a.push_back(va * width + ua);
-        prepared.matches_b.push_back(on_b[k]);
-      }
-      if (prepared.matches_a.size() < 50) continue;
-      SamplePools(mask_b, o.masked_nonmatches, o.background_nonmatches, rng,
-                  &prepared.masked_pool, &prepared.background_pool);
-      cv::Mat window_mask_a = mask_a;
-      if (o.crop_width > 0) {
-        CropPair(o, rng, &window_mask_a, &mask_b, &prepared);
-        if (prepared.matches_a.size() < 50) continue;
-      }
-      if (chance(*rng) < o.background_randomization_probability)
-        RandomizeBackground(&prepared.rgb_a, window_mask_a, rng);
-      if (chance(*rng) < o.background_randomization_probability)
-        RandomizeBackground(&prepared.rgb_b, mask_b, rng);
-      const double jitter = std::max(o.colour_jitter, 0.2);
-      JitterColour(&prepared.rgb_a, jitter, rng);
-      JitterColour(&prepared.rgb_b, jitter, rng);
-      return prepared;
-    }
+    DON_ASSIGN_OR_RETURN(std::optional<PreparedPair> synthetic,
+                         PrepareSyntheticPair(dataset, o, rng));
+    if (synthetic) return *std::move(synthetic);
   }
   if (o.cross_object_probability > 0 && chance(*rng) < o.cross_object_probability) {
     for (int attempt = 0; attempt < 20; ++attempt) {
