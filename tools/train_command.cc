@@ -76,7 +76,6 @@ absl::Status TrainFromFlags(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(o.masked_nonmatches, flags.Int("masked-nonmatches", o.masked_nonmatches, 0, 100000));
   DON_ASSIGN_OR_RETURN(o.background_nonmatches, flags.Int("background-nonmatches", o.background_nonmatches, 0, 100000));
   DON_ASSIGN_OR_RETURN(o.lr_decay_every, flags.Int("lr-decay-every", o.lr_decay_every, 1, 1000000));
-  if (flags.Has("lr-schedule")) o.lr_schedule = flags.String("lr-schedule");
   DON_ASSIGN_OR_RETURN(o.lr_decay, flags.Double("lr-decay", o.lr_decay, 0.01, 1.0));
   DON_ASSIGN_OR_RETURN(o.synthetic_pair_probability,
                        flags.Double("synthetic-pairs", o.synthetic_pair_probability, 0.0, 1.0));
@@ -176,8 +175,6 @@ Command TrainCommand() {
             "steps between learning-rate decays"},
            {"lr-decay", "X", absl::StrCat(d.lr_decay),
             "learning-rate factor at each decay, 0.01..1"},
-           {"lr-schedule", "S", d.lr_schedule,
-            "step (x lr-decay every lr-decay-every steps) or cosine (from lr to 0 at --steps)"},
            {"checkpoint-every", "N", absl::StrCat(d.checkpoint_every), "steps between checkpoints"},
            {"backbone", "B", model::BackboneName(d.model.backbone), "resnet18 or resnet34"},
            {"decoder", "D", model::DecoderName(d.model.decoder), "dilated8 (the paper's) or fpn"},

@@ -25,14 +25,6 @@
 namespace don::training {
 namespace fs = std::filesystem;
 
-double LearningRateAt(const TrainerOptions& o, int step) {
-  if (o.lr_schedule == "cosine") {
-    const double t = std::clamp(static_cast<double>(step) / std::max(o.steps, 1), 0.0, 1.0);
-    return o.learning_rate * 0.5 * (1.0 + std::cos(M_PI * t));
-  }
-  return o.learning_rate * std::pow(o.lr_decay, step / o.lr_decay_every);
-}
-
 absl::Status ValidateTrainerOptions(const TrainerOptions& o) {
   if (o.scenes.empty()) return absl::InvalidArgumentError("no training scenes given");
   DON_RETURN_IF_ERROR(ValidateDistributedOptions(o.distributed));
@@ -45,10 +37,6 @@ absl::Status ValidateTrainerOptions(const TrainerOptions& o) {
         absl::StrCat("pairs_per_step=", o.pairs_per_step, " outside [1, 64]"));
   }
   if (!(o.learning_rate > 0)) return absl::InvalidArgumentError("learning_rate must be > 0");
-  if (o.lr_schedule != "step" && o.lr_schedule != "cosine") {
-    return absl::InvalidArgumentError(
-        absl::StrCat("lr_schedule \"", o.lr_schedule, "\": use step or cosine"));
-  }
   if (o.matches_per_pair <= 0) return absl::InvalidArgumentError("matches_per_pair must be > 0");
   if (o.masked_nonmatches < 0 || o.background_nonmatches < 0) {
     return absl::InvalidArgumentError("non-match pool sizes must be >= 0");
@@ -1046,7 +1034,7 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
     if (step < o.steps) next_pairs = std::async(std::launch::async, prepare, step);
     const StepContext run{o, device, loss_options, group.get(), net, optimizer};
     while (step < o.steps) {
-      const double lr = LearningRateAt(o, step);
+      const double lr = o.learning_rate * std::pow(o.lr_decay, step / o.lr_decay_every);
       for (auto& group : optimizer.param_groups())
         static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
 

@@ -60,10 +60,6 @@ struct TrainerOptions {
   double weight_decay = 1e-4;
   int lr_decay_every = 250;
   double lr_decay = 0.9;
-  /// "step": learning_rate * lr_decay ^ floor(step / lr_decay_every) (the paper's). "cosine":
-  /// learning_rate * (1 + cos(pi * step / steps)) / 2, from learning_rate to 0 at `steps` (the
-  /// lr_decay fields are then unused; resuming with another `steps` changes the curve).
-  std::string lr_schedule = "step";
   int matches_per_pair = 10000;     ///< pixels sampled on A's mask
   int masked_nonmatches = 75;       ///< pool size on B's mask (paper: 150 per match, half each)
   int background_nonmatches = 75;   ///< pool size on B's background
@@ -112,9 +108,6 @@ struct TrainerOptions {
   /// pairs_per_step is per rank; output_dir is needed on rank 0 only.
   DistributedOptions distributed;
 };
-
-/// The learning rate of step `step` (0-based) under o.lr_schedule.
-double LearningRateAt(const TrainerOptions& o, int step);
 
 struct TrainingProgress {
   int step = 0, total_steps = 0;

@@ -17,37 +17,6 @@ namespace don::training {
 namespace {
 namespace fs = std::filesystem;
 
-// step: x lr_decay every lr_decay_every steps. cosine: from learning_rate at step 0 through half
-// of it at steps / 2 to 0 at steps, whatever the decay fields say; other names are refused.
-TEST(LearningRateTest, StepAndCosineSchedules) {
-  TrainerOptions o;
-  o.learning_rate = 1e-3;
-  o.steps = 9000;
-  o.lr_decay_every = 2400;
-  o.lr_decay = 0.5;
-  EXPECT_DOUBLE_EQ(LearningRateAt(o, 0), 1e-3);
-  EXPECT_DOUBLE_EQ(LearningRateAt(o, 2399), 1e-3);
-  EXPECT_DOUBLE_EQ(LearningRateAt(o, 2400), 5e-4);
-  EXPECT_DOUBLE_EQ(LearningRateAt(o, 8999), 1.25e-4);
-  o.lr_schedule = "cosine";
-  EXPECT_DOUBLE_EQ(LearningRateAt(o, 0), 1e-3);
-  EXPECT_NEAR(LearningRateAt(o, 4500), 5e-4, 1e-12);
-  EXPECT_NEAR(LearningRateAt(o, 2250), 1e-3 * (1 + std::sqrt(0.5)) / 2, 1e-12);
-  EXPECT_LT(LearningRateAt(o, 8999), 1e-9);
-  EXPECT_GT(LearningRateAt(o, 8999), 0.0);
-  EXPECT_DOUBLE_EQ(LearningRateAt(o, 9000), 0.0);
-  for (int step = 1; step < 9000; step += 500) {
-    EXPECT_LT(LearningRateAt(o, step), LearningRateAt(o, step - 1)) << step;
-  }
-  o.scenes = {"scene_000"};
-  o.output_dir = "model";
-  EXPECT_TRUE(ValidateTrainerOptions(o).ok()) << ValidateTrainerOptions(o);
-  o.lr_schedule = "linear";
-  const absl::Status bad = ValidateTrainerOptions(o);
-  EXPECT_EQ(bad.code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_NE(bad.message().find("linear"), std::string::npos) << bad;
-}
-
 TEST(LossTest, ContrastiveMatchesHandComputedValues) {
   // D = 1, a 1 x 4 image: descriptors 0, 0.1, 1.0, 0.3 (flat indices 0..3).
   const torch::Tensor da = torch::tensor({0.f, 0.1f, 1.0f, 0.3f}).reshape({1, 1, 4});
