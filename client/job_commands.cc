@@ -106,6 +106,9 @@ int Train(Context& context, const ParsedArgs& args) {
   }
   request.set_preset(args.String("preset"));
   request.set_model_name(args.String("model-name"));
+  if (const std::string init = args.String("init"); !init.empty()) {
+    request.set_initial_model(ResourceName("models", init));
+  }
   for (const std::string& label : args.All("scene-label")) request.add_scene_labels(label);
   v1::TrainingOverrides* o = request.mutable_overrides();
   o->set_steps(static_cast<int>(args.Int("steps", 0)));
@@ -256,6 +259,9 @@ std::vector<Command> JobCommands() {
        "a training preset; `donctl train presets` lists them"},
       {"model-name", Kind::kString, "NAME", "none (the model has only its id)",
        "register the model as the next version of NAME (models/NAME, models/NAME@LABEL)"},
+      {"init", Kind::kString, "MODEL", "none (a fresh network)",
+       "start from this model's weights (models/ID, models/NAME, models/NAME@LABEL), e.g. a base "
+       "trained with --preset cpu-base on many objects"},
       {"scene-label", Kind::kString, "LABEL", "each scene's scene_info.yaml",
        "the object in each --scene, one per scene in order (multi-object presets)", true},
       {"steps", Kind::kInt, "N", "the preset's", "training steps"},
@@ -281,6 +287,7 @@ std::vector<Command> JobCommands() {
   train.field_flags = {{"scenes", "--scene"},
                        {"preset", "--preset"},
                        {"model_name", "--model-name"},
+                       {"initial_model", "--init"},
                        {"scene_labels", "--scene-label"},
                        {"overrides.steps", "--steps"},
                        {"steps", "--steps"},

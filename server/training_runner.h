@@ -61,8 +61,12 @@ inline constexpr int kMaxWorldSize = 64;
 /// and collective_timeout_s are range-checked (INVALID_ARGUMENT naming them). `distributed`:
 /// this process's place in a data-parallel run (its timeout_s is replaced by the request's);
 /// the default is one process. `output_dir` may be empty for a rank other than 0.
+/// initial_model ("models/{id}", as ResolveInitialModel leaves it) becomes the options'
+/// initial_weights, that model's file in `models`: NOT_FOUND when the store no longer has it,
+/// INVALID_ARGUMENT naming initial_model when its backbone or descriptor dimension is not the
+/// preset's (the trainer checks the decoder when it loads the file).
 absl::StatusOr<training::TrainerOptions> TrainerOptionsFor(
-    const v1::SubmitTrainingRequest& request, SceneStore& scenes,
+    const v1::SubmitTrainingRequest& request, SceneStore& scenes, ModelStore* models,
     const std::filesystem::path& output_dir, int torch_threads, const std::string& device = "cpu",
     const training::DistributedOptions& distributed = {});
 
@@ -82,6 +86,13 @@ class TrainingRunner {
     queue_ = queue;
     advertise_host_ = std::move(advertise_host);
   }
+
+  /// The request with initial_model, in any of the four model-name forms (models.proto),
+  /// replaced by the id it names now ("models/{id}"), so that the queued job starts from that
+  /// model even when a label or name moves on. NOT_FOUND / FAILED_PRECONDITION / INVALID_ARGUMENT
+  /// naming initial_model as GetModel's are.
+  absl::StatusOr<v1::SubmitTrainingRequest> ResolveInitialModel(
+      const v1::SubmitTrainingRequest& request, JobQueue& queue) const;
 
   /// Checks a request before it is queued (as TrainerOptionsFor, and world_size > 1 needs a
   /// shared queue: FAILED_PRECONDITION naming world_size).

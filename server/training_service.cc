@@ -63,9 +63,13 @@ absl::StatusOr<std::string> TrainingServiceImpl::TrainingJobId(const std::string
 grpc::Status TrainingServiceImpl::SubmitTraining(grpc::ServerContext*,
                                                  const v1::SubmitTrainingRequest* request,
                                                  v1::Job* response) {
-  if (absl::Status valid = runner_->Validate(*request); !valid.ok()) return ToGrpcStatus(valid);
+  // initial_model names an id from here on (a label that moves later does not change the job).
+  absl::StatusOr<v1::SubmitTrainingRequest> resolved =
+      runner_->ResolveInitialModel(*request, *queue_);
+  if (!resolved.ok()) return ToGrpcStatus(resolved.status());
+  if (absl::Status valid = runner_->Validate(*resolved); !valid.ok()) return ToGrpcStatus(valid);
   // The params identify the request for idempotency: everything but the request_id.
-  v1::SubmitTrainingRequest params = *request;
+  v1::SubmitTrainingRequest params = *std::move(resolved);
   params.clear_request_id();
   std::string params_json;
   if (!google::protobuf::util::MessageToJsonString(params, &params_json).ok()) {

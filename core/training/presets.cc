@@ -13,6 +13,12 @@ const std::vector<TrainingPresetInfo>& TrainingPresets() {
        "NT-Xent; trains on 160x120 crops of 320x240 images and describes whole 320x240 images "
        "(aligned upsampling); 2 pairs per step, 9000 steps",
        false},
+      {"cpu-base",
+       "a base model to fine-tune from, pretrained once on scans of many objects "
+       "(scripts/build_base_model.sh, about 35 min): cpu-default's network, loss and crops, 14000 "
+       "steps, the learning rate halved every 3600; cpu-default then starts from it (don train "
+       "--init, SubmitTrainingRequest.initial_model)",
+       false},
       {"cpu-160x120",
        "the previous cpu-default (~10 min): the same network on whole 160x120 images, 5000 "
        "steps; the base of the multi-object modes",
@@ -104,6 +110,12 @@ absl::Status ApplyTrainingPreset(const std::string& name, TrainerOptions* o) {
     // of the object. Toy train, same scans and steps (docs/results.md, "Aligned upsampling"):
     // 2.65 against 3.04 px median after 6000 steps.
     o->model.upsampling = model::Upsampling::kAligned;
+  } else if (name == "cpu-base") {
+    // Pretraining (issue 29): the same network, so that cpu-default fine-tunes from it; longer,
+    // since it sees many objects. Measured in docs/results.md, "A pretrained base".
+    DON_RETURN_IF_ERROR(ApplyTrainingPreset("cpu-default", o));
+    o->steps = 14000;
+    o->lr_decay_every = 3600;
   } else if (name == "cpu-160x120") {
     // The previous cpu-default (issue 4), kept for the multi-object modes, whose figures were
     // measured with it: ResNet-18 with the stride-4 FPN decoder at 160x120 (4x cheaper per step

@@ -620,7 +620,7 @@ std::string ConfigYaml(const TrainerOptions& o, int steps_done) {
       "background_nonmatches: %d\nsample_matches_on_mask: %s\ncross_object_probability: %g\n"
       "synthetic_multi_object_probability: %g\ncross_object_margin: %g\n"
       "cross_instance_probability: %g\ncross_instance_max_distance: %g\ncrop_width: %d\n"
-      "crop_height: %d\nseed: %d\n"
+      "crop_height: %d\nseed: %d\ninitial_weights: %s\n"
       "scenes:\n%s",
       model::BackboneName(o.model.backbone), model::DecoderName(o.model.decoder),
       o.model.descriptor_dim,
@@ -633,7 +633,7 @@ std::string ConfigYaml(const TrainerOptions& o, int steps_done) {
       o.background_nonmatches, o.sample_matches_on_mask ? "true" : "false",
       o.cross_object_probability, o.synthetic_multi_object_probability, o.cross_object_margin,
       o.cross_instance_probability, o.cross_instance_max_distance, o.crop_width, o.crop_height,
-      static_cast<int>(o.seed),
+      static_cast<int>(o.seed), o.initial_weights.empty() ? "none" : o.initial_weights,
       scenes);
 }
 
@@ -717,8 +717,24 @@ absl::StatusOr<model::DescriptorNet> OpenNetwork(const TrainerOptions& o,
                                                  const fs::path& resume_dir,
                                                  Checkpoint* checkpoint) {
   if (resume_dir.empty()) {
-    if (!o.initial_weights.empty()) return model::LoadDescriptorNet(o.initial_weights);
-    return model::DescriptorNet(o.model);
+    if (o.initial_weights.empty()) return model::DescriptorNet(o.model);
+    absl::StatusOr<model::DescriptorNet> initial = model::LoadDescriptorNet(o.initial_weights);
+    if (!initial.ok()) {
+      return absl::Status(initial.status().code(),
+                          absl::StrCat("initial weights ", o.initial_weights, ": ",
+                                       initial.status().message()));
+    }
+    const model::ModelConfig& have = (*initial)->config();
+    if (have.backbone != o.model.backbone || have.decoder != o.model.decoder ||
+        have.descriptor_dim != o.model.descriptor_dim) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "initial weights %s are a %s + %s network with D=%d; the training options ask for %s + "
+          "%s with D=%d (train with the preset the weights were trained with)",
+          o.initial_weights, model::BackboneName(have.backbone), model::DecoderName(have.decoder),
+          have.descriptor_dim, model::BackboneName(o.model.backbone),
+          model::DecoderName(o.model.decoder), o.model.descriptor_dim));
+    }
+    return initial;
   }
   DON_ASSIGN_OR_RETURN(model::DescriptorNet net,
                        model::LoadDescriptorNet((resume_dir / "model.pt").string()));

@@ -7,7 +7,9 @@
 #include <chrono>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <functional>
+#include <sstream>
 #include <thread>
 
 #include "core/model/descriptor_model.h"
@@ -76,6 +78,16 @@ class TrainingServerTest : public ::testing::Test {
         Simple([&](auto* c) { return training_->SubmitTraining(c, request, &job); });
     EXPECT_TRUE(status.ok()) << status.error_message();
     return job;
+  }
+
+  // SubmitTraining fails with `code` and a message containing `text`.
+  void ExpectSubmitError(const v1::SubmitTrainingRequest& request, grpc::StatusCode code,
+                         const std::string& text) {
+    v1::Job job;
+    const grpc::Status s =
+        Simple([&](auto* c) { return training_->SubmitTraining(c, request, &job); });
+    EXPECT_EQ(s.error_code(), code) << s.error_message();
+    EXPECT_NE(s.error_message().find(text), std::string::npos) << s.error_message();
   }
 
   v1::Job GetTraining(const std::string& name) {
@@ -364,13 +376,7 @@ TEST_F(TrainingServerTest, DescriptorsAndBestMatchesWithErrorsNamingTheField) {
 
 TEST_F(TrainingServerTest, SubmitValidatesScenesPresetAndOverrides) {
   auto expect_error = [&](const v1::SubmitTrainingRequest& request, grpc::StatusCode code,
-                          const std::string& text) {
-    v1::Job job;
-    const grpc::Status s =
-        Simple([&](auto* c) { return training_->SubmitTraining(c, request, &job); });
-    EXPECT_EQ(s.error_code(), code) << s.error_message();
-    EXPECT_NE(s.error_message().find(text), std::string::npos) << s.error_message();
-  };
+                          const std::string& text) { ExpectSubmitError(request, code, text); };
   v1::SubmitTrainingRequest request = testing::TinyTraining(scenes_, 4);
   request.set_preset("fastest");
   expect_error(request, grpc::StatusCode::INVALID_ARGUMENT, "preset");
@@ -411,6 +417,43 @@ TEST_F(TrainingServerTest, SubmitValidatesScenesPresetAndOverrides) {
   v1::ListJobsResponse all;
   ASSERT_TRUE(Simple([&](auto* c) { return jobs_->ListJobs(c, {}, &all); }).ok());
   EXPECT_EQ(all.jobs_size(), 0);  // nothing was queued
+}
+
+// A job fine-tunes from a model the server has (issue 29's base): initial_model in any of the
+// model-name forms, resolved to an id when submitted; other networks and unknown models are
+// refused before anything is queued.
+TEST_F(TrainingServerTest, FineTunesFromAnInitialModelResolvedWhenSubmitted) {
+  v1::SubmitTrainingRequest base_request = testing::TinyTraining(scenes_, 2);
+  base_request.set_model_name("base");
+  const v1::Job base = WaitFor(Submit(base_request).name(), Terminal);
+  ASSERT_EQ(base.state(), v1::JOB_STATE_SUCCEEDED) << base.DebugString();
+  const std::string base_id = base.training().model().substr(std::string("models/").size());
+
+  auto expect_error = [&](const v1::SubmitTrainingRequest& request, grpc::StatusCode code,
+                          const std::string& text) { ExpectSubmitError(request, code, text); };
+  v1::SubmitTrainingRequest request = testing::TinyTraining(scenes_, 2);
+  request.set_initial_model("models/nosuchmodel");
+  expect_error(request, grpc::StatusCode::NOT_FOUND, "initial_model");
+  request.set_initial_model("scenes/box0");
+  expect_error(request, grpc::StatusCode::INVALID_ARGUMENT, "initial_model");
+  request.set_initial_model("models/base");
+  request.mutable_overrides()->set_descriptor_dim(4);
+  expect_error(request, grpc::StatusCode::INVALID_ARGUMENT, "initial_model");
+  expect_error(request, grpc::StatusCode::INVALID_ARGUMENT, "D=3");
+  v1::ListTrainingsResponse trainings;
+  ASSERT_TRUE(Simple([&](auto* c) { return training_->ListTrainings(c, {}, &trainings); }).ok());
+  EXPECT_EQ(trainings.trainings_size(), 1);  // the refused requests queued nothing
+
+  request = testing::TinyTraining(scenes_, 2);
+  request.set_initial_model("models/base");
+  const v1::Job fine = WaitFor(Submit(request).name(), Terminal);
+  ASSERT_EQ(fine.state(), v1::JOB_STATE_SUCCEEDED) << fine.DebugString();
+  const std::string fine_id = fine.training().model().substr(std::string("models/").size());
+  std::ifstream config(data_dir_ / "models" / fine_id / "config.yaml");
+  std::stringstream text;
+  text << config.rdbuf();
+  EXPECT_NE(text.str().find("initial_weights: "), std::string::npos) << text.str();
+  EXPECT_NE(text.str().find(base_id + "/model.pt\n"), std::string::npos) << text.str();
 }
 
 TEST_F(TrainingServerTest, ListsCoresPresetTableAndTrainsEveryPreset) {

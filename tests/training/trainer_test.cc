@@ -221,6 +221,57 @@ TEST_F(TrainerTest, TrainsWritesModelAndResumesFromCheckpoint) {
   EXPECT_EQ(resumed->steps, 8);
 }
 
+// Fine-tuning (issue 29's pretrained base): --init starts from the file's weights, only when
+// its network is the one the options ask for.
+TEST_F(TrainerTest, StartsFromInitialWeightsOfTheSameNetworkOnly) {
+  TrainerOptions base = TinyOptions("init_base");
+  ASSERT_TRUE(Train(base).ok());
+  const std::string base_file = (base.output_dir / "model.pt").string();
+  // One step with a learning rate of 1e-12: the weights stay where they started.
+  auto parameter_distance = [&](const fs::path& dir) {
+    auto a = model::LoadDescriptorNet(base_file);
+    auto b = model::LoadDescriptorNet((dir / "model.pt").string());
+    EXPECT_TRUE(a.ok() && b.ok());
+    const std::vector<torch::Tensor> pa = (*a)->parameters(), pb = (*b)->parameters();
+    EXPECT_EQ(pa.size(), pb.size());
+    double largest = 0;
+    for (size_t i = 0; i < pa.size() && i < pb.size(); ++i) {
+      largest = std::max(largest, (pa[i] - pb[i]).abs().max().item<double>());
+    }
+    return largest;
+  };
+  TrainerOptions fine = TinyOptions("init_fine");
+  fine.initial_weights = base_file;
+  fine.steps = 1;
+  fine.learning_rate = 1e-12;
+  ASSERT_TRUE(Train(fine).ok());
+  TrainerOptions fresh = TinyOptions("init_fresh");
+  fresh.seed = 4;  // another fresh network
+  fresh.steps = 1;
+  fresh.learning_rate = 1e-12;
+  ASSERT_TRUE(Train(fresh).ok());
+  EXPECT_LT(parameter_distance(fine.output_dir), 1e-6);
+  EXPECT_GT(parameter_distance(fresh.output_dir), 1e-2);
+  std::ifstream config(fine.output_dir / "config.yaml");
+  std::stringstream text;
+  text << config.rdbuf();
+  EXPECT_NE(text.str().find("initial_weights: " + base_file), std::string::npos) << text.str();
+
+  TrainerOptions other_dim = TinyOptions("init_other_dim");
+  other_dim.initial_weights = base_file;
+  other_dim.model.descriptor_dim = 4;
+  const auto refused = Train(other_dim);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_EQ(refused.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(refused.status().message().find("D=3"), std::string::npos) << refused.status();
+  TrainerOptions missing = TinyOptions("init_missing");
+  missing.initial_weights = (*root_ / "no_such_model.pt").string();
+  const auto not_there = Train(missing);
+  ASSERT_FALSE(not_there.ok());
+  EXPECT_NE(not_there.status().message().find("no_such_model.pt"), std::string::npos)
+      << not_there.status();
+}
+
 // Quality of mixed precision (issue 28, done-when 3, the fast version): the same short
 // fixed-seed run of the cpu-default network and loss in fp32 and in bf16 reaches a similar loss.
 TEST_F(TrainerTest, Bf16TrainsToTheLossOfFp32) {
