@@ -52,7 +52,7 @@ endif()
 if(EXISTS ${CMAKE_SOURCE_DIR}/tests/client/readme_examples_test.sh AND TARGET don_server_main)
   add_test(NAME readme_examples
            COMMAND ${CMAKE_SOURCE_DIR}/tests/client/readme_examples_test.sh ${CMAKE_BINARY_DIR})
-  set_tests_properties(readme_examples PROPERTIES LABELS client TIMEOUT 600)
+  set_tests_properties(readme_examples PROPERTIES LABELS client TIMEOUT 900)
 endif()
 
 # demo_smoke (label `demo`): scripts/demo.sh at tiny settings against this build's don_server,

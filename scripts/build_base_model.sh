@@ -3,8 +3,9 @@
 # "A pretrained base"): one scan of each of 32 objects of the simulator's library (collection
 # seeds 21..52, deformed and relit as `don collect` does), fused and masked by `don process`,
 # then `don train --preset cpu-base` (cpu-default's network, 14,000 steps) on all 32 scenes.
-# About 14 minutes of scanning and processing and 34 of training on 2 CPU cores; peak RSS of
-# the training about 2.3 GB; 9 GB of scans.
+# Measured on 2 CPU cores with other work beside it: 13.5 minutes of scanning and processing,
+# 40.6 of training (about 32 alone on the cores); peak RSS of the training 5.1 GB (the 32
+# scenes' decoded frames); 9 GB of scans.
 #
 # The six objects the project's figures are measured on (toy_train, sneakers and its
 # sneakers_single copy, mug, sugar_box, cap, teddy_bear) are left out, so that those figures
@@ -49,7 +50,7 @@ for object in "${OBJECTS[@]}"; do
 done
 # In the byte order of their paths (the order the measured base was trained in).
 list=$(printf '%s\n' "${scenes[@]}" | LC_ALL=C sort | paste -sd, -)
-echo "training the base on ${#scenes[@]} scenes (about 34 minutes on 2 cores)"
+echo "training the base on ${#scenes[@]} scenes (about 35 minutes on 2 cores)"
 "$DON" train --preset cpu-base --scenes "$list" --threads "${BASE_THREADS:-2}" --seed 1 \
   --out "$OUT/model" | tee "$OUT/logs/train.log"
 echo "base model: $OUT/model/model.pt"

@@ -15,9 +15,9 @@ const std::vector<TrainingPresetInfo>& TrainingPresets() {
        false},
       {"cpu-base",
        "a base model to fine-tune from, pretrained once on scans of many objects "
-       "(scripts/build_base_model.sh, about 35 min): cpu-default's network, loss and crops, 14000 "
-       "steps, the learning rate halved every 3600; cpu-default then starts from it (don train "
-       "--init, SubmitTrainingRequest.initial_model)",
+       "(scripts/build_base_model.sh, about 55 min with the scans): cpu-default's network, "
+       "loss and crops, 14000 steps, the learning rate halved every 3600; cpu-default then "
+       "starts from it (don train --init, SubmitTrainingRequest.initial_model)",
        false},
       {"cpu-160x120",
        "the previous cpu-default (~10 min): the same network on whole 160x120 images, 5000 "

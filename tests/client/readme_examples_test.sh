@@ -42,10 +42,12 @@ declare -A SKIP=(
 declare -A AMEND=(
   ["donctl scenes collect --object=toy_train --scenes=2"]="--scan-duration-s=2"
   ["donctl train --scene=scenes/ID --scene=scenes/ID2 --preset=cpu-default"]="--steps=20"
+  ["donctl train --scene=scenes/ID --scene=scenes/ID2 --init=models/ID"]="--steps=20"
 )
 declare -A AMEND_REASON=(
   ["donctl scenes collect --object=toy_train --scenes=2"]="the default 70 s scan renders ~170 frames a scene (~50 s each here)"
   ["donctl train --scene=scenes/ID --scene=scenes/ID2 --preset=cpu-default"]="cpu-default's 9000 steps take ~17 minutes"
+  ["donctl train --scene=scenes/ID --scene=scenes/ID2 --init=models/ID"]="cpu-default's 9000 steps take ~17 minutes"
 )
 
 [ -x "$SERVER_BIN" ] || fail "$SERVER_BIN is not built"
