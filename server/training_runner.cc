@@ -274,10 +274,37 @@ class ProgressRecorder {
   absl::Status record_error_;
 };
 
+// initial_model ("models/{id}", resolved at submission by TrainingRunner::ResolveInitialModel)
+// as options->initial_weights, checked against the preset's network (see TrainerOptionsFor).
+absl::Status SetInitialWeights(const v1::SubmitTrainingRequest& request, ModelStore& models,
+                               training::TrainerOptions* options) {
+  if (request.initial_model().empty()) return absl::OkStatus();
+  DON_ASSIGN_OR_RETURN(const std::string id,
+                       ParseName(request.initial_model(), "models", "initial_model"));
+  absl::StatusOr<ModelRecord> record = models.Get(id);
+  if (!record.ok()) {
+    return absl::Status(record.status().code(),
+                        absl::StrCat("initial_model: ", request.initial_model(), ": ",
+                                     record.status().message()));
+  }
+  const std::string backbone = model::BackboneName(options->model.backbone);
+  if (record->backbone != backbone || record->descriptor_dim != options->model.descriptor_dim) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "initial_model: %s is a %s network with D=%d; preset %s trains %s with D=%d (fine-tune "
+        "with the preset it was trained with)",
+        request.initial_model(), record->backbone, record->descriptor_dim,
+        request.preset().empty() ? "cpu-default" : request.preset(), backbone,
+        options->model.descriptor_dim));
+  }
+  DON_ASSIGN_OR_RETURN(const fs::path dir, models.ModelDir(id));
+  options->initial_weights = (dir / "model.pt").string();
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 absl::StatusOr<training::TrainerOptions> TrainerOptionsFor(
-    const v1::SubmitTrainingRequest& request, SceneStore& scenes, ModelStore* models,
+    const v1::SubmitTrainingRequest& request, SceneStore& scenes, ModelStore& models,
     const fs::path& output_dir, int torch_threads, const std::string& device,
     const training::DistributedOptions& distributed) {
   if (request.request_id().size() > 128) {
@@ -330,31 +357,7 @@ absl::StatusOr<training::TrainerOptions> TrainerOptionsFor(
       options.dataset.scene_labels.push_back(request.scene_labels(i));
     }
   }
-  if (!request.initial_model().empty()) {
-    // Resolved to "models/{id}" at submission (TrainingRunner::ResolveInitialModel).
-    DON_ASSIGN_OR_RETURN(const std::string id,
-                         ParseName(request.initial_model(), "models", "initial_model"));
-    if (models == nullptr) {
-      return absl::FailedPreconditionError("initial_model: this server has no model store");
-    }
-    absl::StatusOr<ModelRecord> record = models->Get(id);
-    if (!record.ok()) {
-      return absl::Status(record.status().code(),
-                          absl::StrCat("initial_model: ", request.initial_model(), ": ",
-                                       record.status().message()));
-    }
-    const std::string backbone = model::BackboneName(options.model.backbone);
-    if (record->backbone != backbone || record->descriptor_dim != options.model.descriptor_dim) {
-      return absl::InvalidArgumentError(absl::StrFormat(
-          "initial_model: %s is a %s network with D=%d; preset %s trains %s with D=%d (fine-tune "
-          "with the preset it was trained with)",
-          request.initial_model(), record->backbone, record->descriptor_dim,
-          request.preset().empty() ? "cpu-default" : request.preset(), backbone,
-          options.model.descriptor_dim));
-    }
-    DON_ASSIGN_OR_RETURN(const fs::path dir, models->ModelDir(id));
-    options.initial_weights = (dir / "model.pt").string();
-  }
+  DON_RETURN_IF_ERROR(SetInitialWeights(request, models, &options));
   options.output_dir = output_dir;
   options.num_threads = std::max(1, torch_threads);
   options.model.num_threads = options.num_threads;
@@ -378,8 +381,9 @@ absl::StatusOr<v1::SubmitTrainingRequest> TrainingRunner::ResolveInitialModel(
 }
 
 absl::Status TrainingRunner::Validate(const v1::SubmitTrainingRequest& request) const {
-  DON_RETURN_IF_ERROR(
-      TrainerOptionsFor(request, *scenes_, models_, "validation-only", torch_threads_, device_).status());
+  DON_RETURN_IF_ERROR(TrainerOptionsFor(request, *scenes_, *models_, "validation-only",
+                                        torch_threads_, device_)
+                          .status());
   if (request.world_size() > 1 && (queue_ == nullptr || !queue_->shared())) {
     return absl::FailedPreconditionError(absl::StrCat(
         "world_size is ", request.world_size(),
@@ -557,7 +561,7 @@ absl::Status TrainingRunner::Run(JobContext& context) {
   }
   DON_ASSIGN_OR_RETURN(const fs::path output_dir, models_->TrainingDir(id));
   absl::StatusOr<training::TrainerOptions> options =
-      TrainerOptionsFor(request, *scenes_, models_, output_dir, torch_threads_, device_);
+      TrainerOptionsFor(request, *scenes_, *models_, output_dir, torch_threads_, device_);
   if (!options.ok()) {
     models_->DiscardTraining(id);
     return options.status();
@@ -649,7 +653,8 @@ absl::Status TrainingRunner::RunRank(JobContext& context) {
   // Same options as rank 0's (the same request on the same shared data root); no output folder.
   DON_ASSIGN_OR_RETURN(
       const training::TrainerOptions options,
-      TrainerOptionsFor(request, *scenes_, models_, fs::path(), torch_threads_, device_, distributed));
+      TrainerOptionsFor(request, *scenes_, *models_, fs::path(), torch_threads_, device_,
+                        distributed));
   v1::TrainingResult result;
   result.set_training_job(parent_name);
   result.set_rank(params.rank);

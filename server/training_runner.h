@@ -66,7 +66,7 @@ inline constexpr int kMaxWorldSize = 64;
 /// INVALID_ARGUMENT naming initial_model when its backbone or descriptor dimension is not the
 /// preset's (the trainer checks the decoder when it loads the file).
 absl::StatusOr<training::TrainerOptions> TrainerOptionsFor(
-    const v1::SubmitTrainingRequest& request, SceneStore& scenes, ModelStore* models,
+    const v1::SubmitTrainingRequest& request, SceneStore& scenes, ModelStore& models,
     const std::filesystem::path& output_dir, int torch_threads, const std::string& device = "cpu",
     const training::DistributedOptions& distributed = {});
 
