@@ -97,6 +97,16 @@ endif()
 # labelled with the module name so that `ctest -L sim` runs one module.
 enable_testing()
 include(GoogleTest)
+# The tests' main (instead of GTest::gtest_main): a test not run because its suite's
+# SetUpTestSuite failed reads as failed, not as skipped (tests/support/gtest_main.cc).
+add_library(don_gtest_main STATIC ${CMAKE_SOURCE_DIR}/tests/support/gtest_main.cc)
+target_link_libraries(don_gtest_main PUBLIC GTest::gtest)
+add_executable(setup_failure_probe ${CMAKE_SOURCE_DIR}/tests/support/setup_failure_probe.cc)
+target_link_libraries(setup_failure_probe PRIVATE don_gtest_main)
+add_test(NAME test_main_setup_failure
+         COMMAND ${CMAKE_SOURCE_DIR}/tests/support/test_main_setup_failure_test.sh
+                 $<TARGET_FILE:setup_failure_probe>)
+set_tests_properties(test_main_setup_failure PROPERTIES LABELS common TIMEOUT 60)
 function(don_test_module name)
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/${name}/*_test.cc)
   if(NOT sources)
@@ -109,7 +119,7 @@ function(don_test_module name)
     endif()
   endforeach()
   add_executable(${name}_test ${sources})
-  target_link_libraries(${name}_test PRIVATE ${ARGN} GTest::gtest GTest::gmock GTest::gtest_main)
+  target_link_libraries(${name}_test PRIVATE ${ARGN} GTest::gtest GTest::gmock don_gtest_main)
   target_compile_definitions(${name}_test PRIVATE
     DON_SHARED_DATA_DIR="${CMAKE_SOURCE_DIR}/../shared/data"
     DON_SOURCE_DIR="${CMAKE_SOURCE_DIR}"

@@ -28,7 +28,7 @@ target_link_libraries(donctl PRIVATE don_client)
 if(EXISTS ${CMAKE_SOURCE_DIR}/tests/client/client_library_test.cc)
   add_executable(client_library_test ${CMAKE_SOURCE_DIR}/tests/client/client_library_test.cc)
   target_link_libraries(client_library_test PRIVATE don_client
-                        GTest::gtest GTest::gmock GTest::gtest_main)
+                        GTest::gtest GTest::gmock don_gtest_main)
   gtest_discover_tests(client_library_test PROPERTIES LABELS client DISCOVERY_MODE PRE_TEST
                        DISCOVERY_TIMEOUT 60)
 endif()
@@ -38,7 +38,7 @@ if(EXISTS ${CMAKE_SOURCE_DIR}/tests/client/donctl_test.cc AND TARGET don_server_
   # don_server: the test writes processed scenes into the data directory before the server
   # starts (tests/server/training_fixture.h), as the server tests do.
   target_link_libraries(client_test PRIVATE don_client don_server
-                        GTest::gtest GTest::gmock GTest::gtest_main)
+                        GTest::gtest GTest::gmock don_gtest_main)
   target_compile_definitions(client_test PRIVATE
     DON_SERVER_PATH="$<TARGET_FILE:don_server_main>"
     DONCTL_PATH="$<TARGET_FILE:donctl>")

@@ -96,7 +96,7 @@ set(DON_SERVER_POSTGRES_TEST ${CMAKE_SOURCE_DIR}/tests/server/postgres_job_store
 list(REMOVE_ITEM DON_SERVER_TEST_SOURCES ${DON_SERVER_POSTGRES_TEST})
 if(TARGET don_server_main)
   add_executable(server_postgres_test ${DON_SERVER_POSTGRES_TEST})
-  target_link_libraries(server_postgres_test PRIVATE don_server GTest::gtest GTest::gtest_main)
+  target_link_libraries(server_postgres_test PRIVATE don_server GTest::gtest don_gtest_main)
   # postgres_training_test.cc runs don_server processes on the shared queue.
   target_compile_definitions(server_postgres_test PRIVATE
     DON_SERVER_PATH="$<TARGET_FILE:don_server_main>")
@@ -121,7 +121,7 @@ if(DON_SERVER_TEST_SOURCES AND TARGET don_server_main)
   endif()
   add_executable(server_test ${DON_SERVER_TEST_SOURCES} ${test_proto_sources})
   target_link_libraries(server_test PRIVATE don_server SQLite::SQLite3
-                        GTest::gtest GTest::gmock GTest::gtest_main)
+                        GTest::gtest GTest::gmock don_gtest_main)
   target_compile_definitions(server_test PRIVATE
     DON_SERVER_PATH="$<TARGET_FILE:don_server_main>"
     DON_ROBOT_BRIDGE_PATH="$<TARGET_FILE:don_robot_bridge>"
