@@ -12,9 +12,10 @@
 # 5. (an extra step with the local `don` tool, which reads the server's stored scenes and model:
 #    the server has no evaluation RPC) correspondence error on the held-out scene against
 #    simulator ground truth;
-# 6. clicks a point on the train (the roof of the rear car) in a frame of the held-out scene
-#    and grasps that point in new deformed configurations (GraspPoint with a simulated trial:
-#    the server places the train anew before each grasp and scores it with ground truth).
+# 6. clicks a point on the train (the flat roof of the rear car, between its two pegs) in a frame
+#    of the held-out scene and grasps that point in new deformed configurations (GraspPoint with
+#    a simulated trial: the server places the train anew before each grasp and scores it with
+#    ground truth).
 #
 # Pictures: OUTPUT/reference/ (the click, the reference's descriptors), OUTPUT/trial_N/ (per view:
 # the best match, its heatmap, the descriptors; grasp.png: the planned grasp), and each scene's
@@ -23,7 +24,7 @@
 # Knobs (environment): DEMO_STEPS (training steps, default 4000, ~8 minutes), DEMO_SCENES
 # (scenes collected, >= 2, default 5), DEMO_TRIALS (grasp trials, default 5), DEMO_SCAN_S
 # (seconds of scan per scene, default 70), DEMO_CAMERA_SCALE (simulated camera, 1 = 640x480),
-# DEMO_PIXEL (the click U,V in the reference frame, default 220,225), DEMO_EVAL_PAIRS (image
+# DEMO_PIXEL (the click U,V in the reference frame, default 213,219), DEMO_EVAL_PAIRS (image
 # pairs evaluated, default 20; 0 skips the evaluation), DEMO_VOXEL_MM (fusion voxel, default 3),
 # DEMO_BUILD_DIR (default build),
 # DEMO_SKIP_SETUP=1 (use the binaries in DEMO_BUILD_DIR as they are; for tests).
@@ -35,7 +36,7 @@ SCENES="${DEMO_SCENES:-5}"
 TRIALS="${DEMO_TRIALS:-5}"
 SCAN_S="${DEMO_SCAN_S:-70}"
 CAMERA_SCALE="${DEMO_CAMERA_SCALE:-1}"
-PIXEL="${DEMO_PIXEL:-220,225}"
+PIXEL="${DEMO_PIXEL:-213,219}"
 EVAL_PAIRS="${DEMO_EVAL_PAIRS:-20}"
 BUILD_DIR="${DEMO_BUILD_DIR:-build}"
 VOXEL_MM="${DEMO_VOXEL_MM:-3}"
@@ -145,7 +146,7 @@ fi
 
 # --- 5. the click -----------------------------------------------------------------------------------
 FRAME="$HELD_OUT/frames/0"
-stage "5/6 the click: pixel ($U, $V) of $FRAME, the roof of the rear car"
+stage "5/6 the click: pixel ($U, $V) of $FRAME, the roof of the rear car between its pegs"
 REFERENCE_OUT=$(donctl grasp reference --model="$MODEL" --frame="$FRAME" --u="$U" --v="$V" \
   --name="roof of the rear car" --save-dir="$OUT/reference")
 echo "$REFERENCE_OUT" | sed 's/^/  /'
@@ -172,7 +173,9 @@ for trial in $(seq 1 "$TRIALS"); do
   # 0: held; 5: no grasp found or not held (still a result); anything else is an error.
   [ "$code" -eq 0 ] || [ "$code" -eq 5 ] || fail "donctl grasp point exited $code"
   grep -q ': SUCCESS' "$dir/result.txt" && successes=$((successes + 1))
-  grep -q ': SUCCESS (within 10 mm)' "$dir/result.txt" && successes_10mm=$((successes_10mm + 1))
+  # The server's verdicts (donctl prints "SUCCESS (held, within 20 mm and 10 mm)" for both).
+  grep -Eq ': SUCCESS \(held, within [0-9]+ mm and 10 mm\)' "$dir/result.txt" &&
+    successes_10mm=$((successes_10mm + 1))
   error=$(sed -n 's/.*located \([0-9.]*\) mm from it.*/\1/p' "$dir/result.txt")
   if [[ "$(head -1 "$dir/result.txt")" == MATCH_FOUND* && -n "$error" ]]; then errors_mm+=("$error"); fi
 done

@@ -29,6 +29,16 @@ last=$(tail -1 "$WORK/log")
 [[ "$last" =~ ^RESULT\ trials=1\ successes=[01]\ success_rate=[0-9.]+\ successes_10mm=[01]\ success_rate_10mm=[0-9.]+\ median_point_error_mm= ]] ||
   fail "the last line is not the RESULT line: $last"
 [[ "$last" == *model_median_px=* ]] || fail "RESULT carries no evaluation: $last"
+# RESULT counts the trial's own verdict: successes and successes_10mm against the server's
+# "grasp X mm from it: SUCCESS" (held, within 20 mm) and X <= 10 of trial_1/result.txt.
+verdict=$(grep -E 'grasp [0-9.]+ mm from it' "$WORK/out/trial_1/result.txt" || true)
+want=0 want_10mm=0
+if [[ "$verdict" =~ grasp\ ([0-9.]+)\ mm\ from\ it:\ SUCCESS ]]; then
+  want=1
+  awk -v e="${BASH_REMATCH[1]}" 'BEGIN { exit !(e <= 10) }' && want_10mm=1
+fi
+[[ "$last" == *" successes=$want "* && "$last" == *" successes_10mm=$want_10mm "* ]] ||
+  fail "RESULT ($last) disagrees with the trial's verdict: ${verdict:-no grasp}"
 for picture in reference/reference.png reference/reference_rgb.png \
                reference/reference_descriptors.png trial_1/view_00.png \
                trial_1/view_00_heatmap.png trial_1/view_00_descriptors.png trial_1/grasp.png; do
