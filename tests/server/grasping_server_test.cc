@@ -72,13 +72,15 @@ class GraspingServerTest : public ::testing::Test {
     ASSERT_EQ(scene_names_->size(), 2u);
     StartServer();
 
-    // A tiny model.
+    // A tiny model. The waits are generous (each poll is an RPC and 10 ms): the job trains at
+    // the server's training priority, which a loaded machine starves (session 29 saw 0.04
+    // steps/s beside two trainings).
     v1::Job job;
     ASSERT_TRUE(Call([&](auto* c) {
                   return training_->SubmitTraining(c, testing::TinyTraining(*scene_names_, 4),
                                                    &job);
                 }).ok());
-    job = WaitForJob(job.name(), 12000);
+    job = WaitForJob(job.name(), 36000);
     ASSERT_EQ(job.state(), v1::JOB_STATE_SUCCEEDED) << job.DebugString();
     model_ = new std::string(job.training().model());
 
@@ -88,7 +90,7 @@ class GraspingServerTest : public ::testing::Test {
     collect.set_scan_duration_s(0.3);
     collect.set_seed(5);
     ASSERT_TRUE(Call([&](auto* c) { return scenes_->CollectScenes(c, collect, &job); }).ok());
-    job = WaitForJob(job.name(), 6000);
+    job = WaitForJob(job.name(), 18000);
     ASSERT_EQ(job.state(), v1::JOB_STATE_SUCCEEDED) << job.DebugString();
   }
 
