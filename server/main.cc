@@ -6,6 +6,7 @@
 //              [--training_jobs=1] [--model_cache_mb=2048] [--torch_threads=2]
 //              [--sim_mount_error_mm=0] [--sim_mount_error_deg=0] [--sim_mount_seed=1]
 //              [--tls_cert_file=PEM --tls_key_file=PEM] [--token_file=PATH] [--training_nice=10]
+//              [--adaptive_training_threads[=true|false]]
 //              [--metrics_address=127.0.0.1:0] [--metrics_port_file=PATH]
 //              [--allow_insecure_remote[=true|false]] [--max_watch_streams=64]
 //              [--max_watch_streams_per_client=16] [--max_image_pixels_factor=4]
@@ -21,7 +22,10 @@
 // serve TLS instead of plaintext; --token_file (or, without it, the environment variable
 // DON_SERVER_TOKEN) requires `authorization: Bearer <token>` on every mutating and robot call.
 // Training threads run --training_nice levels nicer than the rest (server/thread_priority.h), so
-// interactive calls keep the CPU while training runs.
+// interactive calls keep the CPU while training runs; with --adaptive_training_threads (the
+// default) a training job runs on fewer threads while other processes keep cores busy
+// (core/training/thread_governor.h), since its threads' barriers would wait for the one that
+// shares a busy core.
 //
 // SIGTERM or SIGINT shut it down gracefully: running robot jobs stop at once and are recorded
 // INTERRUPTED, running training jobs checkpoint and are queued to resume on the next start, then
@@ -77,7 +81,7 @@ constexpr char kUsage[] =
     "                  [--sim_mount_error_mm=MM]\n"
     "                  [--sim_mount_error_deg=DEG] [--sim_mount_seed=N]\n"
     "                  [--tls_cert_file=PEM --tls_key_file=PEM] [--token_file=PATH]\n"
-    "                  [--training_nice=N]\n"
+    "                  [--training_nice=N] [--adaptive_training_threads[=true|false]]\n"
     "                  [--metrics_address=HOST:PORT|''] [--metrics_port_file=PATH]\n"
     "                  [--allow_insecure_remote[=true|false]] [--max_watch_streams=N]\n"
     "                  [--max_watch_streams_per_client=N] [--max_image_pixels_factor=X]\n"
@@ -111,6 +115,7 @@ absl::Status ParseFlags(int argc, char** argv, Flags& flags, bool* help) {
                                                        {"tls_key_file", ""},
                                                        {"token_file", ""},
                                                        {"training_nice", "10"},
+                                                       {"adaptive_training_threads", "true"},
                                                        {"sim_mount_error_mm", "0"},
                                                        {"sim_mount_error_deg", "0"},
                                                        {"sim_mount_seed", "1"},
@@ -129,7 +134,7 @@ absl::Status ParseFlags(int argc, char** argv, Flags& flags, bool* help) {
                                                        {"job_lease_s", "15"},
                                                        {"advertise_host", "127.0.0.1"}};
   // Boolean flags: bare (--name) means true; --name=false, --name true|false as well.
-  const std::set<std::string> booleans = {"allow_insecure_remote"};
+  const std::set<std::string> booleans = {"allow_insecure_remote", "adaptive_training_threads"};
   flags = defaults;
   for (int i = 1; i < argc; ++i) {
     std::string arg = argv[i];
@@ -258,6 +263,13 @@ absl::Status OptionsFromFlags(Flags& flags, don::server::ServerOptions* options,
   if (!absl::SimpleAtoi(flags["sim_mount_seed"], &options->sim_mount_seed)) {
     return absl::InvalidArgumentError("--sim_mount_seed must be a non-negative integer");
   }
+  if (flags["adaptive_training_threads"] != "true" &&
+      flags["adaptive_training_threads"] != "false") {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--adaptive_training_threads=", flags["adaptive_training_threads"],
+                     ": give true or false (or the bare flag for true)"));
+  }
+  options->adaptive_training_threads = flags["adaptive_training_threads"] == "true";
   if (!absl::SimpleAtoi(flags["training_nice"], &options->training_nice) ||
       options->training_nice < 0 || options->training_nice > 19) {
     return absl::InvalidArgumentError(

@@ -389,6 +389,7 @@ absl::Status DonServer::State::StartJobQueue(const ServerOptions& options,
       kCollectScenesJobType, robot_job,
       [scene_collector](JobContext& context) { return scene_collector->Run(context); }));
   TrainingRunner* training_runner = trainer.get();
+  training_runner->set_adaptive_threads(options.adaptive_training_threads);
   JobTypeOptions training_job;
   training_job.lane = "training";
   training_job.interrupt_on_restart = false;  // resumes from its checkpoint
@@ -541,6 +542,8 @@ void DonServer::State::LogStarted(const ServerOptions& options, int port, int me
                               {"torch_threads", absl::StrCat(options.torch_threads)},
                               {"torch_device", options.torch_device},
                               {"training_nice", absl::StrCat(options.training_nice)},
+                              {"adaptive_training_threads",
+                               options.adaptive_training_threads ? "on" : "off"},
                               {"metrics_port", absl::StrCat(metrics_port)},
                               {"tls", options.security.tls_cert_file.empty() ? "off" : "on"},
                               {"token", options.security.token.empty() ? "off" : "required"},

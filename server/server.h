@@ -74,6 +74,10 @@ struct ServerOptions {
   /// How many nice levels the training lane's threads run below the rest of the server
   /// (server/thread_priority.h), 0..19; 0 runs training at the interactive calls' priority.
   int training_nice = 10;
+  /// Training jobs use fewer threads (down to 1) while other processes keep cores busy, and
+  /// torch_threads again when they are free (core/training/thread_governor.h). false: always
+  /// torch_threads.
+  bool adaptive_training_threads = true;
   /// TLS and the bearer token (server/auth.h); default: plaintext, no token.
   SecurityOptions security;
   /// host:port of the Prometheus metrics endpoint (server/metrics.h), http://HOST:PORT/metrics;

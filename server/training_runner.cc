@@ -101,6 +101,7 @@ void ProgressToProto(const training::TrainingProgress& p, v1::TrainingProgress* 
   proto->set_hard_negative_rate(p.hard_negative_rate);
   proto->set_matches_per_pair(p.matches_per_pair);
   proto->set_steps_per_second(p.steps_per_second);
+  proto->set_threads(p.threads);
   proto->set_eta_s(p.eta_seconds);
   proto->set_learning_rate(p.learning_rate);
 }
@@ -566,6 +567,7 @@ absl::Status TrainingRunner::Run(JobContext& context) {
     models_->DiscardTraining(id);
     return options.status();
   }
+  options->adaptive_threads = adaptive_threads_;
   const int world_size = std::max(1, request.world_size());
   if (world_size > 1 && (queue_ == nullptr || !queue_->shared())) {
     models_->DiscardTraining(id);
@@ -652,9 +654,10 @@ absl::Status TrainingRunner::RunRank(JobContext& context) {
   distributed.rendezvous = params.rendezvous;
   // Same options as rank 0's (the same request on the same shared data root); no output folder.
   DON_ASSIGN_OR_RETURN(
-      const training::TrainerOptions options,
+      training::TrainerOptions options,
       TrainerOptionsFor(request, *scenes_, *models_, fs::path(), torch_threads_, device_,
                         distributed));
+  options.adaptive_threads = adaptive_threads_;
   v1::TrainingResult result;
   result.set_training_job(parent_name);
   result.set_rank(params.rank);

@@ -82,6 +82,10 @@ class TrainingRunner {
   /// shared, world_size > 1 is FAILED_PRECONDITION) and the host (name or address) other
   /// servers reach this one's rendezvous at. Set before jobs run; the queue must outlive the
   /// runner's jobs.
+  /// Whether jobs give way to other processes' load (training/thread_governor.h; default on):
+  /// measured on the 2 cores, a cpu-default job at nice +10 beside one busy nice-0 process ran
+  /// 0.17 steps/s on its two threads, 6.3 with this (9.4 quiet either way).
+  void set_adaptive_threads(bool on) { adaptive_threads_ = on; }
   void set_distributed(JobQueue* queue, std::string advertise_host) {
     queue_ = queue;
     advertise_host_ = std::move(advertise_host);
@@ -134,6 +138,7 @@ class TrainingRunner {
   ModelStore* models_;
   int torch_threads_;
   std::string device_;
+  bool adaptive_threads_ = true;
 };
 
 }  // namespace don::server

@@ -20,6 +20,7 @@
 #include "core/training/compositing.h"
 #include "core/training/crop_window.h"
 #include "core/training/loss.h"
+#include "core/training/thread_governor.h"
 #include "opencv2/imgproc.hpp"
 
 namespace don::training {
@@ -1049,6 +1050,8 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
     std::future<absl::StatusOr<std::vector<PreparedPair>>> next_pairs;
     if (step < o.steps) next_pairs = std::async(std::launch::async, prepare, step);
     const StepContext run{o, device, loss_options, group.get(), net, optimizer};
+    std::optional<ThreadGovernor> governor;
+    if (o.adaptive_threads) governor.emplace(o.num_threads);
     while (step < o.steps) {
       const double lr = o.learning_rate * std::pow(o.lr_decay, step / o.lr_decay_every);
       for (auto& group : optimizer.param_groups())
@@ -1061,6 +1064,10 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
                            OptimizerStep(run, pairs, step, data_start, &result));
       last_loss = report.loss;
       ++step;
+      report.threads = governor ? governor->threads() : std::max(1, o.num_threads);
+      if (governor && governor->Update() != report.threads) {
+        torch::set_num_threads(governor->threads());
+      }
       const double seconds =
           std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
       RecordStep(o, step, lr, seconds, result.resumed_from_step, &report, &checkpoint);

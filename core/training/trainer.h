@@ -101,6 +101,10 @@ struct TrainerOptions {
   double cross_object_margin = 0.5;  ///< hinge margin of the cross-object non-matches
   int checkpoint_every = 100;
   int num_threads = 2;
+  /// Fewer threads (down to 1) while other processes keep cores busy, back to num_threads when
+  /// they are free again (thread_governor.h). Off: always num_threads. The server's training
+  /// jobs turn it on.
+  bool adaptive_threads = false;
   uint64_t seed = 1;
   /// Where training starts from: a model file (e.g. imported ImageNet weights), or empty.
   std::string initial_weights;
@@ -119,6 +123,7 @@ struct TrainingProgress {
   double matches_per_pair = 0;
   double steps_per_second = 0, eta_seconds = 0;
   double learning_rate = 0;
+  int threads = 0;  ///< threads the step ran on (TrainerOptions::adaptive_threads)
 };
 
 struct TrainingResult {

@@ -185,6 +185,9 @@ TEST_F(TrainingServerTest, TrainsWatchesAndRegistersTheModelWithItsLineage) {
       EXPECT_LE(p.hard_negative_rate(), 1.0);
       EXPECT_GT(p.steps_per_second(), 0.0);
       EXPECT_GE(p.eta_s(), 0.0);
+      // The server's torch_threads (2), or fewer while other processes load the cores.
+      EXPECT_GE(p.threads(), 1);
+      EXPECT_LE(p.threads(), 2);
     }
     last = update;
   }
