@@ -43,8 +43,7 @@ class SuiteSetUpFailurePrinter : public testing::TestEventListener {
   void OnTestPartResult(const testing::TestPartResult& result) override {
     if (result.skipped() && CurrentSuiteSetUpFailed()) {
       std::printf("%s:%d: Failure\nnot run: the set-up of its suite failed (above)\n",
-                  result.file_name() ? result.file_name() : "unknown file",
-                  result.line_number());
+                  result.file_name() ? result.file_name() : "unknown file", result.line_number());
       std::fflush(stdout);
       return;
     }
@@ -85,8 +84,7 @@ class SuiteSetUpFailurePrinter : public testing::TestEventListener {
         "[  FAILED  ] %d tests failed and %d were not run because the set-up of their suite "
         "failed (%s).\n",
         unit_test.test_to_run_count(), unit_test.test_suite_to_run_count(),
-        unit_test.successful_test_count(), unit_test.failed_test_count(), not_run_,
-        suites.c_str());
+        unit_test.successful_test_count(), unit_test.failed_test_count(), not_run_, suites.c_str());
     std::fflush(stdout);
   }
   void OnTestProgramEnd(const testing::UnitTest& unit_test) override {
@@ -113,8 +111,7 @@ int main(int argc, char** argv) {
   testing::InitGoogleTest(&argc, argv);
   testing::TestEventListeners& listeners = testing::UnitTest::GetInstance()->listeners();
   // Released, the default printer is ours to wrap (and to delete).
-  if (testing::TestEventListener* printer =
-          listeners.Release(listeners.default_result_printer())) {
+  if (testing::TestEventListener* printer = listeners.Release(listeners.default_result_printer())) {
     listeners.Append(new SuiteSetUpFailurePrinter(printer));
   }
   return RUN_ALL_TESTS();

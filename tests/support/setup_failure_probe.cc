@@ -9,7 +9,8 @@ namespace {
 class ProbeSuite : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    ASSERT_EQ(std::getenv("DON_PROBE_FAIL_SETUP"), nullptr) << "the probe's set-up fails on purpose";
+    ASSERT_EQ(std::getenv("DON_PROBE_FAIL_SETUP"), nullptr)
+        << "the probe's set-up fails on purpose";
   }
 };
 
