@@ -343,9 +343,11 @@ EvalReport NewReport(const std::vector<ModelUnderTest>& models,
         o.kind == FeatureKind::kSift ? "L2" : "Hamming", o.stride_px / std::sqrt(2.0)));
   }
   if (options.subpixel) {
-    report.notes.push_back(
+    const model::SubpixelRefinement refinement;
+    report.notes.push_back(absl::StrFormat(
         "networks: sub-pixel search (query descriptor interpolated bilinearly, best match refined "
-        "by a parabola through the squared distances)");
+        "by a soft-argmin over the %dx%d descriptor pixels around it, temperature %g)",
+        2 * refinement.radius + 1, 2 * refinement.radius + 1, refinement.temperature));
   }
   return report;
 }
