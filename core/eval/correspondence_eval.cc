@@ -343,11 +343,9 @@ EvalReport NewReport(const std::vector<ModelUnderTest>& models,
         o.kind == FeatureKind::kSift ? "L2" : "Hamming", o.stride_px / std::sqrt(2.0)));
   }
   if (options.subpixel) {
-    const model::SubpixelRefinement refinement;
-    report.notes.push_back(absl::StrFormat(
+    report.notes.push_back(
         "networks: sub-pixel search (query descriptor interpolated bilinearly, best match refined "
-        "by a soft-argmin over the %dx%d descriptor pixels around it, temperature %g)",
-        2 * refinement.radius + 1, 2 * refinement.radius + 1, refinement.temperature));
+        "by a parabola through the squared distances)");
   }
   return report;
 }

@@ -2,7 +2,7 @@
 // The production Matcher (grasp_pipeline.h): a descriptor model's best match of one reference
 // descriptor, sub-pixel, in full-resolution pixels. Each image is described at the model's
 // training width (model::DescribeAtModelWidth), the best match searched among the masked
-// descriptor pixels and refined by a soft-argmin (model::FindSubpixelMatch); the distance map
+// descriptor pixels and refined by a parabola (model::FindSubpixelMatch); the distance map
 // goes with it for multi-view voting. The network's forward pass is timed as inference.
 //
 // One adapter for every front end (`don grasp`, GraspingService), which may wrap it (to keep

@@ -64,31 +64,27 @@ absl::StatusOr<std::vector<float>> DescriptorAtSubpixel(const cv::Mat& descripto
   return out;
 }
 
-cv::Point2d RefineSubpixel(const cv::Mat& distance_map, int u, int v,
-                           const SubpixelRefinement& refinement) {
-  const cv::Point2d best(u, v);
+cv::Point2d RefineSubpixel(const cv::Mat& distance_map, int u, int v) {
+  cv::Point2d refined(u, v);
   if (distance_map.empty() || distance_map.type() != CV_32FC1 || u < 0 || v < 0 ||
-      u >= distance_map.cols || v >= distance_map.rows || refinement.radius <= 0 ||
-      !(refinement.temperature > 0)) {
-    return best;
+      u >= distance_map.cols || v >= distance_map.rows) {
+    return refined;
   }
-  const double at = distance_map.at<float>(v, u);
-  if (!std::isfinite(at)) return best;
-  const int r = refinement.radius;
-  double weight_sum = 0, x_sum = 0, y_sum = 0;
-  for (int y = std::max(0, v - r); y <= std::min(distance_map.rows - 1, v + r); ++y) {
-    const float* row = distance_map.ptr<float>(y);
-    for (int x = std::max(0, u - r); x <= std::min(distance_map.cols - 1, u + r); ++x) {
-      const double d = row[x];
-      if (!std::isfinite(d)) continue;
-      const double weight = std::exp(-(d * d - at * at) / refinement.temperature);
-      weight_sum += weight;
-      x_sum += weight * x;
-      y_sum += weight * y;
-    }
+  auto vertex = [](double before, double at, double after) {
+    if (!std::isfinite(before) || !std::isfinite(after)) return 0.0;
+    const double b = before * before, a = at * at, c = after * after;
+    const double curvature = b - 2 * a + c;
+    if (!(curvature > 0)) return 0.0;
+    return std::clamp(0.5 * (b - c) / curvature, -0.5, 0.5);
+  };
+  const float at = distance_map.at<float>(v, u);
+  if (u > 0 && u + 1 < distance_map.cols) {
+    refined.x += vertex(distance_map.at<float>(v, u - 1), at, distance_map.at<float>(v, u + 1));
   }
-  if (!(weight_sum > 0) || !std::isfinite(weight_sum)) return best;
-  return cv::Point2d(x_sum / weight_sum, y_sum / weight_sum);
+  if (v > 0 && v + 1 < distance_map.rows) {
+    refined.y += vertex(distance_map.at<float>(v - 1, u), at, distance_map.at<float>(v + 1, u));
+  }
+  return refined;
 }
 
 absl::Status CheckDescriptorFinite(const std::vector<float>& descriptor) {
@@ -192,9 +188,9 @@ absl::StatusOr<std::vector<float>> DescriptorAtFullResolutionPixel(const cv::Mat
 }
 
 absl::StatusOr<SubpixelMatch> FindSubpixelMatch(const cv::Mat& descriptors,
-                                                const std::vector<float>& reference, double scale,
-                                                const cv::Mat& full_resolution_mask,
-                                                const SubpixelRefinement& refinement) {
+                                                const std::vector<float>& reference,
+                                                double scale,
+                                                const cv::Mat& full_resolution_mask) {
   if (!(scale > 0)) return absl::InvalidArgumentError("scale must be > 0");
   MatchOptions options;
   if (!full_resolution_mask.empty()) {
@@ -216,7 +212,7 @@ absl::StatusOr<SubpixelMatch> FindSubpixelMatch(const cv::Mat& descriptors,
     if (cv::countNonZero(options.mask) == 0) options.mask = coverage > 0;
   }
   DON_ASSIGN_OR_RETURN(const BestMatch best, FindBestMatch(descriptors, reference, options));
-  const cv::Point2d found = RefineSubpixel(best.distance_map, best.u, best.v, refinement);
+  const cv::Point2d found = RefineSubpixel(best.distance_map, best.u, best.v);
   return SubpixelMatch{
       cv::Point2d((found.x + 0.5) / scale - 0.5, (found.y + 0.5) / scale - 0.5), best.distance,
       best.distance_map, cv::Point(best.u, best.v)};

@@ -39,24 +39,12 @@ absl::StatusOr<std::vector<float>> DescriptorAt(const cv::Mat& descriptors, int 
 absl::StatusOr<std::vector<float>> DescriptorAtSubpixel(const cv::Mat& descriptors, double x,
                                                         double y);
 
-/// How a best descriptor pixel is refined below a pixel: a soft-argmin over the window of
-/// (2 radius + 1)^2 pixels around it, each pixel weighted by exp(-(d^2 - d_best^2) /
-/// temperature), d its L2 descriptor distance. The defaults (for unit descriptors, d^2 in [0, 4])
-/// were measured against a parabola through the three squared distances on each axis, on the
-/// cpu-default models of five objects, cross-scene (docs/results.md, "Sub-pixel refinement"):
-/// median error 0.91-0.97x where the descriptors are precise, 0.98-0.99x where matches land on
-/// the wrong part (a local refinement cannot move those).
-struct SubpixelRefinement {
-  int radius = 6;             ///< window half-width, descriptor pixels; 0: the best pixel itself
-  double temperature = 0.08;  ///< on squared distances; > 0
-};
-
 /// Refines a best match (u, v) of `distance_map` (BestMatch::distance_map) to sub-pixel
-/// precision by SubpixelRefinement's soft-argmin: the weighted mean position over the window,
-/// clipped to the image; masked (infinite) pixels weigh nothing. (u, v) itself when it is off the
-/// map, its distance is not finite, the radius is 0 or the temperature is not > 0.
-cv::Point2d RefineSubpixel(const cv::Mat& distance_map, int u, int v,
-                           const SubpixelRefinement& refinement = {});
+/// precision: along each axis a parabola through the squared distances at u-1, u, u+1 (squared
+/// descriptor distance is locally quadratic in position), its vertex clamped to +-0.5 px. An axis
+/// stays at the integer position at the image border, next to an infinite (masked) neighbour, or
+/// where the parabola does not open upwards.
+cv::Point2d RefineSubpixel(const cv::Mat& distance_map, int u, int v);
 
 /// OK when every value of `descriptor` is finite; INVALID_ARGUMENT quoting the first NaN or
 /// infinity and its index otherwise. Against a NaN every distance is NaN and no pixel is ever
@@ -91,9 +79,9 @@ struct SubpixelMatch {
 /// descriptor pixels whose cell is at least half inside the mask are candidates (any overlap,
 /// if no cell is). INVALID_ARGUMENT for a mask of another type or size, or an empty one.
 absl::StatusOr<SubpixelMatch> FindSubpixelMatch(const cv::Mat& descriptors,
-                                                const std::vector<float>& reference, double scale,
-                                                const cv::Mat& full_resolution_mask = cv::Mat(),
-                                                const SubpixelRefinement& refinement = {});
+                                                const std::vector<float>& reference,
+                                                double scale,
+                                                const cv::Mat& full_resolution_mask = cv::Mat());
 
 /// Best match of each of several reference descriptors (one pass over the image); errors as
 /// FindBestMatch.

@@ -113,55 +113,34 @@ TEST(BestMatchTest, RejectsANonFiniteReferenceQuotingTheValueAndItsIndex) {
 }
 
 // A descriptor field linear in position (d = 0.1 * (u, v)): bilinear interpolation is exact, and
-// the squared distance to a reference is an exact paraboloid, so the soft-argmin's weights are a
-// Gaussian around the reference's sub-pixel position (sigma 2 px at the default temperature) and
-// their mean recovers it, up to the window's truncation.
+// the squared distance to a reference is an exact paraboloid, so refinement recovers the
+// reference's sub-pixel position.
 TEST(BestMatchTest, SubpixelDescriptorAndRefinementRecoverALinearField) {
-  cv::Mat descriptors(24, 32, CV_32FC2);
+  cv::Mat descriptors(12, 16, CV_32FC2);
   for (int v = 0; v < descriptors.rows; ++v)
-    for (int u = 0; u < descriptors.cols; ++u)
-      descriptors.at<cv::Vec2f>(v, u) = {0.1f * u, 0.1f * v};
-  auto reference = DescriptorAtSubpixel(descriptors, 12.3, 10.7);
+    for (int u = 0; u < descriptors.cols; ++u) descriptors.at<cv::Vec2f>(v, u) = {0.1f * u, 0.1f * v};
+  auto reference = DescriptorAtSubpixel(descriptors, 3.3, 4.7);
   ASSERT_TRUE(reference.ok()) << reference.status();
-  EXPECT_NEAR((*reference)[0], 1.23f, 1e-6);
-  EXPECT_NEAR((*reference)[1], 1.07f, 1e-6);
+  EXPECT_NEAR((*reference)[0], 0.33f, 1e-6);
+  EXPECT_NEAR((*reference)[1], 0.47f, 1e-6);
   auto best = FindBestMatch(descriptors, *reference);
   ASSERT_TRUE(best.ok());
-  EXPECT_EQ(best->u, 12);
-  EXPECT_EQ(best->v, 11);
+  EXPECT_EQ(best->u, 3);
+  EXPECT_EQ(best->v, 5);
   const cv::Point2d refined = RefineSubpixel(best->distance_map, best->u, best->v);
-  EXPECT_NEAR(refined.x, 12.3, 0.01);
-  EXPECT_NEAR(refined.y, 10.7, 0.01);
-  // Radius 0, a temperature that is not > 0, or a pixel off the map: the best pixel itself.
-  EXPECT_EQ(RefineSubpixel(best->distance_map, 12, 11, {0, 0.08}), cv::Point2d(12, 11));
-  EXPECT_EQ(RefineSubpixel(best->distance_map, 12, 11, {6, 0.0}), cv::Point2d(12, 11));
-  EXPECT_EQ(RefineSubpixel(best->distance_map, 40, 11), cv::Point2d(40, 11));
-  // A masked (infinite) pixel weighs nothing: masking the window's right half pulls the mean left
-  // of the best pixel, and its left half right.
+  EXPECT_NEAR(refined.x, 3.3, 1e-4);
+  EXPECT_NEAR(refined.y, 4.7, 1e-4);
+  // At the border, and next to a masked (infinite) pixel, that axis is left as it is.
   cv::Mat map = best->distance_map.clone();
-  map.colRange(13, map.cols).setTo(std::numeric_limits<float>::infinity());
-  EXPECT_LT(RefineSubpixel(map, 12, 11).x, 12.0);
-  EXPECT_NEAR(RefineSubpixel(map, 12, 11).y, 10.7, 0.01);
-  map = best->distance_map.clone();
-  map.colRange(0, 12).setTo(std::numeric_limits<float>::infinity());
-  EXPECT_GT(RefineSubpixel(map, 12, 11).x, 12.3);
-  // At the border the window is clipped to the image: the mean stays inside it.
-  const cv::Point2d corner = RefineSubpixel(best->distance_map, 0, 0);
-  EXPECT_GE(corner.x, 0.0);
-  EXPECT_GE(corner.y, 0.0);
-  // A symmetric basin around the best pixel: exactly its centre, whatever the radius.
-  cv::Mat symmetric(9, 9, CV_32FC1);
-  for (int v = 0; v < 9; ++v)
-    for (int u = 0; u < 9; ++u) symmetric.at<float>(v, u) = 0.05f * std::hypot(u - 4, v - 4);
-  for (int radius : {1, 3, 6}) {
-    EXPECT_NEAR(RefineSubpixel(symmetric, 4, 4, {radius, 0.08}).x, 4.0, 1e-9);
-    EXPECT_NEAR(RefineSubpixel(symmetric, 4, 4, {radius, 0.08}).y, 4.0, 1e-9);
-  }
+  EXPECT_EQ(RefineSubpixel(map, 0, 5).x, 0.0);
+  map.at<float>(5, 2) = std::numeric_limits<float>::infinity();
+  EXPECT_EQ(RefineSubpixel(map, 3, 5).x, 3.0);
+  EXPECT_NEAR(RefineSubpixel(map, 3, 5).y, 4.7, 1e-4);
   // Off the image: an error naming the point.
-  auto outside = DescriptorAtSubpixel(descriptors, 31.6, 2.0);
+  auto outside = DescriptorAtSubpixel(descriptors, 15.6, 2.0);
   EXPECT_EQ(outside.status().code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_NE(outside.status().message().find("31.6"), std::string::npos) << outside.status();
-  EXPECT_TRUE(DescriptorAtSubpixel(descriptors, 31.5, -0.5).ok());
+  EXPECT_NE(outside.status().message().find("15.6"), std::string::npos) << outside.status();
+  EXPECT_TRUE(DescriptorAtSubpixel(descriptors, 15.5, -0.5).ok());
 }
 
 TEST(BestMatchTest, SubpixelMatchSearchesOnlyUnderAFullResolutionMask) {
@@ -170,17 +149,14 @@ TEST(BestMatchTest, SubpixelMatchSearchesOnlyUnderAFullResolutionMask) {
   for (int v = 0; v < descriptors.rows; ++v)
     for (int u = 0; u < descriptors.cols; ++u) descriptors.at<cv::Vec2f>(v, u) = {0.1f * u, 0.1f * v};
   const std::vector<float> reference = {0.3f, 0.5f};  // descriptor pixel (3, 5)
-  // The mask's rules on the best pixel itself (refinement radius 0); the soft-argmin's own
-  // behaviour at a masked border is checked above.
-  const SubpixelRefinement none{0, 0.08};
-  auto free = FindSubpixelMatch(descriptors, reference, 0.25, cv::Mat(), none);
+  auto free = FindSubpixelMatch(descriptors, reference, 0.25);
   ASSERT_TRUE(free.ok()) << free.status();
   EXPECT_NEAR(free->uv.x, 13.5, 1e-3);  // (3 + 0.5) * 4 - 0.5
   EXPECT_NEAR(free->uv.y, 21.5, 1e-3);
   // Only the full-resolution columns 40..63 are allowed: the best is descriptor column 10.
   cv::Mat mask(48, 64, CV_8UC1, cv::Scalar(0));
   mask.colRange(40, 64).setTo(1);
-  auto masked = FindSubpixelMatch(descriptors, reference, 0.25, mask, none);
+  auto masked = FindSubpixelMatch(descriptors, reference, 0.25, mask);
   ASSERT_TRUE(masked.ok()) << masked.status();
   EXPECT_NEAR(masked->uv.x, 41.5, 1e-3);  // (10 + 0.5) * 4 - 0.5, left at its masked border
   EXPECT_NEAR(masked->uv.y, 21.5, 1e-3);
@@ -189,19 +165,19 @@ TEST(BestMatchTest, SubpixelMatchSearchesOnlyUnderAFullResolutionMask) {
   mask.setTo(0);
   mask.colRange(41, 64).setTo(1);  // column 10 covers 40..43: three quarters inside
   mask.colRange(39, 40).setTo(1);  // column 9 covers 36..39: a quarter inside
-  masked = FindSubpixelMatch(descriptors, reference, 0.25, mask, none);
+  masked = FindSubpixelMatch(descriptors, reference, 0.25, mask);
   ASSERT_TRUE(masked.ok());
   EXPECT_NEAR(masked->uv.x, 41.5, 1e-3);
   // ... but a mask of a few pixels still finds their cells.
   mask.setTo(0);
   mask.at<uint8_t>(30, 5) = 1;  // descriptor pixel (1, 7)
-  masked = FindSubpixelMatch(descriptors, reference, 0.25, mask, none);
+  masked = FindSubpixelMatch(descriptors, reference, 0.25, mask);
   ASSERT_TRUE(masked.ok());
   EXPECT_NEAR(masked->uv.x, 5.5, 1e-3);
   EXPECT_NEAR(masked->uv.y, 29.5, 1e-3);
   // Bad masks: empty of pixels, of another size or type.
   mask.setTo(0);
-  EXPECT_EQ(FindSubpixelMatch(descriptors, reference, 0.25, mask, none).status().code(),
+  EXPECT_EQ(FindSubpixelMatch(descriptors, reference, 0.25, mask).status().code(),
             absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(FindSubpixelMatch(descriptors, reference, 0.25, cv::Mat(30, 64, CV_8UC1, cv::Scalar(1)))
                 .status()

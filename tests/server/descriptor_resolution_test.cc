@@ -251,11 +251,10 @@ TEST_F(DescriptorResolutionTest, StoredFullSizeFramesMatchLikeModelSizeImagesAnd
       EXPECT_DOUBLE_EQ(m.geometry().scale(), kScale);
       EXPECT_EQ(on_stored.reference_geometry().descriptor_width(), 64);
       stored_errors.push_back(std::hypot(m.u_subpixel() - truth.b.x, m.v_subpixel() - truth.b.y));
-      // Integer (u, v): the input pixel at the best descriptor pixel's centre; the refined
-      // position lies within the soft-argmin's window around it (model::SubpixelRefinement,
-      // 6 descriptor pixels of 3 input pixels).
-      EXPECT_LE(std::abs(m.u() - m.u_subpixel()), 6 * 3 + 0.1f);
-      EXPECT_LE(std::abs(m.v() - m.v_subpixel()), 6 * 3 + 0.1f);
+      // Integer (u, v): the input pixel at the best descriptor pixel's centre, near the
+      // refined position.
+      EXPECT_LE(std::abs(m.u() - m.u_subpixel()), 1.6f);
+      EXPECT_LE(std::abs(m.v() - m.v_subpixel()), 1.6f);
       EXPECT_EQ((m.u() - 1) % 3, 0);  // a descriptor pixel's centre
       EXPECT_EQ((m.v() - 1) % 3, 0);
 
