@@ -33,6 +33,10 @@ CLICKS="${CLICKS:-8}"
 TRIALS="${TRIALS:-10}"
 SEED="${SEED:-101}"
 FRAME="${FRAME:-0}"
+for name in CLICKS TRIALS SEED FRAME; do
+  [[ "${!name}" =~ ^[0-9]+$ ]] || { echo "error: $name='${!name}' is not a whole number" >&2; exit 2; }
+done
+[ "$CLICKS" -gt 0 ] && [ "$TRIALS" -gt 0 ] || { echo "error: CLICKS and TRIALS must be > 0" >&2; exit 2; }
 read -ra flags <<< "${FLAGS:-}"
 [ -x "$DON" ] || { echo "error: no don binary at $DON (build first, or set DON)" >&2; exit 2; }
 runs=(setting)
