@@ -77,9 +77,6 @@ absl::Status TrainFromFlags(const Flags& flags) {
   DON_ASSIGN_OR_RETURN(o.background_nonmatches, flags.Int("background-nonmatches", o.background_nonmatches, 0, 100000));
   DON_ASSIGN_OR_RETURN(o.lr_decay_every, flags.Int("lr-decay-every", o.lr_decay_every, 1, 1000000));
   DON_ASSIGN_OR_RETURN(o.lr_decay, flags.Double("lr-decay", o.lr_decay, 0.01, 1.0));
-  DON_ASSIGN_OR_RETURN(o.average_last_fraction,
-                       flags.Double("average-last", o.average_last_fraction, 0.0, 1.0));
-  DON_ASSIGN_OR_RETURN(o.average_every, flags.Int("average-every", o.average_every, 1, 100000000));
   DON_ASSIGN_OR_RETURN(o.synthetic_pair_probability,
                        flags.Double("synthetic-pairs", o.synthetic_pair_probability, 0.0, 1.0));
   DON_ASSIGN_OR_RETURN(o.cross_object_probability,
@@ -127,22 +124,23 @@ absl::Status TrainFromFlags(const Flags& flags) {
                 result.steps, result.resumed_from_step, result.seconds);
   }
   const double stepped = result.data_seconds + result.network_seconds + result.loss_seconds;
-  std::printf(
-      "RESULT steps=%d seconds=%.1f final_loss=%.5f seconds_per_step=%.3f "
-      "precision=%s data_fraction=%.3f loss_fraction=%.3f network_fraction=%.3f "
-      "rank=%d world_size=%d pairs_per_second=%.3f allreduce_seconds_per_step=%.4f "
-      "allreduce_bytes=%lld resumed_from=%d parameter_sum=%.6f averaged_steps=%d\n",
-      result.steps, result.seconds, result.final_loss,
-      result.seconds / std::max(1, result.steps - result.resumed_from_step),
-      model::PrecisionName(model::EffectivePrecision(o.model.precision, o.model.device)).c_str(),
-      result.data_seconds / std::max(1e-9, stepped), result.loss_seconds / std::max(1e-9, stepped),
-      result.network_seconds / std::max(1e-9, stepped), o.distributed.rank,
-      o.distributed.world_size,
-      static_cast<double>(result.steps - result.resumed_from_step) * o.pairs_per_step *
-          o.distributed.world_size / std::max(1e-9, result.seconds),
-      result.allreduce_seconds / std::max(1, result.steps - result.resumed_from_step),
-      static_cast<long long>(result.allreduce_bytes), result.resumed_from_step,
-      result.parameter_sum, result.averaged_steps);
+  std::printf("RESULT steps=%d seconds=%.1f final_loss=%.5f seconds_per_step=%.3f "
+              "precision=%s data_fraction=%.3f loss_fraction=%.3f network_fraction=%.3f "
+              "rank=%d world_size=%d pairs_per_second=%.3f allreduce_seconds_per_step=%.4f "
+              "allreduce_bytes=%lld resumed_from=%d parameter_sum=%.6f\n",
+              result.steps, result.seconds, result.final_loss,
+              result.seconds / std::max(1, result.steps - result.resumed_from_step),
+              model::PrecisionName(model::EffectivePrecision(o.model.precision, o.model.device))
+                  .c_str(),
+              result.data_seconds / std::max(1e-9, stepped),
+              result.loss_seconds / std::max(1e-9, stepped),
+              result.network_seconds / std::max(1e-9, stepped), o.distributed.rank,
+              o.distributed.world_size,
+              static_cast<double>(result.steps - result.resumed_from_step) * o.pairs_per_step *
+                  o.distributed.world_size / std::max(1e-9, result.seconds),
+              result.allreduce_seconds / std::max(1, result.steps - result.resumed_from_step),
+              static_cast<long long>(result.allreduce_bytes), result.resumed_from_step,
+              result.parameter_sum);
   return absl::OkStatus();
 }
 
@@ -178,11 +176,6 @@ Command TrainCommand() {
            {"lr-decay", "X", absl::StrCat(d.lr_decay),
             "learning-rate factor at each decay, 0.01..1"},
            {"checkpoint-every", "N", absl::StrCat(d.checkpoint_every), "steps between checkpoints"},
-           {"average-last", "F", absl::StrCat(d.average_last_fraction),
-            "write the mean of the weights over the last fraction F of the steps, 0..1 (0: the "
-            "last step's weights)"},
-           {"average-every", "N", absl::StrCat(d.average_every),
-            "with --average-last: the steps averaged are the multiples of N"},
            {"backbone", "B", model::BackboneName(d.model.backbone), "resnet18 or resnet34"},
            {"decoder", "D", model::DecoderName(d.model.decoder), "dilated8 (the paper's) or fpn"},
            {"upsampling", "U", model::UpsamplingName(d.model.upsampling),

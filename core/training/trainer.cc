@@ -21,7 +21,6 @@
 #include "core/training/crop_window.h"
 #include "core/training/loss.h"
 #include "core/training/thread_governor.h"
-#include "core/training/weight_average.h"
 #include "opencv2/imgproc.hpp"
 
 namespace don::training {
@@ -44,11 +43,6 @@ absl::Status ValidateTrainerOptions(const TrainerOptions& o) {
     return absl::InvalidArgumentError("non-match pool sizes must be >= 0");
   }
   if (o.checkpoint_every <= 0) return absl::InvalidArgumentError("checkpoint_every must be > 0");
-  if (!(o.average_last_fraction >= 0 && o.average_last_fraction <= 1) || o.average_every <= 0) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("average_last_fraction must be in [0, 1] and average_every > 0 (got ",
-                     o.average_last_fraction, ", ", o.average_every, ")"));
-  }
   if ((o.crop_width == 0) != (o.crop_height == 0) || o.crop_width < 0 || o.crop_height < 0 ||
       o.crop_width > o.dataset.image_width || o.crop_height > o.dataset.image_height ||
       (o.crop_width > 0 && (o.crop_width < 16 || o.crop_height < 16))) {
@@ -572,8 +566,7 @@ std::string ReadText(const fs::path& path) {
 
 // Writes the checkpoint folder atomically: build checkpoint.new, then swap it in.
 absl::Status SaveCheckpoint(const fs::path& output_dir, model::DescriptorNet& net,
-                            torch::optim::Adam& optimizer, const Checkpoint& checkpoint,
-                            const WeightAverage& average, int total_steps) {
+                            torch::optim::Adam& optimizer, const Checkpoint& checkpoint) {
   const fs::path fresh = output_dir / "checkpoint.new", current = output_dir / "checkpoint",
                  old = output_dir / "checkpoint.old";
   std::error_code error;
@@ -587,9 +580,6 @@ absl::Status SaveCheckpoint(const fs::path& output_dir, model::DescriptorNet& ne
     return absl::InternalError(absl::StrCat("cannot save optimizer state: ", e.what_without_backtrace()));
   }
   DON_RETURN_IF_ERROR(WriteText(fresh / "log.csv", checkpoint.log));
-  if (average.count() > 0) {
-    DON_RETURN_IF_ERROR(average.Save((fresh / "weight_average.pt").string(), total_steps));
-  }
   DON_RETURN_IF_ERROR(WriteText(fresh / "step", absl::StrCat(checkpoint.step, "\n")));
   fs::remove_all(old, error);
   if (fs::exists(current)) fs::rename(current, old, error);
@@ -1039,10 +1029,6 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
         net->parameters(),
         torch::optim::AdamOptions(o.learning_rate).weight_decay(o.weight_decay));
     if (!resume_dir.empty()) torch::load(optimizer, (resume_dir / "optimizer.pt").string());
-    WeightAverage average;
-    if (!resume_dir.empty() && fs::exists(resume_dir / "weight_average.pt")) {
-      DON_RETURN_IF_ERROR(average.Load((resume_dir / "weight_average.pt").string(), o.steps));
-    }
     if (group) DON_RETURN_IF_ERROR(SynchronizeStart(*group, net, optimizer, &checkpoint));
     if (checkpoint.log.empty()) {
       checkpoint.log =
@@ -1078,10 +1064,6 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
                            OptimizerStep(run, pairs, step, data_start, &result));
       last_loss = report.loss;
       ++step;
-      if (writes_outputs &&
-          IsAveragedStep(step, o.steps, o.average_last_fraction, o.average_every)) {
-        average.Add(net);
-      }
       report.threads = governor ? governor->threads() : std::max(1, o.num_threads);
       if (governor && governor->Update() != report.threads) {
         torch::set_num_threads(governor->threads());
@@ -1091,8 +1073,7 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
       RecordStep(o, step, lr, seconds, result.resumed_from_step, &report, &checkpoint);
       const bool keep_going = !progress || progress(report);
       if (writes_outputs && (step % o.checkpoint_every == 0 || step == o.steps || !keep_going)) {
-        DON_RETURN_IF_ERROR(
-            SaveCheckpoint(o.output_dir, net, optimizer, checkpoint, average, o.steps));
+        DON_RETURN_IF_ERROR(SaveCheckpoint(o.output_dir, net, optimizer, checkpoint));
       }
       if (!keep_going) {
         return absl::CancelledError(absl::StrCat("training cancelled at step ", step,
@@ -1105,12 +1086,6 @@ absl::StatusOr<TrainingResult> Train(const TrainerOptions& o, const ProgressCall
     result.parameter_sum = ParameterSum(net);
     if (group) result.allreduce_bytes = group->bucket_bytes();
     if (!writes_outputs) return result;
-    if (average.count() > 0) {
-      // The checkpoint keeps the last step's weights (a longer run resumes from them); the
-      // model written is the average.
-      DON_RETURN_IF_ERROR(average.ApplyTo(net));
-      result.averaged_steps = average.count();
-    }
     DON_RETURN_IF_ERROR(WriteTrainedModel(net, *dataset, o, device, checkpoint, &result));
     return result;
   } catch (const c10::Error& e) {

@@ -100,11 +100,6 @@ struct TrainerOptions {
   int cross_object_pixels = 1024;    ///< object pixels sampled in each image (all N x N pairs)
   double cross_object_margin = 0.5;  ///< hinge margin of the cross-object non-matches
   int checkpoint_every = 100;
-  /// Weight averaging (weight_average.h): the model written is the mean of the weights at every
-  /// average_every-th step in the last average_last_fraction of the steps (0: the last step's
-  /// weights).
-  double average_last_fraction = 0;
-  int average_every = 250;
   int num_threads = 2;
   /// Fewer threads (down to 1) while other processes keep cores busy, back to num_threads when
   /// they are free again (thread_governor.h). Off: always num_threads. The server's training
@@ -145,12 +140,8 @@ struct TrainingResult {
   /// rank included; not in network_seconds) and the bytes one all-reduce carries.
   double allreduce_seconds = 0;
   int64_t allreduce_bytes = 0;
-  /// Sum of all parameters at the last step (float64, before weight averaging): equal on every
-  /// rank of a data-parallel run.
+  /// Sum of all parameters at the end (float64): equal on every rank of a data-parallel run.
   double parameter_sum = 0;
-  /// Steps whose weights the written model averages (TrainerOptions::average_last_fraction; 0:
-  /// the last step's weights were written).
-  int averaged_steps = 0;
 };
 
 /// Called every step; return false to cancel (the run checkpoints and returns CANCELLED).

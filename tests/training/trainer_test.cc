@@ -494,62 +494,6 @@ TEST_F(TrainerTest, CancelCheckpointsAndResumeFinishes) {
   EXPECT_EQ(finished->steps, 6);
 }
 
-// Weight averaging: the model written is the mean over the run's last steps, the checkpoint
-// keeps the last step's weights, and a run cancelled inside the window and resumed writes the
-// same model as one that was not.
-TEST_F(TrainerTest, WeightAveragingWritesTheMeanAndResumesExactly) {
-  auto weights = [](const fs::path& file) {
-    absl::StatusOr<model::DescriptorNet> net = model::LoadDescriptorNet(file.string());
-    EXPECT_TRUE(net.ok()) << net.status();
-    std::vector<torch::Tensor> tensors;
-    if (net.ok()) {
-      for (const auto& p : (*net)->parameters()) tensors.push_back(p.detach().clone());
-    }
-    return tensors;
-  };
-  auto max_difference = [](const std::vector<torch::Tensor>& a,
-                           const std::vector<torch::Tensor>& b) {
-    EXPECT_EQ(a.size(), b.size());
-    double worst = 0;
-    for (size_t i = 0; i < a.size() && i < b.size(); ++i) {
-      worst = std::max(worst, (a[i] - b[i]).abs().max().item<double>());
-    }
-    return worst;
-  };
-  TrainerOptions o = TinyOptions("average");
-  o.average_last_fraction = 0.5;  // steps 4, 5 and 6
-  o.average_every = 1;
-  auto whole = Train(o);
-  ASSERT_TRUE(whole.ok()) << whole.status();
-  EXPECT_EQ(whole->averaged_steps, 3);
-  const std::vector<torch::Tensor> averaged = weights(o.output_dir / "model.pt");
-  const std::vector<torch::Tensor> last = weights(o.output_dir / "checkpoint" / "model.pt");
-  EXPECT_GT(max_difference(averaged, last), 1e-6);  // the average is not the last step
-
-  TrainerOptions resumed_options = TinyOptions("average_resumed");
-  resumed_options.average_last_fraction = 0.5;
-  resumed_options.average_every = 1;
-  auto cancelled = Train(resumed_options, [](const TrainingProgress& p) { return p.step < 5; });
-  EXPECT_EQ(cancelled.status().code(), absl::StatusCode::kCancelled);
-  auto resumed = Train(resumed_options);
-  ASSERT_TRUE(resumed.ok()) << resumed.status();
-  EXPECT_EQ(resumed->resumed_from_step, 5);
-  EXPECT_EQ(resumed->averaged_steps, 3);
-  EXPECT_NEAR(resumed->parameter_sum, whole->parameter_sum, 1e-3);
-  EXPECT_LT(max_difference(weights(resumed_options.output_dir / "model.pt"), averaged), 1e-5);
-
-  // Off (the default): the model is the last step's.
-  TrainerOptions plain = TinyOptions("average_off");
-  auto off = Train(plain);
-  ASSERT_TRUE(off.ok()) << off.status();
-  EXPECT_EQ(off->averaged_steps, 0);
-  EXPECT_LT(max_difference(weights(plain.output_dir / "model.pt"), last), 1e-5);
-
-  TrainerOptions bad = TinyOptions("average_bad");
-  bad.average_last_fraction = 1.5;
-  EXPECT_EQ(Train(bad).status().code(), absl::StatusCode::kInvalidArgument);
-}
-
 TEST_F(TrainerTest, BadScenesFailNamingTheSceneAndProblem) {
   // A scene without masks (collected but not processed).
   const fs::path raw = *root_ / "raw_scene";
